@@ -1,0 +1,55 @@
+"""The ``drumctl`` command.
+
+Each command group lives in its own module under :mod:`drumctl.commands` with a
+``register(subparsers)`` function; this module only assembles them, so ``main(argv)`` can be
+called in-process (tests) and ``drumctl --help`` imports nothing heavy (no numba compile).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from drumctl import __version__
+from drumctl.errors import DrumctlError
+
+# Command modules, in the order --help lists them.
+COMMAND_MODULES = (
+    "drumctl.commands.scene",
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="drumctl",
+        description="Make a rotating drum steerable: DEM -> Markov operator P per speed -> "
+                    "analysis -> speed-scheduled surrogate -> speed schedules.",
+        epilog="Run 'drumctl COMMAND --help' for the options of one command.",
+    )
+    parser.add_argument("--version", action="version", version=f"drumctl {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in COMMAND_MODULES:
+        importlib.import_module(name).register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the command line; returns the exit status (0 ok, 1 drumctl error, 2 usage)."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except DrumctlError as exc:
+        print(f"drumctl {args.command}: error: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print(f"drumctl {args.command}: interrupted; finished files are kept", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Command modules of the ``drumctl`` CLI; each has ``register(subparsers)``."""

@@ -1,0 +1,145 @@
+"""Files: atomic writes and the versioned HDF5 layout shared by every drumctl file.
+
+Every drumctl HDF5 file carries two root attributes: ``drumctl_kind`` (what the file holds:
+``"trajectory"``, ``"transition_model"``, ``"surrogate"``, ...) and ``drumctl_schema`` (an
+integer, :data:`SCHEMA_VERSION`). A scene used to make the data is stored beside it as TOML text
+in the root attribute ``scene_toml``.
+
+Files are always written to a temporary file in the target folder and moved into place with
+:func:`os.replace`, so a crash at any moment leaves either the old file or the complete new one,
+never a half-written file that reads as complete.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+from pathlib import Path
+
+from drumctl.errors import StoreError
+
+SCHEMA_VERSION = 1
+"""The HDF5 layout version this drumctl writes; it reads this version and older ones."""
+
+
+def _temporary_sibling(path: Path) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    return Path(tmp)
+
+
+def atomic_write_text(path: str | Path, text: str) -> Path:
+    """Write ``text`` to ``path`` atomically; returns the path."""
+    path = Path(path)
+    tmp = _temporary_sibling(path)
+    try:
+        with open(tmp, "w", encoding="utf-8") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return path
+
+
+@contextlib.contextmanager
+def atomic_h5(path: str | Path, kind: str, *, scene=None):
+    """Open a new HDF5 file for writing that appears at ``path`` only when the block succeeds.
+
+    Parameters
+    ----------
+    path : path-like
+        Final location. An existing file there is replaced only on success.
+    kind : str
+        Value of the ``drumctl_kind`` root attribute.
+    scene : Scene, optional
+        Stored beside the data as TOML text.
+
+    Yields
+    ------
+    h5py.File
+        The open temporary file.
+    """
+    import h5py
+
+    path = Path(path)
+    tmp = _temporary_sibling(path)
+    try:
+        with h5py.File(tmp, "w") as fh:
+            fh.attrs["drumctl_kind"] = kind
+            fh.attrs["drumctl_schema"] = SCHEMA_VERSION
+            if scene is not None:
+                fh.attrs["scene_toml"] = scene.to_toml()
+            yield fh
+        with open(tmp, "rb+") as raw:
+            os.fsync(raw.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+@contextlib.contextmanager
+def open_h5(path: str | Path, kind: str | tuple[str, ...]):
+    """Open a drumctl HDF5 file for reading after checking what it is.
+
+    Raises
+    ------
+    StoreError
+        If the file is missing, is not HDF5 (corrupt or truncated), is not a drumctl file, holds
+        another kind of data, or was written by a newer schema than this drumctl reads.
+    """
+    import h5py
+
+    path = Path(path)
+    kinds = (kind,) if isinstance(kind, str) else tuple(kind)
+    if not path.exists():
+        raise StoreError(f"{path}: no such file")
+    try:
+        fh = h5py.File(path, "r")
+    except OSError as exc:
+        size = path.stat().st_size
+        raise StoreError(f"{path}: not a readable HDF5 file ({size} bytes; truncated or "
+                         f"corrupt): {exc}") from None
+    try:
+        found_kind = _attr_str(fh, "drumctl_kind")
+        if found_kind is None:
+            raise StoreError(f"{path}: an HDF5 file but not a drumctl file (no 'drumctl_kind' "
+                             "attribute)")
+        if found_kind not in kinds:
+            raise StoreError(f"{path}: holds a drumctl {found_kind!r}, but a "
+                             f"{' or '.join(map(repr, kinds))} is required here")
+        schema = int(fh.attrs.get("drumctl_schema", -1))
+        if schema > SCHEMA_VERSION:
+            raise StoreError(f"{path}: written with drumctl file schema {schema}, newer than "
+                             f"this drumctl reads (schema {SCHEMA_VERSION}); upgrade drumctl")
+        if schema < 1:
+            raise StoreError(f"{path}: invalid drumctl_schema attribute {schema}")
+        yield fh
+    except (KeyError, ValueError) as exc:
+        raise StoreError(f"{path}: damaged drumctl {kinds[0]} file: {exc}") from None
+    finally:
+        fh.close()
+
+
+def read_scene(fh):
+    """The Scene stored in an open drumctl file, or None."""
+    text = _attr_str(fh, "scene_toml")
+    if text is None:
+        return None
+    from drumctl.scene import Scene
+
+    return Scene.from_toml_string(text, source=f"{fh.filename}:scene_toml")
+
+
+def _attr_str(fh, name: str) -> str | None:
+    value = fh.attrs.get(name)
+    if value is None:
+        return None
+    if isinstance(value, bytes):
+        return value.decode("utf-8")
+    return str(value)
