@@ -8,9 +8,9 @@ __version__ = "0.1.0"
 
 from drumctl.errors import (  # noqa: E402
     DrumctlError,
-    ScheduleInfeasibleError,
     SceneError,
     SceneTypeError,
+    ScheduleInfeasibleError,
     SimulationError,
     StoreError,
     ValidationError,

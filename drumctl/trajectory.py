@@ -82,11 +82,8 @@ class Trajectory:
                     raise ValidationError(f"{name} has shape {arr.shape}; {pos.shape} is "
                                           "required (same as positions)")
                 object.__setattr__(self, name, arr)
-        spr = self.samples_per_revolution
-        if isinstance(spr, bool) or not isinstance(spr, (int, np.integer)) or spr < 1:
-            raise ValidationError(f"samples_per_revolution = {spr!r}; a positive integer is "
-                                  "required")
-        object.__setattr__(self, "samples_per_revolution", int(spr))
+        object.__setattr__(self, "samples_per_revolution",
+                           _check_samples_per_revolution(self.samples_per_revolution))
 
     # ------------------------------------------------------------------ shape
     @property
@@ -125,6 +122,7 @@ class Trajectory:
         Missing times are sample indices / samples_per_revolution revolutions at ``rpm``
         (or unit spacing without rpm); missing radii are zeros.
         """
+        _check_samples_per_revolution(samples_per_revolution)
         pos = np.asarray(positions, dtype=float)
         if pos.ndim == 3 and pos.shape[2] == 2:
             pos = np.concatenate([pos, np.zeros(pos.shape[:2] + (1,))], axis=2)
@@ -178,6 +176,12 @@ class Trajectory:
         if not complete:
             raise StoreError(f"{path}: trajectory was not closed properly (run interrupted)")
         return cls(positions, times, angle, rpm, spr, radii, vel, spin, scene, meta)
+
+
+def _check_samples_per_revolution(spr) -> int:
+    if isinstance(spr, bool) or not isinstance(spr, (int, np.integer)) or spr < 1:
+        raise ValidationError(f"samples_per_revolution = {spr!r}; a positive integer is required")
+    return int(spr)
 
 
 def _plain(v):

@@ -1,0 +1,188 @@
+"""Scene: TOML round trip, every validation rule, derived numbers against hand calculations."""
+
+import math
+import warnings
+
+import pytest
+
+from drumctl.errors import SceneError, SceneTypeError
+from drumctl.scene import BED_PACKING_FRACTION, GRAVITY, Scene, SceneWarning
+
+
+def test_paper_defaults_match_the_issue():
+    s = Scene.paper()
+    assert (s.drum.diameter, s.drum.length, s.drum.axial) == (0.1, 0.017, "periodic")
+    assert (s.particles.count, s.particles.diameter, s.particles.density) == (2000, 0.003, 2500.0)
+    m = s.material
+    assert (m.youngs_modulus, m.poisson_ratio, m.restitution) == (1e7, 0.3, 0.8)
+    assert (m.friction, s.drum.wall_friction, m.rolling_friction) == (0.3, 0.3, 0.002)
+    assert (s.run.time_step, s.run.samples_per_revolution) == (2e-5, 10)
+    assert (s.run.warmup_revolutions, s.run.revolutions) == (2, 20)
+
+
+def test_toml_round_trip_is_exact(tmp_path):
+    s = Scene.paper().updated(run={"rpm": 173.25, "seed": 7}, drum={"axial": "walls"},
+                              material={"youngs_modulus": 3.3e6})
+    path = s.write_toml(tmp_path / "a.toml")
+    back = Scene.from_toml(path)
+    assert back == s
+    assert back.to_toml() == s.to_toml()
+
+
+def test_time_step_fraction_round_trip(tmp_path):
+    s = Scene.paper().updated(run={"time_step_fraction": 0.2})
+    assert s.run.time_step is None
+    back = Scene.from_toml(s.write_toml(tmp_path / "f.toml"))
+    assert back == s
+    assert math.isclose(back.time_step, 0.2 * back.rayleigh_time_step)
+
+
+def test_partial_toml_takes_defaults():
+    s = Scene.from_toml_string("[run]\nrpm = 150\n")
+    assert s.run.rpm == 150
+    assert s.particles == Scene.paper().particles
+
+
+def test_derived_numbers_by_hand():
+    s = Scene.paper()
+    # Fill: 2000 spheres of 3 mm at packing 0.6 in a 100 mm x 17 mm cylinder.
+    solid = 2000 * math.pi * 0.003**3 / 6
+    drum = math.pi * 0.05**2 * 0.017
+    assert math.isclose(s.fill_fraction, solid / BED_PACKING_FRACTION / drum)
+    assert 0.34 < s.fill_fraction < 0.36
+    # Critical speed: w^2 R = g -> 133.76 rpm for R = 50 mm.
+    assert math.isclose(s.critical_rpm, math.sqrt(9.81 / 0.05) * 60 / (2 * math.pi))
+    assert math.isclose(s.critical_rpm, 133.758, rel_tol=1e-4)
+    w = 40 * 2 * math.pi / 60
+    assert math.isclose(s.froude, w * w * 0.05 / GRAVITY)
+    assert math.isclose(s.updated(run={"rpm": s.critical_rpm}).froude, 1.0)
+    # Rayleigh step: pi R sqrt(rho / G) / (0.1631 nu + 0.8766), G = E / (2 (1 + nu)).
+    G = 1e7 / 2.6
+    dt_r = math.pi * 0.0015 * math.sqrt(2500 / G) / (0.1631 * 0.3 + 0.8766)
+    assert math.isclose(s.rayleigh_time_step, dt_r)
+    assert math.isclose(s.time_step_fraction, 2e-5 / dt_r)
+    # 40 rpm -> 1.5 s per revolution -> 75 000 steps of 20 us.
+    assert s.steps_per_revolution == 75000
+
+
+@pytest.mark.parametrize(
+    "section, key, value",
+    [
+        ("drum", "diameter", 0.0),
+        ("drum", "diameter", -0.1),
+        ("drum", "length", 0.0),
+        ("particles", "count", 0),
+        ("particles", "diameter", -0.003),
+        ("particles", "density", 0.0),
+        ("material", "youngs_modulus", 0.0),
+        ("material", "poisson_ratio", 0.0),
+        ("material", "poisson_ratio", 0.5),
+        ("material", "poisson_ratio", -0.1),
+        ("material", "restitution", 0.0),
+        ("material", "restitution", 1.01),
+        ("material", "friction", -0.1),
+        ("material", "rolling_friction", -1e-3),
+        ("drum", "wall_friction", -0.3),
+        ("drum", "axial", "open"),
+        ("run", "rpm", 0.0),
+        ("run", "time_step", -1e-5),
+        ("run", "revolutions", 0),
+        ("run", "samples_per_revolution", 0),
+        ("run", "warmup_revolutions", -1),
+        ("run", "seed", -3),
+    ],
+)
+def test_out_of_range_values_name_the_parameter(section, key, value):
+    with pytest.raises(SceneError) as info:
+        Scene.paper().updated(**{section: {key: value}})
+    message = str(info.value)
+    assert key in message and repr(value) in message
+
+
+@pytest.mark.parametrize(
+    "section, key, value",
+    [
+        ("particles", "count", 2000.0),
+        ("particles", "diameter", "3mm"),
+        ("material", "friction", True),
+        ("run", "seed", 1.5),
+        ("run", "revolutions", "20"),
+    ],
+)
+def test_wrong_types_are_type_errors(section, key, value):
+    with pytest.raises(SceneTypeError, match=key):
+        Scene.paper().updated(**{section: {key: value}})
+    assert issubclass(SceneTypeError, TypeError)
+
+
+def test_restitution_one_is_allowed():
+    assert Scene.paper().updated(material={"restitution": 1.0}).material.restitution == 1.0
+
+
+def test_too_many_particles_do_not_fit():
+    with pytest.raises(SceneError, match="count = 6000 does not fit") as info:
+        Scene.paper().updated(particles={"count": 6000})
+    assert "at most" in str(info.value)
+    # The stated maximum really is the limit.
+    limit = Scene.paper().max_particle_count
+    Scene.paper().updated(particles={"count": limit})
+    with pytest.raises(SceneError):
+        Scene.paper().updated(particles={"count": limit + 1})
+
+
+def test_time_step_above_rayleigh_is_an_error():
+    dt_r = Scene.paper().rayleigh_time_step
+    with pytest.raises(SceneError, match="Rayleigh") as info:
+        Scene.paper().updated(run={"time_step": 1.1 * dt_r})
+    assert "time_step" in str(info.value)
+
+
+def test_time_step_above_warn_fraction_warns_only():
+    dt_r = Scene.paper().rayleigh_time_step
+    with pytest.warns(SceneWarning, match="Rayleigh"):
+        s = Scene.paper().updated(run={"time_step": 0.5 * dt_r})
+    assert math.isclose(s.time_step_fraction, 0.5)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        Scene.paper().updated(run={"time_step": 0.29 * dt_r})
+
+
+def test_time_step_and_fraction_together_is_an_error():
+    with pytest.raises(SceneError, match="exactly one"):
+        Scene.from_toml_string("[run]\ntime_step = 1e-5\ntime_step_fraction = 0.1\n")
+
+
+def test_unknown_key_names_key_and_section():
+    with pytest.raises(SceneError, match=r"unknown key 'diamter' in section \[particles\]"):
+        Scene.from_toml_string("[particles]\ndiamter = 0.003\n")
+
+
+def test_unknown_section_is_named():
+    with pytest.raises(SceneError, match=r"\[motor\]"):
+        Scene.from_toml_string("[motor]\npower = 3\n")
+
+
+def test_malformed_toml_and_missing_file(tmp_path):
+    with pytest.raises(SceneError, match="not valid TOML"):
+        Scene.from_toml_string("[run\nrpm = 4")
+    with pytest.raises(SceneError, match="does not exist"):
+        Scene.from_toml(tmp_path / "nope.toml")
+
+
+def test_drum_too_small_or_short():
+    with pytest.raises(SceneError, match="at least 4 particle diameters"):
+        Scene.paper().updated(drum={"diameter": 0.01}, particles={"count": 10})
+    with pytest.raises(SceneError, match="periodic"):
+        Scene.paper().updated(drum={"length": 0.005}, particles={"count": 100})
+
+
+def test_scene_is_frozen():
+    s = Scene.paper()
+    with pytest.raises(AttributeError):
+        s.run.rpm = 10.0  # type: ignore[misc]
+
+
+def test_table_lists_values_and_derived_numbers():
+    text = Scene.paper().table()
+    for needle in ("drum.diameter", "run.rpm", "derived.critical_rpm", "75000", "35.3 %"):
+        assert needle in text
