@@ -1,0 +1,863 @@
+"""The speed-scheduled surrogate S(k+1) = P(w_k) S(k).
+
+A :class:`SpeedScheduledModel` holds column-stochastic transition matrices ``P[to, from]``
+identified at a few drum speeds on one cell grid, and evaluates P at any speed in between by one
+of four interpolation rules:
+
+``"linear"``
+    Element-wise piecewise-linear in rpm. A convex combination of two column-stochastic
+    matrices is column-stochastic, so nothing needs repairing.
+``"count-weighted"``
+    Column ``j`` is the mixture of the two neighbouring columns weighted by how many transitions
+    *out of cell j* were observed at each speed, times the linear weight. A cell the bed never
+    visited at one of the two speeds (a self-loop that carries no evidence) then takes the column
+    of the speed where it was observed. Needs counts.
+``"nearest"``
+    The matrix of the nearest identified speed (ties go to the lower speed).
+``"pchip"`` / ``"cubic"``
+    Smooth element-wise PCHIP or natural cubic spline through all identified speeds, each column
+    then projected (Euclidean) onto the probability simplex. Column sums of a spline are not 1,
+    and a cubic spline can go negative; the projection is the nearest stochastic column.
+
+Speeds outside the identified range raise :class:`~drumctl.errors.ValidationError` unless the
+caller passes ``clamp=True`` (then the end matrix is used and the derivative is zero).
+
+One step is one revolution times the identification lag (``lag_revolutions``, 1 by default).
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Sequence
+
+import numpy as np
+
+from drumctl.errors import ValidationError
+
+KIND = "surrogate"
+
+METHODS = ("linear", "count-weighted", "nearest", "pchip", "cubic")
+"""Interpolation rules :meth:`SpeedScheduledModel.P` accepts."""
+
+TAG_REGIONS = ("all", "left-half", "right-half", "top", "bottom")
+"""Named tagged subsets: halves of the bed about its (stationary) centre of mass."""
+
+_STOCHASTIC_TOL = 1e-8
+
+
+# ----------------------------------------------------------------------------------------------
+# the functional layer: bare arrays
+# ----------------------------------------------------------------------------------------------
+
+def project_columns_to_simplex(X: np.ndarray) -> np.ndarray:
+    """Euclidean projection of every column of ``X`` onto the probability simplex.
+
+    Parameters
+    ----------
+    X : ndarray, shape (n, m)
+
+    Returns
+    -------
+    ndarray, shape (n, m)
+        Non-negative columns summing to one, each the nearest such column to the input.
+
+    Notes
+    -----
+    The sort-based algorithm (Held, Wolfe & Crowder 1974; Duchi et al. 2008): the projection of
+    ``v`` is ``max(v - theta, 0)`` with ``theta`` chosen so the result sums to one.
+    """
+    X = np.asarray(X, dtype=float)
+    if X.ndim != 2 or not np.all(np.isfinite(X)):
+        raise ValidationError(f"X has shape {X.shape} or non-finite entries; a finite 2-D array "
+                              "is required")
+    n = X.shape[0]
+    U = -np.sort(-X, axis=0)  # each column in descending order
+    css = np.cumsum(U, axis=0) - 1.0
+    j = np.arange(1, n + 1, dtype=float)[:, None]
+    cond = U - css / j > 0
+    # rho = last index where cond holds (cond is true on a prefix)
+    rho = n - 1 - np.argmax(cond[::-1], axis=0)
+    theta = css[rho, np.arange(X.shape[1])] / (rho + 1.0)
+    return np.maximum(X - theta[None, :], 0.0)
+
+
+def _simplex_projection_tangent(Pproj: np.ndarray, G: np.ndarray) -> np.ndarray:
+    """Derivative of the simplex projection applied to a direction ``G``.
+
+    Where the set of positive entries of a projected column is locally constant, the projection
+    is affine on it: the derivative keeps ``G`` on the positive entries minus its mean there, and
+    is zero elsewhere. Columns keep summing to zero.
+    """
+    support = Pproj > 0
+    k = support.sum(axis=0)
+    mean = np.where(support, G, 0.0).sum(axis=0) / np.maximum(k, 1)
+    return np.where(support, G - mean[None, :], 0.0)
+
+
+def stationary_distribution(P: np.ndarray) -> np.ndarray:
+    """Stationary distribution of a column-stochastic matrix, as reached from the whole bed.
+
+    For an irreducible chain this is the unique ``s`` with ``P s = s``, ``sum(s) = 1``. Cells
+    with a pure self-loop and no inflow (cells the bed never visited) get zero weight: the
+    solution is computed on the remaining cells. When several closed classes remain, the
+    least-squares solution spreads the weight over them (not unique; a warning is not raised).
+    """
+    P = np.asarray(P, dtype=float)
+    n = P.shape[0]
+    live = _live_cells(P)
+    idx = np.flatnonzero(live)
+    if idx.size == 0:
+        return np.full(n, 1.0 / n)
+    Q = P[np.ix_(idx, idx)]
+    m = idx.size
+    A = np.vstack([Q - np.eye(m), np.ones((1, m))])
+    b = np.zeros(m + 1)
+    b[-1] = 1.0
+    s_live = np.linalg.lstsq(A, b, rcond=None)[0]
+    s_live = np.clip(s_live, 0.0, None)
+    s = np.zeros(n)
+    s[idx] = s_live / s_live.sum()
+    return s
+
+
+def _live_cells(P: np.ndarray, *extra: np.ndarray) -> np.ndarray:
+    """Cells that take part in the dynamics: not an isolated self-loop in P (or in ``extra``).
+
+    An isolated cell ``i`` has ``P[:, i] = e_i`` and no inflow ``P[i, j] = 0`` for ``j != i``;
+    it is what identification leaves for cells the bed never visited. Matrices in ``extra``
+    (e.g. dP/dw) make a cell live where they have any off-diagonal entry in its row or column or
+    any entry on its diagonal.
+    """
+    n = P.shape[0]
+    off = P - np.diag(np.diag(P))
+    isolated = (np.abs(np.diag(P) - 1.0) == 0.0) & ~off.any(axis=0) & ~off.any(axis=1)
+    for E in extra:
+        isolated &= ~(E.any(axis=0) | E.any(axis=1))
+    return ~isolated if n else np.zeros(0, bool)
+
+
+def check_stochastic(name: str, P: np.ndarray, tol: float = _STOCHASTIC_TOL) -> np.ndarray:
+    """Return ``P`` (stack of) column-stochastic matrices as float, or raise ValidationError."""
+    P = np.asarray(P, dtype=float)
+    if P.ndim < 2 or P.shape[-1] != P.shape[-2]:
+        raise ValidationError(f"{name} has shape {P.shape}; square matrices (..., n, n) are "
+                              "required")
+    if not np.all(np.isfinite(P)):
+        raise ValidationError(f"{name} has non-finite entries; finite probabilities are required")
+    if P.min(initial=0.0) < -tol:
+        raise ValidationError(f"{name} has a negative entry ({P.min():.3g}); column-stochastic "
+                              "matrices P[to, from] with entries >= 0 are required")
+    sums = P.sum(axis=-2)
+    bad = np.abs(sums - 1.0)
+    if bad.size and bad.max() > 1e-6:
+        where = np.unravel_index(np.argmax(bad), bad.shape)
+        raise ValidationError(f"{name}: column {where[-1]} sums to {sums[where]:.6g} (index "
+                              f"{where}); columns of P[to, from] must sum to 1")
+    return P
+
+
+# ----------------------------------------------------------------------------------------------
+# the model
+# ----------------------------------------------------------------------------------------------
+
+class SpeedScheduledModel:
+    """Transition matrices identified at several drum speeds, interpolated in between.
+
+    Build it with :meth:`from_matrices` (plain arrays) or :meth:`from_models`
+    (``drumctl.markov.TransitionModel`` objects); read it with :meth:`read`.
+
+    Attributes
+    ----------
+    rpms : ndarray, shape (K,)
+        Identified speeds, sorted, distinct.
+    P_stack : ndarray, shape (K, n, n)
+        Column-stochastic ``P[to, from]`` per identified speed.
+    counts : ndarray or None, shape (K, n, n)
+        Transition counts ``C[to, from]`` per speed, when known.
+    visited : ndarray of bool, shape (K, n)
+        Cells with observed outgoing transitions, per speed.
+    grid : CellGrid or None
+    scene : Scene or None
+    lag_revolutions : float
+        Drum revolutions per step of P.
+    method : str
+        Default interpolation rule (one of :data:`METHODS`).
+    """
+
+    def __init__(self, rpms, P_stack, counts, visited, grid, scene, lag_revolutions, method):
+        # Private: use from_matrices(), which validates.
+        self.rpms = rpms
+        self.P_stack = P_stack
+        self.counts = counts
+        self.visited = visited
+        self.grid = grid
+        self.scene = scene
+        self.lag_revolutions = lag_revolutions
+        self.method = method
+        for a in (rpms, P_stack, counts, visited):
+            if a is not None:
+                a.setflags(write=False)
+
+    # -- construction -----------------------------------------------------------------------
+
+    @classmethod
+    def from_matrices(cls, rpms, P_stack, counts=None, *, grid=None, scene=None, visited=None,
+                      lag_revolutions: float = 1.0, method: str = "linear"
+                      ) -> SpeedScheduledModel:
+        """Build a model from plain arrays.
+
+        Parameters
+        ----------
+        rpms : array_like, shape (K,)
+            Identified drum speeds, rpm; distinct, any order (they are sorted together with P).
+        P_stack : array_like, shape (K, n, n)
+            Column-stochastic transition matrices ``P[to, from]``, one per speed.
+        counts : array_like, shape (K, n, n), optional
+            Transition counts ``C[to, from]`` behind each P (needed by ``"count-weighted"``).
+        grid : CellGrid, optional
+            The cell grid; needed for named tagged regions and stored in files.
+        scene : Scene, optional
+        visited : array_like of bool, shape (K, n), optional
+            Cells with data per speed. Default: from the counts (column totals > 0), else every
+            cell whose column is not a pure self-loop.
+        lag_revolutions : float
+            Revolutions per step of P (default 1).
+        method : str
+            Default interpolation rule, one of :data:`METHODS`.
+
+        Raises
+        ------
+        ValidationError
+            On shapes, non-stochastic columns, repeated speeds, negative counts.
+        """
+        r = np.asarray(rpms, dtype=float)
+        if r.ndim != 1 or r.size == 0 or not np.all(np.isfinite(r)):
+            raise ValidationError(f"rpms = {rpms!r} is not allowed: a non-empty 1-D sequence of "
+                                  "finite speeds is required")
+        P = check_stochastic("P_stack", P_stack)
+        if P.ndim != 3 or P.shape[0] != r.size:
+            raise ValidationError(f"P_stack has shape {P.shape}; ({r.size}, n, n) is required "
+                                  f"(one matrix per speed in rpms)")
+        order = np.argsort(r, kind="stable")
+        r = r[order]
+        if np.any(np.diff(r) == 0):
+            dup = r[np.flatnonzero(np.diff(r) == 0)[0]]
+            raise ValidationError(f"rpms = {rpms!r}: speed {dup} appears twice; identified speeds "
+                                  "must be distinct (pool their counts first)")
+        P = np.ascontiguousarray(P[order])
+        n = P.shape[1]
+        C = None
+        if counts is not None:
+            C = np.asarray(counts, dtype=float)
+            if C.shape != (r.size, n, n):
+                raise ValidationError(f"counts has shape {C.shape}; {(r.size, n, n)} is required "
+                                      "(same as P_stack)")
+            if not np.all(np.isfinite(C)) or C.min(initial=0.0) < 0:
+                raise ValidationError("counts has negative or non-finite entries; counts must be "
+                                      ">= 0")
+            C = np.ascontiguousarray(C[order])
+        if visited is not None:
+            vis = np.asarray(visited, dtype=bool)
+            if vis.shape != (r.size, n):
+                raise ValidationError(f"visited has shape {vis.shape}; {(r.size, n)} is required")
+            vis = vis[order].copy()
+        elif C is not None:
+            vis = C.sum(axis=1) > 0
+        else:
+            eye = np.eye(n, dtype=bool)
+            vis = ~np.all((P == 1.0) == eye[None], axis=1)
+        if method not in METHODS:
+            raise ValidationError(f"method = {method!r} is not allowed: one of {METHODS}")
+        if method == "count-weighted" and C is None:
+            raise ValidationError("method = 'count-weighted' needs counts; pass counts=... or "
+                                  "choose 'linear'")
+        lag = float(lag_revolutions)
+        if not np.isfinite(lag) or lag <= 0:
+            raise ValidationError(f"lag_revolutions = {lag_revolutions!r} is not allowed: it must "
+                                  "be a finite number > 0")
+        if grid is not None and getattr(grid, "n_cells", n) != n:
+            raise ValidationError(f"grid has {grid.n_cells} cells but P_stack is {n} x {n}")
+        return cls(r, P, C, vis, grid, scene, lag, method)
+
+    @classmethod
+    def from_models(cls, models: Sequence, *, method: str = "linear") -> SpeedScheduledModel:
+        """Build a model from ``TransitionModel`` objects identified at distinct speeds.
+
+        The models must share the cell grid (or at least the number of cells when they carry no
+        grid) and the lag measured in revolutions; the error says what differs and where.
+        """
+        models = list(models)
+        if not models:
+            raise ValidationError("models is empty; at least one TransitionModel is required")
+        ref = models[0]
+
+        def lag_rev(m):
+            return float(m.lag) / float(m.samples_per_revolution)
+
+        for i, m in enumerate(models):
+            if getattr(m, "rpm", None) is None:
+                raise ValidationError(f"models[{i}] has rpm = None; every model needs the drum "
+                                      "speed it was identified at")
+            if m.P.shape != ref.P.shape:
+                raise ValidationError(f"models[{i}] (rpm {m.rpm}) has {m.P.shape[0]} cells, "
+                                      f"models[0] (rpm {ref.rpm}) has {ref.P.shape[0]}; all "
+                                      "models must use the same cell grid")
+            if (ref.grid is None) != (m.grid is None) or (
+                    ref.grid is not None and not (m.grid == ref.grid)):
+                raise ValidationError(f"models[{i}] (rpm {m.rpm}) uses a different cell grid than "
+                                      f"models[0] (rpm {ref.rpm}): {m.grid!r} vs {ref.grid!r}")
+            if not np.isclose(lag_rev(m), lag_rev(ref), rtol=1e-9, atol=0):
+                raise ValidationError(
+                    f"models[{i}] (rpm {m.rpm}) has lag {m.lag} samples at "
+                    f"{m.samples_per_revolution} samples/rev = {lag_rev(m):g} revolutions; "
+                    f"models[0] (rpm {ref.rpm}) has {lag_rev(ref):g} revolutions; all models "
+                    "must step the same number of revolutions")
+        counts = None
+        if all(getattr(m, "counts", None) is not None for m in models):
+            counts = np.stack([np.asarray(m.counts, dtype=float) for m in models])
+        visited = None
+        if all(getattr(m, "visited", None) is not None for m in models):
+            visited = np.stack([np.asarray(m.visited, dtype=bool) for m in models])
+        return cls.from_matrices([float(m.rpm) for m in models],
+                                 np.stack([np.asarray(m.P, dtype=float) for m in models]),
+                                 counts, grid=ref.grid, scene=getattr(ref, "scene", None),
+                                 visited=visited, lag_revolutions=lag_rev(ref), method=method)
+
+    # -- basic properties -------------------------------------------------------------------
+
+    @property
+    def n_cells(self) -> int:
+        return self.P_stack.shape[1]
+
+    @property
+    def n_speeds(self) -> int:
+        return self.rpms.size
+
+    @property
+    def rpm_range(self) -> tuple[float, float]:
+        return float(self.rpms[0]), float(self.rpms[-1])
+
+    def __repr__(self) -> str:
+        return (f"SpeedScheduledModel({self.n_speeds} speeds {self.rpms.tolist()} rpm, "
+                f"{self.n_cells} cells, method={self.method!r}, "
+                f"lag={self.lag_revolutions:g} rev)")
+
+    # -- interpolation ----------------------------------------------------------------------
+
+    def _method(self, method):
+        method = self.method if method is None else method
+        if method not in METHODS:
+            raise ValidationError(f"method = {method!r} is not allowed: one of {METHODS}")
+        if method == "count-weighted" and self.counts is None:
+            raise ValidationError("method = 'count-weighted' needs counts, and this model has "
+                                  "none; use 'linear'")
+        if method in ("pchip", "cubic") and self.n_speeds < 2:
+            raise ValidationError(f"method = {method!r} needs at least 2 identified speeds; this "
+                                  f"model has {self.n_speeds}")
+        return method
+
+    def _check_rpm(self, rpm, clamp: bool) -> tuple[float, bool]:
+        """Validated rpm; returns (rpm to evaluate at, whether it was clamped)."""
+        if isinstance(rpm, bool) or not isinstance(rpm, (int, float, np.integer, np.floating)):
+            raise ValidationError(f"rpm = {rpm!r} is not allowed: a number is required")
+        w = float(rpm)
+        if not np.isfinite(w):
+            raise ValidationError(f"rpm = {rpm!r} is not allowed: a finite speed is required")
+        lo, hi = self.rpm_range
+        slack = 1e-9 * max(1.0, abs(lo), abs(hi))
+        if lo - slack <= w <= hi + slack:
+            return min(max(w, lo), hi), False
+        if not clamp:
+            raise ValidationError(f"rpm = {rpm!r} lies outside the identified range [{lo:g}, "
+                                  f"{hi:g}] rpm; identify that speed or pass clamp=True to use "
+                                  "the nearest end")
+        return min(max(w, lo), hi), True
+
+    def _locate(self, w: float) -> tuple[int, float]:
+        """Interval index i (rpms[i] <= w <= rpms[i+1]) and fraction t in [0, 1]."""
+        r = self.rpms
+        i = int(np.clip(np.searchsorted(r, w, side="right") - 1, 0, r.size - 2))
+        t = (w - r[i]) / (r[i + 1] - r[i])
+        return i, min(max(t, 0.0), 1.0)
+
+    def P(self, rpm, *, method: str | None = None, clamp: bool = False) -> np.ndarray:
+        """The transition matrix at drum speed ``rpm``.
+
+        Parameters
+        ----------
+        rpm : float
+            Drum speed, rpm.
+        method : str, optional
+            Interpolation rule (default: the model's ``method``), one of :data:`METHODS`.
+        clamp : bool
+            Outside the identified range use the end matrix instead of raising.
+
+        Returns
+        -------
+        ndarray, shape (n, n)
+            Column-stochastic ``P[to, from]`` (a new array).
+        """
+        method = self._method(method)
+        w, _ = self._check_rpm(rpm, clamp)
+        return self._P_at(w, method)
+
+    def _P_at(self, w: float, method: str) -> np.ndarray:
+        r, Ps = self.rpms, self.P_stack
+        if r.size == 1:
+            return Ps[0].copy()
+        if method == "nearest":
+            i = int(np.argmin(np.abs(r - w)))  # argmin takes the first (lower) on a tie
+            return Ps[i].copy()
+        if method in ("pchip", "cubic"):
+            return project_columns_to_simplex(self._spline(method)(w))
+        i, t = self._locate(w)
+        if method == "linear":
+            return (1.0 - t) * Ps[i] + t * Ps[i + 1]
+        # count-weighted
+        a = (1.0 - t) * self._col_totals[i]
+        b = t * self._col_totals[i + 1]
+        tot = a + b
+        safe = np.where(tot > 0, tot, 1.0)
+        wa = np.where(tot > 0, a / safe, 1.0 - t)
+        return Ps[i] * wa[None, :] + Ps[i + 1] * (1.0 - wa)[None, :]
+
+    @functools.cached_property
+    def _col_totals(self) -> np.ndarray:
+        return self.counts.sum(axis=1)
+
+    @functools.cached_property
+    def _splines(self) -> dict:
+        return {}
+
+    def _spline(self, method: str):
+        # Built once per method: the model is immutable.
+        if method not in self._splines:
+            from scipy.interpolate import CubicSpline, PchipInterpolator
+
+            if method == "pchip":
+                spl = PchipInterpolator(self.rpms, self.P_stack, axis=0, extrapolate=False)
+            else:
+                spl = CubicSpline(self.rpms, self.P_stack, axis=0, bc_type="natural",
+                                  extrapolate=False)
+            self._splines[method] = spl
+        return self._splines[method]
+
+    def dP(self, rpm, *, method: str | None = None, clamp: bool = False) -> np.ndarray:
+        """Derivative of :meth:`P` with respect to the speed, per rpm.
+
+        Between identified speeds this is the exact derivative of the interpolation rule. At an
+        interior identified speed the piecewise rules (``"linear"``, ``"count-weighted"``) have a
+        kink; there the mean of the two one-sided derivatives is returned. ``"nearest"`` is
+        piecewise constant: its derivative is zero. For the smooth rules the spline derivative
+        is mapped through the simplex projection (zero on entries the projection clips). Clamped
+        speeds outside the range give zero. Columns of the result sum to zero.
+
+        Returns
+        -------
+        ndarray, shape (n, n)
+        """
+        method = self._method(method)
+        w, clamped = self._check_rpm(rpm, clamp)
+        n = self.n_cells
+        if clamped or method == "nearest":
+            return np.zeros((n, n))
+        if self.n_speeds < 2:
+            raise ValidationError("dP needs at least 2 identified speeds; this model has 1")
+        if method in ("pchip", "cubic"):
+            spl = self._spline(method)
+            Pp = project_columns_to_simplex(spl(w))
+            return _simplex_projection_tangent(Pp, spl(w, 1))
+        r = self.rpms
+        k = np.flatnonzero(np.isclose(r, w, rtol=0, atol=1e-9 * max(1.0, abs(w))))
+        if k.size and 0 < k[0] < r.size - 1:
+            j = int(k[0])
+            return 0.5 * (self._slope(j - 1, 1.0, method) + self._slope(j, 0.0, method))
+        i, t = self._locate(w)
+        return self._slope(i, t, method)
+
+    def _slope(self, i: int, t: float, method: str) -> np.ndarray:
+        Ps = self.P_stack
+        h = self.rpms[i + 1] - self.rpms[i]
+        if method == "linear":
+            return (Ps[i + 1] - Ps[i]) / h
+        Na, Nb = self._col_totals[i], self._col_totals[i + 1]
+        den = (1.0 - t) * Na + t * Nb
+        # d/dt [(1-t)Na Pa + t Nb Pb] / den = Na Nb (Pb - Pa) / den^2
+        # A column seen at only one of the two speeds takes that speed's column: constant.
+        both = (Na > 0) & (Nb > 0)
+        g = np.where(both, Na * Nb / np.where(both, den, 1.0) ** 2, 0.0)
+        return (Ps[i + 1] - Ps[i]) * g[None, :] / h
+
+    # -- simulation -------------------------------------------------------------------------
+
+    def schedule_matrices(self, rpm_schedule, *, method: str | None = None,
+                          clamp: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """Distinct matrices used by a schedule and, per step, which one.
+
+        Returns
+        -------
+        mats : ndarray, shape (u, n, n)
+        index : ndarray of int, shape (K,)
+        """
+        sched = _check_schedule(rpm_schedule)
+        method = self._method(method)
+        speeds, index = np.unique(sched, return_inverse=True)
+        mats = np.empty((speeds.size, self.n_cells, self.n_cells))
+        for q, w in enumerate(speeds):
+            ww, _ = self._check_rpm(float(w), clamp)
+            mats[q] = self._P_at(ww, method)
+        return mats, index.reshape(-1)
+
+    def simulate(self, S0, rpm_schedule, *, method: str | None = None, clamp: bool = False,
+                 outputs=None) -> np.ndarray:
+        """Propagate distributions through a speed schedule: S(k+1) = P(w_k) S(k).
+
+        Parameters
+        ----------
+        S0 : array_like, shape (n,) or (n, m)
+            Initial distribution(s): fractions of (tagged) particles per cell, each column
+            non-negative and summing to 1. ``m`` distributions are propagated at once.
+        rpm_schedule : array_like, shape (K,)
+            Drum speed during each step (one revolution at lag 1), rpm.
+        method, clamp
+            As in :meth:`P`.
+        outputs : array_like, shape (p, n), optional
+            Observe ``Y(k) = outputs @ S(k)`` instead of returning the states (e.g. indicator
+            rows of cell groups). With many distributions (m > n + p) the products of the
+            schedule's matrices are formed once and applied to all of S0 in one product,
+            which is cheaper than propagating every distribution.
+
+        Returns
+        -------
+        ndarray, shape (K+1, n[, m]) or (K+1, p[, m])
+            ``S(0) ... S(K)`` (or the outputs), row ``k`` after ``k`` steps.
+        """
+        n = self.n_cells
+        S0 = check_distribution("S0", S0, n)
+        mats, index = self.schedule_matrices(rpm_schedule, method=method, clamp=clamp)
+        C = None
+        if outputs is not None:
+            C = np.asarray(outputs, dtype=float)
+            if C.ndim == 1:
+                C = C[None, :]
+            if C.ndim != 2 or C.shape[1] != n or not np.all(np.isfinite(C)):
+                raise ValidationError(f"outputs has shape {C.shape}; a finite (p, {n}) matrix is "
+                                      "required")
+        return propagate(mats, index, S0, C)
+
+    # -- tagged subsets ---------------------------------------------------------------------
+
+    def stationary(self, rpm, *, method: str | None = None, clamp: bool = False) -> np.ndarray:
+        """Stationary distribution S̄ of ``P(rpm)`` (see :func:`stationary_distribution`)."""
+        return stationary_distribution(self.P(rpm, method=method, clamp=clamp))
+
+    def tag(self, cells, *, rpm=None, weights: str | None = None,
+            method: str | None = None) -> np.ndarray:
+        """Initial distribution of a tagged subset of particles.
+
+        Parameters
+        ----------
+        cells : str or sequence of int or array of bool
+            A named region of :data:`TAG_REGIONS` (halves of the bed about the centre of mass of
+            the stationary distribution at ``rpm``; needs a grid with cell centres and ``rpm``),
+            explicit cell indices, or a boolean mask of length n.
+        rpm : float, optional
+            Speed whose stationary bed is tagged.
+        weights : {"stationary", "uniform"}, optional
+            ``"stationary"`` (default when rpm is given): the tagged particles are those found in
+            the cells at steady state, so each cell is weighted by S̄. ``"uniform"``: equal weight
+            in each selected cell.
+
+        Returns
+        -------
+        ndarray, shape (n,)
+            A probability vector supported on the selected cells.
+        """
+        if weights is None:
+            weights = "uniform" if rpm is None else "stationary"
+        if weights not in ("stationary", "uniform"):
+            raise ValidationError(f"weights = {weights!r} is not allowed: 'stationary' or "
+                                  "'uniform'")
+        if weights == "stationary" and rpm is None:
+            raise ValidationError("weights = 'stationary' needs rpm (the speed whose steady bed "
+                                  "is tagged)")
+        sbar = self.stationary(rpm, method=method) if rpm is not None else None
+        mask = self.region(cells, rpm=rpm, method=method, _sbar=sbar)
+        wts = sbar * mask if weights == "stationary" else mask.astype(float)
+        total = wts.sum()
+        if total <= 0:
+            raise ValidationError(f"cells = {cells!r} selects no particles at rpm {rpm}: the "
+                                  "stationary bed has no weight in those cells")
+        return wts / total
+
+    def region(self, cells, *, rpm=None, method: str | None = None, _sbar=None) -> np.ndarray:
+        """Boolean mask (n,) of a named region, a list of cell indices or a mask."""
+        n = self.n_cells
+        if isinstance(cells, str):
+            if cells not in TAG_REGIONS:
+                raise ValidationError(f"cells = {cells!r} is not allowed: one of {TAG_REGIONS}, "
+                                      "a list of cell indices or a boolean mask")
+            if cells == "all":
+                return np.ones(n, bool)
+            if self.grid is None or getattr(self.grid, "centres", None) is None:
+                raise ValidationError(f"cells = {cells!r} needs a model with a cell grid (cell "
+                                      "centres); pass explicit cell indices instead")
+            if rpm is None:
+                raise ValidationError(f"cells = {cells!r} needs rpm: regions are halves of the "
+                                      "bed at that speed")
+            xy = np.asarray(self.grid.centres, dtype=float)[:, :2]
+            sbar = self.stationary(rpm, method=method) if _sbar is None else _sbar
+            cx, cy = sbar @ xy
+            return {"left-half": xy[:, 0] < cx, "right-half": xy[:, 0] >= cx,
+                    "top": xy[:, 1] >= cy, "bottom": xy[:, 1] < cy}[cells]
+        arr = np.asarray(cells)
+        if arr.dtype == bool:
+            if arr.shape != (n,):
+                raise ValidationError(f"cells mask has shape {arr.shape}; ({n},) is required")
+            return arr.copy()
+        if arr.ndim != 1 or arr.size == 0 or not np.issubdtype(arr.dtype, np.integer):
+            raise ValidationError(f"cells = {cells!r} is not allowed: a region name, a non-empty "
+                                  "list of cell indices or a boolean mask is required")
+        if arr.min() < 0 or arr.max() >= n:
+            raise ValidationError(f"cells = {cells!r}: indices must lie in [0, {n - 1}]")
+        mask = np.zeros(n, bool)
+        mask[arr] = True
+        return mask
+
+    # -- python-control ---------------------------------------------------------------------
+
+    def statespace(self, rpm, outputs=None, *, method: str | None = None,
+                   deviation: bool = False):
+        """Linearisation about steady operation at ``rpm`` as a discrete-time ``StateSpace``.
+
+        ``x(k+1) = A x(k) + B u(k)``, ``y = C x``, with ``A = P(rpm)`` and
+        ``B = dP/dw(rpm) @ S̄`` (S̄ the stationary distribution at rpm): the input ``u`` is a small
+        speed change in rpm about the operating point, the state the deviation of the cell
+        fractions from S̄.
+
+        Parameters
+        ----------
+        rpm : float
+        outputs : array_like, shape (p, n), optional
+            Output matrix C (e.g. indicator rows of cell groups); default: every cell.
+        deviation : bool
+            Return the system in deviation coordinates on the sum-zero subspace instead (see
+            :func:`drumctl.reduce.deviation_system`): the eigenvalue 1 of P, and the isolated
+            self-loops of unvisited cells, are removed, so the system is asymptotically stable
+            for an ergodic bed and gramians, ``dlqr`` and balanced truncation apply.
+
+        Returns
+        -------
+        control.StateSpace
+            With ``dt=1`` (one step = ``lag_revolutions`` revolutions).
+        """
+        import control
+
+        method = self._method(method)
+        A = self.P(rpm, method=method)
+        sbar = stationary_distribution(A)
+        B = (self.dP(rpm, method=method) @ sbar)[:, None]
+        n = self.n_cells
+        if outputs is None:
+            C = np.eye(n)
+        else:
+            C = np.asarray(outputs, dtype=float)
+            if C.ndim == 1:
+                C = C[None, :]
+            if C.ndim != 2 or C.shape[1] != n or not np.all(np.isfinite(C)):
+                raise ValidationError(f"outputs has shape {C.shape}; a finite (p, {n}) matrix is "
+                                      "required")
+        if deviation:
+            from drumctl.reduce import deviation_system
+
+            dev = deviation_system(A, B, C)
+            return control.StateSpace(dev.A, dev.B, dev.C, np.zeros((C.shape[0], 1)), dt=1)
+        return control.StateSpace(A, B, C, np.zeros((C.shape[0], 1)), dt=1)
+
+    # -- files ------------------------------------------------------------------------------
+
+    def write(self, path):
+        """Write the model to an HDF5 file of kind ``"surrogate"`` (atomically)."""
+        return write_model(self, path)
+
+    @classmethod
+    def read(cls, path) -> SpeedScheduledModel:
+        """Read a model written by :meth:`write`."""
+        return read_model(path)
+
+
+# ----------------------------------------------------------------------------------------------
+# helpers
+# ----------------------------------------------------------------------------------------------
+
+def check_distribution(name: str, S, n: int, tol: float = 1e-6) -> np.ndarray:
+    """Return ``S`` (n,) or (n, m) as float if every column is a probability vector."""
+    S = np.asarray(S, dtype=float)
+    if S.ndim not in (1, 2) or S.shape[0] != n:
+        raise ValidationError(f"{name} has shape {S.shape}; ({n},) or ({n}, m) is required "
+                              f"(one fraction per cell)")
+    if not np.all(np.isfinite(S)) or S.min(initial=0.0) < -tol:
+        raise ValidationError(f"{name} has negative or non-finite entries; fractions of "
+                              "particles per cell must be >= 0")
+    sums = S.sum(axis=0)
+    if np.any(np.abs(sums - 1.0) > tol):
+        bad = np.atleast_1d(sums)[np.argmax(np.abs(np.atleast_1d(sums) - 1.0))]
+        raise ValidationError(f"{name} sums to {bad:.6g}; each distribution must sum to 1 "
+                              "(normalise it)")
+    return S
+
+
+def _check_schedule(rpm_schedule) -> np.ndarray:
+    try:
+        s = np.asarray(rpm_schedule, dtype=float)
+    except (TypeError, ValueError):
+        raise ValidationError(f"rpm_schedule = {rpm_schedule!r} is not allowed: a 1-D sequence "
+                              "of speeds (rpm per revolution) is required") from None
+    if s.ndim == 0:
+        s = s[None]
+    if s.ndim != 1 or not np.all(np.isfinite(s)):
+        raise ValidationError(f"rpm_schedule has shape {s.shape} or non-finite entries; a 1-D "
+                              "sequence of finite speeds is required")
+    return s
+
+
+def propagate(mats: np.ndarray, index: np.ndarray, S0: np.ndarray,
+              C: np.ndarray | None = None) -> np.ndarray:
+    """S(k+1) = mats[index[k]] @ S(k) for k < K; returns S(0..K) or C @ S(0..K).
+
+    Parameters
+    ----------
+    mats : ndarray, shape (u, n, n)
+    index : ndarray of int, shape (K,)
+    S0 : ndarray, shape (n,) or (n, m)
+    C : ndarray, shape (p, n), optional
+    """
+    K = index.size
+    n = mats.shape[1]
+    squeeze = S0.ndim == 1
+    X = S0[:, None] if squeeze else S0
+    m = X.shape[1]
+    if C is not None and m > n + C.shape[0]:
+        # Propagator path: G(k) = C P(k-1)...P(0) costs K(n^3 + p n^2) instead of K n^2 m, then
+        # one matrix product applies all G(k) to all of S0.
+        p = C.shape[0]
+        G = np.empty((K + 1, p, n))
+        G[0] = C
+        Phi = np.eye(n)
+        nxt = np.empty((n, n))
+        for k in range(K):
+            np.matmul(mats[index[k]], Phi, out=nxt)
+            Phi, nxt = nxt, Phi
+            np.matmul(C, Phi, out=G[k + 1])
+        Y = (G.reshape(-1, n) @ X).reshape(K + 1, p, m)
+        return Y[:, :, 0] if squeeze else Y
+    out = np.empty((K + 1, n, m))
+    out[0] = X
+    for k in range(K):
+        np.matmul(mats[index[k]], out[k], out=out[k + 1])
+    if C is not None:
+        out = np.matmul(C[None], out)
+    return out[:, :, 0] if squeeze else out
+
+
+def tv_distance(a, b) -> np.ndarray:
+    """Total-variation distance ``0.5 * sum |a - b|`` over cells (axis -2 for (…, n, m), else -1).
+
+    For arrays of shape (K, n) the distance per row; for (K, n, m) per row and column.
+    """
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    if a.shape != b.shape:
+        raise ValidationError(f"a has shape {a.shape} and b {b.shape}; equal shapes are required")
+    axis = -2 if a.ndim == 3 else -1
+    return 0.5 * np.abs(a - b).sum(axis=axis)
+
+
+def parse_schedule(text: str) -> np.ndarray:
+    """Parse ``"40x5,150x10,210"`` into one rpm per revolution (``RPMxCOUNT``, count 1 if absent).
+
+    Raises
+    ------
+    ValidationError
+        On an empty or malformed item, a non-finite speed or a count < 1.
+    """
+    if not isinstance(text, str) or not text.strip():
+        raise ValidationError(f"schedule = {text!r} is not allowed: e.g. '40x5,150x10,210x5' "
+                              "(rpm x revolutions, comma separated)")
+    out: list[float] = []
+    for item in text.split(","):
+        item = item.strip()
+        rpm_s, _, count_s = item.partition("x")
+        try:
+            rpm = float(rpm_s)
+            count = int(count_s) if count_s else 1
+        except ValueError:
+            raise ValidationError(f"schedule item {item!r} is not allowed: 'RPMxREVOLUTIONS' "
+                                  "like '150x10' is required") from None
+        if not np.isfinite(rpm) or count < 1:
+            raise ValidationError(f"schedule item {item!r} is not allowed: a finite rpm and a "
+                                  "revolution count >= 1 are required")
+        out.extend([rpm] * count)
+    return np.asarray(out)
+
+
+# ----------------------------------------------------------------------------------------------
+# files
+# ----------------------------------------------------------------------------------------------
+
+def write_model(model: SpeedScheduledModel, path):
+    """Write ``model`` to ``path`` (HDF5, kind ``"surrogate"``), atomically; returns the path.
+
+    Layout: datasets ``rpms`` (K,), ``P`` (K, n, n), ``visited`` (K, n), optional ``counts``
+    (K, n, n); attributes ``lag_revolutions``, ``method``; group ``grid`` when the model has one;
+    the scene as TOML (root attribute, see :mod:`drumctl.store`).
+    """
+    from drumctl.store import atomic_h5
+
+    with atomic_h5(path, KIND, scene=model.scene) as fh:
+        fh.create_dataset("rpms", data=model.rpms)
+        fh.create_dataset("P", data=model.P_stack, compression="gzip")
+        fh.create_dataset("visited", data=model.visited)
+        if model.counts is not None:
+            fh.create_dataset("counts", data=model.counts, compression="gzip")
+        fh.attrs["lag_revolutions"] = model.lag_revolutions
+        fh.attrs["method"] = model.method
+        if model.grid is not None:
+            model.grid.to_h5(fh.create_group("grid"))
+    return path
+
+
+def read_model(path) -> SpeedScheduledModel:
+    """Read a model written by :func:`write_model`.
+
+    Raises
+    ------
+    StoreError
+        If the file is missing, damaged or of another kind.
+    """
+    from drumctl.errors import StoreError
+    from drumctl.store import open_h5, read_scene
+
+    with open_h5(path, KIND) as fh:
+        try:
+            rpms = fh["rpms"][()]
+            P = fh["P"][()]
+            visited = fh["visited"][()]
+            counts = fh["counts"][()] if "counts" in fh else None
+            lag = float(fh.attrs["lag_revolutions"])
+            method = fh.attrs.get("method", "linear")
+            method = method.decode() if isinstance(method, bytes) else str(method)
+            grid = None
+            if "grid" in fh:
+                from drumctl.cells import CellGrid
+
+                grid = CellGrid.from_h5(fh["grid"])
+            scene = read_scene(fh)
+        except KeyError as exc:
+            raise StoreError(f"{path}: damaged surrogate file: missing {exc}") from None
+    try:
+        return SpeedScheduledModel.from_matrices(rpms, P, counts, grid=grid, scene=scene,
+                                                 visited=visited, lag_revolutions=lag,
+                                                 method=method)
+    except ValidationError as exc:
+        raise StoreError(f"{path}: damaged surrogate file: {exc}") from None

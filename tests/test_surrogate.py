@@ -1,0 +1,359 @@
+"""Tests of the speed-scheduled surrogate on plain matrices (fast; no DEM)."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from drumctl.errors import StoreError, ValidationError
+from drumctl.surrogate import (
+    METHODS,
+    SpeedScheduledModel,
+    parse_schedule,
+    project_columns_to_simplex,
+    stationary_distribution,
+    tv_distance,
+)
+
+N = 12
+K = 4
+RPMS = [40.0, 100.0, 150.0, 220.0]
+
+
+def random_counts(rng, n=N, k=K, unvisited=()):
+    """Random sparse-ish counts; cells in ``unvisited`` get no data (self-loop in P)."""
+    C = rng.integers(0, 30, size=(k, n, n)).astype(float)
+    C *= rng.random((k, n, n)) < 0.5
+    C[:, np.arange(n), np.arange(n)] += 1.0
+    for s, cell in unvisited:
+        C[s, :, cell] = 0.0
+        C[s, cell, :] = 0.0
+    return C
+
+
+def counts_to_P(C):
+    tot = C.sum(axis=1, keepdims=True)
+    P = np.where(tot > 0, C / np.where(tot > 0, tot, 1.0), 0.0)
+    n = C.shape[1]
+    for s in range(C.shape[0]):
+        empty = tot[s, 0] == 0
+        P[s][:, empty] = np.eye(n)[:, empty]
+    return P
+
+
+@pytest.fixture
+def model():
+    rng = np.random.default_rng(1)
+    C = random_counts(rng, unvisited=[(0, 3), (3, 5)])
+    return SpeedScheduledModel.from_matrices(RPMS, counts_to_P(C), C)
+
+
+# -- construction ------------------------------------------------------------------------------
+
+def test_from_matrices_sorts_speeds_and_keeps_pairs(model):
+    perm = [2, 0, 3, 1]
+    m2 = SpeedScheduledModel.from_matrices(np.array(RPMS)[perm], model.P_stack[perm],
+                                           model.counts[perm])
+    assert m2.rpms.tolist() == RPMS
+    np.testing.assert_array_equal(m2.P_stack, model.P_stack)
+    np.testing.assert_array_equal(m2.counts, model.counts)
+    np.testing.assert_array_equal(m2.visited, model.visited)
+    assert not model.visited[0, 3] and not model.visited[3, 5] and model.visited[1].all()
+
+
+@pytest.mark.parametrize("bad, match", [
+    (dict(rpms=[40.0, 40.0, 150.0, 220.0]), "appears twice"),
+    (dict(rpms=[40.0, 100.0, 150.0]), "one matrix per speed"),
+    (dict(rpms=[40.0, np.nan, 150.0, 220.0]), "finite"),
+    (dict(P_scale=1.1), "sums to"),
+    (dict(P_neg=True), "negative"),
+    (dict(counts_shape=True), "counts has shape"),
+    (dict(method="spline9"), "method"),
+])
+def test_from_matrices_rejects_bad_input(model, bad, match):
+    rpms = bad.get("rpms", RPMS)
+    P = model.P_stack.copy()
+    if "P_scale" in bad:
+        P[1, :, 2] *= bad["P_scale"]
+    if bad.get("P_neg"):
+        P[1, 0, 2] = -0.1
+        P[1, 1, 2] += 0.1
+    counts = model.counts[:, :-1] if bad.get("counts_shape") else None
+    with pytest.raises(ValidationError, match=match):
+        SpeedScheduledModel.from_matrices(rpms, P, counts, method=bad.get("method", "linear"))
+
+
+def test_count_weighted_needs_counts(model):
+    m = SpeedScheduledModel.from_matrices(RPMS, model.P_stack)
+    with pytest.raises(ValidationError, match="needs counts"):
+        m.P(120.0, method="count-weighted")
+
+
+def _fake_tm(P, rpm, lag=10, spr=10, grid=None, counts=None):
+    return SimpleNamespace(P=P, rpm=rpm, lag=lag, samples_per_revolution=spr, grid=grid,
+                           counts=counts, visited=None, scene=None)
+
+
+def test_from_models_checks_consistency(model):
+    tms = [_fake_tm(model.P_stack[i], r, counts=model.counts[i]) for i, r in enumerate(RPMS)]
+    m = SpeedScheduledModel.from_models(tms)
+    np.testing.assert_array_equal(m.P_stack, model.P_stack)
+    assert m.lag_revolutions == 1.0
+    # the same lag in revolutions at another sampling rate is fine
+    tms[1] = _fake_tm(model.P_stack[1], RPMS[1], lag=20, spr=20)
+    assert SpeedScheduledModel.from_models(tms).counts is None
+    bad = list(tms)
+    bad[2] = _fake_tm(model.P_stack[2], RPMS[2], lag=5, spr=10)
+    with pytest.raises(ValidationError, match=r"models\[2\].*0.5 revolutions"):
+        SpeedScheduledModel.from_models(bad)
+    bad = list(tms)
+    bad[3] = _fake_tm(np.eye(N + 1), RPMS[3])
+    with pytest.raises(ValidationError, match=r"models\[3\].*13 cells"):
+        SpeedScheduledModel.from_models(bad)
+    bad = list(tms)
+    bad[1] = _fake_tm(model.P_stack[1], RPMS[1], grid="other grid")
+    with pytest.raises(ValidationError, match="different cell grid"):
+        SpeedScheduledModel.from_models(bad)
+    bad = list(tms)
+    bad[0] = _fake_tm(model.P_stack[0], None)
+    with pytest.raises(ValidationError, match="rpm = None"):
+        SpeedScheduledModel.from_models(bad)
+
+
+# -- interpolation -----------------------------------------------------------------------------
+
+@pytest.mark.parametrize("method", METHODS)
+def test_P_reproduces_identified_speeds(model, method):
+    for i, r in enumerate(RPMS):
+        np.testing.assert_allclose(model.P(r, method=method), model.P_stack[i], atol=1e-12)
+
+
+@settings(max_examples=40, deadline=None)
+@given(w=st.floats(40.0, 220.0), method=st.sampled_from(METHODS))
+def test_P_is_column_stochastic_everywhere(w, method):
+    rng = np.random.default_rng(7)
+    C = random_counts(rng, unvisited=[(1, 4)])
+    m = SpeedScheduledModel.from_matrices(RPMS, counts_to_P(C), C)
+    P = m.P(w, method=method)
+    assert P.min() >= 0.0
+    np.testing.assert_allclose(P.sum(axis=0), 1.0, atol=1e-12)
+
+
+def test_linear_is_elementwise_interpolation(model):
+    np.testing.assert_allclose(model.P(70.0), 0.5 * (model.P_stack[0] + model.P_stack[1]))
+    np.testing.assert_allclose(model.P(112.5), 0.75 * model.P_stack[1] + 0.25 * model.P_stack[2])
+
+
+def test_count_weighted_equals_pooled_counts(model):
+    # Independent reference: normalise the linearly weighted counts column by column.
+    for w in (55.0, 120.0, 200.0):
+        i = np.searchsorted(RPMS, w) - 1
+        t = (w - RPMS[i]) / (RPMS[i + 1] - RPMS[i])
+        pooled = (1 - t) * model.counts[i] + t * model.counts[i + 1]
+        np.testing.assert_allclose(model.P(w, method="count-weighted"),
+                                   counts_to_P(pooled[None])[0], atol=1e-12)
+    # a cell without data at 40 rpm takes its 100 rpm column as soon as the speed moves off 40
+    np.testing.assert_allclose(model.P(41.0, method="count-weighted")[:, 3],
+                               model.P_stack[1][:, 3])
+    assert model.P(41.0, method="linear")[3, 3] > 0.9
+
+
+def test_nearest_picks_nearest_lower_on_tie(model):
+    np.testing.assert_array_equal(model.P(69.0, method="nearest"), model.P_stack[0])
+    np.testing.assert_array_equal(model.P(70.0, method="nearest"), model.P_stack[0])
+    np.testing.assert_array_equal(model.P(71.0, method="nearest"), model.P_stack[1])
+
+
+def test_smooth_variant_differs_from_linear_and_needs_projection(model):
+    spl = model._spline("cubic")(120.0)
+    P = model.P(120.0, method="cubic")
+    assert not np.allclose(P, model.P(120.0, method="linear"))
+    # the raw spline is not stochastic; the projection is the nearest stochastic column
+    assert np.abs(spl.sum(axis=0) - 1).max() > 1e-6 or spl.min() < 0
+    np.testing.assert_allclose(P, project_columns_to_simplex(spl))
+
+
+def test_outside_range_raises_unless_clamped(model):
+    with pytest.raises(ValidationError, match=r"rpm = 250.0 .*\[40, 220\]"):
+        model.P(250.0)
+    with pytest.raises(ValidationError, match=r"rpm = 10"):
+        model.dP(10)
+    np.testing.assert_array_equal(model.P(250.0, clamp=True), model.P_stack[-1])
+    np.testing.assert_array_equal(model.P(-5.0, clamp=True), model.P_stack[0])
+    assert not model.dP(250.0, clamp=True).any()
+    for bad in ("fast", np.nan, None, True):
+        with pytest.raises(ValidationError, match="rpm"):
+            model.P(bad)
+
+
+@pytest.mark.parametrize("method", ["linear", "count-weighted", "pchip", "cubic"])
+def test_dP_matches_finite_differences(model, method):
+    for w in (57.3, 133.0, 190.1):
+        h = 1e-4
+        fd = (model.P(w + h, method=method) - model.P(w - h, method=method)) / (2 * h)
+        d = model.dP(w, method=method)
+        np.testing.assert_allclose(d, fd, atol=1e-6)
+        np.testing.assert_allclose(d.sum(axis=0), 0.0, atol=1e-12)
+        assert np.abs(d).max() > 0
+
+
+def test_dP_at_a_knot_is_mean_of_one_sided_slopes(model):
+    left = (model.P_stack[1] - model.P_stack[0]) / 60.0
+    right = (model.P_stack[2] - model.P_stack[1]) / 50.0
+    np.testing.assert_allclose(model.dP(100.0), 0.5 * (left + right))
+    np.testing.assert_allclose(model.dP(40.0), left)
+    assert not model.dP(120.0, method="nearest").any()
+
+
+def test_project_columns_to_simplex_is_nearest_point():
+    rng = np.random.default_rng(3)
+    V = rng.normal(size=(6, 50)) * 0.7
+    X = project_columns_to_simplex(V)
+    assert X.min() >= 0
+    np.testing.assert_allclose(X.sum(axis=0), 1.0, atol=1e-12)
+    # no other point of the simplex is closer
+    Y = rng.dirichlet(np.ones(6) * 0.3, size=(50, 200)).transpose(2, 0, 1)  # (6, 50, 200)
+    dX = np.linalg.norm(X - V, axis=0)
+    dY = np.linalg.norm(Y - V[:, :, None], axis=0)
+    assert np.all(dY >= dX[:, None] - 1e-12)
+    # a point already on the simplex stays
+    Z = rng.dirichlet(np.ones(6), size=5).T
+    np.testing.assert_allclose(project_columns_to_simplex(Z), Z, atol=1e-15)
+
+
+# -- simulation -------------------------------------------------------------------------------
+
+def test_simulate_matches_naive_loop_and_stays_stochastic(model):
+    rng = np.random.default_rng(5)
+    S0 = rng.dirichlet(np.ones(N), size=7).T
+    sched = [40.0, 40.0, 75.0, 150.0, 150.0, 219.0, 120.0]
+    S = model.simulate(S0, sched)
+    assert S.shape == (len(sched) + 1, N, 7)
+    ref = [S0]
+    for w in sched:
+        ref.append(model.P(w) @ ref[-1])
+    np.testing.assert_allclose(S, np.array(ref), atol=1e-13)
+    np.testing.assert_allclose(S.sum(axis=1), 1.0, atol=1e-12)
+    assert S.min() >= 0
+    one = model.simulate(S0[:, 2], sched, method="pchip")
+    np.testing.assert_allclose(one, model.simulate(S0, sched, method="pchip")[:, :, 2])
+
+
+def test_simulate_outputs_both_paths_agree(model):
+    rng = np.random.default_rng(6)
+    C = np.zeros((2, N))
+    C[0, :5] = 1
+    C[1, 5:] = 1
+    sched = np.linspace(40, 220, 9)
+    few = rng.dirichlet(np.ones(N), size=3).T      # m <= n + p: propagate the states
+    many = rng.dirichlet(np.ones(N), size=40).T    # m > n + p: propagator path
+    for S0 in (few, many):
+        Y = model.simulate(S0, sched, outputs=C)
+        np.testing.assert_allclose(Y, np.matmul(C, model.simulate(S0, sched)), atol=1e-13)
+
+
+def test_simulate_validates(model):
+    S0 = np.full(N, 1.0 / N)
+    with pytest.raises(ValidationError, match="sums to"):
+        model.simulate(2 * S0, [100.0])
+    with pytest.raises(ValidationError, match=r"S0 has shape \(5,\)"):
+        model.simulate(np.full(5, 0.2), [100.0])
+    with pytest.raises(ValidationError, match="rpm = 300"):
+        model.simulate(S0, [100.0, 300.0])
+    with pytest.raises(ValidationError, match="outputs"):
+        model.simulate(S0, [100.0], outputs=np.ones((2, 3)))
+    assert model.simulate(S0, []).shape == (1, N)
+
+
+def test_stationary_distribution_and_isolated_cells(model):
+    P = model.P_stack[0]  # cell 3 unvisited: isolated self-loop
+    s = stationary_distribution(P)
+    np.testing.assert_allclose(P @ s, s, atol=1e-10)
+    assert s[3] == 0 and abs(s.sum() - 1) < 1e-12
+
+
+def test_tag_explicit_cells_and_weights(model):
+    t = model.tag([0, 1, 2])
+    np.testing.assert_allclose(t[:3], 1 / 3)
+    assert t[3:].sum() == 0
+    s = model.stationary(100.0)
+    t = model.tag([0, 1, 2], rpm=100.0)
+    np.testing.assert_allclose(t[:3], s[:3] / s[:3].sum())
+    mask = np.zeros(N, bool)
+    mask[[4, 7]] = True
+    np.testing.assert_allclose(model.tag(mask), model.tag([4, 7]))
+    with pytest.raises(ValidationError, match="indices"):
+        model.tag([0, N])
+    with pytest.raises(ValidationError, match="grid"):
+        model.tag("left-half", rpm=100.0)
+    with pytest.raises(ValidationError, match="one of"):
+        model.tag("middle", rpm=100.0)
+
+
+def test_named_regions_split_the_bed():
+    cells = pytest.importorskip("drumctl.cells")
+    grid = cells.CellGrid.paper(0.1)
+    n = grid.n_cells
+    rng = np.random.default_rng(2)
+    xy = np.asarray(grid.centres)[:, :2]
+    # a bed in the lower half of the drum that stirs among its own cells
+    bed = xy[:, 1] < 0
+    P = np.eye(n)
+    P[np.ix_(bed, bed)] = rng.dirichlet(np.ones(bed.sum()), size=bed.sum()).T
+    m = SpeedScheduledModel.from_matrices([50.0, 60.0], np.stack([P, P]), grid=grid)
+    s = m.stationary(55.0)
+    halves = [m.region(r, rpm=55.0) for r in ("left-half", "right-half")]
+    assert not (halves[0] & halves[1]).any() and (halves[0] | halves[1]).all()
+    cx = s @ xy[:, 0]
+    assert np.all(xy[halves[0], 0] < cx)
+    t = m.tag("left-half", rpm=55.0)
+    assert t[~halves[0]].sum() == 0 and abs(t.sum() - 1) < 1e-12
+    top, bottom = m.region("top", rpm=55.0), m.region("bottom", rpm=55.0)
+    assert not (top & bottom).any() and (s[top].sum() > 0) and (s[bottom].sum() > 0)
+
+
+def test_tagged_subset_spreads_to_stationary(model):
+    t0 = model.tag([0, 1], rpm=150.0)
+    S = model.simulate(t0, [150.0] * 60)
+    d = tv_distance(S, np.broadcast_to(model.stationary(150.0), S.shape))
+    assert d[0] > 0.3 and d[-1] < 1e-6
+
+
+def test_parse_schedule():
+    np.testing.assert_array_equal(parse_schedule("40x2, 150x3,210"),
+                                  [40, 40, 150, 150, 150, 210])
+    for bad in ("", "40x0", "fastx3", "40x2.5", "nanx2"):
+        with pytest.raises(ValidationError, match="schedule"):
+            parse_schedule(bad)
+
+
+# -- files -----------------------------------------------------------------------------------
+
+def test_write_read_roundtrip(model, tmp_path):
+    p = model.write(tmp_path / "s.h5")
+    m2 = SpeedScheduledModel.read(p)
+    np.testing.assert_array_equal(m2.rpms, model.rpms)
+    np.testing.assert_array_equal(m2.P_stack, model.P_stack)
+    np.testing.assert_array_equal(m2.counts, model.counts)
+    np.testing.assert_array_equal(m2.visited, model.visited)
+    assert m2.lag_revolutions == model.lag_revolutions and m2.method == model.method
+    (tmp_path / "junk.h5").write_bytes(b"not hdf5 at all")
+    with pytest.raises(StoreError, match="not a readable HDF5"):
+        SpeedScheduledModel.read(tmp_path / "junk.h5")
+
+
+def test_write_read_roundtrip_with_grid_and_scene(model, tmp_path):
+    cells = pytest.importorskip("drumctl.cells")
+    from drumctl.scene import Scene
+
+    scene = Scene.paper()
+    grid = cells.CellGrid.paper(2 * scene.drum.radius)
+    P = np.stack([np.eye(grid.n_cells)] * 2)
+    m = SpeedScheduledModel.from_matrices([40.0, 80.0], P, grid=grid, scene=scene)
+    m2 = SpeedScheduledModel.read(m.write(tmp_path / "g.h5"))
+    assert m2.grid == grid
+    assert m2.scene.to_toml() == scene.to_toml()
