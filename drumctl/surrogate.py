@@ -29,9 +29,11 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
+from drumctl.analysis import stationary_distribution
 from drumctl.errors import ValidationError
 
 KIND = "surrogate"
@@ -92,48 +94,6 @@ def _simplex_projection_tangent(Pproj: np.ndarray, G: np.ndarray) -> np.ndarray:
     k = support.sum(axis=0)
     mean = np.where(support, G, 0.0).sum(axis=0) / np.maximum(k, 1)
     return np.where(support, G - mean[None, :], 0.0)
-
-
-def stationary_distribution(P: np.ndarray) -> np.ndarray:
-    """Stationary distribution of a column-stochastic matrix, as reached from the whole bed.
-
-    For an irreducible chain this is the unique ``s`` with ``P s = s``, ``sum(s) = 1``. Cells
-    with a pure self-loop and no inflow (cells the bed never visited) get zero weight: the
-    solution is computed on the remaining cells. When several closed classes remain, the
-    least-squares solution spreads the weight over them (not unique; a warning is not raised).
-    """
-    P = np.asarray(P, dtype=float)
-    n = P.shape[0]
-    live = _live_cells(P)
-    idx = np.flatnonzero(live)
-    if idx.size == 0:
-        return np.full(n, 1.0 / n)
-    Q = P[np.ix_(idx, idx)]
-    m = idx.size
-    A = np.vstack([Q - np.eye(m), np.ones((1, m))])
-    b = np.zeros(m + 1)
-    b[-1] = 1.0
-    s_live = np.linalg.lstsq(A, b, rcond=None)[0]
-    s_live = np.clip(s_live, 0.0, None)
-    s = np.zeros(n)
-    s[idx] = s_live / s_live.sum()
-    return s
-
-
-def _live_cells(P: np.ndarray, *extra: np.ndarray) -> np.ndarray:
-    """Cells that take part in the dynamics: not an isolated self-loop in P (or in ``extra``).
-
-    An isolated cell ``i`` has ``P[:, i] = e_i`` and no inflow ``P[i, j] = 0`` for ``j != i``;
-    it is what identification leaves for cells the bed never visited. Matrices in ``extra``
-    (e.g. dP/dw) make a cell live where they have any off-diagonal entry in its row or column or
-    any entry on its diagonal.
-    """
-    n = P.shape[0]
-    off = P - np.diag(np.diag(P))
-    isolated = (np.abs(np.diag(P) - 1.0) == 0.0) & ~off.any(axis=0) & ~off.any(axis=1)
-    for E in extra:
-        isolated &= ~(E.any(axis=0) | E.any(axis=1))
-    return ~isolated if n else np.zeros(0, bool)
 
 
 def check_stochastic(name: str, P: np.ndarray, tol: float = _STOCHASTIC_TOL) -> np.ndarray:
@@ -547,9 +507,15 @@ class SpeedScheduledModel:
 
     # -- tagged subsets ---------------------------------------------------------------------
 
-    def stationary(self, rpm, *, method: str | None = None, clamp: bool = False) -> np.ndarray:
-        """Stationary distribution S̄ of ``P(rpm)`` (see :func:`stationary_distribution`)."""
-        return stationary_distribution(self.P(rpm, method=method, clamp=clamp))
+    def stationary(self, rpm, *, method: str | None = None, clamp: bool = False,
+                   S0=None) -> np.ndarray:
+        """Stationary distribution S̄ of ``P(rpm)``.
+
+        Unvisited cells (isolated self-loops) get zero weight. If P has several closed classes
+        the stationary distribution is not unique; ``S0`` then picks the long-run limit from that
+        start (see :func:`drumctl.analysis.stationary_distribution`).
+        """
+        return stationary_distribution(self.P(rpm, method=method, clamp=clamp), S0)
 
     def tag(self, cells, *, rpm=None, weights: str | None = None,
             method: str | None = None) -> np.ndarray:
@@ -627,7 +593,7 @@ class SpeedScheduledModel:
     # -- python-control ---------------------------------------------------------------------
 
     def statespace(self, rpm, outputs=None, *, method: str | None = None,
-                   deviation: bool = False):
+                   deviation: bool = False, S0=None):
         """Linearisation about steady operation at ``rpm`` as a discrete-time ``StateSpace``.
 
         ``x(k+1) = A x(k) + B u(k)``, ``y = C x``, with ``A = P(rpm)`` and
@@ -645,6 +611,9 @@ class SpeedScheduledModel:
             :func:`drumctl.reduce.deviation_system`): the eigenvalue 1 of P, and the isolated
             self-loops of unvisited cells, are removed, so the system is asymptotically stable
             for an ergodic bed and gramians, ``dlqr`` and balanced truncation apply.
+        S0 : array_like, shape (n,), optional
+            Only when P(rpm) has several closed classes: the start whose long-run limit is the
+            operating point S̄.
 
         Returns
         -------
@@ -655,7 +624,7 @@ class SpeedScheduledModel:
 
         method = self._method(method)
         A = self.P(rpm, method=method)
-        sbar = stationary_distribution(A)
+        sbar = stationary_distribution(A, S0)
         B = (self.dP(rpm, method=method) @ sbar)[:, None]
         n = self.n_cells
         if outputs is None:
@@ -674,6 +643,68 @@ class SpeedScheduledModel:
             return control.StateSpace(dev.A, dev.B, dev.C, np.zeros((C.shape[0], 1)), dt=1)
         return control.StateSpace(A, B, C, np.zeros((C.shape[0], 1)), dt=1)
 
+    # -- analysis along the speed -----------------------------------------------------------
+
+    def along_speed(self, rpms=None, *, method: str | None = None) -> SpeedAnalysis:
+        """Eigen and spatial analysis of the interpolated model as functions of the speed.
+
+        Parameters
+        ----------
+        rpms : array_like, optional
+            Speeds to evaluate at (default: 50 evenly spaced over the identified range).
+        method : str, optional
+            Interpolation rule.
+
+        Returns
+        -------
+        SpeedAnalysis
+            CDI (paper eq. 19), mode magnitudes and frequencies, the largest singular value of
+            ``P - I`` and ``u_1`` (the dominant spatial pattern) at every speed.
+        """
+        from drumctl import analysis
+
+        method = self._method(method)
+        if rpms is None:
+            lo, hi = self.rpm_range
+            rpms = np.linspace(lo, hi, 50) if hi > lo else np.array([lo])
+        w = _check_schedule(rpms)
+        Ps = np.stack([self.P(float(x), method=method) for x in w])
+        r = np.empty((w.size, self.n_cells))
+        om = np.empty_like(r)
+        u1 = np.empty_like(r)
+        sigma1 = np.empty(w.size)
+        for q, P in enumerate(Ps):
+            r[q], om[q] = analysis.modes(P)
+            sig, U = analysis.spatial_modes(P)
+            sigma1[q], u1[q] = sig[0], U[:, 0]
+        return SpeedAnalysis(rpm=w, cdi=analysis.cdi_many(Ps), r=r, omega=om, sigma1=sigma1,
+                             u1=u1, method=method)
+
+    # -- transient identification -----------------------------------------------------------
+
+    def with_counts(self, extra_counts) -> SpeedScheduledModel:
+        """A new model with ``extra_counts`` (K, n, n) added to the counts of each speed.
+
+        P is re-estimated column by column from the summed counts (the paper's eq. 8, the
+        maximum-likelihood estimate of the pooled data); columns still without counts keep a
+        self-loop. Used to combine steady-state counts with the transitions of scheduled runs
+        pooled by :func:`pool_counts_by_speed`.
+        """
+        if self.counts is None:
+            raise ValidationError("this model has no counts to combine with; build it with "
+                                  "counts=... (or from TransitionModels)")
+        E = np.asarray(extra_counts, dtype=float)
+        if E.shape != self.counts.shape:
+            raise ValidationError(f"extra_counts has shape {E.shape}; {self.counts.shape} is "
+                                  "required (one count matrix per identified speed)")
+        if not np.all(np.isfinite(E)) or E.min(initial=0.0) < 0:
+            raise ValidationError("extra_counts has negative or non-finite entries")
+        C = self.counts + E
+        return SpeedScheduledModel.from_matrices(
+            self.rpms, counts_to_P(C), C, grid=self.grid, scene=self.scene,
+            visited=self.visited | (E.sum(axis=1) > 0) | (E.sum(axis=2) > 0),
+            lag_revolutions=self.lag_revolutions, method=self.method)
+
     # -- files ------------------------------------------------------------------------------
 
     def write(self, path):
@@ -686,9 +717,100 @@ class SpeedScheduledModel:
         return read_model(path)
 
 
+@dataclass(frozen=True, eq=False)
+class SpeedAnalysis:
+    """The result of :meth:`SpeedScheduledModel.along_speed`; arrays indexed by speed first.
+
+    Attributes
+    ----------
+    rpm : ndarray, shape (q,)
+    cdi : ndarray, shape (q,)
+        Collective dynamics index ``sum_i r_i |omega_i|``.
+    r, omega : ndarray, shape (q, n)
+        Mode magnitudes and normalised frequencies, sorted as :func:`drumctl.analysis.modes`.
+    sigma1 : ndarray, shape (q,)
+        Largest singular value of ``P - I``.
+    u1 : ndarray, shape (q, n)
+        Its left singular vector (sign: largest entry positive).
+    method : str
+    """
+
+    rpm: np.ndarray
+    cdi: np.ndarray
+    r: np.ndarray
+    omega: np.ndarray
+    sigma1: np.ndarray
+    u1: np.ndarray
+    method: str
+
+
 # ----------------------------------------------------------------------------------------------
 # helpers
 # ----------------------------------------------------------------------------------------------
+
+def counts_to_P(C) -> np.ndarray:
+    """Column-normalise counts (K, n, n) or (n, n) into P; empty columns get a self-loop."""
+    C = np.asarray(C, dtype=float)
+    tot = C.sum(axis=-2, keepdims=True)
+    P = C / np.where(tot > 0, tot, 1.0)
+    n = C.shape[-1]
+    empty = np.broadcast_to(tot == 0, C.shape) & np.eye(n, dtype=bool)
+    P[empty] = 1.0
+    return P
+
+
+def pool_counts_by_speed(cell_traj, rpm_per_sample, rpms, lag: int, *, mode: str = "sliding",
+                         n_cells: int | None = None, atol: float = 1e-6):
+    """Count the transitions of a scheduled run, pooled by the speed in which they start.
+
+    The rule: a transition from start sample ``t`` to ``t + lag`` belongs to the identified
+    speed equal (within ``atol`` rpm) to the drum speed in effect at sample ``t``, i.e. the speed
+    of the revolution in which it starts, even when the speed changes before ``t + lag``.
+    Transitions starting at a speed that is not an identified one (ramps, other speeds) are not
+    counted; their number is returned so the caller sees what was left out.
+
+    Parameters
+    ----------
+    cell_traj : array_like of int, shape (n_samples, n_particles)
+        Cell of each particle at each sample (-1: none), e.g. ``grid.assign(traj.cross_section)``.
+    rpm_per_sample : array_like, shape (n_samples,)
+        Speed in effect at each sample (``Trajectory.rpm``).
+    rpms : array_like, shape (K,)
+        Identified speeds (``model.rpms``).
+    lag : int
+        Lag in samples (``samples_per_revolution * model.lag_revolutions``).
+    mode, n_cells
+        See :func:`drumctl.markov.count_transitions`.
+    atol : float
+        Tolerance in rpm for matching a sample's speed to an identified speed.
+
+    Returns
+    -------
+    counts : ndarray, shape (K, n, n)
+        ``C[k, to, from]`` for each identified speed.
+    n_unmatched : int
+        Start samples (times particles) whose speed matched no identified speed.
+    """
+    from drumctl.markov import count_transitions, start_samples
+
+    speed = np.asarray(rpm_per_sample, dtype=float)
+    traj = np.asarray(cell_traj)
+    if traj.ndim != 2 or speed.shape != (traj.shape[0],):
+        raise ValidationError(f"cell_traj has shape {traj.shape} and rpm_per_sample "
+                              f"{speed.shape}; (n_samples, n_particles) and (n_samples,) are "
+                              "required")
+    r = _check_schedule(rpms)
+    if n_cells is None:
+        n_cells = int(traj.max()) + 1
+    out = np.zeros((r.size, n_cells, n_cells))
+    matched = np.zeros(traj.shape[0], bool)
+    for k, w in enumerate(r):
+        mask = np.abs(speed - w) <= atol
+        matched |= mask
+        out[k] = count_transitions(traj, lag, mode, start_mask=mask, n_cells=n_cells)
+    starts = start_samples(traj.shape[0], lag, mode)
+    n_unmatched = int((~matched[starts]).sum()) * traj.shape[1]
+    return out, n_unmatched
 
 def check_distribution(name: str, S, n: int, tol: float = 1e-6) -> np.ndarray:
     """Return ``S`` (n,) or (n, m) as float if every column is a probability vector."""

@@ -6,6 +6,7 @@ import control
 import numpy as np
 import pytest
 
+from drumctl.analysis import stationary_distribution
 from drumctl.errors import ValidationError
 from drumctl.reduce import (
     balanced_truncation,
@@ -15,7 +16,7 @@ from drumctl.reduce import (
     split_marginal,
     sum_zero_basis,
 )
-from drumctl.surrogate import SpeedScheduledModel, stationary_distribution
+from drumctl.surrogate import SpeedScheduledModel
 
 THETAS = np.linspace(1e-3, np.pi, 1500)
 

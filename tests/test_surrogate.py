@@ -9,13 +9,15 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from drumctl.analysis import stationary_distribution
 from drumctl.errors import StoreError, ValidationError
 from drumctl.surrogate import (
     METHODS,
     SpeedScheduledModel,
+    counts_to_P,
     parse_schedule,
+    pool_counts_by_speed,
     project_columns_to_simplex,
-    stationary_distribution,
     tv_distance,
 )
 
@@ -35,7 +37,7 @@ def random_counts(rng, n=N, k=K, unvisited=()):
     return C
 
 
-def counts_to_P(C):
+def ref_counts_to_P(C):
     tot = C.sum(axis=1, keepdims=True)
     P = np.where(tot > 0, C / np.where(tot > 0, tot, 1.0), 0.0)
     n = C.shape[1]
@@ -49,7 +51,7 @@ def counts_to_P(C):
 def model():
     rng = np.random.default_rng(1)
     C = random_counts(rng, unvisited=[(0, 3), (3, 5)])
-    return SpeedScheduledModel.from_matrices(RPMS, counts_to_P(C), C)
+    return SpeedScheduledModel.from_matrices(RPMS, ref_counts_to_P(C), C)
 
 
 # -- construction ------------------------------------------------------------------------------
@@ -137,7 +139,7 @@ def test_P_reproduces_identified_speeds(model, method):
 def test_P_is_column_stochastic_everywhere(w, method):
     rng = np.random.default_rng(7)
     C = random_counts(rng, unvisited=[(1, 4)])
-    m = SpeedScheduledModel.from_matrices(RPMS, counts_to_P(C), C)
+    m = SpeedScheduledModel.from_matrices(RPMS, ref_counts_to_P(C), C)
     P = m.P(w, method=method)
     assert P.min() >= 0.0
     np.testing.assert_allclose(P.sum(axis=0), 1.0, atol=1e-12)
@@ -155,7 +157,7 @@ def test_count_weighted_equals_pooled_counts(model):
         t = (w - RPMS[i]) / (RPMS[i + 1] - RPMS[i])
         pooled = (1 - t) * model.counts[i] + t * model.counts[i + 1]
         np.testing.assert_allclose(model.P(w, method="count-weighted"),
-                                   counts_to_P(pooled[None])[0], atol=1e-12)
+                                   ref_counts_to_P(pooled[None])[0], atol=1e-12)
     # a cell without data at 40 rpm takes its 100 rpm column as soon as the speed moves off 40
     np.testing.assert_allclose(model.P(41.0, method="count-weighted")[:, 3],
                                model.P_stack[1][:, 3])
@@ -357,3 +359,68 @@ def test_write_read_roundtrip_with_grid_and_scene(model, tmp_path):
     m2 = SpeedScheduledModel.read(m.write(tmp_path / "g.h5"))
     assert m2.grid == grid
     assert m2.scene.to_toml() == scene.to_toml()
+
+
+# -- analysis along the speed and transient identification ---------------------------------------
+
+def test_along_speed_matches_analysis_of_interpolated_P(model):
+    from drumctl import analysis
+
+    res = model.along_speed([40.0, 77.0, 150.0], method="pchip")
+    assert res.cdi.shape == (3,) and res.u1.shape == (3, N)
+    for q, w in enumerate(res.rpm):
+        P = model.P(w, method="pchip")
+        assert res.cdi[q] == pytest.approx(analysis.cdi(P), rel=1e-10)
+        np.testing.assert_allclose(res.u1[q], analysis.u1(P))
+        np.testing.assert_allclose(res.r[q], analysis.modes(P)[0])
+    assert model.along_speed().rpm.size == 50
+
+
+def _walk(Ps, speeds_of_step, n_particles, rng):
+    """Cell trajectories of independent walkers; step k uses Ps[speeds_of_step[k]]."""
+    n = Ps[0].shape[0]
+    x = rng.integers(0, n, size=n_particles)
+    out = [x]
+    cdf = [np.cumsum(P, axis=0) for P in Ps]
+    for s in speeds_of_step:
+        u = rng.random(n_particles)
+        x = np.minimum((u[None, :] > cdf[s][:, x]).sum(axis=0), n - 1)
+        out.append(x)
+    return np.array(out)
+
+
+def test_pool_counts_by_speed_recovers_each_speeds_chain():
+    rng = np.random.default_rng(11)
+    n = 6
+    Pa = rng.dirichlet(np.ones(n), size=n).T
+    Pb = rng.dirichlet(np.ones(n), size=n).T
+    # one sample per revolution, lag 1: the speed alternates every 3 revolutions, with a
+    # revolution at 95 rpm (not identified) now and then
+    pattern = [0, 0, 0, 1, 1, 1, 2]
+    steps = np.array(pattern * 40)
+    Ps = [Pa, Pb, np.full((n, n), 1.0 / n)]
+    traj = _walk(Ps, steps, 3000, rng)
+    rpm_of_sample = np.append(np.array([60.0, 120.0, 95.0])[steps], 60.0)
+    counts, unmatched = pool_counts_by_speed(traj, rpm_of_sample, [60.0, 120.0], 1, n_cells=n)
+    assert unmatched == 40 * 3000
+    assert counts.sum() == (steps.size - 40) * 3000
+    est = counts_to_P(counts)
+    np.testing.assert_allclose(est[0], Pa, atol=0.02)
+    np.testing.assert_allclose(est[1], Pb, atol=0.02)
+    # the model combined with these counts
+    base_C = np.zeros((2, n, n))
+    base_C[0] = np.eye(n) * 5  # a steady-state run that saw nothing move
+    m = SpeedScheduledModel.from_matrices([60.0, 120.0], ref_counts_to_P(base_C), base_C)
+    m2 = m.with_counts(counts)
+    np.testing.assert_array_equal(m2.counts, base_C + counts)
+    np.testing.assert_allclose(m2.P(120.0), est[1])
+    assert m2.visited.all() and not m.visited[1].any()
+    with pytest.raises(ValidationError, match="extra_counts has shape"):
+        m.with_counts(counts[:1])
+
+
+def test_counts_to_P_self_loops_empty_columns():
+    C = np.array([[2.0, 0.0], [2.0, 0.0]])
+    np.testing.assert_array_equal(counts_to_P(C), [[0.5, 0.0], [0.5, 1.0]])
+    stack = random_counts(np.random.default_rng(0), unvisited=[(0, 1), (2, 4)])
+    np.testing.assert_array_equal(counts_to_P(stack), ref_counts_to_P(stack))
