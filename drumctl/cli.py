@@ -17,6 +17,8 @@ from drumctl.errors import DrumctlError
 # Command modules, in the order --help lists them.
 COMMAND_MODULES = (
     "drumctl.commands.scene",
+    "drumctl.commands.sweep",
+    "drumctl.commands.export",
 )
 
 

@@ -1,0 +1,156 @@
+"""Export a Scene to a LIGGGHTS 3.8 case: input deck plus STL meshes of the drum.
+
+The case is the peer against which drumctl's DEM is compared (speed, angle of repose, P, CDI).
+LIGGGHTS has no analytic rotating cylinder, so the drum is a triangle mesh (``fix mesh/surface``)
+turned by ``fix move/mesh rotate``; mesh walls cannot cross a periodic boundary, so the exported
+drum always has flat end walls turning with it (the scene's ``axial = "walls"`` case). Contacts
+use the same law as drumctl: Hertz with restitution damping, Mindlin tangential history, and
+constant-torque rolling resistance (``rolling_friction cdt``).
+
+The deck settles the bed, then rotates for warm-up plus learning revolutions and dumps
+``id type x y z vx vy vz radius`` every ``1/samples_per_revolution`` revolution, which
+:func:`drumctl.trajectory.read_liggghts_dump` reads back (``axis="z"``).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from drumctl.scene import GRAVITY, Scene
+from drumctl.store import atomic_write_text
+
+
+def drum_mesh(radius: float, length: float, segments: int = 96, *, end_walls: bool = True):
+    """Triangles of a closed cylinder about the z axis from z = 0 to ``length``.
+
+    Returns
+    -------
+    ndarray, shape (n_triangles, 3, 3)
+        Vertices; normals point into the drum (LIGGGHTS only needs consistent triangles).
+    """
+    theta = np.linspace(0.0, 2.0 * math.pi, segments + 1)
+    ring = np.stack([radius * np.cos(theta), radius * np.sin(theta)], axis=1)
+    tris = []
+    for k in range(segments):
+        a0 = (*ring[k], 0.0)
+        b0 = (*ring[k + 1], 0.0)
+        a1 = (*ring[k], length)
+        b1 = (*ring[k + 1], length)
+        tris += [(a0, a1, b0), (b0, a1, b1)]
+        if end_walls:
+            tris += [((0.0, 0.0, 0.0), b0, a0), ((0.0, 0.0, length), a1, b1)]
+    return np.asarray(tris, dtype=float)
+
+
+def write_stl(path: str | Path, triangles: np.ndarray, name: str = "drum") -> Path:
+    """Write triangles as an ASCII STL file (atomically)."""
+    lines = [f"solid {name}"]
+    for tri in triangles:
+        n = np.cross(tri[1] - tri[0], tri[2] - tri[0])
+        norm = np.linalg.norm(n)
+        n = n / norm if norm > 0 else n
+        lines.append(f"  facet normal {n[0]:.9e} {n[1]:.9e} {n[2]:.9e}")
+        lines.append("    outer loop")
+        for v in tri:
+            lines.append(f"      vertex {v[0]:.9e} {v[1]:.9e} {v[2]:.9e}")
+        lines.append("    endloop")
+        lines.append("  endfacet")
+    lines.append(f"endsolid {name}")
+    return atomic_write_text(path, "\n".join(lines) + "\n")
+
+
+def liggghts_deck(scene: Scene, *, mesh_file: str = "drum.stl", dump_file: str = "dump.drum",
+                  settle_time: float | None = None) -> str:
+    """The LIGGGHTS input deck of a scene, as text."""
+    d, p, m, r = scene.drum, scene.particles, scene.material, scene.run
+    R, L = d.radius, d.length
+    dt = scene.time_step
+    period = scene.revolution_period
+    settle_steps = int(math.ceil((settle_time or r.settle_time) / dt))
+    rotate_steps = (r.warmup_revolutions + r.revolutions) * scene.steps_per_revolution
+    dump_every = max(1, round(scene.steps_per_revolution / r.samples_per_revolution))
+    # Insert into a cylinder one diameter inside the wall, over the whole length.
+    ins_r = R - p.diameter
+    margin = 0.5 * p.diameter
+    skin = 0.5 * p.diameter
+    e, mu, muw, mur = m.restitution, m.friction, d.wall_friction, m.rolling_friction
+    return f"""# LIGGGHTS 3.8 case exported by drumctl (drumctl export liggghts)
+# drum D = {d.diameter} m, L = {L} m with end walls; {p.count} particles of {p.diameter} m
+# {r.rpm} rpm ({period:.6g} s per revolution), dt = {dt:.6g} s
+# ({scene.time_step_fraction:.3f} of the Rayleigh step)
+atom_style granular
+atom_modify map array
+boundary f f f
+newton off
+communicate single vel yes
+units si
+processors 1 1 1
+
+region domain block {-R - margin:.9g} {R + margin:.9g} {-R - margin:.9g} {R + margin:.9g} \
+{-margin:.9g} {L + margin:.9g} units box
+create_box 2 domain
+neighbor {skin:.9g} bin
+neigh_modify delay 0
+
+# type 1: particles, type 2: drum wall
+fix m1 all property/global youngsModulus peratomtype {m.youngs_modulus:.9g} \
+{m.youngs_modulus:.9g}
+fix m2 all property/global poissonsRatio peratomtype {m.poisson_ratio:.9g} \
+{m.poisson_ratio:.9g}
+fix m3 all property/global coefficientRestitution peratomtypepair 2 {e} {e} {e} {e}
+fix m4 all property/global coefficientFriction peratomtypepair 2 {mu} {muw} {muw} {muw}
+fix m5 all property/global coefficientRollingFriction peratomtypepair 2 {mur} {mur} {mur} {mur}
+
+pair_style gran model hertz tangential history rolling_friction cdt
+pair_coeff * *
+timestep {dt:.9g}
+fix gravi all gravity {GRAVITY} vector 0.0 -1.0 0.0
+
+fix cad all mesh/surface file {mesh_file} type 2
+fix walls all wall/gran model hertz tangential history rolling_friction cdt mesh n_meshes 1 \
+meshes cad
+
+region insreg cylinder z 0.0 0.0 {ins_r:.9g} {margin:.9g} {L - margin:.9g} units box
+fix pts all particletemplate/sphere 15485863 atom_type 1 density constant {p.density:.9g} \
+radius constant {p.radius:.9g}
+fix pdd all particledistribution/discrete 32452843 1 pts 1.0
+fix ins all insert/pack seed 49979687 distributiontemplate pdd insert_every once \
+overlapcheck yes all_in yes particles_in_region {p.count} region insreg
+
+fix integr all nve/sphere
+thermo 10000
+thermo_style custom step atoms ke cpu
+thermo_modify lost ignore norm no
+
+# settle
+run {settle_steps}
+
+# rotate: warm-up + learning revolutions, dump {r.samples_per_revolution} times per revolution
+fix rot all move/mesh mesh cad rotate origin 0. 0. 0. axis 0. 0. 1. period {period:.9g}
+dump dmp all custom {dump_every} {dump_file} id type x y z vx vy vz radius
+dump_modify dmp sort id
+run {rotate_steps}
+"""
+
+
+def export_liggghts(scene: Scene, directory: str | Path, *, segments: int = 96) -> dict:
+    """Write ``in.drum`` and ``drum.stl`` for a scene into ``directory``.
+
+    Returns
+    -------
+    dict
+        Paths written (``deck``, ``mesh``) and the run facts a comparison needs
+        (``time_step``, ``dump_every``, ``samples_per_revolution``, ``rpm``).
+    """
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    mesh = write_stl(directory / "drum.stl", drum_mesh(scene.drum.radius, scene.drum.length,
+                                                        segments))
+    deck = atomic_write_text(directory / "in.drum", liggghts_deck(scene))
+    spr = scene.run.samples_per_revolution
+    return {"deck": deck, "mesh": mesh, "time_step": scene.time_step, "rpm": scene.run.rpm,
+            "samples_per_revolution": spr,
+            "dump_every": max(1, round(scene.steps_per_revolution / spr))}
