@@ -19,6 +19,7 @@ COMMAND_MODULES = (
     "drumctl.commands.scene",
     "drumctl.commands.sweep",
     "drumctl.commands.export",
+    "drumctl.commands.surrogate",
 )
 
 

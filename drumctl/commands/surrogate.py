@@ -1,0 +1,177 @@
+"""``drumctl surrogate build|simulate|info``: the speed-scheduled surrogate from the command line."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+def register(sub) -> None:
+    p = sub.add_parser("surrogate", help="build and run the speed-scheduled surrogate "
+                                         "S(k+1) = P(w_k) S(k)",
+                       description="Combine transition models identified at several drum speeds "
+                                   "into one speed-scheduled model, and predict the bed (or a "
+                                   "tagged subset) under a speed schedule.")
+    ss = p.add_subparsers(dest="surrogate_command", metavar="ACTION", required=True)
+
+    b = ss.add_parser("build", help="build surrogate.h5 from transition-model files")
+    b.add_argument("models", metavar="MODEL.h5", type=Path, nargs="+",
+                   help="transition models (drumctl markov), one per speed, same grid and lag")
+    b.add_argument("-o", "--output", metavar="SURROGATE.h5", type=Path, required=True)
+    b.add_argument("--method", default="linear",
+                   help="default interpolation: linear, count-weighted, nearest, pchip, cubic")
+    b.add_argument("--transient", metavar="TRAJ.h5", type=Path, nargs="*", default=[],
+                   help="scheduled DEM runs whose transitions are pooled by the speed of the "
+                        "revolution in which they start and added to the steady-state counts")
+    b.set_defaults(func=_build)
+
+    s = ss.add_parser("simulate", help="predict the distribution over a speed schedule")
+    s.add_argument("model", metavar="SURROGATE.h5", type=Path)
+    s.add_argument("--schedule", required=True,
+                   help="rpm per revolution as RPMxREVOLUTIONS items, e.g. '40x5,150x10,210x5'")
+    s.add_argument("--tag", default=None,
+                   help="follow a tagged subset: left-half, right-half, top, bottom (halves of the "
+                        "steady bed at the first speed) or cell indices '3,4,17'; default: the "
+                        "whole bed, starting from its steady state at the first speed")
+    s.add_argument("--method", default=None, help="interpolation rule (default: the model's)")
+    s.add_argument("--clamp", action="store_true",
+                   help="use the end matrices for speeds outside the identified range")
+    s.add_argument("-o", "--output", metavar="OUT.csv", type=Path,
+                   help="write revolution, rpm, tagged fraction, TV distance and every cell")
+    s.add_argument("--plot", metavar="OUT.png", type=Path, help="plot the prediction")
+    s.set_defaults(func=_simulate)
+
+    i = ss.add_parser("info", help="show the identified speeds and CDI per speed")
+    i.add_argument("model", metavar="SURROGATE.h5", type=Path)
+    i.set_defaults(func=_info)
+
+
+def _build(args) -> int:
+    import numpy as np
+
+    from drumctl.markov import TransitionModel
+    from drumctl.surrogate import SpeedScheduledModel, pool_counts_by_speed
+    from drumctl.trajectory import Trajectory
+
+    model = SpeedScheduledModel.from_models([TransitionModel.read(p) for p in args.models],
+                                            method=args.method)
+    print(model)
+    if args.transient:
+        from drumctl.errors import ValidationError
+
+        if model.grid is None:
+            raise ValidationError("--transient needs models that carry their cell grid")
+        extra = np.zeros_like(model.counts)
+        for path in args.transient:
+            traj = Trajectory.read(path)
+            lag = traj.samples_per_revolution * model.lag_revolutions
+            if abs(lag - round(lag)) > 1e-9:
+                raise ValidationError(f"{path}: {traj.samples_per_revolution} samples per "
+                                      f"revolution do not give a whole lag of "
+                                      f"{model.lag_revolutions:g} revolutions")
+            cells = model.grid.assign(traj.cross_section, drop_outside=True)
+            counts, unmatched = pool_counts_by_speed(cells, traj.rpm, model.rpms, int(round(lag)),
+                                                     n_cells=model.n_cells)
+            extra += counts
+            print(f"{path}: pooled {int(counts.sum())} transitions by start speed; "
+                  f"{unmatched} started at speeds not identified and were left out")
+        model = model.with_counts(extra)
+    model.write(args.output)
+    print(f"wrote {args.output}")
+    return 0
+
+
+def _parse_tag(text: str):
+    from drumctl.errors import ValidationError
+    from drumctl.surrogate import TAG_REGIONS
+
+    if text in TAG_REGIONS:
+        return text
+    try:
+        return [int(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise ValidationError(f"--tag {text!r} is not allowed: one of {TAG_REGIONS} or cell "
+                              "indices like '3,4,17'") from None
+
+
+def _simulate(args) -> int:
+    import numpy as np
+
+    from drumctl.store import atomic_write_text
+    from drumctl.surrogate import SpeedScheduledModel, parse_schedule, tv_distance
+
+    model = SpeedScheduledModel.read(args.model)
+    sched = parse_schedule(args.schedule)
+    w0 = float(sched[0])
+    if args.tag is None:
+        S0 = model.stationary(w0, method=args.method, clamp=args.clamp)
+        region = np.ones(model.n_cells, bool)
+    else:
+        tag = _parse_tag(args.tag)
+        region = model.region(tag, rpm=w0, method=args.method)
+        S0 = model.tag(tag, rpm=w0, method=args.method)
+    S = model.simulate(S0, sched, method=args.method, clamp=args.clamp)
+    # Distance to the steady bed at the speed of each revolution: how far the prediction is
+    # from what a steady-state model would assume.
+    steady = np.stack([model.stationary(float(w), method=args.method, clamp=args.clamp)
+                       for w in np.append(sched, sched[-1])])
+    tv = tv_distance(S, steady)
+    frac = S[:, region].sum(axis=1)
+    rpm_col = np.append(sched, np.nan)
+    print(f"{model}\nschedule: {sched.size} revolutions, {args.schedule}")
+    print(f"{'rev':>5} {'rpm':>8} {'in start cells':>15} {'TV to steady':>13}")
+    step = max(1, len(S) // 25)
+    for k in list(range(0, len(S), step)) + ([len(S) - 1] if (len(S) - 1) % step else []):
+        rpm_txt = "-" if k == len(S) - 1 else f"{rpm_col[k]:.1f}"
+        print(f"{k:>5} {rpm_txt:>8} {frac[k]:>15.4f} {tv[k]:>13.4f}")
+    if args.output is not None:
+        head = ["revolution", "rpm", "fraction_in_start_cells", "tv_to_steady"] + [
+            f"cell_{i}" for i in range(model.n_cells)]
+        lines = [",".join(head)]
+        for k in range(len(S)):
+            row = [str(k), "" if k == len(S) - 1 else repr(float(rpm_col[k])),
+                   repr(float(frac[k])), repr(float(tv[k]))] + [repr(float(x)) for x in S[k]]
+            lines.append(",".join(row))
+        atomic_write_text(args.output, "\n".join(lines) + "\n")
+        print(f"wrote {args.output}")
+    if args.plot is not None:
+        _plot(args, sched, frac, tv)
+    return 0
+
+
+def _plot(args, sched, frac, tv) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from drumctl.store import save_figure
+
+    k = np.arange(len(frac))
+    fig, (a0, a1) = plt.subplots(2, 1, sharex=True, figsize=(7, 5))
+    a0.step(np.arange(len(sched)), sched, where="post")
+    a0.set_ylabel("drum speed (rpm)")
+    a1.plot(k, frac, label="fraction in start cells")
+    a1.plot(k, tv, label="TV distance to steady bed")
+    a1.set_xlabel("revolution")
+    a1.set_ylim(0, 1.05)
+    a1.legend()
+    fig.suptitle(f"surrogate prediction: {args.schedule}" +
+                 (f", tag {args.tag}" if args.tag else ""))
+    save_figure(fig, args.plot, dpi=120)
+    plt.close(fig)
+    print(f"wrote {args.plot}")
+
+
+def _info(args) -> int:
+    from drumctl import analysis
+    from drumctl.surrogate import SpeedScheduledModel
+
+    model = SpeedScheduledModel.read(args.model)
+    print(model)
+    print(f"{'rpm':>8} {'visited cells':>14} {'transitions':>12} {'CDI':>8}")
+    for q, w in enumerate(model.rpms):
+        n_tr = "-" if model.counts is None else f"{int(model.counts[q].sum())}"
+        print(f"{w:>8.1f} {int(model.visited[q].sum()):>14} {n_tr:>12} "
+              f"{analysis.cdi(model.P_stack[q]):>8.3f}")
+    return 0
