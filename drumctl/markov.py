@@ -14,9 +14,14 @@ Dirichlet-distributed with parameters ``C_eff[:, i] + prior`` on the observed su
 ``C_eff`` are *effective* counts. Sliding-window counts (``mode="sliding"``, every start sample)
 reuse each particle's path ``lag`` times within one lag, so they are divided by ``lag``: a
 particle contributes about one statistically independent transition per lag, the number that
-strided counting (``mode="strided"``, non-overlapping windows) gives. Particles are treated as
-independent walkers; in a dense bed their motion is correlated, so the intervals are lower bounds
-on the true uncertainty (state this when reporting them).
+strided counting (``mode="strided"``, non-overlapping windows) gives. This is deeptime's
+``"sliding-effective"`` count. It is right when successive samples are strongly correlated (a
+drum sampled several times per revolution, particles moving little between samples: measured
+coverage of 95 % intervals 0.99 vs 0.70 uncorrected in ``tests/test_markov.py``) and
+conservative, up to ``sqrt(lag)`` too wide, when the chain forgets its state within one sample
+(use ``count_correction="none"`` there). Particles are treated as independent walkers; in a
+dense bed their motion is correlated, which the intervals do not capture (state this when
+reporting them).
 """
 
 from __future__ import annotations
