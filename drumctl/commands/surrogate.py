@@ -1,4 +1,4 @@
-"""``drumctl surrogate build|simulate|info``: the speed-scheduled surrogate from the command line."""
+"""``drumctl surrogate build|simulate|info``: the speed-scheduled surrogate on the command line."""
 
 from __future__ import annotations
 
