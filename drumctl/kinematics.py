@@ -1,0 +1,200 @@
+"""Flow-regime labels from DEM kinematics, independent of the Markov operator.
+
+The CDI-to-regime link is only worth something if it is checked against a label that does not
+come from P. This module labels a trajectory from what the particles do:
+
+* **co-rotating fraction**: particles moving with the drum as a rigid body,
+  ``|v - w z x r| < tol * w R`` (needs velocities);
+* **free-flight fraction**: particles touching nothing (no other particle centre within
+  ``contact_factor`` diameters, not touching the wall): airborne particles thrown off the
+  shoulder of the bed;
+* **free surface**: the top of the bed in vertical columns across the cross-section; a straight
+  line fitted to its middle gives the **dynamic angle of repose**, and the root-mean-square
+  deviation from that line, in particle diameters, says how curved ("S"/kidney shaped) it is.
+
+Labels (thresholds are ours, stated in :data:`THRESHOLDS`; the regime names are the paper's):
+
+1. centrifuging: co-rotating fraction >= 0.85 (the bed is a ring turning with the wall);
+2. cataracting: free-flight fraction >= 0.03 (a visible curtain of airborne particles);
+3. cascading: surface curvature >= 0.5 particle diameters RMS off a straight line;
+4. rolling: otherwise (a flat, inclined surface avalanching continuously).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from drumctl.errors import ValidationError
+
+THRESHOLDS = {"co_rotating": 0.85, "free_flight": 0.03, "curvature_diameters": 0.5,
+              "co_rotation_tolerance": 0.1, "contact_factor": 1.05}
+"""Thresholds of the kinematic labeller (see the module docstring)."""
+
+
+@dataclass(frozen=True)
+class KinematicRegime:
+    """Kinematic measures of a run and the regime they point to.
+
+    Angles are in degrees; fractions are averages over the samples analysed.
+    """
+
+    label: str
+    co_rotating_fraction: float
+    free_flight_fraction: float
+    angle_of_repose: float
+    surface_curvature: float
+    n_samples: int
+
+    def as_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+def co_rotating_fraction(positions, velocities, omega: float, drum_radius: float,
+                         tol: float = THRESHOLDS["co_rotation_tolerance"]) -> float:
+    """Fraction of particles moving with the drum as a rigid body.
+
+    Parameters
+    ----------
+    positions, velocities : ndarray, shape (n_particles, 2 or 3)
+        Cross-section coordinates come first (x, y).
+    omega : float
+        Drum angular speed, rad/s (positive: counter-clockwise seen from +z).
+    drum_radius : float
+    tol : float
+        Allowed velocity deviation as a fraction of the wall speed ``omega * R``.
+    """
+    x, y = positions[:, 0], positions[:, 1]
+    rigid = np.stack([-omega * y, omega * x], axis=1)
+    dev = np.linalg.norm(velocities[:, :2] - rigid, axis=1)
+    return float(np.mean(dev < tol * abs(omega) * drum_radius))
+
+
+def free_flight_fraction(positions, radii, drum_radius: float,
+                         contact_factor: float = THRESHOLDS["contact_factor"],
+                         box_length: float | None = None) -> float:
+    """Fraction of particles touching neither another particle nor the drum wall.
+
+    Parameters
+    ----------
+    positions : ndarray, shape (n_particles, 3)
+    radii : ndarray, shape (n_particles,)
+    drum_radius : float
+    contact_factor : float
+        A neighbour closer than ``contact_factor * (r_i + r_j)`` counts as touching.
+    box_length : float, optional
+        Period along z for a periodic drum (neighbours are then found across it).
+    """
+    pos = np.asarray(positions, dtype=float)
+    radii = np.asarray(radii, dtype=float)
+    reach = contact_factor * 2.0 * float(radii.max())
+    pts = pos.copy()
+    boxsize = None
+    if box_length is not None:
+        big = 4.0 * drum_radius + 10.0 * reach
+        pts[:, 0] += big / 2
+        pts[:, 1] += big / 2
+        pts[:, 2] = np.mod(pts[:, 2], box_length)
+        boxsize = [big, big, box_length]
+    tree = cKDTree(pts, boxsize=boxsize)
+    d, _ = tree.query(pts, k=2, distance_upper_bound=reach)
+    nearest = d[:, 1]
+    touching_particle = nearest < contact_factor * 2.0 * radii  # monodisperse reach test
+    r = np.hypot(pos[:, 0], pos[:, 1])
+    touching_wall = r + radii >= drum_radius - (contact_factor - 1.0) * 2.0 * radii
+    return float(np.mean(~touching_particle & ~touching_wall))
+
+
+def free_surface(positions, diameter: float, drum_radius: float, n_columns: int = 20):
+    """Top of the bed in vertical columns: (x centres, surface heights), NaN where empty.
+
+    The top of a column is the highest particle centre among those whose column neighbours are
+    dense (airborne particles are excluded by requiring at least three particles within two
+    diameters below the top one).
+    """
+    x, y = positions[:, 0], positions[:, 1]
+    edges = np.linspace(-drum_radius, drum_radius, n_columns + 1)
+    centres = 0.5 * (edges[1:] + edges[:-1])
+    heights = np.full(n_columns, np.nan)
+    col = np.clip(np.searchsorted(edges, x) - 1, 0, n_columns - 1)
+    for c in range(n_columns):
+        ys = np.sort(y[col == c])[::-1]
+        for k, top in enumerate(ys):
+            if np.count_nonzero((ys[k + 1:] > top - 2.0 * diameter)) >= 3:
+                heights[c] = top
+                break
+    return centres, heights
+
+
+def surface_angle(positions, diameter: float, drum_radius: float, n_columns: int = 20,
+                  middle: float = 0.6):
+    """Dynamic angle of repose (degrees) and surface curvature (RMS off a line, in diameters).
+
+    Fits a straight line to the free surface over the middle ``middle`` fraction of the
+    occupied columns (the ends meet the wall and bend). The angle is positive when the surface
+    rises towards +x: a drum turning counter-clockwise (positive rpm) moves its wall upwards at
+    +x and lifts the bed on that side.
+    """
+    xc, h = free_surface(positions, diameter, drum_radius, n_columns)
+    ok = np.flatnonzero(np.isfinite(h))
+    if ok.size < 4:
+        return math.nan, math.nan
+    span = ok[-1] - ok[0] + 1
+    cut = int(round(0.5 * (1.0 - middle) * span))
+    sel = ok[(ok >= ok[0] + cut) & (ok <= ok[-1] - cut)]
+    if sel.size < 3:
+        sel = ok
+    slope, icpt = np.polyfit(xc[sel], h[sel], 1)
+    # Where the surface meets the wall it follows the circle, not the bed: measure the
+    # curvature (an S- or kidney-shaped cascading surface leaves the line) on the middle only.
+    resid = h[sel] - (slope * xc[sel] + icpt)
+    return math.degrees(math.atan(slope)), float(np.sqrt(np.mean(resid**2)) / diameter)
+
+
+def label_trajectory(traj, *, samples=None) -> KinematicRegime:
+    """Kinematic regime label of a trajectory (needs velocities and a scene).
+
+    Parameters
+    ----------
+    traj : Trajectory
+        With ``velocities`` and ``scene``.
+    samples : slice or index array, optional
+        Samples to analyse (default: all). Averages are taken over them.
+    """
+    if traj.velocities is None:
+        raise ValidationError("the trajectory has no velocities: run the DEM with "
+                              "velocities=True (drumctl simulate --velocities)")
+    if traj.scene is None:
+        raise ValidationError("the trajectory carries no scene: the drum size is needed")
+    scene = traj.scene
+    idx = np.arange(traj.n_samples)[samples if samples is not None else slice(None)]
+    R, d = scene.drum.radius, scene.particles.diameter
+    box = scene.drum.length if scene.drum.axial == "periodic" else None
+    co, ff, ang, curv = [], [], [], []
+    for k in idx:
+        pos, vel = traj.positions[k], traj.velocities[k]
+        omega = traj.rpm[k] * 2.0 * math.pi / 60.0
+        co.append(co_rotating_fraction(pos, vel, omega, R))
+        ff.append(free_flight_fraction(pos, traj.radii, R, box_length=box))
+        a, c = surface_angle(pos, d, R)
+        ang.append(a)
+        curv.append(c)
+    co_f, ff_f = float(np.mean(co)), float(np.mean(ff))
+    angle = float(np.nanmean(ang)) if np.any(np.isfinite(ang)) else math.nan
+    curvature = float(np.nanmean(curv)) if np.any(np.isfinite(curv)) else math.nan
+    label = classify(co_f, ff_f, curvature)
+    return KinematicRegime(label, co_f, ff_f, angle, curvature, int(idx.size))
+
+
+def classify(co_rotating: float, free_flight: float, curvature: float) -> str:
+    """The regime from the three kinematic measures (rules in the module docstring)."""
+    if co_rotating >= THRESHOLDS["co_rotating"]:
+        return "centrifuging"
+    if free_flight >= THRESHOLDS["free_flight"]:
+        return "cataracting"
+    if np.isfinite(curvature) and curvature >= THRESHOLDS["curvature_diameters"]:
+        return "cascading"
+    return "rolling"

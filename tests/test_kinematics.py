@@ -1,0 +1,71 @@
+"""Kinematic regime labels on hand-made beds with known answers."""
+
+import math
+
+import numpy as np
+import pytest
+
+from drumctl.errors import ValidationError
+from drumctl.kinematics import (
+    classify,
+    co_rotating_fraction,
+    free_flight_fraction,
+    label_trajectory,
+    surface_angle,
+)
+from drumctl.scene import Scene
+from drumctl.trajectory import Trajectory
+
+R, D = 0.05, 0.003
+
+
+def _tilted_bed(angle_deg, rng, n=1500):
+    """Points filling the drum below a straight surface through the centre at angle_deg."""
+    pts = []
+    t = math.tan(math.radians(angle_deg))
+    while len(pts) < n:
+        x, y = rng.uniform(-R + D, R - D, size=2)
+        if x * x + y * y < (R - D / 2) ** 2 and y < t * x - 0.01:
+            pts.append((x, y, rng.uniform(0, 0.017)))
+    return np.asarray(pts)
+
+
+def test_rigid_rotation_is_fully_co_rotating():
+    rng = np.random.default_rng(1)
+    pos = _tilted_bed(0, rng, 300)
+    w = 3.0
+    vel = np.stack([-w * pos[:, 1], w * pos[:, 0], np.zeros(len(pos))], axis=1)
+    assert co_rotating_fraction(pos, vel, w, R) == 1.0
+    assert co_rotating_fraction(pos, np.zeros_like(vel), w, R) < 0.1
+
+
+@pytest.mark.parametrize("angle", [20.0, 35.0])
+def test_angle_of_repose_of_a_straight_surface(angle):
+    rng = np.random.default_rng(2)
+    pos = _tilted_bed(angle, rng, 4000)
+    got, curvature = surface_angle(pos, D, R)
+    assert abs(got - angle) < 3.0
+    assert curvature < 0.5
+
+
+def test_free_flight_counts_only_isolated_particles():
+    # A dense cubic lattice (touching) plus 5 isolated particles far from everything.
+    g = np.arange(-5, 5) * D
+    lattice = np.array([(x, y - 0.02, z) for x in g for y in g for z in g[:4] + 0.005])
+    lone = np.array([(0.0, 0.03 - 0.004 * k, 0.008) for k in range(5)])
+    pos = np.concatenate([lattice, lone])
+    frac = free_flight_fraction(pos, np.full(len(pos), D / 2), R)
+    assert math.isclose(frac, 5 / len(pos))
+
+
+def test_classify_rules():
+    assert classify(0.95, 0.0, 0.1) == "centrifuging"
+    assert classify(0.2, 0.1, 0.1) == "cataracting"
+    assert classify(0.2, 0.0, 1.0) == "cascading"
+    assert classify(0.2, 0.0, 0.1) == "rolling"
+
+
+def test_label_needs_velocities():
+    t = Trajectory.from_arrays(np.zeros((2, 3, 3)), 1, scene=Scene.paper())
+    with pytest.raises(ValidationError, match="velocities"):
+        label_trajectory(t)
