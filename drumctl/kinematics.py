@@ -123,7 +123,7 @@ def free_surface(positions, diameter: float, drum_radius: float, n_columns: int 
     for c in range(n_columns):
         ys = np.sort(y[col == c])[::-1]
         for k, top in enumerate(ys):
-            if np.count_nonzero((ys[k + 1:] > top - 2.0 * diameter)) >= 3:
+            if np.count_nonzero(ys[k + 1:] > top - 2.0 * diameter) >= 3:
                 heights[c] = top
                 break
     return centres, heights
