@@ -1,0 +1,298 @@
+"""Eigen modes, CDI, SVD of P - I, stationary distribution, propagation: closed forms, invariants
+and numerical stress (near-defective and near-permutation matrices)."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from drumctl import analysis as an
+from drumctl.errors import ValidationError
+from drumctl.markov import estimate_from_counts
+from drumctl.scene import Scene
+
+
+def cycle(n):
+    """Cyclic permutation: cell i -> i + 1 (mod n), column-stochastic."""
+    return np.roll(np.eye(n), 1, axis=0)
+
+
+def cycle_cdi(n):
+    return sum(abs(2 * math.pi * k / n) for k in range(-((n - 1) // 2), n // 2 + 1))
+
+
+@st.composite
+def stochastic(draw, n_min=2, n_max=12):
+    n = draw(st.integers(n_min, n_max))
+    A = draw(arrays(np.float64, (n, n), elements=st.floats(0.0, 1.0)))
+    sparsity = draw(arrays(np.bool_, (n, n)))
+    A = A * sparsity + np.eye(n) * 1e-3  # keep every column non-empty
+    return A / A.sum(axis=0)
+
+
+# ---------------------------------------------------------------------- closed forms
+@pytest.mark.parametrize("n", [2, 3, 5, 8, 13, 88])
+def test_cyclic_permutation_modes_and_cdi(n):
+    r, om = an.modes(cycle(n))
+    assert np.allclose(r, 1.0)
+    expect = np.sort(np.abs(np.angle(np.exp(2j * np.pi * np.arange(n) / n))))
+    assert np.allclose(np.sort(np.abs(om)), expect, atol=1e-9)
+    assert an.cdi(cycle(n)) == pytest.approx(cycle_cdi(n), rel=1e-10)
+
+
+def test_identity_and_two_cell_flip():
+    assert an.cdi(np.eye(6)) == 0.0
+    flip = np.array([[0.0, 1.0], [1.0, 0.0]])
+    assert an.cdi(flip) == pytest.approx(math.pi, rel=1e-14)
+    r, om = an.modes(flip)
+    assert r.tolist() == [1.0, 1.0] and om.tolist() == [0.0, math.pi]
+    s, U = an.spatial_modes(flip)
+    assert s == pytest.approx([2.0, 0.0], abs=1e-14)
+    # u1 = (1, -1)/sqrt(2) with the first of the tied largest entries positive
+    assert U[:, 0] == pytest.approx([1 / math.sqrt(2), -1 / math.sqrt(2)])
+
+
+def test_modes_are_sorted_and_vectors_are_eigenvectors():
+    rng = np.random.default_rng(0)
+    A = rng.random((9, 9))
+    P = A / A.sum(axis=0)
+    r, om, V = an.modes(P, vectors=True)
+    assert np.all(np.diff(np.round(r, 12)) <= 0)
+    lam = r * np.exp(1j * om)
+    assert np.allclose(P @ V, V * lam[None, :], atol=1e-10)
+    assert r[0] == pytest.approx(1.0) and om[0] == 0.0
+    m = an.eigen_modes(P)
+    assert np.allclose(m.r, r) and np.all(m.condition >= 1 - 1e-12)
+    # conjugate pairs: positive frequency first
+    for k in np.flatnonzero(np.abs(om[:-1] + om[1:]) < 1e-12):
+        if om[k] != 0:
+            assert om[k] > 0
+
+
+# ---------------------------------------------------------------------- invariants
+@settings(max_examples=40, deadline=None)
+@given(stochastic(), st.randoms(use_true_random=False))
+def test_relabelling_cells_changes_neither_cdi_nor_singular_values(P, rnd):
+    n = P.shape[0]
+    perm = list(range(n))
+    rnd.shuffle(perm)
+    Q = np.eye(n)[perm]
+    PQ = Q @ P @ Q.T
+    assert an.cdi(PQ) == pytest.approx(an.cdi(P), abs=1e-7)
+    assert np.allclose(an.spatial_modes(PQ)[0], an.spatial_modes(P)[0], atol=1e-10)
+    # u1 moves with the cells (up to its sign where sigma1 is simple)
+    s, U = an.spatial_modes(P)
+    if n > 1 and s[0] - s[1] > 1e-6:
+        u_perm = an.spatial_modes(PQ)[1][:, 0]
+        assert np.allclose(np.abs(u_perm), np.abs(Q @ U[:, 0]), atol=1e-7)
+
+
+@settings(max_examples=40, deadline=None)
+@given(stochastic(), st.integers(0, 10**6))
+def test_powers_and_propagation_stay_stochastic(P, k):
+    Pk = an.matrix_power(P, k)
+    assert np.all(Pk >= 0) and np.allclose(Pk.sum(axis=0), 1.0, atol=1e-12)
+    S0 = np.full(P.shape[0], 1.0 / P.shape[0])
+    S = an.propagate(P, S0, k)
+    assert np.all(S >= 0) and abs(S.sum() - 1.0) < 1e-12
+
+
+@settings(max_examples=40, deadline=None)
+@given(arrays(np.int64, st.tuples(st.integers(1, 10), st.integers(1, 10)).map(
+    lambda t: (t[0], t[0])), elements=st.integers(0, 1000)))
+def test_estimation_from_any_counts_is_stochastic(C):
+    m = estimate_from_counts(C, lag=1, samples_per_revolution=1)
+    assert np.all(m.P >= 0) and np.allclose(m.P.sum(axis=0), 1.0)
+    empty = C.sum(axis=0) == 0
+    assert np.all(np.diag(m.P)[empty] == 1.0)
+
+
+# ---------------------------------------------------------------------- numerical stress
+def near_defective(a=0.7, eps=0.0):
+    """0 -> 1 -> 2 with equal holding a: eigenvalue a is double with one eigenvector (a Jordan
+    block); eps splits it."""
+    return np.array([[a, 0.0, 0.0],
+                     [1 - a, a + eps, 0.0],
+                     [0.0, 1 - a - eps, 1.0]])
+
+
+def test_near_defective_matrix_gives_finite_sorted_modes_and_continuous_cdi():
+    P = near_defective()
+    m = an.eigen_modes(P)
+    assert np.all(np.isfinite(m.values)) and np.all(np.diff(m.r) <= 1e-12)
+    # the defective pair is ill conditioned; the report says so
+    assert m.condition.max() > 1e6
+    base = an.cdi(P)
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        E = rng.normal(size=P.shape)
+        E -= E.mean(axis=0)  # keep columns summing to 1
+        Pp = P + 1e-9 * E * (P > 0)
+        Pp /= Pp.sum(axis=0)
+        r, om = an.modes(Pp)
+        assert np.all(np.isfinite(r)) and np.all(np.isfinite(om))
+        # eigenvalues of a 2x2 Jordan block move like sqrt(eps) ~ 3e-5; the CDI follows
+        assert abs(an.cdi(Pp) - base) < 1e-3
+
+
+def test_near_permutation_matrix_cdi_is_continuous_and_well_conditioned():
+    n = 30
+    P = cycle(n)
+    rng = np.random.default_rng(2)
+    for eps in (1e-9, 1e-12):
+        M = rng.random((n, n))
+        Pp = (1 - eps) * P + eps * M / M.sum(axis=0)
+        m = an.eigen_modes(Pp)
+        assert np.all(np.isfinite(m.values))
+        assert m.condition.max() < 10  # a permutation is normal: condition 1
+        assert abs(an.cdi(Pp) - cycle_cdi(n)) < 1e-6
+    # centrifuging bed: nearly the identity, CDI near 0
+    E = 1e-9 * rng.random((n, n))
+    Pi = np.eye(n) + E
+    Pi /= Pi.sum(axis=0)
+    assert an.cdi(Pi) < 1e-6
+
+
+def test_cdi_many_matches_cdi():
+    rng = np.random.default_rng(3)
+    A = rng.random((5, 7, 7))
+    Ps = A / A.sum(axis=1, keepdims=True)
+    assert np.allclose(an.cdi_many(Ps), [an.cdi(p) for p in Ps])
+
+
+# ---------------------------------------------------------------------- spatial modes
+def test_spatial_modes_reconstruct_and_follow_the_sign_convention():
+    rng = np.random.default_rng(4)
+    A = rng.random((8, 8)) ** 3
+    P = A / A.sum(axis=0)
+    s, U, X = an.spatial_modes(P, right=True)
+    assert np.allclose(U @ np.diag(s) @ X.T, P - np.eye(8))
+    assert np.all(np.diff(s) <= 0)
+    for j in range(8):
+        i = np.argmax(np.abs(U[:, j]))
+        assert U[i, j] > 0
+    # columns of P - I sum to 0, so u_i (sigma_i > 0) sums to 0: moves in = moves out
+    assert np.allclose(U[:, s > 1e-12].sum(axis=0), 0.0, atol=1e-10)
+    assert np.array_equal(an.u1(P), U[:, 0])
+
+
+# ---------------------------------------------------------------------- stationary distribution
+def birth_death(n, up, down):
+    """Reflecting birth-death chain with detailed-balance solution pi_i ~ (up/down)^i."""
+    P = np.zeros((n, n))
+    for i in range(n):
+        if i + 1 < n:
+            P[i + 1, i] = up
+        if i > 0:
+            P[i - 1, i] = down
+        P[i, i] = 1 - P[:, i].sum()
+    w = (up / down) ** np.arange(n)
+    return P, w / w.sum()
+
+
+def test_stationary_distribution_random_and_nearly_decoupled():
+    rng = np.random.default_rng(5)
+    A = rng.random((10, 10))
+    P = A / A.sum(axis=0)
+    pi = an.stationary_distribution(P)
+    assert np.allclose(P @ pi, pi, atol=1e-14) and pi.sum() == pytest.approx(1.0)
+    # couplings of 1e-15: GTH keeps full relative accuracy (eigen-solvers do not)
+    P, expect = birth_death(6, 1e-15, 3e-15)
+    pi = an.stationary_distribution(P)
+    assert np.allclose(pi, expect, rtol=1e-10, atol=0)
+    # two blocks joined by 1e-13 (a drum whose halves barely exchange)
+    B = np.full((4, 4), 0.25)
+    P = np.block([[B, np.zeros((4, 4))], [np.zeros((4, 4)), B]])
+    P[4, 0] = P[0, 4] = 1e-13
+    P[0, 0] -= 1e-13
+    P[4, 4] -= 1e-13
+    pi = an.stationary_distribution(P)
+    assert np.allclose(pi, 1 / 8, rtol=1e-9)
+
+
+def test_stationary_distribution_with_several_closed_classes():
+    # unvisited (isolated) cells are ignored
+    P = np.eye(5)
+    P[:2, :2] = [[0.5, 0.3], [0.5, 0.7]]
+    pi = an.stationary_distribution(P)
+    assert np.allclose(pi, [0.375, 0.625, 0, 0, 0])
+    assert an.isolated_states(P).tolist() == [False, False, True, True, True]
+    # state 0 transient, splitting into two closed classes {1} and {2, 3}
+    P = np.array([[0.2, 0.0, 0.0, 0.0],
+                  [0.2, 1.0, 0.0, 0.0],
+                  [0.6, 0.0, 0.5, 0.5],
+                  [0.0, 0.0, 0.5, 0.5]])
+    with pytest.raises(ValidationError, match="2 closed classes"):
+        an.stationary_distribution(P)
+    S0 = np.array([1.0, 0.0, 0.0, 0.0])
+    pi = an.stationary_distribution(P, S0=S0)
+    assert np.allclose(pi, [0.0, 0.25, 0.375, 0.375])
+    assert np.allclose(an.propagate(P, S0, 10**6), pi, atol=1e-12)
+
+
+# ---------------------------------------------------------------------- propagation, mixing
+def test_propagate_a_million_steps():
+    rng = np.random.default_rng(6)
+    A = rng.random((88, 88)) ** 6
+    P = A / A.sum(axis=0)
+    S0 = np.zeros(88)
+    S0[3] = 1.0
+    S = an.propagate(P, S0, 10**6)
+    assert np.all(S >= 0) and S.sum() == pytest.approx(1.0, abs=1e-14)
+    assert np.allclose(S, an.stationary_distribution(P), atol=1e-12)
+    # a cycle stays a permutation: exact position after 10**6 steps
+    S = an.propagate(cycle(7), np.eye(7)[0], 10**6)
+    assert np.array_equal(S, np.eye(7)[10**6 % 7])
+    # several columns at once, and mass is kept
+    S = an.propagate(P, 2.0 * np.eye(88)[:, :3], 5)
+    assert np.allclose(S.sum(axis=0), 2.0)
+    with pytest.raises(ValidationError, match="S0"):
+        an.propagate(P, -S0, 1)
+
+
+def test_slem_and_mixing_time_two_state_closed_form():
+    p, q = 0.3, 0.1
+    P = np.array([[1 - p, q], [p, 1 - q]])
+    lam = abs(1 - p - q)
+    assert an.slem(P) == pytest.approx(lam)
+    assert an.mixing_time(P, 0.01) == pytest.approx(math.log(100) / -math.log(lam))
+    # TV distance from start e_j after k steps: max(p, q)/(p + q) * lam^k (here p > q: start 1)
+    tv = [max(p, q) / (p + q) * lam**k for k in range(60)]
+    assert an.mixing_time(P, 0.01, method="tv") == next(k for k, d in enumerate(tv) if d <= 0.01)
+    assert an.mixing_time(cycle(4)) == math.inf
+    # isolated (unvisited) cells do not make the chain look unmixable
+    big = np.eye(5)
+    big[:2, :2] = P
+    assert an.slem(big) == pytest.approx(lam)
+
+
+def test_bad_matrices_are_refused():
+    with pytest.raises(ValidationError, match="column-stochastic"):
+        an.cdi(np.array([[0.5, 0.5], [0.6, 0.5]]).T)
+    with pytest.raises(ValidationError, match="square"):
+        an.modes(np.ones((2, 3)) / 2)
+    with pytest.raises(ValidationError, match="non-finite"):
+        an.spatial_modes(np.array([[np.nan, 0], [1, 1]]))
+
+
+# ---------------------------------------------------------------------- regimes
+def test_regime_bands_and_guess():
+    bands = an.regime_bands()
+    assert [b[1:] for b in bands] == [(0, 120), (120, 180), (180, 230), (230, math.inf)]
+    big = Scene.paper().updated(drum={"diameter": 0.4}, particles={"count": 2000})
+    assert an.regime_bands(big)[1][1] == pytest.approx(60.0)  # 120 rpm / sqrt(4)
+    assert an.regime_guess(1.0) == "unknown"
+    assert an.regime_guess(1.0, 40) == "rolling"
+    assert an.regime_guess(1.0, 150) == "cascading"
+    assert an.regime_guess(1.0, 200) == "cataracting"
+    assert an.regime_guess(0.01, 200) == "centrifuging"
+    assert an.regime_guess(0.01, 260) == "centrifuging"
+    assert an.regime_guess(1.0, 260) == "cataracting"
+    assert an.regime_guess(1.0, 70, big) == "cascading"
+    regime, why = an.regime_guess(1.0, 40, explain=True)
+    assert regime == "rolling" and "band" in why
+    with pytest.raises(ValidationError):
+        an.regime_guess(-1.0, 40)
