@@ -1,0 +1,357 @@
+"""Contact forces: Hertz-Mindlin with history, restitution damping, rolling resistance, drum wall.
+
+The contact law is the one LIGGGHTS (``hertz`` + ``tangential history`` + ``rolling_friction
+cdt``) and EDEM use, the paper's eqs. 1-2. For an overlap ``delta`` with effective radius ``R*``,
+mass ``m*``, Young's modulus ``E*`` and shear modulus ``G*``:
+
+* normal: ``Fn = 4/3 E* sqrt(R*) delta^1.5 + gamma_n v_n`` with ``S_n = 2 E* sqrt(R* delta)``,
+  ``gamma_n = 2 sqrt(5/6) |beta| sqrt(S_n m*)``, ``beta = ln e / sqrt(ln^2 e + pi^2)`` (this gives
+  the restitution ``e`` exactly for the Hertz spring, independent of the impact speed);
+* tangential: a spring ``S_t = 8 G* sqrt(R* delta)`` on the accumulated tangential displacement
+  ``xi`` (history, kept per contact, turned with the contact plane), damping ``gamma_t`` like
+  ``gamma_n`` with ``S_t``; when ``S_t |xi| > mu |Fn|`` the contact slips: ``xi`` is cut back so
+  the force equals the Coulomb limit;
+* rolling resistance (constant torque): ``M = -mu_r R* Fn_elastic w_rel / |w_rel|``.
+
+The wall of the drum is an analytic cylinder: the contact of particle ``i`` is at distance
+``r = sqrt(x^2 + y^2)`` from the axis, overlap ``r_i + r - R``, the wall moving with ``Omega x``.
+End walls (``axial = "walls"``) are the planes ``z = 0`` and ``z = L`` turning with the drum.
+
+Kernels are specialised per feature set by :func:`make_force_kernels` (rolling resistance on/off,
+periodic axis / end walls): the flags are compile-time constants of the generated functions, so a
+scene pays nothing for physics it does not use.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+
+import numpy as np
+from numba import njit
+
+# Indices into the float64 parameter vector ``prm`` shared by all kernels.
+P_E_PP, P_G_PP, P_B_PP, P_MU_PP, P_MUR_PP = 0, 1, 2, 3, 4
+P_E_W, P_G_W, P_B_W, P_MU_W, P_MUR_W = 5, 6, 7, 8, 9
+P_DRUM_R, P_LENGTH, P_GRAVITY, P_SKIN = 10, 11, 12, 13
+N_PARAMS = 14
+
+DAMPING_FACTOR = 2.0 * math.sqrt(5.0 / 6.0)
+
+
+def damping_coefficient(restitution: float) -> float:
+    """``2 sqrt(5/6) |beta|`` for a coefficient of restitution in (0, 1]."""
+    if restitution >= 1.0:
+        return 0.0
+    le = math.log(restitution)
+    return DAMPING_FACTOR * (-le) / math.sqrt(le * le + math.pi * math.pi)
+
+
+def effective_moduli(E1, nu1, E2=None, nu2=None):
+    """Hertz ``E*`` and Mindlin ``G*`` of two bodies (``E2 = inf`` for a rigid body).
+
+    ``1/E* = (1 - nu1^2)/E1 + (1 - nu2^2)/E2`` and
+    ``1/G* = 2 (2 - nu1)(1 + nu1)/E1 + 2 (2 - nu2)(1 + nu2)/E2``.
+    """
+    if E2 is None:
+        E2, nu2 = E1, nu1
+    inv_e = (1.0 - nu1 * nu1) / E1 + ((1.0 - nu2 * nu2) / E2 if math.isfinite(E2) else 0.0)
+    inv_g = 2.0 * (2.0 - nu1) * (1.0 + nu1) / E1 + (
+        2.0 * (2.0 - nu2) * (1.0 + nu2) / E2 if math.isfinite(E2) else 0.0)
+    return 1.0 / inv_e, 1.0 / inv_g
+
+
+def make_params(scene, skin: float, *, wall_youngs_modulus=None, wall_poisson_ratio=None,
+                gravity: float | None = None) -> np.ndarray:
+    """The ``prm`` vector of a scene. The drum wall is of the particles' material unless given."""
+    from drumctl.scene import GRAVITY
+
+    mat = scene.material
+    prm = np.zeros(N_PARAMS)
+    e_pp, g_pp = effective_moduli(mat.youngs_modulus, mat.poisson_ratio)
+    e_w, g_w = effective_moduli(
+        mat.youngs_modulus, mat.poisson_ratio,
+        mat.youngs_modulus if wall_youngs_modulus is None else wall_youngs_modulus,
+        mat.poisson_ratio if wall_poisson_ratio is None else wall_poisson_ratio)
+    beta = damping_coefficient(mat.restitution)
+    prm[P_E_PP], prm[P_G_PP], prm[P_B_PP] = e_pp, g_pp, beta
+    prm[P_MU_PP], prm[P_MUR_PP] = mat.friction, mat.rolling_friction
+    prm[P_E_W], prm[P_G_W], prm[P_B_W] = e_w, g_w, beta
+    prm[P_MU_W], prm[P_MUR_W] = scene.drum.wall_friction, mat.rolling_friction
+    prm[P_DRUM_R], prm[P_LENGTH] = scene.drum.radius, scene.drum.length
+    prm[P_GRAVITY] = GRAVITY if gravity is None else gravity
+    prm[P_SKIN] = skin
+    return prm
+
+
+@lru_cache(maxsize=None)
+def make_force_kernels(rolling: bool, periodic: bool):
+    """Build (once per feature set) the njit contact law and force kernels.
+
+    Parameters
+    ----------
+    rolling : bool
+        Include the rolling-resistance torque.
+    periodic : bool
+        Periodic axis (minimum image along z) or flat end walls at ``z = 0`` and ``z = L``.
+
+    Returns
+    -------
+    namespace with ``contact``, ``pair_forces``, ``wall_forces``, ``plane_forces``.
+    """
+
+    @njit(inline="always")
+    def contact(nx, ny, nz, delta, vx, vy, vz, wx, wy, wz, rstar, mstar, E, G, bcoef, mu,
+                mur, hist, k, dt):
+        # n points from the particle to the other body; v is the velocity of the particle's
+        # contact point relative to the other body's; w the relative angular velocity.
+        vn = vx * nx + vy * ny + vz * nz              # > 0: approaching
+        tx = vx - vn * nx
+        ty = vy - vn * ny
+        tz = vz - vn * nz
+        sq = math.sqrt(rstar * delta)
+        fel = (4.0 / 3.0) * E * sq * delta
+        gn = bcoef * math.sqrt(2.0 * E * sq * mstar)
+        fn = fel + gn * vn
+        st = 8.0 * G * sq
+        # turn the spring into the current tangent plane, keeping its length
+        hx = hist[k, 0]
+        hy = hist[k, 1]
+        hz = hist[k, 2]
+        hn = hx * nx + hy * ny + hz * nz
+        if hn != 0.0:
+            h2 = hx * hx + hy * hy + hz * hz
+            hx -= hn * nx
+            hy -= hn * ny
+            hz -= hn * nz
+            p2 = hx * hx + hy * hy + hz * hz
+            if p2 > 0.0:
+                s = math.sqrt(h2 / p2)
+                hx *= s
+                hy *= s
+                hz *= s
+        hx += tx * dt
+        hy += ty * dt
+        hz += tz * dt
+        fmax = mu * abs(fn)
+        fs2 = st * st * (hx * hx + hy * hy + hz * hz)
+        if fs2 > fmax * fmax:
+            # gross slip: the spring is cut back to the Coulomb limit, no damping
+            s = fmax / math.sqrt(fs2)
+            hx *= s
+            hy *= s
+            hz *= s
+            ftx = -st * hx
+            fty = -st * hy
+            ftz = -st * hz
+        else:
+            gt = gn * math.sqrt(4.0 * G / E)  # sqrt(S_t m*) / sqrt(S_n m*) = sqrt(4 G*/E*)
+            ftx = -st * hx - gt * tx
+            fty = -st * hy - gt * ty
+            ftz = -st * hz - gt * tz
+        hist[k, 0] = hx
+        hist[k, 1] = hy
+        hist[k, 2] = hz
+        mrx = 0.0
+        mry = 0.0
+        mrz = 0.0
+        if rolling:
+            w = math.sqrt(wx * wx + wy * wy + wz * wz)
+            if w > 0.0:
+                s = -mur * rstar * fel / w
+                mrx = s * wx
+                mry = s * wy
+                mrz = s * wz
+        return (-fn * nx + ftx, -fn * ny + fty, -fn * nz + ftz, ftx, fty, ftz, mrx, mry, mrz)
+
+    @njit(cache=True)
+    def pair_forces(pos, vel, omg, radius, mass, start, nbr, hist, frc, trq, prm, dt):
+        """Add particle-particle forces and torques; returns the largest overlap / radius."""
+        n = pos.shape[1]
+        E = prm[P_E_PP]
+        G = prm[P_G_PP]
+        bcoef = prm[P_B_PP]
+        mu = prm[P_MU_PP]
+        mur = prm[P_MUR_PP]
+        length = prm[P_LENGTH]
+        half = 0.5 * length
+        worst = 0.0
+        for i in range(n):
+            xi = pos[0, i]
+            yi = pos[1, i]
+            zi = pos[2, i]
+            ri = radius[i]
+            mi = mass[i]
+            fx = 0.0
+            fy = 0.0
+            fz = 0.0
+            mx = 0.0
+            my = 0.0
+            mz = 0.0
+            for k in range(start[i], start[i + 1]):
+                j = nbr[k]
+                dx = pos[0, j] - xi
+                dy = pos[1, j] - yi
+                dz = pos[2, j] - zi
+                if periodic:
+                    if dz > half:
+                        dz -= length
+                    elif dz < -half:
+                        dz += length
+                rj = radius[j]
+                rs = ri + rj
+                d2 = dx * dx + dy * dy + dz * dz
+                if d2 >= rs * rs:
+                    hist[k, 0] = 0.0
+                    hist[k, 1] = 0.0
+                    hist[k, 2] = 0.0
+                    continue
+                d = math.sqrt(d2)
+                inv = 1.0 / d
+                nx = dx * inv
+                ny = dy * inv
+                nz = dz * inv
+                delta = rs - d
+                ov = delta / min(ri, rj)
+                if ov > worst:
+                    worst = ov
+                # contact-point velocity of i relative to j: v_i - v_j + (r_i w_i + r_j w_j) x n
+                ax = ri * omg[0, i] + rj * omg[0, j]
+                ay = ri * omg[1, i] + rj * omg[1, j]
+                az = ri * omg[2, i] + rj * omg[2, j]
+                vx = vel[0, i] - vel[0, j] + ay * nz - az * ny
+                vy = vel[1, i] - vel[1, j] + az * nx - ax * nz
+                vz = vel[2, i] - vel[2, j] + ax * ny - ay * nx
+                mj = mass[j]
+                (gx, gy, gz, tx, ty, tz, rx, ry, rz) = contact(
+                    nx, ny, nz, delta, vx, vy, vz,
+                    omg[0, i] - omg[0, j], omg[1, i] - omg[1, j], omg[2, i] - omg[2, j],
+                    ri * rj / rs, mi * mj / (mi + mj), E, G, bcoef, mu, mur, hist, k, dt)
+                fx += gx
+                fy += gy
+                fz += gz
+                frc[0, j] -= gx
+                frc[1, j] -= gy
+                frc[2, j] -= gz
+                # torque n x F_t on both (i: r_i n x F_t; j: (-r_j n) x (-F_t))
+                cx = ny * tz - nz * ty
+                cy = nz * tx - nx * tz
+                cz = nx * ty - ny * tx
+                mx += ri * cx + rx
+                my += ri * cy + ry
+                mz += ri * cz + rz
+                trq[0, j] += rj * cx - rx
+                trq[1, j] += rj * cy - ry
+                trq[2, j] += rj * cz - rz
+            frc[0, i] += fx
+            frc[1, i] += fy
+            frc[2, i] += fz
+            trq[0, i] += mx
+            trq[1, i] += my
+            trq[2, i] += mz
+        return worst
+
+    @njit(inline="always")
+    def _wall_contact(i, nx, ny, nz, delta, wvx, wvy, wvz, wall_w, pos, vel, omg, radius, mass,
+                      hist, frc, trq, E, G, bcoef, mu, mur, dt):
+        ri = radius[i]
+        ax = ri * omg[0, i]
+        ay = ri * omg[1, i]
+        az = ri * omg[2, i]
+        vx = vel[0, i] + ay * nz - az * ny - wvx
+        vy = vel[1, i] + az * nx - ax * nz - wvy
+        vz = vel[2, i] + ax * ny - ay * nx - wvz
+        (gx, gy, gz, tx, ty, tz, rx, ry, rz) = contact(
+            nx, ny, nz, delta, vx, vy, vz, omg[0, i], omg[1, i], omg[2, i] - wall_w,
+            ri, mass[i], E, G, bcoef, mu, mur, hist, i, dt)
+        frc[0, i] += gx
+        frc[1, i] += gy
+        frc[2, i] += gz
+        trq[0, i] += ri * (ny * tz - nz * ty) + rx
+        trq[1, i] += ri * (nz * tx - nx * tz) + ry
+        trq[2, i] += ri * (nx * ty - ny * tx) + rz
+
+    @njit(cache=True)
+    def plane_forces(i, side, pos, vel, omg, radius, mass, hist, frc, trq, prm, wall_w, dt):
+        """Contact of particle ``i`` with the end wall ``z = 0`` (side 0) or ``z = L`` (side 1).
+
+        Returns the overlap / radius (0 without contact; the history is then cleared).
+        """
+        ri = radius[i]
+        if side == 0:
+            delta = ri - pos[2, i]
+            nz = -1.0
+            zw = 0.0
+        else:
+            zw = prm[P_LENGTH]
+            delta = pos[2, i] + ri - zw
+            nz = 1.0
+        if delta <= 0.0:
+            hist[i, 0] = 0.0
+            hist[i, 1] = 0.0
+            hist[i, 2] = 0.0
+            return 0.0
+        # the wall point under the particle moves with the drum: Omega z x (x, y)
+        _wall_contact(i, 0.0, 0.0, nz, delta, -wall_w * pos[1, i], wall_w * pos[0, i], 0.0,
+                      wall_w, pos, vel, omg, radius, mass, hist, frc, trq, prm[P_E_W],
+                      prm[P_G_W], prm[P_B_W], prm[P_MU_W], prm[P_MUR_W], dt)
+        return delta / ri
+
+    @njit(cache=True)
+    def wall_forces(pos, vel, omg, radius, mass, hist_c, hist_lo, hist_hi, frc, trq, prm,
+                    wall_w, dt):
+        """Add drum-wall forces (cylinder, and end walls unless periodic).
+
+        Returns the largest overlap / radius.
+        """
+        n = pos.shape[1]
+        R = prm[P_DRUM_R]
+        E = prm[P_E_W]
+        G = prm[P_G_W]
+        bcoef = prm[P_B_W]
+        mu = prm[P_MU_W]
+        mur = prm[P_MUR_W]
+        worst = 0.0
+        for i in range(n):
+            ri = radius[i]
+            x = pos[0, i]
+            y = pos[1, i]
+            r2 = x * x + y * y
+            lim = R - ri
+            if r2 > lim * lim:
+                r = math.sqrt(r2)
+                delta = r + ri - R
+                nx = x / r
+                ny = y / r
+                ov = delta / ri
+                if ov > worst:
+                    worst = ov
+                _wall_contact(i, nx, ny, 0.0, delta, -wall_w * R * ny, wall_w * R * nx, 0.0,
+                              wall_w, pos, vel, omg, radius, mass, hist_c, frc, trq, E, G,
+                              bcoef, mu, mur, dt)
+            else:
+                hist_c[i, 0] = 0.0
+                hist_c[i, 1] = 0.0
+                hist_c[i, 2] = 0.0
+            if not periodic:
+                ov = plane_forces(i, 0, pos, vel, omg, radius, mass, hist_lo, frc, trq, prm,
+                                  wall_w, dt)
+                if ov > worst:
+                    worst = ov
+                ov = plane_forces(i, 1, pos, vel, omg, radius, mass, hist_hi, frc, trq, prm,
+                                  wall_w, dt)
+                if ov > worst:
+                    worst = ov
+        return worst
+
+    class Kernels:
+        pass
+
+    ns = Kernels()
+    ns.contact = contact
+    ns.pair_forces = pair_forces
+    ns.wall_forces = wall_forces
+    ns.plane_forces = plane_forces
+    ns.rolling = rolling
+    ns.periodic = periodic
+    return ns

@@ -1,0 +1,682 @@
+"""Running a drum: fill -> settle -> rotate -> sample, with checkpoints and a blow-up guard.
+
+* :func:`settle` fills the drum at random (seeded by ``scene.run.seed``) and lets the bed settle
+  under gravity with the drum at rest; the result is a :class:`Bed` checkpoint, so a speed sweep
+  settles once and starts every speed from the same bed.
+* :func:`run` turns the drum at a constant speed or along a speed schedule (one rpm per
+  revolution, linear ramps of ``ramp_time`` s between them) for warm-up plus learning
+  revolutions, and samples ``samples_per_revolution`` times per revolution at equal drum-angle
+  steps (the step before a sample is shortened so the sample falls exactly on its angle).
+* Between samples the state is checked (NaN, overlap, particle outside the drum); a failure
+  raises :class:`~drumctl.errors.SimulationError` carrying the last good :class:`Bed`.
+
+The whole state lives in one :class:`State` of preallocated arrays; the kernels of
+:mod:`drumctl.dem.integrate` run thousands of steps per call and Python only acts between
+samples. One thread, same scene and seed: the same trajectory, bit for bit.
+"""
+
+from __future__ import annotations
+
+import math
+import time as _time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from drumctl.dem.contact import make_params
+from drumctl.dem.fill import random_fill
+from drumctl.dem.integrate import (
+    N_STATS,
+    S_ANGLE,
+    S_NEED,
+    S_REBUILDS,
+    S_STEPS,
+    S_WORST,
+    STATUS_CAPACITY,
+    STATUS_NAN,
+    make_stepper,
+)
+from drumctl.dem.neighbours import cell_grid
+from drumctl.errors import SimulationError, StoreError, ValidationError
+
+BED_KIND = "bed"
+
+SKIN_FRACTION = 0.2
+"""Verlet skin as a fraction of the largest particle diameter."""
+
+MAX_OVERLAP_FRACTION = 0.3
+"""An overlap above this fraction of the smaller radius stops the run (the bed is blowing up)."""
+
+SETTLE_KE_FRACTION = 1e-5
+"""Settled when the mean kinetic energy per particle is below this times m g d."""
+
+SETTLE_CHECK_INTERVAL = 0.01
+"""Seconds of simulated time between kinetic-energy checks while settling."""
+
+
+# ---------------------------------------------------------------------- checkpoint
+@dataclass(eq=False)
+class Bed:
+    """A complete DEM state: enough to continue a run exactly where it stopped.
+
+    Attributes
+    ----------
+    positions, velocities, spins, forces, torques : ndarray, shape (N, 3)
+        Centres (m), velocities (m/s), angular velocities (rad/s), and the contact forces and
+        torques last evaluated at these positions (needed by the first half-kick).
+    radii, masses : ndarray, shape (N,)
+    time : float
+        Simulated time, s.
+    drum_angle : float
+        Cumulative drum angle, rad.
+    rpm : float
+        Drum speed at ``time``.
+    contact_pairs : ndarray, shape (K, 2), int
+        Particle pairs ``i < j`` in contact, and ``contact_history`` (K, 3) their tangential
+        springs, m.
+    wall_history : ndarray, shape (3, N, 3)
+        Tangential springs against the cylinder, the end wall z = 0 and the end wall z = L.
+    scene : Scene or None
+    meta : dict
+        Scalars (e.g. how the bed was settled).
+    """
+
+    positions: np.ndarray
+    velocities: np.ndarray
+    spins: np.ndarray
+    forces: np.ndarray
+    torques: np.ndarray
+    radii: np.ndarray
+    masses: np.ndarray
+    time: float = 0.0
+    drum_angle: float = 0.0
+    rpm: float = 0.0
+    contact_pairs: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.int64))
+    contact_history: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    wall_history: np.ndarray | None = None
+    scene: object | None = None
+    meta: dict = field(default_factory=dict)
+
+    _VECTORS = ("positions", "velocities", "spins", "forces", "torques")
+
+    def __post_init__(self):
+        pos = np.asarray(self.positions, dtype=float)
+        if pos.ndim != 2 or pos.shape[1] != 3:
+            raise ValidationError(f"Bed.positions has shape {pos.shape}; (N, 3) is required")
+        n = pos.shape[0]
+        for name in self._VECTORS:
+            arr = np.asarray(getattr(self, name), dtype=float)
+            if arr.shape != (n, 3):
+                raise ValidationError(f"Bed.{name} has shape {arr.shape}; ({n}, 3) is required")
+            setattr(self, name, arr)
+        for name in ("radii", "masses"):
+            arr = np.asarray(getattr(self, name), dtype=float)
+            if arr.shape != (n,):
+                raise ValidationError(f"Bed.{name} has shape {arr.shape}; ({n},) is required")
+            setattr(self, name, arr)
+        self.contact_pairs = np.asarray(self.contact_pairs, dtype=np.int64).reshape(-1, 2)
+        self.contact_history = np.asarray(self.contact_history, dtype=float).reshape(-1, 3)
+        if self.contact_history.shape[0] != self.contact_pairs.shape[0]:
+            raise ValidationError("Bed.contact_history must have one row per contact pair")
+        if self.wall_history is None:
+            self.wall_history = np.zeros((3, n, 3))
+        self.wall_history = np.asarray(self.wall_history, dtype=float)
+        if self.wall_history.shape != (3, n, 3):
+            raise ValidationError(f"Bed.wall_history has shape {self.wall_history.shape}; "
+                                  f"(3, {n}, 3) is required")
+
+    @property
+    def n_particles(self) -> int:
+        return self.positions.shape[0]
+
+    def kinetic_energy(self) -> float:
+        """Translational plus rotational kinetic energy, J."""
+        m = self.masses
+        inertia = 0.4 * m * self.radii**2
+        return 0.5 * float(np.sum(m * np.sum(self.velocities**2, axis=1))
+                           + np.sum(inertia * np.sum(self.spins**2, axis=1)))
+
+    def write(self, path: str | Path) -> Path:
+        """Write the bed to HDF5 (kind ``"bed"``), atomically, with its scene."""
+        from drumctl.store import atomic_h5
+
+        with atomic_h5(path, BED_KIND, scene=self.scene) as fh:
+            for name in self._VECTORS + ("radii", "masses", "contact_pairs", "contact_history",
+                                         "wall_history"):
+                fh.create_dataset(name, data=getattr(self, name))
+            for name in ("time", "drum_angle", "rpm"):
+                fh.attrs[name] = float(getattr(self, name))
+            for key, value in self.meta.items():
+                fh.attrs[f"meta_{key}"] = value
+        return Path(path)
+
+    @classmethod
+    def read(cls, path: str | Path) -> Bed:
+        """Read a bed written by :meth:`write`."""
+        from drumctl.store import open_h5, read_scene
+
+        with open_h5(path, BED_KIND) as fh:
+            try:
+                data = {name: fh[name][()] for name in cls._VECTORS + (
+                    "radii", "masses", "contact_pairs", "contact_history", "wall_history")}
+                scalars = {name: float(fh.attrs[name]) for name in ("time", "drum_angle", "rpm")}
+            except KeyError as exc:
+                raise StoreError(f"{path}: damaged bed file, missing {exc}") from None
+            meta = {k[5:]: (v.item() if isinstance(v, np.generic) else v)
+                    for k, v in fh.attrs.items() if k.startswith("meta_")}
+            scene = read_scene(fh)
+        return cls(**data, **scalars, scene=scene, meta=meta)
+
+
+# ---------------------------------------------------------------------- state
+class State:
+    """All arrays of a running simulation (structure of arrays, (3, N) float64), preallocated.
+
+    Parameters
+    ----------
+    scene : Scene
+    bed : Bed
+        Initial state (its contact history is restored onto the new Verlet list).
+    skin : float, optional
+        Verlet skin, m (default :data:`SKIN_FRACTION` of the largest diameter).
+    prm : ndarray, optional
+        Contact parameters (default :func:`drumctl.dem.contact.make_params` of the scene).
+    """
+
+    def __init__(self, scene, bed: Bed, *, skin: float | None = None, prm=None):
+        n = bed.n_particles
+        self.scene = scene
+        self.n = n
+        rmax = float(bed.radii.max())
+        self.skin = SKIN_FRACTION * 2.0 * rmax if skin is None else float(skin)
+        self.prm = make_params(scene, self.skin) if prm is None else np.asarray(prm, float)
+        self.periodic = scene.drum.axial == "periodic"
+        self.rolling = scene.material.rolling_friction > 0.0
+        self.stepper = make_stepper(self.rolling, self.periodic)
+        c = np.ascontiguousarray
+        self.pos = c(bed.positions.T)
+        self.vel = c(bed.velocities.T)
+        self.omg = c(bed.spins.T)
+        self.frc = c(bed.forces.T)
+        self.trq = c(bed.torques.T)
+        self.radius = c(bed.radii)
+        self.mass = c(bed.masses)
+        self.inv_mass = 1.0 / self.mass
+        self.inv_inertia = 1.0 / (0.4 * self.mass * self.radius**2)
+        self.hist_c = c(bed.wall_history[0])
+        self.hist_lo = c(bed.wall_history[1])
+        self.hist_hi = c(bed.wall_history[2])
+        self.x_ref = np.empty_like(self.pos)
+        self.time = float(bed.time)
+        self.angle = float(bed.drum_angle)
+        self.rpm = float(bed.rpm)
+        cutoff = 2.0 * rmax + self.skin
+        self.grid, ncells = cell_grid(scene.drum.radius, scene.drum.length, cutoff)
+        self.cell_start = np.zeros(ncells + 1, dtype=np.int64)
+        self.cell_items = np.zeros(n, dtype=np.int64)
+        self.pcell = np.zeros(n, dtype=np.int64)
+        self.start = np.zeros(n + 1, dtype=np.int64)
+        self.tmp_start = np.zeros(n + 1, dtype=np.int64)
+        self.stats = np.zeros(N_STATS)
+        self.rebuilds = 0
+        self.steps = 0
+        self._allocate(max(64, 8 * n))
+        # restore the checkpoint's contact history through a CSR list of its contact pairs
+        pairs = bed.contact_pairs
+        order = np.lexsort((pairs[:, 1], pairs[:, 0])) if len(pairs) else np.zeros(0, int)
+        old_nbr = pairs[order, 1].astype(np.int32)
+        old_hist = c(bed.contact_history[order])
+        old_start = np.zeros(n + 1, dtype=np.int64)
+        np.cumsum(np.bincount(pairs[:, 0], minlength=n), out=old_start[1:])
+        while True:
+            cnt = self.stepper.initial_build(
+                self.pos, self.radius, self.grid, self.cell_start, self.cell_items, self.pcell,
+                old_start, old_nbr, old_hist, self.start, self.nbr, self.hist, self.x_ref,
+                self.prm)
+            if cnt >= 0:
+                break
+            self._allocate(2 * self.nbr.shape[0])
+
+    def _allocate(self, cap: int) -> None:
+        """(Re)allocate the list arrays with capacity ``cap``, keeping the current list."""
+        nbr = np.zeros(cap, dtype=np.int32)
+        hist = np.zeros((cap, 3))
+        if hasattr(self, "nbr"):
+            used = int(self.start[self.n])
+            nbr[:used] = self.nbr[:used]
+            hist[:used] = self.hist[:used]
+        self.nbr, self.hist = nbr, hist
+        self.tmp_nbr = np.zeros(cap, dtype=np.int32)
+        self.tmp_hist = np.zeros((cap, 3))
+
+    @property
+    def list_size(self) -> int:
+        return int(self.start[self.n])
+
+    def nbytes(self) -> int:
+        """Bytes held by the state's arrays (the memory the simulation needs)."""
+        return sum(v.nbytes for v in vars(self).values() if isinstance(v, np.ndarray))
+
+    def advance(self, n_steps: int, dt: float, dt_last: float = 0.0, omega0: float = 0.0,
+                alpha: float = 0.0) -> float:
+        """Advance ``n_steps`` of ``dt`` plus one of ``dt_last``; returns the worst overlap.
+
+        The drum turns at ``omega0 + alpha t`` (t from the start of this call).
+        """
+        resume = False
+        while True:
+            status = self.stepper.advance(
+                self.pos, self.vel, self.omg, self.frc, self.trq, self.radius, self.mass,
+                self.inv_mass, self.inv_inertia, self.start, self.nbr, self.hist, self.hist_c,
+                self.hist_lo, self.hist_hi, self.x_ref, self.grid, self.cell_start,
+                self.cell_items, self.pcell, self.tmp_start, self.tmp_nbr, self.tmp_hist,
+                self.prm, int(n_steps), float(dt), float(dt_last), float(omega0),
+                float(alpha), resume, self.stats)
+            if status != STATUS_CAPACITY:
+                break
+            self._allocate(int(self.stats[S_NEED]))
+            resume = True
+        done = int(self.stats[S_STEPS])
+        self.steps += done
+        self.rebuilds += int(self.stats[S_REBUILDS])
+        self.time += n_steps * dt + (dt_last if dt_last > 0 else 0.0)
+        self.angle += float(self.stats[S_ANGLE])
+        if status == STATUS_NAN:
+            raise _Blowup("nan", f"positions became NaN/inf after {done} of {n_steps} steps")
+        return float(self.stats[S_WORST])
+
+    def contact_pairs(self):
+        """Pairs (i, j) with a non-zero tangential history and their springs."""
+        n = self.n
+        used = self.list_size
+        rows = np.repeat(np.arange(n), np.diff(self.start))
+        h = self.hist[:used]
+        live = np.any(h != 0.0, axis=1)
+        pairs = np.stack([rows[live], self.nbr[:used][live].astype(np.int64)], axis=1)
+        return pairs, h[live].copy()
+
+    def to_bed(self, meta: dict | None = None) -> Bed:
+        """A checkpoint of the current state (copies)."""
+        pairs, hist = self.contact_pairs()
+        return Bed(self.pos.T.copy(), self.vel.T.copy(), self.omg.T.copy(), self.frc.T.copy(),
+                   self.trq.T.copy(), self.radius.copy(), self.mass.copy(), self.time,
+                   self.angle, self.rpm, pairs, hist,
+                   np.stack([self.hist_c, self.hist_lo, self.hist_hi]).copy(), self.scene,
+                   dict(meta or {}))
+
+    def kinetic_energy(self) -> float:
+        inertia = 0.4 * self.mass * self.radius**2
+        return 0.5 * float(np.sum(self.mass * np.sum(self.vel**2, axis=0))
+                           + np.sum(inertia * np.sum(self.omg**2, axis=0)))
+
+    def check(self, worst_overlap: float) -> None:
+        """Raise :class:`_Blowup` if the state is unphysical."""
+        if not np.all(np.isfinite(self.pos)) or not np.all(np.isfinite(self.vel)):
+            raise _Blowup("nan", "positions or velocities became NaN/inf")
+        if worst_overlap > MAX_OVERLAP_FRACTION:
+            raise _Blowup("overlap", f"an overlap reached {worst_overlap:.2f} of the particle "
+                          f"radius (limit {MAX_OVERLAP_FRACTION})")
+        R = self.scene.drum.radius
+        r = np.sqrt(self.pos[0] ** 2 + self.pos[1] ** 2)
+        out = np.nonzero(r > R)[0]
+        if out.size == 0 and not self.periodic:
+            z = self.pos[2]
+            out = np.nonzero((z < 0.0) | (z > self.scene.drum.length))[0]
+        if out.size:
+            raise _Blowup("escape", f"particle {int(out[0])} left the drum (centre at "
+                          f"r = {r[out[0]]:.4g} m, z = {self.pos[2, out[0]]:.4g} m; drum radius "
+                          f"{R:.4g} m)")
+
+
+class _Blowup(Exception):
+    def __init__(self, cause: str, message: str):
+        super().__init__(message)
+        self.cause = cause
+
+
+def _simulation_error(scene, exc: _Blowup, checkpoint: Bed, when: str) -> SimulationError:
+    frac = scene.time_step_fraction
+    return SimulationError(
+        f"DEM blew up {when}: {exc} ({exc.cause}). The time step is {scene.time_step:.3g} s = "
+        f"{frac:.2f} of the Rayleigh time step ({scene.rayleigh_time_step:.3g} s); the likely fix "
+        f"is a smaller time step (run.time_step_fraction <= 0.15, i.e. time_step <= "
+        f"{0.15 * scene.rayleigh_time_step:.3g} s), or stiffer particles / a slower drum if the "
+        "overlaps come from violent impacts. The last good state is in .checkpoint.",
+        checkpoint=checkpoint)
+
+
+def _progress_bar(enabled: bool, total: float, desc: str):
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit="rev", disable=not enabled, leave=False,
+                bar_format="{l_bar}{bar}| {n:.1f}/{total:.0f} rev [{elapsed}<{remaining}"
+                           "{postfix}]")
+
+
+# ---------------------------------------------------------------------- settle
+def _bed_from_positions(scene, positions: np.ndarray) -> Bed:
+    n = positions.shape[0]
+    radii = np.full(n, scene.particles.radius)
+    masses = np.full(n, scene.particles.mass)
+    z = np.zeros((n, 3))
+    return Bed(positions, z, z.copy(), z.copy(), z.copy(), radii, masses, scene=scene)
+
+
+def fill(scene) -> Bed:
+    """A bed of non-overlapping particles at random (seed ``scene.run.seed``), at rest."""
+    rng = np.random.default_rng(scene.run.seed)
+    radii = np.full(scene.particles.count, scene.particles.radius)
+    return _bed_from_positions(scene, random_fill(scene, radii, rng))
+
+
+def settle(scene, *, progress: bool = True, skin: float | None = None) -> Bed:
+    """Fill the drum at random and let the bed settle under gravity with the drum at rest.
+
+    Settling stops once the mean kinetic energy per particle is below
+    :data:`SETTLE_KE_FRACTION` ``* m g d`` (checked every :data:`SETTLE_CHECK_INTERVAL` s, after
+    the time a particle needs to fall across the drum) or after ``scene.run.settle_time`` s.
+
+    Parameters
+    ----------
+    scene : Scene
+    progress : bool
+        Show a tqdm bar (simulated seconds).
+    skin : float, optional
+        Verlet skin, m.
+
+    Returns
+    -------
+    Bed
+        The settled bed, at time 0 and drum angle 0 (settling time is not part of the run);
+        ``meta`` records ``settle_seconds`` and ``settle_kinetic_energy``.
+    """
+    from drumctl.scene import GRAVITY, Scene
+
+    if not isinstance(scene, Scene):
+        raise ValidationError(f"scene must be a drumctl Scene, got {type(scene).__name__}")
+    bed = fill(scene)
+    state = State(scene, bed, skin=skin)
+    dt = scene.time_step
+    m, d = scene.particles.mass, scene.particles.diameter
+    threshold = SETTLE_KE_FRACTION * m * GRAVITY * d * scene.particles.count
+    t_fall = math.sqrt(2.0 * scene.drum.diameter / GRAVITY)
+    chunk = max(1, round(SETTLE_CHECK_INTERVAL / dt))
+    t_end = scene.run.settle_time
+    last_good = state.to_bed()
+    ke = float("inf")
+    from tqdm import tqdm
+
+    with tqdm(total=t_end, desc="settle", unit="s", disable=not progress, leave=False) as bar:
+        while state.time < t_end - 0.5 * dt:
+            n = min(chunk, max(1, round((t_end - state.time) / dt)))
+            try:
+                worst = state.advance(n, dt)
+                state.check(worst)
+            except _Blowup as exc:
+                raise _simulation_error(scene, exc, last_good, "while settling") from None
+            bar.update(n * dt)
+            ke = state.kinetic_energy()
+            bar.set_postfix_str(f"KE {ke:.2e} J")
+            last_good = None
+            if state.time >= t_fall and ke < threshold:
+                break
+            last_good = state.to_bed()
+    settled_for = state.time
+    state.time = 0.0
+    state.angle = 0.0
+    return state.to_bed(meta={"settle_seconds": settled_for, "settle_kinetic_energy": ke,
+                              "settle_threshold": threshold})
+
+
+# ---------------------------------------------------------------------- rotate
+class _SpeedProfile:
+    """Drum speed as a function of time within each revolution: ramp, then constant."""
+
+    def __init__(self, rpms: np.ndarray, ramp_time: float, rpm_before: float):
+        self.omegas = np.asarray(rpms, float) * 2.0 * math.pi / 60.0
+        self.ramp_time = ramp_time
+        self.omega_before = rpm_before * 2.0 * math.pi / 60.0
+
+    def revolution(self, k: int):
+        """(omega at the start, omega after the ramp, ramp duration) of revolution k."""
+        wb = self.omegas[k]
+        if k == 0 or self.ramp_time <= 0.0:
+            return wb, wb, 0.0
+        wa = self.omegas[k - 1]
+        if wa == wb:
+            return wb, wb, 0.0
+        return wa, wb, self.ramp_time
+
+
+def _validate_run_args(scene, rpm, schedule, ramp_time, warmup, revolutions, spr):
+    from drumctl.errors import check_positive
+
+    run = scene.run
+    warmup = run.warmup_revolutions if warmup is None else warmup
+    spr = run.samples_per_revolution if spr is None else spr
+    for name, value, low in (("warmup_revolutions", warmup, 0),
+                             ("samples_per_revolution", spr, 1)):
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+            raise ValidationError(f"{name} = {value!r} is not allowed: it must be an integer "
+                                  f">= {low}")
+    ramp_time = check_positive("ramp_time", ramp_time, allow_zero=True, exc=ValidationError)
+    if schedule is not None:
+        if rpm is not None:
+            raise ValidationError("give rpm or schedule, not both (rpm = "
+                                  f"{rpm!r}, schedule of {len(schedule)} speeds)")
+        sched = np.asarray(schedule, dtype=float).ravel()
+        if sched.size == 0 or not np.all(np.isfinite(sched)) or np.any(sched <= 0.0):
+            raise ValidationError(f"schedule = {schedule!r} is not allowed: it must be a "
+                                  "non-empty sequence of finite rpm > 0, one per revolution")
+        if revolutions is None:
+            revolutions = sched.size - warmup
+        if revolutions < 1 or sched.size != warmup + revolutions:
+            raise ValidationError(
+                f"schedule has {sched.size} speeds; it needs one per revolution, warm-up "
+                f"({warmup}) plus learning ({revolutions}) = {warmup + max(revolutions, 0)}")
+    else:
+        rpm = run.rpm if rpm is None else check_positive("rpm", rpm, exc=ValidationError)
+        revolutions = run.revolutions if revolutions is None else revolutions
+        sched = np.full(warmup + max(int(revolutions), 0), float(rpm))
+    if isinstance(revolutions, bool) or not isinstance(revolutions, (int, np.integer)) \
+            or revolutions < 1:
+        raise ValidationError(f"revolutions = {revolutions!r} is not allowed: it must be an "
+                              "integer >= 1")
+    # a ramp must finish within its revolution
+    w = sched * 2.0 * math.pi / 60.0
+    if ramp_time > 0.0 and sched.size > 1:
+        turn = 0.5 * (w[:-1] + w[1:]) * ramp_time
+        bad = np.nonzero((turn >= 2.0 * math.pi) & (w[:-1] != w[1:]))[0]
+        if bad.size:
+            k = int(bad[0])
+            raise ValidationError(
+                f"ramp_time = {ramp_time!r} s is too long: the ramp from {sched[k]} to "
+                f"{sched[k + 1]} rpm would take more than one revolution; use ramp_time < "
+                f"{2.0 * math.pi / (0.5 * (w[k] + w[k + 1])):.3g} s")
+    return sched, float(ramp_time), int(warmup), int(revolutions), int(spr)
+
+
+def run(scene, *, bed: Bed | None = None, rpm: float | None = None, schedule=None,
+        ramp_time: float = 0.0, warmup_revolutions: int | None = None,
+        revolutions: int | None = None, samples_per_revolution: int | None = None,
+        output: str | Path | None = None, velocities: bool = False, spins: bool = False,
+        progress: bool = True, return_bed: bool = False, skin: float | None = None):
+    """Turn the drum and sample the particles.
+
+    Parameters
+    ----------
+    scene : Scene
+    bed : Bed, optional
+        Starting state (default: :func:`settle` of the scene). Reuse one settled bed for a sweep.
+    rpm : float, optional
+        Constant drum speed (default ``scene.run.rpm``).
+    schedule : sequence of float, optional
+        Drum speed (rpm) of each revolution, warm-up first then learning; instead of ``rpm``.
+    ramp_time : float
+        Seconds to change linearly between the speeds of consecutive revolutions (the ramp
+        starts when a revolution starts and must end within it). The first revolution starts at
+        its speed at once.
+    warmup_revolutions, revolutions, samples_per_revolution : int, optional
+        Default from ``scene.run``; with a schedule, ``revolutions`` defaults to
+        ``len(schedule) - warmup_revolutions``.
+    output : path-like, optional
+        Stream the samples to this HDF5 trajectory file (bounded memory); the returned
+        trajectory is read back from it.
+    velocities, spins : bool
+        Also sample velocities / angular velocities.
+    progress : bool
+        Show a tqdm bar: revolutions, simulated seconds, particle-steps per second.
+    return_bed : bool
+        Also return the final state as a :class:`Bed` (for checkpoints and restarts).
+    skin : float, optional
+        Verlet skin, m.
+
+    Returns
+    -------
+    Trajectory or (Trajectory, Bed)
+        ``revolutions * samples_per_revolution + 1`` samples, the first at the start of the
+        first learning revolution, with time, cumulative drum angle and the rpm in effect.
+
+    Raises
+    ------
+    SimulationError
+        On NaN, an overlap above :data:`MAX_OVERLAP_FRACTION` of a radius, or a particle outside
+        the drum; ``.checkpoint`` holds the last good :class:`Bed`.
+    """
+    from drumctl.scene import Scene
+    from drumctl.trajectory import Trajectory, TrajectoryWriter
+
+    if not isinstance(scene, Scene):
+        raise ValidationError(f"scene must be a drumctl Scene, got {type(scene).__name__}")
+    sched, ramp_time, warmup, revolutions, spr = _validate_run_args(
+        scene, rpm, schedule, ramp_time, warmup_revolutions, revolutions,
+        samples_per_revolution)
+    if bed is None:
+        bed = settle(scene, progress=progress, skin=skin)
+    elif not isinstance(bed, Bed):
+        raise ValidationError(f"bed must be a Bed, got {type(bed).__name__}")
+    elif bed.n_particles != scene.particles.count:
+        raise ValidationError(f"bed holds {bed.n_particles} particles but the scene has "
+                              f"particles.count = {scene.particles.count}")
+    used = scene.updated(run={"rpm": float(sched[0]), "warmup_revolutions": warmup,
+                              "revolutions": revolutions, "samples_per_revolution": spr})
+    state = State(used, bed, skin=skin)
+    profile = _SpeedProfile(sched, ramp_time, bed.rpm)
+    dt = used.time_step
+    n_total = warmup + revolutions
+    meta = {"warmup_revolutions": warmup, "ramp_time": ramp_time, "time_step": dt,
+            "skin": state.skin, "seed": scene.run.seed}
+    if schedule is not None:
+        meta["schedule_rpm"] = np.asarray(sched)
+
+    writer = None
+    blocks: list = []
+    if output is not None:
+        writer = TrajectoryWriter(output, state.radius, spr, scene=used, velocities=velocities,
+                                  spins=spins, meta=meta)
+
+    def record():
+        rpm_now = state.rpm
+        sample = (state.pos.T.copy(), state.time, state.angle, rpm_now,
+                  state.vel.T.copy() if velocities else None,
+                  state.omg.T.copy() if spins else None)
+        if writer is not None:
+            writer.append(*sample)
+        else:
+            blocks.append(sample)
+
+    angle0 = state.angle
+    last_good = state.to_bed()
+    wall_clock = _time.perf_counter()
+    steps0 = state.steps
+    bar = _progress_bar(progress, n_total, "rotate")
+    try:
+        for k in range(n_total):
+            wa, wb, tr = profile.revolution(k)
+            tau = 0.0  # time since the start of this revolution
+            state.rpm = wa * 60.0 / (2.0 * math.pi)
+            if k == warmup:
+                record()
+            for s in range(1, spr + 1):
+                target = angle0 + 2.0 * math.pi * (k + s / spr)
+                tau, worst = _advance_to(state, target, wa, wb, tr, tau, dt)
+                state.angle = target  # exact sample angles (the kernel agrees to rounding)
+                state.rpm = (wb if tau >= tr else wa + (wb - wa) * tau / tr) * 60.0 / (
+                    2.0 * math.pi)
+                try:
+                    state.check(worst)
+                except _Blowup as exc:
+                    raise _simulation_error(used, exc, last_good,
+                                            f"in revolution {k + 1} of {n_total}") from None
+                if k >= warmup:
+                    record()
+                last_good = state.to_bed()
+                bar.update(1.0 / spr)
+                elapsed = _time.perf_counter() - wall_clock
+                rate = (state.steps - steps0) * state.n / max(elapsed, 1e-9)
+                bar.set_postfix_str(f"t={state.time:.3f} s, {rate / 1e6:.2f} M particle-steps/s")
+    except BaseException:
+        if writer is not None:
+            writer.abort()
+        raise
+    finally:
+        bar.close()
+    elapsed = _time.perf_counter() - wall_clock
+    meta["wall_seconds"] = elapsed
+    meta["particle_steps_per_second"] = (state.steps - steps0) * state.n / max(elapsed, 1e-9)
+    meta["rebuilds"] = state.rebuilds
+    if writer is not None:
+        for key in ("wall_seconds", "particle_steps_per_second", "rebuilds"):
+            writer._fh.attrs[f"meta_{key}"] = meta[key]
+        writer.close()
+        traj = Trajectory.read(output)
+    else:
+        pos, times, angles, rpms, vel, spin = zip(*blocks)
+        traj = Trajectory(np.stack(pos), np.array(times), np.array(angles), np.array(rpms), spr,
+                          state.radius.copy(), np.stack(vel) if velocities else None,
+                          np.stack(spin) if spins else None, used, meta)
+    if return_bed:
+        return traj, state.to_bed()
+    return traj
+
+
+def _advance_to(state: State, target: float, wa: float, wb: float, tr: float, tau: float,
+                dt: float) -> tuple[float, float]:
+    """Advance until the drum angle reaches ``target``.
+
+    The revolution's speed ramps linearly from ``wa`` to ``wb`` (rad/s) during its first ``tr``
+    seconds, then stays at ``wb``; ``tau`` is the time since the revolution started. Returns the
+    new ``tau`` and the worst overlap seen.
+    """
+    worst = 0.0
+    while True:
+        remaining = target - state.angle
+        if tau < tr:
+            alpha = (wb - wa) / tr
+            w0 = wa + alpha * tau
+            left = tr - tau
+            ramp_angle = w0 * left + 0.5 * alpha * left * left
+            if remaining <= ramp_angle:
+                # w0 T + alpha T^2 / 2 = remaining, in the cancellation-free form
+                T = 2.0 * remaining / (w0 + math.sqrt(max(w0 * w0 + 2.0 * alpha * remaining,
+                                                          0.0)))
+                final = True
+            else:
+                T, remaining, final = left, ramp_angle, False
+        else:
+            alpha, w0 = 0.0, wb
+            T = remaining / wb
+            final = True
+        n = int(T // dt)
+        rest = T - n * dt
+        if rest < 1e-9 * dt:
+            rest = 0.0
+        before = state.angle
+        worst = max(worst, state.advance(n, dt, rest, w0, alpha))
+        # the kernel integrates the angle too; keep the analytic value (no drift)
+        state.angle = before + remaining
+        if not final:
+            tau = tr
+            continue
+        return tau + T, worst

@@ -1,0 +1,193 @@
+"""Velocity-Verlet time stepping of translation and rotation, many steps per kernel call.
+
+One step (``dt`` may differ between steps; the last step of a call may be shorter so that a
+sample falls exactly on its drum angle)::
+
+    v += dt/2 (F/m + g);  w += dt/2 T/I;  x += dt v         (kick, drift)
+    rebuild the Verlet list if a particle moved more than skin/2 since the last build
+    F, T = contacts(x, v, w)                                (wall moving at Omega(t + dt))
+    v += dt/2 (F/m + g);  w += dt/2 T/I                     (kick)
+
+The drum speed changes linearly in time within a call, ``Omega(t) = omega0 + alpha t``, which is
+how speed ramps are followed. Nothing is allocated inside the loop: the caller owns every array
+(see :class:`drumctl.dem.engine.State`). If a rebuild needs more list capacity than the caller
+gave, the call stops *between* the drift and the force evaluation and returns
+:data:`STATUS_CAPACITY`; the caller grows the arrays and calls again with ``resume=True``,
+which continues exactly there (no step is lost or repeated).
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+from numba import njit
+
+from drumctl.dem.contact import P_GRAVITY, P_LENGTH, P_SKIN, make_force_kernels
+from drumctl.dem.neighbours import build_list
+
+STATUS_OK = 0
+STATUS_CAPACITY = 1
+STATUS_NAN = 2
+
+# stats vector written by ``advance``
+S_STEPS, S_WORST, S_REBUILDS, S_ANGLE, S_NEED = 0, 1, 2, 3, 4
+N_STATS = 5
+
+
+@lru_cache(maxsize=None)
+def make_stepper(rolling: bool, periodic: bool):
+    """The ``advance`` kernel for one feature set (built and compiled once, cached on disk)."""
+    k = make_force_kernels(rolling, periodic)
+    pair_forces = k.pair_forces
+    wall_forces = k.wall_forces
+
+    @njit(cache=True)
+    def compute_forces(pos, vel, omg, radius, mass, start, nbr, hist, hist_c, hist_lo, hist_hi,
+                       frc, trq, prm, wall_w, dt):
+        n = pos.shape[1]
+        for i in range(n):
+            frc[0, i] = 0.0
+            frc[1, i] = 0.0
+            frc[2, i] = 0.0
+            trq[0, i] = 0.0
+            trq[1, i] = 0.0
+            trq[2, i] = 0.0
+        w1 = pair_forces(pos, vel, omg, radius, mass, start, nbr, hist, frc, trq, prm, dt)
+        w2 = wall_forces(pos, vel, omg, radius, mass, hist_c, hist_lo, hist_hi, frc, trq, prm,
+                         wall_w, dt)
+        return max(w1, w2)
+
+    @njit(cache=True)
+    def advance(pos, vel, omg, frc, trq, radius, mass, inv_mass, inv_inertia,
+                start, nbr, hist, hist_c, hist_lo, hist_hi, x_ref,
+                grid, cell_start, cell_items, pcell, tmp_start, tmp_nbr, tmp_hist,
+                prm, n_steps, dt, dt_last, omega0, alpha, resume, stats):
+        """Advance ``n_steps`` steps of ``dt`` then one of ``dt_last`` (if > 0).
+
+        ``stats`` receives steps done, the largest overlap / radius, rebuilds, the drum angle
+        turned and (on STATUS_CAPACITY) the list size needed. Returns a STATUS_* code.
+        """
+        n = pos.shape[1]
+        g = prm[P_GRAVITY]
+        length = prm[P_LENGTH]
+        half = 0.5 * length
+        skin = prm[P_SKIN]
+        lim2 = 0.25 * skin * skin
+        total = n_steps + (1 if dt_last > 0.0 else 0)
+        done = int(stats[S_STEPS]) if resume else 0
+        if not resume:
+            stats[S_WORST] = 0.0
+            stats[S_REBUILDS] = 0.0
+            stats[S_ANGLE] = 0.0
+        t = 0.0
+        for s in range(done):
+            t += dt if s < n_steps else dt_last
+        while done < total:
+            h = dt if done < n_steps else dt_last
+            hh = 0.5 * h
+            rebuild = resume
+            if not resume:
+                move2 = 0.0
+                for i in range(n):
+                    im = inv_mass[i]
+                    ii = inv_inertia[i]
+                    vx = vel[0, i] + hh * frc[0, i] * im
+                    vy = vel[1, i] + hh * (frc[1, i] * im - g)
+                    vz = vel[2, i] + hh * frc[2, i] * im
+                    vel[0, i] = vx
+                    vel[1, i] = vy
+                    vel[2, i] = vz
+                    omg[0, i] += hh * trq[0, i] * ii
+                    omg[1, i] += hh * trq[1, i] * ii
+                    omg[2, i] += hh * trq[2, i] * ii
+                    x = pos[0, i] + h * vx
+                    y = pos[1, i] + h * vy
+                    z = pos[2, i] + h * vz
+                    if periodic:
+                        if z >= length:
+                            z -= length
+                        elif z < 0.0:
+                            z += length
+                    pos[0, i] = x
+                    pos[1, i] = y
+                    pos[2, i] = z
+                    dx = x - x_ref[0, i]
+                    dy = y - x_ref[1, i]
+                    dz = z - x_ref[2, i]
+                    if periodic:
+                        if dz > half:
+                            dz -= length
+                        elif dz < -half:
+                            dz += length
+                    m2 = dx * dx + dy * dy + dz * dz
+                    if m2 > move2:
+                        move2 = m2
+                if not (move2 < 1e300):  # NaN or inf positions
+                    stats[S_STEPS] = done
+                    return STATUS_NAN
+                rebuild = move2 > lim2
+            resume = False
+            if rebuild:
+                cnt = build_list(pos, radius, skin, grid, periodic, length, cell_start,
+                                 cell_items, pcell, start, nbr, hist, tmp_start, tmp_nbr,
+                                 tmp_hist)
+                if cnt < 0:
+                    stats[S_STEPS] = done
+                    # a safe upper bound: every particle's row as full as the fullest possible
+                    stats[S_NEED] = 2 * nbr.shape[0]
+                    return STATUS_CAPACITY
+                for i in range(n + 1):
+                    start[i] = tmp_start[i]
+                for q in range(cnt):
+                    nbr[q] = tmp_nbr[q]
+                    hist[q, 0] = tmp_hist[q, 0]
+                    hist[q, 1] = tmp_hist[q, 1]
+                    hist[q, 2] = tmp_hist[q, 2]
+                for i in range(n):
+                    x_ref[0, i] = pos[0, i]
+                    x_ref[1, i] = pos[1, i]
+                    x_ref[2, i] = pos[2, i]
+                stats[S_REBUILDS] += 1.0
+            w_old = omega0 + alpha * t
+            t += h
+            w_new = omega0 + alpha * t
+            worst = compute_forces(pos, vel, omg, radius, mass, start, nbr, hist, hist_c,
+                                   hist_lo, hist_hi, frc, trq, prm, w_new, h)
+            if worst > stats[S_WORST]:
+                stats[S_WORST] = worst
+            stats[S_ANGLE] += 0.5 * h * (w_old + w_new)
+            for i in range(n):
+                im = inv_mass[i]
+                ii = inv_inertia[i]
+                vel[0, i] += hh * frc[0, i] * im
+                vel[1, i] += hh * (frc[1, i] * im - g)
+                vel[2, i] += hh * frc[2, i] * im
+                omg[0, i] += hh * trq[0, i] * ii
+                omg[1, i] += hh * trq[1, i] * ii
+                omg[2, i] += hh * trq[2, i] * ii
+            done += 1
+        stats[S_STEPS] = done
+        return STATUS_OK
+
+    @njit(cache=True)
+    def initial_build(pos, radius, grid, cell_start, cell_items, pcell, old_start, old_nbr,
+                      old_hist, start, nbr, hist, x_ref, prm):
+        """First list build (history from ``old_*``, e.g. a checkpoint); returns the count."""
+        cnt = build_list(pos, radius, prm[P_SKIN], grid, periodic, prm[P_LENGTH], cell_start,
+                         cell_items, pcell, old_start, old_nbr, old_hist, start, nbr, hist)
+        if cnt >= 0:
+            for i in range(pos.shape[1]):
+                x_ref[0, i] = pos[0, i]
+                x_ref[1, i] = pos[1, i]
+                x_ref[2, i] = pos[2, i]
+        return cnt
+
+    class Stepper:
+        pass
+
+    ns = Stepper()
+    ns.advance = advance
+    ns.compute_forces = compute_forces
+    ns.initial_build = initial_build
+    ns.kernels = k
+    return ns
