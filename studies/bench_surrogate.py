@@ -1,0 +1,145 @@
+"""Benchmark: the surrogate over 1000 revolutions x 1000 initial distributions on one core.
+
+Target (issue 8): under 0.1 s on one core with the paper's 88 cells. Every case is timed in this
+run against a naive per-step, per-distribution loop (the baseline), so the ratios hold on a
+noisy shared machine; the absolute seconds are for this machine only.
+
+Cases
+-----
+naive            for each revolution: P(w_k) interpolated; for each distribution: P @ S
+per-step P       for each revolution: P(w_k) interpolated, one (88 x 88) @ (88 x m) product
+simulate states  model.simulate(S0, schedule): all K+1 states, shape (K+1, 88, m)
+simulate groups  model.simulate(S0, schedule, outputs=C): 4 cell groups per revolution,
+                 (K+1, 4, m), via the propagator path (products of P formed once)
+
+Run:  python studies/bench_surrogate.py [--revolutions 1000] [--distributions 1000]
+      [--repeat 3] [--json OUT.json]
+"""
+
+from __future__ import annotations
+
+import os
+
+# One core: BLAS threads must be fixed before numpy loads its BLAS.
+for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ[_v] = "1"
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import platform  # noqa: E402
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from drumctl.surrogate import SpeedScheduledModel  # noqa: E402
+
+TARGET_S = 0.1
+
+
+def make_model(n: int, rng) -> SpeedScheduledModel:
+    """Five speeds with sparse, bed-like random columns (about 15 reachable cells each)."""
+    rpms = [40.0, 90.0, 140.0, 190.0, 240.0]
+    Ps = np.zeros((len(rpms), n, n))
+    for q in range(len(rpms)):
+        for j in range(n):
+            to = (j + rng.integers(-7, 8, size=15)) % n
+            np.add.at(Ps[q][:, j], to, rng.dirichlet(np.ones(15)))
+    return SpeedScheduledModel.from_matrices(rpms, Ps)
+
+
+def schedule(K: int, rng) -> np.ndarray:
+    """Steps and ramps across the range, a new speed every 1 to 10 revolutions."""
+    out = []
+    while len(out) < K:
+        w = rng.uniform(40.0, 240.0)
+        out.extend([round(w, 1)] * int(rng.integers(1, 11)))
+    return np.asarray(out[:K])
+
+
+def naive(model, S0, sched):
+    S = S0.copy()
+    out = [S.copy()]
+    for w in sched:
+        P = model.P(float(w))
+        for j in range(S.shape[1]):
+            S[:, j] = P @ S[:, j]
+        out.append(S.copy())
+    return np.array(out)
+
+
+def per_step(model, S0, sched):
+    out = np.empty((sched.size + 1,) + S0.shape)
+    out[0] = S0
+    for k, w in enumerate(sched):
+        out[k + 1] = model.P(float(w)) @ out[k]
+    return out
+
+
+def best_of(fn, repeat):
+    times, result = [], None
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        result = fn()
+        times.append(time.perf_counter() - t0)
+    return min(times), result
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--revolutions", type=int, default=1000)
+    ap.add_argument("--distributions", type=int, default=1000)
+    ap.add_argument("--cells", type=int, default=88)
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--json", metavar="OUT.json")
+    args = ap.parse_args(argv)
+
+    try:  # belt and braces: also limit threads of an already loaded BLAS
+        from threadpoolctl import threadpool_limits
+
+        threadpool_limits(1)
+    except ImportError:  # pragma: no cover
+        pass
+    rng = np.random.default_rng(args.seed)
+    n, K, m = args.cells, args.revolutions, args.distributions
+    model = make_model(n, rng)
+    sched = schedule(K, rng)
+    S0 = rng.dirichlet(np.ones(n) * 0.2, size=m).T
+    groups = np.zeros((4, n))
+    groups[np.arange(n) % 4, np.arange(n)] = 1.0
+
+    t_naive, ref = best_of(lambda: naive(model, S0, sched), 1)
+    cases = [("naive", t_naive, 0.0)]
+    t, res = best_of(lambda: per_step(model, S0, sched), args.repeat)
+    cases.append(("per-step P", t, float(np.abs(res - ref).max())))
+    t, res = best_of(lambda: model.simulate(S0, sched), args.repeat)
+    cases.append(("simulate states", t, float(np.abs(res - ref).max())))
+    del res
+    t, res = best_of(lambda: model.simulate(S0, sched, outputs=groups), args.repeat)
+    cases.append(("simulate groups", t, float(np.abs(res - np.matmul(groups, ref)).max())))
+
+    print(f"surrogate benchmark: {K} revolutions x {m} distributions, {n} cells, one core; "
+          f"best of {args.repeat} (naive: 1 run)")
+    print(f"{'case':<16} {'time (s)':>10} {'speed-up vs naive':>18} {'max |diff|':>11} "
+          f"{'< 0.1 s':>8}")
+    rows = []
+    for name, t, diff in cases:
+        ok = t < TARGET_S
+        mark = "yes" if ok else "no"
+        print(f"{name:<16} {t:>10.4f} {t_naive / t:>18.1f} {diff:>11.2e} {mark:>8}")
+        rows.append({"case": name, "seconds": t, "speedup_vs_naive": t_naive / t,
+                     "max_abs_diff": diff, "under_target": ok})
+    if args.json:
+        from drumctl.store import atomic_write_text
+
+        atomic_write_text(args.json, json.dumps({
+            "revolutions": K, "distributions": m, "cells": n, "repeat": args.repeat,
+            "target_seconds": TARGET_S, "machine": platform.processor() or platform.machine(),
+            "python": platform.python_version(), "numpy": np.__version__, "cases": rows},
+            indent=2) + "\n")
+        print(f"wrote {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
