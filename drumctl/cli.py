@@ -20,6 +20,7 @@ COMMAND_MODULES = (
     "drumctl.commands.sweep",
     "drumctl.commands.export",
     "drumctl.commands.surrogate",
+    "drumctl.commands.identify",
 )
 
 
