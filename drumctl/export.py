@@ -76,6 +76,20 @@ def liggghts_deck(scene: Scene, *, mesh_file: str = "drum.stl", dump_file: str =
     ins_r = R - p.diameter
     margin = 0.5 * p.diameter
     skin = 0.5 * p.diameter
+    # First pass: what random sequential insertion reliably places (22 % solid of the region).
+    ins_volume = math.pi * ins_r**2 * (L - 2 * margin)
+    first = min(p.count, int(0.22 * ins_volume / p.volume))
+    fall_steps = int(math.ceil(0.2 / dt))
+    second_pass = ""
+    if first < p.count:
+        second_pass = (
+            f"region upper block {-R:.9g} {R:.9g} 0.0 {R:.9g} {-margin:.9g} {L + margin:.9g} "
+            "units box\n"
+            "region insreg2 intersect 2 insreg upper\n"
+            "fix ins2 all insert/pack seed 86028121 distributiontemplate pdd insert_every once "
+            f"overlapcheck yes all_in yes particles_in_region {p.count - first} region insreg2\n"
+            f"run {fall_steps}\n"
+            "unfix ins2\n")
     e, mu, muw, mur = m.restitution, m.friction, d.wall_friction, m.rolling_friction
     return f"""# LIGGGHTS 3.8 case exported by drumctl (drumctl export liggghts)
 # drum D = {d.diameter} m, L = {L} m with end walls; {p.count} particles of {p.diameter} m
@@ -117,14 +131,18 @@ region insreg cylinder z 0.0 0.0 {ins_r:.9g} {margin:.9g} {L - margin:.9g} units
 fix pts all particletemplate/sphere 15485863 atom_type 1 density constant {p.density:.9g} \
 radius constant {p.radius:.9g}
 fix pdd all particledistribution/discrete 32452843 1 pts 1.0
-fix ins all insert/pack seed 49979687 distributiontemplate pdd insert_every once \
-overlapcheck yes all_in yes particles_in_region {p.count} region insreg
-
 fix integr all nve/sphere
 thermo 10000
 thermo_style custom step atoms ke cpu
 thermo_modify lost ignore norm no
 
+# fill: random sequential packing stalls near 25 % solid, so insert in two passes, the second
+# into the empty upper half once the first has fallen
+fix ins1 all insert/pack seed 49979687 distributiontemplate pdd insert_every once \
+overlapcheck yes all_in yes particles_in_region {first} region insreg
+run {fall_steps}
+unfix ins1
+{second_pass}
 # settle
 run {settle_steps}
 

@@ -1,0 +1,43 @@
+"""LIGGGHTS export: the deck carries the scene's numbers, the STL is a closed drum."""
+
+import numpy as np
+
+from drumctl.cli import main
+from drumctl.export import drum_mesh, liggghts_deck
+from drumctl.scene import Scene
+
+
+def test_deck_carries_the_scene():
+    s = Scene.paper().updated(run={"rpm": 150.0}, material={"rolling_friction": 0.004})
+    deck = liggghts_deck(s)
+    assert "period 0.4" in deck  # 60 / 150 s per revolution
+    assert "timestep 2e-05" in deck
+    assert "coefficientRollingFriction peratomtypepair 2 0.004" in deck
+    assert "youngsModulus peratomtype 10000000" in deck
+    # Both insertion passes together place every particle.
+    counts = [int(line.split("particles_in_region")[1].split()[0])
+              for line in deck.splitlines() if "particles_in_region" in line]
+    assert sum(counts) == 2000
+    # Dumps at the sampling rate: 150 rpm -> 20000 steps per revolution, 10 samples.
+    assert "dump dmp all custom 2000 " in deck
+
+
+def test_mesh_is_a_closed_cylinder():
+    tris = drum_mesh(0.05, 0.017, segments=24)
+    assert tris.shape == (24 * 4, 3, 3)
+    r = np.hypot(tris[..., 0], tris[..., 1])
+    on_hull = np.isclose(r, 0.05) | np.isclose(r, 0.0)
+    assert on_hull.all()
+    # Every edge is shared by exactly two triangles: the surface is closed.
+    edges = {}
+    for t in np.round(tris, 12):
+        for a, b in ((0, 1), (1, 2), (2, 0)):
+            key = tuple(sorted((tuple(t[a]), tuple(t[b]))))
+            edges[key] = edges.get(key, 0) + 1
+    assert set(edges.values()) == {2}
+
+
+def test_cli_writes_case(tmp_path, capsys):
+    assert main(["export", "liggghts", "-o", str(tmp_path), "--rpm", "60"]) == 0
+    assert (tmp_path / "in.drum").exists() and (tmp_path / "drum.stl").exists()
+    assert "liggghts -in in.drum" in capsys.readouterr().out
