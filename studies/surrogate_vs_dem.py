@@ -1,0 +1,220 @@
+"""Study: the speed-scheduled surrogate against the DEM on held-out speeds and schedules.
+
+What it does (all DEM runs of one small scene, one core):
+
+1. Steady runs at the identified speeds, each from the settled bed with no warm-up. The first
+   ``--transient-revs`` revolutions are the transient out of the settled bed; steady-state
+   counts start after them. The DEM's own noise level is the mean total-variation (TV) distance
+   between whole-bed distributions of consecutive steady revolutions.
+2. A training schedule that steps between neighbouring identified speeds. Its transitions, and
+   the first revolutions of the steady runs, are pooled by the speed of the revolution in which
+   they start (``pool_counts_by_speed``) and added to the steady counts: the model "with
+   transients".
+3. Held-out speed: for each ``w*`` the surrogate is built without ``w*``; particles in the left
+   half of the bed are tagged at a steady revolution of the DEM run at ``w*`` and followed for
+   20 revolutions; the surrogate starts from the same tagged distribution. TV per revolution,
+   averaged over several start revolutions; in-sample (``w*`` included) for reference.
+4. Time-varying speed: a test schedule (different from the training one, with speeds between
+   the identified ones) crossing from rolling to centrifuging and back; the surrogate starts
+   from the DEM's bed at revolution 0 and predicts every revolution. Goal (issue 8): whole-bed
+   TV per revolution within twice the DEM's steady revolution-to-revolution TV (interpolated in
+   speed) on every revolution.
+5. Run time: DEM against surrogate for the same prediction.
+
+Run:  python studies/surrogate_vs_dem.py --out studies/out/surrogate_vs_dem
+(DEM runs are cached as trajectory files in the out folder; delete them to rerun.)
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+SPEEDS = (30.0, 60.0, 90.0, 120.0, 150.0, 180.0)
+HELD_OUT = (90.0, 150.0)
+TRAIN = (30, 60, 30, 90, 60, 120, 90, 150, 120, 180, 150, 180, 120, 150, 90, 120, 60, 90, 30, 60)
+TEST = "45x4,100x4,165x4,75x4,135x4,30x4"
+
+
+def scene_small():
+    from drumctl.scene import Scene
+
+    # The paper's drum and fill (35 %) with 6 mm particles (250 of them) so that a run takes
+    # seconds per revolution on one core; time step 0.2 of the Rayleigh step.
+    return Scene.paper().updated(
+        particles={"count": 250, "diameter": 0.006},
+        run={"time_step": None, "time_step_fraction": 0.2, "settle_time": 0.3,
+             "samples_per_revolution": 10, "seed": 7})
+
+
+def dem_run(out: Path, name: str, scene, bed, **kw):
+    """Run (or reuse the cached file of) one DEM run; returns (Trajectory, wall seconds)."""
+    from drumctl import dem
+    from drumctl.trajectory import Trajectory
+
+    path = out / f"{name}.h5"
+    meta = out / f"{name}.json"
+    if path.exists() and meta.exists():
+        return Trajectory.read(path), json.loads(meta.read_text())["wall_s"]
+    t0 = time.perf_counter()
+    tr = dem.run(scene, bed=bed, warmup_revolutions=0, output=path, progress=False, **kw)
+    wall = time.perf_counter() - t0
+    meta.write_text(json.dumps({"wall_s": wall}))
+    return tr, wall
+
+
+def per_revolution(cells: np.ndarray, spr: int, n: int, who=None) -> np.ndarray:
+    """Distribution over cells at each whole revolution (samples 0, spr, 2 spr, ...)."""
+    rows = cells[::spr]
+    if who is not None:
+        rows = rows[:, who]
+    out = np.stack([np.bincount(r[r >= 0], minlength=n) for r in rows]).astype(float)
+    return out / out.sum(axis=1, keepdims=True)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--out", type=Path, default=Path("studies/out/surrogate_vs_dem"))
+    ap.add_argument("--revolutions", type=int, default=30, help="per steady run")
+    ap.add_argument("--transient-revs", type=int, default=3)
+    ap.add_argument("--horizon", type=int, default=20, help="held-out prediction, revolutions")
+    args = ap.parse_args(argv)
+
+    from drumctl import dem
+    from drumctl.cells import CellGrid
+    from drumctl.markov import count_transitions
+    from drumctl.store import atomic_write_text
+    from drumctl.surrogate import (
+        SpeedScheduledModel,
+        counts_to_P,
+        parse_schedule,
+        pool_counts_by_speed,
+        tv_distance,
+    )
+
+    out = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    scene = scene_small()
+    grid = CellGrid.paper(scene.drum.diameter)
+    n = grid.n_cells
+    spr = scene.run.samples_per_revolution
+    t0 = time.perf_counter()
+    bed = dem.settle(scene, progress=False)
+    print(f"settled {scene.particles.count} particles in {time.perf_counter() - t0:.1f} s; "
+          f"critical speed {scene.critical_rpm:.0f} rpm")
+
+    # 1. steady runs ---------------------------------------------------------------------
+    steady_C, trans_C, fluct, cells_at, wall_at = {}, {}, {}, {}, {}
+    for w in SPEEDS:
+        tr, wall = dem_run(out, f"steady_{int(w)}", scene, bed, rpm=w,
+                           revolutions=args.revolutions)
+        c = grid.assign(tr.cross_section, drop_outside=True)
+        cells_at[w], wall_at[w] = c, wall
+        first = np.arange(c.shape[0]) < args.transient_revs * spr
+        steady_C[w] = count_transitions(c, spr, start_mask=~first, n_cells=n)
+        trans_C[w] = count_transitions(c, spr, start_mask=first, n_cells=n)
+        S = per_revolution(c, spr, n)[args.transient_revs:]
+        fluct[w] = float(tv_distance(S[1:], S[:-1]).mean())
+        print(f"steady {w:5.0f} rpm: {wall:6.1f} s wall, {int(steady_C[w].sum())} steady "
+              f"transitions, rev-to-rev TV {fluct[w]:.3f}")
+
+    def build(speeds, with_transients):
+        C = np.stack([steady_C[w] + (trans_C[w] if with_transients else 0) for w in speeds])
+        return SpeedScheduledModel.from_matrices(speeds, counts_to_P(C), C, grid=grid,
+                                                 scene=scene)
+
+    # 2. training schedule (transients) -----------------------------------------------------
+    train_sched = np.repeat(np.asarray(TRAIN, float), 3)
+    tr, wall_train = dem_run(out, "train", scene, bed, schedule=train_sched)
+    c_train = grid.assign(tr.cross_section, drop_outside=True)
+    pooled, unmatched = pool_counts_by_speed(c_train, tr.rpm, SPEEDS, spr, n_cells=n)
+    print(f"training schedule: {train_sched.size} revolutions, {wall_train:.1f} s wall, "
+          f"{int(pooled.sum())} transitions pooled, {unmatched} unmatched")
+    steady_model = build(SPEEDS, False)
+    full_model = build(SPEEDS, True).with_counts(pooled)
+
+    # 3. held-out speed -----------------------------------------------------------------------
+    held = []
+    for ws in HELD_OUT:
+        others = tuple(w for w in SPEEDS if w != ws)
+        variants = {"without w*": build(others, False),
+                    "without w*, +transients": build(others, True).with_counts(
+                        pool_counts_by_speed(c_train, tr.rpm, others, spr, n_cells=n)[0]),
+                    "in-sample": steady_model}
+        c = cells_at[ws]
+        starts = range(args.transient_revs,
+                       c.shape[0] // spr - args.horizon)
+        for label, model in variants.items():
+            for method in ("linear", "count-weighted", "pchip"):
+                region = model.region("left-half", rpm=ws, method=method)
+                errs = []
+                for k0 in starts:
+                    who = np.flatnonzero(region[c[k0 * spr]] & (c[k0 * spr] >= 0))
+                    D = per_revolution(c[k0 * spr:(k0 + args.horizon) * spr + 1], spr, n, who)
+                    S = model.simulate(D[0], [ws] * args.horizon, method=method)
+                    errs.append(tv_distance(S, D))
+                e = np.mean(errs, axis=0)
+                held.append({"w_star": ws, "model": label, "method": method,
+                             "tv_mean": float(e[1:].mean()), "tv_max": float(e[1:].max()),
+                             "tv_per_rev": e.tolist(), "n_starts": len(errs)})
+    print("\nheld-out speed: tagged left half, TV per revolution (mean / max over "
+          f"{args.horizon} revolutions, averaged over start revolutions)")
+    print(f"{'w*':>5} {'model':<26} {'method':<15} {'mean TV':>8} {'max TV':>8}")
+    for h in held:
+        print(f"{h['w_star']:>5.0f} {h['model']:<26} {h['method']:<15} {h['tv_mean']:>8.3f} "
+              f"{h['tv_max']:>8.3f}")
+
+    # 4. time-varying speed ---------------------------------------------------------------------
+    test_sched = parse_schedule(TEST)
+    tr_test, wall_test = dem_run(out, "test", scene, bed, schedule=test_sched)
+    c_test = grid.assign(tr_test.cross_section, drop_outside=True)
+    D = per_revolution(c_test, spr, n)
+    fl = np.interp(np.append(test_sched, test_sched[-1]), SPEEDS, [fluct[w] for w in SPEEDS])
+    goal = 2.0 * fl
+    sched_rows = []
+    for label, model in (("steady only", steady_model), ("with transients", full_model)):
+        for method in ("linear", "count-weighted", "pchip"):
+            t1 = time.perf_counter()
+            S = model.simulate(D[0], test_sched, method=method)
+            t_sur = time.perf_counter() - t1
+            e = tv_distance(S, D)
+            sched_rows.append({"model": label, "method": method, "tv_per_rev": e.tolist(),
+                               "tv_mean": float(e[1:].mean()), "tv_max": float(e[1:].max()),
+                               "revs_within_goal": int((e[1:] <= goal[1:]).sum()),
+                               "surrogate_s": t_sur})
+    print(f"\ntime-varying schedule {TEST} ({test_sched.size} revolutions), surrogate started "
+          "from the DEM bed at revolution 0")
+    print(f"{'model':<16} {'method':<15} {'mean TV':>8} {'max TV':>8} "
+          f"{'revs <= 2x DEM noise':>21}")
+    for r in sched_rows:
+        print(f"{r['model']:<16} {r['method']:<15} {r['tv_mean']:>8.3f} {r['tv_max']:>8.3f} "
+              f"{r['revs_within_goal']:>14d} / {test_sched.size}")
+    best = min(sched_rows, key=lambda r: r["tv_mean"])
+    print("\nper revolution (best row: " f"{best['model']}, {best['method']}):")
+    print(f"{'rev':>4} {'rpm':>6} {'TV':>7} {'goal':>7}")
+    for k in range(1, test_sched.size + 1):
+        print(f"{k:>4} {test_sched[k - 1]:>6.0f} {best['tv_per_rev'][k]:>7.3f} {goal[k]:>7.3f}")
+
+    # 5. run time -------------------------------------------------------------------------------
+    t_sur = min(r["surrogate_s"] for r in sched_rows)
+    print(f"\nrun time for the {test_sched.size}-revolution schedule: DEM {wall_test:.1f} s, "
+          f"surrogate {t_sur * 1e3:.2f} ms, speed-up {wall_test / t_sur:.0f}x")
+
+    result = {"scene": scene.to_dict(), "speeds": SPEEDS, "held_out": HELD_OUT,
+              "train_schedule": train_sched.tolist(), "test_schedule": TEST,
+              "dem_rev_to_rev_tv": {str(w): fluct[w] for w in SPEEDS},
+              "dem_wall_s": {"steady": {str(w): wall_at[w] for w in SPEEDS},
+                             "train": wall_train, "test": wall_test},
+              "held_out_results": held, "schedule_results": sched_rows,
+              "goal_per_rev": goal.tolist()}
+    atomic_write_text(out / "results.json", json.dumps(result, indent=1) + "\n")
+    print(f"wrote {out / 'results.json'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
