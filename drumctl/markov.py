@@ -22,6 +22,10 @@ conservative, up to ``sqrt(lag)`` too wide, when the chain forgets its state wit
 (use ``count_correction="none"`` there). Particles are treated as independent walkers; in a
 dense bed their motion is correlated, which the intervals do not capture (state this when
 reporting them).
+
+Derived numbers are nonlinear in P, and the CDI in particular is biased upwards by sampling
+noise (noise scatters the many small eigenvalues over the unit disc). Use
+:meth:`TransitionModel.cdi_summary`, which reports that bias next to the interval.
 """
 
 from __future__ import annotations
@@ -421,6 +425,27 @@ class TransitionModel:
         lo, hi = np.quantile(vals, [(1.0 - level) / 2.0, (1.0 + level) / 2.0])
         return float(lo), float(hi)
 
+    def cdi_summary(self, level: float = 0.95, n: int = 1000, rng=None) -> CDISummary:
+        """The CDI with its posterior interval and an estimate of its finite-data bias.
+
+        The CDI sums ``r |omega|`` over *all* modes, and sampling noise in P scatters the small
+        eigenvalues over the disc, adding ``r |omega|`` that the true operator does not have:
+        the CDI of an estimated P is biased upwards, more so for few transitions per cell and
+        slowly moving beds. Posterior samples carry that noise once more, so their median lies
+        above the estimate by about the same amount. :class:`CDISummary` reports that shift as
+        ``bias`` and the reflected (basic bootstrap) correction ``2 CDI - median`` with its
+        interval. The correction removes part of the bias, not all of it (see
+        ``studies/bench_markov.py --accuracy``).
+        """
+        if not 0.0 < level < 1.0:
+            raise ValidationError(f"level = {level!r}; it must lie in (0, 1)")
+        vals = self.cdi_samples(n, rng)
+        lo, med, hi = np.quantile(vals, [(1.0 - level) / 2.0, 0.5, (1.0 + level) / 2.0])
+        c = self.cdi
+        return CDISummary(float(c), float(level), float(lo), float(hi), float(med),
+                          float(med - c), float(2 * c - med), float(2 * c - hi),
+                          float(2 * c - lo), int(n))
+
     # ------------------------------------------------------------------ conversion
     def to_row_stochastic(self) -> np.ndarray:
         """``P.T``: the row-stochastic convention of deeptime / PyEMMA / msmtools."""
@@ -478,6 +503,46 @@ class TransitionModel:
             scene = read_scene(fh)
         return cls(P, counts, visited, lag, spr, None if math.isnan(rpm) else rpm, grid, scene,
                    mode, eff, corr, prior, meta)
+
+
+@dataclass(frozen=True)
+class CDISummary:
+    """CDI of a model with uncertainty (see :meth:`TransitionModel.cdi_summary`).
+
+    Attributes
+    ----------
+    value : float
+        CDI of the estimated P (the paper's eq. 19 number).
+    level : float
+        Credible level of the intervals.
+    low, high : float
+        Equal-tailed posterior credible interval.
+    median : float
+        Posterior median.
+    bias : float
+        ``median - value``: the estimated upward bias from finite data.
+    corrected, corrected_low, corrected_high : float
+        ``2 value - median`` and the reflected interval ``(2 value - high, 2 value - low)``.
+    n_samples : int
+    """
+
+    value: float
+    level: float
+    low: float
+    high: float
+    median: float
+    bias: float
+    corrected: float
+    corrected_low: float
+    corrected_high: float
+    n_samples: int
+
+    def __str__(self) -> str:
+        pct = f"{100 * self.level:g}%"
+        return (f"CDI = {self.value:.4f}, posterior {pct} interval {self.low:.4f} .. "
+                f"{self.high:.4f} (median {self.median:.4f}); finite-data bias ~ "
+                f"{self.bias:+.4f}, bias-corrected CDI = {self.corrected:.4f} "
+                f"({pct}: {self.corrected_low:.4f} .. {self.corrected_high:.4f})")
 
 
 def _s(v) -> str:

@@ -1,0 +1,181 @@
+"""``drumctl identify`` (trajectory -> TransitionModel) and ``drumctl analyze`` (model -> numbers
+and figures)."""
+
+from __future__ import annotations
+
+import math
+import re
+from pathlib import Path
+
+from drumctl.errors import ValidationError
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "identify", help="estimate the Markov operator P from a trajectory",
+        description="Assign particle positions of a drumctl trajectory file to cells, count "
+                    "transitions over one lag and write P with its counts (kind "
+                    "'transition_model').")
+    p.add_argument("trajectory", metavar="RUN.h5", type=Path)
+    p.add_argument("-o", "--output", metavar="MODEL.h5", type=Path, required=True)
+    p.add_argument("--grid", default="paper",
+                   help="paper (88 cells, default), square:NX or square:NXxNY, "
+                        "polar:RINGSxSECTORS")
+    p.add_argument("--diameter", type=float, default=None,
+                   help="drum diameter in m (default: from the trajectory's scene)")
+    p.add_argument("--lag", default="1rev",
+                   help="step of the chain: revolutions ('1rev', '0.5rev') or samples ('10')")
+    p.add_argument("--mode", choices=("sliding", "strided"), default="sliding",
+                   help="sliding: every start sample; strided: non-overlapping windows "
+                        "(paper eq. 8)")
+    p.add_argument("--at-rpm", type=float, default=None,
+                   help="count only transitions starting while the drum turns at this speed "
+                        "(scheduled runs)")
+    p.add_argument("--drop-outside", action="store_true",
+                   help="ignore positions outside the drum instead of stopping")
+    p.add_argument("--ck", type=int, default=0, metavar="K",
+                   help="also print a Chapman-Kolmogorov test up to K lags")
+    p.set_defaults(func=_identify)
+
+    a = sub.add_parser(
+        "analyze", help="print modes, CDI with interval, sigma1 and regime of a model",
+        description="Eigen modes (r, omega), collective dynamics index with its posterior "
+                    "credible interval, SVD of P - I, stationary distribution and a regime "
+                    "guess for a transition model file.")
+    a.add_argument("model", metavar="MODEL.h5", type=Path)
+    a.add_argument("--modes", type=int, default=8, help="modes to list (default 8)")
+    a.add_argument("--level", type=float, default=0.95, help="credible level (default 0.95)")
+    a.add_argument("--samples", type=int, default=1000,
+                   help="posterior samples for the intervals (default 1000)")
+    a.add_argument("--seed", type=int, default=0, help="seed of the posterior samples")
+    a.add_argument("--plots", metavar="DIR", type=Path, default=None,
+                   help="write u1 map, eigenvalues and P heat map as PNG files here")
+    a.set_defaults(func=_analyze)
+
+
+def parse_grid(text: str, diameter: float):
+    """A CellGrid from the ``--grid`` syntax."""
+    from drumctl.cells import CellGrid
+
+    s = text.strip().lower()
+    if s == "paper":
+        return CellGrid.paper(diameter)
+    m = re.fullmatch(r"square:(\d+)(?:x(\d+))?", s)
+    if m:
+        return CellGrid.square(diameter, int(m.group(1)), int(m.group(2) or m.group(1)))
+    m = re.fullmatch(r"polar:(\d+)x(\d+)", s)
+    if m:
+        return CellGrid.polar(diameter, int(m.group(1)), int(m.group(2)))
+    raise ValidationError(f"--grid {text!r} is not understood: use paper, square:NX, "
+                          "square:NXxNY or polar:RINGSxSECTORS")
+
+
+def _identify(args) -> int:
+    import numpy as np
+
+    from drumctl.markov import chapman_kolmogorov, estimate_from_trajectory, parse_lag
+    from drumctl.trajectory import Trajectory
+
+    traj = Trajectory.read(args.trajectory)
+    diameter = args.diameter
+    if diameter is None:
+        if traj.scene is None:
+            raise ValidationError(f"{args.trajectory} carries no scene; pass --diameter")
+        diameter = traj.scene.drum.diameter
+    grid = parse_grid(args.grid, diameter)
+    lag = parse_lag(args.lag, traj.samples_per_revolution)
+    mask = None
+    if args.at_rpm is not None:
+        mask = np.isclose(traj.rpm, args.at_rpm, rtol=1e-9, atol=1e-9)
+        if not mask.any():
+            speeds = ", ".join(f"{v:g}" for v in np.unique(traj.rpm)[:10])
+            raise ValidationError(f"--at-rpm {args.at_rpm:g}: the run never turns at that "
+                                  f"speed (speeds in the file: {speeds})")
+    model = estimate_from_trajectory(traj, grid, lag, mode=args.mode,
+                                     drop_outside=args.drop_outside, start_mask=mask)
+    if args.at_rpm is not None:
+        model = _with_rpm(model, args.at_rpm)
+    model.write(args.output)
+    print(model.summary())
+    print(f"wrote {args.output}")
+    if args.ck:
+        cells = grid.assign(traj.cross_section, drop_outside=args.drop_outside)
+        print(chapman_kolmogorov(cells, lag, args.ck, mode=args.mode, n_cells=grid.n_cells,
+                                 rng=0).table())
+    return 0
+
+
+def _with_rpm(model, rpm):
+    from drumctl.markov import TransitionModel
+
+    return TransitionModel(model.P, model.counts, model.visited, model.lag,
+                           model.samples_per_revolution, rpm, model.grid, model.scene,
+                           model.mode, model.effective_counts, model.count_correction,
+                           model.prior, dict(model.meta))
+
+
+def _analyze(args) -> int:
+    from drumctl import analysis as an
+    from drumctl.markov import TransitionModel
+
+    if args.samples < 10:
+        raise ValidationError(f"--samples {args.samples}: at least 10 are needed")
+    if not 0 < args.level < 1:
+        raise ValidationError(f"--level {args.level}: it must lie in (0, 1)")
+    model = TransitionModel.read(args.model)
+    print(model.summary())
+    m = model.eigen
+    k = max(0, min(args.modes, m.r.size))
+    print(f"\nleading modes (of {m.r.size}):")
+    print(f"{'#':>3} {'r':>9} {'omega':>9} {'condition':>10}")
+    for i in range(k):
+        print(f"{i + 1:>3} {m.r[i]:9.5f} {m.omega[i]:9.5f} {m.condition[i]:10.3g}")
+    summary = model.cdi_summary(args.level, args.samples, args.seed)
+    pct = f"{100 * args.level:g}%"
+    print(f"\nCDI = {summary.value:.4f}  (posterior {pct} credible interval {summary.low:.4f} "
+          f".. {summary.high:.4f}, median {summary.median:.4f}, {args.samples} samples)")
+    print(f"  finite-data bias ~ {summary.bias:+.4f}: bias-corrected CDI = "
+          f"{summary.corrected:.4f} ({pct} {summary.corrected_low:.4f} .. "
+          f"{summary.corrected_high:.4f}); sampling noise inflates the CDI, see the docs")
+    sigma, U = model.spatial
+    s_lo, s_hi = model.credible_interval(lambda p: an.spatial_modes(p)[0][0], args.level,
+                                         min(args.samples, 300), args.seed)
+    print(f"sigma1 = {sigma[0]:.4f}  ({100 * args.level:g}% interval {s_lo:.4f} .. {s_hi:.4f})")
+    slem = an.slem(model.P)
+    mix = an.mixing_time(model.P)
+    mix_txt = "inf" if math.isinf(mix) else f"{mix:.1f}"
+    print(f"SLEM = {slem:.4f}, mixing time (1 %) = {mix_txt} steps of "
+          f"{model.lag_revolutions:g} rev")
+    regime, why = an.regime_guess(summary.value, model.rpm, model.scene, explain=True)
+    print(f"regime guess: {regime} ({why})")
+    if args.plots is not None:
+        written = _plots(model, args.plots, U[:, 0])
+        print("plots: " + ", ".join(str(p) for p in written))
+    return 0
+
+
+def _plots(model, folder: Path, u1) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from drumctl import plots
+
+    folder.mkdir(parents=True, exist_ok=True)
+    out = []
+    rpm = "" if model.rpm is None else f" at {model.rpm:g} rpm"
+    if model.grid is not None:
+        ax = plots.cell_map(model.grid, u1, title=f"u1{rpm}")
+        out.append(folder / "u1.png")
+        ax.figure.savefig(out[-1], dpi=120, bbox_inches="tight")
+        plt.close(ax.figure)
+    ax = plots.eigenvalues(model.P, annotate=3, title=f"eigenvalues of P{rpm}")
+    out.append(folder / "eigenvalues.png")
+    ax.figure.savefig(out[-1], dpi=120, bbox_inches="tight")
+    plt.close(ax.figure)
+    ax = plots.transition_matrix(model.P, title=f"P[to, from]{rpm}")
+    out.append(folder / "transition_matrix.png")
+    ax.figure.savefig(out[-1], dpi=120, bbox_inches="tight")
+    plt.close(ax.figure)
+    return out

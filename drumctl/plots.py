@@ -1,0 +1,247 @@
+"""Figures in the style of the paper. matplotlib is imported only when a function is called.
+
+Every function takes ``ax=None`` (a new figure is made) and returns the Axes it drew on.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from drumctl.errors import ValidationError
+
+# The paper's Fig. 5 colour table for u1 ("percentage particle movement"): five bins of
+# particles moving in (u > 0), exactly zero (no particles), five bins moving out (u < 0). The
+# extracted paper text keeps the layout and the outer edge 0.1 but not the inner edges; the inner
+# edges below are ours, chosen to split the entries of a unit-norm u1 over ~88 cells (typical
+# magnitude 1/sqrt(88) ~ 0.1) into readable classes.
+U1_EDGES = (0.1, 0.05, 0.02, 0.01)
+U1_COLOURS = (
+    "#67000d", "#cb181d", "#fb6a4a", "#fcae91", "#fee5d9",  # in: > 0.1 ... (0, 0.01]
+    "#ffffff",                                             # = 0
+    "#deebf7", "#9ecae1", "#6baed6", "#2171b5", "#08306b",  # out: [-0.01, 0) ... < -0.1
+)
+
+
+def u1_bin_labels() -> list[str]:
+    """Labels of the Fig. 5 bins, in the order of :data:`U1_COLOURS`."""
+    e = U1_EDGES
+    pos = [f"{e[0]:g} < u"] + [f"{e[k + 1]:g} < u <= {e[k]:g}" for k in range(len(e) - 1)] + [
+        f"0 < u <= {e[-1]:g}"]
+    neg = [f"-{e[-1]:g} <= u < 0"] + [f"-{e[k]:g} <= u < -{e[k + 1]:g}"
+                                     for k in range(len(e) - 2, -1, -1)] + [f"u < -{e[0]:g}"]
+    return pos + ["u = 0"] + neg
+
+
+def u1_bins(values, zero_tol: float = 1e-12) -> np.ndarray:
+    """Index into :data:`U1_COLOURS` of every entry of u1 (``|u| <= zero_tol`` counts as 0)."""
+    u = np.asarray(values, dtype=float)
+    if not np.all(np.isfinite(u)):
+        raise ValidationError("values hold non-finite entries")
+    e = np.asarray(U1_EDGES)
+    n_side = len(e) + 1
+    mag = np.abs(u)
+    # 0 for |u| > e[0], 1 for e[1] < |u| <= e[0], ..., len(e) for 0 < |u| <= e[-1]
+    level = np.sum(mag[..., None] <= e, axis=-1)
+    out = np.where(u > 0, level, 2 * n_side - level)
+    out = np.where(mag <= zero_tol, n_side, out)
+    return out.astype(int)
+
+
+def _plt():
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _axes(ax, **subplot_kw):
+    if ax is None:
+        _, ax = _plt().subplots(subplot_kw=subplot_kw or None)
+    return ax
+
+
+def _matrix(P):
+    A = getattr(P, "P", P)  # a TransitionModel works too
+    A = np.asarray(A, dtype=float)
+    if A.ndim != 2 or A.shape[0] != A.shape[1]:
+        raise ValidationError(f"P has shape {A.shape}; a square matrix is required")
+    return A
+
+
+def cell_map(grid, values, ax=None, *, scheme: str = "u1", cmap: str = "viridis",
+             vmin=None, vmax=None, colorbar: bool = True, legend: bool = True,
+             labels: bool = False, title: str | None = None, zero_tol: float = 1e-12):
+    """Draw one value per cell on the drum cross-section.
+
+    Parameters
+    ----------
+    grid : CellGrid
+    values : array_like, shape (n_cells,)
+        E.g. ``u1`` from :func:`drumctl.analysis.spatial_modes` or a distribution.
+    scheme : {"u1", "continuous"}
+        ``"u1"``: the paper's Fig. 5 colour table (:data:`U1_EDGES`, :data:`U1_COLOURS`) with
+        its legend; ``"continuous"``: a colour map with a colour bar.
+    labels : bool
+        Write the cell index at each cell centre.
+    """
+    from matplotlib.collections import PolyCollection
+    from matplotlib.patches import Circle, Patch
+
+    v = np.asarray(values, dtype=float)
+    if v.shape != (grid.n_cells,):
+        raise ValidationError(f"values has shape {v.shape}; ({grid.n_cells},) is required (one "
+                              "per cell)")
+    if scheme not in ("u1", "continuous"):
+        raise ValidationError(f"scheme = {scheme!r}; use 'u1' or 'continuous'")
+    ax = _axes(ax)
+    polys = PolyCollection(grid.outlines, edgecolors="0.4", linewidths=0.5)
+    if scheme == "u1":
+        polys.set_facecolor([U1_COLOURS[b] for b in u1_bins(v, zero_tol)])
+    else:
+        polys.set_array(v)
+        polys.set_cmap(cmap)
+        polys.set_clim(vmin if vmin is not None else np.nanmin(v),
+                       vmax if vmax is not None else np.nanmax(v))
+    ax.add_collection(polys)
+    ax.add_patch(Circle((0, 0), grid.radius, fill=False, edgecolor="k", linewidth=1.2))
+    if labels:
+        for i, (x, y) in enumerate(grid.centres):
+            ax.text(x, y, str(i), ha="center", va="center", fontsize=6)
+    if scheme == "u1" and legend:
+        handles = [Patch(facecolor=c, edgecolor="0.4", label=lab)
+                   for c, lab in zip(U1_COLOURS, u1_bin_labels())]
+        ax.legend(handles=handles, fontsize=6, loc="center left", bbox_to_anchor=(1.02, 0.5),
+                  title="u1 (movement)", title_fontsize=7)
+    elif scheme == "continuous" and colorbar:
+        ax.figure.colorbar(polys, ax=ax)
+    r = grid.radius * 1.05
+    ax.set_xlim(-r, r)
+    ax.set_ylim(-r, r)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    if title:
+        ax.set_title(title)
+    return ax
+
+
+def eigenvalues(P, ax=None, *, annotate: int = 0, title: str | None = None):
+    """Eigenvalues of P in the complex plane with the unit circle.
+
+    ``annotate`` labels the first that many modes (sorted as in
+    :func:`drumctl.analysis.modes`) with ``r`` and ``omega``.
+    """
+    from drumctl.analysis import eigen_modes
+
+    m = eigen_modes(_matrix(P))
+    ax = _axes(ax)
+    t = np.linspace(0, 2 * np.pi, 361)
+    ax.plot(np.cos(t), np.sin(t), color="0.5", linewidth=0.8)
+    ax.axhline(0, color="0.8", linewidth=0.5)
+    ax.axvline(0, color="0.8", linewidth=0.5)
+    ax.scatter(m.values.real, m.values.imag, s=14, color="C0", zorder=3)
+    for k in range(min(annotate, m.r.size)):
+        ax.annotate(f"r={m.r[k]:.2f}, w={m.omega[k]:.2f}", (m.values[k].real, m.values[k].imag),
+                    fontsize=6, xytext=(3, 3), textcoords="offset points")
+    ax.set_xlim(-1.1, 1.1)
+    ax.set_ylim(-1.1, 1.1)
+    ax.set_aspect("equal")
+    ax.set_xlabel("Re(lambda)")
+    ax.set_ylabel("Im(lambda)")
+    ax.set_title(title or "eigenvalues of P")
+    return ax
+
+
+def transition_matrix(P, ax=None, *, log: bool = True, floor: float = 1e-4,
+                      colorbar: bool = True, title: str | None = None):
+    """P as a heat map (rows: to-cell, columns: from-cell); log colour scale by default."""
+    from matplotlib.colors import LogNorm
+
+    A = _matrix(P)
+    ax = _axes(ax)
+    if log:
+        im = ax.imshow(np.maximum(A, floor), norm=LogNorm(vmin=floor, vmax=1.0), cmap="magma_r",
+                       interpolation="nearest")
+    else:
+        im = ax.imshow(A, vmin=0.0, vmax=max(A.max(), 1e-12), cmap="magma_r",
+                       interpolation="nearest")
+    if colorbar:
+        ax.figure.colorbar(im, ax=ax, label="transition probability")
+    ax.set_xlabel("from cell")
+    ax.set_ylabel("to cell")
+    ax.set_title(title or "P[to, from]")
+    return ax
+
+
+_BAND_COLOURS = {"rolling": "#e5f5e0", "cascading": "#deebf7", "cataracting": "#fee6ce",
+                 "centrifuging": "#f2f0f7"}
+
+
+def cdi_vs_rpm(rpm, cdi, low=None, high=None, regimes="paper", ax=None, *, scene=None,
+               title: str | None = None):
+    """CDI against drum speed with credible intervals and regime bands (the paper's Fig. 3).
+
+    Parameters
+    ----------
+    rpm, cdi : array_like, shape (m,)
+    low, high : array_like, shape (m,), optional
+        Credible interval bounds drawn as error bars.
+    regimes : "paper", None or sequence of (name, rpm_low, rpm_high)
+        ``"paper"``: :func:`drumctl.analysis.regime_bands` for ``scene`` (the paper's drum when
+        ``scene`` is None); None: no bands.
+    """
+    from drumctl.analysis import regime_bands
+
+    x = np.asarray(rpm, dtype=float)
+    y = np.asarray(cdi, dtype=float)
+    if x.shape != y.shape or x.ndim != 1:
+        raise ValidationError(f"rpm has shape {x.shape} and cdi {y.shape}; equal 1-D shapes "
+                              "are required")
+    if (low is None) != (high is None):
+        raise ValidationError("give both low and high, or neither")
+    ax = _axes(ax)
+    if regimes is not None:
+        bands = regime_bands(scene) if isinstance(regimes, str) and regimes == "paper" else (
+            list(regimes))
+        top = x.max() * 1.1 if x.size else 1.0
+        for name, lo, hi in bands:
+            hi_draw = min(hi, max(top, lo)) if math.isinf(hi) else hi
+            if hi_draw <= lo:
+                continue
+            ax.axvspan(lo, hi_draw, color=_BAND_COLOURS.get(name, "0.95"), zorder=0)
+            ax.text(0.5 * (lo + hi_draw), 1.0, name, transform=ax.get_xaxis_transform(),
+                    ha="center", va="bottom", fontsize=7)
+    order = np.argsort(x)
+    if low is not None:
+        lo_, hi_ = np.asarray(low, dtype=float), np.asarray(high, dtype=float)
+        if lo_.shape != x.shape or hi_.shape != x.shape:
+            raise ValidationError("low and high must have the shape of rpm")
+        yerr = np.vstack([np.maximum(y - lo_, 0), np.maximum(hi_ - y, 0)])[:, order]
+        ax.errorbar(x[order], y[order], yerr=yerr, marker="o", capsize=3, color="C3")
+    else:
+        ax.plot(x[order], y[order], marker="o", color="C3")
+    ax.set_xlabel("drum speed (rpm)")
+    ax.set_ylabel("CDI = sum r |omega|")
+    if title:
+        ax.set_title(title, pad=14)
+    return ax
+
+
+def chapman_kolmogorov(result, ax=None, *, title: str | None = None):
+    """Chapman-Kolmogorov error against k with the finite-data noise level.
+
+    ``result`` is a :class:`drumctl.markov.CKResult`.
+    """
+    ax = _axes(ax)
+    k = np.asarray(result.k)
+    ax.fill_between(k, 0, 2 * np.asarray(result.noise), color="0.85",
+                    label="2 x finite-data noise")
+    ax.plot(k, result.error, marker="o", label="mean TV(P(tau)^k, P(k tau))")
+    ax.plot(k, result.max_error, marker="^", linestyle="--", label="max TV over cells")
+    ax.set_xlabel("k (multiples of the lag)")
+    ax.set_ylabel("total-variation distance")
+    ax.set_ylim(bottom=0)
+    ax.legend(fontsize=7)
+    ax.set_title(title or f"Chapman-Kolmogorov test (lag {result.lag} samples)")
+    return ax
