@@ -643,6 +643,34 @@ class SpeedScheduledModel:
             return control.StateSpace(dev.A, dev.B, dev.C, np.zeros((C.shape[0], 1)), dt=1)
         return control.StateSpace(A, B, C, np.zeros((C.shape[0], 1)), dt=1)
 
+    def reduced(self, rpm, r: int, outputs=None, *, method: str | None = None, S0=None):
+        """Balanced truncation of the deviation model at ``rpm`` to ``r`` states.
+
+        Returns
+        -------
+        drumctl.reduce.ReducedSystem
+            ``.statespace()`` gives the ``control.StateSpace``; ``.error_bound`` bounds the
+            H-infinity error against :meth:`statespace` with ``deviation=True`` (the same transfer
+            function as the full model).
+        """
+        from drumctl.reduce import balanced_truncation
+
+        full = self.statespace(rpm, outputs, method=method, deviation=True, S0=S0)
+        return balanced_truncation(full.A, full.B, full.C, full.D, r=r)
+
+    def groups(self, regions, *, rpm=None, method: str | None = None) -> np.ndarray:
+        """Output matrix (p, n) whose rows are indicators of cell groups.
+
+        ``regions`` is a sequence of regions as :meth:`region` takes them (names, cell index
+        lists, masks); row ``i`` of ``groups(...) @ S`` is the fraction of particles in group i.
+        """
+        if isinstance(regions, str):
+            regions = [regions]
+        rows = [self.region(g, rpm=rpm, method=method).astype(float) for g in regions]
+        if not rows:
+            raise ValidationError("regions is empty; give at least one group of cells")
+        return np.stack(rows)
+
     # -- analysis along the speed -----------------------------------------------------------
 
     def along_speed(self, rpms=None, *, method: str | None = None) -> SpeedAnalysis:

@@ -189,3 +189,18 @@ def test_dlqr_on_deviation_system():
                                np.sort_complex(np.linalg.eigvals(dsys.A - dsys.B @ Kg)),
                                atol=1e-8)
     assert np.abs(E).max() < 1
+
+
+def test_reduced_model_from_surrogate_within_bound():
+    m = speed_model(n=30, seed=9, pad=2)
+    C = m.groups([list(range(10)), list(range(10, 20)), list(range(20, 32))])
+    assert C.shape == (3, 32) and C.sum() == 32
+    red = m.reduced(110.0, 4, outputs=C)
+    full = m.statespace(110.0, outputs=C)
+    G = frequency_response(full.A, full.B, full.C, thetas=THETAS[::5])
+    Gr = frequency_response(red.A, red.B, red.C, thetas=THETAS[::5])
+    assert red.order == 4
+    assert hinf_on_grid(G - Gr) <= red.error_bound * (1 + 1e-6) + 1e-12
+    sys_r = red.statespace()
+    assert sys_r.dt == 1 and sys_r.nstates == 4
+    assert np.abs(control.poles(sys_r)).max() < 1
