@@ -8,7 +8,7 @@ mass ``m*``, Young's modulus ``E*`` and shear modulus ``G*``:
   ``gamma_n = 2 sqrt(5/6) |beta| sqrt(S_n m*)``, ``beta = ln e / sqrt(ln^2 e + pi^2)`` (this gives
   the restitution ``e`` exactly for the Hertz spring, independent of the impact speed);
 * tangential: a spring ``S_t = 8 G* sqrt(R* delta)`` on the accumulated tangential displacement
-  ``xi`` (history, kept per contact, turned with the contact plane), damping ``gamma_t`` like
+  ``xi`` (history, kept per contact, projected onto the contact plane each step), damping ``gamma_t`` like
   ``gamma_n`` with ``S_t``; when ``S_t |xi| > mu |Fn|`` the contact slips: ``xi`` is cut back so
   the force equals the Coulomb limit;
 * rolling resistance (constant torque): ``M = -mu_r R* Fn_elastic w_rel / |w_rel|``.
@@ -33,8 +33,13 @@ from numba import njit
 # Indices into the float64 parameter vector ``prm`` shared by all kernels.
 P_E_PP, P_G_PP, P_B_PP, P_MU_PP, P_MUR_PP = 0, 1, 2, 3, 4
 P_E_W, P_G_W, P_B_W, P_MU_W, P_MUR_W = 5, 6, 7, 8, 9
-P_DRUM_R, P_LENGTH, P_GRAVITY, P_SKIN = 10, 11, 12, 13
-N_PARAMS = 14
+P_DRUM_R, P_LENGTH, P_GRAVITY, P_SKIN, P_INV_RMIN = 10, 11, 12, 13, 14
+N_PARAMS = 15
+
+FASTMATH = {"contract", "arcp", "nsz"}
+"""LLVM fast-math flags of the force kernels: fused multiply-adds and reciprocal
+multiplication only. No ``nnan``/``ninf``, so NaN checks stay valid; results stay deterministic
+(same code, same order), merely not identical to an unfused evaluation."""
 
 DAMPING_FACTOR = 2.0 * math.sqrt(5.0 / 6.0)
 
@@ -81,6 +86,7 @@ def make_params(scene, skin: float, *, wall_youngs_modulus=None, wall_poisson_ra
     prm[P_DRUM_R], prm[P_LENGTH] = scene.drum.radius, scene.drum.length
     prm[P_GRAVITY] = GRAVITY if gravity is None else gravity
     prm[P_SKIN] = skin
+    prm[P_INV_RMIN] = 1.0 / scene.particles.radius
     return prm
 
 
@@ -100,11 +106,13 @@ def make_force_kernels(rolling: bool, periodic: bool):
     namespace with ``contact``, ``pair_forces``, ``wall_forces``, ``plane_forces``.
     """
 
-    @njit(inline="always")
-    def contact(nx, ny, nz, delta, vx, vy, vz, wx, wy, wz, rstar, mstar, E, G, bcoef, mu,
+    @njit(inline="always", fastmath=FASTMATH)
+    def contact(nx, ny, nz, delta, vx, vy, vz, wx, wy, wz, rstar, mstar, E, G, gtr, bcoef, mu,
                 mur, hist, k, dt):
         # n points from the particle to the other body; v is the velocity of the particle's
         # contact point relative to the other body's; w the relative angular velocity.
+        # Written without data-dependent branches (selects instead), so that the CPU can
+        # overlap the long sqrt/divide chains of consecutive contacts.
         vn = vx * nx + vy * ny + vz * nz              # > 0: approaching
         tx = vx - vn * nx
         ty = vy - vn * ny
@@ -114,41 +122,28 @@ def make_force_kernels(rolling: bool, periodic: bool):
         gn = bcoef * math.sqrt(2.0 * E * sq * mstar)
         fn = fel + gn * vn
         st = 8.0 * G * sq
-        # turn the spring into the current tangent plane, keeping its length
+        # project the spring onto the current tangent plane (as LIGGGHTS does; the length
+        # lost to the projection is second order in the contact's rotation per step)
         hx = hist[k, 0]
         hy = hist[k, 1]
         hz = hist[k, 2]
         hn = hx * nx + hy * ny + hz * nz
-        if hn != 0.0:
-            h2 = hx * hx + hy * hy + hz * hz
-            hx -= hn * nx
-            hy -= hn * ny
-            hz -= hn * nz
-            p2 = hx * hx + hy * hy + hz * hz
-            if p2 > 0.0:
-                s = math.sqrt(h2 / p2)
-                hx *= s
-                hy *= s
-                hz *= s
-        hx += tx * dt
-        hy += ty * dt
-        hz += tz * dt
+        hx = hx - hn * nx + tx * dt
+        hy = hy - hn * ny + ty * dt
+        hz = hz - hn * nz + tz * dt
         fmax = mu * abs(fn)
         fs2 = st * st * (hx * hx + hy * hy + hz * hz)
-        if fs2 > fmax * fmax:
-            # gross slip: the spring is cut back to the Coulomb limit, no damping
-            s = fmax / math.sqrt(fs2)
-            hx *= s
-            hy *= s
-            hz *= s
-            ftx = -st * hx
-            fty = -st * hy
-            ftz = -st * hz
-        else:
-            gt = gn * math.sqrt(4.0 * G / E)  # sqrt(S_t m*) / sqrt(S_n m*) = sqrt(4 G*/E*)
-            ftx = -st * hx - gt * tx
-            fty = -st * hy - gt * ty
-            ftz = -st * hz - gt * tz
+        slip = fs2 > fmax * fmax
+        # gross slip: the spring is cut back to the Coulomb limit, no damping
+        c = fmax / math.sqrt(fs2 + 1e-300)
+        c = c if slip else 1.0
+        gt = 0.0 if slip else gn * gtr
+        hx *= c
+        hy *= c
+        hz *= c
+        ftx = -st * hx - gt * tx
+        fty = -st * hy - gt * ty
+        ftz = -st * hz - gt * tz
         hist[k, 0] = hx
         hist[k, 1] = hy
         hist[k, 2] = hz
@@ -164,91 +159,101 @@ def make_force_kernels(rolling: bool, periodic: bool):
                 mrz = s * wz
         return (-fn * nx + ftx, -fn * ny + fty, -fn * nz + ftz, ftx, fty, ftz, mrx, mry, mrz)
 
-    @njit(cache=True)
-    def pair_forces(pos, vel, omg, radius, mass, start, nbr, hist, frc, trq, prm, dt):
-        """Add particle-particle forces and torques; returns the largest overlap / radius."""
+    @njit(cache=True, fastmath=FASTMATH)
+    def pair_forces(pos, vel, omg, radius, mass, start, nbr, hist, buf_k, buf_i, frc, trq,
+                    prm, dt):
+        """Add particle-particle forces and torques; returns the largest overlap over the
+        smallest radius of the bed (``prm[P_INV_RMIN]``).
+
+        Two passes: the first walks the Verlet list without branches and collects the entries
+        in contact into ``buf_k``/``buf_i`` (clearing the history of the others); the second
+        evaluates the contact law on those only.
+        """
         n = pos.shape[1]
         E = prm[P_E_PP]
         G = prm[P_G_PP]
+        gtr = math.sqrt(4.0 * G / E)  # sqrt(S_t m*) / sqrt(S_n m*)
         bcoef = prm[P_B_PP]
         mu = prm[P_MU_PP]
         mur = prm[P_MUR_PP]
         length = prm[P_LENGTH]
         half = 0.5 * length
-        worst = 0.0
+        inv_rmin = prm[P_INV_RMIN]
+        nc = 0
         for i in range(n):
             xi = pos[0, i]
             yi = pos[1, i]
             zi = pos[2, i]
             ri = radius[i]
-            mi = mass[i]
-            fx = 0.0
-            fy = 0.0
-            fz = 0.0
-            mx = 0.0
-            my = 0.0
-            mz = 0.0
             for k in range(start[i], start[i + 1]):
                 j = nbr[k]
                 dx = pos[0, j] - xi
                 dy = pos[1, j] - yi
                 dz = pos[2, j] - zi
                 if periodic:
-                    if dz > half:
-                        dz -= length
-                    elif dz < -half:
-                        dz += length
-                rj = radius[j]
-                rs = ri + rj
-                d2 = dx * dx + dy * dy + dz * dz
-                if d2 >= rs * rs:
-                    hist[k, 0] = 0.0
-                    hist[k, 1] = 0.0
-                    hist[k, 2] = 0.0
-                    continue
-                d = math.sqrt(d2)
-                inv = 1.0 / d
-                nx = dx * inv
-                ny = dy * inv
-                nz = dz * inv
-                delta = rs - d
-                ov = delta / min(ri, rj)
-                if ov > worst:
-                    worst = ov
-                # contact-point velocity of i relative to j: v_i - v_j + (r_i w_i + r_j w_j) x n
-                ax = ri * omg[0, i] + rj * omg[0, j]
-                ay = ri * omg[1, i] + rj * omg[1, j]
-                az = ri * omg[2, i] + rj * omg[2, j]
-                vx = vel[0, i] - vel[0, j] + ay * nz - az * ny
-                vy = vel[1, i] - vel[1, j] + az * nx - ax * nz
-                vz = vel[2, i] - vel[2, j] + ax * ny - ay * nx
-                mj = mass[j]
-                (gx, gy, gz, tx, ty, tz, rx, ry, rz) = contact(
-                    nx, ny, nz, delta, vx, vy, vz,
-                    omg[0, i] - omg[0, j], omg[1, i] - omg[1, j], omg[2, i] - omg[2, j],
-                    ri * rj / rs, mi * mj / (mi + mj), E, G, bcoef, mu, mur, hist, k, dt)
-                fx += gx
-                fy += gy
-                fz += gz
-                frc[0, j] -= gx
-                frc[1, j] -= gy
-                frc[2, j] -= gz
-                # torque n x F_t on both (i: r_i n x F_t; j: (-r_j n) x (-F_t))
-                cx = ny * tz - nz * ty
-                cy = nz * tx - nx * tz
-                cz = nx * ty - ny * tx
-                mx += ri * cx + rx
-                my += ri * cy + ry
-                mz += ri * cz + rz
-                trq[0, j] += rj * cx - rx
-                trq[1, j] += rj * cy - ry
-                trq[2, j] += rj * cz - rz
-            frc[0, i] += fx
-            frc[1, i] += fy
-            frc[2, i] += fz
-            trq[0, i] += mx
-            trq[1, i] += my
-            trq[2, i] += mz
+                    dz = dz - length if dz > half else dz
+                    dz = dz + length if dz < -half else dz
+                rs = ri + radius[j]
+                touch = dx * dx + dy * dy + dz * dz < rs * rs
+                keep = 1.0 if touch else 0.0
+                hist[k, 0] *= keep
+                hist[k, 1] *= keep
+                hist[k, 2] *= keep
+                buf_k[nc] = k
+                buf_i[nc] = i
+                nc += 1 if touch else 0
+        worst = 0.0
+        for q in range(nc):
+            k = buf_k[q]
+            i = buf_i[q]
+            j = nbr[k]
+            dx = pos[0, j] - pos[0, i]
+            dy = pos[1, j] - pos[1, i]
+            dz = pos[2, j] - pos[2, i]
+            if periodic:
+                dz = dz - length if dz > half else dz
+                dz = dz + length if dz < -half else dz
+            ri = radius[i]
+            rj = radius[j]
+            rs = ri + rj
+            d = math.sqrt(dx * dx + dy * dy + dz * dz)
+            inv = 1.0 / d
+            nx = dx * inv
+            ny = dy * inv
+            nz = dz * inv
+            delta = rs - d
+            worst = max(worst, delta * inv_rmin)
+            # contact-point velocity of i relative to j: v_i - v_j + (r_i w_i + r_j w_j) x n
+            ax = ri * omg[0, i] + rj * omg[0, j]
+            ay = ri * omg[1, i] + rj * omg[1, j]
+            az = ri * omg[2, i] + rj * omg[2, j]
+            vx = vel[0, i] - vel[0, j] + ay * nz - az * ny
+            vy = vel[1, i] - vel[1, j] + az * nx - ax * nz
+            vz = vel[2, i] - vel[2, j] + ax * ny - ay * nx
+            mi = mass[i]
+            mj = mass[j]
+            ms = mi + mj
+            q = 1.0 / (rs * ms)  # one division for both R* and m*
+            (gx, gy, gz, tx, ty, tz, rx, ry, rz) = contact(
+                nx, ny, nz, delta, vx, vy, vz,
+                omg[0, i] - omg[0, j], omg[1, i] - omg[1, j], omg[2, i] - omg[2, j],
+                ri * rj * ms * q, mi * mj * rs * q, E, G, gtr, bcoef, mu, mur, hist, k, dt)
+            frc[0, i] += gx
+            frc[1, i] += gy
+            frc[2, i] += gz
+            frc[0, j] -= gx
+            frc[1, j] -= gy
+            frc[2, j] -= gz
+            # torque n x F_t on both (i: r_i n x F_t; j: (-r_j n) x (-F_t))
+            cx = ny * tz - nz * ty
+            cy = nz * tx - nx * tz
+            cz = nx * ty - ny * tx
+            trq[0, i] += ri * cx + rx
+            trq[1, i] += ri * cy + ry
+            trq[2, i] += ri * cz + rz
+            trq[0, j] += rj * cx - rx
+            trq[1, j] += rj * cy - ry
+            trq[2, j] += rj * cz - rz
         return worst
 
     @njit(inline="always")
@@ -263,7 +268,7 @@ def make_force_kernels(rolling: bool, periodic: bool):
         vz = vel[2, i] + ax * ny - ay * nx - wvz
         (gx, gy, gz, tx, ty, tz, rx, ry, rz) = contact(
             nx, ny, nz, delta, vx, vy, vz, omg[0, i], omg[1, i], omg[2, i] - wall_w,
-            ri, mass[i], E, G, bcoef, mu, mur, hist, i, dt)
+            ri, mass[i], E, G, math.sqrt(4.0 * G / E), bcoef, mu, mur, hist, i, dt)
         frc[0, i] += gx
         frc[1, i] += gy
         frc[2, i] += gz

@@ -249,6 +249,8 @@ class State:
         self.nbr, self.hist = nbr, hist
         self.tmp_nbr = np.zeros(cap, dtype=np.int32)
         self.tmp_hist = np.zeros((cap, 3))
+        self.buf_k = np.zeros(cap, dtype=np.int32)  # list entries in contact, this step
+        self.buf_i = np.zeros(cap, dtype=np.int32)
 
     @property
     def list_size(self) -> int:
@@ -268,7 +270,8 @@ class State:
         while True:
             status = self.stepper.advance(
                 self.pos, self.vel, self.omg, self.frc, self.trq, self.radius, self.mass,
-                self.inv_mass, self.inv_inertia, self.start, self.nbr, self.hist, self.hist_c,
+                self.inv_mass, self.inv_inertia, self.start, self.nbr, self.hist, self.buf_k,
+                self.buf_i, self.hist_c,
                 self.hist_lo, self.hist_hi, self.x_ref, self.grid, self.cell_start,
                 self.cell_items, self.pcell, self.tmp_start, self.tmp_nbr, self.tmp_hist,
                 self.prm, int(n_steps), float(dt), float(dt_last), float(omega0),

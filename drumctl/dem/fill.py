@@ -13,8 +13,9 @@ from numba import njit
 
 from drumctl.errors import ValidationError
 
-FILL_SOLID_FRACTION = 0.3
-"""Solid fraction of the loose random fill (random sequential addition jams near 0.38)."""
+FILL_SOLID_FRACTION = 0.25
+"""Solid fraction of the loose random fill (random sequential addition jams near 0.38); when
+the fill stalls the region grows upwards, one diameter at a time."""
 
 MAX_FILL_SOLID_FRACTION = 0.36
 """Highest solid fraction the random fill attempts when the whole drum is needed."""
@@ -143,15 +144,15 @@ def random_fill(scene, radii: np.ndarray, rng: np.random.Generator, *,
     out_r = np.empty(n)
     have = 0
     tries = 0
-    area_box = 2.0 * r_in * (h_top + r_in)
-    frac_in = _segment_area(r_in, h_top) / area_box
     while have < n:
         tries += 1
-        if tries > 200:
+        if tries > 400:
             raise ValidationError(
                 f"particles.count = {n}: the random fill stalled at {have} particles; use "
                 "fewer particles or a larger drum")
-        m = int(1.3 * (n - have) / frac_in) + 64
+        area_box = 2.0 * r_in * (h_top + r_in)
+        frac_in = _segment_area(r_in, h_top) / area_box
+        m = int(1.3 * (n - have) / frac_in) + 256
         x = rng.uniform(-r_in, r_in, m)
         y = rng.uniform(-r_in, h_top, m)
         z = rng.uniform(z_lo, z_hi, m)
@@ -161,8 +162,11 @@ def random_fill(scene, radii: np.ndarray, rng: np.random.Generator, *,
         cand = np.ascontiguousarray(np.stack([x[keep], y[keep], z[keep]], axis=1))
         # candidates carry the largest radius, so any radius order is overlap-free
         cand_r = np.full(cand.shape[0], rmax * (1.0 + gap))
+        before = have
         have = _rsa_accept(cand, cand_r, n, out, out_r, have, head, nxt, -R, cs, cs_z, ncx, ncx,
                            ncz, periodic, L)
+        if have < n and have - before < 0.02 * cand.shape[0]:
+            h_top = min(r_in, h_top + 2.0 * rmax)  # nearly jammed: give the fill more room
     # number particles by cell, bottom-up, for memory locality in the force loop
     cell = (np.floor((out[:, 1] + R) / cs) * 1e6 + np.floor((out[:, 0] + R) / cs) * 1e3
             + np.floor(out[:, 2] / cs_z))
