@@ -202,6 +202,12 @@ def spatial_modes(P, right: bool = False):
     return s, Uf, (Xt.T * flip)
 
 
+def singular_values(P) -> np.ndarray:
+    """Singular values of ``P - I``, decreasing (no vectors: cheap enough for posteriors)."""
+    A = _as_matrix(P)
+    return np.linalg.svd(A - np.eye(A.shape[0]), compute_uv=False)
+
+
 def u1(P) -> np.ndarray:
     """The dominant spatial pattern ``u_1`` (first column of :func:`spatial_modes`)."""
     return spatial_modes(P)[1][:, 0]

@@ -138,7 +138,7 @@ def _analyze(args) -> int:
           f"{summary.corrected:.4f} ({pct} {summary.corrected_low:.4f} .. "
           f"{summary.corrected_high:.4f}); sampling noise inflates the CDI, see the docs")
     sigma, U = model.spatial
-    s_lo, s_hi = model.credible_interval(lambda p: an.spatial_modes(p)[0][0], args.level,
+    s_lo, s_hi = model.credible_interval(lambda p: an.singular_values(p)[0], args.level,
                                          min(args.samples, 300), args.seed)
     print(f"sigma1 = {sigma[0]:.4f}  ({100 * args.level:g}% interval {s_lo:.4f} .. {s_hi:.4f})")
     slem = an.slem(model.P)
