@@ -1,0 +1,104 @@
+"""``drumctl sweep``: DEM + identification at many drum speeds, resumable, local or on Dask."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from drumctl.errors import ValidationError
+from drumctl.scene import Scene
+from drumctl.store import save_figure
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "sweep", help="run the DEM and identify P at many drum speeds (resumable)",
+        description="Settle the bed once, run the DEM at every speed, identify the Markov "
+                    "operator P per speed and write one model file per speed plus index.json. "
+                    "Re-running the same command resumes: finished speeds are skipped, "
+                    "unfinished ones restart from their latest checkpoint.",
+        epilog="Example: drumctl sweep drum.toml --rpm 10:320:20 -o sweep/   "
+               "On a cluster: start a Dask scheduler (e.g. with dask-jobqueue's SLURMCluster) "
+               "and pass --scheduler tcp://HOST:PORT.")
+    p.add_argument("scene", metavar="SCENE.toml", type=Path, nargs="?",
+                   help="scene file (default: the built-in paper drum)")
+    p.add_argument("--rpm", metavar="START:STOP:STEP",
+                   help="speeds as a range, STOP included when on the grid (e.g. 10:320:20)")
+    p.add_argument("--rpm-list", metavar="R1,R2,...", help="speeds as a list (added to --rpm)")
+    p.add_argument("-o", "--output", type=Path, required=True, metavar="SWEEP_DIR",
+                   help="sweep folder (created; reused to resume)")
+    p.add_argument("--revolutions", type=int, help="learning revolutions per speed "
+                   "(default: the scene's run.revolutions)")
+    p.add_argument("--warmup", type=int, help="warm-up revolutions per speed "
+                   "(default: the scene's run.warmup_revolutions)")
+    p.add_argument("--grid", default="paper", help="cell grid: paper (88 cells) or "
+                   "polar:RINGSxSECTORS (default: paper)")
+    p.add_argument("--segment", type=int, default=5, metavar="REVS",
+                   help="learning revolutions per checkpointed segment (default: 5)")
+    p.add_argument("--velocities", action="store_true", help="store particle velocities")
+    p.add_argument("--workers", type=int, help="parallel jobs (default: one per core)")
+    ex = p.add_mutually_exclusive_group()
+    ex.add_argument("--dask", choices=["local"], help="run the jobs on a Dask LocalCluster")
+    ex.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                    help="run the jobs on an existing Dask scheduler")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_sweep)
+
+
+def _speeds(args) -> list[float]:
+    from drumctl.sweep import parse_rpm_list, parse_rpm_range
+
+    speeds = []
+    if args.rpm:
+        speeds += parse_rpm_range(args.rpm)
+    if args.rpm_list:
+        speeds += parse_rpm_list(args.rpm_list)
+    if not speeds:
+        raise ValidationError("no speeds: give --rpm START:STOP:STEP and/or --rpm-list")
+    return speeds
+
+
+def _sweep(args) -> int:
+    from drumctl.sweep import run_sweep
+
+    scene = Scene.paper() if args.scene is None else Scene.from_toml(args.scene)
+    run = {}
+    if args.revolutions is not None:
+        run["revolutions"] = args.revolutions
+    if args.warmup is not None:
+        run["warmup_revolutions"] = args.warmup
+    if run:
+        scene = scene.updated(run=run)
+    result = run_sweep(scene, _speeds(args), args.output, grid=args.grid,
+                       segment_revolutions=args.segment, velocities=args.velocities,
+                       workers=args.workers, dask=args.dask or args.scheduler,
+                       progress=not args.no_progress)
+    print()
+    print(result.table())
+    if result.finished:
+        figure = plot_sweep(result, args.output / "cdi_vs_rpm.png")
+        print(f"\nCDI against rpm: {figure}")
+    print(f"results: {args.output}/model_*rpm.h5, index: {args.output}/index.json")
+    return 1 if result.failed else 0
+
+
+def plot_sweep(result, path: Path) -> Path:
+    """Write the CDI-vs-rpm figure of a sweep (with credible intervals and regime bands)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from drumctl import plots
+    from drumctl.analysis import regime_bands
+
+    done = result.finished
+    scene = Scene.from_toml(result.directory / "scene.toml")
+    fig, ax = plt.subplots(figsize=(6, 4))
+    plots.cdi_vs_rpm([j.rpm for j in done], [j.summary["cdi"] for j in done],
+                     low=[j.summary["cdi_low"] for j in done],
+                     high=[j.summary["cdi_high"] for j in done],
+                     regimes=regime_bands(scene), ax=ax)
+    fig.tight_layout()
+    save_figure(fig, path, dpi=120)
+    plt.close(fig)
+    return path

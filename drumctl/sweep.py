@@ -1,0 +1,462 @@
+"""Speed sweeps that survive a crash: one DEM run and one identified P per drum speed.
+
+Layout of a sweep folder::
+
+    SWEEP_DIR/
+      scene.toml                 the scene of the sweep (rpm of each job overrides run.rpm)
+      bed_<key>.h5               the settled bed, shared by every speed (settled once)
+      jobs/<job key>/seg_000.h5  trajectory segments of one speed, each followed by
+      jobs/<job key>/seg_000.bed.h5   the checkpoint at its end
+      model_<rpm>rpm.h5          the identified TransitionModel of one speed (the result)
+      index.json                 every job: rpm, key, status, summary numbers, error
+
+A job's key is a hash of the scene (with the job's rpm), the grid and the segmenting; a re-run
+skips jobs whose result file reads back, and restarts unfinished ones from their latest complete
+segment. Every file is written to a temporary file and renamed into place, so a sweep killed at any
+moment (SIGKILL included) loses no finished speed and leaves no file that reads as complete but is
+not. Jobs always run segment by segment from a stored checkpoint, so an interrupted and resumed
+sweep computes exactly what an uninterrupted one computes.
+
+Executors: local processes (default, one job per core) or Dask (``dask="local"`` for a
+LocalCluster, or a scheduler address). Every job runs the DEM on one thread, so the same seeds give
+the same results whichever executor runs them.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import time
+import traceback
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from drumctl.errors import DrumctlError, StoreError, ValidationError
+from drumctl.scene import Scene
+from drumctl.store import atomic_write_text
+
+INDEX_NAME = "index.json"
+INDEX_VERSION = 1
+
+
+# ---------------------------------------------------------------------- speeds
+def parse_rpm_range(text: str) -> list[float]:
+    """Parse ``START:STOP:STEP`` (STOP included when it falls on the grid) into speeds, rpm."""
+    parts = str(text).split(":")
+    try:
+        if len(parts) == 1:
+            values = [float(parts[0])]
+        elif len(parts) == 3:
+            start, stop, step = (float(p) for p in parts)
+            if step <= 0 or stop < start:
+                raise ValueError
+            count = int(np.floor((stop - start) / step + 1e-9)) + 1
+            values = [start + i * step for i in range(count)]
+        else:
+            raise ValueError
+    except ValueError:
+        raise ValidationError(f"--rpm {text!r}: use START:STOP:STEP with STEP > 0 and STOP >= "
+                              "START (e.g. 10:320:20), or a single speed") from None
+    return [round(v, 9) for v in values]
+
+
+def parse_rpm_list(text: str) -> list[float]:
+    """Parse a comma-separated list of speeds, rpm."""
+    try:
+        return [float(v) for v in str(text).split(",") if v.strip()]
+    except ValueError:
+        raise ValidationError(f"--rpm-list {text!r}: use comma-separated numbers, e.g. "
+                              "40,150,210,230") from None
+
+
+def _check_speeds(rpms) -> list[float]:
+    speeds = sorted({float(r) for r in rpms})
+    if not speeds:
+        raise ValidationError("rpms is empty; give at least one drum speed")
+    bad = [r for r in speeds if not np.isfinite(r) or r <= 0]
+    if bad:
+        raise ValidationError(f"rpm = {bad[0]!r} is not allowed: drum speeds must be > 0")
+    return speeds
+
+
+# ---------------------------------------------------------------------- jobs
+@dataclass(frozen=True)
+class JobSpec:
+    """Everything one speed needs; plain data, so any executor can ship it."""
+
+    rpm: float
+    key: str
+    scene_toml: str
+    bed_path: str
+    job_dir: str
+    result_path: str
+    grid: str
+    segment_revolutions: int
+    velocities: bool = False
+
+
+@dataclass
+class JobOutcome:
+    """What a finished (or failed) job reports back."""
+
+    rpm: float
+    key: str
+    status: str  # "done", "skipped" (finished before), "failed"
+    result_path: str = ""
+    wall_time: float = 0.0
+    summary: dict = field(default_factory=dict)
+    error: str = ""
+
+
+def scene_key(scene: Scene, *extra) -> str:
+    """A stable hash of a scene (its TOML) and any extra settings."""
+    text = scene.to_toml() + "\n".join(str(e) for e in extra)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _bed_key(scene: Scene) -> str:
+    # The bed depends on everything but the drum speed and the revolution counts.
+    base = scene.updated(run={"rpm": 1.0, "revolutions": 1, "warmup_revolutions": 0})
+    return scene_key(base, "bed")
+
+
+def _result_name(rpm: float) -> str:
+    return f"model_{rpm:g}rpm.h5"
+
+
+def _segments(total: int, size: int) -> list[int]:
+    """Split ``total`` learning revolutions into segments of at most ``size``."""
+    full, rest = divmod(total, size)
+    return [size] * full + ([rest] if rest else [])
+
+
+def run_job(spec: JobSpec) -> JobOutcome:
+    """Run one speed to completion, resuming from its latest complete segment.
+
+    Runs in a worker process (or the caller's). Never raises: a failure is reported in the
+    outcome so that other speeds go on.
+    """
+    t0 = time.perf_counter()
+    try:
+        summary = _run_job(spec)
+        return JobOutcome(spec.rpm, spec.key, "done", spec.result_path,
+                          time.perf_counter() - t0, summary)
+    except Exception as exc:  # one speed's failure must not stop the sweep
+        detail = f"{type(exc).__name__}: {exc}"
+        if not isinstance(exc, DrumctlError):
+            detail += "\n" + traceback.format_exc(limit=3)
+        return JobOutcome(spec.rpm, spec.key, "failed", "", time.perf_counter() - t0,
+                          error=detail)
+
+
+def _run_job(spec: JobSpec) -> dict:
+    import numba
+
+    from drumctl import dem
+    from drumctl.trajectory import Trajectory
+
+    numba.set_num_threads(1)  # one thread: bit-identical results whichever executor runs us
+    scene = Scene.from_toml_string(spec.scene_toml, source=f"job {spec.key}")
+    job_dir = Path(spec.job_dir)
+    job_dir.mkdir(parents=True, exist_ok=True)
+    sizes = _segments(scene.run.revolutions, spec.segment_revolutions)
+    bed = dem.Bed.read(spec.bed_path)
+    for i, revs in enumerate(sizes):
+        seg, seg_bed = job_dir / f"seg_{i:03d}.h5", job_dir / f"seg_{i:03d}.bed.h5"
+        if seg.exists() and seg_bed.exists():
+            try:
+                bed = dem.Bed.read(seg_bed)
+                continue
+            except StoreError:
+                pass  # a damaged checkpoint: run the segment again
+        warmup = scene.run.warmup_revolutions if i == 0 else 0
+        _, bed = dem.run(scene, bed=bed, rpm=spec.rpm, warmup_revolutions=warmup,
+                         revolutions=revs, output=seg, velocities=spec.velocities,
+                         progress=False, return_bed=True)
+        bed.write(seg_bed)
+    pieces = [Trajectory.read(job_dir / f"seg_{i:03d}.h5") for i in range(len(sizes))]
+    return _identify(_concatenate(pieces, scene), spec)
+
+
+def _concatenate(pieces, scene):
+    """Join consecutive segments (each starts where the previous ended: drop the repeat).
+
+    The result carries the job's scene, not the per-segment revolution counts.
+    """
+    from drumctl.trajectory import Trajectory
+
+    first = pieces[0]
+    parts = [first] + [p.select(slice(1, None)) for p in pieces[1:]]
+
+    def cat(name):
+        arrays = [getattr(p, name) for p in parts]
+        return None if arrays[0] is None else np.concatenate(arrays)
+
+    return Trajectory(cat("positions"), cat("times"), cat("drum_angle"), cat("rpm"),
+                      first.samples_per_revolution, first.radii, cat("velocities"),
+                      cat("spins"), scene, dict(first.meta))
+
+
+def _identify(traj, spec: JobSpec) -> dict:
+    from drumctl import markov
+
+    grid = make_grid(spec.grid, traj.scene)
+    model = markov.estimate_from_trajectory(traj, grid=grid)
+    model.write(spec.result_path)
+    return summarize(model)
+
+
+def make_grid(name: str, scene: Scene):
+    """The cell grid named on the command line: ``paper`` or ``polar:RINGSxSECTORS``."""
+    from drumctl.cells import CellGrid
+
+    if name == "paper":
+        return CellGrid.paper(scene.drum.diameter)
+    if name.startswith("polar:"):
+        try:
+            rings, sectors = (int(v) for v in name[6:].lower().split("x"))
+        except ValueError:
+            raise ValidationError(f"grid = {name!r}: use 'polar:RINGSxSECTORS', e.g. "
+                                  "'polar:4x16'") from None
+        return CellGrid.polar(scene.drum.diameter, rings, sectors)
+    raise ValidationError(f"grid = {name!r} is not known: use 'paper' or 'polar:RINGSxSECTORS'")
+
+
+def summarize(model, n_posterior: int = 200) -> dict:
+    """CDI with a 95 % credible interval, sigma1 and the regime guess of one model.
+
+    The posterior draws use a fixed seed, so a summary is the same every time it is made.
+    """
+    from drumctl import analysis
+
+    value = float(analysis.cdi(model.P))
+    low, high = model.cdi_interval(n=n_posterior, rng=np.random.default_rng(0))
+    sigma, _ = analysis.spatial_modes(model.P)
+    return {"cdi": value, "cdi_low": float(low), "cdi_high": float(high),
+            "sigma1": float(sigma[0]),
+            "regime": analysis.regime_guess(value, rpm=model.rpm, scene=model.scene)}
+
+
+# ---------------------------------------------------------------------- the sweep
+@dataclass
+class SweepResult:
+    """Outcome of a sweep: one entry per speed, in rpm order."""
+
+    directory: Path
+    jobs: list[JobOutcome]
+
+    @property
+    def failed(self) -> list[JobOutcome]:
+        return [j for j in self.jobs if j.status == "failed"]
+
+    @property
+    def finished(self) -> list[JobOutcome]:
+        return [j for j in self.jobs if j.status in ("done", "skipped")]
+
+    def models(self):
+        """The identified TransitionModels of the finished speeds, in rpm order."""
+        from drumctl.markov import TransitionModel
+
+        return [TransitionModel.read(j.result_path) for j in self.finished]
+
+    def table(self) -> str:
+        """Summary table: rpm, CDI with interval, sigma1, regime, wall time, status."""
+        head = f"{'rpm':>7}  {'CDI':>7}  {'95 % interval':>17}  {'sigma1':>7}  " \
+               f"{'regime':<13}  {'wall s':>7}  status"
+        lines = [head, "-" * len(head)]
+        for j in self.jobs:
+            s = j.summary
+            if s:
+                lines.append(f"{j.rpm:7g}  {s['cdi']:7.3f}  [{s['cdi_low']:7.3f}, "
+                             f"{s['cdi_high']:7.3f}]  {s['sigma1']:7.4f}  {s['regime']:<13}  "
+                             f"{j.wall_time:7.1f}  {j.status}")
+            else:
+                lines.append(f"{j.rpm:7g}  {'-':>7}  {'-':>17}  {'-':>7}  {'-':<13}  "
+                             f"{j.wall_time:7.1f}  {j.status}")
+        for j in self.failed:
+            lines.append(f"failed at {j.rpm:g} rpm: {j.error.splitlines()[0]}")
+        return "\n".join(lines)
+
+
+def read_index(directory: str | Path) -> dict:
+    """Read a sweep's ``index.json`` (error if it is missing, damaged or from a newer drumctl)."""
+    path = Path(directory) / INDEX_NAME
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise StoreError(f"{path}: no sweep index here") from None
+    except json.JSONDecodeError as exc:
+        raise StoreError(f"{path}: damaged sweep index: {exc}") from None
+    if data.get("kind") != "sweep":
+        raise StoreError(f"{path}: not a drumctl sweep index")
+    if int(data.get("version", 0)) > INDEX_VERSION:
+        raise StoreError(f"{path}: sweep index version {data['version']} is newer than this "
+                         f"drumctl reads ({INDEX_VERSION}); upgrade drumctl")
+    return data
+
+
+def _write_index(directory: Path, scene: Scene, outcomes: dict[float, JobOutcome]) -> None:
+    data = {"kind": "sweep", "version": INDEX_VERSION, "scene_key": scene_key(scene),
+            "jobs": [asdict(outcomes[r]) for r in sorted(outcomes)]}
+    atomic_write_text(directory / INDEX_NAME, json.dumps(data, indent=1))
+
+
+def plan(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
+         segment_revolutions: int = 5, velocities: bool = False) -> list[JobSpec]:
+    """The jobs of a sweep (one per speed), without running anything."""
+    if isinstance(segment_revolutions, bool) or int(segment_revolutions) != segment_revolutions \
+            or segment_revolutions < 1:
+        raise ValidationError(f"segment_revolutions = {segment_revolutions!r}; a positive "
+                              "integer is required")
+    directory = Path(directory)
+    bed_path = directory / f"bed_{_bed_key(scene)}.h5"
+    specs = []
+    for rpm in _check_speeds(rpms):
+        s = scene.updated(run={"rpm": rpm})
+        key = scene_key(s, grid, segment_revolutions, velocities)
+        specs.append(JobSpec(rpm, key, s.to_toml(), str(bed_path), str(directory / "jobs" / key),
+                             str(directory / _result_name(rpm)), grid, int(segment_revolutions),
+                             velocities))
+    return specs
+
+
+def _finished(spec: JobSpec) -> bool:
+    from drumctl.markov import TransitionModel
+
+    if not Path(spec.result_path).exists():
+        return False
+    try:
+        model = TransitionModel.read(spec.result_path)
+    except StoreError:
+        return False
+    # A result file of another job (other scene or settings at this rpm) is not ours.
+    return model.scene is not None and model.scene.to_toml() == spec.scene_toml
+
+
+def run_sweep(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
+              segment_revolutions: int = 5, velocities: bool = False, workers: int | None = None,
+              dask: str | None = None, progress: bool = True, log=print) -> SweepResult:
+    """Settle once, run the DEM and identify P at every speed; resumable.
+
+    Parameters
+    ----------
+    scene : Scene
+        The drum; ``run.rpm`` is replaced by each speed of ``rpms``.
+    rpms : sequence of float
+        Drum speeds, rpm.
+    directory : path-like
+        Sweep folder (created). Re-running with the same folder resumes.
+    grid : str
+        ``"paper"`` (88 cells) or ``"polar:RINGSxSECTORS"``.
+    segment_revolutions : int
+        Learning revolutions per checkpointed segment of a job.
+    velocities : bool
+        Store particle velocities in the trajectories (for kinematic regime labels).
+    workers : int, optional
+        Parallel jobs (default: the number of cores).
+    dask : str, optional
+        ``"local"`` for a Dask LocalCluster, or a scheduler address ``tcp://HOST:PORT``.
+    progress : bool
+        Show a progress bar for the sweep.
+    log : callable
+        Receives one line per finished job.
+
+    Returns
+    -------
+    SweepResult
+    """
+    from drumctl import dem
+
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    specs = plan(scene, rpms, directory, grid=grid, segment_revolutions=segment_revolutions,
+                 velocities=velocities)
+    make_grid(grid, scene)  # a bad grid fails now, not in every job
+    atomic_write_text(directory / "scene.toml", scene.to_toml())
+    outcomes: dict[float, JobOutcome] = {}
+    todo = []
+    for spec in specs:
+        if _finished(spec):
+            from drumctl.markov import TransitionModel
+
+            summary = summarize(TransitionModel.read(spec.result_path))
+            outcomes[spec.rpm] = JobOutcome(spec.rpm, spec.key, "skipped", spec.result_path,
+                                            summary=summary)
+        else:
+            todo.append(spec)
+    if todo and not Path(specs[0].bed_path).exists():
+        log(f"settling the bed once for {len(specs)} speeds ...")
+        bed = dem.settle(scene, progress=progress)
+        bed.write(specs[0].bed_path)
+    _write_index(directory, scene, outcomes)
+    if todo:
+        for outcome in _execute(todo, workers=workers, dask=dask, progress=progress):
+            outcomes[outcome.rpm] = outcome
+            _write_index(directory, scene, outcomes)
+            if outcome.status == "done":
+                s = outcome.summary
+                log(f"{outcome.rpm:g} rpm done in {outcome.wall_time:.1f} s: CDI {s['cdi']:.3f} "
+                    f"[{s['cdi_low']:.3f}, {s['cdi_high']:.3f}], regime {s['regime']}")
+            else:
+                log(f"{outcome.rpm:g} rpm FAILED after {outcome.wall_time:.1f} s: "
+                    f"{outcome.error.splitlines()[0]}")
+    return SweepResult(directory, [outcomes[s.rpm] for s in specs])
+
+
+def _execute(specs: list[JobSpec], *, workers, dask, progress):
+    """Yield outcomes as jobs finish, on local processes or Dask."""
+    from tqdm.auto import tqdm
+
+    bar = tqdm(total=len(specs), desc="sweep", unit="speed", disable=not progress)
+    try:
+        if dask is not None:
+            yield from _execute_dask(specs, dask, workers, bar)
+            return
+        workers = workers or os.cpu_count() or 1
+        if workers == 1 or len(specs) == 1:
+            for spec in specs:
+                yield run_job(spec)
+                bar.update()
+            return
+        import multiprocessing
+
+        ctx = multiprocessing.get_context("spawn")  # no forked numba/thread state
+        with ProcessPoolExecutor(max_workers=min(workers, len(specs)), mp_context=ctx) as pool:
+            futures = [pool.submit(run_job, spec) for spec in specs]
+            for fut in as_completed(futures):
+                yield fut.result()
+                bar.update()
+    finally:
+        bar.close()
+
+
+def _execute_dask(specs, address, workers, bar):
+    try:
+        from dask.distributed import Client, LocalCluster
+        from dask.distributed import as_completed as dask_completed
+    except ImportError:
+        raise DrumctlError("the Dask executor needs the [dask] extra: pip install "
+                           "'drumctl[dask]'") from None
+    if address == "local":
+        cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
+                               processes=True, dashboard_address=None)
+        client = Client(cluster)
+    else:
+        if not str(address).startswith(("tcp://", "tls://", "inproc://")):
+            raise ValidationError(f"scheduler = {address!r}: use 'local' or an address like "
+                                  "tcp://HOST:PORT")
+        cluster, client = None, Client(address)
+    try:
+        futures = [client.submit(run_job, spec, key=f"drumctl-{spec.key}", pure=False)
+                   for spec in specs]
+        for fut in dask_completed(futures):
+            yield fut.result()
+            bar.update()
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()

@@ -1,0 +1,172 @@
+"""Sweeps: resume after SIGKILL, Dask matches local processes, corrupt files are named."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from drumctl.errors import StoreError, ValidationError
+from drumctl.markov import TransitionModel
+from drumctl.scene import Scene
+from drumctl.sweep import (
+    parse_rpm_list,
+    parse_rpm_range,
+    plan,
+    read_index,
+    run_sweep,
+)
+
+
+def tiny_scene() -> Scene:
+    """A small drum that runs a revolution in a fraction of a second."""
+    return Scene.from_dict({
+        "drum": {"diameter": 0.02, "length": 0.006},
+        "particles": {"count": 60, "diameter": 0.002},
+        "material": {"youngs_modulus": 1e6},
+        "run": {"time_step_fraction": 0.25, "settle_time": 0.3, "warmup_revolutions": 1,
+                "revolutions": 4, "samples_per_revolution": 4},
+    })
+
+
+SPEEDS = [60.0, 200.0]
+
+
+def _same_models(dir_a: Path, dir_b: Path):
+    for rpm in SPEEDS:
+        a = TransitionModel.read(dir_a / f"model_{rpm:g}rpm.h5")
+        b = TransitionModel.read(dir_b / f"model_{rpm:g}rpm.h5")
+        np.testing.assert_array_equal(a.counts, b.counts)
+        np.testing.assert_array_equal(a.P, b.P)
+
+
+@pytest.fixture(scope="module")
+def reference_sweep(tmp_path_factory):
+    out = tmp_path_factory.mktemp("ref")
+    result = run_sweep(tiny_scene(), SPEEDS, out, segment_revolutions=2, workers=1,
+                       progress=False, log=lambda line: None)
+    assert not result.failed, result.table()
+    return out, result
+
+
+def test_sweep_writes_models_index_and_table(reference_sweep):
+    out, result = reference_sweep
+    index = read_index(out)
+    assert [j["status"] for j in index["jobs"]] == ["done", "done"]
+    models = result.models()
+    assert [m.rpm for m in models] == pytest.approx(SPEEDS, rel=1e-12)
+    for m in models:
+        np.testing.assert_allclose(m.P.sum(axis=0), 1.0, atol=1e-12)
+        assert m.n_transitions > 0
+    table = result.table()
+    assert "60" in table and "200" in table and "CDI" in table
+
+
+def test_rerun_skips_finished_jobs(reference_sweep):
+    out, _ = reference_sweep
+    before = {p.name: p.stat().st_mtime_ns for p in out.glob("model_*.h5")}
+    result = run_sweep(tiny_scene(), SPEEDS, out, segment_revolutions=2, workers=1,
+                       progress=False, log=lambda line: None)
+    assert [j.status for j in result.jobs] == ["skipped", "skipped"]
+    assert before == {p.name: p.stat().st_mtime_ns for p in out.glob("model_*.h5")}
+
+
+def test_sigkill_mid_sweep_then_resume_gives_identical_results(reference_sweep, tmp_path):
+    ref_dir, _ = reference_sweep
+    out = tmp_path / "killed"
+    script = textwrap.dedent(f"""
+        import sys
+        sys.path.insert(0, {str(Path(__file__).parent)!r})
+        from test_sweep import tiny_scene, SPEEDS
+        from drumctl.sweep import run_sweep
+        run_sweep(tiny_scene(), SPEEDS, {str(out)!r}, segment_revolutions=2, workers=1,
+                  progress=False)
+    """)
+    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT)
+    # Kill once the first speed has at least one finished segment, before the sweep ends.
+    deadline = time.time() + 240
+    while time.time() < deadline and proc.poll() is None:
+        if list(out.glob("jobs/*/seg_000.bed.h5")):
+            break
+        time.sleep(0.05)
+    killed = proc.poll() is None
+    if killed:
+        os.kill(proc.pid, signal.SIGKILL)
+    output = proc.communicate()[0].decode(errors="replace")
+    assert killed, f"the sweep ended before it could be killed:\n{output}"
+    # Nothing half-written may read as complete: every model file present must read back.
+    for path in out.glob("model_*.h5"):
+        TransitionModel.read(path)
+    result = run_sweep(tiny_scene(), SPEEDS, out, segment_revolutions=2, workers=1,
+                       progress=False, log=lambda line: None)
+    assert not result.failed, result.table()
+    _same_models(ref_dir, out)
+
+
+def test_dask_local_cluster_matches_local_processes(reference_sweep, tmp_path):
+    pytest.importorskip("distributed")
+    ref_dir, _ = reference_sweep
+    out = tmp_path / "dask"
+    result = run_sweep(tiny_scene(), SPEEDS, out, segment_revolutions=2, workers=2,
+                       dask="local", progress=False, log=lambda line: None)
+    assert not result.failed, result.table()
+    _same_models(ref_dir, out)
+
+
+def test_one_failing_speed_does_not_stop_the_others(tmp_path, monkeypatch):
+    import drumctl.sweep as sweep
+
+    real = sweep._run_job
+
+    def flaky(spec):
+        if spec.rpm == 200.0:
+            raise RuntimeError("simulated failure at 200 rpm")
+        return real(spec)
+
+    monkeypatch.setattr(sweep, "_run_job", flaky)
+    result = run_sweep(tiny_scene(), SPEEDS, tmp_path, segment_revolutions=2, workers=1,
+                       progress=False, log=lambda line: None)
+    assert [j.status for j in result.jobs] == ["done", "failed"]
+    assert "simulated failure at 200 rpm" in result.table()
+    index = read_index(tmp_path)
+    assert index["jobs"][1]["status"] == "failed"
+
+
+def test_corrupt_truncated_future_files_are_named(reference_sweep, tmp_path):
+    ref_dir, _ = reference_sweep
+    data = (ref_dir / "model_60rpm.h5").read_bytes()
+    cut = tmp_path / "cut.h5"
+    cut.write_bytes(data[: len(data) // 2])
+    with pytest.raises(StoreError, match="cut.h5"):
+        TransitionModel.read(cut)
+    junk = tmp_path / "junk.h5"
+    junk.write_bytes(os.urandom(4096))
+    with pytest.raises(StoreError, match="junk.h5"):
+        TransitionModel.read(junk)
+    (tmp_path / "index.json").write_text("{not json")
+    with pytest.raises(StoreError, match="damaged sweep index"):
+        read_index(tmp_path)
+    (tmp_path / "index.json").write_text(json.dumps({"kind": "sweep", "version": 99}))
+    with pytest.raises(StoreError, match="newer"):
+        read_index(tmp_path)
+
+
+def test_rpm_parsing_and_plan_errors(tmp_path):
+    assert parse_rpm_range("10:320:20")[-1] == 310
+    assert parse_rpm_range("10:70:20") == [10, 30, 50, 70]
+    assert parse_rpm_list("40,150, 210") == [40, 150, 210]
+    with pytest.raises(ValidationError, match="START:STOP:STEP"):
+        parse_rpm_range("10:5:1")
+    with pytest.raises(ValidationError, match="rpm"):
+        plan(tiny_scene(), [-5.0], tmp_path)
+    with pytest.raises(ValidationError, match="segment_revolutions"):
+        plan(tiny_scene(), [10.0], tmp_path, segment_revolutions=0)
+    keys = {s.key for s in plan(tiny_scene(), [10.0, 20.0], tmp_path)}
+    assert len(keys) == 2
