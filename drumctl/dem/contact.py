@@ -41,6 +41,22 @@ FASTMATH = {"contract", "arcp", "nsz"}
 multiplication only. No ``nnan``/``ninf``, so NaN checks stay valid; results stay deterministic
 (same code, same order), merely not identical to an unfused evaluation."""
 
+# Contacts are evaluated in blocks of BLOCK, field-major in one scratch vector (see pair_forces).
+BLOCK = 64
+(F_DX, F_DY, F_DZ, F_RI, F_RJ, F_RSTAR, F_MSTAR, F_VX, F_VY, F_VZ, F_AX, F_AY, F_AZ, F_WX, F_WY,
+ F_WZ, F_HX, F_HY, F_HZ, F_FX, F_FY, F_FZ, F_TIX, F_TIY, F_TIZ, F_TJX, F_TJY, F_TJZ,
+ F_DELTA) = range(29)
+N_FIELDS = 29
+
+
+def new_block() -> np.ndarray:
+    """Scratch for :func:`pair_forces`, filled with harmless values (a padded lane must not
+    produce floating-point traps; NaNs there are never read back)."""
+    blk = np.zeros(N_FIELDS * BLOCK)
+    blk[F_DX * BLOCK:(F_DX + 1) * BLOCK] = 1.0
+    return blk
+
+
 DAMPING_FACTOR = 2.0 * math.sqrt(5.0 / 6.0)
 
 
@@ -106,7 +122,7 @@ def make_force_kernels(rolling: bool, periodic: bool):
     namespace with ``contact``, ``pair_forces``, ``wall_forces``, ``plane_forces``.
     """
 
-    @njit(inline="always", fastmath=FASTMATH)
+    @njit(inline="always", fastmath=FASTMATH, error_model="numpy")
     def contact(nx, ny, nz, delta, vx, vy, vz, wx, wy, wz, rstar, mstar, E, G, gtr, bcoef, mu,
                 mur, hist, k, dt):
         # n points from the particle to the other body; v is the velocity of the particle's
@@ -159,15 +175,101 @@ def make_force_kernels(rolling: bool, periodic: bool):
                 mrz = s * wz
         return (-fn * nx + ftx, -fn * ny + fty, -fn * nz + ftz, ftx, fty, ftz, mrx, mry, mrz)
 
-    @njit(cache=True, fastmath=FASTMATH)
-    def pair_forces(pos, vel, omg, radius, mass, start, nbr, hist, buf_k, buf_i, frc, trq,
+    @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+    def _block_contacts(blk, E, G, gtr, bcoef, mu, mur, dt):
+        # The contact law on BLOCK contacts held field-major in ``blk`` (see pair_forces). A
+        # fixed trip count, constant field offsets, no branches and no division checks
+        # (error_model="numpy") let LLVM turn this loop into SIMD code.
+        for q in range(BLOCK):
+            dx = blk[F_DX * BLOCK + q]
+            dy = blk[F_DY * BLOCK + q]
+            dz = blk[F_DZ * BLOCK + q]
+            ri = blk[F_RI * BLOCK + q]
+            rj = blk[F_RJ * BLOCK + q]
+            d = math.sqrt(dx * dx + dy * dy + dz * dz)
+            inv = 1.0 / d
+            nx = dx * inv
+            ny = dy * inv
+            nz = dz * inv
+            rs = ri + rj
+            delta = rs - d
+            rstar = blk[F_RSTAR * BLOCK + q]
+            mstar = blk[F_MSTAR * BLOCK + q]
+            ax = blk[F_AX * BLOCK + q]
+            ay = blk[F_AY * BLOCK + q]
+            az = blk[F_AZ * BLOCK + q]
+            # contact-point velocity of i relative to j: v_i - v_j + (r_i w_i + r_j w_j) x n
+            vx = blk[F_VX * BLOCK + q] + ay * nz - az * ny
+            vy = blk[F_VY * BLOCK + q] + az * nx - ax * nz
+            vz = blk[F_VZ * BLOCK + q] + ax * ny - ay * nx
+            vn = vx * nx + vy * ny + vz * nz              # > 0: approaching
+            tx = vx - vn * nx
+            ty = vy - vn * ny
+            tz = vz - vn * nz
+            sq = math.sqrt(rstar * delta)
+            fel = (4.0 / 3.0) * E * sq * delta
+            gn = bcoef * math.sqrt(2.0 * E * sq * mstar)
+            fn = fel + gn * vn
+            st = 8.0 * G * sq
+            # project the spring onto the tangent plane, then stretch it by v_t dt
+            hx = blk[F_HX * BLOCK + q]
+            hy = blk[F_HY * BLOCK + q]
+            hz = blk[F_HZ * BLOCK + q]
+            hn = hx * nx + hy * ny + hz * nz
+            hx = hx - hn * nx + tx * dt
+            hy = hy - hn * ny + ty * dt
+            hz = hz - hn * nz + tz * dt
+            fmax = mu * abs(fn)
+            fs = st * math.sqrt(hx * hx + hy * hy + hz * hz)
+            # c < 1: gross slip, the spring is cut back to the Coulomb limit, no damping
+            c = min(1.0, fmax / (fs + 1e-300))
+            gt = gn * gtr * (c >= 1.0)
+            hx *= c
+            hy *= c
+            hz *= c
+            ftx = -st * hx - gt * tx
+            fty = -st * hy - gt * ty
+            ftz = -st * hz - gt * tz
+            blk[F_HX * BLOCK + q] = hx
+            blk[F_HY * BLOCK + q] = hy
+            blk[F_HZ * BLOCK + q] = hz
+            blk[F_FX * BLOCK + q] = -fn * nx + ftx
+            blk[F_FY * BLOCK + q] = -fn * ny + fty
+            blk[F_FZ * BLOCK + q] = -fn * nz + ftz
+            cx = ny * ftz - nz * fty
+            cy = nz * ftx - nx * ftz
+            cz = nx * fty - ny * ftx
+            if rolling:
+                wx = blk[F_WX * BLOCK + q]
+                wy = blk[F_WY * BLOCK + q]
+                wz = blk[F_WZ * BLOCK + q]
+                s = -mur * rstar * fel / (math.sqrt(wx * wx + wy * wy + wz * wz) + 1e-200)
+                mrx = s * wx
+                mry = s * wy
+                mrz = s * wz
+            else:
+                mrx = 0.0
+                mry = 0.0
+                mrz = 0.0
+            # torque on i: r_i n x F_t + M_r; on j: (-r_j n) x (-F_t) - M_r
+            blk[F_TIX * BLOCK + q] = ri * cx + mrx
+            blk[F_TIY * BLOCK + q] = ri * cy + mry
+            blk[F_TIZ * BLOCK + q] = ri * cz + mrz
+            blk[F_TJX * BLOCK + q] = rj * cx - mrx
+            blk[F_TJY * BLOCK + q] = rj * cy - mry
+            blk[F_TJZ * BLOCK + q] = rj * cz - mrz
+            blk[F_DELTA * BLOCK + q] = delta
+
+    @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+    def pair_forces(pos, vel, omg, radius, mass, start, nbr, hist, buf_k, buf_i, blk, frc, trq,
                     prm, dt):
         """Add particle-particle forces and torques; returns the largest overlap over the
         smallest radius of the bed (``prm[P_INV_RMIN]``).
 
-        Two passes: the first walks the Verlet list without branches and collects the entries
-        in contact into ``buf_k``/``buf_i`` (clearing the history of the others); the second
-        evaluates the contact law on those only.
+        Three stages: (1) walk the Verlet list without branches, collecting the entries in
+        contact into ``buf_k``/``buf_i`` and clearing the history of the others; (2) per block
+        of :data:`BLOCK` contacts, gather their data into the scratch ``blk`` (length
+        ``N_FIELDS * BLOCK``), evaluate the contact law in SIMD, (3) scatter the forces back.
         """
         n = pos.shape[1]
         E = prm[P_E_PP]
@@ -203,58 +305,68 @@ def make_force_kernels(rolling: bool, periodic: bool):
                 buf_i[nc] = i
                 nc += 1 if touch else 0
         worst = 0.0
-        for q in range(nc):
-            k = buf_k[q]
-            i = buf_i[q]
-            j = nbr[k]
-            dx = pos[0, j] - pos[0, i]
-            dy = pos[1, j] - pos[1, i]
-            dz = pos[2, j] - pos[2, i]
-            if periodic:
-                dz = dz - length if dz > half else dz
-                dz = dz + length if dz < -half else dz
-            ri = radius[i]
-            rj = radius[j]
-            rs = ri + rj
-            d = math.sqrt(dx * dx + dy * dy + dz * dz)
-            inv = 1.0 / d
-            nx = dx * inv
-            ny = dy * inv
-            nz = dz * inv
-            delta = rs - d
-            worst = max(worst, delta * inv_rmin)
-            # contact-point velocity of i relative to j: v_i - v_j + (r_i w_i + r_j w_j) x n
-            ax = ri * omg[0, i] + rj * omg[0, j]
-            ay = ri * omg[1, i] + rj * omg[1, j]
-            az = ri * omg[2, i] + rj * omg[2, j]
-            vx = vel[0, i] - vel[0, j] + ay * nz - az * ny
-            vy = vel[1, i] - vel[1, j] + az * nx - ax * nz
-            vz = vel[2, i] - vel[2, j] + ax * ny - ay * nx
-            mi = mass[i]
-            mj = mass[j]
-            ms = mi + mj
-            q = 1.0 / (rs * ms)  # one division for both R* and m*
-            (gx, gy, gz, tx, ty, tz, rx, ry, rz) = contact(
-                nx, ny, nz, delta, vx, vy, vz,
-                omg[0, i] - omg[0, j], omg[1, i] - omg[1, j], omg[2, i] - omg[2, j],
-                ri * rj * ms * q, mi * mj * rs * q, E, G, gtr, bcoef, mu, mur, hist, k, dt)
-            frc[0, i] += gx
-            frc[1, i] += gy
-            frc[2, i] += gz
-            frc[0, j] -= gx
-            frc[1, j] -= gy
-            frc[2, j] -= gz
-            # torque n x F_t on both (i: r_i n x F_t; j: (-r_j n) x (-F_t))
-            cx = ny * tz - nz * ty
-            cy = nz * tx - nx * tz
-            cz = nx * ty - ny * tx
-            trq[0, i] += ri * cx + rx
-            trq[1, i] += ri * cy + ry
-            trq[2, i] += ri * cz + rz
-            trq[0, j] += rj * cx - rx
-            trq[1, j] += rj * cy - ry
-            trq[2, j] += rj * cz - rz
-        return worst
+        for b0 in range(0, nc, BLOCK):
+            m = min(BLOCK, nc - b0)
+            for q in range(m):
+                k = buf_k[b0 + q]
+                i = buf_i[b0 + q]
+                j = nbr[k]
+                dz = pos[2, j] - pos[2, i]
+                if periodic:
+                    dz = dz - length if dz > half else dz
+                    dz = dz + length if dz < -half else dz
+                blk[F_DX * BLOCK + q] = pos[0, j] - pos[0, i]
+                blk[F_DY * BLOCK + q] = pos[1, j] - pos[1, i]
+                blk[F_DZ * BLOCK + q] = dz
+                ri = radius[i]
+                rj = radius[j]
+                mi = mass[i]
+                mj = mass[j]
+                ms = mi + mj
+                rs = ri + rj
+                qq = 1.0 / (rs * ms)  # one division for both R* and m*
+                blk[F_RI * BLOCK + q] = ri
+                blk[F_RJ * BLOCK + q] = rj
+                blk[F_RSTAR * BLOCK + q] = ri * rj * ms * qq
+                blk[F_MSTAR * BLOCK + q] = mi * mj * rs * qq
+                blk[F_VX * BLOCK + q] = vel[0, i] - vel[0, j]
+                blk[F_VY * BLOCK + q] = vel[1, i] - vel[1, j]
+                blk[F_VZ * BLOCK + q] = vel[2, i] - vel[2, j]
+                blk[F_AX * BLOCK + q] = ri * omg[0, i] + rj * omg[0, j]
+                blk[F_AY * BLOCK + q] = ri * omg[1, i] + rj * omg[1, j]
+                blk[F_AZ * BLOCK + q] = ri * omg[2, i] + rj * omg[2, j]
+                if rolling:
+                    blk[F_WX * BLOCK + q] = omg[0, i] - omg[0, j]
+                    blk[F_WY * BLOCK + q] = omg[1, i] - omg[1, j]
+                    blk[F_WZ * BLOCK + q] = omg[2, i] - omg[2, j]
+                blk[F_HX * BLOCK + q] = hist[k, 0]
+                blk[F_HY * BLOCK + q] = hist[k, 1]
+                blk[F_HZ * BLOCK + q] = hist[k, 2]
+            _block_contacts(blk, E, G, gtr, bcoef, mu, mur, dt)
+            for q in range(m):
+                k = buf_k[b0 + q]
+                i = buf_i[b0 + q]
+                j = nbr[k]
+                hist[k, 0] = blk[F_HX * BLOCK + q]
+                hist[k, 1] = blk[F_HY * BLOCK + q]
+                hist[k, 2] = blk[F_HZ * BLOCK + q]
+                fx = blk[F_FX * BLOCK + q]
+                fy = blk[F_FY * BLOCK + q]
+                fz = blk[F_FZ * BLOCK + q]
+                frc[0, i] += fx
+                frc[1, i] += fy
+                frc[2, i] += fz
+                frc[0, j] -= fx
+                frc[1, j] -= fy
+                frc[2, j] -= fz
+                trq[0, i] += blk[F_TIX * BLOCK + q]
+                trq[1, i] += blk[F_TIY * BLOCK + q]
+                trq[2, i] += blk[F_TIZ * BLOCK + q]
+                trq[0, j] += blk[F_TJX * BLOCK + q]
+                trq[1, j] += blk[F_TJY * BLOCK + q]
+                trq[2, j] += blk[F_TJZ * BLOCK + q]
+                worst = max(worst, blk[F_DELTA * BLOCK + q])
+        return worst * inv_rmin
 
     @njit(inline="always")
     def _wall_contact(i, nx, ny, nz, delta, wvx, wvy, wvz, wall_w, pos, vel, omg, radius, mass,

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from drumctl.dem.contact import make_params
+from drumctl.dem.contact import make_params, new_block
 from drumctl.dem.fill import random_fill
 from drumctl.dem.integrate import (
     N_STATS,
@@ -219,6 +219,7 @@ class State:
         self.start = np.zeros(n + 1, dtype=np.int64)
         self.tmp_start = np.zeros(n + 1, dtype=np.int64)
         self.stats = np.zeros(N_STATS)
+        self.blk = new_block()
         self.rebuilds = 0
         self.steps = 0
         self._allocate(max(64, 8 * n))
@@ -271,7 +272,7 @@ class State:
             status = self.stepper.advance(
                 self.pos, self.vel, self.omg, self.frc, self.trq, self.radius, self.mass,
                 self.inv_mass, self.inv_inertia, self.start, self.nbr, self.hist, self.buf_k,
-                self.buf_i, self.hist_c,
+                self.buf_i, self.blk, self.hist_c,
                 self.hist_lo, self.hist_hi, self.x_ref, self.grid, self.cell_start,
                 self.cell_items, self.pcell, self.tmp_start, self.tmp_nbr, self.tmp_hist,
                 self.prm, int(n_steps), float(dt), float(dt_last), float(omega0),

@@ -42,7 +42,7 @@ def make_stepper(rolling: bool, periodic: bool):
     wall_forces = k.wall_forces
 
     @njit(cache=True)
-    def compute_forces(pos, vel, omg, radius, mass, start, nbr, hist, buf_k, buf_i, hist_c,
+    def compute_forces(pos, vel, omg, radius, mass, start, nbr, hist, buf_k, buf_i, blk, hist_c,
                        hist_lo, hist_hi, frc, trq, prm, wall_w, dt):
         n = pos.shape[1]
         for i in range(n):
@@ -52,15 +52,15 @@ def make_stepper(rolling: bool, periodic: bool):
             trq[0, i] = 0.0
             trq[1, i] = 0.0
             trq[2, i] = 0.0
-        w1 = pair_forces(pos, vel, omg, radius, mass, start, nbr, hist, buf_k, buf_i, frc, trq, prm,
-                         dt)
+        w1 = pair_forces(pos, vel, omg, radius, mass, start, nbr, hist, buf_k, buf_i, blk, frc, trq,
+                         prm, dt)
         w2 = wall_forces(pos, vel, omg, radius, mass, hist_c, hist_lo, hist_hi, frc, trq, prm,
                          wall_w, dt)
         return max(w1, w2)
 
     @njit(cache=True)
     def advance(pos, vel, omg, frc, trq, radius, mass, inv_mass, inv_inertia,
-                start, nbr, hist, buf_k, buf_i, hist_c, hist_lo, hist_hi, x_ref,
+                start, nbr, hist, buf_k, buf_i, blk, hist_c, hist_lo, hist_hi, x_ref,
                 grid, cell_start, cell_items, pcell, tmp_start, tmp_nbr, tmp_hist,
                 prm, n_steps, dt, dt_last, omega0, alpha, resume, stats):
         """Advance ``n_steps`` steps of ``dt`` then one of ``dt_last`` (if > 0).
@@ -153,7 +153,7 @@ def make_stepper(rolling: bool, periodic: bool):
             t += h
             w_new = omega0 + alpha * t
             worst = compute_forces(pos, vel, omg, radius, mass, start, nbr, hist, buf_k, buf_i,
-                                   hist_c, hist_lo, hist_hi, frc, trq, prm, w_new, h)
+                                   blk, hist_c, hist_lo, hist_hi, frc, trq, prm, w_new, h)
             if worst > stats[S_WORST]:
                 stats[S_WORST] = worst
             stats[S_ANGLE] += 0.5 * h * (w_old + w_new)
