@@ -17,7 +17,9 @@ of four interpolation rules:
 ``"pchip"`` / ``"cubic"``
     Smooth element-wise PCHIP or natural cubic spline through all identified speeds, each column
     then projected (Euclidean) onto the probability simplex. Column sums of a spline are not 1,
-    and a cubic spline can go negative; the projection is the nearest stochastic column.
+    and a cubic spline can go negative; the projection is the nearest stochastic column with
+    the sparsity of the two neighbouring identified matrices (entries zero at both stay zero;
+    see ``_support``), so no transition appears that neither neighbouring speed has.
 
 Speeds outside the identified range raise :class:`~drumctl.errors.ValidationError` unless the
 caller passes ``clamp=True`` (then the end matrix is used and the derivative is zero).
@@ -51,12 +53,15 @@ _STOCHASTIC_TOL = 1e-8
 # the functional layer: bare arrays
 # ----------------------------------------------------------------------------------------------
 
-def project_columns_to_simplex(X: np.ndarray) -> np.ndarray:
+def project_columns_to_simplex(X: np.ndarray, support=None) -> np.ndarray:
     """Euclidean projection of every column of ``X`` onto the probability simplex.
 
     Parameters
     ----------
     X : ndarray, shape (n, m)
+    support : ndarray of bool, shape (n, m), optional
+        Entries allowed to be non-zero: each column is projected onto the face of the simplex
+        they span (entries outside stay exactly zero). Every column needs one allowed entry.
 
     Returns
     -------
@@ -66,12 +71,22 @@ def project_columns_to_simplex(X: np.ndarray) -> np.ndarray:
     Notes
     -----
     The sort-based algorithm (Held, Wolfe & Crowder 1974; Duchi et al. 2008): the projection of
-    ``v`` is ``max(v - theta, 0)`` with ``theta`` chosen so the result sums to one.
+    ``v`` is ``max(v - theta, 0)`` with ``theta`` chosen so the result sums to one. Since
+    ``theta >= max(v) - 1``, entries set to ``max(v) - 2`` end at zero without changing theta,
+    which is how ``support`` is applied.
     """
     X = np.asarray(X, dtype=float)
     if X.ndim != 2 or not np.all(np.isfinite(X)):
         raise ValidationError(f"X has shape {X.shape} or non-finite entries; a finite 2-D array "
                               "is required")
+    if support is not None:
+        support = np.asarray(support, dtype=bool)
+        if support.shape != X.shape or not support.any(axis=0).all():
+            raise ValidationError(f"support has shape {support.shape} or an empty column; a "
+                                  f"bool array of shape {X.shape} with an allowed entry in "
+                                  "every column is required")
+        top = np.where(support, X, -np.inf).max(axis=0)
+        X = np.where(support, X, top[None, :] - 2.0)
     n = X.shape[0]
     U = -np.sort(-X, axis=0)  # each column in descending order
     css = np.cumsum(U, axis=0) - 1.0
@@ -369,7 +384,7 @@ class SpeedScheduledModel:
             i = int(np.argmin(np.abs(r - w)))  # argmin takes the first (lower) on a tie
             return Ps[i].copy()
         if method in ("pchip", "cubic"):
-            return project_columns_to_simplex(self._spline(method)(w))
+            return project_columns_to_simplex(self._spline(method)(w), self._support(w))
         i, t = self._locate(w)
         if method == "linear":
             return (1.0 - t) * Ps[i] + t * Ps[i + 1]
@@ -384,6 +399,17 @@ class SpeedScheduledModel:
     @functools.cached_property
     def _col_totals(self) -> np.ndarray:
         return self.counts.sum(axis=1)
+
+    def _support(self, w: float) -> np.ndarray:
+        """Entries non-zero at either identified speed around ``w``.
+
+        The smooth rules are projected onto this face of the simplex. Projecting onto the whole
+        simplex would, for a column whose spline sums to less than one, raise every entry by the
+        same amount: particles would jump to cells they never reach at either neighbouring
+        speed, and cells the bed never visits (self-loops) would become traps.
+        """
+        i, _ = self._locate(w)
+        return (self.P_stack[i] > 0) | (self.P_stack[i + 1] > 0)
 
     @functools.cached_property
     def _splines(self) -> dict:
@@ -425,7 +451,7 @@ class SpeedScheduledModel:
             raise ValidationError("dP needs at least 2 identified speeds; this model has 1")
         if method in ("pchip", "cubic"):
             spl = self._spline(method)
-            Pp = project_columns_to_simplex(spl(w))
+            Pp = project_columns_to_simplex(spl(w), self._support(w))
             return _simplex_projection_tangent(Pp, spl(w, 1))
         r = self.rpms
         k = np.flatnonzero(np.isclose(r, w, rtol=0, atol=1e-9 * max(1.0, abs(w))))

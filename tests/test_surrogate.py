@@ -514,3 +514,33 @@ def test_build_with_transient_runs(tmp_path, grid88, capsys):
     base = SpeedScheduledModel.from_models([markov.TransitionModel.read(p) for p in paths])
     extra, _ = pool_counts_by_speed(cell_traj, rpm, base.rpms, 1, n_cells=grid88.n_cells)
     np.testing.assert_array_equal(SpeedScheduledModel.read(out).counts, base.counts + extra)
+
+
+def test_smooth_variants_keep_the_sparsity_of_the_neighbouring_speeds():
+    # Regression: projecting a spline column that sums to < 1 onto the whole simplex raised
+    # every entry, so particles leaked into cells the bed never visits, which then trapped them.
+    rng = np.random.default_rng(12)
+    n = 10
+    Ps = []
+    for _ in range(5):
+        P = np.eye(n)
+        P[:6, :6] = rng.dirichlet(np.ones(6) * 0.5, size=6).T  # the bed: cells 0-5
+        Ps.append(P)
+    Ps[4][:8, :8] = rng.dirichlet(np.ones(8) * 0.5, size=8).T  # fastest speed reaches 6, 7
+    m = SpeedScheduledModel.from_matrices([30.0, 60.0, 90.0, 120.0, 150.0], np.stack(Ps))
+    for method in ("pchip", "cubic"):
+        P = m.P(75.0, method=method)
+        assert not P[6:, :6].any() and not P[:6, 6:].any()
+        np.testing.assert_allclose(P.sum(axis=0), 1.0, atol=1e-12)
+        s = m.stationary(75.0, method=method)
+        assert s[6:].sum() == 0 and abs(s.sum() - 1) < 1e-12
+        d = m.dP(75.0, method=method)
+        assert not d[6:, :6].any()
+    X = rng.normal(size=(5, 3))
+    sup = rng.random((5, 3)) < 0.6
+    sup[0] = True
+    Y = project_columns_to_simplex(X, sup)
+    assert not Y[~sup].any()
+    for j in range(3):  # equals the plain projection of the allowed entries alone
+        np.testing.assert_allclose(Y[sup[:, j], j],
+                                   project_columns_to_simplex(X[sup[:, j], j][:, None])[:, 0])
