@@ -41,7 +41,7 @@ def make_stepper(rolling: bool, periodic: bool):
     pair_forces = k.pair_forces
     wall_forces = k.wall_forces
 
-    @njit(cache=True)
+    @njit(cache=True, error_model="numpy")
     def compute_forces(pos, vel, omg, radius, mass, start, nbr, hist, buf_k, buf_i, blk, hist_c,
                        hist_lo, hist_hi, frc, trq, prm, wall_w, dt):
         n = pos.shape[1]
@@ -58,7 +58,7 @@ def make_stepper(rolling: bool, periodic: bool):
                          wall_w, dt)
         return max(w1, w2)
 
-    @njit(cache=True)
+    @njit(cache=True, error_model="numpy")
     def advance(pos, vel, omg, frc, trq, radius, mass, inv_mass, inv_inertia,
                 start, nbr, hist, buf_k, buf_i, blk, hist_c, hist_lo, hist_hi, x_ref,
                 grid, cell_start, cell_items, pcell, tmp_start, tmp_nbr, tmp_hist,

@@ -35,7 +35,7 @@ def _cell_of(x, y, z, x0, inv_cs, ncx, ncy, ncz):
     return cx, cy, cz
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def build_list(pos, radius, skin, grid, periodic, length, cell_start, cell_items, pcell,
                old_start, old_nbr, old_hist, new_start, new_nbr, new_hist):
     """Build the Verlet list into ``new_*`` and carry contact history over from ``old_*``.
@@ -130,23 +130,20 @@ def build_list(pos, radius, skin, grid, periodic, length, cell_start, cell_items
                         continue
                     cc = (z * ncy + y) * ncx + x
                     for p in range(cell_start[cc], cell_start[cc + 1]):
+                        # branch-free: write the candidate, keep it by advancing the count
+                        if count >= cap:
+                            return -1
                         j = cell_items[p]
-                        if j <= i:
-                            continue
                         dx = pos[0, j] - xi
                         dy = pos[1, j] - yi
                         dz = pos[2, j] - zi
                         if periodic:
-                            if dz > half:
-                                dz -= length
-                            elif dz < -half:
-                                dz += length
+                            dz = dz - length if dz > half else dz
+                            dz = dz + length if dz < -half else dz
                         cut = ri + radius[j]
-                        if dx * dx + dy * dy + dz * dz < cut * cut:
-                            if count >= cap:
-                                return -1
-                            new_nbr[count] = j
-                            count += 1
+                        near = (dx * dx + dy * dy + dz * dz < cut * cut) and (j > i)
+                        new_nbr[count] = j
+                        count += 1 if near else 0
         # sort the row by partner (rows are short: insertion sort)
         s = new_start[i]
         for a in range(s + 1, count):
