@@ -16,7 +16,9 @@ from drumctl.errors import DrumctlError
 
 # Command modules, in the order --help lists them.
 COMMAND_MODULES = (
+    "drumctl.commands.quickstart",
     "drumctl.commands.scene",
+    "drumctl.commands.simulate",
     "drumctl.commands.sweep",
     "drumctl.commands.export",
     "drumctl.commands.surrogate",

@@ -89,7 +89,6 @@ def plot_sweep(result, path: Path) -> Path:
     import matplotlib.pyplot as plt
 
     from drumctl import plots
-    from drumctl.analysis import regime_bands
 
     done = result.finished
     scene = Scene.from_toml(result.directory / "scene.toml")
@@ -97,7 +96,7 @@ def plot_sweep(result, path: Path) -> Path:
     plots.cdi_vs_rpm([j.rpm for j in done], [j.summary["cdi"] for j in done],
                      low=[j.summary["cdi_low"] for j in done],
                      high=[j.summary["cdi_high"] for j in done],
-                     regimes=regime_bands(scene), ax=ax)
+                     regimes="paper", scene=scene, ax=ax)
     fig.tight_layout()
     save_figure(fig, path, dpi=120)
     plt.close(fig)

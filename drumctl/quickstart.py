@@ -1,0 +1,274 @@
+"""The main job: the whole drumctl pipeline on the built-in paper drum, with a report.
+
+``drumctl quickstart`` settles the paper's drum once, runs a short DEM sweep at six speeds that
+span the four regimes, identifies P per speed, analyses it (modes, CDI with credible intervals,
+u1), builds the speed-scheduled surrogate, designs one speed schedule with cvxpy, and writes a
+Markdown report with its figures. Short runs are marked as such in the report, with the command
+for the full-quality version (``--full``: the scene's 2 warm-up and 20 learning revolutions).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from drumctl.scene import Scene
+from drumctl.store import atomic_write_text, save_figure
+
+QUICK_SPEEDS = (40.0, 100.0, 150.0, 190.0, 210.0, 250.0)
+"""Speeds of the quickstart sweep, rpm: rolling to centrifuging on the paper's drum."""
+
+QUICK_RUN = {"warmup_revolutions": 1, "revolutions": 6}
+"""Run settings of the short version (the full version keeps the scene's own)."""
+
+
+def quickstart(out_dir: str | Path = "drumctl-quickstart", *, full: bool = False,
+               speeds=QUICK_SPEEDS, scene: Scene | None = None, workers: int | None = None,
+               progress: bool = True, log=print) -> Path:
+    """Run the pipeline on the paper drum and write ``report.md`` into ``out_dir``.
+
+    Parameters
+    ----------
+    out_dir : path-like
+        Output folder (created). Re-running resumes the sweep inside it.
+    full : bool
+        Use the scene's full run length (2 warm-up + 20 learning revolutions) instead of the
+        short version (1 + 6).
+    speeds : sequence of float
+        Drum speeds, rpm.
+    scene : Scene, optional
+        Another drum instead of the paper's (its run settings are used as given).
+    workers : int, optional
+        Parallel DEM jobs (default: one per core).
+    progress : bool
+        Progress bars.
+    log : callable
+        Receives progress lines.
+
+    Returns
+    -------
+    Path
+        The report.
+    """
+    from drumctl.commands.sweep import plot_sweep
+    from drumctl.sweep import run_sweep
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    timings: dict[str, float] = {}
+    if scene is None:
+        scene = Scene.paper() if full else Scene.paper().updated(run=QUICK_RUN)
+    t0 = time.perf_counter()
+    sweep = run_sweep(scene, speeds, out / "sweep", progress=progress, workers=workers,
+                      log=log)
+    timings["DEM sweep + identification"] = time.perf_counter() - t0
+    if not sweep.finished:
+        raise_failed(sweep)
+    t = time.perf_counter()
+    plot_sweep(sweep, out / "cdi_vs_rpm.png")
+    models = sweep.models()
+    _plot_u1(models, out / "u1_maps.png")
+    _plot_eigen(models, out / "eigenvalues.png")
+    timings["analysis figures"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    surrogate, demo = _surrogate_demo(models, out)
+    timings["surrogate build + demo"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    design = _schedule_demo(surrogate, out)
+    timings["schedule design"] = time.perf_counter() - t
+    timings["total"] = time.perf_counter() - t0
+
+    report = _report(scene, sweep, surrogate, demo, design, timings, full)
+    path = atomic_write_text(out / "report.md", report)
+    log(f"report: {path}")
+    return path
+
+
+def raise_failed(sweep):
+    from drumctl.errors import DrumctlError
+
+    reasons = "; ".join(f"{j.rpm:g} rpm: {j.error.splitlines()[0]}" for j in sweep.failed)
+    raise DrumctlError(f"no speed of the sweep finished ({reasons})")
+
+
+def _figure(nrows=1, ncols=1, **kw):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt.subplots(nrows, ncols, **kw)
+
+
+def _close(fig, path):
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    save_figure(fig, path, dpi=90)
+    plt.close(fig)
+
+
+def _plot_u1(models, path):
+    from drumctl import analysis, plots
+
+    n = len(models)
+    cols = min(3, n)
+    rows = math.ceil(n / cols)
+    fig, axes = _figure(rows, cols, figsize=(3.6 * cols, 3.4 * rows), squeeze=False)
+    for ax in axes.flat[n:]:
+        ax.set_visible(False)
+    for k, (ax, m) in enumerate(zip(axes.flat, models)):
+        u1 = analysis.spatial_modes(m.P)[1][:, 0]
+        plots.cell_map(m.grid, u1, ax=ax, legend=(k == n - 1), title=f"u1 at {m.rpm:g} rpm")
+    _close(fig, path)
+
+
+def _plot_eigen(models, path):
+    from drumctl import plots
+
+    picks = [models[0], models[len(models) // 2], models[-1]]
+    fig, axes = _figure(1, len(picks), figsize=(3.4 * len(picks), 3.4), squeeze=False)
+    for ax, m in zip(axes.flat, picks):
+        plots.eigenvalues(m.P, ax=ax, title=f"{m.rpm:g} rpm")
+    _close(fig, path)
+
+
+def _surrogate_demo(models, out: Path):
+    """Build the surrogate; follow a tagged left half through a schedule crossing regimes."""
+    from drumctl.surrogate import SpeedScheduledModel
+
+    model = SpeedScheduledModel.from_models(models)
+    model.write(out / "surrogate.h5")
+    lo, hi = model.rpm_range
+    mid = float(np.median(model.rpms))
+    schedule = np.array([lo] * 5 + [mid] * 5 + [hi] * 5)
+    S0 = model.tag("left-half", rpm=lo)
+    left = model.region("left-half", rpm=lo).astype(float)
+    S = model.simulate(S0, schedule)
+    frac_left = S @ left
+    fig, ax = _figure(figsize=(6, 3.2))
+    ax = ax if not isinstance(ax, np.ndarray) else ax.flat[0]
+    ax.step(np.arange(len(frac_left)), frac_left, where="post", color="C0")
+    ax.set_xlabel("revolution")
+    ax.set_ylabel("tagged particles in the left half", color="C0")
+    ax2 = ax.twinx()
+    ax2.step(np.arange(len(schedule)), schedule, where="post", color="C3", alpha=0.6)
+    ax2.set_ylabel("drum speed (rpm)", color="C3")
+    ax.set_title("surrogate: spread of particles tagged in the left half at "
+                 f"{lo:g} rpm", fontsize=9)
+    _close(fig, out / "surrogate_tagged.png")
+    t = time.perf_counter()
+    n_rep = 200
+    for _ in range(n_rep):
+        model.simulate(S0, schedule)
+    per_schedule = (time.perf_counter() - t) / n_rep
+    return model, {"schedule": schedule, "frac_left": frac_left,
+                   "seconds_per_prediction": per_schedule}
+
+
+def _schedule_demo(model, out: Path):
+    """Design a schedule from the lowest speed to the cataracting regime (or the top speed)."""
+    from drumctl import schedule as sch
+    from drumctl.errors import DrumctlError
+
+    lo, hi = model.rpm_range
+    labels = [lab for _, lab, _ in sch.speed_labels(model)]
+    regime = "cataracting" if "cataracting" in labels else labels[-1]
+    target = sch.regime_target(model, regime)
+    horizon, ramp = 15, 40.0
+    try:
+        res = sch.design_schedule(model, target, from_rpm=lo, horizon=horizon, max_ramp=ramp,
+                                  method="scp")
+    except DrumctlError as exc:
+        return {"error": str(exc), "regime": regime}
+    csv = ["revolution,rpm,tv_distance_to_target"]
+    csv += [f"{k + 1},{r:.6g},{d:.6g}" for k, (r, d) in enumerate(zip(res.rpm,
+                                                                      res.distance[1:]))]
+    atomic_write_text(out / "schedule.csv", "\n".join(csv) + "\n")
+    fig, axes = _figure(2, 1, figsize=(6, 4.4), sharex=True)
+    axes[0].step(np.arange(1, horizon + 1), res.rpm, where="mid", color="C3")
+    axes[0].set_ylabel("rpm")
+    axes[0].set_title(f"designed schedule: {lo:g} rpm -> {regime} "
+                      f"(ramp <= {ramp:g} rpm/rev)", fontsize=9)
+    axes[1].plot(np.arange(horizon + 1), res.distance, marker="o", ms=3)
+    axes[1].axhline(target.tolerance, color="0.5", ls="--", lw=1)
+    axes[1].set_ylabel("TV distance to target")
+    axes[1].set_xlabel("revolution")
+    _close(fig, out / "schedule.png")
+    return {"result": res, "regime": regime, "target": target, "horizon": horizon,
+            "ramp": ramp}
+
+
+def _report(scene, sweep, surrogate, demo, design, timings, full) -> str:
+    quality = "full quality" if full else "SHORT RUNS"
+    name = "Paper drum" if scene.drum == Scene.paper().drum else "Drum"
+    lines = [
+        "# drumctl quickstart report",
+        "",
+        f"{name} ({scene.drum.diameter * 1000:g} mm x {scene.drum.length * 1000:g} mm, "
+        f"{scene.particles.count} particles of {scene.particles.diameter * 1000:g} mm, "
+        f"fill {100 * scene.fill_fraction:.0f} %, critical speed {scene.critical_rpm:.0f} rpm), "
+        f"{scene.run.warmup_revolutions} warm-up + {scene.run.revolutions} learning revolutions "
+        f"per speed, {scene.run.samples_per_revolution} samples per revolution, "
+        f"dt = {scene.time_step:.3g} s ({scene.time_step_fraction:.2f} of the Rayleigh step).",
+        "",
+    ]
+    if not full:
+        lines += [
+            f"**{quality}**: {scene.run.revolutions} learning revolutions per speed instead of "
+            "the paper's 20, so P, the CDI and its interval are noisier than a full run. "
+            "Full quality: `drumctl quickstart --full` (about 3x longer); the paper "
+            "reproduction at 13+ speeds: `python studies/paper/reproduce.py`.",
+            "",
+        ]
+    lines += ["## Identified operators", "", "```", sweep.table(), "```", "",
+              "CDI = sum r_i |omega_i| over the eigenvalues of P (95 % credible interval from "
+              "Dirichlet posterior samples of P). Regime: the paper's speed bands scaled by the "
+              "critical speed, corrected by the CDI collapse at centrifuging.", "",
+              "![CDI against rpm](cdi_vs_rpm.png)", "",
+              "![u1: dominant spatial pattern of net particle movement](u1_maps.png)", "",
+              "![eigenvalues of P in the unit circle](eigenvalues.png)", ""]
+    lines += ["## Surrogate S(k+1) = P(w_k) S(k)", "",
+              f"Built from {surrogate.n_speeds} identified speeds "
+              f"({surrogate.rpm_range[0]:g}-{surrogate.rpm_range[1]:g} rpm, element-wise "
+              "linear interpolation): `surrogate.h5`. Particles tagged in the left half of the "
+              "bed, followed through the schedule "
+              f"{_schedule_text(demo['schedule'])}: the fraction still in the left half after "
+              f"15 revolutions is {demo['frac_left'][-1]:.3f} (well mixed: about 0.5). "
+              f"One 15-revolution prediction takes {1e3 * demo['seconds_per_prediction']:.2f} ms.",
+              "", "![tagged subset](surrogate_tagged.png)", ""]
+    lines += ["## A designed speed schedule", ""]
+    if "error" in design:
+        lines += [f"Designing a schedule to {design['regime']} failed: {design['error']}", ""]
+    else:
+        res = design["result"]
+        reached = (f"reached after {res.reached_at} revolutions" if res.reached_at is not None
+                   else "not reached within the horizon")
+        lines += [
+            f"Target: the {design['regime']} regime (stationary distribution at "
+            f"{design['target'].rpm:g} rpm, tolerance {design['target'].tolerance:g} in "
+            f"total variation), from {surrogate.rpm_range[0]:g} rpm, horizon "
+            f"{design['horizon']} revolutions, ramp <= {design['ramp']:g} rpm per revolution. "
+            f"Sequential convex programming (cvxpy): {res.iterations} iterations, "
+            f"{res.seconds:.2f} s; target {reached}. Schedule: `schedule.csv`.",
+            "", "![schedule](schedule.png)", ""]
+    lines += ["## Run time", "", "| step | seconds |", "|---|---|"]
+    lines += [f"| {k} | {v:.1f} |" for k, v in timings.items()]
+    lines += ["", "Reproduce: `drumctl quickstart" + (" --full" if full else "") + "`.", ""]
+    return "\n".join(lines)
+
+
+def _schedule_text(schedule) -> str:
+    parts, k = [], 0
+    while k < len(schedule):
+        j = k
+        while j < len(schedule) and schedule[j] == schedule[k]:
+            j += 1
+        parts.append(f"{schedule[k]:g}x{j - k}")
+        k = j
+    return ",".join(parts)
