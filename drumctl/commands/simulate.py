@@ -1,0 +1,77 @@
+"""``drumctl simulate SCENE.toml -o run.h5``: settle a bed and turn the drum (the numba DEM)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from drumctl.errors import ValidationError
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "simulate", help="run the DEM of a scene and write the sampled trajectory",
+        description="Fill and settle the drum of SCENE.toml (or start from --bed), turn it at "
+                    "--rpm for --warmup + --revolutions revolutions and write the sampled "
+                    "trajectory (HDF5). A progress bar shows revolutions, simulated seconds "
+                    "and particle-steps per second.")
+    p.add_argument("scene", metavar="SCENE.toml", type=Path)
+    p.add_argument("-o", "--output", type=Path, required=True, metavar="RUN.h5",
+                   help="trajectory file to write (appears only when the run completes)")
+    p.add_argument("--rpm", type=float, default=None, help="drum speed (default: the scene's)")
+    p.add_argument("--revolutions", type=int, default=None,
+                   help="learning revolutions (default: the scene's)")
+    p.add_argument("--warmup", type=int, default=None,
+                   help="warm-up revolutions before sampling (default: the scene's)")
+    p.add_argument("--samples-per-revolution", type=int, default=None, dest="spr",
+                   help="samples per revolution (default: the scene's)")
+    p.add_argument("--velocities", action="store_true", help="also store velocities")
+    p.add_argument("--spins", action="store_true", help="also store angular velocities")
+    p.add_argument("--bed", type=Path, default=None,
+                   help="start from this settled bed (HDF5 written by --save-bed)")
+    p.add_argument("--save-bed", type=Path, default=None, metavar="BED.h5",
+                   help="write the settled bed here (reuse it with --bed for a speed sweep)")
+    p.add_argument("--final-bed", type=Path, default=None, metavar="BED.h5",
+                   help="write the final state here (a checkpoint to continue from)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_simulate)
+
+
+def _simulate(args) -> int:
+    from drumctl.dem import Bed, run, settle
+    from drumctl.errors import SimulationError
+    from drumctl.scene import Scene
+
+    scene = Scene.from_toml(args.scene)
+    for name in ("revolutions", "warmup", "spr"):
+        value = getattr(args, name)
+        if value is not None and value < (0 if name == "warmup" else 1):
+            raise ValidationError(f"--{name.replace('spr', 'samples-per-revolution')} = "
+                                  f"{value} is not allowed: it must be >= "
+                                  f"{0 if name == 'warmup' else 1}")
+    if args.bed is not None:
+        bed = Bed.read(args.bed)
+    else:
+        bed = settle(scene, progress=not args.quiet)
+        if args.save_bed is not None:
+            bed.write(args.save_bed)
+            print(f"settled bed written to {args.save_bed}")
+    try:
+        traj, final = run(scene, bed=bed, rpm=args.rpm, revolutions=args.revolutions,
+                          warmup_revolutions=args.warmup, samples_per_revolution=args.spr,
+                          output=args.output, velocities=args.velocities, spins=args.spins,
+                          progress=not args.quiet, return_bed=True)
+    except SimulationError as exc:
+        if exc.checkpoint is not None:
+            ckpt = args.output.with_suffix(".checkpoint.h5")
+            exc.checkpoint.write(ckpt)
+            raise SimulationError(f"{exc} (last good state written to {ckpt})",
+                                  checkpoint=exc.checkpoint) from None
+        raise
+    if args.final_bed is not None:
+        final.write(args.final_bed)
+    rate = traj.meta.get("particle_steps_per_second", float("nan"))
+    print(f"wrote {traj.n_samples} samples of {traj.n_particles} particles "
+          f"({traj.n_revolutions:g} revolutions at {traj.rpm[0]:g} rpm, "
+          f"{traj.times[-1]:.3f} s simulated, {rate / 1e6:.2f} M particle-steps/s) to "
+          f"{args.output}")
+    return 0
