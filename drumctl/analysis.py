@@ -134,26 +134,38 @@ def modes(P, vectors: bool = False):
     return r[idx], om[idx]
 
 
-def cdi(P) -> float:
+def cdi(P, r_min: float = 0.0) -> float:
     """Collective dynamics index ``CDI = sum_i r_i |omega_i|`` (paper eq. 19).
 
     It is order-free (a sum over all modes), so it does not depend on how the modes are sorted
     or how the cells are numbered. Identity: 0; a two-cell flip: pi; an n-cycle:
     ``sum_k |2 pi k / n|`` over ``k = -(n-1)//2 .. n//2``.
+
+    Parameters
+    ----------
+    P : array_like, shape (n, n)
+        Column-stochastic.
+    r_min : float
+        Sum only modes with ``r > r_min`` (0: the paper's CDI). With ``r_min`` set to the
+        noise radius of an estimated P (:meth:`drumctl.markov.TransitionModel.noise_radius`)
+        this is the *resolved* CDI, which leaves out modes that sampling noise makes up.
     """
     A = _as_matrix(P)
-    w = np.linalg.eigvals(A)
-    return float(np.sum(np.abs(w) * np.abs(_frequencies(w))))
+    return float(_cdi_from_eigs(np.linalg.eigvals(A), r_min))
 
 
-def cdi_many(Ps) -> np.ndarray:
+def _cdi_from_eigs(w, r_min=0.0):
+    r = np.abs(w)
+    om = np.arctan2(w.imag, w.real)
+    return np.sum(np.where(r > r_min, r * np.abs(om), 0.0), axis=-1)
+
+
+def cdi_many(Ps, r_min: float = 0.0) -> np.ndarray:
     """CDI of a stack of matrices, shape (m, n, n) -> (m,) (one batched LAPACK call)."""
     A = np.asarray(Ps, dtype=float)
     if A.ndim != 3 or A.shape[1] != A.shape[2]:
         raise ValidationError(f"Ps has shape {A.shape}; (m, n, n) is required")
-    w = np.linalg.eigvals(A)
-    om = np.arctan2(w.imag, w.real)
-    return np.sum(np.abs(w) * np.abs(om), axis=1)
+    return _cdi_from_eigs(np.linalg.eigvals(A), r_min)
 
 
 # ---------------------------------------------------------------------- spatial modes

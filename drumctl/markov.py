@@ -402,20 +402,44 @@ class TransitionModel:
         lo, hi = np.quantile(vals, q, axis=0)
         return lo, hi
 
-    def cdi_samples(self, n: int = 1000, rng=None) -> np.ndarray:
-        """CDI of ``n`` posterior samples of P.
+    @cached_property
+    def _active(self) -> np.ndarray:
+        """Cells with a counted transition in or out (the others only add r = 1, omega = 0)."""
+        C = np.asarray(self.counts)
+        return np.flatnonzero((C.sum(axis=0) > 0) | (C.sum(axis=1) > 0))
+
+    def _posterior_eigenvalues(self, n: int, rng) -> np.ndarray:
+        keep = self._active
+        if keep.size == 0:
+            return np.zeros((int(n), 0), dtype=complex)
+        return self.posterior(lambda S: np.linalg.eigvals(S[:, keep][:, :, keep]), n, rng,
+                              batched=True)
+
+    def cdi_samples(self, n: int = 1000, rng=None, r_min: float = 0.0) -> np.ndarray:
+        """CDI of ``n`` posterior samples of P (modes with ``r > r_min`` only, if given).
 
         Cells without any counted transition in or out are left out of the eigenvalue problem:
         their self-loop adds ``r = 1, omega = 0``, i.e. nothing, to the CDI.
         """
-        from drumctl.analysis import cdi_many
+        from drumctl.analysis import _cdi_from_eigs
 
-        C = np.asarray(self.counts)
-        keep = np.flatnonzero((C.sum(axis=0) > 0) | (C.sum(axis=1) > 0))
+        return np.asarray(_cdi_from_eigs(self._posterior_eigenvalues(n, rng), r_min),
+                          dtype=float).reshape(int(n))
+
+    def noise_radius(self, n: int = 100, rng=None) -> float:
+        """Median spectral radius of ``P_sample - P`` over posterior samples.
+
+        Eigenvalues of the estimate with ``r`` below this radius cannot be told apart from
+        sampling noise.
+        """
+        keep = self._active
         if keep.size == 0:
-            return np.zeros(int(n))
-        return self.posterior(lambda S: cdi_many(S[:, keep][:, :, keep]), n, rng,
-                              batched=True)
+            return 0.0
+        P = np.asarray(self.P)[np.ix_(keep, keep)]
+        radii = self.posterior(
+            lambda S: np.abs(np.linalg.eigvals(S[:, keep][:, :, keep] - P)).max(axis=1), n,
+            rng, batched=True)
+        return float(np.median(radii))
 
     def cdi_interval(self, level: float = 0.95, n: int = 1000, rng=None):
         """Equal-tailed credible interval ``(low, high)`` of the CDI."""
@@ -434,17 +458,29 @@ class TransitionModel:
         slowly moving beds. Posterior samples carry that noise once more, so their median lies
         above the estimate by about the same amount. :class:`CDISummary` reports that shift as
         ``bias`` and the reflected (basic bootstrap) correction ``2 CDI - median`` with its
-        interval. The correction removes part of the bias, not all of it (see
-        ``studies/bench_markov.py --accuracy``).
+        interval. The correction removes part of the bias, not all of it. It also reports the
+        *resolved* CDI, summed over modes above the noise radius only (:meth:`noise_radius`),
+        which drops the modes noise makes up but also true modes below the radius, so it can
+        undershoot. None of these intervals is calibrated against the true CDI: measured
+        coverage is far below the nominal level when transitions per cell are few (see
+        ``studies/bench_markov.py --accuracy``); quote them as posterior spread, with the bias.
         """
         if not 0.0 < level < 1.0:
             raise ValidationError(f"level = {level!r}; it must lie in (0, 1)")
-        vals = self.cdi_samples(n, rng)
-        lo, med, hi = np.quantile(vals, [(1.0 - level) / 2.0, 0.5, (1.0 + level) / 2.0])
+        from drumctl.analysis import _cdi_from_eigs, cdi
+
+        rng = np.random.default_rng(rng)
+        eigs = self._posterior_eigenvalues(n, rng)
+        q = [(1.0 - level) / 2.0, 0.5, (1.0 + level) / 2.0]
+        lo, med, hi = np.quantile(_cdi_from_eigs(eigs, 0.0), q)
         c = self.cdi
+        r_noise = self.noise_radius(min(int(n), 100), rng)
+        resolved = cdi(self.P, r_min=r_noise)
+        r_lo, _, r_hi = np.quantile(_cdi_from_eigs(eigs, r_noise), q)
         return CDISummary(float(c), float(level), float(lo), float(hi), float(med),
                           float(med - c), float(2 * c - med), float(2 * c - hi),
-                          float(2 * c - lo), int(n))
+                          float(2 * c - lo), int(n), r_noise, float(resolved), float(r_lo),
+                          float(r_hi))
 
     # ------------------------------------------------------------------ conversion
     def to_row_stochastic(self) -> np.ndarray:
@@ -524,6 +560,13 @@ class CDISummary:
     corrected, corrected_low, corrected_high : float
         ``2 value - median`` and the reflected interval ``(2 value - high, 2 value - low)``.
     n_samples : int
+    noise_radius : float
+        :meth:`TransitionModel.noise_radius`: eigenvalues below it are indistinguishable from
+        sampling noise.
+    resolved, resolved_low, resolved_high : float
+        The CDI summed over modes with ``r > noise_radius`` only, and its posterior interval
+        (same threshold). Not the paper's number: it drops the modes noise makes up (and any
+        true modes that small).
     """
 
     value: float
@@ -536,13 +579,19 @@ class CDISummary:
     corrected_low: float
     corrected_high: float
     n_samples: int
+    noise_radius: float = 0.0
+    resolved: float = math.nan
+    resolved_low: float = math.nan
+    resolved_high: float = math.nan
 
     def __str__(self) -> str:
         pct = f"{100 * self.level:g}%"
         return (f"CDI = {self.value:.4f}, posterior {pct} interval {self.low:.4f} .. "
                 f"{self.high:.4f} (median {self.median:.4f}); finite-data bias ~ "
                 f"{self.bias:+.4f}, bias-corrected CDI = {self.corrected:.4f} "
-                f"({pct}: {self.corrected_low:.4f} .. {self.corrected_high:.4f})")
+                f"({pct}: {self.corrected_low:.4f} .. {self.corrected_high:.4f}); resolved "
+                f"CDI (modes with r > {self.noise_radius:.3g}) = {self.resolved:.4f} "
+                f"({pct}: {self.resolved_low:.4f} .. {self.resolved_high:.4f})")
 
 
 def _s(v) -> str:

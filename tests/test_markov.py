@@ -317,3 +317,33 @@ def test_model_write_read_round_trip(tmp_path):
     traj_path = Trajectory.from_arrays(np.zeros((2, 1, 3)), 1).write(tmp_path / "t.h5")
     with pytest.raises(StoreError, match="transition_model"):
         mk.TransitionModel.read(traj_path)
+
+
+# ---------------------------------------------------------------------- CDI bias
+def _drum_like(grid, theta, width):
+    c = grid.centres
+    rot = np.array([[np.cos(theta), -np.sin(theta)], [np.sin(theta), np.cos(theta)]])
+    d2 = ((c[:, None, :] - (c @ rot.T)[None, :, :]) ** 2).sum(axis=-1)
+    K = np.exp(-d2 / (2 * width**2))
+    K[K < 1e-3 * K.max(axis=0)] = 0.0
+    return K / K.sum(axis=0)
+
+
+def test_cdi_summary_exposes_the_upward_bias_of_the_cdi():
+    """Few transitions per cell inflate the CDI of a slowly moving bed; the summary shows it:
+    positive bias and a corrected value closer to the truth. The resolved CDI drops the modes
+    below the noise radius, true ones included, and here undershoots (0.75 against 1.25)."""
+    rng = np.random.default_rng(13)
+    grid = CellGrid.polar(0.1, 3, 12)
+    P = _drum_like(grid, 0.3, 0.02)
+    true = cdi(P)
+    m = mk.estimate(simulate_chain(P, 200, 20, rng), 1, grid=grid)
+    s = m.cdi_summary(0.95, 300, rng=0)
+    assert s.value == pytest.approx(m.cdi)
+    assert s.low <= s.median <= s.high
+    assert s.value > true and s.bias > 0
+    assert abs(s.corrected - true) < abs(s.value - true)
+    assert s.resolved < true < s.value
+    assert 0 < s.noise_radius < 0.5
+    assert s.resolved == pytest.approx(cdi(m.P, r_min=s.noise_radius))
+    assert "bias-corrected" in str(s)

@@ -137,6 +137,9 @@ def _analyze(args) -> int:
     print(f"  finite-data bias ~ {summary.bias:+.4f}: bias-corrected CDI = "
           f"{summary.corrected:.4f} ({pct} {summary.corrected_low:.4f} .. "
           f"{summary.corrected_high:.4f}); sampling noise inflates the CDI, see the docs")
+    print(f"  resolved CDI (modes with r > noise radius {summary.noise_radius:.3g}) = "
+          f"{summary.resolved:.4f} ({pct} {summary.resolved_low:.4f} .. "
+          f"{summary.resolved_high:.4f})")
     sigma, U = model.spatial
     s_lo, s_hi = model.credible_interval(lambda p: an.singular_values(p)[0], args.level,
                                          min(args.samples, 300), args.seed)
