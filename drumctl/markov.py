@@ -710,6 +710,37 @@ def estimate(cell_traj, lag: int, *, rpm=None, scene=None, grid=None, mode: str 
                                 count_correction=count_correction, prior=prior, meta=meta)
 
 
+def paper_eq8(cell_traj, lag: int, n_cells: int | None = None) -> np.ndarray:
+    """P exactly as the paper's eq. (8) writes it: the per-step fractions averaged over steps.
+
+    ``P[j, i] = mean_k  n_{i->j}(k) / n_i(k - 1)`` over the non-overlapping steps ``k`` of
+    ``lag`` samples in which cell ``i`` is occupied at the start (eq. 8 divides by zero
+    otherwise). :func:`estimate` instead pools the counts, ``sum_k n_{i->j}(k) / sum_k
+    n_i(k - 1)``: the maximum-likelihood estimate, which weights steps by how many particles
+    they carry. Both agree when the occupancy of every cell is the same at every step; cells
+    never occupied get a self-loop here too.
+    """
+    lag = _check_lag(lag)
+    traj, n = _check_cell_traj(cell_traj, n_cells)
+    starts = start_samples(traj.shape[0], lag, "strided")
+    total = np.zeros((n, n))
+    steps = np.zeros(n)
+    C = np.zeros((n, n), dtype=np.int64)
+    for t in starts:
+        C[:] = 0
+        _count_kernel(traj, np.array([t], dtype=np.int64), lag, C)
+        occ = C.sum(axis=0)
+        has = occ > 0
+        total[:, has] += C[:, has] / occ[has]
+        steps += has
+    P = np.zeros((n, n))
+    seen = steps > 0
+    P[:, seen] = total[:, seen] / steps[seen]
+    idx = np.flatnonzero(~seen)
+    P[idx, idx] = 1.0
+    return P
+
+
 def constant_rpm(rpm_per_sample) -> float | None:
     """The drum speed if it is the same (and finite) at every sample, else None."""
     r = np.asarray(rpm_per_sample, dtype=float)

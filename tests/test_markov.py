@@ -347,3 +347,17 @@ def test_cdi_summary_exposes_the_upward_bias_of_the_cdi():
     assert 0 < s.noise_radius < 0.5
     assert s.resolved == pytest.approx(cdi(m.P, r_min=s.noise_radius))
     assert "bias-corrected" in str(s)
+
+
+def test_paper_eq8_averages_per_step_fractions():
+    # step 1: cell 0 holds 2 particles, one moves to 1; step 2: cell 0 holds 1, it stays
+    traj = np.array([[0, 0, 1], [0, 1, 1], [0, 1, 1]])
+    P8 = mk.paper_eq8(traj, 1)
+    assert P8[:, 0].tolist() == pytest.approx([(1 / 2 + 1) / 2, (1 / 2 + 0) / 2])
+    pooled = mk.estimate(traj, 1, mode="strided").P
+    assert pooled[:, 0].tolist() == pytest.approx([2 / 3, 1 / 3])
+    assert np.allclose(P8.sum(axis=0), 1.0)
+    # with the same occupancy at every step (a permutation of particles), both agree
+    rng = np.random.default_rng(14)
+    perm = np.array([rng.permutation(6) for _ in range(30)])
+    assert np.allclose(mk.paper_eq8(perm, 1), mk.estimate(perm, 1, mode="strided").P)
