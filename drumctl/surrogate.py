@@ -383,6 +383,12 @@ class SpeedScheduledModel:
         if method == "nearest":
             i = int(np.argmin(np.abs(r - w)))  # argmin takes the first (lower) on a tie
             return Ps[i].copy()
+        knot = np.flatnonzero(np.abs(r - w) <= 1e-12 * max(1.0, abs(w)))
+        if knot.size:
+            # Exactly the identified matrix: a spline rebuilt there carries rounding (1e-17)
+            # that the projection can turn into tiny transitions where P has exact zeros, and
+            # one such transition into a trap cell moves the whole stationary distribution.
+            return Ps[int(knot[0])].copy()
         if method in ("pchip", "cubic"):
             return project_columns_to_simplex(self._spline(method)(w), self._support(w))
         i, t = self._locate(w)

@@ -38,6 +38,7 @@ SPEEDS = (30.0, 60.0, 90.0, 120.0, 150.0, 180.0)
 HELD_OUT = (90.0, 150.0)
 TRAIN = (30, 60, 30, 90, 60, 120, 90, 150, 120, 180, 150, 180, 120, 150, 90, 120, 60, 90, 30, 60)
 TEST = "45x4,100x4,165x4,75x4,135x4,30x4"
+RAMP_S = 0.3  # s, linear speed ramps at the start of each revolution in the second test run
 
 
 def scene_small():
@@ -76,6 +77,20 @@ def per_revolution(cells: np.ndarray, spr: int, n: int, who=None) -> np.ndarray:
     return out / out.sum(axis=1, keepdims=True)
 
 
+def sampling_floor(S: np.ndarray, n_particles: int, rng, draws: int = 200) -> np.ndarray:
+    """Mean TV between each distribution S[k] and ``n_particles`` drawn from it.
+
+    A DEM run is one realisation of finitely many particles; even a perfect model of the
+    expected distribution is this far from it on average.
+    """
+    out = np.empty(S.shape[0])
+    for k, p in enumerate(S):
+        p = np.clip(p, 0.0, None)
+        X = rng.multinomial(n_particles, p / p.sum(), size=draws) / n_particles
+        out[k] = 0.5 * np.abs(X - p[None, :]).sum(axis=1).mean()
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", type=Path, default=Path("studies/out/surrogate_vs_dem"))
@@ -98,6 +113,7 @@ def main(argv=None) -> int:
 
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(0)
     scene = scene_small()
     grid = CellGrid.paper(scene.drum.diameter)
     n = grid.n_cells
@@ -151,56 +167,87 @@ def main(argv=None) -> int:
         for label, model in variants.items():
             for method in ("linear", "count-weighted", "pchip"):
                 region = model.region("left-half", rpm=ws, method=method)
-                errs = []
+                errs, floors = [], []
                 for k0 in starts:
                     who = np.flatnonzero(region[c[k0 * spr]] & (c[k0 * spr] >= 0))
                     D = per_revolution(c[k0 * spr:(k0 + args.horizon) * spr + 1], spr, n, who)
                     S = model.simulate(D[0], [ws] * args.horizon, method=method)
                     errs.append(tv_distance(S, D))
+                    floors.append(sampling_floor(S[1:], who.size, rng, draws=50).mean())
                 e = np.mean(errs, axis=0)
                 held.append({"w_star": ws, "model": label, "method": method,
                              "tv_mean": float(e[1:].mean()), "tv_max": float(e[1:].max()),
+                             "sampling_floor": float(np.mean(floors)),
                              "tv_per_rev": e.tolist(), "n_starts": len(errs)})
     print("\nheld-out speed: tagged left half, TV per revolution (mean / max over "
           f"{args.horizon} revolutions, averaged over start revolutions)")
-    print(f"{'w*':>5} {'model':<26} {'method':<15} {'mean TV':>8} {'max TV':>8}")
+    print(f"{'w*':>5} {'model':<26} {'method':<15} {'mean TV':>8} {'max TV':>8} {'floor':>6}")
     for h in held:
         print(f"{h['w_star']:>5.0f} {h['model']:<26} {h['method']:<15} {h['tv_mean']:>8.3f} "
-              f"{h['tv_max']:>8.3f}")
+              f"{h['tv_max']:>8.3f} {h['sampling_floor']:>6.3f}")
 
     # 4. time-varying speed ---------------------------------------------------------------------
     test_sched = parse_schedule(TEST)
-    tr_test, wall_test = dem_run(out, "test", scene, bed, schedule=test_sched)
-    c_test = grid.assign(tr_test.cross_section, drop_outside=True)
-    D = per_revolution(c_test, spr, n)
     fl = np.interp(np.append(test_sched, test_sched[-1]), SPEEDS, [fluct[w] for w in SPEEDS])
     goal = 2.0 * fl
-    sched_rows = []
-    for label, model in (("steady only", steady_model), ("with transients", full_model)):
-        for method in ("linear", "count-weighted", "pchip"):
-            t1 = time.perf_counter()
-            S = model.simulate(D[0], test_sched, method=method)
-            t_sur = time.perf_counter() - t1
-            e = tv_distance(S, D)
-            sched_rows.append({"model": label, "method": method, "tv_per_rev": e.tolist(),
-                               "tv_mean": float(e[1:].mean()), "tv_max": float(e[1:].max()),
-                               "revs_within_goal": int((e[1:] <= goal[1:]).sum()),
-                               "surrogate_s": t_sur})
-    print(f"\ntime-varying schedule {TEST} ({test_sched.size} revolutions), surrogate started "
-          "from the DEM bed at revolution 0")
-    print(f"{'model':<16} {'method':<15} {'mean TV':>8} {'max TV':>8} "
-          f"{'revs <= 2x DEM noise':>21}")
+    # Start-up diagnostic: P identified only from the first revolution out of the settled bed
+    # of each steady run (is the first-revolution error a pooling dilution or a state the
+    # speed-only operator cannot represent?).
+    C0 = []
+    for w in SPEEDS:
+        c = cells_at[w]
+        C0.append(count_transitions(c, spr, start_mask=np.arange(c.shape[0]) < spr, n_cells=n))
+    C0 = np.stack(C0)
+    startup = SpeedScheduledModel.from_matrices(SPEEDS, counts_to_P(C0), C0, grid=grid)
+    sched_rows, runs, walls = [], {}, {}
+    for run_name, ramp in (("steps", 0.0), ("steps+ramps", RAMP_S)):
+        tr_test, walls[run_name] = dem_run(out, f"test_ramp{ramp:g}", scene, bed,
+                                           schedule=test_sched, ramp_time=ramp)
+        D = per_revolution(grid.assign(tr_test.cross_section, drop_outside=True), spr, n)
+        runs[run_name] = D
+        for label, model in (("steady only", steady_model), ("with transients", full_model)):
+            for method in ("linear", "count-weighted", "pchip"):
+                t1 = time.perf_counter()
+                S = model.simulate(D[0], test_sched, method=method)
+                t_sur = time.perf_counter() - t1
+                e = tv_distance(S, D)
+                floor = sampling_floor(S, scene.particles.count, rng)
+                sched_rows.append({"run": run_name, "model": label, "method": method,
+                                   "tv_per_rev": e.tolist(), "sampling_floor": floor.tolist(),
+                                   "tv_mean": float(e[1:].mean()),
+                                   "tv_max": float(e[1:].max()),
+                                   "revs_within_goal": int((e[1:] <= goal[1:]).sum()),
+                                   "surrogate_s": t_sur})
+        S1 = startup.simulate(D[0], test_sched[:1])
+        sched_rows.append({"run": run_name, "model": "start-up P, rev 1 only", "method": "linear",
+                           "tv_per_rev": tv_distance(S1, D[:2]).tolist()})
+    print(f"\ntime-varying schedule {TEST} ({test_sched.size} revolutions; 'steps+ramps': "
+          f"{RAMP_S:g} s linear ramps), surrogate started from the DEM bed at revolution 0; "
+          "sampling floor = mean TV between the prediction and 250 particles drawn from it")
+    print(f"{'run':<12} {'model':<16} {'method':<15} {'mean TV':>8} {'max TV':>8} "
+          f"{'floor':>6} {'revs <= 2x DEM noise':>21}")
     for r in sched_rows:
-        print(f"{r['model']:<16} {r['method']:<15} {r['tv_mean']:>8.3f} {r['tv_max']:>8.3f} "
+        if "tv_mean" not in r:
+            continue
+        print(f"{r['run']:<12} {r['model']:<16} {r['method']:<15} {r['tv_mean']:>8.3f} "
+              f"{r['tv_max']:>8.3f} {np.mean(r['sampling_floor'][1:]):>6.3f} "
               f"{r['revs_within_goal']:>14d} / {test_sched.size}")
-    best = min(sched_rows, key=lambda r: r["tv_mean"])
-    print("\nper revolution (best row: " f"{best['model']}, {best['method']}):")
-    print(f"{'rev':>4} {'rpm':>6} {'TV':>7} {'goal':>7}")
-    for k in range(1, test_sched.size + 1):
-        print(f"{k:>4} {test_sched[k - 1]:>6.0f} {best['tv_per_rev'][k]:>7.3f} {goal[k]:>7.3f}")
+    for r in sched_rows:
+        if "tv_mean" not in r:
+            print(f"{r['run']:<12} revolution 1 with the start-up operator: TV "
+                  f"{r['tv_per_rev'][1]:.3f} (goal {goal[1]:.3f})")
+    for run_name in runs:
+        rows = [r for r in sched_rows if r["run"] == run_name and "tv_mean" in r]
+        best = min(rows, key=lambda r: r["tv_mean"])
+        print(f"\nper revolution, {run_name} (best row: {best['model']}, {best['method']}):")
+        print(f"{'rev':>4} {'rpm':>6} {'TV':>7} {'goal':>7} {'floor':>7}")
+        for k in range(1, test_sched.size + 1):
+            print(f"{k:>4} {test_sched[k - 1]:>6.0f} {best['tv_per_rev'][k]:>7.3f} "
+                  f"{goal[k]:>7.3f} {best['sampling_floor'][k]:>7.3f}")
 
     # 5. run time -------------------------------------------------------------------------------
-    t_sur = min(r["surrogate_s"] for r in sched_rows)
+    t_sur = min(r["surrogate_s"] for r in sched_rows if "surrogate_s" in r)
+    wall_test = walls["steps"]
     print(f"\nrun time for the {test_sched.size}-revolution schedule: DEM {wall_test:.1f} s, "
           f"surrogate {t_sur * 1e3:.2f} ms, speed-up {wall_test / t_sur:.0f}x")
 
@@ -208,7 +255,7 @@ def main(argv=None) -> int:
               "train_schedule": train_sched.tolist(), "test_schedule": TEST,
               "dem_rev_to_rev_tv": {str(w): fluct[w] for w in SPEEDS},
               "dem_wall_s": {"steady": {str(w): wall_at[w] for w in SPEEDS},
-                             "train": wall_train, "test": wall_test},
+                             "train": wall_train, "test": walls},
               "held_out_results": held, "schedule_results": sched_rows,
               "goal_per_rev": goal.tolist()}
     atomic_write_text(out / "results.json", json.dumps(result, indent=1) + "\n")

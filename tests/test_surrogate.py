@@ -544,3 +544,9 @@ def test_smooth_variants_keep_the_sparsity_of_the_neighbouring_speeds():
     for j in range(3):  # equals the plain projection of the allowed entries alone
         np.testing.assert_allclose(Y[sup[:, j], j],
                                    project_columns_to_simplex(X[sup[:, j], j][:, None])[:, 0])
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_identified_speeds_give_the_identified_matrix_bit_for_bit(model, method):
+    for i, r in enumerate(RPMS):
+        assert np.array_equal(model.P(r, method=method), model.P_stack[i])
