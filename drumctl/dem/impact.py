@@ -189,6 +189,7 @@ def impact(radius, density, youngs_modulus, poisson_ratio, speed, *, restitution
         en = (state.vel[2, 1] - state.vel[2, 0]) / (2.0 * v_n)
         spin = -state.omg[1, 0]  # t x n = x x z = -y
     et = v_after[0] / v_t if v_t != 0.0 else float("nan")
-    return ImpactResult(contact_time=t_end - t_start, max_overlap=max_ov, max_force=max_f,
-                        normal_restitution=float(en), tangential_restitution=float(et),
-                        rebound_spin=float(spin), time_step=dt)
+    return ImpactResult(contact_time=float(t_end - t_start), max_overlap=float(max_ov),
+                        max_force=float(max_f), normal_restitution=float(en),
+                        tangential_restitution=float(et), rebound_spin=float(spin),
+                        time_step=float(dt))
