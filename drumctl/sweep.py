@@ -263,6 +263,19 @@ class SweepResult:
 
         return [TransitionModel.read(j.result_path) for j in self.finished]
 
+    def trajectory(self, rpm: float):
+        """The whole learning trajectory of one finished speed (its segments joined)."""
+        from drumctl.markov import TransitionModel
+        from drumctl.trajectory import Trajectory
+
+        job = next((j for j in self.finished if j.rpm == float(rpm)), None)
+        if job is None:
+            raise ValidationError(f"rpm = {rpm!r} has no finished job in this sweep; finished: "
+                                  f"{', '.join(f'{j.rpm:g}' for j in self.finished)}")
+        scene = TransitionModel.read(job.result_path).scene
+        segments = sorted((self.directory / "jobs" / job.key).glob("seg_[0-9][0-9][0-9].h5"))
+        return _concatenate([Trajectory.read(p) for p in segments], scene)
+
     def table(self) -> str:
         """Summary table: rpm, CDI with interval, sigma1, regime, wall time, status."""
         head = f"{'rpm':>7}  {'CDI':>7}  {'95 % interval':>17}  {'sigma1':>7}  " \

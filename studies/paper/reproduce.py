@@ -1,0 +1,125 @@
+"""Reproduce the paper's Fig. 3 (CDI against rpm), Fig. 4 (u1 at 40/150/210/230 rpm) and its
+regime table, with an independent kinematic regime label per speed.
+
+    python studies/paper/reproduce.py --out studies/out/paper            # 12 speeds, short runs
+    python studies/paper/reproduce.py --out DIR --revolutions 20 --warmup 2   # the paper's length
+
+Writes into --out: cdi_vs_rpm.png (Fig. 3), u1_paper_speeds.png (Fig. 4), regimes.md (our table
+beside the paper's, CDI and kinematic labels), results.json, and the sweep folder (resumable).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from drumctl import analysis, plots
+from drumctl.analysis import regime_guess
+from drumctl.commands.sweep import plot_sweep
+from drumctl.kinematics import label_trajectory
+from drumctl.scene import Scene
+from drumctl.store import atomic_write_text, save_figure
+from drumctl.sweep import run_sweep
+
+SPEEDS = (10.0, 40.0, 70.0, 100.0, 120.0, 150.0, 180.0, 210.0, 230.0, 260.0, 290.0, 320.0)
+FIG4_SPEEDS = (40.0, 150.0, 210.0, 230.0)
+PAPER_TABLE = (("rolling", 0.0, 120.0), ("cascading", 120.0, 180.0),
+               ("cataracting", 180.0, 230.0), ("centrifuging", 230.0, float("inf")))
+
+
+def paper_regime(rpm: float) -> str:
+    return next(name for name, lo, hi in PAPER_TABLE if lo <= rpm < hi)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", type=Path, default=Path("studies/out/paper"))
+    ap.add_argument("--revolutions", type=int, default=5, help="learning revolutions per speed")
+    ap.add_argument("--warmup", type=int, default=1, help="warm-up revolutions per speed")
+    ap.add_argument("--rpm-list", help="speeds (default: 12 speeds from 10 to 320 rpm)")
+    ap.add_argument("--workers", type=int)
+    args = ap.parse_args(argv)
+
+    speeds = [float(v) for v in args.rpm_list.split(",")] if args.rpm_list else list(SPEEDS)
+    speeds = sorted(set(speeds) | set(FIG4_SPEEDS))
+    scene = Scene.paper().updated(run={"revolutions": args.revolutions,
+                                       "warmup_revolutions": args.warmup})
+    out = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    sweep = run_sweep(scene, speeds, out / "sweep", velocities=True, workers=args.workers)
+    t_sweep = time.perf_counter() - t0
+    print(sweep.table())
+    plot_sweep(sweep, out / "cdi_vs_rpm.png")
+
+    rows = []
+    models = {m.rpm: m for m in sweep.models()}
+    for job in sweep.finished:
+        m = models[job.rpm]
+        kin = label_trajectory(sweep.trajectory(job.rpm))
+        sigma = analysis.spatial_modes(m.P)[0]
+        rows.append({"rpm": job.rpm, "paper": paper_regime(job.rpm),
+                     "cdi_label": regime_guess(job.summary["cdi"], rpm=job.rpm, scene=scene),
+                     "kinematic": kin.label, **job.summary, "sigma1": float(sigma[0]),
+                     "co_rotating": kin.co_rotating_fraction,
+                     "free_flight": kin.free_flight_fraction,
+                     "angle_of_repose": kin.angle_of_repose,
+                     "surface_curvature": kin.surface_curvature,
+                     "wall_time": job.wall_time})
+    _fig4(models, out / "u1_paper_speeds.png")
+    t_total = time.perf_counter() - t0
+    table = _regime_table(rows)
+    text = (f"# Paper reproduction: {len(rows)} speeds, {args.warmup} warm-up + "
+            f"{args.revolutions} learning revolutions each\n\n"
+            f"Wall time: sweep {t_sweep:.0f} s, total {t_total:.0f} s on this machine.\n\n"
+            f"{table}\n")
+    atomic_write_text(out / "regimes.md", text)
+    atomic_write_text(out / "results.json", json.dumps(
+        {"speeds": rows, "wall_time_sweep": t_sweep, "wall_time_total": t_total,
+         "revolutions": args.revolutions, "warmup": args.warmup,
+         "failed": [{"rpm": j.rpm, "error": j.error} for j in sweep.failed]}, indent=1))
+    print(text)
+    return 0 if not sweep.failed else 1
+
+
+def _fig4(models, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    picks = [models[r] for r in FIG4_SPEEDS if r in models]
+    fig, axes = plt.subplots(1, len(picks), figsize=(3.6 * len(picks), 3.6), squeeze=False)
+    for k, (ax, m) in enumerate(zip(axes.flat, picks)):
+        u1 = analysis.spatial_modes(m.P)[1][:, 0]
+        plots.cell_map(m.grid, u1, ax=ax, legend=(k == len(picks) - 1),
+                       title=f"{m.rpm:g} rpm ({paper_regime(m.rpm)})")
+    fig.tight_layout()
+    save_figure(fig, path, dpi=100)
+    plt.close(fig)
+
+
+def _regime_table(rows) -> str:
+    head = ("| rpm | paper | CDI label | kinematic label | CDI [95 %] | sigma1 | co-rotating | "
+            "free flight | angle of repose (deg) |")
+    lines = [head, "|" + "---|" * 9]
+    for r in rows:
+        lines.append(
+            f"| {r['rpm']:g} | {r['paper']} | {r['cdi_label']} | {r['kinematic']} | "
+            f"{r['cdi']:.2f} [{r['cdi_low']:.2f}, {r['cdi_high']:.2f}] | {r['sigma1']:.3f} | "
+            f"{r['co_rotating']:.2f} | {r['free_flight']:.3f} | "
+            f"{_num(r['angle_of_repose'])} |")
+    return "\n".join(lines)
+
+
+def _num(v) -> str:
+    return "-" if not np.isfinite(v) else f"{v:.1f}"
+
+
+if __name__ == "__main__":
+    sys.exit(main())
