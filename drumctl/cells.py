@@ -155,9 +155,6 @@ class CellGrid:
     def _square_table(self) -> np.ndarray:
         """(ny, nx) int table: cell index of each grid square, -1 where dropped."""
         nx, ny = self.shape
-        # Work in units of one cell so that "touches the circle exactly" is decided exactly:
-        # square [i, i+1] x [j, j+1] in a frame where the drum centre is at (nx/2, ny/2) and
-        # the radius is nx/2 (x units) -- exact in binary for the even grids people use.
         hx, hy = self.diameter / nx, self.diameter / ny
         table = -np.ones((ny, nx), dtype=np.int64)
         k = 0
@@ -168,7 +165,8 @@ class CellGrid:
                 y0, y1 = -self.radius + j * hy, -self.radius + (j + 1) * hy
                 dx = 0.0 if x0 <= 0.0 <= x1 else min(abs(x0), abs(x1))
                 dy = 0.0 if y0 <= 0.0 <= y1 else min(abs(y0), abs(y1))
-                # relative test so that a corner exactly on the wall is dropped despite rounding
+                # Relative margin: a square touching the wall only at a corner (the 10 x 10
+                # grid's (3, 4) h corners) is dropped however the corner coordinates round.
                 if dx * dx + dy * dy < self.radius**2 * (1.0 - 1e-12):
                     table[j, i] = k
                     k += 1

@@ -404,9 +404,18 @@ class TransitionModel:
 
     @cached_property
     def _active(self) -> np.ndarray:
-        """Cells with a counted transition in or out (the others only add r = 1, omega = 0)."""
         C = np.asarray(self.counts)
         return np.flatnonzero((C.sum(axis=0) > 0) | (C.sum(axis=1) > 0))
+
+    @property
+    def active(self) -> np.ndarray:
+        """Indices of cells with a counted transition in or out.
+
+        The other cells are isolated self-loops: each adds a mode ``r = 1, omega = 0`` and
+        nothing else, so analyses of the dynamics can use ``P[np.ix_(active, active)]``, which
+        is column-stochastic.
+        """
+        return self._active.copy()
 
     def _posterior_eigenvalues(self, n: int, rng) -> np.ndarray:
         keep = self._active

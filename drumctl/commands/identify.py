@@ -115,6 +115,8 @@ def _with_rpm(model, rpm):
 
 
 def _analyze(args) -> int:
+    import numpy as np
+
     from drumctl import analysis as an
     from drumctl.markov import TransitionModel
 
@@ -124,9 +126,13 @@ def _analyze(args) -> int:
         raise ValidationError(f"--level {args.level}: it must lie in (0, 1)")
     model = TransitionModel.read(args.model)
     print(model.summary())
-    m = model.eigen
+    active = model.active
+    left_out = model.n_cells - active.size
+    m = an.eigen_modes(model.P[np.ix_(active, active)]) if active.size else model.eigen
     k = max(0, min(args.modes, m.r.size))
-    print(f"\nleading modes (of {m.r.size}):")
+    note = (f"; {left_out} cells without transitions left out, each a mode r = 1, omega = 0"
+            if left_out else "")
+    print(f"\nleading modes (of {m.r.size}{note}):")
     print(f"{'#':>3} {'r':>9} {'omega':>9} {'condition':>10}")
     for i in range(k):
         print(f"{i + 1:>3} {m.r[i]:9.5f} {m.omega[i]:9.5f} {m.condition[i]:10.3g}")
