@@ -139,3 +139,24 @@ def test_analyze_prints_a_nonzero_cdi_with_bias(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "finite-data bias" in out and "regime guess: cascading" in out
     assert f"sigma1 = {spatial_modes(m.P)[0][0]:.4f}" in out
+
+
+def test_identify_reads_liggghts_dumps(tmp_path, capsys):
+    rng = np.random.default_rng(5)
+    n_p, spr = 30, 4
+    lines = []
+    for k in range(13):
+        xy = rng.uniform(-0.03, 0.03, size=(n_p, 2))
+        lines += ["ITEM: TIMESTEP", str(100 * k), "ITEM: NUMBER OF ATOMS", str(n_p),
+                  "ITEM: BOX BOUNDS pp pp pp", "-0.05 0.05", "-0.05 0.05", "0 0.01",
+                  "ITEM: ATOMS id type x y z"]
+        lines += [f"{p + 1} 1 {float(x)!r} {float(y)!r} 0.001" for p, (x, y) in enumerate(xy)]
+    dump = tmp_path / "dump.drum"
+    dump.write_text("\n".join(lines) + "\n")
+    out = tmp_path / "m.h5"
+    assert main(["identify", str(dump), "--dump", "-o", str(out), "--diameter", "0.1"]) == 1
+    assert "--samples-per-revolution" in capsys.readouterr().err
+    assert main(["identify", str(dump), "--dump", "--samples-per-revolution", str(spr),
+                 "--diameter", "0.1", "--rpm", "60", "-o", str(out)]) == 0
+    m = TransitionModel.read(out)
+    assert m.lag == spr and m.rpm == 60.0 and m.n_transitions == n_p * (13 - spr)

@@ -16,7 +16,15 @@ def register(sub) -> None:
         description="Assign particle positions of a drumctl trajectory file to cells, count "
                     "transitions over one lag and write P with its counts (kind "
                     "'transition_model').")
-    p.add_argument("trajectory", metavar="RUN.h5", type=Path)
+    p.add_argument("trajectory", metavar="RUN.h5", type=Path, nargs="+",
+                   help="a drumctl trajectory file, or LIGGGHTS/LAMMPS dump files with --dump")
+    p.add_argument("--dump", action="store_true",
+                   help="read LIGGGHTS/LAMMPS 'dump custom' text files (id x y z ...; needs "
+                        "--samples-per-revolution and --diameter)")
+    p.add_argument("--samples-per-revolution", type=int, default=None, metavar="SPR",
+                   help="frames per drum revolution in the dump")
+    p.add_argument("--rpm", type=float, default=None, help="drum speed of the dump")
+    p.add_argument("--axis", choices=("x", "y", "z"), default="z", help="drum axis in the dump")
     p.add_argument("-o", "--output", metavar="MODEL.h5", type=Path, required=True)
     p.add_argument("--grid", default="paper",
                    help="paper (88 cells, default), square:NX or square:NXxNY, "
@@ -74,13 +82,22 @@ def _identify(args) -> int:
     import numpy as np
 
     from drumctl.markov import chapman_kolmogorov, estimate_from_trajectory, parse_lag
-    from drumctl.trajectory import Trajectory
+    from drumctl.trajectory import Trajectory, read_liggghts_dump
 
-    traj = Trajectory.read(args.trajectory)
+    if args.dump:
+        if args.samples_per_revolution is None or args.diameter is None:
+            raise ValidationError("--dump needs --samples-per-revolution and --diameter")
+        traj = read_liggghts_dump(args.trajectory, args.samples_per_revolution, rpm=args.rpm,
+                                  axis=args.axis)
+    else:
+        if len(args.trajectory) != 1:
+            raise ValidationError(f"{len(args.trajectory)} files given; one drumctl "
+                                  "trajectory, or several dump files with --dump")
+        traj = Trajectory.read(args.trajectory[0])
     diameter = args.diameter
     if diameter is None:
         if traj.scene is None:
-            raise ValidationError(f"{args.trajectory} carries no scene; pass --diameter")
+            raise ValidationError(f"{args.trajectory[0]} carries no scene; pass --diameter")
         diameter = traj.scene.drum.diameter
     grid = parse_grid(args.grid, diameter)
     lag = parse_lag(args.lag, traj.samples_per_revolution)
