@@ -77,11 +77,13 @@ def per_revolution(cells: np.ndarray, spr: int, n: int, who=None) -> np.ndarray:
     return out / out.sum(axis=1, keepdims=True)
 
 
-def sampling_floor(S: np.ndarray, n_particles: int, rng, draws: int = 200) -> np.ndarray:
-    """Mean TV between each distribution S[k] and ``n_particles`` drawn from it.
+def iid_tv(S: np.ndarray, n_particles: int, rng, draws: int = 200) -> np.ndarray:
+    """Mean TV between each distribution S[k] and ``n_particles`` independent draws from it.
 
-    A DEM run is one realisation of finitely many particles; even a perfect model of the
-    expected distribution is this far from it on average.
+    What the error of a perfect model of the expected distribution would be if the particles
+    were independent. It is *not* a floor for a dense bed: packing keeps the number of particles
+    per cell close to fixed, so the DEM fluctuates less than independent draws (the study finds
+    whole-bed TV well below this number). Reported as "iid" for scale only.
     """
     out = np.empty(S.shape[0])
     for k, p in enumerate(S):
@@ -167,24 +169,24 @@ def main(argv=None) -> int:
         for label, model in variants.items():
             for method in ("linear", "count-weighted", "pchip"):
                 region = model.region("left-half", rpm=ws, method=method)
-                errs, floors = [], []
+                errs, iids = [], []
                 for k0 in starts:
                     who = np.flatnonzero(region[c[k0 * spr]] & (c[k0 * spr] >= 0))
                     D = per_revolution(c[k0 * spr:(k0 + args.horizon) * spr + 1], spr, n, who)
                     S = model.simulate(D[0], [ws] * args.horizon, method=method)
                     errs.append(tv_distance(S, D))
-                    floors.append(sampling_floor(S[1:], who.size, rng, draws=50).mean())
+                    iids.append(iid_tv(S[1:], who.size, rng, draws=50).mean())
                 e = np.mean(errs, axis=0)
                 held.append({"w_star": ws, "model": label, "method": method,
                              "tv_mean": float(e[1:].mean()), "tv_max": float(e[1:].max()),
-                             "sampling_floor": float(np.mean(floors)),
+                             "iid_tv": float(np.mean(iids)),
                              "tv_per_rev": e.tolist(), "n_starts": len(errs)})
     print("\nheld-out speed: tagged left half, TV per revolution (mean / max over "
           f"{args.horizon} revolutions, averaged over start revolutions)")
-    print(f"{'w*':>5} {'model':<26} {'method':<15} {'mean TV':>8} {'max TV':>8} {'floor':>6}")
+    print(f"{'w*':>5} {'model':<26} {'method':<15} {'mean TV':>8} {'max TV':>8} {'iid':>6}")
     for h in held:
         print(f"{h['w_star']:>5.0f} {h['model']:<26} {h['method']:<15} {h['tv_mean']:>8.3f} "
-              f"{h['tv_max']:>8.3f} {h['sampling_floor']:>6.3f}")
+              f"{h['tv_max']:>8.3f} {h['iid_tv']:>6.3f}")
 
     # 4. time-varying speed ---------------------------------------------------------------------
     test_sched = parse_schedule(TEST)
@@ -211,9 +213,9 @@ def main(argv=None) -> int:
                 S = model.simulate(D[0], test_sched, method=method)
                 t_sur = time.perf_counter() - t1
                 e = tv_distance(S, D)
-                floor = sampling_floor(S, scene.particles.count, rng)
+                iid = iid_tv(S, scene.particles.count, rng)
                 sched_rows.append({"run": run_name, "model": label, "method": method,
-                                   "tv_per_rev": e.tolist(), "sampling_floor": floor.tolist(),
+                                   "tv_per_rev": e.tolist(), "iid_tv": iid.tolist(),
                                    "tv_mean": float(e[1:].mean()),
                                    "tv_max": float(e[1:].max()),
                                    "revs_within_goal": int((e[1:] <= goal[1:]).sum()),
@@ -223,14 +225,15 @@ def main(argv=None) -> int:
                            "tv_per_rev": tv_distance(S1, D[:2]).tolist()})
     print(f"\ntime-varying schedule {TEST} ({test_sched.size} revolutions; 'steps+ramps': "
           f"{RAMP_S:g} s linear ramps), surrogate started from the DEM bed at revolution 0; "
-          "sampling floor = mean TV between the prediction and 250 particles drawn from it")
+          "iid = mean TV between the prediction and 250 independent draws from it (not a floor: "
+          "packing makes the DEM fluctuate less)")
     print(f"{'run':<12} {'model':<16} {'method':<15} {'mean TV':>8} {'max TV':>8} "
-          f"{'floor':>6} {'revs <= 2x DEM noise':>21}")
+          f"{'iid':>6} {'revs <= 2x DEM noise':>21}")
     for r in sched_rows:
         if "tv_mean" not in r:
             continue
         print(f"{r['run']:<12} {r['model']:<16} {r['method']:<15} {r['tv_mean']:>8.3f} "
-              f"{r['tv_max']:>8.3f} {np.mean(r['sampling_floor'][1:]):>6.3f} "
+              f"{r['tv_max']:>8.3f} {np.mean(r['iid_tv'][1:]):>6.3f} "
               f"{r['revs_within_goal']:>14d} / {test_sched.size}")
     for r in sched_rows:
         if "tv_mean" not in r:
@@ -240,10 +243,10 @@ def main(argv=None) -> int:
         rows = [r for r in sched_rows if r["run"] == run_name and "tv_mean" in r]
         best = min(rows, key=lambda r: r["tv_mean"])
         print(f"\nper revolution, {run_name} (best row: {best['model']}, {best['method']}):")
-        print(f"{'rev':>4} {'rpm':>6} {'TV':>7} {'goal':>7} {'floor':>7}")
+        print(f"{'rev':>4} {'rpm':>6} {'TV':>7} {'goal':>7} {'iid':>7}")
         for k in range(1, test_sched.size + 1):
             print(f"{k:>4} {test_sched[k - 1]:>6.0f} {best['tv_per_rev'][k]:>7.3f} "
-                  f"{goal[k]:>7.3f} {best['sampling_floor'][k]:>7.3f}")
+                  f"{goal[k]:>7.3f} {best['iid_tv'][k]:>7.3f}")
 
     # 5. run time -------------------------------------------------------------------------------
     t_sur = min(r["surrogate_s"] for r in sched_rows if "surrogate_s" in r)
