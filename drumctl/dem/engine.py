@@ -51,6 +51,8 @@ MAX_OVERLAP_FRACTION = 0.3
 SETTLE_KE_FRACTION = 1e-5
 """Settled when the mean kinetic energy per particle is below this times m g d."""
 
+RPM_TO_RAD_S = 2.0 * math.pi / 60.0
+
 SETTLE_CHECK_INTERVAL = 0.01
 """Seconds of simulated time between kinetic-energy checks while settling."""
 
@@ -194,7 +196,9 @@ class State:
         self.periodic = scene.drum.axial == "periodic"
         self.rolling = scene.material.rolling_friction > 0.0
         self.stepper = make_stepper(self.rolling, self.periodic)
-        c = np.ascontiguousarray
+        def c(a):  # always a private C-ordered copy: the bed must never be changed
+            return np.array(a, dtype=a.dtype, order="C", copy=True)
+
         self.pos = c(bed.positions.T)
         self.vel = c(bed.velocities.T)
         self.omg = c(bed.spins.T)
@@ -318,9 +322,6 @@ class State:
         """Raise :class:`_Blowup` if the state is unphysical."""
         if not np.all(np.isfinite(self.pos)) or not np.all(np.isfinite(self.vel)):
             raise _Blowup("nan", "positions or velocities became NaN/inf")
-        if worst_overlap > MAX_OVERLAP_FRACTION:
-            raise _Blowup("overlap", f"an overlap reached {worst_overlap:.2f} of the particle "
-                          f"radius (limit {MAX_OVERLAP_FRACTION})")
         R = self.scene.drum.radius
         r = np.sqrt(self.pos[0] ** 2 + self.pos[1] ** 2)
         out = np.nonzero(r > R)[0]
@@ -331,6 +332,9 @@ class State:
             raise _Blowup("escape", f"particle {int(out[0])} left the drum (centre at "
                           f"r = {r[out[0]]:.4g} m, z = {self.pos[2, out[0]]:.4g} m; drum radius "
                           f"{R:.4g} m)")
+        if worst_overlap > MAX_OVERLAP_FRACTION:
+            raise _Blowup("overlap", f"an overlap reached {worst_overlap:.2f} of the particle "
+                          f"radius (limit {MAX_OVERLAP_FRACTION})")
 
 
 class _Blowup(Exception):
@@ -437,20 +441,16 @@ def settle(scene, *, progress: bool = True, skin: float | None = None) -> Bed:
 class _SpeedProfile:
     """Drum speed as a function of time within each revolution: ramp, then constant."""
 
-    def __init__(self, rpms: np.ndarray, ramp_time: float, rpm_before: float):
-        self.omegas = np.asarray(rpms, float) * 2.0 * math.pi / 60.0
+    def __init__(self, rpms: np.ndarray, ramp_time: float):
+        self.rpms = np.asarray(rpms, float)
         self.ramp_time = ramp_time
-        self.omega_before = rpm_before * 2.0 * math.pi / 60.0
 
     def revolution(self, k: int):
-        """(omega at the start, omega after the ramp, ramp duration) of revolution k."""
-        wb = self.omegas[k]
-        if k == 0 or self.ramp_time <= 0.0:
-            return wb, wb, 0.0
-        wa = self.omegas[k - 1]
-        if wa == wb:
-            return wb, wb, 0.0
-        return wa, wb, self.ramp_time
+        """(rpm at the start, rpm after the ramp, ramp duration in s) of revolution k."""
+        rb = float(self.rpms[k])
+        if k == 0 or self.ramp_time <= 0.0 or self.rpms[k - 1] == rb:
+            return rb, rb, 0.0
+        return float(self.rpms[k - 1]), rb, self.ramp_time
 
 
 def _validate_run_args(scene, rpm, schedule, ramp_time, warmup, revolutions, spr):
@@ -566,7 +566,7 @@ def run(scene, *, bed: Bed | None = None, rpm: float | None = None, schedule=Non
     used = scene.updated(run={"rpm": float(sched[0]), "warmup_revolutions": warmup,
                               "revolutions": revolutions, "samples_per_revolution": spr})
     state = State(used, bed, skin=skin)
-    profile = _SpeedProfile(sched, ramp_time, bed.rpm)
+    profile = _SpeedProfile(sched, ramp_time)
     dt = used.time_step
     n_total = warmup + revolutions
     meta = {"warmup_revolutions": warmup, "ramp_time": ramp_time, "time_step": dt,
@@ -597,17 +597,17 @@ def run(scene, *, bed: Bed | None = None, rpm: float | None = None, schedule=Non
     bar = _progress_bar(progress, n_total, "rotate")
     try:
         for k in range(n_total):
-            wa, wb, tr = profile.revolution(k)
+            ra, rb, tr = profile.revolution(k)
+            wa, wb = ra * RPM_TO_RAD_S, rb * RPM_TO_RAD_S
             tau = 0.0  # time since the start of this revolution
-            state.rpm = wa * 60.0 / (2.0 * math.pi)
+            state.rpm = ra
             if k == warmup:
                 record()
             for s in range(1, spr + 1):
                 target = angle0 + 2.0 * math.pi * (k + s / spr)
                 tau, worst = _advance_to(state, target, wa, wb, tr, tau, dt)
                 state.angle = target  # exact sample angles (the kernel agrees to rounding)
-                state.rpm = (wb if tau >= tr else wa + (wb - wa) * tau / tr) * 60.0 / (
-                    2.0 * math.pi)
+                state.rpm = rb if tau >= tr else ra + (rb - ra) * tau / tr
                 try:
                     state.check(worst)
                 except _Blowup as exc:
