@@ -130,11 +130,16 @@ def eigenvalues(P, ax=None, *, annotate: int = 0, title: str | None = None):
     """Eigenvalues of P in the complex plane with the unit circle.
 
     ``annotate`` labels the first that many modes (sorted as in
-    :func:`drumctl.analysis.modes`) with ``r`` and ``omega``.
+    :func:`drumctl.analysis.modes`) with ``r`` and ``omega``. For a TransitionModel only the
+    cells with transitions are used (each other cell would add an eigenvalue at 1).
     """
     from drumctl.analysis import eigen_modes
 
-    m = eigen_modes(_matrix(P))
+    A = _matrix(P)
+    active = getattr(P, "active", None)
+    if active is not None and 0 < active.size < A.shape[0]:
+        A = A[np.ix_(active, active)]
+    m = eigen_modes(A)
     ax = _axes(ax)
     t = np.linspace(0, 2 * np.pi, 361)
     ax.plot(np.cos(t), np.sin(t), color="0.5", linewidth=0.8)

@@ -160,3 +160,11 @@ def test_identify_reads_liggghts_dumps(tmp_path, capsys):
                  "--diameter", "0.1", "--rpm", "60", "-o", str(out)]) == 0
     m = TransitionModel.read(out)
     assert m.lag == spr and m.rpm == 60.0 and m.n_transitions == n_p * (13 - spr)
+
+
+def test_eigenvalue_plot_of_a_model_leaves_out_cells_without_transitions():
+    traj = np.array([[0, 1], [1, 0], [0, 1], [1, 0]])
+    m = estimate(traj, 1, n_cells=10)  # a two-cell flip inside ten cells
+    pts = plots.eigenvalues(m).collections[0].get_offsets()
+    assert sorted(np.round(pts[:, 0], 12).tolist()) == [-1.0, 1.0]
+    assert len(plots.eigenvalues(m.P).collections[0].get_offsets()) == 10
