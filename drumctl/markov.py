@@ -4,8 +4,10 @@ Conventions (see the design notes): ``P[to, from]`` is column-stochastic, ``S_ne
 ``S`` the fraction of particles per cell, and one step is ``lag`` samples (one drum revolution by
 default). deeptime/PyEMMA/msmtools use the row-stochastic transpose; convert at the boundary.
 
-Estimation is the paper's eq. (8): ``P[j, i] = C[j, i] / sum_j C[j, i]``, the fraction of particles
-that start in cell ``i`` and are in cell ``j`` one lag later. Cells with no counted exit keep a
+Estimation pools the counts of all steps, ``P[j, i] = C[j, i] / sum_j C[j, i]``: the fraction of
+particles that start in cell ``i`` and are in cell ``j`` one lag later (the maximum-likelihood
+estimate). The paper's eq. (8) as printed averages the per-step fractions instead;
+:func:`paper_eq8` computes that form for comparison. Cells with no counted exit keep a
 self-loop so that P stays stochastic; :attr:`TransitionModel.visited` records which cells any
 particle visited.
 
@@ -25,7 +27,9 @@ reporting them).
 
 Derived numbers are nonlinear in P, and the CDI in particular is biased upwards by sampling
 noise (noise scatters the many small eigenvalues over the unit disc). Use
-:meth:`TransitionModel.cdi_summary`, which reports that bias next to the interval.
+:meth:`TransitionModel.cdi_summary`, which reports that bias next to the interval. The CDI
+intervals describe posterior spread; they are not calibrated against the true CDI when
+transitions per cell are few (``studies/bench_markov.py --accuracy`` measures their coverage).
 """
 
 from __future__ import annotations
