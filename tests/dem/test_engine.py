@@ -141,11 +141,16 @@ def test_blowup_stops_with_a_checkpoint_and_advice(tiny, tiny_bed):
 
 
 def test_particle_outside_the_drum_is_caught(tiny, tiny_bed):
+    from drumctl.dem.engine import State, _Blowup
+
     bed = Bed(**{name: getattr(tiny_bed, name).copy() for name in (
         "positions", "velocities", "spins", "forces", "torques", "radii", "masses")})
     bed.positions[5, :2] = [0.0, tiny.drum.radius * 1.5]  # tunnelled through the wall
-    bed.velocities[5] = [0.0, 5.0, 0.0]
-    with pytest.raises(SimulationError, match="left the drum"):
+    state = State(tiny, bed)
+    with pytest.raises(_Blowup, match="particle 5 left the drum"):
+        state.check(0.0)
+    # in a run the wall then throws it back with a huge overlap: caught either way
+    with pytest.raises(SimulationError, match="left the drum|overlap"):
         run(tiny, bed=bed, progress=False)
 
 
