@@ -742,13 +742,23 @@ class SpeedScheduledModel:
 
     # -- transient identification -----------------------------------------------------------
 
-    def with_counts(self, extra_counts) -> SpeedScheduledModel:
+    def with_counts(self, extra_counts, *, fill_traps: bool = True) -> SpeedScheduledModel:
         """A new model with ``extra_counts`` (K, n, n) added to the counts of each speed.
 
         P is re-estimated column by column from the summed counts (the paper's eq. 8, the
-        maximum-likelihood estimate of the pooled data); columns still without counts keep a
-        self-loop. Used to combine steady-state counts with the transitions of scheduled runs
-        pooled by :func:`pool_counts_by_speed`.
+        maximum-likelihood estimate of the pooled data). Used to combine steady-state counts
+        with the transitions of scheduled runs pooled by :func:`pool_counts_by_speed`.
+
+        Parameters
+        ----------
+        extra_counts : array_like, shape (K, n, n)
+        fill_traps : bool
+            Pooling by start speed makes traps: a particle enters cell j in a revolution at
+            speed w, the speed then changes, so its way out of j is counted at the next speed.
+            Cell j then has inflow at w but no observed exit, and the self-loop that
+            identification gives unobserved cells would hold every particle that enters it.
+            With ``fill_traps`` (default) such columns borrow the observed column of the
+            nearest identified speed (see :func:`fill_trap_columns`).
         """
         if self.counts is None:
             raise ValidationError("this model has no counts to combine with; build it with "
@@ -760,9 +770,12 @@ class SpeedScheduledModel:
         if not np.all(np.isfinite(E)) or E.min(initial=0.0) < 0:
             raise ValidationError("extra_counts has negative or non-finite entries")
         C = self.counts + E
+        P = counts_to_P(C)
+        if fill_traps:
+            P = fill_trap_columns(P, C, self.rpms)
         return SpeedScheduledModel.from_matrices(
-            self.rpms, counts_to_P(C), C, grid=self.grid, scene=self.scene,
-            visited=self.visited | (E.sum(axis=1) > 0) | (E.sum(axis=2) > 0),
+            self.rpms, P, C, grid=self.grid, scene=self.scene,
+            visited=self.visited | (E.sum(axis=1) > 0),
             lag_revolutions=self.lag_revolutions, method=self.method)
 
     # -- files ------------------------------------------------------------------------------
@@ -816,6 +829,38 @@ def counts_to_P(C) -> np.ndarray:
     n = C.shape[-1]
     empty = np.broadcast_to(tot == 0, C.shape) & np.eye(n, dtype=bool)
     P[empty] = 1.0
+    return P
+
+
+def fill_trap_columns(P, C, rpms) -> np.ndarray:
+    """Replace self-loop columns of reachable but never-left cells by a neighbour speed's column.
+
+    For each speed k and cell j with no counted exit (``C[k, :, j] = 0``) but counted entries
+    from other cells (``C[k, j, i] > 0`` for some ``i != j``), column j of ``P[k]`` becomes
+    column j of ``P[q]`` for the identified speed q nearest to speed k (ties: the lower) that
+    has counted exits from j. Cells without such a speed keep the self-loop.
+
+    Parameters
+    ----------
+    P, C : ndarray, shape (K, n, n)
+    rpms : ndarray, shape (K,)
+
+    Returns
+    -------
+    ndarray, shape (K, n, n)
+        A copy of P with the trap columns replaced.
+    """
+    P = np.array(P, dtype=float)
+    C = np.asarray(C, dtype=float)
+    r = np.asarray(rpms, dtype=float)
+    exits = C.sum(axis=1)                                   # (K, n)
+    inflow = C.sum(axis=2) - np.diagonal(C, axis1=1, axis2=2)  # (K, n) from other cells
+    for k in range(r.size):
+        for j in np.flatnonzero((exits[k] == 0) & (inflow[k] > 0)):
+            donors = np.flatnonzero(exits[:, j] > 0)
+            if donors.size:
+                q = donors[np.lexsort((r[donors], np.abs(r[donors] - r[k])))[0]]
+                P[k, :, j] = P[q, :, j]
     return P
 
 

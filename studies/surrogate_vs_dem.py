@@ -10,9 +10,9 @@ What it does (all DEM runs of one small scene, one core):
    the first revolutions of the steady runs, are pooled by the speed of the revolution in which
    they start (``pool_counts_by_speed``) and added to the steady counts: the model "with
    transients".
-3. Held-out speed: for each ``w*`` the surrogate is built without ``w*``; particles in the left
-   half of the bed are tagged at a steady revolution of the DEM run at ``w*`` and followed for
-   20 revolutions; the surrogate starts from the same tagged distribution. TV per revolution,
+3. Held-out speed: for each ``w*`` the surrogate is built without ``w*``; particles left of the
+   bed's centre of mass are tagged at a steady revolution of the DEM run at ``w*`` and followed
+   for 20 revolutions; the surrogate starts from the same tagged distribution. TV per revolution,
    averaged over several start revolutions; in-sample (``w*`` included) for reference.
 4. Time-varying speed: a test schedule (different from the training one, with speeds between
    the identified ones) crossing from rolling to centrifuging and back; the surrogate starts
@@ -126,12 +126,12 @@ def main(argv=None) -> int:
           f"critical speed {scene.critical_rpm:.0f} rpm")
 
     # 1. steady runs ---------------------------------------------------------------------
-    steady_C, trans_C, fluct, cells_at, wall_at = {}, {}, {}, {}, {}
+    steady_C, trans_C, fluct, cells_at, wall_at, xy_at = {}, {}, {}, {}, {}, {}
     for w in SPEEDS:
         tr, wall = dem_run(out, f"steady_{int(w)}", scene, bed, rpm=w,
                            revolutions=args.revolutions)
         c = grid.assign(tr.cross_section, drop_outside=True)
-        cells_at[w], wall_at[w] = c, wall
+        cells_at[w], wall_at[w], xy_at[w] = c, wall, tr.cross_section
         first = np.arange(c.shape[0]) < args.transient_revs * spr
         steady_C[w] = count_transitions(c, spr, start_mask=~first, n_cells=n)
         trans_C[w] = count_transitions(c, spr, start_mask=first, n_cells=n)
@@ -164,29 +164,40 @@ def main(argv=None) -> int:
                         pool_counts_by_speed(c_train, tr.rpm, others, spr, n_cells=n)[0]),
                     "in-sample": steady_model}
         c = cells_at[ws]
+        xy = xy_at[ws]
         starts = range(args.transient_revs,
                        c.shape[0] // spr - args.horizon)
         for label, model in variants.items():
-            for method in ("linear", "count-weighted", "pchip"):
-                region = model.region("left-half", rpm=ws, method=method)
-                errs, iids = [], []
+            for method in ("nearest", "linear", "count-weighted", "pchip"):
+                errs, iids, Ss, Ds = [], [], [], []
                 for k0 in starts:
-                    who = np.flatnonzero(region[c[k0 * spr]] & (c[k0 * spr] >= 0))
+                    # Tag in the DEM, the same particles for every model: those left of the
+                    # bed's centre of mass at the start revolution.
+                    x = xy[k0 * spr, :, 0]
+                    who = np.flatnonzero((x < x.mean()) & (c[k0 * spr] >= 0))
                     D = per_revolution(c[k0 * spr:(k0 + args.horizon) * spr + 1], spr, n, who)
                     S = model.simulate(D[0], [ws] * args.horizon, method=method)
                     errs.append(tv_distance(S, D))
                     iids.append(iid_tv(S[1:], who.size, rng, draws=50).mean())
+                    Ss.append(S)
+                    Ds.append(D)
                 e = np.mean(errs, axis=0)
+                # Averaging over the start revolutions first removes most of the DEM's
+                # particle noise, so model differences show.
+                e_avg = tv_distance(np.mean(Ss, axis=0), np.mean(Ds, axis=0))
                 held.append({"w_star": ws, "model": label, "method": method,
                              "tv_mean": float(e[1:].mean()), "tv_max": float(e[1:].max()),
                              "iid_tv": float(np.mean(iids)),
+                             "tv_of_averages_mean": float(e_avg[1:].mean()),
                              "tv_per_rev": e.tolist(), "n_starts": len(errs)})
     print("\nheld-out speed: tagged left half, TV per revolution (mean / max over "
           f"{args.horizon} revolutions, averaged over start revolutions)")
-    print(f"{'w*':>5} {'model':<26} {'method':<15} {'mean TV':>8} {'max TV':>8} {'iid':>6}")
+    print("(TV of averages: distributions averaged over the start revolutions first)")
+    print(f"{'w*':>5} {'model':<26} {'method':<15} {'mean TV':>8} {'max TV':>8} {'iid':>6} "
+          f"{'TV of averages':>15}")
     for h in held:
         print(f"{h['w_star']:>5.0f} {h['model']:<26} {h['method']:<15} {h['tv_mean']:>8.3f} "
-              f"{h['tv_max']:>8.3f} {h['iid_tv']:>6.3f}")
+              f"{h['tv_max']:>8.3f} {h['iid_tv']:>6.3f} {h['tv_of_averages_mean']:>15.3f}")
 
     # 4. time-varying speed ---------------------------------------------------------------------
     test_sched = parse_schedule(TEST)

@@ -550,3 +550,23 @@ def test_smooth_variants_keep_the_sparsity_of_the_neighbouring_speeds():
 def test_identified_speeds_give_the_identified_matrix_bit_for_bit(model, method):
     for i, r in enumerate(RPMS):
         assert np.array_equal(model.P(r, method=method), model.P_stack[i])
+
+
+def test_with_counts_fills_traps_from_the_nearest_speed():
+    n = 4
+    C = np.zeros((3, n, n))
+    C[:, :3, :3] = 5.0                        # a bed in cells 0-2 at every speed
+    C[2, :, 3] = [1.0, 2.0, 3.0, 0.0]         # at 200 rpm particles leave cell 3
+    C[1, :, 3] = [4.0, 0.0, 0.0, 1.0]         # ... and at 120 rpm
+    m = SpeedScheduledModel.from_matrices([50.0, 120.0, 200.0], ref_counts_to_P(C), C)
+    extra = np.zeros_like(C)
+    extra[0, 3, 0] = 2.0  # a scheduled run: entered cell 3 during a 50 rpm revolution
+    m2 = m.with_counts(extra)
+    np.testing.assert_allclose(m2.P_stack[0][:, 3], m.P_stack[1][:, 3])  # nearest: 120 rpm
+    assert not m2.visited[0, 3]          # still not observed at 50 rpm
+    raw = m.with_counts(extra, fill_traps=False)
+    assert raw.P_stack[0][3, 3] == 1.0   # the trap that filling avoids
+    S = raw.simulate(np.array([1.0, 0, 0, 0]), [50.0] * 200)
+    assert S[-1, 3] > 0.9                # ... which swallows the bed
+    S = m2.simulate(np.array([1.0, 0, 0, 0]), [50.0] * 200)
+    assert S[-1, 3] < 0.2
