@@ -68,7 +68,7 @@ def hertz_max_overlap(mstar: float, rstar: float, estar: float, speed: float) ->
 
 
 def impact(radius, density, youngs_modulus, poisson_ratio, speed, *, restitution=1.0,
-           friction=0.0, angle=0.0, target="sphere", steps_per_contact: int = 2000
+           friction=0.0, angle=0.0, target="sphere", steps_per_contact: int = 1000
            ) -> ImpactResult:
     """Run one impact on the DEM kernels and measure it.
 
