@@ -227,18 +227,23 @@ def make_grid(name: str, scene: Scene):
 
 
 def summarize(model, n_posterior: int = 200) -> dict:
-    """CDI with a 95 % credible interval, sigma1 and the regime guess of one model.
+    """CDI with uncertainty, sigma1 and the regime guess of one model.
 
-    The posterior draws use a fixed seed, so a summary is the same every time it is made.
+    ``cdi`` is the paper's eq. 19 on the estimated P. Finite data bias it upwards (noise
+    scatters small eigenvalues over the disc), so the summary also carries the posterior
+    estimate of that ``cdi_bias``, the bias-corrected ``cdi_corrected`` with its reflected 95 %
+    interval ``[cdi_low, cdi_high]``, and ``cdi_resolved`` (modes above the noise radius only);
+    see :meth:`drumctl.markov.TransitionModel.cdi_summary`. The posterior draws use a fixed
+    seed, so a summary is the same every time it is made.
     """
     from drumctl import analysis
 
-    value = float(analysis.cdi(model.P))
-    low, high = model.cdi_interval(n=n_posterior, rng=np.random.default_rng(0))
-    sigma, _ = analysis.spatial_modes(model.P)
-    return {"cdi": value, "cdi_low": float(low), "cdi_high": float(high),
-            "sigma1": float(sigma[0]),
-            "regime": analysis.regime_guess(value, rpm=model.rpm, scene=model.scene)}
+    c = model.cdi_summary(n=n_posterior, rng=np.random.default_rng(0))
+    sigma = analysis.singular_values(model.P)
+    return {"cdi": c.value, "cdi_bias": c.bias, "cdi_corrected": c.corrected,
+            "cdi_low": c.corrected_low, "cdi_high": c.corrected_high,
+            "cdi_resolved": c.resolved, "sigma1": float(sigma[0]),
+            "regime": analysis.regime_guess(c.value, rpm=model.rpm, scene=model.scene)}
 
 
 # ---------------------------------------------------------------------- the sweep
@@ -278,18 +283,19 @@ class SweepResult:
 
     def table(self) -> str:
         """Summary table: rpm, CDI with interval, sigma1, regime, wall time, status."""
-        head = f"{'rpm':>7}  {'CDI':>7}  {'95 % interval':>17}  {'sigma1':>7}  " \
-               f"{'regime':<13}  {'wall s':>7}  status"
+        head = (f"{'rpm':>7}  {'CDI':>7}  {'corrected [95 %]':>25}  {'resolved':>8}  "
+                f"{'sigma1':>7}  {'regime':<13}  {'wall s':>7}  status")
         lines = [head, "-" * len(head)]
         for j in self.jobs:
             s = j.summary
             if s:
-                lines.append(f"{j.rpm:7g}  {s['cdi']:7.3f}  [{s['cdi_low']:7.3f}, "
-                             f"{s['cdi_high']:7.3f}]  {s['sigma1']:7.4f}  {s['regime']:<13}  "
-                             f"{j.wall_time:7.1f}  {j.status}")
+                lines.append(f"{j.rpm:7g}  {s['cdi']:7.3f}  {s['cdi_corrected']:7.3f} "
+                             f"[{s['cdi_low']:7.3f}, {s['cdi_high']:7.3f}]  "
+                             f"{s['cdi_resolved']:8.3f}  {s['sigma1']:7.4f}  "
+                             f"{s['regime']:<13}  {j.wall_time:7.1f}  {j.status}")
             else:
-                lines.append(f"{j.rpm:7g}  {'-':>7}  {'-':>17}  {'-':>7}  {'-':<13}  "
-                             f"{j.wall_time:7.1f}  {j.status}")
+                lines.append(f"{j.rpm:7g}  {'-':>7}  {'-':>25}  {'-':>8}  {'-':>7}  "
+                             f"{'-':<13}  {j.wall_time:7.1f}  {j.status}")
         for j in self.failed:
             lines.append(f"failed at {j.rpm:g} rpm: {j.error.splitlines()[0]}")
         return "\n".join(lines)
@@ -413,7 +419,8 @@ def run_sweep(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
             if outcome.status == "done":
                 s = outcome.summary
                 log(f"{outcome.rpm:g} rpm done in {outcome.wall_time:.1f} s: CDI {s['cdi']:.3f} "
-                    f"[{s['cdi_low']:.3f}, {s['cdi_high']:.3f}], regime {s['regime']}")
+                    f"(bias-corrected {s['cdi_corrected']:.3f} [{s['cdi_low']:.3f}, "
+                    f"{s['cdi_high']:.3f}]), regime {s['regime']}")
             else:
                 log(f"{outcome.rpm:g} rpm FAILED after {outcome.wall_time:.1f} s: "
                     f"{outcome.error.splitlines()[0]}")

@@ -93,10 +93,17 @@ def plot_sweep(result, path: Path) -> Path:
     done = result.finished
     scene = Scene.from_toml(result.directory / "scene.toml")
     fig, ax = plt.subplots(figsize=(6, 4))
-    plots.cdi_vs_rpm([j.rpm for j in done], [j.summary["cdi"] for j in done],
+    rpm = [j.rpm for j in done]
+    plots.cdi_vs_rpm(rpm, [j.summary["cdi_corrected"] for j in done],
                      low=[j.summary["cdi_low"] for j in done],
                      high=[j.summary["cdi_high"] for j in done],
                      regimes="paper", scene=scene, ax=ax)
+    ax.plot(rpm, [j.summary["cdi"] for j in done], "o", mfc="none", color="0.3",
+            label="CDI of the estimated P (eq. 19)")
+    ax.plot(rpm, [j.summary["cdi_resolved"] for j in done], "s", mfc="none", color="C0",
+            ms=4, label="resolved modes only")
+    ax.lines[0].set_label("bias-corrected, 95 % interval")
+    ax.legend(fontsize=7, loc="best")
     fig.tight_layout()
     save_figure(fig, path, dpi=120)
     plt.close(fig)
