@@ -190,8 +190,9 @@ def main(argv=None) -> int:
                              "iid_tv": float(np.mean(iids)),
                              "tv_of_averages_mean": float(e_avg[1:].mean()),
                              "tv_per_rev": e.tolist(), "n_starts": len(errs)})
-    print("\nheld-out speed: tagged left half, TV per revolution (mean / max over "
-          f"{args.horizon} revolutions, averaged over start revolutions)")
+    print("\nheld-out speed: tagged = particles left of the bed's centre of mass; TV per "
+          f"revolution (mean / max over {args.horizon} revolutions, averaged over start "
+          "revolutions)")
     print("(TV of averages: distributions averaged over the start revolutions first)")
     print(f"{'w*':>5} {'model':<26} {'method':<15} {'mean TV':>8} {'max TV':>8} {'iid':>6} "
           f"{'TV of averages':>15}")
