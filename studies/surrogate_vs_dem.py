@@ -20,6 +20,8 @@ What it does (all DEM runs of one small scene, one core):
    TV per revolution within twice the DEM's steady revolution-to-revolution TV (interpolated in
    speed) on every revolution.
 5. Run time: DEM against surrogate for the same prediction.
+6. The identified model in python-control: deviation coordinates, ``dlqr``, balanced
+   truncation error against its bound, at speeds between the identified ones.
 
 Run:  python studies/surrogate_vs_dem.py --out studies/out/surrogate_vs_dem
 (DEM runs are cached as trajectory files in the out folder; delete them to rerun.)
@@ -266,13 +268,43 @@ def main(argv=None) -> int:
     print(f"\nrun time for the {test_sched.size}-revolution schedule: DEM {wall_test:.1f} s, "
           f"surrogate {t_sur * 1e3:.2f} ms, speed-up {wall_test / t_sur:.0f}x")
 
+    # 6. python-control view of the identified model ------------------------------------------
+    import control
+
+    from drumctl.reduce import frequency_response, hinf_on_grid
+
+    print("\nlinearisation (steady-only model, outputs: left/right/top/bottom halves of the bed): "
+          "deviation coordinates, dlqr (Q = I, R = 1), balanced truncation; H-inf error on "
+          "2000 frequencies against the bound 2 sum(discarded HSV)")
+    print(f"{'rpm':>5} {'live-1':>7} {'max|pole|':>10} {'dlqr max|cl|':>13} "
+          + " ".join(f"{'err r=' + str(r):>10} {'bound':>9}" for r in (2, 5, 10)))
+    th = np.linspace(1e-3, np.pi, 2000)
+    lin = []
+    for w in (75.0, 100.0, 165.0):
+        C = steady_model.groups(["left-half", "right-half", "top", "bottom"], rpm=w)
+        dev = steady_model.statespace(w, outputs=C, deviation=True)
+        _, _, E = control.dlqr(dev, np.eye(dev.nstates), np.eye(1))
+        G = frequency_response(dev.A, dev.B, dev.C, thetas=th)
+        row = {"rpm": w, "states": dev.nstates,
+               "max_pole": float(np.abs(control.poles(dev)).max()),
+               "dlqr_max_closed_loop": float(np.abs(E).max()), "reduced": []}
+        for r in (2, 5, 10):
+            red = steady_model.reduced(w, r, outputs=C)
+            err = hinf_on_grid(G - frequency_response(red.A, red.B, red.C, thetas=th))
+            row["reduced"].append({"r": r, "hinf_error_grid": err, "bound": red.error_bound})
+        lin.append(row)
+        print(f"{w:>5.0f} {row['states']:>7d} {row['max_pole']:>10.4f} "
+              f"{row['dlqr_max_closed_loop']:>13.4f} "
+              + " ".join(f"{x['hinf_error_grid']:>10.2e} {x['bound']:>9.2e}"
+                         for x in row["reduced"]))
+
     result = {"scene": scene.to_dict(), "speeds": SPEEDS, "held_out": HELD_OUT,
               "train_schedule": train_sched.tolist(), "test_schedule": TEST,
               "dem_rev_to_rev_tv": {str(w): fluct[w] for w in SPEEDS},
               "dem_wall_s": {"steady": {str(w): wall_at[w] for w in SPEEDS},
                              "train": wall_train, "test": walls},
               "held_out_results": held, "schedule_results": sched_rows,
-              "goal_per_rev": goal.tolist()}
+              "goal_per_rev": goal.tolist(), "linearisation": lin}
     atomic_write_text(out / "results.json", json.dumps(result, indent=1) + "\n")
     print(f"wrote {out / 'results.json'}")
     return 0
