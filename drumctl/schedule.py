@@ -1,0 +1,1183 @@
+"""Drum-speed schedules that steer the bed to a target, designed on the surrogate.
+
+The bed's cell distribution evolves by ``S(k+1) = P(w_k) S(k)`` (one step per revolution) under
+a :class:`~drumctl.surrogate.SpeedScheduledModel`. A :class:`ScheduleProblem` asks for speeds
+``w_0 .. w_{K-1}`` (rpm, one per revolution) that
+
+    minimise   sum_k  w_k ||e_k||^2  +  lam * sum_k (w_k - w_{k-1})^2        (norm="sq")
+    or         sum_k  w_k ||e_k||_1  +  lam * sum_k |w_k - w_{k-1}|          (norm="l1")
+
+subject to ``lo <= w_k <= hi``, ``|w_k - w_{k-1}| <= max_ramp`` (``w_{-1}`` = the current
+speed) and, optionally, a minimum dwell. ``e_k = X_k c - s*`` is the error of the state after
+``k`` revolutions: ``S_k - S*`` for a distribution or a regime, ``S_tag,k - S_bed,k`` for mixing
+(see the targets below). Penalising every revolution, not only the last, makes early arrival
+cheaper than late arrival.
+
+Targets
+-------
+:func:`regime_target`
+    The stationary distribution at a representative identified speed of the regime, and the
+    regime's CDI band as identified; reached when the state is within ``tolerance`` (total
+    variation) of it *and* the speed of the last revolution is labelled that regime.
+:func:`distribution_target`
+    A given distribution ``S*``.
+:func:`mixing_target`
+    A tagged subset is mixed when the tagged fraction is the same in every occupied cell, i.e.
+    when ``S_tag = S_bed`` (the whole bed's distribution, which also moves when the speed
+    changes). The distance is ``0.5 * sum_i |S_tag,i - S_bed,i|``: the bed-weighted distance of
+    the tagged concentration from uniform over the occupied cells. The difference obeys the same
+    linear dynamics, so it is steered like a distribution with target 0.
+
+Methods
+-------
+:func:`solve_scp`
+    Sequential convex programming: linearise ``X(k+1) = P(w_k) X(k)`` about the current
+    schedule (``dP/dw`` from the surrogate, ``dX(k+1)/dX(k) = P``), solve the convex
+    subproblem with cvxpy inside a box trust region on the speed step, accept or reject the step
+    by the true cost (:meth:`SpeedScheduledModel.simulate`), stop when the predicted decrease is
+    below ``tol`` times the cost. Local: a global optimum is not guaranteed.
+:func:`solve_milp`
+    The exact mixed-integer program over the identified speed levels (piecewise-constant speeds
+    from the identified set, where P is exact data, not interpolation). One-hot binaries
+    ``z[k, l]``; the bilinear ``P_l X_k`` products are disaggregated: ``0 <= V[k, l] <= z[k, l]``
+    with ``sum_l V[k, l] = X_k``, so ``V[k, l] = z[k, l] X_k`` exactly for binary ``z`` (big-M
+    with the valid bounds ``0 <= X <= 1`` of a distribution; the column sums of ``V[k, l]``,
+    at most ``z[k, l]``, tighten the relaxation), and ``X_{k+1} = sum_l P_l V[k, l]``. With ``norm="l1"`` this is a MILP
+    (HiGHS, shipped with cvxpy's installed solvers) and the result is the global optimum over
+    the level set. ``norm="sq"`` makes it an MIQP, which needs a solver cvxpy reaches that
+    handles one (none of CLARABEL/OSQP/SCS/SCIPY/HIGHS does).
+
+Infeasible targets raise :class:`~drumctl.errors.ScheduleInfeasibleError` with the closest
+schedule found (``closest``) and the constraint that binds (``binding``: one of ``"ramp"``,
+``"bounds"``, ``"dwell"``, ``"horizon"``, a ``+``-joined combination, or ``"target"`` when no
+relaxation within the identified range reaches it).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from drumctl.errors import ScheduleInfeasibleError, ValidationError
+from drumctl.surrogate import SpeedScheduledModel, check_distribution, tv_distance
+
+KIND = "schedule"
+NORMS = ("sq", "l1")
+METHODS = ("scp", "milp")
+TARGET_KINDS = ("regime", "distribution", "mixing")
+
+DEFAULT_LAM = {"sq": 1e-6, "l1": 1e-4}
+"""Default speed-change penalty per rpm^2 (``"sq"``) or per rpm (``"l1"``): small next to the
+state error of a bed that is far from its target (order 1e-2 per revolution), so it breaks ties
+and smooths, without holding the drum back."""
+
+_MILP_GRID = 1e-7
+
+MIQP_SOLVERS = ("SCIP", "GUROBI", "MOSEK", "CPLEX", "XPRESS", "COPT")
+
+
+# ----------------------------------------------------------------------------------------------
+# targets
+# ----------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True, eq=False)
+class Target:
+    """What a schedule steers to.
+
+    Attributes
+    ----------
+    kind : {"regime", "distribution", "mixing"}
+    state : ndarray, shape (n,)
+        ``S*`` (zero for mixing: the target of ``S_tag - S_bed``).
+    tolerance : float
+        Total-variation distance at which the target counts as reached.
+    regime : str or None
+        The regime name (regime targets).
+    rpm : float or None
+        Representative identified speed (regime targets).
+    rpm_band : (float, float) or None
+        Identified speeds labelled with the regime (lowest, highest).
+    cdi_band : (float, float) or None
+        CDI range of P at those identified speeds.
+    labels : tuple of (float, str)
+        The regime label of every identified speed (regime targets).
+    bed : ndarray or None
+        Whole-bed distribution at the start (mixing); default: stationary at the current speed.
+    classifier : object or None
+        A :class:`~drumctl.regimes.RegimeClassifier` used for the labels, or None for
+        :func:`drumctl.analysis.regime_guess`.
+    """
+
+    kind: str
+    state: np.ndarray
+    tolerance: float
+    regime: str | None = None
+    rpm: float | None = None
+    rpm_band: tuple | None = None
+    cdi_band: tuple | None = None
+    labels: tuple = ()
+    bed: np.ndarray | None = None
+    classifier: object = None
+
+    @property
+    def description(self) -> str:
+        if self.kind == "regime":
+            return (f"regime {self.regime} (stationary bed at {self.rpm:g} rpm; identified at "
+                    f"{self.rpm_band[0]:g}-{self.rpm_band[1]:g} rpm, CDI "
+                    f"{self.cdi_band[0]:.3g}-{self.cdi_band[1]:.3g})")
+        if self.kind == "mixing":
+            return "mixed tagged subset (tagged fraction uniform over the occupied cells)"
+        return "given distribution"
+
+
+def _check_tolerance(tolerance) -> float:
+    if isinstance(tolerance, bool) or not isinstance(tolerance, (int, float, np.floating)):
+        raise ValidationError(f"tolerance = {tolerance!r} is not allowed: a number in (0, 1)")
+    t = float(tolerance)
+    if not (0.0 < t < 1.0):
+        raise ValidationError(f"tolerance = {tolerance!r} is not allowed: a total-variation "
+                              "distance in (0, 1) is required")
+    return t
+
+
+def _label(rpm: float, P: np.ndarray, classifier, scene) -> str:
+    from drumctl.analysis import cdi, regime_guess
+
+    c = cdi(P)
+    if classifier is not None:
+        return classifier.classify(rpm, c, scene=scene).label
+    return regime_guess(c, rpm, scene)
+
+
+def speed_labels(model: SpeedScheduledModel, *, classifier=None) -> list[tuple[float, str, float]]:
+    """``(rpm, regime, CDI)`` of every identified speed of ``model``."""
+    from drumctl.analysis import cdi
+
+    out = []
+    for r, P in zip(model.rpms, model.P_stack):
+        out.append((float(r), _label(float(r), P, classifier, model.scene), float(cdi(P))))
+    return out
+
+
+def regime_target(model: SpeedScheduledModel, regime: str, *, classifier=None,
+                  tolerance: float = 0.05) -> Target:
+    """Target a flow regime as identified in ``model``.
+
+    The identified speeds are labelled (``classifier.classify(rpm, cdi)`` when a calibrated
+    :class:`~drumctl.regimes.RegimeClassifier` is given, else
+    :func:`drumctl.analysis.regime_guess`); the representative speed is the labelled speed
+    nearest the middle of the labelled ones (the lower on a tie), and the target state is its
+    stationary distribution.
+
+    Raises
+    ------
+    ValidationError
+        If ``regime`` is not a regime name, or no identified speed carries that label.
+    """
+    from drumctl.analysis import REGIMES
+
+    _check_model(model)
+    if regime not in REGIMES:
+        raise ValidationError(f"regime = {regime!r} is not allowed: one of {', '.join(REGIMES)}")
+    tol = _check_tolerance(tolerance)
+    labels = speed_labels(model, classifier=classifier)
+    mine = [(r, c) for r, lab, c in labels if lab == regime]
+    if not mine:
+        seen = ", ".join(f"{r:g} rpm: {lab}" for r, lab, _ in labels)
+        raise ValidationError(f"regime = {regime!r}: no identified speed of the surrogate is "
+                              f"labelled {regime} ({seen}); identify speeds in that regime")
+    rs = np.array([r for r, _ in mine])
+    cs = np.array([c for _, c in mine])
+    mid = 0.5 * (rs.min() + rs.max())
+    rep = float(rs[np.argmin(np.abs(rs - mid))])
+    return Target("regime", model.stationary(rep), tol, regime=regime, rpm=rep,
+                  rpm_band=(float(rs.min()), float(rs.max())),
+                  cdi_band=(float(cs.min()), float(cs.max())),
+                  labels=tuple((r, lab) for r, lab, _ in labels), classifier=classifier)
+
+
+def distribution_target(model: SpeedScheduledModel, S, *, tolerance: float = 0.05) -> Target:
+    """Target a given distribution ``S`` (n,) of the bed over the cells."""
+    _check_model(model)
+    S = check_distribution("target", S, model.n_cells)
+    if S.ndim != 1:
+        raise ValidationError(f"target has shape {S.shape}; one distribution ({model.n_cells},) "
+                              "is required")
+    return Target("distribution", S.copy(), _check_tolerance(tolerance))
+
+
+def mixing_target(model: SpeedScheduledModel, *, bed=None, tolerance: float = 0.05) -> Target:
+    """Target a well-mixed tagged subset (the problem's ``S0`` is the tagged distribution).
+
+    Parameters
+    ----------
+    bed : array_like, shape (n,), optional
+        The whole bed's distribution at the start; default: stationary at the current speed.
+    """
+    _check_model(model)
+    if bed is not None:
+        bed = check_distribution("bed", bed, model.n_cells)
+        if bed.ndim != 1:
+            raise ValidationError(f"bed has shape {bed.shape}; ({model.n_cells},) is required")
+    return Target("mixing", np.zeros(model.n_cells), _check_tolerance(tolerance), bed=bed)
+
+
+def _check_model(model) -> None:
+    if not isinstance(model, SpeedScheduledModel):
+        raise ValidationError(f"model is a {type(model).__name__}; a SpeedScheduledModel is "
+                              "required")
+
+
+# ----------------------------------------------------------------------------------------------
+# the problem
+# ----------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True, eq=False)
+class ScheduleProblem:
+    """A validated speed-schedule design problem; build it with :func:`make_problem`.
+
+    Attributes
+    ----------
+    model : SpeedScheduledModel
+    target : Target
+    X0 : ndarray, shape (n, m)
+        Initial state: the bed (m=1), or tagged and whole bed (m=2, mixing).
+    combine : ndarray, shape (m,)
+        ``e_k = X_k @ combine - target.state``.
+    from_rpm : float
+    horizon : int
+    bounds : (float, float)
+    max_ramp : float
+        ``inf`` for no ramp limit.
+    dwell : int
+    lam : float
+    weights : ndarray, shape (horizon,)
+        Weight of the error after revolutions 1..K.
+    norm : {"sq", "l1"}
+    interpolation : str
+        Surrogate interpolation rule used between identified speeds.
+    """
+
+    model: SpeedScheduledModel
+    target: Target
+    X0: np.ndarray
+    combine: np.ndarray
+    from_rpm: float
+    horizon: int
+    bounds: tuple
+    max_ramp: float
+    dwell: int
+    lam: float
+    weights: np.ndarray
+    norm: str
+    interpolation: str
+
+    # -- evaluation on the true (nonlinear) surrogate ------------------------------------------
+
+    def simulate(self, rpm) -> np.ndarray:
+        """States ``X_0 .. X_K`` (K+1, n, m) under a schedule (model.simulate)."""
+        return self.model.simulate(self.X0, rpm, method=self.interpolation)
+
+    def errors(self, X: np.ndarray) -> np.ndarray:
+        """``e_k`` (K+1, n) from states (K+1, n, m)."""
+        return X @ self.combine - self.target.state[None, :]
+
+    def cost(self, rpm, X: np.ndarray | None = None) -> float:
+        """True objective of a schedule (see the module docstring)."""
+        rpm = np.asarray(rpm, dtype=float)
+        X = self.simulate(rpm) if X is None else X
+        e = self.errors(X)[1:]
+        d = np.diff(np.concatenate([[self.from_rpm], rpm]))
+        if self.norm == "sq":
+            return float(self.weights @ np.sum(e * e, axis=1) + self.lam * d @ d)
+        return float(self.weights @ np.abs(e).sum(axis=1) + self.lam * np.abs(d).sum())
+
+    def distance(self, X: np.ndarray) -> np.ndarray:
+        """Total-variation distance to the target after each revolution (K+1,)."""
+        return 0.5 * np.abs(self.errors(X)).sum(axis=1)
+
+    def violations(self, rpm, atol: float = 1e-6) -> list[str]:
+        """Constraints a schedule breaks (empty list: feasible)."""
+        rpm = np.asarray(rpm, dtype=float)
+        out = []
+        if rpm.shape != (self.horizon,):
+            return [f"schedule has shape {rpm.shape}; ({self.horizon},) required"]
+        lo, hi = self.bounds
+        if rpm.min() < lo - atol or rpm.max() > hi + atol:
+            out.append(f"bounds: speeds span {rpm.min():g}-{rpm.max():g}, allowed {lo:g}-{hi:g}")
+        d = np.diff(np.concatenate([[self.from_rpm], rpm]))
+        if np.abs(d).max() > self.max_ramp + atol:
+            out.append(f"ramp: a step of {np.abs(d).max():g} rpm > {self.max_ramp:g}")
+        if self.dwell > 1:
+            runs = _run_lengths(rpm, atol)
+            if len(runs) > 1 and min(runs[:-1]) < self.dwell:
+                out.append(f"dwell: a speed held {min(runs[:-1])} revolution(s) < {self.dwell}")
+        return out
+
+    def regime_ok(self, rpm) -> np.ndarray:
+        """Per state k (K+1,): whether the speed of the revolution before it is in the regime."""
+        speeds = np.concatenate([[self.from_rpm], np.asarray(rpm, dtype=float)])
+        if self.target.kind != "regime":
+            return np.ones(speeds.size, bool)
+        cache = {}
+        out = np.zeros(speeds.size, bool)
+        lo, hi = self.model.rpm_range
+        for k, w in enumerate(speeds):
+            if w not in cache:
+                if lo <= w <= hi:
+                    P = self.model.P(float(w), method=self.interpolation)
+                    cache[w] = _label(float(w), P, self.target.classifier,
+                                      self.model.scene) == self.target.regime
+                else:
+                    cache[w] = False
+            out[k] = cache[w]
+        return out
+
+    def relaxed(self, **changes) -> ScheduleProblem:
+        """A copy with some constraints changed (horizon changes resize the weights)."""
+        if "horizon" in changes and changes["horizon"] != self.horizon:
+            K = changes["horizon"]
+            w = self.weights
+            changes["weights"] = np.concatenate([w, np.full(max(K - w.size, 0), w[-1])])[:K]
+        return replace(self, **changes)
+
+
+def make_problem(model: SpeedScheduledModel, target: Target, *, from_rpm, horizon: int,
+                 max_ramp=None, S0=None, bounds=None, dwell: int = 1, lam=None, weights=None,
+                 norm: str = "sq", interpolation: str | None = None) -> ScheduleProblem:
+    """Validate and assemble a :class:`ScheduleProblem`.
+
+    Parameters
+    ----------
+    model : SpeedScheduledModel
+    target : Target
+        From :func:`regime_target`, :func:`distribution_target` or :func:`mixing_target`.
+    from_rpm : float
+        The drum's current speed, rpm (the first step's ramp is measured from it).
+    horizon : int
+        Revolutions K to plan (1..10000).
+    max_ramp : float, optional
+        Largest speed change per revolution, rpm (> 0); None: no ramp limit.
+    S0 : array_like, shape (n,), optional
+        Initial distribution (tagged subset for mixing); default: stationary at ``from_rpm``
+        (regime and distribution targets; mixing needs it).
+    bounds : (float, float), optional
+        Allowed speeds, rpm; default and largest: the identified range.
+    dwell : int
+        Minimum revolutions a speed must be held once changed (1: none).
+    lam : float, optional
+        Speed-change penalty (>= 0); default :data:`DEFAULT_LAM` [norm].
+    weights : array_like, shape (horizon,), optional
+        Weight of the error after each revolution (>= 0, not all zero); default all ones.
+    norm : {"sq", "l1"}
+    interpolation : str, optional
+        Surrogate interpolation rule (default the model's); not ``"nearest"`` (no derivative).
+
+    Raises
+    ------
+    ValidationError
+        On any bad argument, naming it.
+    ScheduleInfeasibleError
+        If no first speed satisfies both the bounds and the ramp limit.
+    """
+    _check_model(model)
+    if not isinstance(target, Target):
+        raise ValidationError(f"target is a {type(target).__name__}; build one with "
+                              "regime_target, distribution_target or mixing_target")
+    if target.state.shape != (model.n_cells,):
+        raise ValidationError(f"target has {target.state.size} cells; the model has "
+                              f"{model.n_cells}")
+    w0 = _number("from_rpm", from_rpm)
+    if w0 < 0:
+        raise ValidationError(f"from_rpm = {from_rpm!r} is not allowed: a speed >= 0 rpm")
+    if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or not (
+            1 <= horizon <= 10000):
+        raise ValidationError(f"horizon = {horizon!r} is not allowed: an integer number of "
+                              "revolutions in [1, 10000]")
+    K = int(horizon)
+    if max_ramp is None:
+        ramp = math.inf
+    else:
+        ramp = _number("max_ramp", max_ramp)
+        if not ramp > 0:
+            raise ValidationError(f"max_ramp = {max_ramp!r} is not allowed: rpm per revolution "
+                                  "> 0 (or None for no limit)")
+    rlo, rhi = (float(x) for x in model.rpm_range)
+    if bounds is None:
+        lo, hi = rlo, rhi
+    else:
+        try:
+            lo, hi = (float(b) for b in bounds)
+        except (TypeError, ValueError):
+            raise ValidationError(f"bounds = {bounds!r} is not allowed: (lowest, highest) rpm"
+                                  ) from None
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
+            raise ValidationError(f"bounds = {bounds!r} is not allowed: finite lowest <= highest")
+        if lo < rlo - 1e-9 or hi > rhi + 1e-9:
+            raise ValidationError(f"bounds = {bounds!r} is not allowed: the surrogate is "
+                                  f"identified on [{rlo:g}, {rhi:g}] rpm only")
+        lo, hi = max(lo, rlo), min(hi, rhi)
+    if isinstance(dwell, bool) or not isinstance(dwell, (int, np.integer)) or not (
+            1 <= dwell <= K):
+        raise ValidationError(f"dwell = {dwell!r} is not allowed: an integer in [1, horizon="
+                              f"{K}]")
+    if norm not in NORMS:
+        raise ValidationError(f"norm = {norm!r} is not allowed: one of {NORMS}")
+    lam = DEFAULT_LAM[norm] if lam is None else _number("lam", lam)
+    if lam < 0:
+        raise ValidationError(f"lam = {lam!r} is not allowed: a penalty >= 0")
+    if weights is None:
+        wts = np.ones(K)
+    else:
+        wts = np.asarray(weights, dtype=float)
+        if wts.shape != (K,) or not np.all(np.isfinite(wts)) or wts.min() < 0 or wts.max() <= 0:
+            raise ValidationError(f"weights has shape {wts.shape}; ({K},) finite weights >= 0, "
+                                  "not all zero, are required")
+    interp = model.method if interpolation is None else interpolation
+    if interp == "nearest":
+        raise ValidationError("interpolation = 'nearest' is not allowed: P is piecewise constant "
+                              "in speed, so there is no derivative to design with; use 'linear'")
+    model._method(interp)  # validates the name
+    gap = max(lo - w0, w0 - hi, 0.0)
+    if gap > ramp:
+        raise ScheduleInfeasibleError(
+            f"from_rpm = {w0:g} lies {gap:g} rpm outside the bounds [{lo:g}, {hi:g}] but "
+            f"max_ramp = {ramp:g} rpm per revolution: no first speed is allowed",
+            closest=None, binding="ramp+bounds")
+    n = model.n_cells
+    if S0 is None:
+        if target.kind == "mixing":
+            raise ValidationError("S0 is required for a mixing target: the tagged subset's "
+                                  "distribution (e.g. model.tag('left-half', rpm=...))")
+        if not rlo <= w0 <= rhi:
+            raise ValidationError(f"from_rpm = {w0:g} lies outside the identified range "
+                                  f"[{rlo:g}, {rhi:g}]; pass S0 (the bed's distribution)")
+        S0 = model.stationary(w0, method=interp)
+    S0 = check_distribution("S0", S0, n)
+    if S0.ndim != 1:
+        raise ValidationError(f"S0 has shape {S0.shape}; one distribution ({n},) is required")
+    if target.kind == "mixing":
+        bed = target.bed
+        if bed is None:
+            if not rlo <= w0 <= rhi:
+                raise ValidationError(f"from_rpm = {w0:g} lies outside the identified range; "
+                                      "give the mixing target a bed distribution")
+            bed = model.stationary(w0, method=interp)
+        X0 = np.column_stack([S0, bed])
+        comb = np.array([1.0, -1.0])
+    else:
+        X0 = S0[:, None].copy()
+        comb = np.array([1.0])
+    return ScheduleProblem(model, target, X0, comb, w0, K, (lo, hi), ramp, int(dwell), lam,
+                           wts, norm, interp)
+
+
+def _number(name, value) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ValidationError(f"{name} = {value!r} is not allowed: a number is required")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ValidationError(f"{name} = {value!r} is not allowed: a finite number is required")
+    return v
+
+
+def _run_lengths(rpm: np.ndarray, atol: float) -> list[int]:
+    runs, count = [], 1
+    for a, b in zip(rpm[:-1], rpm[1:]):
+        if abs(b - a) <= atol:
+            count += 1
+        else:
+            runs.append(count)
+            count = 1
+    runs.append(count)
+    return runs
+
+
+# ----------------------------------------------------------------------------------------------
+# results
+# ----------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True, eq=False)
+class ScheduleResult:
+    """A designed schedule and what the surrogate predicts for it.
+
+    Attributes
+    ----------
+    rpm : ndarray, shape (K,)
+        Speed during each revolution.
+    states : ndarray, shape (K+1, n, m)
+        Predicted states ``X_0 .. X_K`` (column 0: the bed or tagged subset).
+    distance : ndarray, shape (K+1,)
+        Total-variation distance to the target after each revolution.
+    cost : float
+        True objective.
+    reached_at : int or None
+        First revolution count k with ``distance[k] <= tolerance`` (and, for a regime, the last
+        revolution's speed labelled that regime).
+    held_from : int or None
+        First k from which that holds up to the horizon; None: not reached at the horizon.
+    method : str
+    iterations : int
+    seconds : float
+        Wall time of the solve.
+    converged : bool
+        SCP: stopped on the tolerance (not the iteration limit). MILP: solver proved optimality.
+    bound : float or None
+        MILP: the solver's lower bound on the optimum.
+    history : tuple of float
+        SCP: the true cost after each accepted step.
+    problem : ScheduleProblem
+    """
+
+    rpm: np.ndarray
+    states: np.ndarray
+    distance: np.ndarray
+    cost: float
+    reached_at: int | None
+    held_from: int | None
+    method: str
+    iterations: int
+    seconds: float
+    converged: bool
+    problem: ScheduleProblem = field(repr=False)
+    bound: float | None = None
+    history: tuple = ()
+
+    @property
+    def reached(self) -> bool:
+        return self.held_from is not None
+
+    def summary(self) -> str:
+        t = self.problem.target
+        where = (f"reached at revolution {self.reached_at}, held from {self.held_from}"
+                 if self.reached else f"not reached (closest {self.distance.min():.3g} at "
+                 f"revolution {int(np.argmin(self.distance))})")
+        return (f"{self.method}: {t.description}; {where}; TV tolerance {t.tolerance:g}; cost "
+                f"{self.cost:.6g}; {self.iterations} iterations in {self.seconds:.2f} s")
+
+    def write_csv(self, path) -> None:
+        """Schedule table: revolution, rpm, distance after it, regime label of its speed."""
+        from drumctl.store import atomic_write_text
+
+        labels = _labels_of(self.problem, self.rpm)
+        lines = ["revolution,rpm,tv_distance_after,regime"]
+        for k, w in enumerate(self.rpm):
+            lines.append(f"{k},{w:.6g},{self.distance[k + 1]:.6g},{labels[k]}")
+        atomic_write_text(path, "\n".join(lines) + "\n")
+
+    def write_h5(self, path) -> None:
+        """Schedule and predicted states (HDF5, kind ``"schedule"``, atomically)."""
+        from drumctl.store import atomic_h5
+
+        p = self.problem
+        with atomic_h5(path, KIND, scene=p.model.scene) as fh:
+            fh.create_dataset("rpm", data=self.rpm)
+            fh.create_dataset("states", data=self.states, compression="gzip")
+            fh.create_dataset("distance", data=self.distance)
+            fh.create_dataset("target", data=p.target.state)
+            fh.attrs["target_kind"] = p.target.kind
+            fh.attrs["target_description"] = p.target.description
+            fh.attrs["tolerance"] = p.target.tolerance
+            fh.attrs["from_rpm"] = p.from_rpm
+            fh.attrs["max_ramp"] = p.max_ramp
+            fh.attrs["bounds"] = np.asarray(p.bounds)
+            fh.attrs["dwell"] = p.dwell
+            fh.attrs["norm"] = p.norm
+            fh.attrs["lam"] = p.lam
+            fh.attrs["method"] = self.method
+            fh.attrs["cost"] = self.cost
+            fh.attrs["reached_at"] = -1 if self.reached_at is None else self.reached_at
+            fh.attrs["held_from"] = -1 if self.held_from is None else self.held_from
+
+    def plot(self, axes=None):
+        """Two panels: speed per revolution, distance to the target with the tolerance."""
+        import matplotlib.pyplot as plt
+
+        if axes is None:
+            _, axes = plt.subplots(2, 1, sharex=True, figsize=(6.5, 5.0))
+        a0, a1 = axes
+        K = self.rpm.size
+        a0.step(np.arange(K + 1), np.concatenate([self.rpm, self.rpm[-1:]]), where="post")
+        a0.axhline(self.problem.from_rpm, color="0.6", lw=0.8, ls=":")
+        a0.set_ylabel("drum speed (rpm)")
+        a0.set_title(self.problem.target.description, fontsize=8)
+        a1.plot(np.arange(K + 1), self.distance, marker=".")
+        a1.axhline(self.problem.target.tolerance, color="C3", ls="--", lw=0.8, label="tolerance")
+        if self.reached_at is not None:
+            a1.axvline(self.reached_at, color="C2", lw=0.8, label="reached")
+        a1.set_xlabel("revolution")
+        a1.set_ylabel("TV distance to target")
+        a1.legend(fontsize=8)
+        return axes
+
+
+def _labels_of(problem: ScheduleProblem, rpm) -> list[str]:
+    cache: dict[float, str] = {}
+    out = []
+    for w in np.asarray(rpm, dtype=float):
+        if w not in cache:
+            P = problem.model.P(float(w), method=problem.interpolation, clamp=True)
+            cache[w] = _label(float(w), P, problem.target.classifier, problem.model.scene)
+        out.append(cache[w])
+    return out
+
+
+def evaluate(problem: ScheduleProblem, rpm, *, method: str = "given", iterations: int = 0,
+             seconds: float = 0.0, converged: bool = True, bound=None,
+             history=()) -> ScheduleResult:
+    """Predict, cost and score any schedule on the problem (no optimisation)."""
+    rpm = np.asarray(rpm, dtype=float).copy()
+    if rpm.shape != (problem.horizon,):
+        raise ValidationError(f"rpm has shape {rpm.shape}; ({problem.horizon},) is required")
+    X = problem.simulate(rpm)
+    dist = problem.distance(X)
+    ok = (dist <= problem.target.tolerance) & problem.regime_ok(rpm)
+    reached = int(np.argmax(ok)) if ok.any() else None
+    held = None
+    if ok[-1]:
+        bad = np.flatnonzero(~ok)
+        held = int(bad[-1] + 1) if bad.size else 0
+    return ScheduleResult(rpm, X, dist, problem.cost(rpm, X), reached, held, method,
+                          iterations, seconds, converged, problem, bound, tuple(history))
+
+
+# ----------------------------------------------------------------------------------------------
+# method 1: sequential convex programming
+# ----------------------------------------------------------------------------------------------
+
+def _blocks(K: int, dwell: int) -> np.ndarray:
+    """(K, nb) 0/1 matrix mapping block speeds to revolutions (blocks of ``dwell``)."""
+    nb = -(-K // dwell)
+    B = np.zeros((K, nb))
+    B[np.arange(K), np.arange(K) // dwell] = 1.0
+    return B
+
+
+def initial_schedule(problem: ScheduleProblem) -> np.ndarray:
+    """A feasible start: ramp at ``max_ramp`` toward a goal speed, then hold it.
+
+    The goal is the target regime's representative speed, else the identified speed whose
+    stationary bed is closest to the target (distribution) or the highest allowed speed
+    (mixing, which faster drums do faster in the usual regimes).
+    """
+    p = problem
+    lo, hi = p.bounds
+    t = p.target
+    if t.kind == "regime":
+        goal = t.rpm
+    elif t.kind == "distribution":
+        cands = [r for r in p.model.rpms if lo <= r <= hi] or [0.5 * (lo + hi)]
+        d = [float(tv_distance(p.model.stationary(float(r), method=p.interpolation), t.state))
+             for r in cands]
+        goal = float(cands[int(np.argmin(d))])
+    else:
+        goal = hi
+    goal = min(max(goal, lo), hi)
+    nb = -(-p.horizon // p.dwell)
+    theta = np.empty(nb)
+    w = p.from_rpm
+    for b in range(nb):
+        step = np.clip(goal - w, -p.max_ramp, p.max_ramp)
+        w = min(max(w + step, lo), hi)
+        if abs(w - p.from_rpm) > p.max_ramp and b == 0:  # pragma: no cover - make_problem checks
+            raise ScheduleInfeasibleError("no feasible first speed", binding="ramp+bounds")
+        theta[b] = w
+    return _blocks(p.horizon, p.dwell) @ theta
+
+
+def _sensitivity(p: ScheduleProblem, rpm: np.ndarray, X: np.ndarray, B: np.ndarray):
+    """d e_k / d theta, stacked (K*n, nb), for e_1..e_K (block speeds theta, rpm = B theta).
+
+    Forward recursion of the linearisation: G(k+1) = P_k G(k) + (dP_k y_k) B[k]^T with
+    y_k = X_k c, G(0) = 0. Distinct speeds are evaluated once.
+    """
+    K, nb = B.shape
+    n = X.shape[1]
+    y = X @ p.combine  # (K+1, n)
+    speeds, inv = np.unique(rpm, return_inverse=True)
+    Pm = np.stack([p.model.P(float(w), method=p.interpolation) for w in speeds])
+    dPm = np.stack([p.model.dP(float(w), method=p.interpolation) for w in speeds])
+    G = np.zeros((n, nb))
+    out = np.empty((K, n, nb))
+    for k in range(K):
+        q = inv[k]
+        G = Pm[q] @ G
+        G += np.outer(dPm[q] @ y[k], B[k])
+        out[k] = G
+    return out
+
+
+class _SCPSubproblem:
+    """The convex subproblem, built once with cvxpy Parameters and re-solved each iteration."""
+
+    def __init__(self, p: ScheduleProblem, B: np.ndarray, solver, scale: float):
+        import cvxpy as cp
+
+        K, nb = B.shape
+        n = p.model.n_cells
+        self.p, self.B, self.solver = p, B, solver
+        self.d = cp.Variable(nb)
+        self.theta = cp.Parameter(nb)
+        self.delta = cp.Parameter(nonneg=True)
+        # A fixed scale (1 / the starting cost) keeps the objective near 1 for the solver's
+        # tolerances; a Parameter there would make the problem non-DPP (re-canonicalised).
+        self.scale = scale
+        w = B @ (self.theta + self.d)
+        D = np.eye(K) - np.eye(K, k=-1)
+        e0 = np.zeros(K)
+        e0[0] = p.from_rpm
+        dw = D @ w - e0
+        lo, hi = p.bounds
+        cons = [cp.abs(self.d) <= self.delta, w >= lo, w <= hi]
+        if math.isfinite(p.max_ramp):
+            cons.append(cp.abs(dw) <= p.max_ramp)
+        if p.norm == "sq":
+            # Least squares compressed by a thin QR of the weighted sensitivity (K n x nb):
+            # ||A d + b||^2 = ||R d + Q^T b||^2 + (||b||^2 - ||Q^T b||^2).
+            self.R = cp.Parameter((nb, nb))
+            self.r = cp.Parameter(nb)
+            state = cp.sum_squares(self.R @ self.d + self.r)
+            pen = p.lam * cp.sum_squares(dw)
+            self.prob = cp.Problem(cp.Minimize(self.scale * (state + pen)), cons)
+        else:
+            # The l1 residual cannot be compressed; a (K n x nb) Parameter would make every
+            # re-solve map a large parameter tensor, slower than building the LP afresh.
+            self.prob = None
+            self.pen = p.lam * cp.norm1(dw)
+            self.cons = cons
+        self.const = 0.0
+
+    def solve(self, theta, Gs, e, delta):
+        import cvxpy as cp
+
+        p = self.p
+        sw = np.sqrt(p.weights) if p.norm == "sq" else p.weights
+        A = (Gs * sw[:, None, None]).reshape(-1, Gs.shape[2])
+        b = (e * sw[:, None]).reshape(-1)
+        self.theta.value = theta
+        self.delta.value = delta
+        if p.norm == "sq":
+            Q, R = np.linalg.qr(A, mode="reduced")
+            qb = Q.T @ b
+            self.R.value, self.r.value = R, qb
+            self.const = float(b @ b - qb @ qb)
+        else:
+            self.prob = cp.Problem(cp.Minimize(self.scale * (cp.norm1(A @ self.d + b)
+                                                             + self.pen)), self.cons)
+            self.const = 0.0
+        try:
+            self.prob.solve(solver=self.solver)
+        except cp.error.SolverError as exc:
+            raise ScheduleInfeasibleError(f"the SCP subproblem failed in {self.solver}: {exc}",
+                                          binding="solver") from None
+        if self.d.value is None or self.prob.status not in ("optimal", "optimal_inaccurate"):
+            raise ScheduleInfeasibleError(f"the SCP subproblem is {self.prob.status} in "
+                                          f"{self.solver}", binding="solver")
+        model_cost = float(self.prob.value) / self.scale + self.const
+        return np.asarray(self.d.value, dtype=float), model_cost
+
+
+def _default_solver(norm: str) -> str:
+    import cvxpy as cp
+
+    have = cp.installed_solvers()
+    prefs = ("CLARABEL", "OSQP", "ECOS", "SCS") if norm == "sq" else ("HIGHS", "CLARABEL",
+                                                                        "ECOS", "SCS")
+    for s in prefs:
+        if s in have:
+            return s
+    raise ValidationError(f"no convex solver found among cvxpy's installed solvers {have}")
+
+
+def solve_scp(problem: ScheduleProblem, *, start=None, solver: str | None = None,
+              tol: float = 1e-6, max_iter: int = 100, trust: float | None = None,
+              raise_infeasible: bool = True) -> ScheduleResult:
+    """Design a schedule by sequential convex programming (see the module docstring).
+
+    Parameters
+    ----------
+    problem : ScheduleProblem
+    start : array_like, shape (K,), optional
+        Feasible starting schedule; default :func:`initial_schedule`. With ``dwell > 1`` it is
+        averaged onto blocks of ``dwell`` revolutions.
+    solver : str, optional
+        cvxpy solver for the subproblems; default CLARABEL (``sq``) or HIGHS (``l1``).
+    tol : float
+        Stop when the subproblem predicts a decrease below ``tol * cost`` (relative), or the
+        trust region shrinks below 1e-4 rpm.
+    max_iter : int
+        Subproblem solves at most.
+    trust : float, optional
+        Initial trust-region half-width, rpm; default a quarter of the allowed speed span.
+    raise_infeasible : bool
+        Raise :class:`ScheduleInfeasibleError` (with ``closest`` and ``binding``) when the
+        target is not reached at the horizon.
+
+    Notes
+    -----
+    With ``dwell > 1`` the speed may change only at multiples of ``dwell`` revolutions (blocks),
+    a restriction of the minimum-dwell set that keeps the subproblem convex; the MILP imposes the
+    exact minimum dwell.
+    """
+    p = _check_problem(problem)
+    tol = _number("tol", tol)
+    if not tol > 0:
+        raise ValidationError(f"tol = {tol!r} is not allowed: a relative tolerance > 0")
+    if isinstance(max_iter, bool) or not isinstance(max_iter, (int, np.integer)) or max_iter < 1:
+        raise ValidationError(f"max_iter = {max_iter!r} is not allowed: an integer >= 1")
+    solver = solver or _default_solver(p.norm)
+    t0 = time.perf_counter()
+    lo, hi = p.bounds
+    span = hi - lo
+    B = _blocks(p.horizon, p.dwell)
+    counts = B.sum(axis=0)
+    if start is None:
+        theta = (B.T @ initial_schedule(p)) / counts
+    else:
+        s = np.asarray(start, dtype=float)
+        if s.shape != (p.horizon,):
+            raise ValidationError(f"start has shape {s.shape}; ({p.horizon},) is required")
+        theta = (B.T @ s) / counts
+        bad = p.violations(B @ theta)
+        if bad:
+            raise ValidationError(f"start is not a feasible schedule: {'; '.join(bad)}")
+    delta = 0.25 * span if trust is None else _number("trust", trust)
+    if span == 0:
+        rpm = B @ theta
+        res = evaluate(p, rpm, method="scp", seconds=time.perf_counter() - t0)
+        return _finish(res, raise_infeasible)
+    rpm = B @ theta
+    X = p.simulate(rpm)
+    J = p.cost(rpm, X)
+    sub = _SCPSubproblem(p, B, solver, 1.0 / max(J, 1e-300))
+    history = [J]
+    converged = False
+    it = 0
+    while it < max_iter:
+        it += 1
+        Gs = _sensitivity(p, rpm, X, B)
+        e = p.errors(X)[1:]
+        d, Jmodel = sub.solve(theta, Gs, e, delta)
+        pred = J - Jmodel
+        if pred <= tol * J:
+            converged = True
+            break
+        theta_new = np.clip(theta + d, lo, hi)
+        rpm_new = B @ theta_new
+        X_new = p.simulate(rpm_new)
+        J_new = p.cost(rpm_new, X_new)
+        rho = (J - J_new) / pred
+        step = float(np.abs(d).max())
+        if rho > 1e-2 and J_new < J:
+            theta, rpm, X, J = theta_new, rpm_new, X_new, J_new
+            history.append(J)
+            if rho > 0.75 and step > 0.9 * delta:
+                delta = min(2.0 * delta, span)
+            elif rho < 0.25:
+                delta = 0.5 * delta
+        else:
+            delta = 0.25 * min(delta, step)
+        if delta < 1e-4:
+            converged = True
+            break
+    res = evaluate(p, rpm, method="scp", iterations=it, seconds=time.perf_counter() - t0,
+                   converged=converged, history=history)
+    return _finish(res, raise_infeasible)
+
+
+def _check_problem(problem) -> ScheduleProblem:
+    if not isinstance(problem, ScheduleProblem):
+        raise ValidationError(f"problem is a {type(problem).__name__}; build a ScheduleProblem "
+                              "with make_problem")
+    return problem
+
+
+# ----------------------------------------------------------------------------------------------
+# method 2: mixed-integer program over the identified levels
+# ----------------------------------------------------------------------------------------------
+
+def solve_milp(problem: ScheduleProblem, *, levels=None, solver: str | None = None,
+               time_limit: float = 120.0, raise_infeasible: bool = True) -> ScheduleResult:
+    """Globally optimal piecewise-constant schedule over identified speed levels.
+
+    Parameters
+    ----------
+    problem : ScheduleProblem
+    levels : array_like, optional
+        Speeds to choose from; each must be an identified speed of the model (P there is data,
+        which is what makes the program exact). Default: the identified speeds inside the
+        bounds.
+    solver : str, optional
+        Mixed-integer solver; default HIGHS (``norm="l1"``), else SCIPY. ``norm="sq"`` needs a
+        solver that handles mixed-integer quadratic programs (:data:`MIQP_SOLVERS`).
+    time_limit : float
+        Seconds the solver may take; past it the best schedule found is returned with
+        ``converged=False`` and the solver's lower bound.
+    raise_infeasible : bool
+        As in :func:`solve_scp`.
+
+    Raises
+    ------
+    ValidationError
+        Bad levels, or ``norm="sq"`` without an MIQP solver.
+    ScheduleInfeasibleError
+        No level schedule satisfies the constraints (``binding="ramp"`` etc.), or the target is
+        not reached (with ``raise_infeasible``).
+    """
+    import cvxpy as cp
+
+    p = _check_problem(problem)
+    lv = _levels(p, levels)
+    have = cp.installed_solvers()
+    if solver is None:
+        if p.norm == "sq":
+            cand = [s for s in MIQP_SOLVERS if s in have]
+            if not cand:
+                raise ValidationError("norm = 'sq' makes the level program a mixed-integer QP, "
+                                      f"and none of cvxpy's installed solvers {have} solves one; "
+                                      "use norm='l1' (an exact MILP with HIGHS) or install one "
+                                      f"of {MIQP_SOLVERS}")
+            solver = cand[0]
+        else:
+            solver = "HIGHS" if "HIGHS" in have else "SCIPY"
+    if solver not in have:
+        raise ValidationError(f"solver = {solver!r} is not installed; cvxpy has {have}")
+    t0 = time.perf_counter()
+    K, L = p.horizon, lv.size
+    n, m = p.X0.shape
+    Pl = np.stack([p.model.P(float(r), method=p.interpolation) for r in lv])
+    # HiGHS mistreats tiny data: with entries of S0 near 1e-9 it declared even the LP
+    # relaxation of a plainly feasible program infeasible (scipy.optimize.linprog, HiGHS
+    # 1.16), and it drops matrix entries below 1e-9. So the program gets its data on a 1e-7
+    # grid: entries of P below 1e-7 are zeroed and the columns renormalised, S0 is rounded to
+    # multiples of 1e-7 (the rounding error moved onto its largest entry). The returned
+    # schedule is then costed on the exact model; the data change is below 1e-5 in total
+    # variation per column.
+    Pl = np.where(Pl < _MILP_GRID, 0.0, Pl)
+    Pl /= Pl.sum(axis=1, keepdims=True)
+    X0 = np.round(p.X0 / _MILP_GRID) * _MILP_GRID
+    top = np.argmax(X0, axis=0)
+    X0[top, np.arange(m)] += 1.0 - X0.sum(axis=0)
+    lo, hi = p.bounds
+    # The first speed must be within ramp of the current one.
+    if not np.any(np.abs(lv - p.from_rpm) <= p.max_ramp + 1e-9):
+        raise ScheduleInfeasibleError(
+            f"no level {list(lv)} rpm lies within max_ramp = {p.max_ramp:g} of from_rpm = "
+            f"{p.from_rpm:g}", closest=None, binding="ramp")
+    z = cp.Variable((K, L), boolean=True)
+    V = [[cp.Variable((n, m), nonneg=True) for _ in range(L)] for _ in range(K)]
+    cons = [cp.sum(z, axis=1) == 1]
+    X = [X0]
+    for k in range(K):
+        for l in range(L):
+            # Column sums z[k, l] (1 for a distribution): V = 0 unless level l is on, and then
+            # the sum below makes it a copy of X_k. Two inequalities with a 1e-7 slack rather
+            # than an equality: with sum_l z = 1 an equality repeats sum(X_k) = 1, which
+            # rounding leaves off by ~1e-16, and an exact presolve then calls it infeasible.
+            cs = cp.sum(V[k][l], axis=0)
+            cons.append(cs <= (1.0 + 1e-7) * z[k, l] * np.ones(m))
+            cons.append(cs >= (1.0 - 1e-7) * z[k, l] * np.ones(m))
+        cons.append(sum(V[k]) == X[k])
+        X.append(sum(Pl[l] @ V[k][l] for l in range(L)))
+    w = z @ lv
+    dw = cp.hstack([w[0] - p.from_rpm, w[1:] - w[:-1]]) if K > 1 else w - p.from_rpm
+    if math.isfinite(p.max_ramp):
+        cons.append(cp.abs(dw) <= p.max_ramp)
+    if p.dwell > 1:
+        prev = np.isclose(lv, p.from_rpm, atol=1e-9).astype(float)
+        s = cp.Variable((K, L), nonneg=True)  # switch-on of level l at revolution k
+        for k in range(K):
+            before = prev if k == 0 else z[k - 1]
+            cons.append(s[k] >= z[k] - before)
+            end = min(k + p.dwell, K)
+            cons.append(cp.sum(z[k:end], axis=0) >= (end - k) * s[k])
+    terms = []
+    for k in range(K):
+        e = X[k + 1] @ p.combine - p.target.state
+        terms.append(p.weights[k] * (cp.sum_squares(e) if p.norm == "sq" else cp.norm1(e)))
+    pen = p.lam * (cp.sum_squares(dw) if p.norm == "sq" else cp.norm1(dw))
+    prob = cp.Problem(cp.Minimize(sum(terms) + pen), cons)
+    opts = {}
+    if solver == "HIGHS":
+        opts = {"time_limit": float(time_limit), "mip_rel_gap": 1e-6}
+    elif solver == "SCIPY":
+        opts = {"scipy_options": {"time_limit": float(time_limit), "mip_rel_gap": 1e-6}}
+    try:
+        prob.solve(solver=solver, **opts)
+    except cp.error.SolverError as exc:
+        raise ScheduleInfeasibleError(f"the level program failed in {solver}: {exc}",
+                                      binding="solver") from None
+    if prob.status in ("infeasible", "infeasible_inaccurate"):
+        raise ScheduleInfeasibleError(
+            f"no schedule over the levels {list(lv)} rpm satisfies ramp {p.max_ramp:g}, bounds "
+            f"{p.bounds} and dwell {p.dwell} over {K} revolutions", closest=None,
+            binding="ramp" if p.dwell == 1 else "ramp+dwell")
+    if z.value is None:
+        raise ScheduleInfeasibleError(f"the level program ended {prob.status} in {solver} "
+                                      "without a schedule", binding="solver")
+    rpm = lv[np.argmax(z.value, axis=1)]
+    bound = None
+    stats = getattr(prob, "solver_stats", None)
+    extra = getattr(stats, "extra_stats", None)
+    if extra is not None:
+        for attr in ("mip_dual_bound",):
+            v = getattr(extra, attr, None)
+            if v is None and isinstance(extra, dict):
+                v = extra.get(attr)
+            if v is not None:
+                bound = float(v)
+    converged = prob.status == "optimal"
+    res = evaluate(p, rpm, method="milp", iterations=1, seconds=time.perf_counter() - t0,
+                   converged=converged, bound=bound)
+    return _finish(res, raise_infeasible)
+
+
+def _levels(p: ScheduleProblem, levels) -> np.ndarray:
+    ident = np.asarray(p.model.rpms, dtype=float)
+    lo, hi = p.bounds
+    if levels is None:
+        lv = ident[(ident >= lo - 1e-9) & (ident <= hi + 1e-9)]
+    else:
+        lv = np.unique(np.asarray(levels, dtype=float).ravel())
+        for r in lv:
+            if not np.any(np.isclose(ident, r, rtol=0, atol=1e-9)):
+                raise ValidationError(f"levels: {r:g} rpm is not an identified speed "
+                                      f"({list(ident)}); the level program is exact only on "
+                                      "identified speeds")
+            if not lo - 1e-9 <= r <= hi + 1e-9:
+                raise ValidationError(f"levels: {r:g} rpm lies outside bounds {p.bounds}")
+    if lv.size == 0:
+        raise ValidationError(f"no identified speed lies inside bounds {p.bounds}")
+    return lv
+
+
+# ----------------------------------------------------------------------------------------------
+# reaching the target: diagnosis of infeasible targets
+# ----------------------------------------------------------------------------------------------
+
+def _finish(res: ScheduleResult, raise_infeasible: bool) -> ScheduleResult:
+    if res.reached or not raise_infeasible:
+        return res
+    p = res.problem
+    binding, note = diagnose(p)
+    k = int(np.argmin(res.distance))
+    raise ScheduleInfeasibleError(
+        f"{p.target.description} is not reached within {p.horizon} revolutions "
+        f"(method {res.method}): the closest predicted state is {res.distance[k]:.3g} from it "
+        f"(TV) after revolution {k}, tolerance {p.target.tolerance:g}; binding constraint: "
+        f"{binding} ({note})", closest=res, binding=binding)
+
+
+def diagnose(problem: ScheduleProblem) -> tuple[str, str]:
+    """Which constraint keeps the target out of reach, by relaxing each one in turn.
+
+    Re-solves with SCP (fast, local) with, one at a time: no ramp limit, the full identified
+    speed range, no minimum dwell, and three times the horizon; each relaxation that reaches the
+    target on its own is reported. If none does alone, all are relaxed together; if even that
+    fails the binding constraint is ``"target"`` (no schedule within the identified range
+    reaches it: e.g. a distribution that no identified speed holds).
+
+    Returns
+    -------
+    (binding, note) : (str, str)
+    """
+    p = problem
+    rlo, rhi = (float(x) for x in p.model.rpm_range)
+    relax = {}
+    if math.isfinite(p.max_ramp):
+        relax["ramp"] = {"max_ramp": math.inf}
+    if p.bounds != (rlo, rhi):
+        relax["bounds"] = {"bounds": (rlo, rhi)}
+    if p.dwell > 1:
+        relax["dwell"] = {"dwell": 1}
+    relax["horizon"] = {"horizon": min(3 * p.horizon, 10000)}
+    found = []
+    for name, ch in relax.items():
+        r = solve_scp(p.relaxed(**ch), raise_infeasible=False, max_iter=30)
+        if r.reached:
+            found.append(f"{name} (relaxed alone it is reached at revolution {r.reached_at})")
+    if found:
+        names = "+".join(f.split(" ")[0] for f in found)
+        return names, "; ".join(found)
+    allch = {}
+    for ch in relax.values():
+        allch.update(ch)
+    r = solve_scp(p.relaxed(**allch), raise_infeasible=False, max_iter=30)
+    if r.reached:
+        return ("+".join(relax), f"only relaxing {', '.join(relax)} together reaches it, at "
+                f"revolution {r.reached_at}")
+    return "target", (f"even with {', '.join(relax)} relaxed the closest state is "
+                      f"{r.distance.min():.3g} away: no speed in the identified range holds it")
+
+
+# ----------------------------------------------------------------------------------------------
+# one call
+# ----------------------------------------------------------------------------------------------
+
+def design_schedule(model: SpeedScheduledModel, target: Target, *, from_rpm, horizon: int,
+                    max_ramp=None, method: str = "scp", **kwargs) -> ScheduleResult:
+    """Build the problem and solve it: ``make_problem`` + ``solve_scp`` / ``solve_milp``.
+
+    Keyword arguments go to :func:`make_problem` (S0, bounds, dwell, lam, weights, norm,
+    interpolation) or to the solver (everything else).
+    """
+    if method not in METHODS:
+        raise ValidationError(f"method = {method!r} is not allowed: one of {METHODS}")
+    pk = {k: kwargs.pop(k) for k in ("S0", "bounds", "dwell", "lam", "weights", "norm",
+                                     "interpolation") if k in kwargs}
+    p = make_problem(model, target, from_rpm=from_rpm, horizon=horizon, max_ramp=max_ramp,
+                     **pk)
+    return solve_scp(p, **kwargs) if method == "scp" else solve_milp(p, **kwargs)
+
+
+# ----------------------------------------------------------------------------------------------
+# a synthetic surrogate for tests, demos and benchmarks
+# ----------------------------------------------------------------------------------------------
+
+def synthetic_surrogate(rpms=(40.0, 80.0, 120.0, 160.0, 200.0, 240.0), *, seed: int = 0,
+                        diameter: float = 0.1) -> SpeedScheduledModel:
+    """A drum-like surrogate on the paper's 88-cell grid, for tests and benchmarks only.
+
+    Not physics: per revolution, particles circulate about the centroid of a bed whose free
+    surface tilts up with speed (angle 25 deg at rest to 60 deg at 230 rpm) and whose edge
+    blurs with speed (particles thrown into the free space), by an angle per revolution that
+    grows with speed, then spread by a Gaussian (narrower at speed: the circulation dominates),
+    plus a fixed 2 % random component; the CDI then rises with speed, as in the paper. At 230 rpm and
+    above the bed turns with the drum (centrifuging: P close to the identity). The matrices
+    drift smoothly with speed, are rotation-like (complex eigenvalues, CDI > 0) and ergodic on
+    the bed.
+    """
+    from drumctl.cells import CellGrid
+
+    grid = CellGrid.paper(diameter)
+    xy = np.asarray(grid.centres, dtype=float)[:, :2] / (0.5 * diameter)
+    n = xy.shape[0]
+    rng = np.random.default_rng(seed)
+    noise = rng.random((n, n))
+    Ps = []
+    for rpm in rpms:
+        s = min(float(rpm) / 230.0, 1.0)
+        beta = math.radians(25.0 + 35.0 * s)
+        normal = np.array([-math.sin(beta), math.cos(beta)])
+        width = 0.06 + 0.25 * s * s
+        depth = -(xy @ normal) - 0.27
+        bed = 1.0 / (1.0 + np.exp(-depth / width))
+        c = (bed @ xy) / bed.sum()
+        phi = 2.0 * math.pi * (0.05 + 0.4 * s)
+        rot = np.array([[math.cos(phi), -math.sin(phi)], [math.sin(phi), math.cos(phi)]])
+        q = c + (xy - c) @ rot.T
+        sig = 0.35 - 0.15 * s
+        d2 = ((xy[:, None, :] - q[None, :, :]) ** 2).sum(axis=2)  # [to, from]
+        K = np.exp(-0.5 * d2 / sig**2) * bed[:, None]
+        K /= K.sum(axis=0, keepdims=True)
+        N = noise * bed[:, None]
+        N /= N.sum(axis=0, keepdims=True)
+        P = 0.98 * K + 0.02 * N
+        if rpm >= 230.0:
+            P = 0.995 * np.eye(n) + 0.005 * P
+        Ps.append(P / P.sum(axis=0, keepdims=True))
+    return SpeedScheduledModel.from_matrices(np.asarray(rpms, dtype=float), np.stack(Ps),
+                                             grid=grid)
