@@ -550,7 +550,7 @@ class SpeedScheduledModel:
         return stationary_distribution(self.P(rpm, method=method, clamp=clamp), S0)
 
     def tag(self, cells, *, rpm=None, weights: str | None = None,
-            method: str | None = None) -> np.ndarray:
+            method: str | None = None, S0=None) -> np.ndarray:
         """Initial distribution of a tagged subset of particles.
 
         Parameters
@@ -565,6 +565,11 @@ class SpeedScheduledModel:
             ``"stationary"`` (default when rpm is given): the tagged particles are those found in
             the cells at steady state, so each cell is weighted by S̄. ``"uniform"``: equal weight
             in each selected cell.
+        method : str, optional
+            Interpolation rule for P(rpm).
+        S0 : array_like, shape (n,), optional
+            Only when P(rpm) has several closed classes: the start whose long-run limit is the
+            steady bed (see :meth:`stationary`).
 
         Returns
         -------
@@ -579,7 +584,7 @@ class SpeedScheduledModel:
         if weights == "stationary" and rpm is None:
             raise ValidationError("weights = 'stationary' needs rpm (the speed whose steady bed "
                                   "is tagged)")
-        sbar = self.stationary(rpm, method=method) if rpm is not None else None
+        sbar = self.stationary(rpm, method=method, S0=S0) if rpm is not None else None
         mask = self.region(cells, rpm=rpm, method=method, _sbar=sbar)
         wts = sbar * mask if weights == "stationary" else mask.astype(float)
         total = wts.sum()
@@ -588,7 +593,8 @@ class SpeedScheduledModel:
                                   "stationary bed has no weight in those cells")
         return wts / total
 
-    def region(self, cells, *, rpm=None, method: str | None = None, _sbar=None) -> np.ndarray:
+    def region(self, cells, *, rpm=None, method: str | None = None, S0=None,
+               _sbar=None) -> np.ndarray:
         """Boolean mask (n,) of a named region, a list of cell indices or a mask."""
         n = self.n_cells
         if isinstance(cells, str):
@@ -604,7 +610,7 @@ class SpeedScheduledModel:
                 raise ValidationError(f"cells = {cells!r} needs rpm: regions are halves of the "
                                       "bed at that speed")
             xy = np.asarray(self.grid.centres, dtype=float)[:, :2]
-            sbar = self.stationary(rpm, method=method) if _sbar is None else _sbar
+            sbar = self.stationary(rpm, method=method, S0=S0) if _sbar is None else _sbar
             cx, cy = sbar @ xy
             return {"left-half": xy[:, 0] < cx, "right-half": xy[:, 0] >= cx,
                     "top": xy[:, 1] >= cy, "bottom": xy[:, 1] < cy}[cells]

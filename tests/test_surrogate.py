@@ -570,3 +570,15 @@ def test_with_counts_fills_traps_from_the_nearest_speed():
     assert S[-1, 3] > 0.9                # ... which swallows the bed
     S = m2.simulate(np.array([1.0, 0, 0, 0]), [50.0] * 200)
     assert S[-1, 3] < 0.2
+
+
+def test_tag_with_several_closed_classes_needs_a_start():
+    # two separate beds: the steady bed is only defined from a start distribution
+    P = np.zeros((4, 4))
+    P[:2, :2] = [[0.5, 0.5], [0.5, 0.5]]
+    P[2:, 2:] = [[0.2, 0.6], [0.8, 0.4]]
+    m = SpeedScheduledModel.from_matrices([10.0, 20.0], np.stack([P, P]))
+    with pytest.raises(ValidationError, match="closed classes"):
+        m.tag([0, 2], rpm=15.0)
+    t = m.tag([0, 2], rpm=15.0, S0=[1.0, 0, 0, 0])
+    np.testing.assert_allclose(t, [1.0, 0, 0, 0])
