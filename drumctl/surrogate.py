@@ -535,7 +535,7 @@ class SpeedScheduledModel:
             if C.ndim != 2 or C.shape[1] != n or not np.all(np.isfinite(C)):
                 raise ValidationError(f"outputs has shape {C.shape}; a finite (p, {n}) matrix is "
                                       "required")
-        return propagate(mats, index, S0, C)
+        return _propagate(mats, index, S0, C)
 
     # -- tagged subsets ---------------------------------------------------------------------
 
@@ -830,6 +830,11 @@ class SpeedAnalysis:
 def counts_to_P(C) -> np.ndarray:
     """Column-normalise counts (K, n, n) or (n, n) into P; empty columns get a self-loop."""
     C = np.asarray(C, dtype=float)
+    if C.ndim not in (2, 3) or C.shape[-1] != C.shape[-2]:
+        raise ValidationError(f"counts has shape {C.shape}; (n, n) or (K, n, n) C[to, from] is "
+                              "required")
+    if not np.all(np.isfinite(C)) or C.min(initial=0.0) < 0:
+        raise ValidationError("counts has negative or non-finite entries; counts must be >= 0")
     tot = C.sum(axis=-2, keepdims=True)
     P = C / np.where(tot > 0, tot, 1.0)
     n = C.shape[-1]
@@ -954,7 +959,7 @@ def _check_schedule(rpm_schedule) -> np.ndarray:
     return s
 
 
-def propagate(mats: np.ndarray, index: np.ndarray, S0: np.ndarray,
+def _propagate(mats: np.ndarray, index: np.ndarray, S0: np.ndarray,
               C: np.ndarray | None = None) -> np.ndarray:
     """S(k+1) = mats[index[k]] @ S(k) for k < K; returns S(0..K) or C @ S(0..K).
 
