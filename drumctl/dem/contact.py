@@ -28,7 +28,7 @@ import math
 from functools import lru_cache
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 # Indices into the float64 parameter vector ``prm`` shared by all kernels.
 P_E_PP, P_G_PP, P_B_PP, P_MU_PP, P_MUR_PP = 0, 1, 2, 3, 4
@@ -261,28 +261,13 @@ def make_force_kernels(rolling: bool, periodic: bool):
             blk[F_DELTA * BLOCK + q] = delta
 
     @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
-    def pair_forces(pos, vel, omg, radius, mass, start, nbr, hist, buf_k, buf_i, blk, frc, trq,
-                    prm, dt):
-        """Add particle-particle forces and torques; returns the largest overlap over the
-        smallest radius of the bed (``prm[P_INV_RMIN]``).
-
-        Three stages: (1) walk the Verlet list without branches, collecting the entries in
-        contact into ``buf_k``/``buf_i`` and clearing the history of the others; (2) per block
-        of :data:`BLOCK` contacts, gather their data into the scratch ``blk`` (length
-        ``N_FIELDS * BLOCK``), evaluate the contact law in SIMD, (3) scatter the forces back.
-        """
-        n = pos.shape[1]
-        E = prm[P_E_PP]
-        G = prm[P_G_PP]
-        gtr = math.sqrt(4.0 * G / E)  # sqrt(S_t m*) / sqrt(S_n m*)
-        bcoef = prm[P_B_PP]
-        mu = prm[P_MU_PP]
-        mur = prm[P_MUR_PP]
+    def _collect(i0, i1, base, pos, radius, start, nbr, hist, buf_k, buf_i, prm):
+        # Walk rows i0..i1 of the Verlet list without branches; the entries in contact go to
+        # buf_k/buf_i from ``base`` on, the others get their history cleared. Returns the count.
         length = prm[P_LENGTH]
         half = 0.5 * length
-        inv_rmin = prm[P_INV_RMIN]
-        nc = 0
-        for i in range(n):
+        nc = base
+        for i in range(i0, i1):
             xi = pos[0, i]
             yi = pos[1, i]
             zi = pos[2, i]
@@ -304,9 +289,23 @@ def make_force_kernels(rolling: bool, periodic: bool):
                 buf_k[nc] = k
                 buf_i[nc] = i
                 nc += 1 if touch else 0
+        return nc - base
+
+    @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+    def _contacts(base, nc, pos, vel, omg, radius, mass, nbr, hist, buf_k, buf_i, blk, frc,
+                  trq, prm, dt):
+        # Evaluate the contacts buf[base:base+nc] block by block; returns the largest overlap.
+        E = prm[P_E_PP]
+        G = prm[P_G_PP]
+        gtr = math.sqrt(4.0 * G / E)  # sqrt(S_t m*) / sqrt(S_n m*)
+        bcoef = prm[P_B_PP]
+        mu = prm[P_MU_PP]
+        mur = prm[P_MUR_PP]
+        length = prm[P_LENGTH]
+        half = 0.5 * length
         worst = 0.0
-        for b0 in range(0, nc, BLOCK):
-            m = min(BLOCK, nc - b0)
+        for b0 in range(base, base + nc, BLOCK):
+            m = min(BLOCK, base + nc - b0)
             for q in range(m):
                 k = buf_k[b0 + q]
                 i = buf_i[b0 + q]
@@ -366,7 +365,68 @@ def make_force_kernels(rolling: bool, periodic: bool):
                 trq[1, j] += blk[F_TJY * BLOCK + q]
                 trq[2, j] += blk[F_TJZ * BLOCK + q]
                 worst = max(worst, blk[F_DELTA * BLOCK + q])
-        return worst * inv_rmin
+        return worst
+
+    @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+    def pair_forces(pos, vel, omg, radius, mass, start, nbr, hist, buf_k, buf_i, blk, frc, trq,
+                    prm, dt):
+        """Add particle-particle forces and torques; returns the largest overlap over the
+        smallest radius of the bed (``prm[P_INV_RMIN]``).
+
+        Three stages: (1) walk the Verlet list without branches, collecting the entries in
+        contact into ``buf_k``/``buf_i`` and clearing the history of the others; (2) per block
+        of :data:`BLOCK` contacts, gather their data into the scratch ``blk`` (length
+        ``N_FIELDS * BLOCK``) and evaluate the contact law in SIMD; (3) scatter the forces.
+        """
+        n = pos.shape[1]
+        nc = _collect(0, n, 0, pos, radius, start, nbr, hist, buf_k, buf_i, prm)
+        worst = _contacts(0, nc, pos, vel, omg, radius, mass, nbr, hist, buf_k, buf_i, blk, frc,
+                          trq, prm, dt)
+        return worst * prm[P_INV_RMIN]
+
+    @njit(cache=True, parallel=True)
+    def pair_forces_parallel(pos, vel, omg, radius, mass, start, nbr, hist, buf_k, buf_i,
+                             blk_t, frc_t, trq_t, red, frc, trq, prm, dt):
+        """:func:`pair_forces` on ``T = red.shape[0]`` threads.
+
+        The particles are cut into T ranges holding equal shares of the list; each thread
+        evaluates its range into its own force buffers ``frc_t[c]``/``trq_t[c]``, which are
+        then summed in a fixed order (so a run is reproducible for a given T).
+        """
+        n = pos.shape[1]
+        T = red.shape[0]
+        total = start[n]
+        for c in prange(T):
+            # rows [i0, i1) start at the first row whose list offset reaches c/T of the total
+            i0 = np.searchsorted(start[:n + 1], (c * total) // T)
+            i1 = n if c == T - 1 else np.searchsorted(start[:n + 1], ((c + 1) * total) // T)
+            i0 = min(i0, n)
+            i1 = min(max(i1, i0), n)
+            base = start[i0]
+            for i in range(n):
+                frc_t[c, 0, i] = 0.0
+                frc_t[c, 1, i] = 0.0
+                frc_t[c, 2, i] = 0.0
+                trq_t[c, 0, i] = 0.0
+                trq_t[c, 1, i] = 0.0
+                trq_t[c, 2, i] = 0.0
+            nc = _collect(i0, i1, base, pos, radius, start, nbr, hist, buf_k, buf_i, prm)
+            red[c] = _contacts(base, nc, pos, vel, omg, radius, mass, nbr, hist, buf_k, buf_i,
+                               blk_t[c], frc_t[c], trq_t[c], prm, dt)
+        chunk = (n + T - 1) // T
+        for c in prange(T):
+            for i in range(c * chunk, min(n, (c + 1) * chunk)):
+                for t in range(T):
+                    frc[0, i] += frc_t[t, 0, i]
+                    frc[1, i] += frc_t[t, 1, i]
+                    frc[2, i] += frc_t[t, 2, i]
+                    trq[0, i] += trq_t[t, 0, i]
+                    trq[1, i] += trq_t[t, 1, i]
+                    trq[2, i] += trq_t[t, 2, i]
+        worst = 0.0
+        for c in range(T):
+            worst = max(worst, red[c])
+        return worst * prm[P_INV_RMIN]
 
     @njit(inline="always")
     def _wall_contact(i, nx, ny, nz, delta, wvx, wvy, wvz, wall_w, pos, vel, omg, radius, mass,
@@ -415,13 +475,9 @@ def make_force_kernels(rolling: bool, periodic: bool):
         return delta / ri
 
     @njit(cache=True)
-    def wall_forces(pos, vel, omg, radius, mass, hist_c, hist_lo, hist_hi, frc, trq, prm,
-                    wall_w, dt):
-        """Add drum-wall forces (cylinder, and end walls unless periodic).
-
-        Returns the largest overlap / radius.
-        """
-        n = pos.shape[1]
+    def _walls(i0, i1, pos, vel, omg, radius, mass, hist_c, hist_lo, hist_hi, frc, trq, prm,
+               wall_w, dt):
+        # drum-wall forces on particles i0..i1; returns the largest overlap / radius
         R = prm[P_DRUM_R]
         E = prm[P_E_W]
         G = prm[P_G_W]
@@ -429,7 +485,7 @@ def make_force_kernels(rolling: bool, periodic: bool):
         mu = prm[P_MU_W]
         mur = prm[P_MUR_W]
         worst = 0.0
-        for i in range(n):
+        for i in range(i0, i1):
             ri = radius[i]
             x = pos[0, i]
             y = pos[1, i]
@@ -461,6 +517,31 @@ def make_force_kernels(rolling: bool, periodic: bool):
                     worst = ov
         return worst
 
+    @njit(cache=True)
+    def wall_forces(pos, vel, omg, radius, mass, hist_c, hist_lo, hist_hi, frc, trq, prm,
+                    wall_w, dt):
+        """Add drum-wall forces (cylinder, and end walls unless periodic).
+
+        Returns the largest overlap / radius.
+        """
+        return _walls(0, pos.shape[1], pos, vel, omg, radius, mass, hist_c, hist_lo, hist_hi,
+                      frc, trq, prm, wall_w, dt)
+
+    @njit(cache=True, parallel=True)
+    def wall_forces_parallel(pos, vel, omg, radius, mass, hist_c, hist_lo, hist_hi, frc, trq,
+                             prm, wall_w, dt, red):
+        """:func:`wall_forces` on ``red.shape[0]`` threads (each particle is its own)."""
+        n = pos.shape[1]
+        T = red.shape[0]
+        chunk = (n + T - 1) // T
+        for c in prange(T):
+            red[c] = _walls(c * chunk, min(n, (c + 1) * chunk), pos, vel, omg, radius, mass,
+                            hist_c, hist_lo, hist_hi, frc, trq, prm, wall_w, dt)
+        worst = 0.0
+        for c in range(T):
+            worst = max(worst, red[c])
+        return worst
+
     class Kernels:
         pass
 
@@ -468,6 +549,8 @@ def make_force_kernels(rolling: bool, periodic: bool):
     ns.contact = contact
     ns.pair_forces = pair_forces
     ns.wall_forces = wall_forces
+    ns.pair_forces_parallel = pair_forces_parallel
+    ns.wall_forces_parallel = wall_forces_parallel
     ns.plane_forces = plane_forces
     ns.rolling = rolling
     ns.periodic = periodic

@@ -184,9 +184,13 @@ class State:
         Verlet skin, m (default :data:`SKIN_FRACTION` of the largest diameter).
     prm : ndarray, optional
         Contact parameters (default :func:`drumctl.dem.contact.make_params` of the scene).
+    threads : int
+        1: the serial kernels (bit-reproducible); more: the numba-parallel kernels on that
+        many threads (reproducible for the same thread count, not equal to the serial run).
     """
 
-    def __init__(self, scene, bed: Bed, *, skin: float | None = None, prm=None):
+    def __init__(self, scene, bed: Bed, *, skin: float | None = None, prm=None,
+                 threads: int = 1):
         n = bed.n_particles
         self.scene = scene
         self.n = n
@@ -195,7 +199,15 @@ class State:
         self.prm = make_params(scene, self.skin) if prm is None else np.asarray(prm, float)
         self.periodic = scene.drum.axial == "periodic"
         self.rolling = scene.material.rolling_friction > 0.0
-        self.stepper = make_stepper(self.rolling, self.periodic)
+        if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) \
+                or threads < 1:
+            raise ValidationError(f"threads = {threads!r}: a positive integer is required")
+        self.threads = int(threads)
+        self.stepper = make_stepper(self.rolling, self.periodic, self.threads > 1)
+        if self.threads > 1:
+            import numba
+
+            numba.set_num_threads(min(self.threads, numba.config.NUMBA_NUM_THREADS))
         def c(a):  # always a private C-ordered copy: the bed must never be changed
             return np.array(a, dtype=a.dtype, order="C", copy=True)
 
@@ -224,6 +236,12 @@ class State:
         self.tmp_start = np.zeros(n + 1, dtype=np.int64)
         self.stats = np.zeros(N_STATS)
         self.blk = new_block()
+        t = self.threads
+        self.red = np.zeros(t)
+        # per-thread scratch of the parallel kernels (empty for one thread)
+        self.blk_t = np.stack([new_block() for _ in range(t)]) if t > 1 else np.zeros((1, 1))
+        self.frc_t = np.zeros((t, 3, n) if t > 1 else (1, 3, 1))
+        self.trq_t = np.zeros_like(self.frc_t)
         self.rebuilds = 0
         self.steps = 0
         self._allocate(max(64, 8 * n))
@@ -280,7 +298,7 @@ class State:
                 self.hist_lo, self.hist_hi, self.x_ref, self.grid, self.cell_start,
                 self.cell_items, self.pcell, self.tmp_start, self.tmp_nbr, self.tmp_hist,
                 self.prm, int(n_steps), float(dt), float(dt_last), float(omega0),
-                float(alpha), resume, self.stats)
+                float(alpha), resume, self.stats, self.blk_t, self.frc_t, self.trq_t, self.red)
             if status != STATUS_CAPACITY:
                 break
             self._allocate(int(self.stats[S_NEED]))
@@ -505,7 +523,8 @@ def run(scene, *, bed: Bed | None = None, rpm: float | None = None, schedule=Non
         ramp_time: float = 0.0, warmup_revolutions: int | None = None,
         revolutions: int | None = None, samples_per_revolution: int | None = None,
         output: str | Path | None = None, velocities: bool = False, spins: bool = False,
-        progress: bool = True, return_bed: bool = False, skin: float | None = None):
+        progress: bool = True, return_bed: bool = False, skin: float | None = None,
+        threads: int = 1):
     """Turn the drum and sample the particles.
 
     Parameters
@@ -535,6 +554,8 @@ def run(scene, *, bed: Bed | None = None, rpm: float | None = None, schedule=Non
         Also return the final state as a :class:`Bed` (for checkpoints and restarts).
     skin : float, optional
         Verlet skin, m.
+    threads : int
+        Threads for the numba-parallel kernels (1: serial, bit-reproducible).
 
     Returns
     -------
@@ -565,12 +586,12 @@ def run(scene, *, bed: Bed | None = None, rpm: float | None = None, schedule=Non
                               f"particles.count = {scene.particles.count}")
     used = scene.updated(run={"rpm": float(sched[0]), "warmup_revolutions": warmup,
                               "revolutions": revolutions, "samples_per_revolution": spr})
-    state = State(used, bed, skin=skin)
+    state = State(used, bed, skin=skin, threads=threads)
     profile = _SpeedProfile(sched, ramp_time)
     dt = used.time_step
     n_total = warmup + revolutions
     meta = {"warmup_revolutions": warmup, "ramp_time": ramp_time, "time_step": dt,
-            "skin": state.skin, "seed": scene.run.seed}
+            "skin": state.skin, "seed": scene.run.seed, "threads": state.threads}
     if schedule is not None:
         meta["schedule_rpm"] = np.asarray(sched)
 

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 from functools import lru_cache
 
-from numba import njit
+from numba import njit, prange
 
 from drumctl.dem.contact import P_GRAVITY, P_LENGTH, P_SKIN, make_force_kernels
 from drumctl.dem.neighbours import build_list
@@ -35,43 +35,114 @@ N_STATS = 5
 
 
 @lru_cache(maxsize=None)
-def make_stepper(rolling: bool, periodic: bool):
-    """The ``advance`` kernel for one feature set (built and compiled once, cached on disk)."""
+def make_stepper(rolling: bool, periodic: bool, parallel: bool = False):
+    """The ``advance`` kernel for one feature set (built and compiled once, cached on disk).
+
+    With ``parallel`` the force evaluation and the kicks run on ``T`` threads, where ``T`` is
+    the length of the scratch vector ``red`` the caller passes (one thread: the serial code).
+    """
     k = make_force_kernels(rolling, periodic)
     pair_forces = k.pair_forces
     wall_forces = k.wall_forces
+    pair_forces_parallel = k.pair_forces_parallel
+    wall_forces_parallel = k.wall_forces_parallel
 
-    @njit(cache=True, error_model="numpy")
+    @njit(cache=True, error_model="numpy", parallel=parallel)
     def compute_forces(pos, vel, omg, radius, mass, start, nbr, hist, buf_k, buf_i, blk, hist_c,
-                       hist_lo, hist_hi, frc, trq, prm, wall_w, dt):
+                       hist_lo, hist_hi, frc, trq, prm, wall_w, dt, blk_t, frc_t, trq_t, red):
         n = pos.shape[1]
-        for i in range(n):
+        for i in prange(n):
             frc[0, i] = 0.0
             frc[1, i] = 0.0
             frc[2, i] = 0.0
             trq[0, i] = 0.0
             trq[1, i] = 0.0
             trq[2, i] = 0.0
-        w1 = pair_forces(pos, vel, omg, radius, mass, start, nbr, hist, buf_k, buf_i, blk, frc, trq,
-                         prm, dt)
-        w2 = wall_forces(pos, vel, omg, radius, mass, hist_c, hist_lo, hist_hi, frc, trq, prm,
-                         wall_w, dt)
+        if parallel:
+            w1 = pair_forces_parallel(pos, vel, omg, radius, mass, start, nbr, hist, buf_k,
+                                      buf_i, blk_t, frc_t, trq_t, red, frc, trq, prm, dt)
+            w2 = wall_forces_parallel(pos, vel, omg, radius, mass, hist_c, hist_lo, hist_hi,
+                                      frc, trq, prm, wall_w, dt, red)
+        else:
+            w1 = pair_forces(pos, vel, omg, radius, mass, start, nbr, hist, buf_k, buf_i, blk,
+                             frc, trq, prm, dt)
+            w2 = wall_forces(pos, vel, omg, radius, mass, hist_c, hist_lo, hist_hi, frc, trq,
+                             prm, wall_w, dt)
         return max(w1, w2)
 
     @njit(cache=True, error_model="numpy")
+    def _kick_drift(i0, i1, pos, vel, omg, frc, trq, inv_mass, inv_inertia, x_ref, g, h,
+                    length):
+        # half kick and drift of particles i0..i1; returns the largest squared displacement
+        # since the last list build
+        half = 0.5 * length
+        hh = 0.5 * h
+        move2 = 0.0
+        for i in range(i0, i1):
+            im = inv_mass[i]
+            ii = inv_inertia[i]
+            vx = vel[0, i] + hh * frc[0, i] * im
+            vy = vel[1, i] + hh * (frc[1, i] * im - g)
+            vz = vel[2, i] + hh * frc[2, i] * im
+            vel[0, i] = vx
+            vel[1, i] = vy
+            vel[2, i] = vz
+            omg[0, i] += hh * trq[0, i] * ii
+            omg[1, i] += hh * trq[1, i] * ii
+            omg[2, i] += hh * trq[2, i] * ii
+            x = pos[0, i] + h * vx
+            y = pos[1, i] + h * vy
+            z = pos[2, i] + h * vz
+            if periodic:
+                if z >= length:
+                    z -= length
+                elif z < 0.0:
+                    z += length
+            pos[0, i] = x
+            pos[1, i] = y
+            pos[2, i] = z
+            dx = x - x_ref[0, i]
+            dy = y - x_ref[1, i]
+            dz = z - x_ref[2, i]
+            if periodic:
+                if dz > half:
+                    dz -= length
+                elif dz < -half:
+                    dz += length
+            m2 = dx * dx + dy * dy + dz * dz
+            if not (m2 <= move2):  # also propagates NaN
+                move2 = m2
+        return move2
+
+    @njit(cache=True, error_model="numpy")
+    def _kick(i0, i1, vel, omg, frc, trq, inv_mass, inv_inertia, g, h):
+        hh = 0.5 * h
+        for i in range(i0, i1):
+            im = inv_mass[i]
+            ii = inv_inertia[i]
+            vel[0, i] += hh * frc[0, i] * im
+            vel[1, i] += hh * (frc[1, i] * im - g)
+            vel[2, i] += hh * frc[2, i] * im
+            omg[0, i] += hh * trq[0, i] * ii
+            omg[1, i] += hh * trq[1, i] * ii
+            omg[2, i] += hh * trq[2, i] * ii
+
+    @njit(cache=True, error_model="numpy", parallel=parallel)
     def advance(pos, vel, omg, frc, trq, radius, mass, inv_mass, inv_inertia,
                 start, nbr, hist, buf_k, buf_i, blk, hist_c, hist_lo, hist_hi, x_ref,
                 grid, cell_start, cell_items, pcell, tmp_start, tmp_nbr, tmp_hist,
-                prm, n_steps, dt, dt_last, omega0, alpha, resume, stats):
+                prm, n_steps, dt, dt_last, omega0, alpha, resume, stats,
+                blk_t, frc_t, trq_t, red):
         """Advance ``n_steps`` steps of ``dt`` then one of ``dt_last`` (if > 0).
 
         ``stats`` receives steps done, the largest overlap / radius, rebuilds, the drum angle
         turned and (on STATUS_CAPACITY) the list size needed. Returns a STATUS_* code.
         """
         n = pos.shape[1]
+        T = red.shape[0]
+        chunk = (n + T - 1) // T
         g = prm[P_GRAVITY]
         length = prm[P_LENGTH]
-        half = 0.5 * length
         skin = prm[P_SKIN]
         lim2 = 0.25 * skin * skin
         total = n_steps + (1 if dt_last > 0.0 else 0)
@@ -85,44 +156,20 @@ def make_stepper(rolling: bool, periodic: bool):
             t += dt if s < n_steps else dt_last
         while done < total:
             h = dt if done < n_steps else dt_last
-            hh = 0.5 * h
             rebuild = resume
             if not resume:
-                move2 = 0.0
-                for i in range(n):
-                    im = inv_mass[i]
-                    ii = inv_inertia[i]
-                    vx = vel[0, i] + hh * frc[0, i] * im
-                    vy = vel[1, i] + hh * (frc[1, i] * im - g)
-                    vz = vel[2, i] + hh * frc[2, i] * im
-                    vel[0, i] = vx
-                    vel[1, i] = vy
-                    vel[2, i] = vz
-                    omg[0, i] += hh * trq[0, i] * ii
-                    omg[1, i] += hh * trq[1, i] * ii
-                    omg[2, i] += hh * trq[2, i] * ii
-                    x = pos[0, i] + h * vx
-                    y = pos[1, i] + h * vy
-                    z = pos[2, i] + h * vz
-                    if periodic:
-                        if z >= length:
-                            z -= length
-                        elif z < 0.0:
-                            z += length
-                    pos[0, i] = x
-                    pos[1, i] = y
-                    pos[2, i] = z
-                    dx = x - x_ref[0, i]
-                    dy = y - x_ref[1, i]
-                    dz = z - x_ref[2, i]
-                    if periodic:
-                        if dz > half:
-                            dz -= length
-                        elif dz < -half:
-                            dz += length
-                    m2 = dx * dx + dy * dy + dz * dz
-                    if m2 > move2:
-                        move2 = m2
+                if parallel:
+                    for c in prange(T):
+                        red[c] = _kick_drift(c * chunk, min(n, (c + 1) * chunk), pos, vel, omg,
+                                             frc, trq, inv_mass, inv_inertia, x_ref, g, h,
+                                             length)
+                    move2 = 0.0
+                    for c in range(T):
+                        if not (red[c] <= move2):
+                            move2 = red[c]
+                else:
+                    move2 = _kick_drift(0, n, pos, vel, omg, frc, trq, inv_mass, inv_inertia,
+                                        x_ref, g, h, length)
                 if not (move2 < 1e300):  # NaN or inf positions
                     stats[S_STEPS] = done
                     return STATUS_NAN
@@ -134,7 +181,6 @@ def make_stepper(rolling: bool, periodic: bool):
                                  tmp_hist)
                 if cnt < 0:
                     stats[S_STEPS] = done
-                    # a safe upper bound: every particle's row as full as the fullest possible
                     stats[S_NEED] = 2 * nbr.shape[0]
                     return STATUS_CAPACITY
                 for i in range(n + 1):
@@ -153,19 +199,17 @@ def make_stepper(rolling: bool, periodic: bool):
             t += h
             w_new = omega0 + alpha * t
             worst = compute_forces(pos, vel, omg, radius, mass, start, nbr, hist, buf_k, buf_i,
-                                   blk, hist_c, hist_lo, hist_hi, frc, trq, prm, w_new, h)
+                                   blk, hist_c, hist_lo, hist_hi, frc, trq, prm, w_new, h,
+                                   blk_t, frc_t, trq_t, red)
             if worst > stats[S_WORST]:
                 stats[S_WORST] = worst
             stats[S_ANGLE] += 0.5 * h * (w_old + w_new)
-            for i in range(n):
-                im = inv_mass[i]
-                ii = inv_inertia[i]
-                vel[0, i] += hh * frc[0, i] * im
-                vel[1, i] += hh * (frc[1, i] * im - g)
-                vel[2, i] += hh * frc[2, i] * im
-                omg[0, i] += hh * trq[0, i] * ii
-                omg[1, i] += hh * trq[1, i] * ii
-                omg[2, i] += hh * trq[2, i] * ii
+            if parallel:
+                for c in prange(T):
+                    _kick(c * chunk, min(n, (c + 1) * chunk), vel, omg, frc, trq, inv_mass,
+                          inv_inertia, g, h)
+            else:
+                _kick(0, n, vel, omg, frc, trq, inv_mass, inv_inertia, g, h)
             done += 1
         stats[S_STEPS] = done
         return STATUS_OK

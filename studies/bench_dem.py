@@ -1,0 +1,182 @@
+"""Speed of the numba DEM: particle-steps per second, neighbour-list share, memory, scaling.
+
+Usage::
+
+    python studies/bench_dem.py [--scene FILE.toml] [--steps 2000] [--repeat 5]
+                                [--scaling] [--big] [--threads 2] [--json OUT.json]
+
+For each variant it settles a bed (once; periodic slices of 10x and 100x the particles are the
+settled bed tiled along the axis, which is the same physics), warms the kernels up (the first
+call's time is reported as ``first_call_seconds``: compile time on a cold cache, cache load on a
+warm one), then times ``--steps`` steps at the scene's rpm ``--repeat`` times and reports the
+best and the median. Variants:
+
+* ``periodic`` / ``walls``: the scene with a periodic axis and with end walls (``walls`` is the
+  set-up LIGGGHTS needs a mesh for);
+* with ``--scaling``: 10x the particles (a 10x longer periodic slice), with ``--big`` also 100x;
+* with ``--threads T`` (default 2): the largest size again with the numba-parallel kernels on T
+  threads, quoted as a speed-up over the one-thread run of the same size in this run.
+
+Speeds are quoted as ratios against the first variant measured in the same run (the machines
+are shared and noisy). The neighbour-list share is (rebuilds x time of one rebuild) over the
+time of the run; memory per particle is the simulation state's arrays over N.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def tiled_bed(bed, scene, k: int):
+    """The bed of a periodic slice ``k`` times as long: ``k`` copies shifted along z."""
+    from drumctl.dem import Bed
+
+    L = scene.drum.length
+    n = bed.n_particles
+
+    def tile(a, shift=False):
+        out = np.concatenate([a] * k)
+        if shift:
+            out[:, 2] += np.repeat(np.arange(k) * L, n)
+        return out
+
+    pairs = np.concatenate([bed.contact_pairs + c * n for c in range(k)])
+    return Bed(tile(bed.positions, True), tile(bed.velocities), tile(bed.spins),
+               tile(bed.forces), tile(bed.torques), np.tile(bed.radii, k),
+               np.tile(bed.masses, k), contact_pairs=pairs,
+               contact_history=np.concatenate([bed.contact_history] * k),
+               wall_history=np.concatenate([bed.wall_history] * k, axis=1))
+
+
+def measure(name, scene, bed, steps, repeat, threads=1):
+    from drumctl.dem.engine import State
+    from drumctl.dem.neighbours import build_list
+
+    t0 = time.perf_counter()
+    state = State(scene, bed, threads=threads)
+    dt, w = scene.time_step, scene.run.omega
+    state.advance(1, dt, 0.0, w, 0.0)
+    first = time.perf_counter() - t0
+    state.advance(max(50, steps // 10), dt, 0.0, w, 0.0)  # leave the start transient
+    times, rebuilds = [], []
+    for _ in range(repeat):
+        r0 = state.rebuilds
+        t = time.perf_counter()
+        state.advance(steps, dt, 0.0, w, 0.0)
+        times.append(time.perf_counter() - t)
+        rebuilds.append(state.rebuilds - r0)
+    # one rebuild, timed on the current state into the scratch arrays (the list is untouched)
+    tb = []
+    for _ in range(5):
+        t = time.perf_counter()
+        build_list(state.pos, state.radius, state.skin, state.grid, state.periodic,
+                   scene.drum.length, state.cell_start, state.cell_items, state.pcell,
+                   state.start, state.nbr, state.hist, state.tmp_start, state.tmp_nbr,
+                   state.tmp_hist)
+        tb.append(time.perf_counter() - t)
+    best = min(times)
+    med = statistics.median(times)
+    i_best = times.index(best)
+    n = state.n
+    return {
+        "variant": name, "particles": n, "axial": scene.drum.axial, "threads": threads,
+        "steps": steps, "repeat": repeat,
+        "particle_steps_per_second": n * steps / best,
+        "particle_steps_per_second_median": n * steps / med,
+        "ns_per_particle_step": best / (n * steps) * 1e9,
+        "first_call_seconds": first,
+        "rebuilds_per_1000_steps": 1000.0 * rebuilds[i_best] / steps,
+        "rebuild_seconds": min(tb),
+        "neighbour_share": min(1.0, rebuilds[i_best] * min(tb) / best),
+        "list_entries_per_particle": state.list_size / n,
+        "bytes_per_particle": state.nbytes() / n,
+    }
+
+
+def main(argv=None) -> int:
+    from drumctl.dem import settle
+    from drumctl.scene import Scene
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--scene", type=Path, default=None, help="scene TOML (default: paper drum)")
+    ap.add_argument("--steps", type=int, default=2000)
+    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--scaling", action="store_true", help="also 10x the particles")
+    ap.add_argument("--big", action="store_true", help="also 100x the particles")
+    ap.add_argument("--threads", type=int, default=2, help="threads for the parallel run "
+                    "(0: skip it)")
+    ap.add_argument("--no-walls", action="store_true", help="skip the end-walls variant")
+    ap.add_argument("--json", type=Path, default=None)
+    args = ap.parse_args(argv)
+
+    base = Scene.paper() if args.scene is None else Scene.from_toml(args.scene)
+    periodic = base.updated(drum={"axial": "periodic"})
+    rows = []
+    t = time.perf_counter()
+    bed = settle(periodic, progress=False)
+    print(f"settled {periodic.particles.count} particles in {time.perf_counter() - t:.1f} s "
+          f"(simulated {bed.meta['settle_seconds']:.3f} s)")
+    rows.append(measure("periodic", periodic, bed, args.steps, args.repeat))
+    if not args.no_walls:
+        walls = base.updated(drum={"axial": "walls"})
+        rows.append(measure("walls", walls, settle(walls, progress=False), args.steps,
+                            args.repeat))
+    sizes = [10] if args.scaling else []
+    if args.big:
+        sizes.append(100)
+    largest = (periodic, bed, "periodic")
+    for k in sizes:
+        sc = periodic.updated(drum={"length": periodic.drum.length * k},
+                              particles={"count": periodic.particles.count * k})
+        big_bed = tiled_bed(bed, periodic, k)
+        steps = max(20, args.steps // k)
+        rows.append(measure(f"periodic x{k}", sc, big_bed, steps, args.repeat))
+        largest = (sc, big_bed, f"periodic x{k}")
+    if args.threads > 1:
+        sc, b, name = largest
+        steps = max(20, args.steps * periodic.particles.count // sc.particles.count)
+        serial = next(r for r in rows if r["variant"] == name)
+        if serial["steps"] != steps:
+            serial = measure(name, sc, b, steps, args.repeat)
+        par = measure(f"{name} {args.threads} threads", sc, b, steps, args.repeat,
+                      threads=args.threads)
+        par["parallel_speedup"] = (par["particle_steps_per_second"]
+                                   / serial["particle_steps_per_second"])
+        rows.append(par)
+
+    ref = rows[0]["particle_steps_per_second"]
+    for r in rows:
+        r["ratio_to_first"] = r["particle_steps_per_second"] / ref
+        r["cost_ratio_to_first"] = ref / r["particle_steps_per_second"]
+    head = (f"{'variant':<24} {'N':>7} {'thr':>3} {'M p-steps/s':>11} {'median':>7} "
+            f"{'ratio':>6} {'ns/p-step':>9} {'list%':>6} {'reb/1k':>6} {'B/part':>7} "
+            f"{'first s':>7}")
+    print(head)
+    print("-" * len(head))
+    for r in rows:
+        print(f"{r['variant']:<24} {r['particles']:>7} {r['threads']:>3} "
+              f"{r['particle_steps_per_second'] / 1e6:>11.2f} "
+              f"{r['particle_steps_per_second_median'] / 1e6:>7.2f} "
+              f"{r['ratio_to_first']:>6.2f} {r['ns_per_particle_step']:>9.1f} "
+              f"{100 * r['neighbour_share']:>6.1f} {r['rebuilds_per_1000_steps']:>6.1f} "
+              f"{r['bytes_per_particle']:>7.0f} {r['first_call_seconds']:>7.2f}")
+        if "parallel_speedup" in r:
+            print(f"{'':<24} parallel speed-up over one thread: {r['parallel_speedup']:.2f}x")
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps({
+            "scene": str(args.scene) if args.scene else "paper",
+            "particle_steps_per_second": rows[0]["particle_steps_per_second"],
+            "rows": rows}, indent=2))
+        print(f"wrote {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
