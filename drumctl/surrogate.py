@@ -544,10 +544,27 @@ class SpeedScheduledModel:
         """Stationary distribution S̄ of ``P(rpm)``.
 
         Unvisited cells (isolated self-loops) get zero weight. If P has several closed classes
-        the stationary distribution is not unique; ``S0`` then picks the long-run limit from that
-        start (see :func:`drumctl.analysis.stationary_distribution`).
+        (a centrifuging bed: particles stay in their cells) the stationary distribution is not
+        unique; it is then the long-run limit from ``S0``, by default from the bed observed at
+        that speed (:meth:`occupancy`; see :func:`drumctl.analysis.stationary_distribution`).
         """
+        if S0 is None:
+            S0 = self.occupancy(rpm, clamp=clamp)
         return stationary_distribution(self.P(rpm, method=method, clamp=clamp), S0)
+
+    def occupancy(self, rpm, *, clamp: bool = False) -> np.ndarray | None:
+        """Observed share of the bed per cell (transitions counted out of each cell).
+
+        Linear in rpm between identified speeds; None when the model has no counts.
+        """
+        if self.counts is None:
+            return None
+        w, _ = self._check_rpm(rpm, clamp)
+        totals = self._col_totals / self._col_totals.sum(axis=1, keepdims=True)
+        if self.n_speeds == 1:
+            return totals[0]
+        i, t = self._locate(w)
+        return (1.0 - t) * totals[i] + t * totals[i + 1]
 
     def tag(self, cells, *, rpm=None, weights: str | None = None,
             method: str | None = None, S0=None) -> np.ndarray:

@@ -582,3 +582,19 @@ def test_tag_with_several_closed_classes_needs_a_start():
         m.tag([0, 2], rpm=15.0)
     t = m.tag([0, 2], rpm=15.0, S0=[1.0, 0, 0, 0])
     np.testing.assert_allclose(t, [1.0, 0, 0, 0])
+
+
+def test_stationary_of_a_centrifuging_bed_is_the_observed_bed():
+    # At a centrifuging speed every particle stays in its cell: P is the identity on the visited
+    # cells, the stationary distribution is not unique, and the bed observed there is the answer.
+    n = 4
+    counts = np.zeros((2, n, n))
+    counts[0] = [[5, 1, 0, 0], [1, 5, 0, 0], [0, 0, 0, 0], [0, 0, 0, 0]]  # mixes cells 0 and 1
+    counts[1] = np.diag([30.0, 10.0, 20.0, 0.0])                       # frozen bed
+    P = np.zeros((2, n, n))
+    for k in range(2):
+        tot = counts[k].sum(axis=0)
+        P[k] = np.where(tot > 0, counts[k] / np.where(tot > 0, tot, 1), np.eye(n))
+    model = SpeedScheduledModel.from_matrices([100.0, 300.0], P, counts)
+    np.testing.assert_allclose(model.stationary(300.0), [0.5, 1 / 6, 1 / 3, 0.0])
+    np.testing.assert_allclose(model.stationary(100.0), [0.5, 0.5, 0.0, 0.0])
