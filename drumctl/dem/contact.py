@@ -8,9 +8,10 @@ mass ``m*``, Young's modulus ``E*`` and shear modulus ``G*``:
   ``gamma_n = 2 sqrt(5/6) |beta| sqrt(S_n m*)``, ``beta = ln e / sqrt(ln^2 e + pi^2)`` (this gives
   the restitution ``e`` exactly for the Hertz spring, independent of the impact speed);
 * tangential: a spring ``S_t = 8 G* sqrt(R* delta)`` on the accumulated tangential displacement
-  ``xi`` (history, kept per contact, projected onto the contact plane each step), damping ``gamma_t`` like
-  ``gamma_n`` with ``S_t``; when ``S_t |xi| > mu |Fn|`` the contact slips: ``xi`` is cut back so
-  the force equals the Coulomb limit;
+  ``xi`` (history, kept per contact, projected onto the contact plane each step), damping
+  ``gamma_t`` like ``gamma_n`` with ``S_t``; when ``S_t |xi| > mu |Fn|`` the contact slips:
+  ``xi`` is cut back so the force equals the Coulomb limit (``|Fn|`` with its damping part, as
+  LIGGGHTS does);
 * rolling resistance (constant torque): ``M = -mu_r R* Fn_elastic w_rel / |w_rel|``.
 
 The wall of the drum is an analytic cylinder: the contact of particle ``i`` is at distance
@@ -25,7 +26,7 @@ scene pays nothing for physics it does not use.
 from __future__ import annotations
 
 import math
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 from numba import njit, prange
@@ -106,7 +107,7 @@ def make_params(scene, skin: float, *, wall_youngs_modulus=None, wall_poisson_ra
     return prm
 
 
-@lru_cache(maxsize=None)
+@cache
 def make_force_kernels(rolling: bool, periodic: bool):
     """Build (once per feature set) the njit contact law and force kernels.
 

@@ -355,7 +355,7 @@ class State:
                           f"radius (limit {MAX_OVERLAP_FRACTION})")
 
 
-class _Blowup(Exception):
+class _Blowup(Exception):  # noqa: N818 - internal signal, re-raised as SimulationError
     def __init__(self, cause: str, message: str):
         super().__init__(message)
         self.cause = cause

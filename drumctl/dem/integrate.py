@@ -18,7 +18,7 @@ which continues exactly there (no step is lost or repeated).
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache
 
 from numba import njit, prange
 
@@ -34,7 +34,7 @@ S_STEPS, S_WORST, S_REBUILDS, S_ANGLE, S_NEED = 0, 1, 2, 3, 4
 N_STATS = 5
 
 
-@lru_cache(maxsize=None)
+@cache
 def make_stepper(rolling: bool, periodic: bool, parallel: bool = False):
     """The ``advance`` kernel for one feature set (built and compiled once, cached on disk).
 
