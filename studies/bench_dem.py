@@ -7,8 +7,8 @@ Usage::
 
 For each variant it settles a bed (once; periodic slices of 10x and 100x the particles are the
 settled bed tiled along the axis, which is the same physics), warms the kernels up (the first
-call's time is reported as ``first_call_seconds``: compile time on a cold cache, cache load on a
-warm one), then times ``--steps`` steps at the scene's rpm ``--repeat`` times and reports the
+call's time in this process is ``first_call_seconds``; compile time proper is measured in fresh
+processes, with an empty and with a filled numba cache), then times ``--steps`` steps at the scene's rpm ``--repeat`` times and reports the
 best and the median. Variants:
 
 * ``periodic`` / ``walls``: the scene with a periodic axis and with end walls (``walls`` is the
@@ -52,6 +52,41 @@ def tiled_bed(bed, scene, k: int):
                np.tile(bed.masses, k), contact_pairs=pairs,
                contact_history=np.concatenate([bed.contact_history] * k),
                wall_history=np.concatenate([bed.wall_history] * k, axis=1))
+
+
+_FIRST_CALL = """
+import time
+t0 = time.perf_counter()
+from drumctl.dem import fill
+from drumctl.dem.engine import State
+from drumctl.scene import Scene
+scene = Scene.from_toml_string({toml!r})
+state = State(scene, fill(scene))
+state.advance(1, scene.time_step, 0.0, scene.run.omega, 0.0)
+print(time.perf_counter() - t0)
+"""
+
+
+def first_call_times(scene) -> dict:
+    """Seconds from import to the first step in a fresh process: cold cache, then warm.
+
+    The cold run compiles every kernel of the scene's feature set into an empty numba cache;
+    the warm run (a second process) only loads them (``cache=True``).
+    """
+    import os
+    import subprocess
+    import sys
+    import tempfile
+
+    out = {}
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        code = _FIRST_CALL.format(toml=scene.to_toml())
+        for key in ("cold_cache_seconds", "warm_cache_seconds"):
+            res = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                                 text=True, check=True)
+            out[key] = float(res.stdout.strip().splitlines()[-1])
+    return out
 
 
 def measure(name, scene, bed, steps, repeat, threads=1):
@@ -112,6 +147,8 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", type=int, default=2, help="threads for the parallel run "
                     "(0: skip it)")
     ap.add_argument("--no-walls", action="store_true", help="skip the end-walls variant")
+    ap.add_argument("--no-compile", action="store_true",
+                    help="skip timing compilation in fresh processes")
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args(argv)
 
@@ -150,6 +187,11 @@ def main(argv=None) -> int:
                                    / serial["particle_steps_per_second"])
         rows.append(par)
 
+    compile_info = {}
+    if not args.no_compile:
+        for sc_name, sc in (("periodic", periodic),
+                            ("walls", base.updated(drum={"axial": "walls"}))):
+            compile_info[sc_name] = first_call_times(sc)
     ref = rows[0]["particle_steps_per_second"]
     for r in rows:
         r["ratio_to_first"] = r["particle_steps_per_second"] / ref
@@ -168,12 +210,16 @@ def main(argv=None) -> int:
               f"{r['bytes_per_particle']:>7.0f} {r['first_call_seconds']:>7.2f}")
         if "parallel_speedup" in r:
             print(f"{'':<24} parallel speed-up over one thread: {r['parallel_speedup']:.2f}x")
+    for sc_name, info in compile_info.items():
+        print(f"first step in a fresh process ({sc_name}): "
+              f"{info['cold_cache_seconds']:.1f} s with an empty numba cache (compiling), "
+              f"{info['warm_cache_seconds']:.1f} s with the cache")
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps({
             "scene": str(args.scene) if args.scene else "paper",
             "particle_steps_per_second": rows[0]["particle_steps_per_second"],
-            "rows": rows}, indent=2))
+            "compile": compile_info, "rows": rows}, indent=2))
         print(f"wrote {args.json}")
     return 0
 
