@@ -8,8 +8,8 @@ Usage::
 For each variant it settles a bed (once; periodic slices of 10x and 100x the particles are the
 settled bed tiled along the axis, which is the same physics), warms the kernels up (the first
 call's time in this process is ``first_call_seconds``; compile time proper is measured in fresh
-processes, with an empty and with a filled numba cache), then times ``--steps`` steps at the scene's rpm ``--repeat`` times and reports the
-best and the median. Variants:
+processes, with an empty and with a filled numba cache), then times ``--steps`` steps at the
+scene's rpm ``--repeat`` times and reports the best and the median. Variants:
 
 * ``periodic`` / ``walls``: the scene with a periodic axis and with end walls (``walls`` is the
   set-up LIGGGHTS needs a mesh for);
