@@ -33,3 +33,12 @@ def test_scene_show_bad_file_is_a_clear_error(tmp_path, capsys):
     assert main(["scene", "show", str(bad)]) == 1
     err = capsys.readouterr().err
     assert "poisson_ratio" in err and "0.7" in err
+
+
+def test_package_exports_load_lazily():
+    import subprocess
+    import sys
+
+    code = ("import sys, drumctl; assert 'numba' not in sys.modules; "
+            "drumctl.TransitionModel; drumctl.SpeedScheduledModel; drumctl.CellGrid")
+    subprocess.run([sys.executable, "-c", code], check=True)
