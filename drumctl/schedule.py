@@ -74,7 +74,7 @@ DEFAULT_LAM = {"sq": 1e-6, "l1": 1e-4}
 state error of a bed that is far from its target (order 1e-2 per revolution), so it breaks ties
 and smooths, without holding the drum back."""
 
-_MILP_GRID = 1e-7
+_MILP_GRID = 1e-6
 
 MIQP_SOLVERS = ("SCIP", "GUROBI", "MOSEK", "CPLEX", "XPRESS", "COPT")
 
@@ -735,8 +735,7 @@ class _SCPSubproblem:
         if math.isfinite(p.max_ramp):
             cons.append(cp.abs(dw) <= p.max_ramp)
         if p.norm == "sq":
-            # Least squares compressed by a thin QR of the weighted sensitivity (K n x nb):
-            # ||A d + b||^2 = ||R d + Q^T b||^2 + (||b||^2 - ||Q^T b||^2).
+            # Least squares compressed to nb rows (see solve()).
             self.R = cp.Parameter((nb, nb))
             self.r = cp.Parameter(nb)
             state = cp.sum_squares(self.R @ self.d + self.r)
@@ -760,10 +759,19 @@ class _SCPSubproblem:
         self.theta.value = theta
         self.delta.value = delta
         if p.norm == "sq":
-            Q, R = np.linalg.qr(A, mode="reduced")
-            qb = Q.T @ b
-            self.R.value, self.r.value = R, qb
-            self.const = float(b @ b - qb @ qb)
+            # ||A d + b||^2 = ||R d + r||^2 + const from the normal equations H = A^T A =
+            # U diag(s) U^T: R = diag(sqrt s) U^T, r = diag(1/sqrt s) U^T A^T b (directions with
+            # s ~ 0 carry no cost). A thin QR of A would do the same, but LAPACK's QR of this
+            # tall matrix was ~30x slower than the product on the shared machines.
+            H = A.T @ A
+            g = A.T @ b
+            sv, U = np.linalg.eigh(H)
+            good = sv > 1e-12 * max(sv.max(), 1e-300)
+            root = np.sqrt(np.where(good, sv, 0.0))
+            R = root[:, None] * U.T
+            r = np.where(good, (U.T @ g) / np.where(good, root, 1.0), 0.0)
+            self.R.value, self.r.value = R, r
+            self.const = float(b @ b - r @ r)
         else:
             self.prob = cp.Problem(cp.Minimize(self.scale * (cp.norm1(A @ self.d + b)
                                                              + self.pen)), self.cons)
@@ -899,8 +907,9 @@ def _check_problem(problem) -> ScheduleProblem:
 # method 2: mixed-integer program over the identified levels
 # ----------------------------------------------------------------------------------------------
 
-def solve_milp(problem: ScheduleProblem, *, levels=None, solver: str | None = None,
-               time_limit: float = 120.0, raise_infeasible: bool = True) -> ScheduleResult:
+def solve_milp(problem: ScheduleProblem, *, levels=None, engine: str = "bnb",
+               solver: str | None = None, time_limit: float = 120.0,
+               raise_infeasible: bool = True) -> ScheduleResult:
     """Globally optimal piecewise-constant schedule over identified speed levels.
 
     Parameters
@@ -910,23 +919,46 @@ def solve_milp(problem: ScheduleProblem, *, levels=None, solver: str | None = No
         Speeds to choose from; each must be an identified speed of the model (P there is data,
         which is what makes the program exact). Default: the identified speeds inside the
         bounds.
+    engine : {"bnb", "cvxpy"}
+        ``"bnb"`` (default): exact branch and bound over the level tree (:func:`_level_bnb`),
+        any norm. ``"cvxpy"``: the mixed-integer program of the module docstring through
+        cvxpy (HIGHS for ``norm="l1"``; ``norm="sq"`` needs one of :data:`MIQP_SOLVERS`). Both
+        are exact; the MILP's LP relaxation is weak (a fractional speed choice may split the bed
+        over several speeds), so HiGHS needs minutes where the tree search needs seconds, and it
+        serves as the independent check of the tree search on short horizons.
     solver : str, optional
-        Mixed-integer solver; default HIGHS (``norm="l1"``), else SCIPY. ``norm="sq"`` needs a
-        solver that handles mixed-integer quadratic programs (:data:`MIQP_SOLVERS`).
+        cvxpy solver for ``engine="cvxpy"``; default HIGHS (``norm="l1"``).
     time_limit : float
-        Seconds the solver may take; past it the best schedule found is returned with
-        ``converged=False`` and the solver's lower bound.
+        Seconds the search may take; past it the best schedule found is returned with
+        ``converged=False`` and a lower bound (``bound``).
     raise_infeasible : bool
         As in :func:`solve_scp`.
 
     Raises
     ------
     ValidationError
-        Bad levels, or ``norm="sq"`` without an MIQP solver.
+        Bad levels or engine, or ``norm="sq"`` with ``engine="cvxpy"`` and no MIQP solver.
     ScheduleInfeasibleError
         No level schedule satisfies the constraints (``binding="ramp"`` etc.), or the target is
         not reached (with ``raise_infeasible``).
     """
+    if engine not in ("bnb", "cvxpy"):
+        raise ValidationError(f"engine = {engine!r} is not allowed: 'bnb' or 'cvxpy'")
+    tl = _number("time_limit", time_limit)
+    if not tl > 0:
+        raise ValidationError(f"time_limit = {time_limit!r} is not allowed: seconds > 0")
+    if engine == "bnb":
+        p = _check_problem(problem)
+        lv = _levels(p, levels)
+        t0 = time.perf_counter()
+        rpm, bound, done, nodes = _level_bnb(p, lv, tl)
+        res = evaluate(p, rpm, method="milp", iterations=nodes,
+                       seconds=time.perf_counter() - t0, converged=done, bound=bound)
+        return _finish(res, raise_infeasible)
+    return _solve_milp_cvxpy(problem, levels, solver, tl, raise_infeasible)
+
+
+def _solve_milp_cvxpy(problem, levels, solver, time_limit, raise_infeasible):
     import cvxpy as cp
 
     p = _check_problem(problem)
@@ -949,13 +981,12 @@ def solve_milp(problem: ScheduleProblem, *, levels=None, solver: str | None = No
     K, L = p.horizon, lv.size
     n, m = p.X0.shape
     Pl = np.stack([p.model.P(float(r), method=p.interpolation) for r in lv])
-    # HiGHS mistreats tiny data: with entries of S0 near 1e-9 it declared even the LP
-    # relaxation of a plainly feasible program infeasible (scipy.optimize.linprog, HiGHS
-    # 1.16), and it drops matrix entries below 1e-9. So the program gets its data on a 1e-7
-    # grid: entries of P below 1e-7 are zeroed and the columns renormalised, S0 is rounded to
-    # multiples of 1e-7 (the rounding error moved onto its largest entry). The returned
-    # schedule is then costed on the exact model; the data change is below 1e-5 in total
-    # variation per column.
+    # HiGHS mistreats tiny data: with entries of S0 below its 1e-7 feasibility tolerance it
+    # declared even the LP relaxation of a plainly feasible program infeasible (seen with
+    # scipy.optimize.linprog and cvxpy, HiGHS 1.16), and it drops matrix entries below 1e-9.
+    # So entries of P below 1e-9 are zeroed (columns renormalised) and S0 is rounded to
+    # multiples of 1e-6 (the rounding moved onto its largest entry): a change below 5e-5 in
+    # total variation. The returned schedule is costed on the exact model.
     Pl = np.where(Pl < _MILP_GRID, 0.0, Pl)
     Pl /= Pl.sum(axis=1, keepdims=True)
     X0 = np.round(p.X0 / _MILP_GRID) * _MILP_GRID
@@ -977,9 +1008,7 @@ def solve_milp(problem: ScheduleProblem, *, levels=None, solver: str | None = No
             # the sum below makes it a copy of X_k. Two inequalities with a 1e-7 slack rather
             # than an equality: with sum_l z = 1 an equality repeats sum(X_k) = 1, which
             # rounding leaves off by ~1e-16, and an exact presolve then calls it infeasible.
-            cs = cp.sum(V[k][l], axis=0)
-            cons.append(cs <= (1.0 + 1e-7) * z[k, l] * np.ones(m))
-            cons.append(cs >= (1.0 - 1e-7) * z[k, l] * np.ones(m))
+            cons.append(cp.sum(V[k][l], axis=0) <= (1.0 + 1e-6) * z[k, l] * np.ones(m))
         cons.append(sum(V[k]) == X[k])
         X.append(sum(Pl[l] @ V[k][l] for l in range(L)))
     w = z @ lv
@@ -1030,9 +1059,150 @@ def solve_milp(problem: ScheduleProblem, *, levels=None, solver: str | None = No
             if v is not None:
                 bound = float(v)
     converged = prob.status == "optimal"
-    res = evaluate(p, rpm, method="milp", iterations=1, seconds=time.perf_counter() - t0,
-                   converged=converged, bound=bound)
+    res = evaluate(p, rpm, method="milp-cvxpy", iterations=1,
+                   seconds=time.perf_counter() - t0, converged=converged, bound=bound)
     return _finish(res, raise_infeasible)
+
+
+def _level_bnb(p: ScheduleProblem, lv: np.ndarray, time_limit: float):
+    """Exact branch and bound over level schedules; returns (rpm, lower bound, proved, nodes).
+
+    The tree is searched breadth-first, one revolution per layer, with every open node's
+    state propagated by one batched product per level. Two exact prunings:
+
+    * by cost: costs are non-negative, so a node whose cost so far reaches the incumbent's
+      cannot lead to a better schedule (incumbents come from holding the best node of each
+      level to the horizon, every layer);
+    * by dominance: the future cost depends on a node only through ``y = X c``, its level and
+      its dwell count, and ``||P v||_1 <= ||v||_1`` for column-stochastic P and any v. Hence
+      for the same level and dwell count and any continuation, the future costs of two nodes
+      differ by at most ``C_k ||y_a - y_b||_1`` with ``C_k = sum_{j>k} w_j`` (``"l1"``) or
+      ``2 sqrt(2) sum_{j>k} w_j`` (``"sq"``: ``|a^2 - b^2| <= |a - b| |a + b|`` and
+      ``||e||_2 <= sqrt(2)`` for a difference of two distributions). Node b is dropped when
+      ``cost_a + C_k ||y_a - y_b||_1 <= cost_b``.
+
+    Past ``time_limit`` the incumbent is returned, with the smallest cost of an open node as
+    the lower bound.
+    """
+    t0 = time.perf_counter()
+    K, L = p.horizon, lv.size
+    Pl = np.stack([p.model.P(float(r), method=p.interpolation) for r in lv])
+    y0 = p.X0 @ p.combine
+    s_star = p.target.state
+    sq = p.norm == "sq"
+    tail = np.concatenate([np.cumsum(p.weights[::-1])[::-1][1:], [0.0]])  # sum_{j>k} w_j
+    C = tail * (2.0 * math.sqrt(2.0) if sq else 1.0)
+    d = p.dwell
+    allowed = np.abs(lv[:, None] - lv[None, :]) <= p.max_ramp + 1e-9  # [from, to]
+    first_ok = np.abs(lv - p.from_rpm) <= p.max_ramp + 1e-9
+    start_level = np.flatnonzero(np.isclose(lv, p.from_rpm, rtol=0, atol=1e-9))
+    if not first_ok.any():
+        raise ScheduleInfeasibleError(
+            f"no level {list(lv)} rpm lies within max_ramp = {p.max_ramp:g} of from_rpm = "
+            f"{p.from_rpm:g}", closest=None, binding="ramp")
+
+    def err(Y):  # per-node error norm, Y (N, n)
+        E = Y - s_star
+        return (E * E).sum(axis=1) if sq else np.abs(E).sum(axis=1)
+
+    def pen(dw):
+        return p.lam * (dw * dw if sq else np.abs(dw))
+
+    def hold_cost(y, lev, k):  # cost of holding level lev from layer k (k revolutions done)
+        total, yy = 0.0, y
+        for j in range(k, K):
+            yy = Pl[lev] @ yy
+            total += p.weights[j] * float(err(yy[None])[0])
+        return total
+
+    # layer 0: the children of the root
+    best_cost, best_path = math.inf, None
+    lev = np.flatnonzero(first_ok)
+    Y = np.stack([Pl[l] @ y0 for l in lev])
+    run = np.where(np.isin(lev, start_level), d, 1)
+    cost = p.weights[0] * err(Y) + pen(lv[lev] - p.from_rpm)
+    parents = [np.full(lev.size, -1)]
+    levels_of = [lev]
+    nodes = lev.size
+    k = 1
+    lower = 0.0
+    proved = True
+    while True:
+        # incumbents: hold the cheapest node of each level to the horizon
+        for l in np.unique(lev):
+            idx = np.flatnonzero(lev == l)
+            i = idx[np.argmin(cost[idx])]
+            c = cost[i] + hold_cost(Y[i], l, k)
+            if c < best_cost:
+                best_cost = c
+                best_path = (k - 1, i)
+        keep = cost < best_cost
+        if k < K:
+            keep &= _undominated(Y, cost, lev, run, C[k - 1], keep)
+        idx = np.flatnonzero(keep)
+        if k == K or idx.size == 0:
+            break
+        if time.perf_counter() - t0 > time_limit:
+            lower = float(cost[idx].min()) if idx.size else best_cost
+            proved = False
+            break
+        Y, cost, lev, run = Y[idx], cost[idx], lev[idx], run[idx]
+        kept_index = idx
+        newY, newc, newl, newr, newp = [], [], [], [], []
+        for l2 in range(L):
+            ok = allowed[lev, l2] & ((lev == l2) | (run >= d))
+            sel = np.flatnonzero(ok)
+            if sel.size == 0:
+                continue
+            Yc = Y[sel] @ Pl[l2].T
+            c = cost[sel] + p.weights[k] * err(Yc) + pen(lv[l2] - lv[lev[sel]])
+            newY.append(Yc)
+            newc.append(c)
+            newl.append(np.full(sel.size, l2))
+            newr.append(np.where(lev[sel] == l2, np.minimum(run[sel] + 1, d), 1))
+            newp.append(kept_index[sel])
+        Y = np.concatenate(newY)
+        cost = np.concatenate(newc)
+        lev = np.concatenate(newl)
+        run = np.concatenate(newr)
+        parents.append(np.concatenate(newp))
+        levels_of.append(lev)
+        nodes += lev.size
+        k += 1
+    if best_path is None:  # pragma: no cover - layer 0 always yields an incumbent
+        raise ScheduleInfeasibleError("no level schedule found", binding="ramp")
+    # rebuild: path to the incumbent's node, then hold its level
+    layer, i = best_path
+    seq = []
+    while layer >= 0:
+        seq.append(levels_of[layer][i])
+        i = parents[layer][i]
+        layer -= 1
+    seq = seq[::-1]
+    seq += [seq[-1]] * (K - len(seq))
+    if proved:
+        lower = best_cost
+    return lv[np.asarray(seq)], min(lower, best_cost), proved, nodes
+
+
+def _undominated(Y, cost, lev, run, Ck, mask) -> np.ndarray:
+    """Nodes not dominated by a cheaper node of the same level and dwell count."""
+    out = mask.copy()
+    keys = lev * 100003 + run
+    for key in np.unique(keys[mask]):
+        idx = np.flatnonzero((keys == key) & mask)
+        if idx.size < 2:
+            continue
+        idx = idx[np.argsort(cost[idx], kind="stable")]
+        kept = [idx[0]]
+        for b in idx[1:]:
+            KY = Y[kept]
+            dist = np.abs(KY - Y[b]).sum(axis=1)
+            if np.any(cost[kept] + Ck * dist <= cost[b]):
+                out[b] = False
+            else:
+                kept.append(b)
+    return out
 
 
 def _levels(p: ScheduleProblem, levels) -> np.ndarray:
