@@ -23,6 +23,7 @@ COMMAND_MODULES = (
     "drumctl.commands.export",
     "drumctl.commands.surrogate",
     "drumctl.commands.identify",
+    "drumctl.commands.schedule",
 )
 
 

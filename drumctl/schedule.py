@@ -48,9 +48,10 @@ Methods
     handles one (none of CLARABEL/OSQP/SCS/SCIPY/HIGHS does).
 
 Infeasible targets raise :class:`~drumctl.errors.ScheduleInfeasibleError` with the closest
-schedule found (``closest``) and the constraint that binds (``binding``: one of ``"ramp"``,
-``"bounds"``, ``"dwell"``, ``"horizon"``, a ``+``-joined combination, or ``"target"`` when no
-relaxation within the identified range reaches it).
+schedule found (``closest``) and the constraint that binds (``binding``: ``"ramp"``,
+``"bounds"``, ``"dwell"`` or ``"horizon"``; a comma-separated list when relaxing any one of
+them alone reaches the target, a ``+``-joined one when only relaxing them together does, and
+``"target"`` when no relaxation within the identified range reaches it; see :func:`diagnose`).
 """
 
 from __future__ import annotations
@@ -1232,7 +1233,7 @@ def _finish(res: ScheduleResult, raise_infeasible: bool) -> ScheduleResult:
     if res.reached or not raise_infeasible:
         return res
     p = res.problem
-    binding, note = diagnose(p)
+    binding, note = diagnose(p, "milp" if res.method.startswith("milp") else "scp")
     k = int(np.argmin(res.distance))
     raise ScheduleInfeasibleError(
         f"{p.target.description} is not reached within {p.horizon} revolutions "
@@ -1241,14 +1242,15 @@ def _finish(res: ScheduleResult, raise_infeasible: bool) -> ScheduleResult:
         f"{binding} ({note})", closest=res, binding=binding)
 
 
-def diagnose(problem: ScheduleProblem) -> tuple[str, str]:
+def diagnose(problem: ScheduleProblem, method: str = "scp", levels=None) -> tuple[str, str]:
     """Which constraint keeps the target out of reach, by relaxing each one in turn.
 
-    Re-solves with SCP (fast, local) with, one at a time: no ramp limit, the full identified
-    speed range, no minimum dwell, and three times the horizon; each relaxation that reaches the
-    target on its own is reported. If none does alone, all are relaxed together; if even that
-    fails the binding constraint is ``"target"`` (no schedule within the identified range
-    reaches it: e.g. a distribution that no identified speed holds).
+    Re-solves with ``method`` (SCP, or the exact level search for ``"milp"``) with, one at a
+    time: no ramp limit, the full identified speed range, no minimum dwell, and three times
+    the horizon. ``binding`` lists, comma-separated, each constraint whose relaxation alone
+    reaches the target. If none does alone, all are relaxed together: ``binding`` is then their
+    names joined by ``+`` if that reaches it, else ``"target"`` (no schedule within the
+    identified range reaches it: e.g. a distribution that no identified speed holds).
 
     Returns
     -------
@@ -1264,23 +1266,34 @@ def diagnose(problem: ScheduleProblem) -> tuple[str, str]:
     if p.dwell > 1:
         relax["dwell"] = {"dwell": 1}
     relax["horizon"] = {"horizon": min(3 * p.horizon, 10000)}
-    found = []
+
+    def attempt(q):
+        try:
+            if method == "milp":
+                lv = None if levels is None or "bounds" in relax else levels
+                return solve_milp(q, levels=lv, raise_infeasible=False, time_limit=30.0)
+            return solve_scp(q, raise_infeasible=False, max_iter=30)
+        except ScheduleInfeasibleError:
+            return None
+
+    found, names = [], []
     for name, ch in relax.items():
-        r = solve_scp(p.relaxed(**ch), raise_infeasible=False, max_iter=30)
-        if r.reached:
-            found.append(f"{name} (relaxed alone it is reached at revolution {r.reached_at})")
+        r = attempt(p.relaxed(**ch))
+        if r is not None and r.reached:
+            names.append(name)
+            found.append(f"relaxing {name} alone reaches it at revolution {r.reached_at}")
     if found:
-        names = "+".join(f.split(" ")[0] for f in found)
-        return names, "; ".join(found)
+        return ",".join(names), "; ".join(found)
     allch = {}
     for ch in relax.values():
         allch.update(ch)
-    r = solve_scp(p.relaxed(**allch), raise_infeasible=False, max_iter=30)
-    if r.reached:
+    r = attempt(p.relaxed(**allch))
+    if r is not None and r.reached:
         return ("+".join(relax), f"only relaxing {', '.join(relax)} together reaches it, at "
                 f"revolution {r.reached_at}")
-    return "target", (f"even with {', '.join(relax)} relaxed the closest state is "
-                      f"{r.distance.min():.3g} away: no speed in the identified range holds it")
+    closest = "none found" if r is None else f"{r.distance.min():.3g}"
+    return "target", (f"even with {', '.join(relax)} relaxed the closest state is {closest} "
+                      "away: no schedule in the identified range holds it")
 
 
 # ----------------------------------------------------------------------------------------------

@@ -1,0 +1,101 @@
+"""``drumctl schedule``: design a drum-speed schedule on a surrogate and write it out."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from drumctl.errors import ScheduleInfeasibleError, ValidationError
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "schedule", help="design a speed schedule that steers the bed to a target",
+        description="Design drum speeds, one per revolution, that move the bed from its "
+                    "steady state at --from-rpm to a target regime, distribution or mixed "
+                    "state within the ramp limit and speed bounds, on a speed-scheduled "
+                    "surrogate. Writes schedule.csv, predicted.h5 and schedule.png to -o DIR "
+                    "(for an unreachable target: the closest schedule as closest_*, exit 1).")
+    p.add_argument("surrogate", metavar="SURROGATE.h5", type=Path)
+    p.add_argument("--from-rpm", type=float, required=True, help="current drum speed, rpm")
+    tg = p.add_mutually_exclusive_group(required=True)
+    tg.add_argument("--to-regime", metavar="NAME",
+                    help="rolling, cascading, cataracting or centrifuging")
+    tg.add_argument("--to-distribution", metavar="FILE", type=Path,
+                    help="target distribution: a text file with one fraction per cell")
+    tg.add_argument("--mix", metavar="REGION",
+                    help="mix a tagged subset: left-half, right-half, top, bottom (of the bed "
+                         "at --from-rpm)")
+    p.add_argument("--horizon", type=int, required=True, help="revolutions to plan")
+    p.add_argument("--max-ramp", type=float, default=None,
+                   help="largest speed change per revolution, rpm (default: none)")
+    p.add_argument("--rpm-min", type=float, default=None)
+    p.add_argument("--rpm-max", type=float, default=None)
+    p.add_argument("--dwell", type=int, default=1, help="minimum revolutions per speed")
+    p.add_argument("--method", choices=("scp", "milp"), default="scp",
+                   help="scp: continuous speeds (local); milp: exact over identified speeds")
+    p.add_argument("--norm", choices=("sq", "l1"), default="sq")
+    p.add_argument("--lam", type=float, default=None, help="speed-change penalty")
+    p.add_argument("--tolerance", type=float, default=0.05,
+                   help="total-variation distance that counts as reached (default 0.05)")
+    p.add_argument("-o", "--out", type=Path, default=Path("."), help="output folder")
+    p.add_argument("--no-plot", action="store_true")
+    p.set_defaults(func=_run)
+
+
+def _run(args) -> int:
+    import numpy as np
+
+    from drumctl import schedule as sch
+    from drumctl.surrogate import read_model
+
+    model = read_model(args.surrogate)
+    S0 = None
+    if args.to_regime is not None:
+        target = sch.regime_target(model, args.to_regime, tolerance=args.tolerance)
+    elif args.to_distribution is not None:
+        try:
+            S = np.loadtxt(args.to_distribution, delimiter=None, ndmin=1)
+        except (OSError, ValueError) as exc:
+            raise ValidationError(f"--to-distribution {args.to_distribution}: cannot read one "
+                                  f"number per cell ({exc})") from None
+        target = sch.distribution_target(model, S.ravel(), tolerance=args.tolerance)
+    else:
+        target = sch.mixing_target(model, tolerance=args.tolerance)
+        S0 = model.tag(args.mix, rpm=args.from_rpm)
+    bounds = None
+    if args.rpm_min is not None or args.rpm_max is not None:
+        lo, hi = model.rpm_range
+        bounds = (lo if args.rpm_min is None else args.rpm_min,
+                  hi if args.rpm_max is None else args.rpm_max)
+    problem = sch.make_problem(model, target, from_rpm=args.from_rpm, horizon=args.horizon,
+                               max_ramp=args.max_ramp, S0=S0, bounds=bounds, dwell=args.dwell,
+                               lam=args.lam, norm=args.norm)
+    solve = sch.solve_scp if args.method == "scp" else sch.solve_milp
+    args.out.mkdir(parents=True, exist_ok=True)
+    try:
+        result = solve(problem)
+    except ScheduleInfeasibleError as exc:
+        if exc.closest is not None:
+            _write(exc.closest, args.out, "closest_", not args.no_plot)
+        raise
+    _write(result, args.out, "", not args.no_plot)
+    print(result.summary())
+    print(f"wrote {args.out / 'schedule.csv'}, {args.out / 'predicted.h5'}"
+          + ("" if args.no_plot else f", {args.out / 'schedule.png'}"))
+    return 0
+
+
+def _write(result, out: Path, prefix: str, plot: bool) -> None:
+    result.write_csv(out / f"{prefix}schedule.csv")
+    result.write_h5(out / f"{prefix}predicted.h5")
+    if plot:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        axes = result.plot()
+        fig = axes[0].figure
+        fig.tight_layout()
+        fig.savefig(out / f"{prefix}schedule.png", dpi=120)
+        plt.close(fig)
