@@ -39,29 +39,34 @@ def small_scene(rpm: float = 60.0, seed: int = 7, samples_per_revolution: int = 
 
 
 def timed_settle(scene):
-    """Settled bed and the wall seconds it took."""
+    """Settled bed and the CPU seconds it took."""
     from drumctl import dem
 
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     bed = dem.settle(scene, progress=False)
-    return bed, time.perf_counter() - t0
+    return bed, time.process_time() - t0
 
 
 def timed_run(scene, bed, *, warmup: int, revolutions: int, samples_per_revolution=None,
               velocities: bool = False):
-    """Run the DEM; returns ``(trajectory, seconds per simulated revolution)``.
+    """Run the DEM; returns ``(trajectory, cost)``.
 
-    The cost counts warm-up and learning revolutions alike (both are simulated); the kernels
-    are compiled (or loaded from numba's cache) by the settle that precedes every run.
+    ``cost`` is a dict of CPU and wall seconds per simulated revolution (``cpu_per_rev``,
+    ``wall_per_rev``). The CPU time of this process is the cost the studies quote: the
+    kernels run on one thread, and on a shared machine wall time mostly measures the other
+    jobs (it is kept for reference). Warm-up and learning revolutions count alike (both are
+    simulated); the kernels are compiled, or loaded from numba's cache, by the settle that
+    precedes every run.
     """
     from drumctl import dem
 
-    t0 = time.perf_counter()
+    c0, t0 = time.process_time(), time.perf_counter()
     tr = dem.run(scene, bed=bed, warmup_revolutions=warmup, revolutions=revolutions,
                  samples_per_revolution=samples_per_revolution, velocities=velocities,
-                 progress=False)
-    wall = time.perf_counter() - t0
-    return tr, wall / (warmup + revolutions)
+                 progress=False, threads=1)
+    revs = warmup + revolutions
+    return tr, {"cpu_per_rev": (time.process_time() - c0) / revs,
+                "wall_per_rev": (time.perf_counter() - t0) / revs}
 
 
 def exits(model) -> np.ndarray:
@@ -138,7 +143,7 @@ def pareto_plot(path: Path, panels, title: str, floor=None) -> Path:
             ax.axhline(floor[k], color="grey", ls=":", label="noise floor")
         ax.set_xscale("log")
         ax.set_yscale("log")
-        ax.set_xlabel("DEM wall seconds (this machine)")
+        ax.set_xlabel("DEM CPU seconds, one core (this machine)")
         ax.set_ylabel(ylabel)
         ax.legend(fontsize=7)
     fig.suptitle(title, fontsize=10)

@@ -35,11 +35,12 @@ Are the posterior error bars honest? Two checks per slice, both with 95 % interv
   posterior sds (interval width / 3.92); ``|z| < 2`` in about 95 % of cases if honest. The
   slices are nested parts of one run, so they are not independent trials.
 
-Cost: DEM wall seconds per simulated revolution, measured on the run itself (the settle before
-it compiles or loads the numba kernels), times ``R`` learning revolutions; the warm-up
-revolutions are a fixed extra cost, reported separately. A short run at the coarsest sampling
-checks that the sampling rate does not change the cost. Absolute seconds are this machine's
-under its current load; compare them within one run only.
+Cost: DEM CPU seconds (this process, one thread) per simulated revolution, measured on the run
+itself (the settle before it compiles or loads the numba kernels; wall seconds are in the JSON,
+but on a shared machine they measure the other jobs too), times ``R`` learning revolutions;
+the warm-up revolutions are a fixed extra cost, reported separately. A short run at the
+coarsest sampling checks that the sampling rate does not change the cost. Absolute seconds are
+this machine's; compare them within one run only.
 """
 
 from __future__ import annotations
@@ -146,29 +147,32 @@ def main(argv=None) -> int:
     scene = cm.small_scene(args.rpm, args.seed, spr_max)
     ref_scene = cm.small_scene(args.rpm, args.ref_seed, spr_max)
     grid = CellGrid.paper(scene.drum.diameter)
-    n = grid.n_cells
     R_max = max(args.revolutions)
 
     bed, t_settle = cm.timed_settle(scene)
-    tr, s_per_rev = cm.timed_run(scene, bed, warmup=args.warmup, revolutions=R_max)
+    tr, cost = cm.timed_run(scene, bed, warmup=args.warmup, revolutions=R_max)
+    s_per_rev = cost["cpu_per_rev"]
     print(f"run seed {args.seed}: {args.warmup}+{R_max} revolutions at {args.rpm:g} rpm, "
-          f"{spr_max} samples/rev, {s_per_rev:.3f} s per revolution "
-          f"(settle {t_settle:.1f} s); {scene.particles.count} particles, "
+          f"{spr_max} samples/rev, {s_per_rev:.3f} CPU s per revolution "
+          f"({cost['wall_per_rev']:.3f} wall; settle {t_settle:.1f} CPU s); "
+          f"{scene.particles.count} particles, "
           f"dt = {scene.time_step:.3g} s ({scene.time_step_fraction:.2f} Rayleigh)")
     # Does the sampling rate cost anything? A few revolutions at the coarsest rate, same bed.
     check_revs = 5
-    _, s_per_rev_min = cm.timed_run(scene, bed, warmup=0, revolutions=check_revs,
-                                    samples_per_revolution=min(args.spr))
-    _, s_per_rev_max = cm.timed_run(scene, bed, warmup=0, revolutions=check_revs)
+    _, c_min = cm.timed_run(scene, bed, warmup=0, revolutions=check_revs,
+                            samples_per_revolution=min(args.spr))
+    _, c_max = cm.timed_run(scene, bed, warmup=0, revolutions=check_revs)
+    s_per_rev_min, s_per_rev_max = c_min["cpu_per_rev"], c_max["cpu_per_rev"]
     print(f"sampling cost check ({check_revs} rev each): {min(args.spr)}/rev "
-          f"{s_per_rev_min:.3f} s/rev, {spr_max}/rev {s_per_rev_max:.3f} s/rev "
+          f"{s_per_rev_min:.3f} CPU s/rev, {spr_max}/rev {s_per_rev_max:.3f} CPU s/rev "
           f"(ratio {s_per_rev_min / s_per_rev_max:.2f})")
 
     ref_bed, _ = cm.timed_settle(ref_scene)
-    ref_tr, ref_s_per_rev = cm.timed_run(ref_scene, ref_bed, warmup=args.warmup,
-                                         revolutions=args.ref_revolutions)
+    ref_tr, ref_cost = cm.timed_run(ref_scene, ref_bed, warmup=args.warmup,
+                                    revolutions=args.ref_revolutions)
+    ref_s_per_rev = ref_cost["cpu_per_rev"]
     print(f"reference seed {args.ref_seed}: {args.ref_revolutions} revolutions, "
-          f"{ref_s_per_rev:.3f} s per revolution")
+          f"{ref_s_per_rev:.3f} CPU s per revolution")
 
     cells = grid.assign(tr.cross_section, drop_outside=True)
     ref_cells = grid.assign(ref_tr.cross_section, drop_outside=True)
@@ -229,7 +233,7 @@ def main(argv=None) -> int:
             })
 
     cols = [("spr", "spr", "d"), ("revolutions", "rev", "d"),
-            ("transitions", "trans", "d"), ("dem_seconds", "DEM s", ".1f"),
+            ("transitions", "trans", "d"), ("dem_seconds", "DEM cpu s", ".1f"),
             ("col_tv", "col_tv", ".3f"), ("unseen", "unseen", ".2f"),
             ("cdi", "CDI", ".3f"), ("cdi_corrected", "CDIcorr", ".3f"),
             ("cdi_err_raw", "|dCDI|", ".3f"), ("cdi_err_corrected", "|dCDIc|", ".3f"),
@@ -248,18 +252,19 @@ def main(argv=None) -> int:
           f"intervals the raw reference CDI in "
           f"{np.mean([r['cdi_raw_covers_ref'] for r in rows]):.2f}; |z_cdi| < 2 in {ok_z:.2f}")
     total = time.perf_counter() - t_start
-    print(f"cost: {s_per_rev:.3f} s per learning revolution + {args.warmup} warm-up "
+    print(f"cost: {s_per_rev:.3f} CPU s per learning revolution + {args.warmup} warm-up "
           f"revolutions; whole study {total:.0f} s")
 
     payload = {
         "study": "bench_identification", "scene": scene.to_toml(),
         "rpm": args.rpm, "seed": args.seed, "ref_seed": args.ref_seed,
-        "warmup_revolutions": args.warmup, "seconds_per_revolution": s_per_rev,
+        "warmup_revolutions": args.warmup, "cpu_seconds_per_revolution": s_per_rev,
+        "wall_seconds_per_revolution": cost["wall_per_rev"],
         "sampling_cost_check": {"revolutions": check_revs, "spr_min": min(args.spr),
                                 "s_per_rev_min": s_per_rev_min, "spr_max": spr_max,
                                 "s_per_rev_max": s_per_rev_max},
         "reference": {"revolutions": args.ref_revolutions, "spr": spr_max,
-                      "seconds_per_revolution": ref_s_per_rev, "cdi": ref_s.value,
+                      "cpu_seconds_per_revolution": ref_s_per_rev, "cdi": ref_s.value,
                       "cdi_low": ref_s.low, "cdi_high": ref_s.high, "cdi_bias": ref_s.bias,
                       "cdi_corrected": ref_s.corrected, "cdi_sd": ref_sd,
                       "cells_with_exits": int(ref_cols.sum()),
