@@ -480,6 +480,7 @@ def make_force_kernels(rolling: bool, periodic: bool):
                wall_w, dt):
         # drum-wall forces on particles i0..i1; returns the largest overlap / radius
         R = prm[P_DRUM_R]
+        length = prm[P_LENGTH]
         E = prm[P_E_W]
         G = prm[P_G_W]
         bcoef = prm[P_B_W]
@@ -508,14 +509,24 @@ def make_force_kernels(rolling: bool, periodic: bool):
                 hist_c[i, 1] = 0.0
                 hist_c[i, 2] = 0.0
             if not periodic:
-                ov = plane_forces(i, 0, pos, vel, omg, radius, mass, hist_lo, frc, trq, prm,
-                                  wall_w, dt)
-                if ov > worst:
-                    worst = ov
-                ov = plane_forces(i, 1, pos, vel, omg, radius, mass, hist_hi, frc, trq, prm,
-                                  wall_w, dt)
-                if ov > worst:
-                    worst = ov
+                # most particles touch neither end wall: a cheap test before the call
+                z = pos[2, i]
+                if z < ri:
+                    ov = plane_forces(i, 0, pos, vel, omg, radius, mass, hist_lo, frc, trq,
+                                      prm, wall_w, dt)
+                    worst = max(worst, ov)
+                else:
+                    hist_lo[i, 0] = 0.0
+                    hist_lo[i, 1] = 0.0
+                    hist_lo[i, 2] = 0.0
+                if z > length - ri:
+                    ov = plane_forces(i, 1, pos, vel, omg, radius, mass, hist_hi, frc, trq,
+                                      prm, wall_w, dt)
+                    worst = max(worst, ov)
+                else:
+                    hist_hi[i, 0] = 0.0
+                    hist_hi[i, 1] = 0.0
+                    hist_hi[i, 2] = 0.0
         return worst
 
     @njit(cache=True)

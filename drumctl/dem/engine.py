@@ -396,7 +396,8 @@ def fill(scene) -> Bed:
     return _bed_from_positions(scene, random_fill(scene, radii, rng))
 
 
-def settle(scene, *, progress: bool = True, skin: float | None = None) -> Bed:
+def settle(scene, *, progress: bool = True, skin: float | None = None,
+           threads: int = 1) -> Bed:
     """Fill the drum at random and let the bed settle under gravity with the drum at rest.
 
     Settling stops once the mean kinetic energy per particle is below
@@ -410,6 +411,8 @@ def settle(scene, *, progress: bool = True, skin: float | None = None) -> Bed:
         Show a tqdm bar (simulated seconds).
     skin : float, optional
         Verlet skin, m.
+    threads : int
+        Threads for the numba-parallel kernels (1: serial, bit-reproducible).
 
     Returns
     -------
@@ -422,7 +425,7 @@ def settle(scene, *, progress: bool = True, skin: float | None = None) -> Bed:
     if not isinstance(scene, Scene):
         raise ValidationError(f"scene must be a drumctl Scene, got {type(scene).__name__}")
     bed = fill(scene)
-    state = State(scene, bed, skin=skin)
+    state = State(scene, bed, skin=skin, threads=threads)
     dt = scene.time_step
     m, d = scene.particles.mass, scene.particles.diameter
     threshold = SETTLE_KE_FRACTION * m * GRAVITY * d * scene.particles.count
@@ -433,7 +436,9 @@ def settle(scene, *, progress: bool = True, skin: float | None = None) -> Bed:
     ke = float("inf")
     from tqdm import tqdm
 
-    with tqdm(total=t_end, desc="settle", unit="s", disable=not progress, leave=False) as bar:
+    with tqdm(total=t_end, desc="settle", disable=not progress, leave=False,
+              bar_format="{l_bar}{bar}| {n:.3f}/{total:.3f} s simulated [{elapsed}{postfix}]"
+              ) as bar:
         while state.time < t_end - 0.5 * dt:
             n = min(chunk, max(1, round((t_end - state.time) / dt)))
             try:
@@ -578,7 +583,7 @@ def run(scene, *, bed: Bed | None = None, rpm: float | None = None, schedule=Non
         scene, rpm, schedule, ramp_time, warmup_revolutions, revolutions,
         samples_per_revolution)
     if bed is None:
-        bed = settle(scene, progress=progress, skin=skin)
+        bed = settle(scene, progress=progress, skin=skin, threads=threads)
     elif not isinstance(bed, Bed):
         raise ValidationError(f"bed must be a Bed, got {type(bed).__name__}")
     elif bed.n_particles != scene.particles.count:
