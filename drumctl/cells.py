@@ -83,6 +83,27 @@ class CellGrid:
 
     # ------------------------------------------------------------------ constructors
     @classmethod
+    def from_spec(cls, spec: str, diameter: float) -> CellGrid:
+        """A grid from its short name, as the command line takes it.
+
+        ``paper`` (the paper's 88 cells), ``square:NX`` or ``square:NXxNY``, and
+        ``polar:RINGSxSECTORS``.
+        """
+        import re
+
+        s = str(spec).strip().lower()
+        if s == "paper":
+            return cls.paper(diameter)
+        m = re.fullmatch(r"square:(\d+)(?:x(\d+))?", s)
+        if m:
+            return cls.square(diameter, int(m.group(1)), int(m.group(2) or m.group(1)))
+        m = re.fullmatch(r"polar:(\d+)x(\d+)", s)
+        if m:
+            return cls.polar(diameter, int(m.group(1)), int(m.group(2)))
+        raise ValidationError(f"grid = {spec!r} is not understood: use paper, square:NX, "
+                              "square:NXxNY or polar:RINGSxSECTORS")
+
+    @classmethod
     def paper(cls, diameter: float) -> CellGrid:
         """The paper's 88 cells: a 10 x 10 square grid keeping cells that meet the drum disc."""
         return cls.square(diameter, 10, 10, name="paper")

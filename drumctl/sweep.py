@@ -203,27 +203,12 @@ def _concatenate(pieces, scene):
 
 def _identify(traj, spec: JobSpec) -> dict:
     from drumctl import markov
+    from drumctl.cells import CellGrid
 
-    grid = make_grid(spec.grid, traj.scene)
+    grid = CellGrid.from_spec(spec.grid, traj.scene.drum.diameter)
     model = markov.estimate_from_trajectory(traj, grid=grid)
     model.write(spec.result_path)
     return summarize(model)
-
-
-def make_grid(name: str, scene: Scene):
-    """The cell grid named on the command line: ``paper`` or ``polar:RINGSxSECTORS``."""
-    from drumctl.cells import CellGrid
-
-    if name == "paper":
-        return CellGrid.paper(scene.drum.diameter)
-    if name.startswith("polar:"):
-        try:
-            rings, sectors = (int(v) for v in name[6:].lower().split("x"))
-        except ValueError:
-            raise ValidationError(f"grid = {name!r}: use 'polar:RINGSxSECTORS', e.g. "
-                                  "'polar:4x16'") from None
-        return CellGrid.polar(scene.drum.diameter, rings, sectors)
-    raise ValidationError(f"grid = {name!r} is not known: use 'paper' or 'polar:RINGSxSECTORS'")
 
 
 def summarize(model, n_posterior: int = 200) -> dict:
@@ -370,7 +355,8 @@ def run_sweep(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
     directory : path-like
         Sweep folder (created). Re-running with the same folder resumes.
     grid : str
-        ``"paper"`` (88 cells) or ``"polar:RINGSxSECTORS"``.
+        A cell grid in the syntax of :meth:`drumctl.cells.CellGrid.from_spec` (default
+        ``"paper"``: the paper's 88 cells).
     segment_revolutions : int
         Learning revolutions per checkpointed segment of a job.
     velocities : bool
@@ -389,12 +375,13 @@ def run_sweep(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
     SweepResult
     """
     from drumctl import dem
+    from drumctl.cells import CellGrid
 
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     specs = plan(scene, rpms, directory, grid=grid, segment_revolutions=segment_revolutions,
                  velocities=velocities)
-    make_grid(grid, scene)  # a bad grid fails now, not in every job
+    CellGrid.from_spec(grid, scene.drum.diameter)  # a bad grid fails now, not in every job
     atomic_write_text(directory / "scene.toml", scene.to_toml())
     outcomes: dict[float, JobOutcome] = {}
     todo = []

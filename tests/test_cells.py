@@ -160,3 +160,14 @@ def test_every_point_in_the_drum_gets_a_cell(nx, ny, rr, t):
     p = np.array([[R * rr * np.cos(t), R * rr * np.sin(t)]])
     c = g.assign(p)
     assert 0 <= c[0] < g.n_cells
+
+
+def test_grid_from_spec():
+    from drumctl.cells import CellGrid
+    from drumctl.errors import ValidationError
+
+    assert CellGrid.from_spec("paper", 0.1) == CellGrid.paper(0.1)
+    assert CellGrid.from_spec("polar:3x8", 0.1) == CellGrid.polar(0.1, 3, 8)
+    assert CellGrid.from_spec("square:6x4", 0.1) == CellGrid.square(0.1, 6, 4)
+    with pytest.raises(ValidationError, match="grid = 'hex'"):
+        CellGrid.from_spec("hex", 0.1)

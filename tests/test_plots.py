@@ -121,7 +121,7 @@ def test_identify_and_analyze_commands(tmp_path, capsys):
 def test_commands_report_errors(tmp_path, capsys):
     run = _solid_body_run(tmp_path / "run.h5")
     assert main(["identify", str(run), "-o", str(tmp_path / "m.h5"), "--grid", "hex"]) == 1
-    assert "--grid 'hex'" in capsys.readouterr().err
+    assert "grid = 'hex'" in capsys.readouterr().err
     assert main(["identify", str(run), "-o", str(tmp_path / "m.h5"), "--lag", "0.3rev"]) == 1
     assert "whole number" in capsys.readouterr().err
     assert main(["identify", str(run), "-o", str(tmp_path / "m.h5"), "--at-rpm", "99"]) == 1

@@ -4,7 +4,6 @@ and figures)."""
 from __future__ import annotations
 
 import math
-import re
 from pathlib import Path
 
 from drumctl.errors import ValidationError
@@ -61,26 +60,10 @@ def register(sub) -> None:
     a.set_defaults(func=_analyze)
 
 
-def parse_grid(text: str, diameter: float):
-    """A CellGrid from the ``--grid`` syntax."""
-    from drumctl.cells import CellGrid
-
-    s = text.strip().lower()
-    if s == "paper":
-        return CellGrid.paper(diameter)
-    m = re.fullmatch(r"square:(\d+)(?:x(\d+))?", s)
-    if m:
-        return CellGrid.square(diameter, int(m.group(1)), int(m.group(2) or m.group(1)))
-    m = re.fullmatch(r"polar:(\d+)x(\d+)", s)
-    if m:
-        return CellGrid.polar(diameter, int(m.group(1)), int(m.group(2)))
-    raise ValidationError(f"--grid {text!r} is not understood: use paper, square:NX, "
-                          "square:NXxNY or polar:RINGSxSECTORS")
-
-
 def _identify(args) -> int:
     import numpy as np
 
+    from drumctl.cells import CellGrid
     from drumctl.markov import chapman_kolmogorov, estimate_from_trajectory, parse_lag
     from drumctl.trajectory import Trajectory, read_liggghts_dump
 
@@ -99,7 +82,7 @@ def _identify(args) -> int:
         if traj.scene is None:
             raise ValidationError(f"{args.trajectory[0]} carries no scene; pass --diameter")
         diameter = traj.scene.drum.diameter
-    grid = parse_grid(args.grid, diameter)
+    grid = CellGrid.from_spec(args.grid, diameter)
     lag = parse_lag(args.lag, traj.samples_per_revolution)
     mask = None
     if args.at_rpm is not None:
@@ -187,21 +170,19 @@ def _plots(model, folder: Path, u1) -> list[Path]:
     import matplotlib.pyplot as plt
 
     from drumctl import plots
+    from drumctl.store import save_figure
 
     folder.mkdir(parents=True, exist_ok=True)
-    out = []
     rpm = "" if model.rpm is None else f" at {model.rpm:g} rpm"
+    axes = []
     if model.grid is not None:
-        ax = plots.cell_map(model.grid, u1, title=f"u1{rpm}")
-        out.append(folder / "u1.png")
-        ax.figure.savefig(out[-1], dpi=120, bbox_inches="tight")
+        axes.append(("u1.png", plots.cell_map(model.grid, u1, title=f"u1{rpm}")))
+    axes.append(("eigenvalues.png",
+                 plots.eigenvalues(model.P, annotate=3, title=f"eigenvalues of P{rpm}")))
+    axes.append(("transition_matrix.png",
+                 plots.transition_matrix(model.P, title=f"P[to, from]{rpm}")))
+    out = []
+    for name, ax in axes:
+        out.append(save_figure(ax.figure, folder / name, dpi=120, bbox_inches="tight"))
         plt.close(ax.figure)
-    ax = plots.eigenvalues(model.P, annotate=3, title=f"eigenvalues of P{rpm}")
-    out.append(folder / "eigenvalues.png")
-    ax.figure.savefig(out[-1], dpi=120, bbox_inches="tight")
-    plt.close(ax.figure)
-    ax = plots.transition_matrix(model.P, title=f"P[to, from]{rpm}")
-    out.append(folder / "transition_matrix.png")
-    ax.figure.savefig(out[-1], dpi=120, bbox_inches="tight")
-    plt.close(ax.figure)
     return out
