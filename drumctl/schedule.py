@@ -37,15 +37,23 @@ Methods
     by the true cost (:meth:`SpeedScheduledModel.simulate`), stop when the predicted decrease is
     below ``tol`` times the cost. Local: a global optimum is not guaranteed.
 :func:`solve_milp`
-    The exact mixed-integer program over the identified speed levels (piecewise-constant speeds
-    from the identified set, where P is exact data, not interpolation). One-hot binaries
-    ``z[k, l]``; the bilinear ``P_l X_k`` products are disaggregated: ``0 <= V[k, l] <= z[k, l]``
-    with ``sum_l V[k, l] = X_k``, so ``V[k, l] = z[k, l] X_k`` exactly for binary ``z`` (big-M
-    with the valid bounds ``0 <= X <= 1`` of a distribution; the column sums of ``V[k, l]``,
-    at most ``z[k, l]``, tighten the relaxation), and ``X_{k+1} = sum_l P_l V[k, l]``. With ``norm="l1"`` this is a MILP
-    (HiGHS, shipped with cvxpy's installed solvers) and the result is the global optimum over
-    the level set. ``norm="sq"`` makes it an MIQP, which needs a solver cvxpy reaches that
-    handles one (none of CLARABEL/OSQP/SCS/SCIPY/HIGHS does).
+    The exact optimum over piecewise-constant schedules whose speeds are identified speeds
+    ("levels", where P is data, not interpolation), for either norm. Two engines:
+
+    ``engine="bnb"`` (default)
+        Breadth-first branch and bound over the level tree with exact pruning by cost and by
+        dominance (see :func:`_level_bnb`). Chosen as the default because it is exact for the
+        squared norm too and takes well under a second where the MILP below takes minutes.
+    ``engine="cvxpy"``
+        The mixed-integer program: one-hot binaries ``z[k, l]``; the bilinear ``P_l X_k``
+        products disaggregated as ``V[k, l] >= 0`` with column sums at most ``z[k, l]`` and
+        ``sum_l V[k, l] = X_k``, so ``V[k, l] = z[k, l] X_k`` exactly for binary ``z`` (big-M
+        with the valid bound ``sum X = 1`` of a distribution), and
+        ``X_{k+1} = sum_l P_l V[k, l]``. With ``norm="l1"`` a MILP for HiGHS (installed with
+        cvxpy); ``norm="sq"`` makes it an MIQP, which none of cvxpy's installed solvers
+        (CLARABEL, OSQP, SCS, SCIPY, HIGHS) solves. Its LP relaxation lets a fractional speed
+        choice split the bed over several speeds, which is weak; it is the independent check of
+        the tree search on short horizons.
 
 Infeasible targets raise :class:`~drumctl.errors.ScheduleInfeasibleError` with the closest
 schedule found (``closest``) and the constraint that binds (``binding``: ``"ramp"``,
@@ -58,6 +66,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -718,7 +727,6 @@ class _SCPSubproblem:
         import cvxpy as cp
 
         K, nb = B.shape
-        n = p.model.n_cells
         self.p, self.B, self.solver = p, B, solver
         self.d = cp.Variable(nb)
         self.theta = cp.Parameter(nb)
@@ -778,7 +786,12 @@ class _SCPSubproblem:
                                                              + self.pen)), self.cons)
             self.const = 0.0
         try:
-            self.prob.solve(solver=self.solver)
+            with warnings.catch_warnings():
+                # cvxpy's interval arithmetic multiplies 0 by inf on unbounded expressions;
+                # the NaN it warns about is not used by the solve.
+                warnings.filterwarnings("ignore", category=RuntimeWarning,
+                                        module="cvxpy.utilities.bounds")
+                self.prob.solve(solver=self.solver)
         except cp.error.SolverError as exc:
             raise ScheduleInfeasibleError(f"the SCP subproblem failed in {self.solver}: {exc}",
                                           binding="solver") from None
@@ -793,7 +806,9 @@ def _default_solver(norm: str) -> str:
     import cvxpy as cp
 
     have = cp.installed_solvers()
-    prefs = ("CLARABEL", "OSQP", "ECOS", "SCS") if norm == "sq" else ("HIGHS", "CLARABEL",
+    # CLARABEL for both norms: for the l1 LPs it is as quick as HIGHS here, and HiGHS prints a
+    # banner on every solve.
+    prefs = ("CLARABEL", "OSQP", "ECOS", "SCS") if norm == "sq" else ("CLARABEL", "HIGHS",
                                                                         "ECOS", "SCS")
     for s in prefs:
         if s in have:
@@ -813,7 +828,7 @@ def solve_scp(problem: ScheduleProblem, *, start=None, solver: str | None = None
         Feasible starting schedule; default :func:`initial_schedule`. With ``dwell > 1`` it is
         averaged onto blocks of ``dwell`` revolutions.
     solver : str, optional
-        cvxpy solver for the subproblems; default CLARABEL (``sq``) or HIGHS (``l1``).
+        cvxpy solver for the subproblems; default CLARABEL.
     tol : float
         Stop when the subproblem predicts a decrease below ``tol * cost`` (relative), or the
         trust region shrinks below 1e-4 rpm.
@@ -1328,8 +1343,8 @@ def synthetic_surrogate(rpms=(40.0, 80.0, 120.0, 160.0, 200.0, 240.0), *, seed: 
     surface tilts up with speed (angle 25 deg at rest to 60 deg at 230 rpm) and whose edge
     blurs with speed (particles thrown into the free space), by an angle per revolution that
     grows with speed, then spread by a Gaussian (narrower at speed: the circulation dominates),
-    plus a fixed 2 % random component; the CDI then rises with speed, as in the paper. At 230 rpm and
-    above the bed turns with the drum (centrifuging: P close to the identity). The matrices
+    plus a fixed 2 % random component; the CDI then rises with speed, as in the paper. At 230
+    rpm and above the bed turns with the drum (centrifuging: P close to the identity). The matrices
     drift smoothly with speed, are rotation-like (complex eigenvalues, CDI > 0) and ergodic on
     the bed.
     """
