@@ -1020,10 +1020,10 @@ def _solve_milp_cvxpy(problem, levels, solver, time_limit, raise_infeasible):
     X = [X0]
     for k in range(K):
         for l in range(L):
-            # Column sums z[k, l] (1 for a distribution): V = 0 unless level l is on, and then
-            # the sum below makes it a copy of X_k. Two inequalities with a 1e-7 slack rather
-            # than an equality: with sum_l z = 1 an equality repeats sum(X_k) = 1, which
-            # rounding leaves off by ~1e-16, and an exact presolve then calls it infeasible.
+            # Column sums at most z[k, l]: V = 0 unless level l is on, and then the sum below
+            # makes it a copy of X_k. An inequality (with a 1e-6 slack), not an equality: with
+            # sum_l z = 1 an equality repeats sum(X_k) = 1, which rounding leaves off by
+            # ~1e-16, and HiGHS then called plainly feasible programs infeasible.
             cons.append(cp.sum(V[k][l], axis=0) <= (1.0 + 1e-6) * z[k, l] * np.ones(m))
         cons.append(sum(V[k]) == X[k])
         X.append(sum(Pl[l] @ V[k][l] for l in range(L)))
