@@ -113,36 +113,44 @@ def pareto_front(cost, err) -> np.ndarray:
     return np.asarray(keep, dtype=int)
 
 
-def pareto_plot(path: Path, panels, title: str, floor=None) -> Path:
+def pareto_plot(path: Path, panels, title: str, floor=None, front: bool = True) -> Path:
     """Write a figure with one log-log cost/error panel per entry of ``panels``.
 
     Parameters
     ----------
     panels : list of (ylabel, list of (label, cost array, error array))
     floor : list of float or None, optional
-        One horizontal line per panel (the noise floor), drawn dashed when given.
+        One horizontal line per panel (the noise floor), drawn dotted when given.
+    front : bool
+        Draw the Pareto front over all points of a panel (only meaningful when they share one
+        reference).
     """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
 
     fig, axes = plt.subplots(1, len(panels), figsize=(5.0 * len(panels), 4.0),
                              squeeze=False)
     for k, (ax, (ylabel, series)) in enumerate(zip(axes[0], panels)):
         all_c, all_e = [], []
         for label, c, e in series:
-            ax.plot(c, e, "o-", label=label, ms=4)
+            order = np.argsort(c)
+            ax.plot(np.asarray(c)[order], np.asarray(e)[order], "o-", label=label, ms=4)
             all_c.extend(c)
             all_e.extend(e)
-        front = pareto_front(all_c, all_e)
-        if front.size:
-            ax.plot(np.asarray(all_c)[front], np.asarray(all_e)[front], "k--", lw=0.8,
+        best = pareto_front(all_c, all_e) if front else np.zeros(0, dtype=int)
+        if best.size:
+            ax.plot(np.asarray(all_c)[best], np.asarray(all_e)[best], "k--", lw=0.8,
                     label="Pareto front")
         if floor is not None and floor[k] is not None and np.isfinite(floor[k]):
             ax.axhline(floor[k], color="grey", ls=":", label="noise floor")
         ax.set_xscale("log")
         ax.set_yscale("log")
+        for axis in (ax.xaxis, ax.yaxis):  # plain numbers; minor labels overlap on log axes
+            axis.set_major_formatter(matplotlib.ticker.FormatStrFormatter("%g"))
+            axis.set_minor_formatter(matplotlib.ticker.NullFormatter())
         ax.set_xlabel("DEM CPU seconds, one core (this machine)")
         ax.set_ylabel(ylabel)
         ax.legend(fontsize=7)

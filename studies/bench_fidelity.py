@@ -2,7 +2,7 @@
 
 Usage::
 
-    python studies/bench_fidelity.py [--rpm 60] [--revolutions 20]
+    python studies/bench_fidelity.py [--rpm 60] [--revolutions 16]
         [--fractions 0.05,0.1,0.2,0.3,0.4] [--moduli 1e6,1e7,1e8] [--size-ratio]
         [--json OUT.json] [--plot OUT.png]
 
@@ -107,7 +107,7 @@ def compare(st, ref) -> dict:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--rpm", type=float, default=60.0)
-    ap.add_argument("--revolutions", type=int, default=20, help="learning revolutions per run")
+    ap.add_argument("--revolutions", type=int, default=16, help="learning revolutions per run")
     ap.add_argument("--warmup", type=int, default=2)
     ap.add_argument("--spr", type=int, default=10, help="samples per revolution")
     ap.add_argument("--fractions", type=float_list, default=[0.05, 0.1, 0.2, 0.3, 0.4],
@@ -268,7 +268,8 @@ def main(argv=None) -> int:
         print("wrote", cm.pareto_plot(
             args.plot, panels, f"DEM fidelity at {args.rpm:g} rpm: cost of a "
             f"{args.warmup + args.revolutions}-revolution run vs error (dotted: two-seed floor)",
-            floor=[floor["col_tv"], floor["cdi_err_corrected"], floor["angle_err"]]))
+            floor=[floor["col_tv"], floor["cdi_err_corrected"], floor["angle_err"]],
+            front=False))
     return 0
 
 

@@ -280,6 +280,9 @@ def main(argv=None) -> int:
             ("mean column TV of P vs reference",
              [(f"{s}/rev", [r["dem_seconds"] for r in rr], [r["col_tv"] for r in rr])
               for s, rr in by.items()]),
+            ("|CDI - CDI_ref| (raw)",
+             [(f"{s}/rev", [r["dem_seconds"] for r in rr],
+               [max(r["cdi_err_raw"], 1e-4) for r in rr]) for s, rr in by.items()]),
             ("|CDI - CDI_ref| (bias-corrected)",
              [(f"{s}/rev", [r["dem_seconds"] for r in rr],
                [max(r["cdi_err_corrected"], 1e-4) for r in rr]) for s, rr in by.items()]),
@@ -287,7 +290,8 @@ def main(argv=None) -> int:
         print("wrote", cm.pareto_plot(
             args.plot, panels, f"Identification at {args.rpm:g} rpm, 250 particles: DEM "
             f"cost vs error (reference {args.ref_revolutions} rev, other seed)",
-            floor=[ref_noise["col_tv"], ref_noise["cdi_corrected_diff"]]))
+            floor=[ref_noise["col_tv"], ref_noise["cdi_raw_diff"],
+                   ref_noise["cdi_corrected_diff"]]))
     return 0
 
 
