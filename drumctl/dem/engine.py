@@ -488,6 +488,10 @@ def _validate_run_args(scene, rpm, schedule, ramp_time, warmup, revolutions, spr
             raise ValidationError(f"{name} = {value!r} is not allowed: it must be an integer "
                                   f">= {low}")
     ramp_time = check_positive("ramp_time", ramp_time, allow_zero=True, exc=ValidationError)
+    if revolutions is not None and (isinstance(revolutions, bool)
+                                    or not isinstance(revolutions, (int, np.integer))):
+        raise ValidationError(f"revolutions = {revolutions!r} is not allowed: it must be an "
+                              "integer >= 1")
     if schedule is not None:
         if rpm is not None:
             raise ValidationError("give rpm or schedule, not both (rpm = "
@@ -505,11 +509,12 @@ def _validate_run_args(scene, rpm, schedule, ramp_time, warmup, revolutions, spr
     else:
         rpm = run.rpm if rpm is None else check_positive("rpm", rpm, exc=ValidationError)
         revolutions = run.revolutions if revolutions is None else revolutions
-        sched = np.full(warmup + max(int(revolutions), 0), float(rpm))
     if isinstance(revolutions, bool) or not isinstance(revolutions, (int, np.integer)) \
             or revolutions < 1:
         raise ValidationError(f"revolutions = {revolutions!r} is not allowed: it must be an "
                               "integer >= 1")
+    if schedule is None:
+        sched = np.full(warmup + int(revolutions), float(rpm))
     # a ramp must finish within its revolution
     w = sched * 2.0 * math.pi / 60.0
     if ramp_time > 0.0 and sched.size > 1:
