@@ -269,6 +269,11 @@ class ScheduleProblem:
     norm : {"sq", "l1"}
     interpolation : str
         Surrogate interpolation rule used between identified speeds.
+    final_band : (float, float) or None
+        Regime targets: the speed of the last revolution must lie in the regime's identified
+        speed band (``target.rpm_band`` clipped to the bounds), so that the drum ends in the
+        regime and not only its bed near the regime's. Dropped by the solvers (with the target
+        then reported unreached) when no schedule can get there.
     """
 
     model: SpeedScheduledModel
@@ -284,6 +289,7 @@ class ScheduleProblem:
     weights: np.ndarray
     norm: str
     interpolation: str
+    final_band: tuple | None = None
 
     # -- evaluation on the true (nonlinear) surrogate ------------------------------------------
 
@@ -481,8 +487,17 @@ def make_problem(model: SpeedScheduledModel, target: Target, *, from_rpm, horizo
     else:
         X0 = S0[:, None].copy()
         comb = np.array([1.0])
+    band = None
+    if target.kind == "regime":
+        blo, bhi = max(target.rpm_band[0], lo), min(target.rpm_band[1], hi)
+        if blo > bhi:
+            raise ScheduleInfeasibleError(
+                f"the {target.regime} regime is identified at {target.rpm_band[0]:g}-"
+                f"{target.rpm_band[1]:g} rpm, outside the bounds [{lo:g}, {hi:g}]",
+                closest=None, binding="bounds")
+        band = (blo, bhi)
     return ScheduleProblem(model, target, X0, comb, w0, K, (lo, hi), ramp, int(dwell), lam,
-                           wts, norm, interp)
+                           wts, norm, interp, band)
 
 
 def _number(name, value) -> float:
@@ -723,7 +738,7 @@ def _sensitivity(p: ScheduleProblem, rpm: np.ndarray, X: np.ndarray, B: np.ndarr
 class _SCPSubproblem:
     """The convex subproblem, built once with cvxpy Parameters and re-solved each iteration."""
 
-    def __init__(self, p: ScheduleProblem, B: np.ndarray, solver, scale: float):
+    def __init__(self, p: ScheduleProblem, B: np.ndarray, solver, scale: float, band):
         import cvxpy as cp
 
         K, nb = B.shape
@@ -741,6 +756,8 @@ class _SCPSubproblem:
         dw = D @ w - e0
         lo, hi = p.bounds
         cons = [cp.abs(self.d) <= self.delta, w >= lo, w <= hi]
+        if band is not None:
+            cons += [w[K - 1] >= band[0], w[K - 1] <= band[1]]
         if math.isfinite(p.max_ramp):
             cons.append(cp.abs(dw) <= p.max_ramp)
         if p.norm == "sq":
@@ -876,7 +893,10 @@ def solve_scp(problem: ScheduleProblem, *, start=None, solver: str | None = None
     rpm = B @ theta
     X = p.simulate(rpm)
     J = p.cost(rpm, X)
-    sub = _SCPSubproblem(p, B, solver, 1.0 / max(J, 1e-300))
+    band = p.final_band
+    if band is not None and not band[0] - 1e-9 <= rpm[-1] <= band[1] + 1e-9:
+        band = None  # the start cannot get there: design without it, report unreached
+    sub = _SCPSubproblem(p, B, solver, 1.0 / max(J, 1e-300), band)
     history = [J]
     converged = False
     it = 0
@@ -1131,6 +1151,9 @@ def _level_bnb(p: ScheduleProblem, lv: np.ndarray, time_limit: float):
             total += p.weights[j] * float(err(yy[None])[0])
         return total
 
+    band_ok = np.ones(L, bool)
+    if p.final_band is not None:
+        band_ok = (lv >= p.final_band[0] - 1e-9) & (lv <= p.final_band[1] + 1e-9)
     # layer 0: the children of the root
     best_cost, best_path = math.inf, None
     lev = np.flatnonzero(first_ok)
@@ -1146,6 +1169,8 @@ def _level_bnb(p: ScheduleProblem, lv: np.ndarray, time_limit: float):
     while True:
         # incumbents: hold the cheapest node of each level to the horizon
         for l in np.unique(lev):
+            if not band_ok[l]:
+                continue  # a schedule must end in the regime's band
             idx = np.flatnonzero(lev == l)
             i = idx[np.argmin(cost[idx])]
             c = cost[i] + hold_cost(Y[i], l, k)
@@ -1185,8 +1210,11 @@ def _level_bnb(p: ScheduleProblem, lv: np.ndarray, time_limit: float):
         levels_of.append(lev)
         nodes += lev.size
         k += 1
-    if best_path is None:  # pragma: no cover - layer 0 always yields an incumbent
-        raise ScheduleInfeasibleError("no level schedule found", binding="ramp")
+    if best_path is None:
+        if p.final_band is None:  # pragma: no cover - layer 0 always yields an incumbent
+            raise ScheduleInfeasibleError("no level schedule found", binding="ramp")
+        # No schedule ends in the regime's band: search without it, report unreached.
+        return _level_bnb(replace(p, final_band=None), lv, time_limit)
     # rebuild: path to the incumbent's node, then hold its level
     layer, i = best_path
     seq = []

@@ -46,6 +46,9 @@ def brute_force(problem, levels):
         s = np.array(s, dtype=float)
         if problem.violations(s):
             continue
+        band = problem.final_band
+        if band is not None and not band[0] <= s[-1] <= band[1]:
+            continue
         c = problem.cost(s)
         if c < best[0]:
             best = (c, s)
@@ -272,12 +275,28 @@ def test_short_horizon_raises_with_closest_and_binding(model, cataract):
 
 
 def test_bounds_bind(model, cataract):
-    p = sch.make_problem(model, cataract, from_rpm=40.0, horizon=30, max_ramp=20.0,
+    with pytest.raises(ScheduleInfeasibleError) as info:
+        sch.make_problem(model, cataract, from_rpm=40.0, horizon=30, max_ramp=20.0,
+                         bounds=(40.0, 160.0))
+    assert info.value.binding == "bounds" and "outside the bounds" in str(info.value)
+    tgt = sch.distribution_target(model, model.stationary(200.0))
+    p = sch.make_problem(model, tgt, from_rpm=40.0, horizon=30, max_ramp=20.0,
                          bounds=(40.0, 160.0))
     with pytest.raises(ScheduleInfeasibleError) as info:
         sch.solve_scp(p)
     assert info.value.binding == "bounds"
     assert info.value.closest.rpm.max() <= 160.0 + 1e-9
+
+
+def test_regime_target_ends_in_the_regime_band(model):
+    # The cascading bed is identified at 120 and 160 rpm; ending at 115 rpm would leave the
+    # bed close to it but the drum rolling.
+    tgt = sch.regime_target(model, "cascading")
+    for solve in (sch.solve_scp, sch.solve_milp):
+        p = sch.make_problem(model, tgt, from_rpm=40.0, horizon=12, max_ramp=40.0)
+        r = solve(p)
+        assert 120.0 - 1e-9 <= r.rpm[-1] <= 160.0 + 1e-9
+        assert r.reached
 
 
 def test_level_program_ramp_binds(model, cataract):
