@@ -4,14 +4,16 @@ The bed's cell distribution evolves by ``S(k+1) = P(w_k) S(k)`` (one step per re
 a :class:`~drumctl.surrogate.SpeedScheduledModel`. A :class:`ScheduleProblem` asks for speeds
 ``w_0 .. w_{K-1}`` (rpm, one per revolution) that
 
-    minimise   sum_k  w_k ||e_k||^2  +  lam * sum_k (w_k - w_{k-1})^2        (norm="sq")
-    or         sum_k  w_k ||e_k||_1  +  lam * sum_k |w_k - w_{k-1}|          (norm="l1")
+    minimise   sum_k a_k (||e_k||^2 + mu b_k^2)  +  lam sum_k (r_k - r_{k-1})^2     (norm="sq")
+    or         sum_k a_k (||e_k||_1 + mu b_k)    +  lam sum_k |r_k - r_{k-1}|        (norm="l1")
 
-subject to ``lo <= w_k <= hi``, ``|w_k - w_{k-1}| <= max_ramp`` (``w_{-1}`` = the current
-speed) and, optionally, a minimum dwell. ``e_k = X_k c - s*`` is the error of the state after
-``k`` revolutions: ``S_k - S*`` for a distribution or a regime, ``S_tag,k - S_bed,k`` for mixing
-(see the targets below). Penalising every revolution, not only the last, makes early arrival
-cheaper than late arrival.
+for speeds ``r_0 .. r_{K-1}`` subject to ``lo <= r_k <= hi``, ``|r_k - r_{k-1}| <= max_ramp``
+(``r_{-1}`` = the current speed) and, optionally, a minimum dwell. ``e_k = X_k c - s*`` is the
+error of the state after ``k + 1`` revolutions: ``S - S*`` for a distribution or a regime,
+``S_tag - S_bed`` for mixing (see the targets below); ``a_k`` are per-revolution weights (1 by
+default). For a regime target ``b_k`` is the distance (rpm) of ``r_k`` from the regime's
+identified speed band, and the last speed must lie in the band. Penalising every revolution,
+not only the last, makes early arrival cheaper than late arrival.
 
 Targets
 -------
@@ -80,6 +82,9 @@ METHODS = ("scp", "milp")
 TARGET_KINDS = ("regime", "distribution", "mixing")
 
 DEFAULT_LAM = {"sq": 1e-6, "l1": 1e-4}
+DEFAULT_BAND_WEIGHT = {"sq": 1e-6, "l1": 3e-3}
+"""Default weight of a speed's distance from a regime target's band: 30 rpm outside it cost
+about as much as a bed 0.05 (TV) from the target (squared: ~1e-3; l1: ~0.1)."""
 """Default speed-change penalty per rpm^2 (``"sq"``) or per rpm (``"l1"``): small next to the
 state error of a bed that is far from its target (order 1e-2 per revolution), so it breaks ties
 and smooths, without holding the drum back."""
@@ -274,6 +279,11 @@ class ScheduleProblem:
         speed band (``target.rpm_band`` clipped to the bounds), so that the drum ends in the
         regime and not only its bed near the regime's. Dropped by the solvers (with the target
         then reported unreached) when no schedule can get there.
+    band_weight : float
+        Regime targets: weight of the speed's distance (rpm) to the band in every revolution,
+        squared (``"sq"``) or absolute (``"l1"``), times the revolution's weight. It makes
+        the drum enter the regime early instead of creeping up to its edge at the end (the
+        bed distributions of neighbouring regimes can be close).
     """
 
     model: SpeedScheduledModel
@@ -290,6 +300,7 @@ class ScheduleProblem:
     norm: str
     interpolation: str
     final_band: tuple | None = None
+    band_weight: float = 0.0
 
     # -- evaluation on the true (nonlinear) surrogate ------------------------------------------
 
@@ -307,9 +318,20 @@ class ScheduleProblem:
         X = self.simulate(rpm) if X is None else X
         e = self.errors(X)[1:]
         d = np.diff(np.concatenate([[self.from_rpm], rpm]))
+        out = self.band_distance(rpm)
         if self.norm == "sq":
-            return float(self.weights @ np.sum(e * e, axis=1) + self.lam * d @ d)
-        return float(self.weights @ np.abs(e).sum(axis=1) + self.lam * np.abs(d).sum())
+            return float(self.weights @ (np.sum(e * e, axis=1) + self.band_weight * out * out)
+                         + self.lam * d @ d)
+        return float(self.weights @ (np.abs(e).sum(axis=1) + self.band_weight * out)
+                     + self.lam * np.abs(d).sum())
+
+    def band_distance(self, rpm) -> np.ndarray:
+        """Distance (rpm) of each speed from the regime band (zeros without one)."""
+        rpm = np.asarray(rpm, dtype=float)
+        if self.final_band is None or self.band_weight == 0.0:
+            return np.zeros(rpm.shape)
+        lo, hi = self.final_band
+        return np.maximum(lo - rpm, 0.0) + np.maximum(rpm - hi, 0.0)
 
     def distance(self, X: np.ndarray) -> np.ndarray:
         """Total-variation distance to the target after each revolution (K+1,)."""
@@ -363,7 +385,8 @@ class ScheduleProblem:
 
 def make_problem(model: SpeedScheduledModel, target: Target, *, from_rpm, horizon: int,
                  max_ramp=None, S0=None, bounds=None, dwell: int = 1, lam=None, weights=None,
-                 norm: str = "sq", interpolation: str | None = None) -> ScheduleProblem:
+                 norm: str = "sq", interpolation: str | None = None,
+                 band_weight=None) -> ScheduleProblem:
     """Validate and assemble a :class:`ScheduleProblem`.
 
     Parameters
@@ -391,6 +414,9 @@ def make_problem(model: SpeedScheduledModel, target: Target, *, from_rpm, horizo
     norm : {"sq", "l1"}
     interpolation : str, optional
         Surrogate interpolation rule (default the model's); not ``"nearest"`` (no derivative).
+    band_weight : float, optional
+        Regime targets: weight of the speed's distance from the regime's band (>= 0); default
+        :data:`DEFAULT_BAND_WEIGHT` [norm]. See :class:`ScheduleProblem`.
 
     Raises
     ------
@@ -443,6 +469,10 @@ def make_problem(model: SpeedScheduledModel, target: Target, *, from_rpm, horizo
     if norm not in NORMS:
         raise ValidationError(f"norm = {norm!r} is not allowed: one of {NORMS}")
     lam = DEFAULT_LAM[norm] if lam is None else _number("lam", lam)
+    bw = DEFAULT_BAND_WEIGHT[norm] if band_weight is None else _number("band_weight",
+                                                                        band_weight)
+    if bw < 0:
+        raise ValidationError(f"band_weight = {band_weight!r} is not allowed: a weight >= 0")
     if lam < 0:
         raise ValidationError(f"lam = {lam!r} is not allowed: a penalty >= 0")
     if weights is None:
@@ -497,7 +527,7 @@ def make_problem(model: SpeedScheduledModel, target: Target, *, from_rpm, horizo
                 closest=None, binding="bounds")
         band = (blo, bhi)
     return ScheduleProblem(model, target, X0, comb, w0, K, (lo, hi), ramp, int(dwell), lam,
-                           wts, norm, interp, band)
+                           wts, norm, interp, band, bw if band is not None else 0.0)
 
 
 def _number(name, value) -> float:
@@ -706,9 +736,7 @@ def initial_schedule(problem: ScheduleProblem) -> np.ndarray:
     w = p.from_rpm
     for b in range(nb):
         step = np.clip(goal - w, -p.max_ramp, p.max_ramp)
-        w = min(max(w + step, lo), hi)
-        if abs(w - p.from_rpm) > p.max_ramp and b == 0:  # pragma: no cover - make_problem checks
-            raise ScheduleInfeasibleError("no feasible first speed", binding="ramp+bounds")
+        w = min(max(w + step, lo), hi)  # make_problem checked that the first step exists
         theta[b] = w
     return _blocks(p.horizon, p.dwell) @ theta
 
@@ -756,8 +784,16 @@ class _SCPSubproblem:
         dw = D @ w - e0
         lo, hi = p.bounds
         cons = [cp.abs(self.d) <= self.delta, w >= lo, w <= hi]
+        bandpen = 0.0
         if band is not None:
             cons += [w[K - 1] >= band[0], w[K - 1] <= band[1]]
+        if p.final_band is not None and p.band_weight > 0:
+            blo, bhi = p.final_band
+            outside = cp.pos(blo - w) + cp.pos(w - bhi)
+            if p.norm == "sq":
+                bandpen = p.band_weight * cp.sum(cp.multiply(p.weights, cp.square(outside)))
+            else:
+                bandpen = p.band_weight * (p.weights @ outside)
         if math.isfinite(p.max_ramp):
             cons.append(cp.abs(dw) <= p.max_ramp)
         if p.norm == "sq":
@@ -765,13 +801,13 @@ class _SCPSubproblem:
             self.R = cp.Parameter((nb, nb))
             self.r = cp.Parameter(nb)
             state = cp.sum_squares(self.R @ self.d + self.r)
-            pen = p.lam * cp.sum_squares(dw)
+            pen = p.lam * cp.sum_squares(dw) + bandpen
             self.prob = cp.Problem(cp.Minimize(self.scale * (state + pen)), cons)
         else:
             # The l1 residual cannot be compressed; a (K n x nb) Parameter would make every
             # re-solve map a large parameter tensor, slower than building the LP afresh.
             self.prob = None
-            self.pen = p.lam * cp.norm1(dw)
+            self.pen = p.lam * cp.norm1(dw) + bandpen
             self.cons = cons
         self.const = 0.0
 
@@ -1064,6 +1100,11 @@ def _solve_milp_cvxpy(problem, levels, solver, time_limit, raise_infeasible):
         e = X[k + 1] @ p.combine - p.target.state
         terms.append(p.weights[k] * (cp.sum_squares(e) if p.norm == "sq" else cp.norm1(e)))
     pen = p.lam * (cp.sum_squares(dw) if p.norm == "sq" else cp.norm1(dw))
+    if p.band_weight > 0:
+        # Per level, a constant: the term is linear in z.
+        out_l = p.band_distance(lv)
+        step_band = p.band_weight * (out_l * out_l if p.norm == "sq" else out_l)
+        pen = pen + p.weights @ (z @ step_band)
     prob = cp.Problem(cp.Minimize(sum(terms) + pen), cons)
     opts = {}
     if solver == "HIGHS":
@@ -1144,11 +1185,14 @@ def _level_bnb(p: ScheduleProblem, lv: np.ndarray, time_limit: float):
     def pen(dw):
         return p.lam * (dw * dw if sq else np.abs(dw))
 
+    out_l = p.band_distance(lv)
+    step_band = p.band_weight * (out_l * out_l if sq else out_l)  # per level, per revolution
+
     def hold_cost(y, lev, k):  # cost of holding level lev from layer k (k revolutions done)
         total, yy = 0.0, y
         for j in range(k, K):
             yy = Pl[lev] @ yy
-            total += p.weights[j] * float(err(yy[None])[0])
+            total += p.weights[j] * (float(err(yy[None])[0]) + step_band[lev])
         return total
 
     band_ok = np.ones(L, bool)
@@ -1159,7 +1203,7 @@ def _level_bnb(p: ScheduleProblem, lv: np.ndarray, time_limit: float):
     lev = np.flatnonzero(first_ok)
     Y = np.stack([Pl[l] @ y0 for l in lev])
     run = np.where(np.isin(lev, start_level), d, 1)
-    cost = p.weights[0] * err(Y) + pen(lv[lev] - p.from_rpm)
+    cost = p.weights[0] * (err(Y) + step_band[lev]) + pen(lv[lev] - p.from_rpm)
     parents = [np.full(lev.size, -1)]
     levels_of = [lev]
     nodes = lev.size
@@ -1196,7 +1240,8 @@ def _level_bnb(p: ScheduleProblem, lv: np.ndarray, time_limit: float):
             if sel.size == 0:
                 continue
             Yc = Y[sel] @ Pl[l2].T
-            c = cost[sel] + p.weights[k] * err(Yc) + pen(lv[l2] - lv[lev[sel]])
+            c = (cost[sel] + p.weights[k] * (err(Yc) + step_band[l2])
+                 + pen(lv[l2] - lv[lev[sel]]))
             newY.append(Yc)
             newc.append(c)
             newl.append(np.full(sel.size, l2))

@@ -29,6 +29,7 @@ Run:  python studies/schedule_in_dem.py --out studies/out/schedule_in_dem
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import sys
 import time
@@ -115,7 +116,9 @@ def main(argv=None) -> int:
     # 3. the DEM runs it -------------------------------------------------------------------------
     full = np.concatenate([lead_sched, res.rpm])
     t0 = time.perf_counter()
-    tr, wall = dem_run(out, "designed", scene, bed, schedule=full, velocities=True)
+    # The cache file is named by the schedule, so a changed design is run afresh.
+    key = hashlib.sha1(np.round(full, 6).tobytes()).hexdigest()[:12]
+    tr, wall = dem_run(out, f"designed_{key}", scene, bed, schedule=full, velocities=True)
     c = grid.assign(tr.cross_section, drop_outside=True)
     D = per_revolution(c, spr, n)[args.lead:]  # DEM distribution at schedule revolution k
     same_start = float(tv_distance(D[0], S_lead))
