@@ -29,8 +29,13 @@ of that mean over revolutions, which ignores correlation within a revolution).
 
 The noise floor is the same comparison between two seeds (two settled beds) at the time-step
 reference's settings: any error at or below it is "no detectable difference" with this much
-data. It is measured at one setting only; it is the sampling noise of ``--revolutions``
-revolutions of this bed, which the other settings share up to their own dynamics.
+data. The floor is itself one draw of a noisy quantity, so the table gives each row's largest
+error in units of the floor (``max err/floor``); up to about 2 reads as no detectable
+difference. Runs on the time-step axis share one bed, the floor's two runs do not, so the
+floor also holds the bed-to-bed difference. It is measured at one setting only; it is the
+sampling noise of ``--revolutions`` revolutions of this bed, which the other settings share up
+to their own dynamics (on the size-ratio axis the reference has four times the particles, so
+less noise, and the floor is generous there).
 
 Cost: CPU seconds (this process, one thread; wall seconds are in the JSON but on a shared
 machine they measure the other jobs too) per simulated revolution of each run (warm-up and
@@ -221,12 +226,12 @@ def main(argv=None) -> int:
                  "cdi_corrected": fr["stats"]["summary"].corrected,
                  "angle": fr["stats"]["angle"], "angle_se": fr["stats"]["angle_se"], **floor})
     for r in rows:
-        if r["axis"] == "floor":
-            r["below_floor"] = "-"
-        elif (r["axis"], r["value"]) == axes[r["axis"]]:
-            r["below_floor"] = "ref"
-        else:
-            r["below_floor"] = "yes" if all(r[k] <= floor[k] for k in floor) else "no"
+        # the largest error in units of the two-seed floor (one draw of a noisy quantity, so
+        # ratios up to about 2 read as "no detectable difference")
+        r["err_over_floor"] = (None if r["axis"] == "floor" or (r["axis"], r["value"]) ==
+                               axes[r["axis"]] else
+                               max(r[k] / floor[k] if floor[k] > 0 else math.inf
+                                   for k in floor))
 
     cols = [("axis", "axis", "s"), ("value", "value", "g"), ("dt", "dt s", ".2e"),
             ("s_per_rev", "cpu s/rev", ".2f"), ("cost_ratio", "cost/ref", ".2f"),
@@ -234,14 +239,15 @@ def main(argv=None) -> int:
             ("cdi_err_raw", "|dCDI|", ".3f"), ("cdi_err_corrected", "|dCDIc|", ".3f"),
             ("stat_tv", "stat_tv", ".3f"), ("angle", "angle", ".1f"),
             ("angle_se", "+-", ".1f"), ("angle_err", "|dangle|", ".1f"),
-            ("below_floor", "<=floor", "")]
+            ("err_over_floor", "max err/floor", ".2f")]
     print()
     print(cm.fmt_table(rows, cols))
     print(f"\nreferences: time step {f_ref:g} Rayleigh (E {BASE_E:g} Pa); modulus "
           f"{max(args.moduli):g} Pa at {args.modulus_fraction:g} Rayleigh"
           + ("; size ratio D/d 33" if args.size_ratio else "")
-          + f". floor = seed {args.floor_seed} vs seed {args.seed} at the time-step reference;"
-          " '<=floor' means every error is at or below it (no detectable difference)")
+          + f". floor = seed {args.floor_seed} vs seed {args.seed} at the time-step reference: "
+          + ", ".join(f"{k} {v:.3f}" for k, v in floor.items())
+          + "; 'max err/floor' is the largest of a row's errors in units of the floor")
     total = time.perf_counter() - t_start
     print(f"{args.warmup}+{args.revolutions} revolutions per run at {args.rpm:g} rpm, "
           f"{spr} samples/rev; whole study {total:.0f} s")

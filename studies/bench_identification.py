@@ -31,9 +31,14 @@ Are the posterior error bars honest? Two checks per slice, both with 95 % interv
   long as the reference; ``cov_Pz`` therefore also counts entries with
   ``|P - P_ref| < 1.96 sqrt(var + var_ref)`` (analytic Dirichlet variances of both), which
   should be near 0.95 if both posteriors are honest.
-* ``z_cdi``: (corrected CDI - reference corrected CDI) / sqrt(sd^2 + sd_ref^2) with the
-  posterior sds (interval width / 3.92); ``|z| < 2`` in about 95 % of cases if honest. The
-  slices are nested parts of one run, so they are not independent trials.
+* ``z_corr``: (corrected CDI - reference corrected CDI) / sqrt(sd^2 + sd_ref^2) with the
+  posterior sds (interval width / 3.92), and ``z_raw`` the same for the raw CDI; ``|z| < 2``
+  in about 95 % of cases if honest. The slices are nested parts of one run, so they are not
+  independent trials.
+
+Both checks are repeated with ``count_correction="none"`` (every sliding window counted as an
+independent transition: narrower posteriors, smaller bias estimates), the other bracket of
+drumctl's default ``"lag"`` correction.
 
 Cost: DEM CPU seconds (this process, one thread) per simulated revolution, measured on the run
 itself (the settle before it compiles or loads the numba kernels; wall seconds are in the JSON,
@@ -112,11 +117,11 @@ def describe(model, cells, n_post: int, rng):
     return s, sd, pi
 
 
-def estimate(cells, spr, grid, rpm):
+def estimate(cells, spr, grid, rpm, count_correction="lag"):
     from drumctl import markov as mk
 
     return mk.estimate(cells, spr, rpm=rpm, grid=grid, samples_per_revolution=spr,
-                       n_cells=grid.n_cells)
+                       n_cells=grid.n_cells, count_correction=count_correction)
 
 
 def main(argv=None) -> int:
@@ -178,6 +183,10 @@ def main(argv=None) -> int:
     ref_cells = grid.assign(ref_tr.cross_section, drop_outside=True)
     ref = estimate(ref_cells, spr_max, grid, args.rpm)
     ref_s, ref_sd, ref_pi = describe(ref, ref_cells, args.posterior, rng)
+    # The same counts with the posterior of uncorrected sliding counts (every window counted
+    # as independent): the other bracket of the honesty question.
+    ref_n = estimate(ref_cells, spr_max, grid, args.rpm, "none")
+    ref_sn, ref_sdn, _ = describe(ref_n, ref_cells, args.posterior, rng)
     ref_cols = cm.exits(ref)
 
     # The reference's own noise: its two halves against each other.
@@ -213,6 +222,10 @@ def main(argv=None) -> int:
             cols = cm.exits(m)
             cov_p, cov_pz = p_coverage(m, ref, args.posterior, rng)
             z = (summ.corrected - ref_s.corrected) / math.hypot(sd, ref_sd)
+            z_raw = (summ.value - ref_s.value) / math.hypot(sd, ref_sd)
+            mn = estimate(c, s, grid, args.rpm, "none")
+            summ_n, sd_n, _ = describe(mn, c, args.posterior, rng)
+            _, cov_pz_n = p_coverage(mn, ref_n, args.posterior, rng)
             rows.append({
                 "spr": s, "revolutions": R, "transitions": m.n_transitions,
                 "dem_seconds": R * s_per_rev,
@@ -227,7 +240,13 @@ def main(argv=None) -> int:
                 "cdi_raw_covers_ref": bool(summ.low <= ref_s.value <= summ.high),
                 "cdi_corrected_covers_ref": bool(summ.corrected_low <= ref_s.corrected
                                                  <= summ.corrected_high),
-                "z_cdi": z,
+                "z_cdi": z, "z_cdi_raw": z_raw,
+                "none_cdi_corrected": summ_n.corrected, "none_cdi_sd": sd_n,
+                "none_cdi_err_corrected": abs(summ_n.corrected - ref_sn.corrected),
+                "none_z_cdi": (summ_n.corrected - ref_sn.corrected) / math.hypot(sd_n,
+                                                                                 ref_sdn),
+                "none_z_cdi_raw": (summ_n.value - ref_sn.value) / math.hypot(sd_n, ref_sdn),
+                "none_cov_Pz": cov_pz_n,
                 "stat_tv": cm.tv(pi, ref_pi),
                 "cov_P": cov_p, "cov_Pz": cov_pz,
             })
@@ -237,20 +256,33 @@ def main(argv=None) -> int:
             ("col_tv", "col_tv", ".3f"), ("unseen", "unseen", ".2f"),
             ("cdi", "CDI", ".3f"), ("cdi_corrected", "CDIcorr", ".3f"),
             ("cdi_err_raw", "|dCDI|", ".3f"), ("cdi_err_corrected", "|dCDIc|", ".3f"),
-            ("stat_tv", "stat_tv", ".3f"), ("cov_P", "cov_P", ".2f"),
-            ("cov_Pz", "cov_Pz", ".2f"), ("z_cdi", "z_cdi", "+.2f")]
+            ("stat_tv", "stat_tv", ".3f")]
     print()
     print(cm.fmt_table(rows, cols))
+    honesty = [("spr", "spr", "d"), ("revolutions", "rev", "d"),
+               ("cdi_sd", "sd(CDI)", ".3f"), ("cov_P", "cov_P", ".2f"),
+               ("cov_Pz", "cov_Pz", ".2f"), ("z_cdi_raw", "z_raw", "+.2f"),
+               ("z_cdi", "z_corr", "+.2f"), ("none_cdi_sd", "sd none", ".3f"),
+               ("none_cov_Pz", "cov_Pz none", ".2f"), ("none_z_cdi_raw", "z_raw none", "+.2f"),
+               ("none_z_cdi", "z_corr none", "+.2f"),
+               ("none_cdi_err_corrected", "|dCDIc| none", ".3f")]
+    print("\nposterior honesty (95 %; 'none': count_correction='none', every sliding window "
+          "counted):")
+    print(cm.fmt_table(rows, honesty))
     print(f"\nreference ({args.ref_revolutions} rev, {spr_max}/rev, seed {args.ref_seed}): "
           f"CDI {ref_s.value:.3f}, corrected {ref_s.corrected:.3f}; noise estimate: col_tv "
           f"{ref_noise['col_tv']:.3f}, |dCDI| {ref_noise['cdi_raw_diff']:.3f} raw / "
           f"{ref_noise['cdi_corrected_diff']:.3f} corrected, stat_tv "
           f"{ref_noise['stat_tv']:.3f}")
     ok_z = np.mean([abs(r["z_cdi"]) < 2 for r in rows])
+    ok = {k: np.mean([abs(r[k]) < 2 for r in rows])
+          for k in ("z_cdi_raw", "none_z_cdi_raw", "none_z_cdi")}
     print(f"corrected-CDI intervals cover the reference's corrected CDI in "
           f"{np.mean([r['cdi_corrected_covers_ref'] for r in rows]):.2f} of the slices, raw "
           f"intervals the raw reference CDI in "
-          f"{np.mean([r['cdi_raw_covers_ref'] for r in rows]):.2f}; |z_cdi| < 2 in {ok_z:.2f}")
+          f"{np.mean([r['cdi_raw_covers_ref'] for r in rows]):.2f}; |z| < 2 in {ok_z:.2f} "
+          f"(corrected), {ok['z_cdi_raw']:.2f} (raw); with count_correction='none' "
+          f"{ok['none_z_cdi']:.2f} (corrected), {ok['none_z_cdi_raw']:.2f} (raw)")
     total = time.perf_counter() - t_start
     print(f"cost: {s_per_rev:.3f} CPU s per learning revolution + {args.warmup} warm-up "
           f"revolutions; whole study {total:.0f} s")
@@ -267,6 +299,7 @@ def main(argv=None) -> int:
                       "cpu_seconds_per_revolution": ref_s_per_rev, "cdi": ref_s.value,
                       "cdi_low": ref_s.low, "cdi_high": ref_s.high, "cdi_bias": ref_s.bias,
                       "cdi_corrected": ref_s.corrected, "cdi_sd": ref_sd,
+                      "none_cdi_corrected": ref_sn.corrected, "none_cdi_sd": ref_sdn,
                       "cells_with_exits": int(ref_cols.sum()),
                       "transitions": ref.n_transitions, "halves": halves,
                       "noise_estimate": ref_noise},
