@@ -113,17 +113,20 @@ def pareto_front(cost, err) -> np.ndarray:
     return np.asarray(keep, dtype=int)
 
 
-def pareto_plot(path: Path, panels, title: str, floor=None, front: bool = True) -> Path:
+def pareto_plot(path: Path, panels, title: str, floor=None, front: bool = True,
+                ylog: bool = True) -> Path:
     """Write a figure with one log-log cost/error panel per entry of ``panels``.
 
     Parameters
     ----------
-    panels : list of (ylabel, list of (label, cost array, error array))
+    panels : list of (ylabel, list of (label, cost array, error array[, point labels]))
     floor : list of float or None, optional
         One horizontal line per panel (the noise floor), drawn dotted when given.
     front : bool
         Draw the Pareto front over all points of a panel (only meaningful when they share one
         reference).
+    ylog : bool
+        Logarithmic error axis (linear when the errors sit in a narrow band near a floor).
     """
     import matplotlib
 
@@ -135,9 +138,12 @@ def pareto_plot(path: Path, panels, title: str, floor=None, front: bool = True) 
                              squeeze=False)
     for k, (ax, (ylabel, series)) in enumerate(zip(axes[0], panels)):
         all_c, all_e = [], []
-        for label, c, e in series:
+        for label, c, e, *names in series:
             order = np.argsort(c)
             ax.plot(np.asarray(c)[order], np.asarray(e)[order], "o-", label=label, ms=4)
+            for x, y, name in zip(c, e, names[0] if names else ()):
+                ax.annotate(str(name), (x, y), fontsize=6, xytext=(3, 3),
+                            textcoords="offset points")
             all_c.extend(c)
             all_e.extend(e)
         best = pareto_front(all_c, all_e) if front else np.zeros(0, dtype=int)
@@ -147,8 +153,12 @@ def pareto_plot(path: Path, panels, title: str, floor=None, front: bool = True) 
         if floor is not None and floor[k] is not None and np.isfinite(floor[k]):
             ax.axhline(floor[k], color="grey", ls=":", label="noise floor")
         ax.set_xscale("log")
-        ax.set_yscale("log")
-        for axis in (ax.xaxis, ax.yaxis):  # plain numbers; minor labels overlap on log axes
+        if ylog:
+            ax.set_yscale("log")
+        else:
+            ax.set_ylim(bottom=0.0)
+        # plain numbers: minor labels overlap on log axes
+        for axis in (ax.xaxis, ax.yaxis) if ylog else (ax.xaxis,):
             axis.set_major_formatter(matplotlib.ticker.FormatStrFormatter("%g"))
             axis.set_minor_formatter(matplotlib.ticker.NullFormatter())
         ax.set_xlabel("DEM CPU seconds, one core (this machine)")

@@ -265,7 +265,7 @@ def main(argv=None) -> int:
             if r["axis"] != "floor" and (r["axis"], r["value"]) != axes[r["axis"]]:
                 series.setdefault(r["axis"], []).append(r)
         cost = lambda rr: [x["s_per_rev"] * (args.warmup + args.revolutions) for x in rr]  # noqa: E731
-        panels = [(ylabel, [(name, cost(rr), [max(x[key], 1e-4) for x in rr])
+        panels = [(ylabel, [(name, cost(rr), [x[key] for x in rr], [f"{x['value']:g}" for x in rr])
                             for name, rr in series.items()])
                   for ylabel, key in (("mean column TV of P vs reference", "col_tv"),
                                       ("|CDI - CDI_ref| (bias-corrected)",
@@ -275,7 +275,7 @@ def main(argv=None) -> int:
             args.plot, panels, f"DEM fidelity at {args.rpm:g} rpm: cost of a "
             f"{args.warmup + args.revolutions}-revolution run vs error (dotted: two-seed floor)",
             floor=[floor["col_tv"], floor["cdi_err_corrected"], floor["angle_err"]],
-            front=False))
+            front=False, ylog=False))
     return 0
 
 
