@@ -107,6 +107,23 @@ def make_params(scene, skin: float, *, wall_youngs_modulus=None, wall_poisson_ra
     return prm
 
 
+def stable_ids(tag: str, **kernels) -> None:
+    """Give factory-made dispatchers a fixed identity, so that ``cache=True`` works for them.
+
+    numba keys the on-disk cache of a closure by a pickle of its cell contents; a dispatcher
+    pickles with a random uuid, so every kernel that calls another factory-made kernel would
+    miss the cache in each new process (and compile again). A uuid derived from the feature
+    set and the kernel's name is the same in every process (and unique within one, since each
+    feature set is built once). numba's ``_set_uuid`` is private; if it goes away, the kernels
+    still work and merely compile once per process.
+    """
+    for name, disp in kernels.items():
+        try:
+            disp._set_uuid(f"drumctl.dem.{tag}.{name}")
+        except (AttributeError, AssertionError):  # pragma: no cover - other numba versions
+            pass
+
+
 @cache
 def make_force_kernels(rolling: bool, periodic: bool):
     """Build (once per feature set) the njit contact law and force kernels.
@@ -553,6 +570,12 @@ def make_force_kernels(rolling: bool, periodic: bool):
         for c in range(T):
             worst = max(worst, red[c])
         return worst
+
+    stable_ids(f"contact-r{int(rolling)}p{int(periodic)}", contact=contact,
+               _block_contacts=_block_contacts, _collect=_collect, _contacts=_contacts,
+               pair_forces=pair_forces, pair_forces_parallel=pair_forces_parallel,
+               _wall_contact=_wall_contact, plane_forces=plane_forces, _walls=_walls,
+               wall_forces=wall_forces, wall_forces_parallel=wall_forces_parallel)
 
     class Kernels:
         pass

@@ -22,7 +22,7 @@ from functools import cache
 
 from numba import njit, prange
 
-from drumctl.dem.contact import P_GRAVITY, P_LENGTH, P_SKIN, make_force_kernels
+from drumctl.dem.contact import P_GRAVITY, P_LENGTH, P_SKIN, make_force_kernels, stable_ids
 from drumctl.dem.neighbours import build_list
 
 STATUS_OK = 0
@@ -226,6 +226,10 @@ def make_stepper(rolling: bool, periodic: bool, parallel: bool = False):
                 x_ref[1, i] = pos[1, i]
                 x_ref[2, i] = pos[2, i]
         return cnt
+
+    stable_ids(f"stepper-r{int(rolling)}p{int(periodic)}t{int(parallel)}",
+               compute_forces=compute_forces, _kick_drift=_kick_drift, _kick=_kick,
+               advance=advance, initial_build=initial_build)
 
     class Stepper:
         pass
