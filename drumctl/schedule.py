@@ -4,7 +4,7 @@ The bed's cell distribution evolves by ``S(k+1) = P(w_k) S(k)`` (one step per re
 a :class:`~drumctl.surrogate.SpeedScheduledModel`. A :class:`ScheduleProblem` asks for speeds
 ``w_0 .. w_{K-1}`` (rpm, one per revolution) that
 
-    minimise   sum_k a_k (||e_k||^2 + mu b_k^2)  +  lam sum_k (r_k - r_{k-1})^2     (norm="sq")
+    minimise   sum_k a_k (||e_k||^2 + mu b_k)    +  lam sum_k (r_k - r_{k-1})^2     (norm="sq")
     or         sum_k a_k (||e_k||_1 + mu b_k)    +  lam sum_k |r_k - r_{k-1}|        (norm="l1")
 
 for speeds ``r_0 .. r_{K-1}`` subject to ``lo <= r_k <= hi``, ``|r_k - r_{k-1}| <= max_ramp``
@@ -12,7 +12,9 @@ for speeds ``r_0 .. r_{K-1}`` subject to ``lo <= r_k <= hi``, ``|r_k - r_{k-1}| 
 error of the state after ``k + 1`` revolutions: ``S - S*`` for a distribution or a regime,
 ``S_tag - S_bed`` for mixing (see the targets below); ``a_k`` are per-revolution weights (1 by
 default). For a regime target ``b_k`` is the distance (rpm) of ``r_k`` from the regime's
-identified speed band, and the last speed must lie in the band. Penalising every revolution,
+identified speed band (linear, not squared, in both norms: an exact penalty that drives the
+speed into the band instead of leaving it a fraction of an rpm short), and the last speed must
+lie in the band. Penalising every revolution,
 not only the last, makes early arrival cheaper than late arrival.
 
 Targets
@@ -82,9 +84,9 @@ METHODS = ("scp", "milp")
 TARGET_KINDS = ("regime", "distribution", "mixing")
 
 DEFAULT_LAM = {"sq": 1e-6, "l1": 1e-4}
-DEFAULT_BAND_WEIGHT = {"sq": 1e-6, "l1": 3e-3}
-"""Default weight of a speed's distance from a regime target's band: 30 rpm outside it cost
-about as much as a bed 0.05 (TV) from the target (squared: ~1e-3; l1: ~0.1)."""
+DEFAULT_BAND_WEIGHT = {"sq": 3e-5, "l1": 3e-3}
+"""Default weight per rpm of a speed's distance from a regime target's band: 30 rpm outside it
+costs about as much as a bed 0.05 (TV) from the target (squared norm: ~1e-3; l1: ~0.1)."""
 """Default speed-change penalty per rpm^2 (``"sq"``) or per rpm (``"l1"``): small next to the
 state error of a bed that is far from its target (order 1e-2 per revolution), so it breaks ties
 and smooths, without holding the drum back."""
@@ -280,8 +282,8 @@ class ScheduleProblem:
         regime and not only its bed near the regime's. Dropped by the solvers (with the target
         then reported unreached) when no schedule can get there.
     band_weight : float
-        Regime targets: weight of the speed's distance (rpm) to the band in every revolution,
-        squared (``"sq"``) or absolute (``"l1"``), times the revolution's weight. It makes
+        Regime targets: weight of the speed's distance (rpm) to the band in every revolution
+        (not squared, in both norms), times the revolution's weight. It makes
         the drum enter the regime early instead of creeping up to its edge at the end (the
         bed distributions of neighbouring regimes can be close).
     """
@@ -320,7 +322,7 @@ class ScheduleProblem:
         d = np.diff(np.concatenate([[self.from_rpm], rpm]))
         out = self.band_distance(rpm)
         if self.norm == "sq":
-            return float(self.weights @ (np.sum(e * e, axis=1) + self.band_weight * out * out)
+            return float(self.weights @ (np.sum(e * e, axis=1) + self.band_weight * out)
                          + self.lam * d @ d)
         return float(self.weights @ (np.abs(e).sum(axis=1) + self.band_weight * out)
                      + self.lam * np.abs(d).sum())
@@ -790,10 +792,7 @@ class _SCPSubproblem:
         if p.final_band is not None and p.band_weight > 0:
             blo, bhi = p.final_band
             outside = cp.pos(blo - w) + cp.pos(w - bhi)
-            if p.norm == "sq":
-                bandpen = p.band_weight * cp.sum(cp.multiply(p.weights, cp.square(outside)))
-            else:
-                bandpen = p.band_weight * (p.weights @ outside)
+            bandpen = p.band_weight * (p.weights @ outside)
         if math.isfinite(p.max_ramp):
             cons.append(cp.abs(dw) <= p.max_ramp)
         if p.norm == "sq":
@@ -1103,7 +1102,7 @@ def _solve_milp_cvxpy(problem, levels, solver, time_limit, raise_infeasible):
     if p.band_weight > 0:
         # Per level, a constant: the term is linear in z.
         out_l = p.band_distance(lv)
-        step_band = p.band_weight * (out_l * out_l if p.norm == "sq" else out_l)
+        step_band = p.band_weight * out_l
         pen = pen + p.weights @ (z @ step_band)
     prob = cp.Problem(cp.Minimize(sum(terms) + pen), cons)
     opts = {}
@@ -1186,7 +1185,7 @@ def _level_bnb(p: ScheduleProblem, lv: np.ndarray, time_limit: float):
         return p.lam * (dw * dw if sq else np.abs(dw))
 
     out_l = p.band_distance(lv)
-    step_band = p.band_weight * (out_l * out_l if sq else out_l)  # per level, per revolution
+    step_band = p.band_weight * out_l  # per level, per revolution
 
     def hold_cost(y, lev, k):  # cost of holding level lev from layer k (k revolutions done)
         total, yy = 0.0, y

@@ -19,9 +19,14 @@ with 250 particles of 6 mm; one core):
    target (mean and 95th percentile) - a DEM bed of 250 particles never comes closer than
    that. The DEM has reached the target when its TV to the target is within that 95th
    percentile.
-4. Independent check: kinematic regime labels (:mod:`drumctl.kinematics`: co-rotating and
-   free-flight fractions, surface curvature; nothing from P) of the DEM revolutions before the
-   schedule and of the last ``--label-revs`` revolutions of the schedule.
+   The regimes of the identified speeds come, by default (``--labels kinematic``), from
+   kinematic labels (:mod:`drumctl.kinematics`: co-rotating and free-flight fractions, surface
+   curvature; nothing from P) of short steady DEM runs with velocities, through a
+   :class:`~drumctl.regimes.RegimeClassifier` calibrated on (rpm, CDI, label); with
+   ``--labels table`` from the paper's rpm table (``regime_guess``).
+4. Check: kinematic labels of the DEM revolutions before the schedule, of each revolution of
+   it, and of its last ``--label-revs`` revolutions (a different run from the calibration
+   runs: a transient under a changing speed).
 
 Run:  python studies/schedule_in_dem.py --out studies/out/schedule_in_dem
 """
@@ -48,7 +53,11 @@ def main(argv=None) -> int:
     ap.add_argument("--revolutions", type=int, default=30, help="per steady run")
     ap.add_argument("--transient-revs", type=int, default=3)
     ap.add_argument("--from-rpm", type=float, default=30.0)
-    ap.add_argument("--to-regime", default="cascading")
+    ap.add_argument("--to-regime", default="cataracting")
+    ap.add_argument("--labels", choices=("kinematic", "table"), default="kinematic",
+                    help="regime labels of the identified speeds (see the module docstring)")
+    ap.add_argument("--kin-revs", type=int, default=6,
+                    help="revolutions of each steady run with velocities for the labels")
     ap.add_argument("--horizon", type=int, default=12)
     ap.add_argument("--max-ramp", type=float, default=30.0)
     ap.add_argument("--tolerance", type=float, default=0.05,
@@ -62,9 +71,11 @@ def main(argv=None) -> int:
 
     from drumctl import dem
     from drumctl import schedule as sch
+    from drumctl.analysis import cdi
     from drumctl.cells import CellGrid
     from drumctl.kinematics import label_trajectory
     from drumctl.markov import count_transitions
+    from drumctl.regimes import RegimeClassifier
     from drumctl.store import atomic_write_text
     from drumctl.surrogate import SpeedScheduledModel, counts_to_P, tv_distance
 
@@ -91,12 +102,27 @@ def main(argv=None) -> int:
     C = np.stack(C)
     model = SpeedScheduledModel.from_matrices(SPEEDS, counts_to_P(C), C, grid=grid,
                                               scene=scene)
-    labels = sch.speed_labels(model)
+    # Regime labels of the identified speeds: kinematic labels of short steady DEM runs with
+    # velocities (the last revolutions of each), and a classifier calibrated on them and the
+    # CDI; or the paper's rpm table scaled by the critical speed (regime_guess).
+    clf, kin = None, {}
+    if args.labels == "kinematic":
+        for w in SPEEDS:
+            trk, _ = dem_run(out, f"kinematic_{int(w)}", scene, bed, rpm=w,
+                             revolutions=args.kin_revs, velocities=True)
+            kin[w] = label_trajectory(trk, samples=slice((args.kin_revs - 3) * spr, None))
+        sweep = [(w, cdi(model.P(w)), kin[w].label) for w in SPEEDS]
+        clf = RegimeClassifier.calibrate(sweep, scene=scene)
+        print("kinematic labels of steady runs: " + ", ".join(
+            f"{w:g} rpm {kin[w].label}" for w in SPEEDS) + f" ({clf.errors} misfit by the "
+            "calibrated edges)")
+    labels = sch.speed_labels(model, classifier=clf)
     print("identified speeds: " + ", ".join(f"{r:g} rpm {lab} (CDI {c:.2f})"
                                              for r, lab, c in labels))
 
     # 2. design --------------------------------------------------------------------------------
-    target = sch.regime_target(model, args.to_regime, tolerance=args.tolerance)
+    target = sch.regime_target(model, args.to_regime, tolerance=args.tolerance,
+                               classifier=clf)
     S_lead = None
     lead_sched = [args.from_rpm] * args.lead
     # The DEM run: lead revolutions, then the schedule. Design needs the DEM's bed at the end
@@ -163,6 +189,8 @@ def main(argv=None) -> int:
     record = {
         "scene": "surrogate_vs_dem.scene_small()", "speeds": SPEEDS,
         "labels": [{"rpm": r, "label": lab, "cdi": cc} for r, lab, cc in labels],
+        "label_source": args.labels,
+        "kinematic_steady": {str(w): kin[w].as_dict() for w in kin},
         "target": target.description, "target_rpm": target.rpm,
         "schedule_rpm": res.rpm.tolist(), "level_schedule_rpm": lvl.rpm.tolist(),
         "scp_cost": res.cost, "level_cost": lvl.cost,
