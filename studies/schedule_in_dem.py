@@ -18,7 +18,9 @@ with 250 particles of 6 mm; one core):
    DEM's own scale is the TV between its steady revolutions at the target speed and the
    target (mean and 95th percentile) - a DEM bed of 250 particles never comes closer than
    that. The DEM has reached the target when its TV to the target is within that 95th
-   percentile.
+   percentile. ``--replicas`` further DEM runs of the same schedule from beds settled with
+   other seeds are averaged (and the surrogate started from each one's bed) to see the
+   prediction through the particle noise.
    The regimes of the identified speeds come, by default (``--labels kinematic``), from
    kinematic labels (:mod:`drumctl.kinematics`: co-rotating and free-flight fractions, surface
    curvature; nothing from P) of short steady DEM runs with velocities, through a
@@ -64,6 +66,8 @@ def main(argv=None) -> int:
                     help="TV tolerance on the surrogate's prediction")
     ap.add_argument("--lead", type=int, default=3, help="DEM revolutions before the schedule")
     ap.add_argument("--label-revs", type=int, default=3)
+    ap.add_argument("--replicas", type=int, default=4,
+                    help="DEM runs of the same schedule from beds settled with other seeds")
     args = ap.parse_args(argv)
 
     sys.path.insert(0, str(HERE))
@@ -150,6 +154,29 @@ def main(argv=None) -> int:
     same_start = float(tv_distance(D[0], S_lead))
     pred = res.states[:, :, 0]
     K = args.horizon
+
+    # Replicas: the same schedule from beds settled with other seeds; the surrogate starts from
+    # each replica's own bed at the start of the schedule. Averaging over replicas shrinks the
+    # particle noise of a 250-particle bed by about sqrt(replicas).
+    D_rep, P_rep = [D], [pred]
+    for r in range(1, args.replicas):
+        sc = scene.updated(run={"seed": scene.run.seed + 1000 * r})
+        bed_r = dem.settle(sc, progress=False)
+        tr_r, _ = dem_run(out, f"designed_{key}_rep{r}", sc, bed_r, schedule=full)
+        c_r = grid.assign(tr_r.cross_section, drop_outside=True)
+        D_r = per_revolution(c_r, spr, n)
+        D_rep.append(D_r[args.lead:])
+        P_rep.append(model.simulate(D_r[args.lead], res.rpm))
+    D_mean, P_mean = np.mean(D_rep, axis=0), np.mean(P_rep, axis=0)
+    tv_mean_pred = tv_distance(D_mean, P_mean)
+    tv_mean_tgt = tv_distance(D_mean, np.broadcast_to(target.state, D_mean.shape))
+    # Scale of a mean of R bed snapshots at steady state: blocks of R revolutions of the steady
+    # run at the target speed (revolutions of one run are not independent: a lower bound).
+    St = steady_S[target.rpm]
+    R = len(D_rep)
+    blocks = np.stack([St[i:i + R].mean(axis=0) for i in range(0, St.shape[0] - R + 1, R)])
+    ref_mean = tv_distance(blocks, np.broadcast_to(target.state, blocks.shape))
+    mean_scale = float(ref_mean.max()) if ref_mean.size else float("nan")
     tv_pred = tv_distance(D, pred)
     tv_dem_tgt = tv_distance(D, np.broadcast_to(target.state, D.shape))
     tv_pred_tgt = res.distance
@@ -178,6 +205,13 @@ def main(argv=None) -> int:
         lab = per_rev[k - 1] if k > 0 else lab_before.label + " (lead)"
         print(f"{k:3d} {w} {tv_pred[k]:12.3f} {tv_dem_tgt[k]:14.3f} {tv_pred_tgt[k]:15.3f}  "
               f"{lab}")
+    print(f"\nmean of {R} DEM runs (seeds {scene.run.seed} + 1000 r): TV to the mean prediction / "
+          f"to the target per revolution (steady scale of a mean of {R}: "
+          f"{mean_scale:.3f} at most over {ref_mean.size} blocks)")
+    print("  TV(mean DEM, mean pred):   " + " ".join(f"{v:.3f}" for v in tv_mean_pred))
+    print("  TV(mean DEM, target):      " + " ".join(f"{v:.3f}" for v in tv_mean_tgt))
+    print("  TV(mean pred, target):     " + " ".join(
+        f"{v:.3f}" for v in tv_distance(P_mean, np.broadcast_to(target.state, P_mean.shape))))
     print(f"\nsurrogate: target reached at revolution {res.reached_at} (tolerance "
           f"{args.tolerance}); DEM: within its 95th-percentile scale from revolution "
           f"{dem_reached}")
@@ -199,15 +233,18 @@ def main(argv=None) -> int:
         "tv_pred_target": tv_pred_tgt.tolist(), "dem_scale_mean": floor_mean,
         "dem_scale_95": floor_95, "start_tv": same_start,
         "kinematic_before": lab_before.as_dict(), "kinematic_after": lab_after.as_dict(),
-        "kinematic_per_revolution": per_rev, "dem_wall_s": wall,
+        "kinematic_per_revolution": per_rev, "dem_wall_s": wall, "replicas": R,
+        "tv_mean_dem_mean_pred": tv_mean_pred.tolist(),
+        "tv_mean_dem_target": tv_mean_tgt.tolist(), "mean_scale_max": mean_scale,
     }
     atomic_write_text(out / "results.json", json.dumps(record, indent=1))
-    _plot(out / "schedule_in_dem.png", res, tv_pred, tv_dem_tgt, tv_pred_tgt, floor_95)
+    _plot(out / "schedule_in_dem.png", res, tv_pred, tv_dem_tgt, tv_pred_tgt, floor_95,
+          tv_mean_pred, tv_mean_tgt, R)
     print(f"wrote {out / 'results.json'} and {out / 'schedule_in_dem.png'}")
     return 0
 
 
-def _plot(path, res, tv_pred, tv_dem_tgt, tv_pred_tgt, floor_95):
+def _plot(path, res, tv_pred, tv_dem_tgt, tv_pred_tgt, floor_95, tv_mean_pred, tv_mean_tgt, R):
     import matplotlib
 
     matplotlib.use("Agg")
@@ -222,6 +259,8 @@ def _plot(path, res, tv_pred, tv_dem_tgt, tv_pred_tgt, floor_95):
     a1.plot(k, tv_pred_tgt, ".-", label="surrogate to target")
     a1.plot(k, tv_pred, "s--", ms=3, label="DEM to surrogate")
     a1.axhline(floor_95, color="0.5", ls=":", label="DEM steady scale (95 %)")
+    a1.plot(k, tv_mean_tgt, "^-", ms=4, label=f"mean of {R} DEM runs to target")
+    a1.plot(k, tv_mean_pred, "v--", ms=4, label=f"mean of {R} DEM runs to mean prediction")
     a1.set_xlabel("revolution of the schedule")
     a1.set_ylabel("TV distance")
     a1.legend(fontsize=8)
