@@ -1099,6 +1099,8 @@ def _solve_milp_cvxpy(problem, levels, solver, time_limit, raise_infeasible):
         e = X[k + 1] @ p.combine - p.target.state
         terms.append(p.weights[k] * (cp.sum_squares(e) if p.norm == "sq" else cp.norm1(e)))
     pen = p.lam * (cp.sum_squares(dw) if p.norm == "sq" else cp.norm1(dw))
+    if p.final_band is not None:
+        cons += [w[K - 1] >= p.final_band[0] - 1e-9, w[K - 1] <= p.final_band[1] + 1e-9]
     if p.band_weight > 0:
         # Per level, a constant: the term is linear in z.
         out_l = p.band_distance(lv)

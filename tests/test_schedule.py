@@ -216,10 +216,14 @@ def test_level_search_is_the_global_optimum(model, cataract, norm, dwell):
     assert p.violations(r.rpm) == []
 
 
-def test_cvxpy_milp_agrees_with_tree_search(small_model):
-    tgt = sch.distribution_target(small_model, small_model.stationary(200.0))
+@pytest.mark.parametrize("kind, dwell", [("distribution", 1), ("regime", 2)])
+def test_cvxpy_milp_agrees_with_tree_search(small_model, kind, dwell):
+    if kind == "regime":
+        tgt = sch.regime_target(small_model, "cascading")
+    else:
+        tgt = sch.distribution_target(small_model, small_model.stationary(200.0))
     p = sch.make_problem(small_model, tgt, from_rpm=40.0, horizon=3, max_ramp=80.0,
-                         norm="l1", lam=1e-3)
+                         norm="l1", lam=1e-3, dwell=dwell)
     a = sch.solve_milp(p, raise_infeasible=False)
     b = sch.solve_milp(p, engine="cvxpy", raise_infeasible=False, time_limit=60)
     assert b.converged
