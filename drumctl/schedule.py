@@ -279,8 +279,9 @@ class ScheduleProblem:
     final_band : (float, float) or None
         Regime targets: the speed of the last revolution must lie in the regime's identified
         speed band (``target.rpm_band`` clipped to the bounds), so that the drum ends in the
-        regime and not only its bed near the regime's. Dropped by the solvers (with the target
-        then reported unreached) when no schedule can get there.
+        regime and not only its bed near the regime's (``end_in_band``). The solvers drop that
+        constraint (with the target then reported unreached) when no schedule can get there;
+        the band penalty stays.
     band_weight : float
         Regime targets: weight of the speed's distance (rpm) to the band in every revolution
         (not squared, in both norms), times the revolution's weight. It makes
@@ -303,6 +304,7 @@ class ScheduleProblem:
     interpolation: str
     final_band: tuple | None = None
     band_weight: float = 0.0
+    end_in_band: bool = True
 
     # -- evaluation on the true (nonlinear) surrogate ------------------------------------------
 
@@ -928,7 +930,7 @@ def solve_scp(problem: ScheduleProblem, *, start=None, solver: str | None = None
     rpm = B @ theta
     X = p.simulate(rpm)
     J = p.cost(rpm, X)
-    band = p.final_band
+    band = p.final_band if p.end_in_band else None
     if band is not None and not band[0] - 1e-9 <= rpm[-1] <= band[1] + 1e-9:
         band = None  # the start cannot get there: design without it, report unreached
     sub = _SCPSubproblem(p, B, solver, 1.0 / max(J, 1e-300), band)
@@ -1099,7 +1101,7 @@ def _solve_milp_cvxpy(problem, levels, solver, time_limit, raise_infeasible):
         e = X[k + 1] @ p.combine - p.target.state
         terms.append(p.weights[k] * (cp.sum_squares(e) if p.norm == "sq" else cp.norm1(e)))
     pen = p.lam * (cp.sum_squares(dw) if p.norm == "sq" else cp.norm1(dw))
-    if p.final_band is not None:
+    if p.final_band is not None and p.end_in_band:
         cons += [w[K - 1] >= p.final_band[0] - 1e-9, w[K - 1] <= p.final_band[1] + 1e-9]
     if p.band_weight > 0:
         # Per level, a constant: the term is linear in z.
@@ -1117,6 +1119,12 @@ def _solve_milp_cvxpy(problem, levels, solver, time_limit, raise_infeasible):
     except cp.error.SolverError as exc:
         raise ScheduleInfeasibleError(f"the level program failed in {solver}: {exc}",
                                       binding="solver") from None
+    if (prob.status in ("infeasible", "infeasible_inaccurate") and p.final_band is not None
+            and p.end_in_band):
+        # No level schedule ends in the regime's band: as the tree search, design without it
+        # and report the target unreached.
+        return _solve_milp_cvxpy(replace(p, end_in_band=False), levels, solver, time_limit,
+                                 raise_infeasible)
     if prob.status in ("infeasible", "infeasible_inaccurate"):
         raise ScheduleInfeasibleError(
             f"no schedule over the levels {list(lv)} rpm satisfies ramp {p.max_ramp:g}, bounds "
@@ -1197,7 +1205,7 @@ def _level_bnb(p: ScheduleProblem, lv: np.ndarray, time_limit: float):
         return total
 
     band_ok = np.ones(L, bool)
-    if p.final_band is not None:
+    if p.final_band is not None and p.end_in_band:
         band_ok = (lv >= p.final_band[0] - 1e-9) & (lv <= p.final_band[1] + 1e-9)
     # layer 0: the children of the root
     best_cost, best_path = math.inf, None
@@ -1257,10 +1265,10 @@ def _level_bnb(p: ScheduleProblem, lv: np.ndarray, time_limit: float):
         nodes += lev.size
         k += 1
     if best_path is None:
-        if p.final_band is None:  # pragma: no cover - layer 0 always yields an incumbent
+        if p.final_band is None or not p.end_in_band:  # pragma: no cover - never empty
             raise ScheduleInfeasibleError("no level schedule found", binding="ramp")
         # No schedule ends in the regime's band: search without it, report unreached.
-        return _level_bnb(replace(p, final_band=None), lv, time_limit)
+        return _level_bnb(replace(p, end_in_band=False), lv, time_limit)
     # rebuild: path to the incumbent's node, then hold its level
     layer, i = best_path
     seq = []

@@ -419,3 +419,16 @@ def test_cli_unreachable_target_exits_1_and_keeps_closest(tmp_path, model, capsy
     rc = main(["schedule", str(path), "--from-rpm", "40", "--to-regime", "sideways",
                "--horizon", "3", "-o", str(out)])
     assert rc == 1
+
+
+def test_unreachable_band_is_dropped_alike_by_both_engines(small_model):
+    # Levels 40, 120, 200 rpm: in one revolution from 40 rpm the cataracting band (200) is out
+    # of reach; both engines design without the final-band constraint and agree.
+    tgt = sch.regime_target(small_model, "cataracting")
+    p = sch.make_problem(small_model, tgt, from_rpm=40.0, horizon=1, max_ramp=80.0,
+                         norm="l1")
+    a = sch.solve_milp(p, raise_infeasible=False)
+    b = sch.solve_milp(p, engine="cvxpy", raise_infeasible=False)
+    assert not a.reached and not b.reached
+    assert a.cost == pytest.approx(b.cost, rel=1e-6)
+    assert a.cost == pytest.approx(min(p.cost([40.0]), p.cost([120.0])), rel=1e-12)
