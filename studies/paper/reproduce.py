@@ -105,13 +105,14 @@ def _fig4(models, path):
 
 
 def _regime_table(rows) -> str:
-    head = ("| rpm | paper | CDI label | kinematic label | CDI [95 %] | sigma1 | co-rotating | "
-            "free flight | angle of repose (deg) |")
-    lines = [head, "|" + "---|" * 9]
+    head = ("| rpm | paper | CDI label | kinematic label | CDI (eq. 19) | bias-corrected [95 %] | "
+            "resolved | sigma1 | co-rotating | free flight | angle of repose (deg) |")
+    lines = [head, "|" + "---|" * 11]
     for r in rows:
         lines.append(
             f"| {r['rpm']:g} | {r['paper']} | {r['cdi_label']} | {r['kinematic']} | "
-            f"{r['cdi']:.2f} [{r['cdi_low']:.2f}, {r['cdi_high']:.2f}] | {r['sigma1']:.3f} | "
+            f"{r['cdi']:.2f} | {r['cdi_corrected']:.2f} [{r['cdi_low']:.2f}, "
+            f"{r['cdi_high']:.2f}] | {r['cdi_resolved']:.2f} | {r['sigma1']:.3f} | "
             f"{r['co_rotating']:.2f} | {r['free_flight']:.3f} | "
             f"{_num(r['angle_of_repose'])} |")
     return "\n".join(lines)
