@@ -303,6 +303,14 @@ def read_index(directory: str | Path) -> dict:
     return data
 
 
+def _earlier_wall_times(directory: Path) -> dict[str, float]:
+    """Wall times of jobs an earlier run of this sweep finished (empty if there is no index)."""
+    try:
+        return {j["key"]: float(j.get("wall_time", 0.0)) for j in read_index(directory)["jobs"]}
+    except StoreError:
+        return {}
+
+
 def _write_index(directory: Path, scene: Scene, outcomes: dict[float, JobOutcome]) -> None:
     data = {"kind": "sweep", "version": INDEX_VERSION, "scene_key": scene_key(scene),
             "jobs": [asdict(outcomes[r]) for r in sorted(outcomes)]}
@@ -385,13 +393,14 @@ def run_sweep(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
     atomic_write_text(directory / "scene.toml", scene.to_toml())
     outcomes: dict[float, JobOutcome] = {}
     todo = []
+    earlier = _earlier_wall_times(directory)
     for spec in specs:
         if _finished(spec):
             from drumctl.markov import TransitionModel
 
             summary = summarize(TransitionModel.read(spec.result_path))
             outcomes[spec.rpm] = JobOutcome(spec.rpm, spec.key, "skipped", spec.result_path,
-                                            summary=summary)
+                                            earlier.get(spec.key, 0.0), summary)
         else:
             todo.append(spec)
     if todo and not Path(specs[0].bed_path).exists():

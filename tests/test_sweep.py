@@ -74,6 +74,7 @@ def test_rerun_skips_finished_jobs(reference_sweep):
     result = run_sweep(tiny_scene(), SPEEDS, out, segment_revolutions=2, workers=1,
                        progress=False, log=lambda line: None)
     assert [j.status for j in result.jobs] == ["skipped", "skipped"]
+    assert all(j.wall_time > 0 for j in result.jobs)  # kept from the run that made them
     assert before == {p.name: p.stat().st_mtime_ns for p in out.glob("model_*.h5")}
 
 
