@@ -1402,12 +1402,12 @@ def design_schedule(model: SpeedScheduledModel, target: Target, *, from_rpm, hor
     """Build the problem and solve it: ``make_problem`` + ``solve_scp`` / ``solve_milp``.
 
     Keyword arguments go to :func:`make_problem` (S0, bounds, dwell, lam, weights, norm,
-    interpolation) or to the solver (everything else).
+    interpolation, band_weight) or to the solver (everything else).
     """
     if method not in METHODS:
         raise ValidationError(f"method = {method!r} is not allowed: one of {METHODS}")
     pk = {k: kwargs.pop(k) for k in ("S0", "bounds", "dwell", "lam", "weights", "norm",
-                                     "interpolation") if k in kwargs}
+                                     "interpolation", "band_weight") if k in kwargs}
     p = make_problem(model, target, from_rpm=from_rpm, horizon=horizon, max_ramp=max_ramp,
                      **pk)
     return solve_scp(p, **kwargs) if method == "scp" else solve_milp(p, **kwargs)

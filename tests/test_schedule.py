@@ -432,3 +432,24 @@ def test_unreachable_band_is_dropped_alike_by_both_engines(small_model):
     assert not a.reached and not b.reached
     assert a.cost == pytest.approx(b.cost, rel=1e-6)
     assert a.cost == pytest.approx(min(p.cost([40.0]), p.cost([120.0])), rel=1e-12)
+
+
+def test_cli_regimes_from_a_calibration_sweep(tmp_path, model):
+    from drumctl.cli import main
+
+    path = tmp_path / "sur.h5"
+    model.write(path)
+    sweep = tmp_path / "sweep.csv"
+    # Calibrated labels that differ from the paper's table: cascading from 80 rpm on.
+    sweep.write_text("rpm,cdi,label\n40,1.9,rolling\n80,4.0,cascading\n120,5.9,cascading\n"
+                     "160,7.4,cataracting\n200,10.6,cataracting\n240,0.02,centrifuging\n")
+    out = tmp_path / "out"
+    rc = main(["schedule", str(path), "--from-rpm", "40", "--to-regime", "cascading",
+               "--calibration", str(sweep), "--horizon", "10", "--max-ramp", "20",
+               "--no-plot", "-o", str(out)])
+    assert rc == 0
+    rpm = [float(x.split(",")[1]) for x in (out / "schedule.csv").read_text().splitlines()[1:]]
+    assert 80.0 - 1e-6 <= rpm[-1] <= 120.0 + 1e-6  # the calibrated cascading band
+    sweep.write_text("rpm,cdi,label\n40,x,rolling\n")
+    assert main(["schedule", str(path), "--from-rpm", "40", "--to-regime", "cascading",
+                 "--calibration", str(sweep), "--horizon", "10", "-o", str(out)]) == 1

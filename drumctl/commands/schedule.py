@@ -25,6 +25,9 @@ def register(sub) -> None:
     tg.add_argument("--mix", metavar="REGION",
                     help="mix a tagged subset: left-half, right-half, top, bottom (of the bed "
                          "at --from-rpm)")
+    p.add_argument("--calibration", metavar="SWEEP.csv", type=Path, default=None,
+                   help="label regimes with a classifier calibrated on a sweep: CSV with "
+                        "columns rpm,cdi,label (default: the paper's rpm table, regime_guess)")
     p.add_argument("--horizon", type=int, required=True, help="revolutions to plan")
     p.add_argument("--max-ramp", type=float, default=None,
                    help="largest speed change per revolution, rpm (default: none)")
@@ -51,7 +54,9 @@ def _run(args) -> int:
     model = read_model(args.surrogate)
     S0 = None
     if args.to_regime is not None:
-        target = sch.regime_target(model, args.to_regime, tolerance=args.tolerance)
+        clf = None if args.calibration is None else _classifier(args.calibration, model)
+        target = sch.regime_target(model, args.to_regime, tolerance=args.tolerance,
+                                   classifier=clf)
     elif args.to_distribution is not None:
         try:
             S = np.loadtxt(args.to_distribution, delimiter=None, ndmin=1)
@@ -83,6 +88,26 @@ def _run(args) -> int:
     print(f"wrote {args.out / 'schedule.csv'}, {args.out / 'predicted.h5'}"
           + ("" if args.no_plot else f", {args.out / 'schedule.png'}"))
     return 0
+
+
+def _classifier(path: Path, model):
+    from drumctl.regimes import RegimeClassifier
+
+    try:
+        lines = [ln.strip() for ln in path.read_text().splitlines() if ln.strip()]
+    except OSError as exc:
+        raise ValidationError(f"--calibration {path}: cannot read it ({exc})") from None
+    if lines and lines[0].lower().replace(" ", "").startswith("rpm,cdi,label"):
+        lines = lines[1:]
+    sweep = []
+    for i, ln in enumerate(lines, 1):
+        parts = [x.strip() for x in ln.split(",")]
+        try:
+            sweep.append((float(parts[0]), float(parts[1]), parts[2]))
+        except (IndexError, ValueError):
+            raise ValidationError(f"--calibration {path}: data line {i} {ln!r} is not "
+                                  "'rpm,cdi,label'") from None
+    return RegimeClassifier.calibrate(sweep, scene=model.scene)
 
 
 def _write(result, out: Path, prefix: str, plot: bool) -> None:
