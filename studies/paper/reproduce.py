@@ -74,9 +74,13 @@ def main(argv=None) -> int:
     _fig4(models, out / "u1_paper_speeds.png")
     t_total = time.perf_counter() - t0
     table = _regime_table(rows)
+    resumed = sum(j.status == "skipped" for j in sweep.finished)
     text = (f"# Paper reproduction: {len(rows)} speeds, {args.warmup} warm-up + "
             f"{args.revolutions} learning revolutions each\n\n"
-            f"Wall time: sweep {t_sweep:.0f} s, total {t_total:.0f} s on this machine.\n\n"
+            f"Wall time of this invocation: sweep {t_sweep:.0f} s, total {t_total:.0f} s"
+            f" ({resumed} of {len(rows)} speeds resumed from an earlier run). DEM job wall "
+            f"times, summed over speeds: {sum(r['wall_time'] for r in rows):.0f} s (longest "
+            f"{max(r['wall_time'] for r in rows):.0f} s at {_slowest(rows):g} rpm).\n\n"
             f"{table}\n")
     atomic_write_text(out / "regimes.md", text)
     atomic_write_text(out / "results.json", json.dumps(
@@ -116,6 +120,10 @@ def _regime_table(rows) -> str:
             f"{r['co_rotating']:.2f} | {r['free_flight']:.3f} | "
             f"{_num(r['angle_of_repose'])} |")
     return "\n".join(lines)
+
+
+def _slowest(rows) -> float:
+    return max(rows, key=lambda r: r["wall_time"])["rpm"]
 
 
 def _num(v) -> str:
