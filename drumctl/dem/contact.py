@@ -37,10 +37,12 @@ P_E_W, P_G_W, P_B_W, P_MU_W, P_MUR_W = 5, 6, 7, 8, 9
 P_DRUM_R, P_LENGTH, P_GRAVITY, P_SKIN, P_INV_RMIN = 10, 11, 12, 13, 14
 N_PARAMS = 15
 
-FASTMATH = {"contract", "arcp", "nsz"}
+FASTMATH = {"contract": True, "arcp": True, "nsz": True}
 """LLVM fast-math flags of the force kernels: fused multiply-adds and reciprocal
 multiplication only. No ``nnan``/``ninf``, so NaN checks stay valid; results stay deterministic
-(same code, same order), merely not identical to an unfused evaluation."""
+(same code, same order), merely not identical to an unfused evaluation. A dict, not a set: the
+flags are part of the kernels' on-disk cache key, and a set of strings pickles in an order that
+changes from process to process (so the cache would miss)."""
 
 # Contacts are evaluated in blocks of BLOCK, field-major in one scratch vector (see pair_forces).
 BLOCK = 64
