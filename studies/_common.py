@@ -114,7 +114,7 @@ def pareto_front(cost, err) -> np.ndarray:
 
 
 def pareto_plot(path: Path, panels, title: str, floor=None, front: bool = True,
-                ylog: bool = True) -> Path:
+                ylog: bool = True, floor_label: str = "noise floor") -> Path:
     """Write a figure with one log-log cost/error panel per entry of ``panels``.
 
     Parameters
@@ -127,6 +127,8 @@ def pareto_plot(path: Path, panels, title: str, floor=None, front: bool = True,
         reference).
     ylog : bool
         Logarithmic error axis (linear when the errors sit in a narrow band near a floor).
+    floor_label : str
+        Legend text of the floor lines.
     """
     import matplotlib
 
@@ -151,7 +153,7 @@ def pareto_plot(path: Path, panels, title: str, floor=None, front: bool = True,
             ax.plot(np.asarray(all_c)[best], np.asarray(all_e)[best], "k--", lw=0.8,
                     label="Pareto front")
         if floor is not None and floor[k] is not None and np.isfinite(floor[k]):
-            ax.axhline(floor[k], color="grey", ls=":", label="noise floor")
+            ax.axhline(floor[k], color="grey", ls=":", label=floor_label)
         ax.set_xscale("log")
         if ylog:
             ax.set_yscale("log")

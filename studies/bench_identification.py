@@ -3,7 +3,7 @@
 Usage::
 
     python studies/bench_identification.py [--rpm 60] [--revolutions 5,10,20,50,100]
-        [--spr 2,5,10,20] [--ref-revolutions 200] [--json OUT.json] [--plot OUT.png]
+        [--spr 2,5,10,20] [--ref-revolutions 150] [--json OUT.json] [--plot OUT.png]
 
 One DEM run (seed ``--seed``) of the small study scene (the paper's drum, 35 % fill, 250
 particles of 6 mm; see ``studies/_common.py``) is sampled ``max(--spr)`` times per revolution
@@ -131,7 +131,7 @@ def main(argv=None) -> int:
                     help="learning revolutions of the slices")
     ap.add_argument("--spr", type=int_list, default=[2, 5, 10, 20],
                     help="samples per revolution; each must divide the largest")
-    ap.add_argument("--ref-revolutions", type=int, default=200)
+    ap.add_argument("--ref-revolutions", type=int, default=150)
     ap.add_argument("--warmup", type=int, default=3, help="revolutions before learning")
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--ref-seed", type=int, default=8)
@@ -324,7 +324,7 @@ def main(argv=None) -> int:
             args.plot, panels, f"Identification at {args.rpm:g} rpm, 250 particles: DEM "
             f"cost vs error (reference {args.ref_revolutions} rev, other seed)",
             floor=[ref_noise["col_tv"], ref_noise["cdi_raw_diff"],
-                   ref_noise["cdi_corrected_diff"]]))
+                   ref_noise["cdi_corrected_diff"]], floor_label="reference noise (est.)"))
     return 0
 
 
