@@ -878,9 +878,12 @@ def solve_scp(problem: ScheduleProblem, *, start=None, solver: str | None = None
     Parameters
     ----------
     problem : ScheduleProblem
-    start : array_like, shape (K,), optional
-        Feasible starting schedule; default :func:`initial_schedule`. With ``dwell > 1`` it is
-        averaged onto blocks of ``dwell`` revolutions.
+    start : array_like or {"auto", "ramp", "levels"}, optional
+        Feasible starting schedule (with ``dwell > 1`` averaged onto blocks of ``dwell``
+        revolutions), or how to make one: ``"ramp"``, :func:`initial_schedule`; ``"levels"``,
+        the exact level optimum (:func:`solve_milp`, only without a dwell); ``"auto"``
+        (default, also for None), the cheaper of the two by the true cost. Accepted steps
+        never raise the true cost, so SCP then ends no worse than the level optimum.
     solver : str, optional
         cvxpy solver for the subproblems; default CLARABEL.
     tol : float
@@ -912,8 +915,23 @@ def solve_scp(problem: ScheduleProblem, *, start=None, solver: str | None = None
     span = hi - lo
     B = _blocks(p.horizon, p.dwell)
     counts = B.sum(axis=0)
-    if start is None:
-        theta = (B.T @ initial_schedule(p)) / counts
+    if start is None or isinstance(start, str):
+        mode = "auto" if start is None else start
+        if mode not in ("auto", "ramp", "levels"):
+            raise ValidationError(f"start = {start!r} is not allowed: 'auto', 'ramp', "
+                                  "'levels' or a schedule")
+        if mode == "levels" and p.dwell > 1:
+            raise ValidationError("start = 'levels' needs dwell = 1: the level optimum's "
+                                  "switching times need not fit the SCP's dwell blocks")
+        cands = [] if mode == "levels" else [initial_schedule(p)]
+        if mode != "ramp" and p.dwell == 1:
+            try:
+                cands.append(solve_milp(p, raise_infeasible=False, time_limit=0.5).rpm)
+            except ScheduleInfeasibleError:
+                if mode == "levels":
+                    raise
+        s0 = min(cands, key=p.cost)
+        theta = (B.T @ s0) / counts
     else:
         s = np.asarray(start, dtype=float)
         if s.shape != (p.horizon,):

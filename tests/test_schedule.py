@@ -156,6 +156,8 @@ def test_scp_reaches_regime_and_respects_constraints(model, cataract):
     hist = np.array(r.history)
     assert np.all(np.diff(hist) < 0)  # accepted steps lower the true cost
     assert r.cost <= sch.evaluate(p, sch.initial_schedule(p)).cost
+    with pytest.raises(ValidationError, match="start"):
+        sch.solve_scp(p, start="random")
 
 
 def test_scp_l1_norm_and_bounds(model, cataract):
@@ -246,10 +248,12 @@ def test_scp_and_level_program_agree(model, cataract):
     """SCP (continuous speeds) within 10 % of the level optimum; the level optimum never worse
     than the SCP schedule rounded onto the levels when that is feasible."""
     p = sch.make_problem(model, cataract, from_rpm=40.0, horizon=12, max_ramp=40.0)
-    scp = sch.solve_scp(p)
+    scp = sch.solve_scp(p, start="ramp")  # not from the level optimum: an independent result
     lvl = sch.solve_milp(p)
     assert lvl.converged and scp.reached and lvl.reached
     assert scp.cost <= 1.10 * lvl.cost
+    # Started from the level optimum (the default when it is cheaper), SCP cannot end worse.
+    assert sch.solve_scp(p).cost <= lvl.cost * (1 + 1e-12)
     levels = model.rpms
     rounded = levels[np.argmin(np.abs(scp.rpm[:, None] - levels[None, :]), axis=1)]
     if not p.violations(rounded):
