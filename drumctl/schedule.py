@@ -1075,9 +1075,10 @@ def _solve_milp_cvxpy(problem, levels, solver, time_limit, raise_infeasible):
     # HiGHS mistreats tiny data: with entries of S0 below its 1e-7 feasibility tolerance it
     # declared even the LP relaxation of a plainly feasible program infeasible (seen with
     # scipy.optimize.linprog and cvxpy, HiGHS 1.16), and it drops matrix entries below 1e-9.
-    # So entries of P below 1e-9 are zeroed (columns renormalised) and S0 is rounded to
-    # multiples of 1e-6 (the rounding moved onto its largest entry): a change below 5e-5 in
-    # total variation. The returned schedule is costed on the exact model.
+    # So entries of P below 1e-6 are zeroed (columns renormalised) and S0 is rounded to
+    # multiples of 1e-6 (the rounding moved onto its largest entry): each a change below
+    # n * 1e-6 / 2 (4.4e-5 for 88 cells) in total variation. The returned schedule is costed
+    # on the exact model.
     Pl = np.where(Pl < _MILP_GRID, 0.0, Pl)
     Pl /= Pl.sum(axis=1, keepdims=True)
     X0 = np.round(p.X0 / _MILP_GRID) * _MILP_GRID
