@@ -39,12 +39,20 @@ def _angle(traj, scene) -> float:
     return float(np.nanmean(angles))
 
 
+def _occupancy(grid, traj) -> np.ndarray:
+    cells = grid.assign(traj.cross_section, drop_outside=True)
+    counts = np.bincount(cells[cells >= 0], minlength=grid.n_cells).astype(float)
+    return counts / counts.sum()
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--rpm", type=float, default=40.0)
     ap.add_argument("--revolutions", type=int, default=3)
     ap.add_argument("--warmup", type=int, default=1)
     ap.add_argument("--particles", type=int, default=2000)
+    ap.add_argument("--min-counts", type=int, default=200,
+                    help="columns of P compared: at least this many counted exits in both")
     ap.add_argument("--json", type=Path)
     ap.add_argument("--keep", type=Path, help="keep the LIGGGHTS case in this folder")
     args = ap.parse_args(argv)
@@ -90,7 +98,14 @@ def main(argv=None) -> int:
     dc_rate = n_steps * scene.particles.count / dc_sec
     dc_model = markov.estimate_from_trajectory(traj, grid=grid)
 
-    both = lig_model.visited & dc_model.visited
+    # Short runs leave rarely visited cells with no counted exit (absorbing self-loops), which
+    # makes a stationary distribution meaningless: compare the observed bed (cell occupancy
+    # averaged over samples) and the columns of P that both codes sampled well.
+    occ_lig = _occupancy(grid, lig_traj)
+    occ_dc = _occupancy(grid, traj)
+    out_lig, out_dc = lig_model.counts.sum(axis=0), dc_model.counts.sum(axis=0)
+    well = (out_lig >= args.min_counts) & (out_dc >= args.min_counts)
+    col_tv = 0.5 * np.abs(lig_model.P[:, well] - dc_model.P[:, well]).sum(axis=0)
     result = {
         "scene": {"rpm": args.rpm, "particles": scene.particles.count, "axial": "walls",
                   "time_step": scene.time_step, "revolutions": args.revolutions,
@@ -104,15 +119,17 @@ def main(argv=None) -> int:
         "angle_of_repose_deg": {"liggghts": _angle(lig_traj, scene),
                                 "drumctl": _angle(traj, scene)},
         "cdi": {"liggghts": analysis.cdi(lig_model.P), "drumctl": analysis.cdi(dc_model.P)},
+        "cdi_bias_corrected": {"liggghts": lig_model.cdi_summary(n=200, rng=0).corrected,
+                               "drumctl": dc_model.cdi_summary(n=200, rng=0).corrected},
         "sigma1": {"liggghts": float(analysis.singular_values(lig_model.P)[0]),
                    "drumctl": float(analysis.singular_values(dc_model.P)[0])},
-        "stationary_tv": float(0.5 * np.abs(analysis.stationary_distribution(lig_model.P)
-                                            - analysis.stationary_distribution(dc_model.P)
-                                            ).sum()),
-        "P_max_abs_diff_on_common_cells": float(np.abs(
-            lig_model.P[np.ix_(both, both)] - dc_model.P[np.ix_(both, both)]).max()),
+        "occupancy_tv": float(0.5 * np.abs(occ_lig - occ_dc).sum()),
+        "well_sampled_columns": int(well.sum()),
+        "P_column_tv_mean": float(col_tv.mean()) if col_tv.size else float("nan"),
+        "P_column_tv_max": float(col_tv.max()) if col_tv.size else float("nan"),
         "visited_cells": {"liggghts": int(lig_model.visited.sum()),
-                          "drumctl": int(dc_model.visited.sum()), "both": int(both.sum())},
+                          "drumctl": int(dc_model.visited.sum()),
+                          "both": int((lig_model.visited & dc_model.visited).sum())},
     }
     width = max(len(k) for k in result)
     for key, value in result.items():
