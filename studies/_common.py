@@ -7,8 +7,8 @@ Error measures (``P`` column-stochastic, ``P[to, from]``):
 * ``column_tv``: mean over the reference's columns with counted exits of the total-variation
   distance ``0.5 * sum_j |P[j, i] - P_ref[j, i]|`` (0: same column, 1: disjoint supports). A
   column the estimate never left is its self-loop and counts as it is (usually near 1).
-* ``stationary_tv``: TV between the stationary distributions; when the estimate has several
-  closed classes the limit from the empirical occupation is used.
+* ``stationary_tv``: TV between the stationary distributions, each on its chain's largest
+  strongly connected set of cells (see :func:`stationary`).
 """
 
 from __future__ import annotations
@@ -91,10 +91,30 @@ def occupation(cells: np.ndarray, n: int) -> np.ndarray:
 
 
 def stationary(model, S0) -> np.ndarray:
-    """Stationary distribution of ``model.P`` (from ``S0`` when there are several classes)."""
+    """Stationary distribution of ``model.P`` on its largest strongly connected set of cells.
+
+    An estimated P can have traps: a cell some particle entered in the last revolution of the
+    data and never left keeps its self-loop, is absorbing, and the long-run limit of the whole
+    chain then drains into it (a TV of 1 to any other estimate). As in Markov-state-model
+    practice, P is restricted to the largest strongly connected set of counted transitions
+    (largest by the occupation ``S0``), its columns renormalised, and the result embedded in
+    all cells (zero elsewhere).
+    """
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import connected_components
+
     from drumctl.analysis import stationary_distribution
 
-    return np.asarray(stationary_distribution(model.P, S0=S0))
+    C = np.asarray(model.counts)
+    _, label = connected_components(csr_matrix(C > 0), directed=True, connection="strong")
+    S0 = np.asarray(S0, dtype=float)
+    weight = np.bincount(label, weights=S0, minlength=label.max() + 1)
+    keep = np.flatnonzero(label == int(np.argmax(weight)))
+    P = np.asarray(model.P)[np.ix_(keep, keep)]
+    P = P / P.sum(axis=0, keepdims=True)
+    out = np.zeros(C.shape[0])
+    out[keep] = stationary_distribution(P)
+    return out
 
 
 def tv(a, b) -> float:

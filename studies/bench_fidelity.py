@@ -29,10 +29,11 @@ of that mean over revolutions, which ignores correlation within a revolution).
 
 The noise floor is the same comparison between two seeds (two settled beds) at the time-step
 reference's settings: any error at or below it is "no detectable difference" with this much
-data. The floor is itself one draw of a noisy quantity, so the table gives each row's largest
-error in units of the floor (``max err/floor``); up to about 2 reads as no detectable
-difference. Runs on the time-step axis share one bed, the floor's two runs do not, so the
-floor also holds the bed-to-bed difference. It is measured at one setting only; it is the
+data. The floor is itself one draw of a noisy quantity, so the table gives each row's largest P
+or CDI error in units of the floor (``max err/floor``); up to about 2 reads as no detectable
+difference. The angle of repose is judged by ``z_angle``, its difference over the combined
+standard error, instead. Runs on the time-step axis share one bed, the floor's two runs do not,
+so the floor also holds the bed-to-bed difference. It is measured at one setting only; it is the
 sampling noise of ``--revolutions`` revolutions of this bed, which the other settings share up
 to their own dynamics (on the size-ratio axis the reference has four times the particles, so
 less noise, and the floor is generous there).
@@ -63,6 +64,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _common as cm  # noqa: E402
 
 BASE_E = 1e7  # Pa, the paper's modulus (the time-step axis runs at it)
+# errors measured against the two-seed floor (the angle is judged by its z instead)
+FLOOR_KEYS = ("col_tv", "cdi_err_raw", "cdi_err_corrected", "stat_tv")
 
 
 def float_list(text: str) -> list[float]:
@@ -106,6 +109,9 @@ def compare(st, ref) -> dict:
         "cdi_err_corrected": abs(st["summary"].corrected - ref["summary"].corrected),
         "stat_tv": cm.tv(st["pi"], ref["pi"]),
         "angle_err": abs(st["angle"] - ref["angle"]),
+        # the angle has its own error bar (standard errors over revolutions), steadier than
+        # one two-seed draw
+        "angle_z": (st["angle"] - ref["angle"]) / math.hypot(st["angle_se"], ref["angle_se"]),
     }
 
 
@@ -231,7 +237,7 @@ def main(argv=None) -> int:
         r["err_over_floor"] = (None if r["axis"] == "floor" or (r["axis"], r["value"]) ==
                                axes[r["axis"]] else
                                max(r[k] / floor[k] if floor[k] > 0 else math.inf
-                                   for k in floor))
+                                   for k in FLOOR_KEYS))
 
     cols = [("axis", "axis", "s"), ("value", "value", "g"), ("dt", "dt s", ".2e"),
             ("s_per_rev", "cpu s/rev", ".2f"), ("cost_ratio", "cost/ref", ".2f"),
@@ -239,6 +245,7 @@ def main(argv=None) -> int:
             ("cdi_err_raw", "|dCDI|", ".3f"), ("cdi_err_corrected", "|dCDIc|", ".3f"),
             ("stat_tv", "stat_tv", ".3f"), ("angle", "angle", ".1f"),
             ("angle_se", "+-", ".1f"), ("angle_err", "|dangle|", ".1f"),
+            ("angle_z", "z_angle", "+.1f"),
             ("err_over_floor", "max err/floor", ".2f")]
     print()
     print(cm.fmt_table(rows, cols))
@@ -247,7 +254,8 @@ def main(argv=None) -> int:
           + ("; size ratio D/d 33" if args.size_ratio else "")
           + f". floor = seed {args.floor_seed} vs seed {args.seed} at the time-step reference: "
           + ", ".join(f"{k} {v:.3f}" for k, v in floor.items())
-          + "; 'max err/floor' is the largest of a row's errors in units of the floor")
+          + "; 'max err/floor' is the largest of a row's P and CDI errors in units of the "
+          "floor; z_angle = angle difference / combined standard error")
     total = time.perf_counter() - t_start
     print(f"{args.warmup}+{args.revolutions} revolutions per run at {args.rpm:g} rpm, "
           f"{spr} samples/rev; whole study {total:.0f} s")
