@@ -62,16 +62,26 @@ def write_stl(path: str | Path, triangles: np.ndarray, name: str = "drum") -> Pa
     return atomic_write_text(path, "\n".join(lines) + "\n")
 
 
+def _sampling_step(scene: Scene) -> tuple[float, int]:
+    """Time step and steps per sample such that a revolution is a whole number of samples.
+
+    LIGGGHTS dumps every N steps, so the time step is shortened (never lengthened) until
+    ``samples_per_revolution * N`` steps make exactly one revolution.
+    """
+    spr = scene.run.samples_per_revolution
+    per_sample = math.ceil(scene.revolution_period / (scene.time_step * spr) - 1e-9)
+    return scene.revolution_period / (spr * per_sample), per_sample
+
+
 def liggghts_deck(scene: Scene, *, mesh_file: str = "drum.stl", dump_file: str = "dump.drum",
                   settle_time: float | None = None) -> str:
     """The LIGGGHTS input deck of a scene, as text."""
     d, p, m, r = scene.drum, scene.particles, scene.material, scene.run
     R, L = d.radius, d.length
-    dt = scene.time_step
+    dt, dump_every = _sampling_step(scene)
     period = scene.revolution_period
     settle_steps = int(math.ceil((settle_time or r.settle_time) / dt))
-    rotate_steps = (r.warmup_revolutions + r.revolutions) * scene.steps_per_revolution
-    dump_every = max(1, round(scene.steps_per_revolution / r.samples_per_revolution))
+    rotate_steps = (r.warmup_revolutions + r.revolutions) * r.samples_per_revolution * dump_every
     # Insert into a cylinder one diameter inside the wall, over the whole length.
     ins_r = R - p.diameter
     margin = 0.5 * p.diameter
@@ -169,6 +179,7 @@ def export_liggghts(scene: Scene, directory: str | Path, *, segments: int = 96) 
                                                         segments))
     deck = atomic_write_text(directory / "in.drum", liggghts_deck(scene))
     spr = scene.run.samples_per_revolution
-    return {"deck": deck, "mesh": mesh, "time_step": scene.time_step, "rpm": scene.run.rpm,
+    return {"deck": deck, "mesh": mesh, "time_step": _sampling_step(scene)[0],
+            "rpm": scene.run.rpm,
             "samples_per_revolution": spr,
-            "dump_every": max(1, round(scene.steps_per_revolution / spr))}
+            "dump_every": _sampling_step(scene)[1]}

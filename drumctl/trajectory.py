@@ -104,14 +104,19 @@ class Trajectory:
         """The (x, y) coordinates the cells cut, shape (n_samples, n_particles, 2) (a view)."""
         return self.positions[:, :, :2]
 
-    def select(self, samples=slice(None)) -> Trajectory:
-        """A trajectory holding only some samples (an index, slice or boolean mask)."""
+    def select(self, samples: slice = slice(None)) -> Trajectory:
+        """A trajectory holding a slice of the samples.
+
+        A step thins the sampling: it must divide ``samples_per_revolution``, which becomes
+        ``samples_per_revolution // step``, so a lag of one revolution stays one revolution.
+        """
+        samples, spr = _check_sample_slice(samples, self.samples_per_revolution)
+
         def pick(a):
             return None if a is None else a[samples]
         return Trajectory(self.positions[samples], self.times[samples],
-                          self.drum_angle[samples], self.rpm[samples],
-                          self.samples_per_revolution, self.radii, pick(self.velocities),
-                          pick(self.spins), self.scene, dict(self.meta))
+                          self.drum_angle[samples], self.rpm[samples], spr, self.radii,
+                          pick(self.velocities), pick(self.spins), self.scene, dict(self.meta))
 
     # ------------------------------------------------------------------ constructors
     @classmethod
@@ -135,9 +140,9 @@ class Trajectory:
         else:
             rpm_arr = np.broadcast_to(np.asarray(rpm, dtype=float), (n_s,)).copy()
         if times is None:
-            # Without an rpm, time is measured in revolutions.
-            period = 60.0 / rpm_arr if rpm is not None else 1.0
-            times = np.arange(n_s) / samples_per_revolution * period
+            # Without an rpm, time is measured in revolutions; with a varying one it accumulates.
+            period = 60.0 / rpm_arr[:-1] if rpm is not None else np.ones(n_s - 1)
+            times = np.concatenate([[0.0], np.cumsum(period / samples_per_revolution)])
         if drum_angle is None:
             drum_angle = 2.0 * np.pi * np.arange(n_s) / samples_per_revolution
         if radii is None:
@@ -155,10 +160,13 @@ class Trajectory:
         return Path(path)
 
     @classmethod
-    def read(cls, path: str | Path, samples=slice(None)) -> Trajectory:
-        """Read a trajectory written by drumctl (optionally only some samples)."""
+    def read(cls, path: str | Path, samples: slice = slice(None)) -> Trajectory:
+        """Read a trajectory written by drumctl (optionally a slice of the samples, as in
+        :meth:`select`)."""
         with open_h5(path, KIND) as fh:
             try:
+                spr = int(fh.attrs["samples_per_revolution"])
+                samples, spr = _check_sample_slice(samples, spr)
                 g = fh["samples"]
                 positions = g["positions"][samples]
                 times = g["times"][samples]
@@ -167,7 +175,6 @@ class Trajectory:
                 vel = g["velocities"][samples] if "velocities" in g else None
                 spin = g["spins"][samples] if "spins" in g else None
                 radii = fh["radii"][()]
-                spr = int(fh.attrs["samples_per_revolution"])
                 complete = bool(fh.attrs.get("complete", True))
             except KeyError as exc:
                 raise StoreError(f"{path}: damaged trajectory file, missing {exc}") from None
@@ -176,6 +183,18 @@ class Trajectory:
         if not complete:
             raise StoreError(f"{path}: trajectory was not closed properly (run interrupted)")
         return cls(positions, times, angle, rpm, spr, radii, vel, spin, scene, meta)
+
+
+def _check_sample_slice(samples, spr: int) -> tuple[slice, int]:
+    """The slice and the samples per revolution it leaves (the step must divide ``spr``)."""
+    if not isinstance(samples, slice):
+        raise ValidationError(f"samples = {samples!r}; a slice is required (e.g. slice(10, None) "
+                              "or slice(None, None, 2)), so that revolutions stay countable")
+    step = 1 if samples.step is None else samples.step
+    if step < 1 or spr % step:
+        raise ValidationError(f"samples = {samples!r}: the step {step} must be a positive "
+                              f"divisor of samples_per_revolution = {spr}")
+    return samples, spr // step
 
 
 def _check_samples_per_revolution(spr) -> int:
@@ -388,7 +407,11 @@ def _parse_dump(path: Path):
             if need not in cols:
                 hint = " (scaled coordinates: dump x y z instead)" if "xs" in cols else ""
                 raise StoreError(f"{path}: dump columns {cols} lack {need!r}{hint}")
-        data = np.loadtxt(body, ndmin=2) if n else np.empty((0, len(cols)))
+        try:
+            data = np.loadtxt(body, ndmin=2) if n else np.empty((0, len(cols)))
+        except ValueError as exc:
+            raise StoreError(f"{path}: frame at timestep {step}: unreadable atom line ({exc})"
+                             ) from None
         if data.shape[1] != len(cols):
             raise StoreError(f"{path}: frame at timestep {step} has {data.shape[1]} columns, "
                              f"header names {len(cols)}")

@@ -41,3 +41,15 @@ def test_cli_writes_case(tmp_path, capsys):
     assert main(["export", "liggghts", "-o", str(tmp_path), "--rpm", "60"]) == 0
     assert (tmp_path / "in.drum").exists() and (tmp_path / "drum.stl").exists()
     assert "liggghts -in in.drum" in capsys.readouterr().out
+
+
+def test_dumps_fall_on_the_revolution_grid():
+    for rpm in (40.0, 210.0, 230.0):
+        s = Scene.paper().updated(run={"rpm": rpm})
+        deck = liggghts_deck(s)
+        dt = float(deck.split("\ntimestep ")[1].split()[0])
+        every = int(deck.split("dump dmp all custom ")[1].split()[0])
+        assert dt <= s.time_step
+        assert abs(every * dt * 10 - 60.0 / rpm) < 1e-12 * 60.0 / rpm * 1e3
+        rotate = int(deck.rstrip().splitlines()[-1].split()[1])
+        assert rotate == (s.run.warmup_revolutions + s.run.revolutions) * 10 * every

@@ -107,3 +107,26 @@ def test_liggghts_dump_errors(tmp_path):
         read_liggghts_dump(tmp_path / "c", 1)
     with pytest.raises(StoreError, match="no such"):
         read_liggghts_dump(tmp_path / "missing", 1)
+
+
+def test_select_thins_sampling_and_keeps_revolutions(tmp_path):
+    t = Trajectory.from_arrays(np.zeros((21, 2, 3)), 10, rpm=60.0)
+    half = t.select(slice(None, None, 2))
+    assert half.samples_per_revolution == 5 and half.n_revolutions == t.n_revolutions == 2
+    with pytest.raises(ValidationError, match="divisor"):
+        t.select(slice(None, None, 3))
+    with pytest.raises(ValidationError, match="slice"):
+        t.select(np.arange(3))
+    back = Trajectory.read(t.write(tmp_path / "t.h5"), samples=slice(None, None, 5))
+    assert back.samples_per_revolution == 2 and back.n_samples == 5
+
+
+def test_from_arrays_times_accumulate_under_varying_rpm():
+    t = Trajectory.from_arrays(np.zeros((5, 1, 3)), 2, rpm=[60, 60, 120, 120, 120])
+    np.testing.assert_allclose(t.times, [0, 0.5, 1.0, 1.25, 1.5])
+
+
+def test_liggghts_dump_bad_number_is_a_store_error(tmp_path):
+    _write_dump(tmp_path / "d", [(0, [(1, 1, "nan_x", 0, 0, 1)])])
+    with pytest.raises(StoreError, match="unreadable atom line"):
+        read_liggghts_dump(tmp_path / "d", 1)
