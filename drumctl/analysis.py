@@ -165,6 +165,8 @@ def cdi_many(Ps, r_min: float = 0.0) -> np.ndarray:
     A = np.asarray(Ps, dtype=float)
     if A.ndim != 3 or A.shape[1] != A.shape[2]:
         raise ValidationError(f"Ps has shape {A.shape}; (m, n, n) is required")
+    if not np.all(np.isfinite(A)):
+        raise ValidationError("Ps holds NaN or infinite entries; finite matrices are required")
     return _cdi_from_eigs(np.linalg.eigvals(A), r_min)
 
 
@@ -419,7 +421,7 @@ def mixing_time(P, tol: float = 0.01, method: str = "spectral", k_max: int = 100
 
 def _check_distribution(S, n: int, name: str) -> np.ndarray:
     s = np.asarray(S, dtype=float)
-    if s.shape[0] != n or s.ndim > 2:
+    if s.ndim not in (1, 2) or s.shape[0] != n:
         raise ValidationError(f"{name} has shape {s.shape}; ({n},) or ({n}, m) is required")
     if not np.all(np.isfinite(s)) or s.min() < 0:
         raise ValidationError(f"{name} must hold finite values >= 0 (particle fractions)")
@@ -513,7 +515,10 @@ def regime_guess(cdi_value, rpm=None, scene=None, *, cdi_static: float = 0.05,
         The regime (one of :data:`REGIMES` or ``"unknown"``), with the reason when
         ``explain=True``.
     """
-    c = float(cdi_value)
+    try:
+        c = float(cdi_value)
+    except (TypeError, ValueError):
+        raise ValidationError(f"cdi = {cdi_value!r}; a finite number >= 0 is required") from None
     if not math.isfinite(c) or c < 0:
         raise ValidationError(f"cdi = {cdi_value!r}; a finite number >= 0 is required")
     if rpm is None:

@@ -152,7 +152,6 @@ def _surrogate_demo(models, out: Path):
     S = model.simulate(S0, schedule)
     frac_left = S @ left
     fig, ax = _figure(figsize=(6, 3.2))
-    ax = ax if not isinstance(ax, np.ndarray) else ax.flat[0]
     ax.step(np.arange(len(frac_left)), frac_left, where="post", color="C0")
     ax.set_xlabel("revolution")
     ax.set_ylabel("tagged particles in the left half", color="C0")
@@ -186,12 +185,10 @@ def _schedule_demo(model, out: Path):
                                   method="scp")
     except DrumctlError as exc:
         return {"error": str(exc), "regime": regime}
-    csv = ["revolution,rpm,tv_distance_to_target"]
-    csv += [f"{k + 1},{r:.6g},{d:.6g}" for k, (r, d) in enumerate(zip(res.rpm,
-                                                                      res.distance[1:]))]
-    atomic_write_text(out / "schedule.csv", "\n".join(csv) + "\n")
+    res.write_csv(out / "schedule.csv")
     fig, axes = _figure(2, 1, figsize=(6, 4.4), sharex=True)
-    axes[0].step(np.arange(1, horizon + 1), res.rpm, where="mid", color="C3")
+    axes[0].step(np.arange(horizon + 1), np.append(res.rpm, res.rpm[-1]), where="post",
+                 color="C3")
     axes[0].set_ylabel("rpm")
     axes[0].set_title(f"designed schedule: {lo:g} rpm -> {regime} "
                       f"(ramp <= {ramp:g} rpm/rev)", fontsize=9)

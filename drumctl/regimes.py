@@ -153,6 +153,12 @@ class RegimeClassifier:
             lo = rpm[sel][f < t]
             hi = rpm[sel][f >= t]
             unc.append(float(0.5 * (hi.min() - lo.max())) if lo.size and hi.size else math.inf)
+        if np.any(np.diff(edges) <= 0):
+            raise ValidationError(
+                "the calibration sweep does not order the regimes by speed (rolling < cascading "
+                "< cataracting < centrifuging); fitted Froude edges "
+                f"{', '.join(f'{e:.3g}' for e in edges)} between {', '.join(labels)}: check the "
+                "labels of the sweep points")
         bands = tuple((REGIMES[i], float(cdis[rank == i].min()), float(cdis[rank == i].max()))
                       for i in present)
         return cls(labels, tuple(edges), tuple(unc), bands, (float(fr[0]), float(fr[-1])),

@@ -679,7 +679,7 @@ class SpeedScheduledModel:
 
         method = self._method(method)
         A = self.P(rpm, method=method)
-        sbar = stationary_distribution(A, S0)
+        sbar = self.stationary(rpm, method=method, S0=S0)
         B = (self.dP(rpm, method=method) @ sbar)[:, None]
         n = self.n_cells
         if outputs is None:

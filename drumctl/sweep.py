@@ -295,7 +295,7 @@ def read_index(directory: str | Path) -> dict:
         raise StoreError(f"{path}: no sweep index here") from None
     except json.JSONDecodeError as exc:
         raise StoreError(f"{path}: damaged sweep index: {exc}") from None
-    if data.get("kind") != "sweep":
+    if not isinstance(data, dict) or data.get("kind") != "sweep":
         raise StoreError(f"{path}: not a drumctl sweep index")
     if int(data.get("version", 0)) > INDEX_VERSION:
         raise StoreError(f"{path}: sweep index version {data['version']} is newer than this "
@@ -327,7 +327,14 @@ def plan(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
     directory = Path(directory)
     bed_path = directory / f"bed_{_bed_key(scene)}.h5"
     specs = []
-    for rpm in _check_speeds(rpms):
+    speeds = _check_speeds(rpms)
+    names = [_result_name(r) for r in speeds]
+    if len(set(names)) < len(names):
+        clash = next(r for r, nm in zip(speeds, names) if names.count(nm) > 1)
+        raise ValidationError(f"rpm = {clash!r} is too close to another speed of the sweep: "
+                              "their result files would share a name; use speeds that differ "
+                              "in the first 6 significant digits")
+    for rpm in speeds:
         s = scene.updated(run={"rpm": rpm})
         key = scene_key(s, grid, segment_revolutions, velocities)
         specs.append(JobSpec(rpm, key, s.to_toml(), str(bed_path), str(directory / "jobs" / key),

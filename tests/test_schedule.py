@@ -457,3 +457,10 @@ def test_cli_regimes_from_a_calibration_sweep(tmp_path, model):
     sweep.write_text("rpm,cdi,label\n40,x,rolling\n")
     assert main(["schedule", str(path), "--from-rpm", "40", "--to-regime", "cascading",
                  "--calibration", str(sweep), "--horizon", "10", "-o", str(out)]) == 1
+
+
+def test_calibration_refuses_regimes_out_of_speed_order():
+    sweep = [(40, 5.0, "rolling"), (80, 6.0, "cataracting"), (120, 7.0, "cascading"),
+             (160, 8.0, "rolling")]
+    with pytest.raises(ValidationError, match="does not order the regimes"):
+        RegimeClassifier.calibrate(sweep)

@@ -598,3 +598,14 @@ def test_stationary_of_a_centrifuging_bed_is_the_observed_bed():
     model = SpeedScheduledModel.from_matrices([100.0, 300.0], P, counts)
     np.testing.assert_allclose(model.stationary(300.0), [0.5, 1 / 6, 1 / 3, 0.0])
     np.testing.assert_allclose(model.stationary(100.0), [0.5, 0.5, 0.0, 0.0])
+
+
+def test_statespace_at_a_centrifuging_speed_uses_the_observed_bed():
+    n = 3
+    counts = np.zeros((2, n, n))
+    counts[0] = [[4, 1, 1], [1, 4, 1], [1, 1, 4]]
+    counts[1] = np.diag([10.0, 20.0, 30.0])
+    P = counts / counts.sum(axis=1, keepdims=True)
+    model = SpeedScheduledModel.from_matrices([100.0, 300.0], P, counts)
+    sys_ = model.statespace(300.0)
+    np.testing.assert_allclose(sys_.A, np.eye(n))

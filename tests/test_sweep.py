@@ -171,3 +171,11 @@ def test_rpm_parsing_and_plan_errors(tmp_path):
         plan(tiny_scene(), [10.0], tmp_path, segment_revolutions=0)
     keys = {s.key for s in plan(tiny_scene(), [10.0, 20.0], tmp_path)}
     assert len(keys) == 2
+
+
+def test_index_of_another_shape_and_clashing_speeds(tmp_path):
+    (tmp_path / "index.json").write_text("[1, 2]")
+    with pytest.raises(StoreError, match="not a drumctl sweep index"):
+        read_index(tmp_path)
+    with pytest.raises(ValidationError, match="too close"):
+        plan(tiny_scene(), [100.0001, 100.0002], tmp_path)

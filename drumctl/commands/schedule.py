@@ -119,8 +119,10 @@ def _write(result, out: Path, prefix: str, plot: bool) -> None:
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
 
+        from drumctl.store import save_figure
+
         axes = result.plot()
         fig = axes[0].figure
         fig.tight_layout()
-        fig.savefig(out / f"{prefix}schedule.png", dpi=120)
+        save_figure(fig, out / f"{prefix}schedule.png", dpi=120)
         plt.close(fig)
