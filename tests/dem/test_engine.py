@@ -59,6 +59,9 @@ def test_same_seed_same_trajectory_bit_for_bit(tiny):
     b = run(tiny, progress=False, velocities=True)
     np.testing.assert_array_equal(a.positions, b.positions)
     np.testing.assert_array_equal(a.velocities, b.velocities)
+    # ... and the seed matters: another seed fills the drum differently.
+    c = run(tiny.updated(run={"seed": tiny.run.seed + 1}), progress=False)
+    assert not np.array_equal(a.positions, c.positions)
 
 
 def test_restart_from_a_checkpoint_continues_exactly(tiny, tiny_bed):

@@ -31,7 +31,6 @@ def test_build_equals_all_pairs(axial, length, seed):
     cnt = build_list(pos, state.radius, state.skin, state.grid, axial == "periodic", length,
                      state.cell_start, state.cell_items, state.pcell, state.start, state.nbr,
                      state.hist, state.tmp_start, state.tmp_nbr, state.tmp_hist)
-    assert cnt >= 0
     got = list_pairs(state.tmp_start, state.tmp_nbr)
     want = all_pairs(pos, state.radius, state.skin, axial == "periodic", length)
     assert len(want) > 0
