@@ -348,12 +348,13 @@ class CellGrid:
     def from_h5(cls, group) -> CellGrid:
         """Read a grid written by :meth:`to_h5`."""
         from drumctl.errors import StoreError
+        from drumctl.store import attr_text
 
         try:
-            kind = _as_str(group.attrs["cell_grid_kind"])
+            kind = attr_text(group.attrs["cell_grid_kind"])
             diameter = float(group.attrs["cell_grid_diameter"])
             shape = tuple(int(s) for s in np.atleast_1d(group.attrs["cell_grid_shape"]))
-            name = _as_str(group.attrs["cell_grid_name"])
+            name = attr_text(group.attrs["cell_grid_name"])
             polygons = ()
             if kind == "polygons":
                 verts = group["cell_polygon_vertices"][()]
@@ -363,10 +364,6 @@ class CellGrid:
         except KeyError as exc:
             raise StoreError(f"damaged cell grid in {group.name!r}: missing {exc}") from None
         return cls(kind, diameter, shape, polygons, name)
-
-
-def _as_str(v) -> str:
-    return v.decode() if isinstance(v, bytes) else str(v)
 
 
 def _shoelace(p: np.ndarray):

@@ -44,7 +44,7 @@ import numpy as np
 from numba import njit
 
 from drumctl.errors import StoreError, ValidationError
-from drumctl.store import atomic_h5, open_h5, read_scene
+from drumctl.store import atomic_h5, attr_text, open_h5, read_meta, read_scene
 
 KIND = "transition_model"
 MODES = ("sliding", "strided")
@@ -541,14 +541,14 @@ class TransitionModel:
                 lag = int(fh.attrs["lag"])
                 spr = int(fh.attrs["samples_per_revolution"])
                 rpm = float(fh.attrs["rpm"])
-                mode = _s(fh.attrs["mode"])
-                corr = _s(fh.attrs["count_correction"])
+                mode = attr_text(fh.attrs["mode"])
+                corr = attr_text(fh.attrs["count_correction"])
                 prior = float(fh.attrs["prior"])
             except KeyError as exc:
                 raise StoreError(f"{path}: damaged transition model file, missing {exc}") \
                     from None
             grid = CellGrid.from_h5(fh["grid"]) if "grid" in fh else None
-            meta = {k[5:]: _plain(v) for k, v in fh.attrs.items() if k.startswith("meta_")}
+            meta = read_meta(fh)
             scene = read_scene(fh)
         return cls(P, counts, visited, lag, spr, None if math.isnan(rpm) else rpm, grid, scene,
                    mode, eff, corr, prior, meta)
@@ -605,16 +605,6 @@ class CDISummary:
                 f"({pct}: {self.corrected_low:.4f} .. {self.corrected_high:.4f}); resolved "
                 f"CDI (modes with r > {self.noise_radius:.3g}) = {self.resolved:.4f} "
                 f"({pct}: {self.resolved_low:.4f} .. {self.resolved_high:.4f})")
-
-
-def _s(v) -> str:
-    return v.decode() if isinstance(v, bytes) else str(v)
-
-
-def _plain(v):
-    if isinstance(v, np.generic):
-        return v.item()
-    return _s(v) if isinstance(v, bytes) else v
 
 
 def check_stochastic(P, name: str = "P", atol: float = 1e-8) -> np.ndarray:

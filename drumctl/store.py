@@ -17,6 +17,8 @@ import os
 import tempfile
 from pathlib import Path
 
+import numpy as np
+
 from drumctl.errors import StoreError
 
 SCHEMA_VERSION = 1
@@ -138,11 +140,24 @@ def read_scene(fh):
 
 def _attr_str(fh, name: str) -> str | None:
     value = fh.attrs.get(name)
-    if value is None:
-        return None
-    if isinstance(value, bytes):
-        return value.decode("utf-8")
-    return str(value)
+    return None if value is None else attr_text(value)
+
+
+def attr_text(value) -> str:
+    """An HDF5 attribute as text (h5py returns bytes or str depending on how it was written)."""
+    return value.decode("utf-8") if isinstance(value, bytes) else str(value)
+
+
+def attr_value(value):
+    """An HDF5 attribute as a plain Python value: numpy scalars unwrapped, bytes decoded."""
+    if isinstance(value, np.generic):
+        return value.item()
+    return attr_text(value) if isinstance(value, bytes) else value
+
+
+def read_meta(fh) -> dict:
+    """The ``meta_<key>`` attributes of an open drumctl file, as ``{key: value}``."""
+    return {k[5:]: attr_value(v) for k, v in fh.attrs.items() if k.startswith("meta_")}
 
 
 def save_figure(fig, path: str | Path, **kwargs) -> Path:

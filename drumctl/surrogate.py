@@ -1091,7 +1091,7 @@ def read_model(path) -> SpeedScheduledModel:
         If the file is missing, damaged or of another kind.
     """
     from drumctl.errors import StoreError
-    from drumctl.store import open_h5, read_scene
+    from drumctl.store import attr_text, open_h5, read_scene
 
     with open_h5(path, KIND) as fh:
         try:
@@ -1100,8 +1100,7 @@ def read_model(path) -> SpeedScheduledModel:
             visited = fh["visited"][()]
             counts = fh["counts"][()] if "counts" in fh else None
             lag = float(fh.attrs["lag_revolutions"])
-            method = fh.attrs.get("method", "linear")
-            method = method.decode() if isinstance(method, bytes) else str(method)
+            method = attr_text(fh.attrs.get("method", "linear"))
             grid = None
             if "grid" in fh:
                 from drumctl.cells import CellGrid

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from drumctl.errors import StoreError, ValidationError
-from drumctl.store import atomic_h5, open_h5, read_scene
+from drumctl.store import atomic_h5, open_h5, read_meta, read_scene
 
 KIND = "trajectory"
 
@@ -178,7 +178,7 @@ class Trajectory:
                 complete = bool(fh.attrs.get("complete", True))
             except KeyError as exc:
                 raise StoreError(f"{path}: damaged trajectory file, missing {exc}") from None
-            meta = {k[5:]: _plain(v) for k, v in fh.attrs.items() if k.startswith("meta_")}
+            meta = read_meta(fh)
             scene = read_scene(fh)
         if not complete:
             raise StoreError(f"{path}: trajectory was not closed properly (run interrupted)")
@@ -201,14 +201,6 @@ def _check_samples_per_revolution(spr) -> int:
     if isinstance(spr, bool) or not isinstance(spr, (int, np.integer)) or spr < 1:
         raise ValidationError(f"samples_per_revolution = {spr!r}; a positive integer is required")
     return int(spr)
-
-
-def _plain(v):
-    if isinstance(v, np.generic):
-        return v.item()
-    if isinstance(v, bytes):
-        return v.decode()
-    return v
 
 
 class TrajectoryWriter:

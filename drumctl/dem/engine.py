@@ -156,7 +156,7 @@ class Bed:
     @classmethod
     def read(cls, path: str | Path) -> Bed:
         """Read a bed written by :meth:`write`."""
-        from drumctl.store import open_h5, read_scene
+        from drumctl.store import open_h5, read_meta, read_scene
 
         with open_h5(path, BED_KIND) as fh:
             try:
@@ -165,8 +165,7 @@ class Bed:
                 scalars = {name: float(fh.attrs[name]) for name in ("time", "drum_angle", "rpm")}
             except KeyError as exc:
                 raise StoreError(f"{path}: damaged bed file, missing {exc}") from None
-            meta = {k[5:]: (v.item() if isinstance(v, np.generic) else v)
-                    for k, v in fh.attrs.items() if k.startswith("meta_")}
+            meta = read_meta(fh)
             scene = read_scene(fh)
         return cls(**data, **scalars, scene=scene, meta=meta)
 
