@@ -19,21 +19,18 @@ from pathlib import Path
 import numpy as np
 
 from drumctl import analysis, plots
-from drumctl.analysis import regime_guess
+from drumctl.analysis import PAPER_REGIME_RPM, regime_guess
 from drumctl.commands.sweep import plot_sweep
 from drumctl.kinematics import label_trajectory
 from drumctl.scene import Scene
 from drumctl.store import atomic_write_text, save_figure
-from drumctl.sweep import run_sweep
+from drumctl.sweep import parse_rpm_list, run_sweep
 
 SPEEDS = (10.0, 40.0, 70.0, 100.0, 120.0, 150.0, 180.0, 210.0, 230.0, 260.0, 290.0, 320.0)
 FIG4_SPEEDS = (40.0, 150.0, 210.0, 230.0)
-PAPER_TABLE = (("rolling", 0.0, 120.0), ("cascading", 120.0, 180.0),
-               ("cataracting", 180.0, 230.0), ("centrifuging", 230.0, float("inf")))
-
-
 def paper_regime(rpm: float) -> str:
-    return next(name for name, lo, hi in PAPER_TABLE if lo <= rpm < hi)
+    """The paper's regime table (rpm bands of its drum)."""
+    return next(name for name, lo, hi in PAPER_REGIME_RPM if lo <= rpm < hi)
 
 
 def main(argv=None) -> int:
@@ -45,7 +42,7 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", type=int)
     args = ap.parse_args(argv)
 
-    speeds = [float(v) for v in args.rpm_list.split(",")] if args.rpm_list else list(SPEEDS)
+    speeds = parse_rpm_list(args.rpm_list) if args.rpm_list else list(SPEEDS)
     speeds = sorted(set(speeds) | set(FIG4_SPEEDS))
     scene = Scene.paper().updated(run={"revolutions": args.revolutions,
                                        "warmup_revolutions": args.warmup})
