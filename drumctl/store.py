@@ -166,6 +166,8 @@ def save_figure(fig, path: str | Path, **kwargs) -> Path:
     tmp = _temporary_sibling(path)
     try:
         fig.savefig(tmp, format=path.suffix.lstrip(".") or "png", **kwargs)
+        with open(tmp, "rb+") as raw:
+            os.fsync(raw.fileno())
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)

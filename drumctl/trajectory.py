@@ -185,6 +185,14 @@ class Trajectory:
         return cls(positions, times, angle, rpm, spr, radii, vel, spin, scene, meta)
 
 
+def _check_meta(key, value) -> None:
+    ok = isinstance(value, (str, bool, int, float, np.generic)) or (
+        isinstance(value, np.ndarray) and value.ndim == 1 and value.dtype.kind in "biuf")
+    if not ok:
+        raise ValidationError(f"meta[{key!r}] = {value!r}: a number, string, bool or 1-D "
+                              "numeric array is required (it is stored as an HDF5 attribute)")
+
+
 def _check_sample_slice(samples, spr: int) -> tuple[slice, int]:
     """The slice and the samples per revolution it leaves (the step must divide ``spr``)."""
     if not isinstance(samples, slice):
@@ -225,8 +233,20 @@ class TrajectoryWriter:
         self.path = Path(path)
         self.radii = np.asarray(radii, dtype=float)
         self.n_particles = self.radii.shape[0]
+        for key, value in (meta or {}).items():
+            _check_meta(key, value)
         self._ctx = atomic_h5(self.path, KIND, scene=scene)
         self._fh = self._ctx.__enter__()
+        try:
+            g = self._create(samples_per_revolution, velocities, spins, meta, chunk_samples)
+        except BaseException:
+            self._ctx.__exit__(RuntimeError, RuntimeError("writer setup failed"), None)
+            raise
+        self._group = g
+        self.n_samples = 0
+        self._closed = False
+
+    def _create(self, samples_per_revolution, velocities, spins, meta, chunk_samples):
         fh = self._fh
         fh.attrs["samples_per_revolution"] = int(samples_per_revolution)
         fh.attrs["complete"] = False
@@ -243,9 +263,7 @@ class TrajectoryWriter:
                              chunks=chunk)
         for name in ("times", "drum_angle", "rpm"):
             g.create_dataset(name, shape=(0,), maxshape=(None,), dtype="f8", chunks=(1024,))
-        self._group = g
-        self.n_samples = 0
-        self._closed = False
+        return g
 
     def append(self, position, time, angle, rpm, velocity=None, spin=None) -> None:
         """Append one sample (position of shape (n_particles, 3))."""

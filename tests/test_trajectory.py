@@ -130,3 +130,9 @@ def test_liggghts_dump_bad_number_is_a_store_error(tmp_path):
     _write_dump(tmp_path / "d", [(0, [(1, 1, "nan_x", 0, 0, 1)])])
     with pytest.raises(StoreError, match="unreadable atom line"):
         read_liggghts_dump(tmp_path / "d", 1)
+
+
+def test_writer_refuses_meta_hdf5_cannot_store_and_leaves_no_file(tmp_path):
+    with pytest.raises(ValidationError, match=r"meta\['bad'\]"):
+        TrajectoryWriter(tmp_path / "t.h5", np.ones(2), 2, meta={"bad": None})
+    assert list(tmp_path.iterdir()) == []
