@@ -145,6 +145,11 @@ def main(argv=None) -> int:
     if args.ref_revolutions < 2:
         ap.error("--ref-revolutions must be at least 2 (it is split into halves)")
 
+    # Every drumctl module this study uses is loaded now, not on first use minutes later: the
+    # tree is shared and edited while a study runs.
+    import drumctl.analysis  # noqa: F401
+    import drumctl.kinematics  # noqa: F401
+    import drumctl.markov  # noqa: F401
     from drumctl.cells import CellGrid
 
     t_start = time.perf_counter()
