@@ -608,22 +608,26 @@ class CDISummary:
 
 
 def check_stochastic(P, name: str = "P", atol: float = 1e-8) -> np.ndarray:
-    """Raise unless ``P`` is a finite column-stochastic matrix (entries >= 0, columns sum to 1)."""
+    """Raise unless ``P`` is a finite column-stochastic matrix, or a stack ``(..., n, n)`` of
+    them (entries >= 0, columns sum to 1 within ``atol * (n + 1)``); returns it as float."""
     P = np.asarray(P, dtype=float)
-    if P.ndim != 2 or P.shape[0] != P.shape[1] or P.shape[0] < 1:
-        raise ValidationError(f"{name} has shape {P.shape}; a square (n, n) matrix is required")
+    if P.ndim < 2 or P.shape[-1] != P.shape[-2] or P.shape[-1] < 1:
+        raise ValidationError(f"{name} has shape {P.shape}; a square (n, n) matrix (or a stack "
+                              "(..., n, n)) is required")
     if not np.all(np.isfinite(P)):
         raise ValidationError(f"{name} holds non-finite entries")
     if P.min() < -atol:
-        i, j = np.unravel_index(np.argmin(P), P.shape)
-        raise ValidationError(f"{name}[{i}, {j}] = {P[i, j]:.3g} < 0; transition probabilities "
-                              "must be >= 0")
-    dev = np.abs(P.sum(axis=0) - 1.0)
-    if dev.max() > atol * P.shape[0] + atol:
-        j = int(np.argmax(dev))
-        raise ValidationError(f"column {j} of {name} sums to {P[:, j].sum():.12g}; {name} must be "
-                              "column-stochastic (P[to, from], every column sums to 1; transpose "
-                              "a row-stochastic matrix)")
+        where = np.unravel_index(np.argmin(P), P.shape)
+        raise ValidationError(f"{name}{list(where)} = {P[where]:.3g} < 0; transition "
+                              "probabilities must be >= 0")
+    sums = P.sum(axis=-2)
+    dev = np.abs(sums - 1.0)
+    if dev.max() > atol * P.shape[-1] + atol:
+        where = np.unravel_index(np.argmax(dev), dev.shape)
+        raise ValidationError(f"column {where[-1]} of {name}{list(where[:-1]) or ''} sums to "
+                              f"{sums[where]:.12g}; {name} must be column-stochastic "
+                              "(P[to, from], every column sums to 1; transpose a row-stochastic "
+                              "matrix)")
     return P
 
 

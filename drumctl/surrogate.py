@@ -37,6 +37,7 @@ import numpy as np
 
 from drumctl.analysis import stationary_distribution
 from drumctl.errors import ValidationError
+from drumctl.markov import check_stochastic
 
 KIND = "surrogate"
 
@@ -46,7 +47,6 @@ METHODS = ("linear", "count-weighted", "nearest", "pchip", "cubic")
 TAG_REGIONS = ("all", "left-half", "right-half", "top", "bottom")
 """Named tagged subsets: halves of the bed about its (stationary) centre of mass."""
 
-_STOCHASTIC_TOL = 1e-8
 
 
 # ----------------------------------------------------------------------------------------------
@@ -109,26 +109,6 @@ def _simplex_projection_tangent(Pproj: np.ndarray, G: np.ndarray) -> np.ndarray:
     k = support.sum(axis=0)
     mean = np.where(support, G, 0.0).sum(axis=0) / np.maximum(k, 1)
     return np.where(support, G - mean[None, :], 0.0)
-
-
-def check_stochastic(name: str, P: np.ndarray, tol: float = _STOCHASTIC_TOL) -> np.ndarray:
-    """Return ``P`` (stack of) column-stochastic matrices as float, or raise ValidationError."""
-    P = np.asarray(P, dtype=float)
-    if P.ndim < 2 or P.shape[-1] != P.shape[-2]:
-        raise ValidationError(f"{name} has shape {P.shape}; square matrices (..., n, n) are "
-                              "required")
-    if not np.all(np.isfinite(P)):
-        raise ValidationError(f"{name} has non-finite entries; finite probabilities are required")
-    if P.min(initial=0.0) < -tol:
-        raise ValidationError(f"{name} has a negative entry ({P.min():.3g}); column-stochastic "
-                              "matrices P[to, from] with entries >= 0 are required")
-    sums = P.sum(axis=-2)
-    bad = np.abs(sums - 1.0)
-    if bad.size and bad.max() > 1e-6:
-        where = np.unravel_index(np.argmax(bad), bad.shape)
-        raise ValidationError(f"{name}: column {where[-1]} sums to {sums[where]:.6g} (index "
-                              f"{where}); columns of P[to, from] must sum to 1")
-    return P
 
 
 # ----------------------------------------------------------------------------------------------
@@ -209,7 +189,7 @@ class SpeedScheduledModel:
         if r.ndim != 1 or r.size == 0 or not np.all(np.isfinite(r)):
             raise ValidationError(f"rpms = {rpms!r} is not allowed: a non-empty 1-D sequence of "
                                   "finite speeds is required")
-        P = check_stochastic("P_stack", P_stack)
+        P = check_stochastic(P_stack, "P_stack")
         if P.ndim != 3 or P.shape[0] != r.size:
             raise ValidationError(f"P_stack has shape {P.shape}; ({r.size}, n, n) is required "
                                   f"(one matrix per speed in rpms)")

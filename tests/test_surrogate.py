@@ -75,7 +75,7 @@ def test_from_matrices_sorts_speeds_and_keeps_pairs(model):
     (dict(rpms=[40.0, 100.0, 150.0]), "one matrix per speed"),
     (dict(rpms=[40.0, np.nan, 150.0, 220.0]), "finite"),
     (dict(P_scale=1.1), "sums to"),
-    (dict(P_neg=True), "negative"),
+    (dict(P_neg=True), "< 0"),
     (dict(counts_shape=True), "counts has shape"),
     (dict(method="spline9"), "method"),
 ])
