@@ -335,7 +335,7 @@ def stationary_distribution(P, S0=None) -> np.ndarray:
         pi = np.zeros(n)
         pi[keep[0]] = _gth(A[np.ix_(keep[0], keep[0])])
         return pi
-    s0 = _check_distribution(S0, n, "S0")
+    s0 = check_distribution(S0, n, "S0", normalised=False)
     s0 = s0 / s0.sum()
     absorb = _absorption(A, classes)  # (n_classes, n): probability of ending in class c
     pi = np.zeros(n)
@@ -419,14 +419,27 @@ def mixing_time(P, tol: float = 0.01, method: str = "spectral", k_max: int = 100
     return math.inf
 
 
-def _check_distribution(S, n: int, name: str) -> np.ndarray:
+def check_distribution(S, n: int, name: str = "S", *, normalised: bool = True,
+                       tol: float = 1e-6) -> np.ndarray:
+    """Return ``S``, shape (n,) or (n, m), as float if every column is a distribution.
+
+    ``normalised=True`` requires each column to sum to 1 within ``tol``; ``False`` accepts
+    any non-negative column with positive mass (a count vector, say).
+    """
     s = np.asarray(S, dtype=float)
     if s.ndim not in (1, 2) or s.shape[0] != n:
-        raise ValidationError(f"{name} has shape {s.shape}; ({n},) or ({n}, m) is required")
-    if not np.all(np.isfinite(s)) or s.min() < 0:
-        raise ValidationError(f"{name} must hold finite values >= 0 (particle fractions)")
-    if np.any(s.sum(axis=0) <= 0):
+        raise ValidationError(f"{name} has shape {s.shape}; ({n},) or ({n}, m) is required "
+                              "(one fraction per cell)")
+    if not np.all(np.isfinite(s)) or s.min(initial=0.0) < -tol:
+        raise ValidationError(f"{name} has negative or non-finite entries; fractions of "
+                              "particles per cell must be finite and >= 0")
+    sums = np.atleast_1d(s.sum(axis=0))
+    if np.any(sums <= 0):
         raise ValidationError(f"{name} sums to 0; a distribution needs positive mass")
+    if normalised and np.any(np.abs(sums - 1.0) > tol):
+        bad = sums[np.argmax(np.abs(sums - 1.0))]
+        raise ValidationError(f"{name} sums to {bad:.6g}; each distribution must sum to 1 "
+                              "(normalise it)")
     return s
 
 
@@ -467,7 +480,7 @@ def propagate(P, S0, k: int) -> np.ndarray:
         Steps (>= 0).
     """
     A = _as_matrix(P)
-    s0 = _check_distribution(S0, A.shape[0], "S0")
+    s0 = check_distribution(S0, A.shape[0], "S0", normalised=False)
     mass = s0.sum(axis=0)
     S = matrix_power(A, k) @ s0
     np.maximum(S, 0.0, out=S)

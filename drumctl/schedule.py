@@ -75,8 +75,9 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from drumctl.analysis import check_distribution
 from drumctl.errors import ScheduleInfeasibleError, ValidationError
-from drumctl.surrogate import SpeedScheduledModel, check_distribution, tv_distance
+from drumctl.surrogate import SpeedScheduledModel, tv_distance
 
 KIND = "schedule"
 NORMS = ("sq", "l1")
@@ -219,7 +220,7 @@ def regime_target(model: SpeedScheduledModel, regime: str, *, classifier=None,
 def distribution_target(model: SpeedScheduledModel, S, *, tolerance: float = 0.05) -> Target:
     """Target a given distribution ``S`` (n,) of the bed over the cells."""
     _check_model(model)
-    S = check_distribution("target", S, model.n_cells)
+    S = check_distribution(S, model.n_cells, "target")
     if S.ndim != 1:
         raise ValidationError(f"target has shape {S.shape}; one distribution ({model.n_cells},) "
                               "is required")
@@ -236,7 +237,7 @@ def mixing_target(model: SpeedScheduledModel, *, bed=None, tolerance: float = 0.
     """
     _check_model(model)
     if bed is not None:
-        bed = check_distribution("bed", bed, model.n_cells)
+        bed = check_distribution(bed, model.n_cells, "bed")
         if bed.ndim != 1:
             raise ValidationError(f"bed has shape {bed.shape}; ({model.n_cells},) is required")
     return Target("mixing", np.zeros(model.n_cells), _check_tolerance(tolerance), bed=bed)
@@ -506,7 +507,7 @@ def make_problem(model: SpeedScheduledModel, target: Target, *, from_rpm, horizo
             raise ValidationError(f"from_rpm = {w0:g} lies outside the identified range "
                                   f"[{rlo:g}, {rhi:g}]; pass S0 (the bed's distribution)")
         S0 = model.stationary(w0, method=interp)
-    S0 = check_distribution("S0", S0, n)
+    S0 = check_distribution(S0, n, "S0")
     if S0.ndim != 1:
         raise ValidationError(f"S0 has shape {S0.shape}; one distribution ({n},) is required")
     if target.kind == "mixing":

@@ -35,7 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from drumctl.analysis import stationary_distribution
+from drumctl.analysis import check_distribution, stationary_distribution
 from drumctl.errors import ValidationError
 from drumctl.markov import check_stochastic
 
@@ -505,7 +505,7 @@ class SpeedScheduledModel:
             ``S(0) ... S(K)`` (or the outputs), row ``k`` after ``k`` steps.
         """
         n = self.n_cells
-        S0 = check_distribution("S0", S0, n)
+        S0 = check_distribution(S0, n, "S0")
         mats, index = self.schedule_matrices(rpm_schedule, method=method, clamp=clamp)
         C = None
         if outputs is not None:
@@ -924,23 +924,6 @@ def pool_counts_by_speed(cell_traj, rpm_per_sample, rpms, lag: int, *, mode: str
     starts = start_samples(traj.shape[0], lag, mode)
     n_unmatched = int((~matched[starts]).sum()) * traj.shape[1]
     return out, n_unmatched
-
-def check_distribution(name: str, S, n: int, tol: float = 1e-6) -> np.ndarray:
-    """Return ``S`` (n,) or (n, m) as float if every column is a probability vector."""
-    S = np.asarray(S, dtype=float)
-    if S.ndim not in (1, 2) or S.shape[0] != n:
-        raise ValidationError(f"{name} has shape {S.shape}; ({n},) or ({n}, m) is required "
-                              f"(one fraction per cell)")
-    if not np.all(np.isfinite(S)) or S.min(initial=0.0) < -tol:
-        raise ValidationError(f"{name} has negative or non-finite entries; fractions of "
-                              "particles per cell must be >= 0")
-    sums = S.sum(axis=0)
-    if np.any(np.abs(sums - 1.0) > tol):
-        bad = np.atleast_1d(sums)[np.argmax(np.abs(np.atleast_1d(sums) - 1.0))]
-        raise ValidationError(f"{name} sums to {bad:.6g}; each distribution must sum to 1 "
-                              "(normalise it)")
-    return S
-
 
 def _check_schedule(rpm_schedule) -> np.ndarray:
     try:
