@@ -65,6 +65,12 @@ def quickstart(out_dir: str | Path = "drumctl-quickstart", *, full: bool = False
     sweep = run_sweep(scene, speeds, out / "sweep", progress=progress, workers=workers,
                       log=log)
     timings["DEM sweep + identification"] = time.perf_counter() - t0
+    resumed = sum(j.status == "skipped" for j in sweep.jobs)
+    if resumed:
+        timings[f"DEM sweep + identification ({resumed} speeds resumed)"] = timings.pop(
+            "DEM sweep + identification")
+    timings["DEM jobs, summed over speeds (they run in parallel)"] = sum(
+        j.wall_time for j in sweep.jobs)
     if not sweep.finished:
         raise_failed(sweep)
     t = time.perf_counter()
