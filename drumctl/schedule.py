@@ -926,11 +926,16 @@ def solve_scp(problem: ScheduleProblem, *, start=None, solver: str | None = None
                                   "switching times need not fit the SCP's dwell blocks")
         cands = [] if mode == "levels" else [initial_schedule(p)]
         if mode != "ramp" and p.dwell == 1:
-            try:
-                cands.append(solve_milp(p, raise_infeasible=False, time_limit=0.5).rpm)
-            except ScheduleInfeasibleError:
-                if mode == "levels":
-                    raise
+            inside = [r for r in p.model.rpms if lo - 1e-9 <= r <= hi + 1e-9]
+            if inside:
+                try:
+                    cands.append(solve_milp(p, raise_infeasible=False, time_limit=0.5).rpm)
+                except ScheduleInfeasibleError:
+                    if mode == "levels":
+                        raise
+            elif mode == "levels":
+                raise ValidationError(f"start = 'levels': no identified speed lies inside "
+                                      f"bounds {p.bounds}")
         s0 = min(cands, key=p.cost)
         theta = (B.T @ s0) / counts
     else:

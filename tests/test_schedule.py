@@ -464,3 +464,11 @@ def test_calibration_refuses_regimes_out_of_speed_order():
              (160, 8.0, "rolling")]
     with pytest.raises(ValidationError, match="does not order the regimes"):
         RegimeClassifier.calibrate(sweep)
+
+
+def test_scp_between_identified_speeds(model):
+    # Bounds that hold no identified speed: the level start does not exist, SCP still works.
+    tgt = sch.distribution_target(model, model.stationary(160.0))
+    p = sch.make_problem(model, tgt, from_rpm=40.0, horizon=8, max_ramp=5.0, bounds=(41.0, 61.0))
+    r = sch.solve_scp(p, raise_infeasible=False, max_iter=15)
+    assert p.violations(r.rpm) == []
