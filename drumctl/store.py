@@ -32,19 +32,26 @@ def _temporary_sibling(path: Path) -> Path:
     return Path(tmp)
 
 
-def atomic_write_text(path: str | Path, text: str) -> Path:
-    """Write ``text`` to ``path`` atomically; returns the path."""
-    path = Path(path)
+@contextlib.contextmanager
+def _atomic_path(path: Path):
+    """Yield a temporary sibling of ``path``; on success flush it to disk and move it into
+    place, on any failure remove it."""
     tmp = _temporary_sibling(path)
     try:
-        with open(tmp, "w", encoding="utf-8") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
+        yield tmp
+        with open(tmp, "rb+") as raw:
+            os.fsync(raw.fileno())
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+
+
+def atomic_write_text(path: str | Path, text: str) -> Path:
+    """Write ``text`` to ``path`` atomically; returns the path."""
+    path = Path(path)
+    with _atomic_path(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")
     return path
 
 
@@ -69,20 +76,13 @@ def atomic_h5(path: str | Path, kind: str, *, scene=None):
     import h5py
 
     path = Path(path)
-    tmp = _temporary_sibling(path)
-    try:
+    with _atomic_path(path) as tmp:
         with h5py.File(tmp, "w") as fh:
             fh.attrs["drumctl_kind"] = kind
             fh.attrs["drumctl_schema"] = SCHEMA_VERSION
             if scene is not None:
                 fh.attrs["scene_toml"] = scene.to_toml()
             yield fh
-        with open(tmp, "rb+") as raw:
-            os.fsync(raw.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
 
 
 @contextlib.contextmanager
@@ -163,13 +163,6 @@ def read_meta(fh) -> dict:
 def save_figure(fig, path: str | Path, **kwargs) -> Path:
     """Save a matplotlib figure atomically (the format follows the suffix of ``path``)."""
     path = Path(path)
-    tmp = _temporary_sibling(path)
-    try:
+    with _atomic_path(path) as tmp:
         fig.savefig(tmp, format=path.suffix.lstrip(".") or "png", **kwargs)
-        with open(tmp, "rb+") as raw:
-            os.fsync(raw.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
     return path
