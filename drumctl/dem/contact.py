@@ -109,6 +109,22 @@ def make_params(scene, skin: float, *, wall_youngs_modulus=None, wall_poisson_ra
     return prm
 
 
+def _source_hash() -> str:
+    """Hash of the DEM sources: part of every stable id, so that a kernel cached on disk is
+    never reused against other versions of the kernels it calls (numba re-validates a cached
+    function against its own file only, not against the files of the kernels it links)."""
+    import hashlib
+    from pathlib import Path
+
+    h = hashlib.sha256()
+    for path in sorted(Path(__file__).parent.glob("*.py")):
+        h.update(path.read_bytes())
+    return h.hexdigest()[:16]
+
+
+_SOURCE_HASH = _source_hash()
+
+
 def stable_ids(tag: str, **kernels) -> None:
     """Give factory-made dispatchers a fixed identity, so that ``cache=True`` works for them.
 
@@ -121,7 +137,7 @@ def stable_ids(tag: str, **kernels) -> None:
     """
     for name, disp in kernels.items():
         try:
-            disp._set_uuid(f"drumctl.dem.{tag}.{name}")
+            disp._set_uuid(f"drumctl.dem.{_SOURCE_HASH}.{tag}.{name}")
         except (AttributeError, AssertionError):  # pragma: no cover - other numba versions
             pass
 

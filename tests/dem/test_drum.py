@@ -86,3 +86,17 @@ def test_paper_drum_corotates_at_three_times_critical():
           f"{100 * np.mean(ratio > 0.95):.0f} % of particle samples above 0.95")
     assert np.median(ratio) > 0.95
     assert np.mean(ratio > 0.95) > 0.8
+
+
+def test_periodic_then_walls_in_one_process_keeps_the_end_walls():
+    # Both feature sets' kernels live side by side in one process (and in numba's disk cache):
+    # the walls variant must never run the periodic kernels.
+    from drumctl.scene import Scene
+
+    geometry = {"diameter": 0.04, "length": 0.012}
+    for axial in ("periodic", "walls"):
+        scene = Scene.paper().updated(drum={**geometry, "axial": axial},
+                                      particles={"count": 100})
+        bed = settle(scene, progress=False)
+    z, r = bed.positions[:, 2], bed.radii
+    assert np.all(z >= r * 0.9) and np.all(z <= scene.drum.length - r * 0.9)
