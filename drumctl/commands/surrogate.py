@@ -107,13 +107,18 @@ def _simulate(args) -> int:
         region = np.ones(model.n_cells, bool)
     else:
         tag = _parse_tag(args.tag)
+        if args.clamp:  # the tagged bed is the one at the nearest identified end
+            lo, hi = model.rpm_range
+            w0 = min(max(w0, lo), hi)
         region = model.region(tag, rpm=w0, method=args.method)
         S0 = model.tag(tag, rpm=w0, method=args.method)
     S = model.simulate(S0, sched, method=args.method, clamp=args.clamp)
     # Distance to the steady bed at the speed of each revolution: how far the prediction is
     # from what a steady-state model would assume.
+    speeds = np.append(sched, sched[-1])
+    levels, which = np.unique(speeds, return_inverse=True)
     steady = np.stack([model.stationary(float(w), method=args.method, clamp=args.clamp)
-                       for w in np.append(sched, sched[-1])])
+                       for w in levels])[which]
     tv = tv_distance(S, steady)
     frac = S[:, region].sum(axis=1)
     rpm_col = np.append(sched, np.nan)
