@@ -507,14 +507,7 @@ class SpeedScheduledModel:
         n = self.n_cells
         S0 = check_distribution(S0, n, "S0")
         mats, index = self.schedule_matrices(rpm_schedule, method=method, clamp=clamp)
-        C = None
-        if outputs is not None:
-            C = np.asarray(outputs, dtype=float)
-            if C.ndim == 1:
-                C = C[None, :]
-            if C.ndim != 2 or C.shape[1] != n or not np.all(np.isfinite(C)):
-                raise ValidationError(f"outputs has shape {C.shape}; a finite (p, {n}) matrix is "
-                                      "required")
+        C = None if outputs is None else _check_outputs(outputs, n)
         return _propagate(mats, index, S0, C)
 
     # -- tagged subsets ---------------------------------------------------------------------
@@ -662,15 +655,7 @@ class SpeedScheduledModel:
         sbar = self.stationary(rpm, method=method, S0=S0)
         B = (self.dP(rpm, method=method) @ sbar)[:, None]
         n = self.n_cells
-        if outputs is None:
-            C = np.eye(n)
-        else:
-            C = np.asarray(outputs, dtype=float)
-            if C.ndim == 1:
-                C = C[None, :]
-            if C.ndim != 2 or C.shape[1] != n or not np.all(np.isfinite(C)):
-                raise ValidationError(f"outputs has shape {C.shape}; a finite (p, {n}) matrix is "
-                                      "required")
+        C = np.eye(n) if outputs is None else _check_outputs(outputs, n)
         if deviation:
             from drumctl.reduce import deviation_system
 
@@ -924,6 +909,17 @@ def pool_counts_by_speed(cell_traj, rpm_per_sample, rpms, lag: int, *, mode: str
     starts = start_samples(traj.shape[0], lag, mode)
     n_unmatched = int((~matched[starts]).sum()) * traj.shape[1]
     return out, n_unmatched
+
+def _check_outputs(outputs, n: int) -> np.ndarray:
+    """An output matrix (p, n) of cell groups; a single row may be given as (n,)."""
+    C = np.asarray(outputs, dtype=float)
+    if C.ndim == 1:
+        C = C[None, :]
+    if C.ndim != 2 or C.shape[1] != n or not np.all(np.isfinite(C)):
+        raise ValidationError(f"outputs has shape {C.shape}; a finite (p, {n}) matrix is "
+                              "required")
+    return C
+
 
 def _check_schedule(rpm_schedule) -> np.ndarray:
     try:
