@@ -89,6 +89,15 @@ def first_call_times(scene) -> dict:
     return out
 
 
+def _threading_layer():
+    import numba
+
+    try:
+        return numba.threading_layer()
+    except ValueError:  # no parallel region has run yet
+        return None
+
+
 def measure(name, scene, bed, steps, repeat, threads=1):
     from drumctl.dem.engine import State
     from drumctl.dem.neighbours import build_list
@@ -131,6 +140,7 @@ def measure(name, scene, bed, steps, repeat, threads=1):
         "neighbour_share": min(1.0, rebuilds[i_best] * min(tb) / best),
         "list_entries_per_particle": state.list_size / n,
         "bytes_per_particle": state.nbytes() / n,
+        "threading_layer": _threading_layer() if threads > 1 else None,
     }
 
 
@@ -164,6 +174,11 @@ def main(argv=None) -> int:
         walls = base.updated(drum={"axial": "walls"})
         rows.append(measure("walls", walls, settle(walls, progress=False), args.steps,
                             args.repeat))
+    def steps_for(k):
+        # at least 200 steps, so that the timed run of a big bed includes list rebuilds (one
+        # every ~100 steps): a 20-step run of 200 000 particles times no rebuild at all
+        return max(200, args.steps // k)
+
     sizes = [10] if args.scaling else []
     if args.big:
         sizes.append(100)
@@ -172,12 +187,12 @@ def main(argv=None) -> int:
         sc = periodic.updated(drum={"length": periodic.drum.length * k},
                               particles={"count": periodic.particles.count * k})
         big_bed = tiled_bed(bed, periodic, k)
-        steps = max(20, args.steps // k)
+        steps = steps_for(k)
         rows.append(measure(f"periodic x{k}", sc, big_bed, steps, args.repeat))
         largest = (sc, big_bed, f"periodic x{k}")
     if args.threads > 1:
         sc, b, name = largest
-        steps = max(20, args.steps * periodic.particles.count // sc.particles.count)
+        steps = steps_for(sc.particles.count // periodic.particles.count)
         serial = next(r for r in rows if r["variant"] == name)
         if serial["steps"] != steps:
             serial = measure(name, sc, b, steps, args.repeat)
@@ -209,7 +224,8 @@ def main(argv=None) -> int:
               f"{100 * r['neighbour_share']:>6.1f} {r['rebuilds_per_1000_steps']:>6.1f} "
               f"{r['bytes_per_particle']:>7.0f} {r['first_call_seconds']:>7.2f}")
         if "parallel_speedup" in r:
-            print(f"{'':<24} parallel speed-up over one thread: {r['parallel_speedup']:.2f}x")
+            print(f"{'':<24} parallel speed-up over one thread: {r['parallel_speedup']:.2f}x "
+                  f"(numba threading layer: {r['threading_layer']})")
     for sc_name, info in compile_info.items():
         print(f"first step in a fresh process ({sc_name}): "
               f"{info['cold_cache_seconds']:.1f} s with an empty numba cache (compiling), "

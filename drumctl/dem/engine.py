@@ -171,6 +171,26 @@ class Bed:
 
 
 # ---------------------------------------------------------------------- state
+def _prefer_openmp() -> None:
+    """Try numba's OpenMP threading layer before TBB, unless the user chose a layer.
+
+    A parallel step launches several parallel regions; measured on the 2-core test machine, one
+    region costs about 2 us with OpenMP and 20-120 us with TBB (numba's default first choice),
+    which is more than a whole step of a 2000-particle bed. The priority only matters before
+    numba launches its threads (the first parallel call or ``set_num_threads``); later it is a
+    no-op, and a machine without OpenMP falls back to TBB or numba's own workqueue.
+    """
+    import os
+
+    from numba.core import config
+
+    if os.environ.get("NUMBA_THREADING_LAYER") or os.environ.get(
+            "NUMBA_THREADING_LAYER_PRIORITY"):
+        return
+    if config.THREADING_LAYER == "default":
+        config.THREADING_LAYER_PRIORITY = ["omp", "tbb", "workqueue"]
+
+
 class State:
     """All arrays of a running simulation (structure of arrays, (3, N) float64), preallocated.
 
@@ -206,6 +226,7 @@ class State:
         if self.threads > 1:
             import numba
 
+            _prefer_openmp()
             numba.set_num_threads(min(self.threads, numba.config.NUMBA_NUM_THREADS))
         def c(a):  # always a private C-ordered copy: the bed must never be changed
             return np.array(a, dtype=a.dtype, order="C", copy=True)

@@ -1,0 +1,37 @@
+"""The numba-parallel kernels (``State(threads=2)``) against the serial ones.
+
+The parallel force evaluation sums each thread's forces in a fixed order, so it differs from the
+serial run by rounding only, and a run is reproducible for a given thread count.
+"""
+
+import numpy as np
+
+from drumctl.dem.engine import State
+
+
+def advanced(scene, bed, threads, steps):
+    state = State(scene, bed, threads=threads)
+    state.advance(steps, scene.time_step, 0.0, scene.run.omega, 0.0)
+    return state
+
+
+def test_two_threads_match_the_serial_kernels(tiny, tiny_bed):
+    # 400 steps include list rebuilds, wall contacts and the rotating wall; rounding differences
+    # between the two summation orders grow slowly over so few steps (measured: 6e-14 of a
+    # diameter in position, 2e-11 of the largest force)
+    serial = advanced(tiny, tiny_bed, 1, 400)
+    parallel = advanced(tiny, tiny_bed, 2, 400)
+    assert serial.rebuilds > 0 and parallel.rebuilds == serial.rebuilds
+    scale = tiny.particles.diameter
+    assert np.max(np.abs(parallel.pos - serial.pos)) < 1e-11 * scale
+    vscale = np.max(np.abs(serial.vel))
+    assert np.max(np.abs(parallel.vel - serial.vel)) < 1e-9 * vscale
+    fscale = np.max(np.abs(serial.frc))
+    assert np.max(np.abs(parallel.frc - serial.frc)) < 1e-8 * fscale
+    assert parallel.list_size == serial.list_size
+
+
+def test_two_threads_are_reproducible(tiny, tiny_bed):
+    a = advanced(tiny, tiny_bed, 2, 200)
+    b = advanced(tiny, tiny_bed, 2, 200)
+    assert np.array_equal(a.pos, b.pos) and np.array_equal(a.omg, b.omg)
