@@ -25,10 +25,18 @@ Speeds outside the identified range raise :class:`~drumctl.errors.ValidationErro
 caller passes ``clamp=True`` (then the end matrix is used and the derivative is zero).
 
 One step is one revolution times the identification lag (``lag_revolutions``, 1 by default).
+
+A bed at rest is not a bed in steady motion that happens to occupy the same cells: in its first
+revolution it turns as a solid up to the angle of repose before it avalanches, and cells that the
+moving bed never visits (a flat settled surface) are empty at steady state, so a steady-state P
+freezes the particles there. :meth:`SpeedScheduledModel.with_startup` adds a *start-up operator*,
+P identified from the first revolution of runs started from a settled bed
+(:func:`startup_counts`), which ``simulate(..., from_rest=True)`` uses for the first step.
 """
 
 from __future__ import annotations
 
+import copy
 import functools
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -137,9 +145,13 @@ class SpeedScheduledModel:
         Drum revolutions per step of P.
     method : str
         Default interpolation rule (one of :data:`METHODS`).
+    startup : SpeedScheduledModel or None
+        The start-up operator: the first revolution out of a bed at rest, per speed (see
+        :meth:`with_startup`).
     """
 
-    def __init__(self, rpms, P_stack, counts, visited, grid, scene, lag_revolutions, method):
+    def __init__(self, rpms, P_stack, counts, visited, grid, scene, lag_revolutions, method,
+                 startup=None):
         # Private: use from_matrices(), which validates.
         self.rpms = rpms
         self.P_stack = P_stack
@@ -149,6 +161,7 @@ class SpeedScheduledModel:
         self.scene = scene
         self.lag_revolutions = lag_revolutions
         self.method = method
+        self.startup = startup
         for a in (rpms, P_stack, counts, visited):
             if a is not None:
                 a.setflags(write=False)
@@ -481,7 +494,7 @@ class SpeedScheduledModel:
         return mats, index.reshape(-1)
 
     def simulate(self, S0, rpm_schedule, *, method: str | None = None, clamp: bool = False,
-                 outputs=None) -> np.ndarray:
+                 outputs=None, from_rest: bool = False) -> np.ndarray:
         """Propagate distributions through a speed schedule: S(k+1) = P(w_k) S(k).
 
         Parameters
@@ -498,6 +511,10 @@ class SpeedScheduledModel:
             rows of cell groups). With many distributions (m > n + p) the products of the
             schedule's matrices are formed once and applied to all of S0 in one product,
             which is cheaper than propagating every distribution.
+        from_rest : bool
+            ``S0`` is (part of) a bed at rest: the first step uses the start-up operator at
+            the first speed (see :meth:`with_startup`; speeds outside the start-up runs' range
+            take the nearest end), the others the steady operators.
 
         Returns
         -------
@@ -507,6 +524,13 @@ class SpeedScheduledModel:
         n = self.n_cells
         S0 = check_distribution(S0, n, "S0")
         mats, index = self.schedule_matrices(rpm_schedule, method=method, clamp=clamp)
+        if from_rest:
+            startup = self._require_startup()
+        if from_rest and index.size:
+            w0 = float(_check_schedule(rpm_schedule)[0])
+            mats = np.concatenate([startup.P(w0, clamp=True)[None], mats])
+            index = index + 1
+            index[0] = 0
         C = None if outputs is None else _check_outputs(outputs, n)
         return _propagate(mats, index, S0, C)
 
@@ -761,10 +785,66 @@ class SpeedScheduledModel:
         P = counts_to_P(C)
         if fill_traps:
             P = fill_trap_columns(P, C, self.rpms)
-        return SpeedScheduledModel.from_matrices(
+        out = SpeedScheduledModel.from_matrices(
             self.rpms, P, C, grid=self.grid, scene=self.scene,
             visited=self.visited | (E.sum(axis=1) > 0),
             lag_revolutions=self.lag_revolutions, method=self.method)
+        out.startup = self.startup
+        return out
+
+    def with_startup(self, rpms, counts) -> SpeedScheduledModel:
+        """A copy of the model that also knows the first revolution out of a bed at rest.
+
+        Parameters
+        ----------
+        rpms : array_like, shape (K',)
+            Speeds of the start-up runs (need not be the model's identified speeds).
+        counts : array_like, shape (K', n, n)
+            Transitions of the first step of each run started from a settled bed, per speed
+            (:func:`startup_counts`; several runs at one speed are summed). Cells that no particle
+            left keep a self-loop, as in identification.
+
+        Returns
+        -------
+        SpeedScheduledModel
+            ``simulate(..., from_rest=True)`` then takes its first step with the start-up
+            operator ``P_rest(w_0)``, interpolated linearly between the start-up speeds, and
+            :meth:`rest_occupancy` gives the bed at rest.
+        """
+        C = np.asarray(counts, dtype=float)
+        n = self.n_cells
+        if C.ndim != 3 or C.shape[1:] != (n, n):
+            raise ValidationError(f"counts has shape {C.shape}; (K, {n}, {n}) is required (one "
+                                  "start-up count matrix per speed on the model's grid)")
+        if not np.all(np.isfinite(C)) or C.min(initial=0.0) < 0:
+            raise ValidationError("counts has negative or non-finite entries; counts must be "
+                                  ">= 0")
+        if np.any(C.sum(axis=(1, 2)) <= 0):
+            raise ValidationError("counts holds a speed without any transition; every start-up "
+                                  "speed needs the first step of at least one run")
+        startup = SpeedScheduledModel.from_matrices(
+            rpms, counts_to_P(C), C, grid=self.grid, scene=self.scene,
+            lag_revolutions=self.lag_revolutions, method="linear")
+        out = copy.copy(self)
+        out.startup = startup
+        return out
+
+    def rest_occupancy(self, rpm=None) -> np.ndarray:
+        """The bed at rest: the share of particles per cell at the start of the start-up runs
+        (averaged over the runs; ``rpm`` picks the runs at that speed, interpolated)."""
+        su = self._require_startup()
+        if rpm is None:
+            tot = su._col_totals.sum(axis=0)
+            return tot / tot.sum()
+        return su.occupancy(rpm, clamp=True)
+
+    def _require_startup(self) -> SpeedScheduledModel:
+        if self.startup is None:
+            raise ValidationError("this model has no start-up operator; add one with "
+                                  "model.with_startup(rpms, startup_counts(...)) from DEM runs "
+                                  "started from a settled bed (or `drumctl surrogate build "
+                                  "--startup RUN.h5 ...`)")
+        return self.startup
 
     # -- files ------------------------------------------------------------------------------
 
@@ -855,6 +935,34 @@ def fill_trap_columns(P, C, rpms) -> np.ndarray:
                 q = donors[np.lexsort((r[donors], np.abs(r[donors] - r[k])))[0]]
                 P[k, :, j] = P[q, :, j]
     return P
+
+
+def startup_counts(cell_traj, lag: int, *, n_cells: int | None = None) -> np.ndarray:
+    """Transitions of the first step of a run started from a bed at rest: sample 0 to ``lag``.
+
+    Parameters
+    ----------
+    cell_traj : array_like of int, shape (n_samples, n_particles)
+        Cell of each particle at each sample (-1: none) of a run whose first sample is the
+        settled bed (``drumctl.dem.run(..., warmup_revolutions=0)``).
+    lag : int
+        Samples per step (``samples_per_revolution * model.lag_revolutions``).
+    n_cells : int, optional
+
+    Returns
+    -------
+    ndarray, shape (n, n)
+        ``C[to, from]``: one transition per particle (those inside the grid at both samples).
+    """
+    from drumctl.markov import count_transitions
+
+    traj = np.asarray(cell_traj)
+    if traj.ndim != 2 or traj.shape[0] <= lag:
+        raise ValidationError(f"cell_traj has shape {traj.shape}; (n_samples, n_particles) with "
+                              f"more than lag = {lag} samples is required")
+    first = np.zeros(traj.shape[0], bool)
+    first[0] = True
+    return count_transitions(traj, lag, start_mask=first, n_cells=n_cells)
 
 
 def pool_counts_by_speed(cell_traj, rpm_per_sample, rpms, lag: int, *, mode: str = "sliding",
@@ -1024,7 +1132,8 @@ def write_model(model: SpeedScheduledModel, path):
 
     Layout: datasets ``rpms`` (K,), ``P`` (K, n, n), ``visited`` (K, n), optional ``counts``
     (K, n, n); attributes ``lag_revolutions``, ``method``; group ``grid`` when the model has one;
-    the scene as TOML (root attribute, see :mod:`drumctl.store`).
+    group ``startup`` (``rpms``, ``counts``) when it has a start-up operator; the scene as TOML
+    (root attribute, see :mod:`drumctl.store`).
     """
     from drumctl.store import atomic_h5
 
@@ -1038,6 +1147,10 @@ def write_model(model: SpeedScheduledModel, path):
         fh.attrs["method"] = model.method
         if model.grid is not None:
             model.grid.to_h5(fh.create_group("grid"))
+        if model.startup is not None:
+            g = fh.create_group("startup")
+            g.create_dataset("rpms", data=model.startup.rpms)
+            g.create_dataset("counts", data=model.startup.counts, compression="gzip")
     return path
 
 
@@ -1066,11 +1179,15 @@ def read_model(path) -> SpeedScheduledModel:
 
                 grid = CellGrid.from_h5(fh["grid"])
             scene = read_scene(fh)
+            startup = None
+            if "startup" in fh:
+                startup = (fh["startup/rpms"][()], fh["startup/counts"][()])
         except KeyError as exc:
             raise StoreError(f"{path}: damaged surrogate file: missing {exc}") from None
     try:
-        return SpeedScheduledModel.from_matrices(rpms, P, counts, grid=grid, scene=scene,
-                                                 visited=visited, lag_revolutions=lag,
-                                                 method=method)
+        model = SpeedScheduledModel.from_matrices(rpms, P, counts, grid=grid, scene=scene,
+                                                  visited=visited, lag_revolutions=lag,
+                                                  method=method)
+        return model if startup is None else model.with_startup(*startup)
     except ValidationError as exc:
         raise StoreError(f"{path}: damaged surrogate file: {exc}") from None

@@ -609,3 +609,110 @@ def test_statespace_at_a_centrifuging_speed_uses_the_observed_bed():
     model = SpeedScheduledModel.from_matrices([100.0, 300.0], P, counts)
     sys_ = model.statespace(300.0)
     np.testing.assert_allclose(sys_.A, np.eye(n))
+
+
+# -- start-up operator: the first revolution out of a bed at rest ------------------------------
+def test_startup_counts_take_only_the_first_step():
+    from drumctl.surrogate import startup_counts
+
+    cells = np.array([[0, 1, 1], [2, 2, 0], [1, 0, -1], [0, 0, 0]])  # 4 samples, 3 particles
+    C = startup_counts(cells, 2, n_cells=3)  # sample 0 -> sample 2; particle 2 left the grid
+    expected = np.zeros((3, 3))
+    expected[1, 0] = 1  # particle 0: cell 0 -> 1
+    expected[0, 1] = 1  # particle 1: cell 1 -> 0
+    np.testing.assert_array_equal(C, expected)
+    with pytest.raises(ValidationError, match="more than lag"):
+        startup_counts(cells, 4)
+
+
+def test_from_rest_uses_the_startup_operator_for_the_first_step_only(model):
+    rng = np.random.default_rng(5)
+    Cs = random_counts(rng, k=2)
+    m = model.with_startup([60.0, 180.0], Cs)
+    Ps = ref_counts_to_P(Cs)
+    S0 = rng.dirichlet(np.ones(N))
+    sched = [120.0, 120.0, 200.0]
+    S = m.simulate(S0, sched, from_rest=True)
+    t = (120.0 - 60.0) / 120.0
+    S1 = ((1 - t) * Ps[0] + t * Ps[1]) @ S0
+    np.testing.assert_allclose(S[1], S1, rtol=1e-13)
+    np.testing.assert_allclose(S[2:], model.simulate(S1, sched[1:])[1:], rtol=1e-12)
+    # without from_rest the start-up operator is not used; outside its speeds it clamps
+    np.testing.assert_array_equal(m.simulate(S0, sched), model.simulate(S0, sched))
+    S_hi = m.simulate(S0, [220.0], from_rest=True)
+    np.testing.assert_allclose(S_hi[1], Ps[1] @ S0, rtol=1e-13)
+    # the bed at rest is where the start-up runs began
+    occ = Cs.sum(axis=(0, 1))
+    np.testing.assert_allclose(m.rest_occupancy(), occ / occ.sum())
+
+
+def test_startup_moves_cells_the_steady_bed_never_visits():
+    # Cell 2 is a corner of the flat settled bed: the moving bed never visits it, so the steady
+    # operator keeps its self-loop and freezes whatever starts there; at start-up, particles in
+    # it are observed to flow to cells 0 and 1.
+    steady = np.array([[[0.5, 0.5, 0.0], [0.5, 0.5, 0.0], [0.0, 0.0, 1.0]]] * 2)
+    C = np.array([[5.0, 5.0, 0.0], [5.0, 5.0, 0.0], [0.0, 0.0, 0.0]])
+    m = SpeedScheduledModel.from_matrices([40.0, 80.0], steady, C[None].repeat(2, 0))
+    up = np.array([[[4.0, 4.0, 3.0], [4.0, 4.0, 3.0], [0.0, 0.0, 0.0]]] * 2)
+    m = m.with_startup([40.0, 80.0], up)
+    S0 = np.array([0.4, 0.4, 0.2])
+    frozen = m.simulate(S0, [60.0] * 3)
+    moving = m.simulate(S0, [60.0] * 3, from_rest=True)
+    assert frozen[-1][2] == pytest.approx(0.2)
+    assert moving[1][2] == 0.0 and moving[-1] == pytest.approx([0.5, 0.5, 0.0])
+
+
+def test_startup_validation_and_files(model, tmp_path):
+    with pytest.raises(ValidationError, match="no start-up operator"):
+        model.simulate(np.full(N, 1.0 / N), [100.0], from_rest=True)
+    with pytest.raises(ValidationError, match="shape"):
+        model.with_startup([60.0], np.ones((1, N, N + 1)))
+    with pytest.raises(ValidationError, match="without any transition"):
+        model.with_startup([60.0, 90.0], np.stack([np.ones((N, N)), np.zeros((N, N))]))
+    rng = np.random.default_rng(2)
+    Cs = random_counts(rng, k=2)
+    m = model.with_startup([60.0, 180.0], Cs)
+    assert model.startup is None  # a copy: the original is unchanged
+    back = SpeedScheduledModel.read(m.write(tmp_path / "s.h5"))
+    np.testing.assert_array_equal(back.startup.counts, m.startup.counts)
+    np.testing.assert_array_equal(back.startup.rpms, [60.0, 180.0])
+    S0 = np.full(N, 1.0 / N)
+    np.testing.assert_array_equal(back.simulate(S0, [100.0] * 3, from_rest=True),
+                                  m.simulate(S0, [100.0] * 3, from_rest=True))
+    # combining more counts keeps the start-up operator
+    assert m.with_counts(np.zeros_like(m.counts)).startup is m.startup
+
+
+def test_build_with_startup_runs_and_simulate_from_rest(tmp_path, grid88, capsys):
+    from drumctl.surrogate import startup_counts
+    from drumctl.trajectory import Trajectory
+
+    paths = _model_files(tmp_path, grid88)
+    rng = np.random.default_rng(4)
+    centres = np.asarray(grid88.centres)
+    bed = np.flatnonzero(centres[:, 1] < 0)
+    runs, counts = [], {}
+    for w, name in ((40.0, "a"), (40.0, "b"), (120.0, "c")):
+        cell_traj = bed[rng.integers(0, bed.size, size=(3, 30))]  # one sample per revolution
+        traj = Trajectory.from_arrays(centres[cell_traj], 1, rpm=np.full(3, w))
+        runs.append(traj.write(tmp_path / f"rest_{name}.h5"))
+        counts[w] = counts.get(w, 0) + startup_counts(cell_traj, 1, n_cells=grid88.n_cells)
+    out = tmp_path / "s.h5"
+    assert main(["surrogate", "build", *map(str, paths), "-o", str(out),
+                 "--startup", *map(str, runs)]) == 0
+    assert "start-up at 40 rpm, 30 transitions" in capsys.readouterr().out
+    model = SpeedScheduledModel.read(out)
+    np.testing.assert_array_equal(model.startup.counts, np.stack([counts[40.0], counts[120.0]]))
+    csv = tmp_path / "rest.csv"
+    assert main(["surrogate", "simulate", str(out), "--schedule", "80x3", "--from-rest",
+                 "-o", str(csv)]) == 0
+    rows = [line.split(",") for line in csv.read_text().splitlines()[1:]]
+    got = np.array([[float(x) for x in r[4:]] for r in rows])
+    ref = model.simulate(model.rest_occupancy(), [80.0] * 3, from_rest=True)
+    np.testing.assert_allclose(got, ref, rtol=1e-15)
+    # a surrogate without start-up data says what to do
+    plain = tmp_path / "plain.h5"
+    assert main(["surrogate", "build", *map(str, paths), "-o", str(plain)]) == 0
+    capsys.readouterr()
+    assert main(["surrogate", "simulate", str(plain), "--schedule", "80", "--from-rest"]) == 1
+    assert "--startup" in capsys.readouterr().err

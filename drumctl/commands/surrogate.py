@@ -22,6 +22,10 @@ def register(sub) -> None:
     b.add_argument("--transient", metavar="TRAJ.h5", type=Path, nargs="*", default=[],
                    help="scheduled DEM runs whose transitions are pooled by the speed of the "
                         "revolution in which they start and added to the steady-state counts")
+    b.add_argument("--startup", metavar="TRAJ.h5", type=Path, nargs="*", default=[],
+                   help="DEM runs started from a settled bed (drumctl simulate --warmup 0): "
+                        "their first revolution, pooled by speed, is the start-up operator "
+                        "that 'simulate --from-rest' uses")
     b.set_defaults(func=_build)
 
     s = ss.add_parser("simulate", help="predict the distribution over a speed schedule")
@@ -35,6 +39,9 @@ def register(sub) -> None:
     s.add_argument("--method", default=None, help="interpolation rule (default: the model's)")
     s.add_argument("--clamp", action="store_true",
                    help="use the end matrices for speeds outside the identified range")
+    s.add_argument("--from-rest", action="store_true",
+                   help="start from the settled bed at rest (needs a surrogate built with "
+                        "--startup): the first revolution uses the start-up operator")
     s.add_argument("-o", "--output", metavar="OUT.csv", type=Path,
                    help="write revolution, rpm, tagged fraction, TV distance and every cell")
     s.add_argument("--plot", metavar="OUT.png", type=Path, help="plot the prediction")
@@ -63,21 +70,50 @@ def _build(args) -> int:
         extra = np.zeros_like(model.counts)
         for path in args.transient:
             traj = Trajectory.read(path)
-            lag = traj.samples_per_revolution * model.lag_revolutions
-            if abs(lag - round(lag)) > 1e-9:
-                raise ValidationError(f"{path}: {traj.samples_per_revolution} samples per "
-                                      f"revolution do not give a whole lag of "
-                                      f"{model.lag_revolutions:g} revolutions")
             cells = model.grid.assign(traj.cross_section, drop_outside=True)
-            counts, unmatched = pool_counts_by_speed(cells, traj.rpm, model.rpms, int(round(lag)),
+            counts, unmatched = pool_counts_by_speed(cells, traj.rpm, model.rpms,
+                                                     _trajectory_lag(model, path, traj),
                                                      n_cells=model.n_cells)
             extra += counts
             print(f"{path}: pooled {int(counts.sum())} transitions by start speed; "
                   f"{unmatched} started at speeds not identified and were left out")
         model = model.with_counts(extra)
+    if args.startup:
+        model = _with_startup(model, args.startup)
     model.write(args.output)
     print(f"wrote {args.output}")
     return 0
+
+
+def _trajectory_lag(model, path, traj) -> int:
+    from drumctl.errors import ValidationError
+
+    lag = traj.samples_per_revolution * model.lag_revolutions
+    if abs(lag - round(lag)) > 1e-9:
+        raise ValidationError(f"{path}: {traj.samples_per_revolution} samples per revolution do "
+                              f"not give a whole lag of {model.lag_revolutions:g} revolutions")
+    return int(round(lag))
+
+
+def _with_startup(model, paths):
+    import numpy as np
+
+    from drumctl.errors import ValidationError
+    from drumctl.surrogate import startup_counts
+    from drumctl.trajectory import Trajectory
+
+    if model.grid is None:
+        raise ValidationError("--startup needs models that carry their cell grid")
+    by_speed: dict[float, np.ndarray] = {}
+    for path in paths:
+        traj = Trajectory.read(path)
+        w = round(float(traj.rpm[0]), 6)
+        cells = model.grid.assign(traj.cross_section, drop_outside=True)
+        C = startup_counts(cells, _trajectory_lag(model, path, traj), n_cells=model.n_cells)
+        by_speed[w] = by_speed.get(w, 0.0) + C
+        print(f"{path}: start-up at {w:g} rpm, {int(C.sum())} transitions out of the bed at rest")
+    speeds = sorted(by_speed)
+    return model.with_startup(speeds, np.stack([by_speed[w] for w in speeds]))
 
 
 def _parse_tag(text: str):
@@ -102,7 +138,18 @@ def _simulate(args) -> int:
     model = SpeedScheduledModel.read(args.model)
     sched = parse_schedule(args.schedule)
     w0 = float(sched[0])
-    if args.tag is None:
+    if args.from_rest:
+        rest = model.rest_occupancy()
+        region = np.ones(model.n_cells, bool)
+        if args.tag is not None:  # the tagged part of the bed at rest
+            region = model.region(_parse_tag(args.tag), rpm=w0, _sbar=rest)
+        S0 = rest * region
+        if S0.sum() <= 0:
+            from drumctl.errors import ValidationError
+
+            raise ValidationError(f"--tag {args.tag!r} selects no particles of the bed at rest")
+        S0 = S0 / S0.sum()
+    elif args.tag is None:
         S0 = model.stationary(w0, method=args.method, clamp=args.clamp)
         region = np.ones(model.n_cells, bool)
     else:
@@ -112,7 +159,8 @@ def _simulate(args) -> int:
             w0 = min(max(w0, lo), hi)
         region = model.region(tag, rpm=w0, method=args.method)
         S0 = model.tag(tag, rpm=w0, method=args.method)
-    S = model.simulate(S0, sched, method=args.method, clamp=args.clamp)
+    S = model.simulate(S0, sched, method=args.method, clamp=args.clamp,
+                       from_rest=args.from_rest)
     # Distance to the steady bed at the speed of each revolution: how far the prediction is
     # from what a steady-state model would assume.
     speeds = np.append(sched, sched[-1])
@@ -122,7 +170,8 @@ def _simulate(args) -> int:
     tv = tv_distance(S, steady)
     frac = S[:, region].sum(axis=1)
     rpm_col = np.append(sched, np.nan)
-    print(f"{model}\nschedule: {sched.size} revolutions, {args.schedule}")
+    print(f"{model}\nschedule: {sched.size} revolutions, {args.schedule}"
+          + (", from the bed at rest" if args.from_rest else ""))
     print(f"{'rev':>5} {'rpm':>8} {'in start cells':>15} {'TV to steady':>13}")
     step = max(1, len(S) // 25)
     for k in list(range(0, len(S), step)) + ([len(S) - 1] if (len(S) - 1) % step else []):
