@@ -11,6 +11,9 @@ per-step P       for each revolution: P(w_k) interpolated, one (88 x 88) @ (88 x
 simulate states  model.simulate(S0, schedule): all K+1 states, shape (K+1, 88, m)
 simulate groups  model.simulate(S0, schedule, outputs=C): 4 cell groups per revolution,
                  (K+1, 4, m), via the propagator path (products of P formed once)
+write floor      allocate the (K+1, n, m) float64 array of all states and write every entry
+                 once: no computation, the least any full-state simulation costs (the states
+                 of 1000 x 1000 x 88 cells are 0.7 GB)
 
 Run:  python studies/bench_surrogate.py [--revolutions 1000] [--distributions 1000]
       [--repeat 3] [--json OUT.json]
@@ -75,6 +78,12 @@ def per_step(model, S0, sched):
     return out
 
 
+def write_floor(shape):
+    out = np.empty(shape)
+    out.fill(0.5)
+    return out
+
+
 def best_of(fn, repeat):
     times, result = [], None
     for _ in range(repeat):
@@ -117,6 +126,9 @@ def main(argv=None) -> int:
     del res
     t, res = best_of(lambda: model.simulate(S0, sched, outputs=groups), args.repeat)
     cases.append(("simulate groups", t, float(np.abs(res - np.matmul(groups, ref)).max())))
+    del ref, res
+    t, _ = best_of(lambda: write_floor((K + 1, n, m)), args.repeat)
+    cases.append(("write floor", t, float("nan")))
 
     print(f"surrogate benchmark: {K} revolutions x {m} distributions, {n} cells, one core; "
           f"best of {args.repeat} (naive: 1 run)")
@@ -129,6 +141,10 @@ def main(argv=None) -> int:
         print(f"{name:<16} {t:>10.4f} {t_naive / t:>18.1f} {diff:>11.2e} {mark:>8}")
         rows.append({"case": name, "seconds": t, "speedup_vs_naive": t_naive / t,
                      "max_abs_diff": diff, "under_target": ok})
+    floor = cases[-1][1]
+    t_states = dict((c[0], c[1]) for c in cases)["simulate states"]
+    print(f"all states are {(K + 1) * n * m * 8 / 1e9:.2f} GB of float64; writing them once "
+          f"takes {floor:.3f} s here; 'simulate states' takes {t_states / floor:.1f}x that")
     if args.json:
         from drumctl.store import atomic_write_text
 

@@ -18,7 +18,9 @@ What it does (all DEM runs of one small scene, one core):
    the identified ones) crossing from rolling to centrifuging and back; the surrogate starts
    from the DEM's bed at revolution 0 and predicts every revolution. Goal (issue 8): whole-bed
    TV per revolution within twice the DEM's steady revolution-to-revolution TV (interpolated in
-   speed) on every revolution.
+   speed) on every revolution. The test starts from the settled bed, so a third model adds the
+   start-up operator (the first revolution out of a bed at rest), identified from beds settled
+   with other seeds, and simulates ``from_rest``.
 5. Run time: DEM against surrogate for the same prediction.
 6. The identified model in python-control: deviation coordinates, ``dlqr``, balanced
    truncation error against its bound, at speeds between the identified ones.
@@ -30,6 +32,7 @@ Run:  python studies/surrogate_vs_dem.py --out studies/out/surrogate_vs_dem
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import time
 from pathlib import Path
@@ -38,6 +41,7 @@ import numpy as np
 
 SPEEDS = (30.0, 60.0, 90.0, 120.0, 150.0, 180.0)
 HELD_OUT = (90.0, 150.0)
+STARTUP_SEEDS = (8, 9, 10, 11)  # beds for the start-up operator; the test bed has seed 7
 TRAIN = (30, 60, 30, 90, 60, 120, 90, 150, 120, 180, 150, 180, 120, 150, 90, 120, 60, 90, 30, 60)
 TEST = "45x4,100x4,165x4,75x4,135x4,30x4"
 RAMP_S = 0.3  # s, linear speed ramps at the start of each revolution in the second test run
@@ -112,6 +116,7 @@ def main(argv=None) -> int:
         counts_to_P,
         parse_schedule,
         pool_counts_by_speed,
+        startup_counts,
         tv_distance,
     )
 
@@ -206,25 +211,31 @@ def main(argv=None) -> int:
     test_sched = parse_schedule(TEST)
     fl = np.interp(np.append(test_sched, test_sched[-1]), SPEEDS, [fluct[w] for w in SPEEDS])
     goal = 2.0 * fl
-    # Start-up diagnostic: P identified only from the first revolution out of the settled bed
-    # of each steady run (is the first-revolution error a pooling dilution or a state the
-    # speed-only operator cannot represent?).
-    C0 = []
-    for w in SPEEDS:
-        c = cells_at[w]
-        C0.append(count_transitions(c, spr, start_mask=np.arange(c.shape[0]) < spr, n_cells=n))
-    C0 = np.stack(C0)
-    startup = SpeedScheduledModel.from_matrices(SPEEDS, counts_to_P(C0), C0, grid=grid)
+    # Start-up operator: the first revolution out of a bed at rest, identified from beds settled
+    # with other seeds (never the test's bed), one one-revolution run per seed and speed.
+    C_rest = np.zeros((len(SPEEDS), n, n))
+    for seed in STARTUP_SEEDS:
+        sc_seed = scene.updated(run={"seed": seed})
+        bed_seed = dem.settle(sc_seed, progress=False)
+        for q, w in enumerate(SPEEDS):
+            tr_up, _ = dem_run(out, f"startup_seed{seed}_{int(w)}", sc_seed, bed_seed, rpm=w,
+                               revolutions=1)
+            C_rest[q] += startup_counts(grid.assign(tr_up.cross_section, drop_outside=True),
+                                        spr, n_cells=n)
+    models = {"steady only": (steady_model, False), "with transients": (full_model, False),
+              "transients + start-up": (full_model.with_startup(SPEEDS, C_rest), True)}
+    print(f"start-up operator: first revolution of {len(STARTUP_SEEDS)} beds settled with seeds "
+          f"{STARTUP_SEEDS} at each identified speed")
     sched_rows, runs, walls = [], {}, {}
     for run_name, ramp in (("steps", 0.0), ("steps+ramps", RAMP_S)):
         tr_test, walls[run_name] = dem_run(out, f"test_ramp{ramp:g}", scene, bed,
                                            schedule=test_sched, ramp_time=ramp)
         D = per_revolution(grid.assign(tr_test.cross_section, drop_outside=True), spr, n)
         runs[run_name] = D
-        for label, model in (("steady only", steady_model), ("with transients", full_model)):
+        for label, (model, from_rest) in models.items():
             for method in ("linear", "count-weighted", "pchip"):
                 t1 = time.perf_counter()
-                S = model.simulate(D[0], test_sched, method=method)
+                S = model.simulate(D[0], test_sched, method=method, from_rest=from_rest)
                 t_sur = time.perf_counter() - t1
                 e = tv_distance(S, D)
                 iid = iid_tv(S, scene.particles.count, rng)
@@ -234,27 +245,34 @@ def main(argv=None) -> int:
                                    "tv_max": float(e[1:].max()),
                                    "revs_within_goal": int((e[1:] <= goal[1:]).sum()),
                                    "surrogate_s": t_sur})
-        S1 = startup.simulate(D[0], test_sched[:1])
-        sched_rows.append({"run": run_name, "model": "start-up P, rev 1 only", "method": "linear",
-                           "tv_per_rev": tv_distance(S1, D[:2]).tolist()})
     print(f"\ntime-varying schedule {TEST} ({test_sched.size} revolutions; 'steps+ramps': "
           f"{RAMP_S:g} s linear ramps), surrogate started from the DEM bed at revolution 0; "
           "iid = mean TV between the prediction and 250 independent draws from it (not a floor: "
           "packing makes the DEM fluctuate less)")
-    print(f"{'run':<12} {'model':<16} {'method':<15} {'mean TV':>8} {'max TV':>8} "
-          f"{'iid':>6} {'revs <= 2x DEM noise':>21}")
+    print(f"{'run':<12} {'model':<22} {'method':<15} {'mean TV':>8} {'max TV':>8} "
+          f"{'rev 1':>6} {'iid':>6} {'revs <= 2x DEM noise':>21}")
     for r in sched_rows:
-        if "tv_mean" not in r:
-            continue
-        print(f"{r['run']:<12} {r['model']:<16} {r['method']:<15} {r['tv_mean']:>8.3f} "
-              f"{r['tv_max']:>8.3f} {np.mean(r['iid_tv'][1:]):>6.3f} "
+        print(f"{r['run']:<12} {r['model']:<22} {r['method']:<15} {r['tv_mean']:>8.3f} "
+              f"{r['tv_max']:>8.3f} {r['tv_per_rev'][1]:>6.3f} {np.mean(r['iid_tv'][1:]):>6.3f} "
               f"{r['revs_within_goal']:>14d} / {test_sched.size}")
-    for r in sched_rows:
-        if "tv_mean" not in r:
-            print(f"{r['run']:<12} revolution 1 with the start-up operator: TV "
-                  f"{r['tv_per_rev'][1]:.3f} (goal {goal[1]:.3f})")
+    print(f"goal on revolution 1: {goal[1]:.3f}")
+    # How predictable is revolution 1 at all? The DEM from the test bed with every position
+    # moved by ~1e-7 m (2e-5 of a diameter), against the test run: chaos alone.
+    D_test = runs["steps"]
+    rev1_dem = []
+    for rep in range(1, 5):
+        pos = bed.positions + np.random.default_rng(rep).normal(scale=1e-7,
+                                                                size=bed.positions.shape)
+        tr_p, _ = dem_run(out, f"perturbed{rep}_45", scene,
+                          dataclasses.replace(bed, positions=pos), rpm=test_sched[0],
+                          revolutions=1)
+        D_p = per_revolution(grid.assign(tr_p.cross_section, drop_outside=True), spr, n)
+        rev1_dem.append(float(tv_distance(D_p[1], D_test[1])))
+    print(f"revolution 1, DEM from the test bed perturbed by 1e-7 m against the test run: TV "
+          f"{np.mean(rev1_dem):.3f} (min {min(rev1_dem):.3f}, max {max(rev1_dem):.3f}; "
+          f"{len(rev1_dem)} runs): the DEM's own unpredictability")
     for run_name in runs:
-        rows = [r for r in sched_rows if r["run"] == run_name and "tv_mean" in r]
+        rows = [r for r in sched_rows if r["run"] == run_name]
         best = min(rows, key=lambda r: r["tv_mean"])
         print(f"\nper revolution, {run_name} (best row: {best['model']}, {best['method']}):")
         print(f"{'rev':>4} {'rpm':>6} {'TV':>7} {'goal':>7} {'iid':>7}")
@@ -263,7 +281,7 @@ def main(argv=None) -> int:
                   f"{goal[k]:>7.3f} {best['iid_tv'][k]:>7.3f}")
 
     # 5. run time -------------------------------------------------------------------------------
-    t_sur = min(r["surrogate_s"] for r in sched_rows if "surrogate_s" in r)
+    t_sur = min(r["surrogate_s"] for r in sched_rows)
     wall_test = walls["steps"]
     print(f"\nrun time for the {test_sched.size}-revolution schedule: DEM {wall_test:.1f} s, "
           f"surrogate {t_sur * 1e3:.2f} ms, speed-up {wall_test / t_sur:.0f}x")
@@ -304,7 +322,8 @@ def main(argv=None) -> int:
               "dem_wall_s": {"steady": {str(w): wall_at[w] for w in SPEEDS},
                              "train": wall_train, "test": walls},
               "held_out_results": held, "schedule_results": sched_rows,
-              "goal_per_rev": goal.tolist(), "linearisation": lin}
+              "goal_per_rev": goal.tolist(), "rev1_dem_vs_perturbed_dem_tv": rev1_dem,
+              "linearisation": lin}
     atomic_write_text(out / "results.json", json.dumps(result, indent=1) + "\n")
     print(f"wrote {out / 'results.json'}")
     return 0
