@@ -26,7 +26,7 @@ scene pays nothing for physics it does not use.
 from __future__ import annotations
 
 import math
-from functools import cache
+from functools import cache, partial
 
 import numpy as np
 from numba import njit, prange
@@ -125,21 +125,33 @@ def _source_hash() -> str:
 _SOURCE_HASH = _source_hash()
 
 
-def stable_ids(tag: str, **kernels) -> None:
-    """Give factory-made dispatchers a fixed identity, so that ``cache=True`` works for them.
+def factory_njit(tag: str, **options):
+    """``njit(cache=True, **options)`` for a kernel built inside a factory, feature set ``tag``.
 
-    numba keys the on-disk cache of a closure by a pickle of its cell contents; a dispatcher
-    pickles with a random uuid, so every kernel that calls another factory-made kernel would
-    miss the cache in each new process (and compile again). A uuid derived from the feature
-    set and the kernel's name is the same in every process (and unique within one, since each
-    feature set is built once). numba's ``_set_uuid`` is private; if it goes away, the kernels
-    still work and merely compile once per process.
+    numba caches closures on disk, but two things must hold for that to be right and useful:
+
+    * Each feature set gets its own qualified name (``..._walls_r1p0``), hence its own cache
+      index file. numba numbers the entries of one index file without a lock, so two processes
+      compiling two feature sets of one closure at the same time (a test run beside a sweep)
+      can both write entry ``n``; one feature set then loads the other's machine code. This
+      happened here: a drum with end walls ran the periodic kernels, and particles left it.
+    * Each kernel gets a fixed uuid. numba keys the cache of a closure by a pickle of its
+      cells, and a dispatcher pickles with a random uuid, so a kernel that calls another
+      factory-made kernel would miss the cache in every new process. The uuid includes a hash
+      of the DEM sources: numba re-validates a cached function against its own file only, not
+      against the files of the kernels it links. ``_set_uuid`` is private numba API; without
+      it the kernels still work and merely compile once per process.
     """
-    for name, disp in kernels.items():
+    def wrap(fn):
+        fn.__qualname__ = f"{fn.__qualname__}_{tag}"
+        disp = njit(cache=True, **options)(fn)
         try:
-            disp._set_uuid(f"drumctl.dem.{_SOURCE_HASH}.{tag}.{name}")
+            disp._set_uuid(f"drumctl.dem.{_SOURCE_HASH}.{fn.__qualname__}")
         except (AttributeError, AssertionError):  # pragma: no cover - other numba versions
             pass
+        return disp
+
+    return wrap
 
 
 @cache
@@ -157,6 +169,7 @@ def make_force_kernels(rolling: bool, periodic: bool):
     -------
     namespace with ``contact``, ``pair_forces``, ``wall_forces``, ``plane_forces``.
     """
+    kernel = partial(factory_njit, f"r{int(rolling)}p{int(periodic)}")
 
     @njit(inline="always", fastmath=FASTMATH, error_model="numpy")
     def contact(nx, ny, nz, delta, vx, vy, vz, wx, wy, wz, rstar, mstar, E, G, gtr, bcoef, mu,
@@ -211,7 +224,7 @@ def make_force_kernels(rolling: bool, periodic: bool):
                 mrz = s * wz
         return (-fn * nx + ftx, -fn * ny + fty, -fn * nz + ftz, ftx, fty, ftz, mrx, mry, mrz)
 
-    @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+    @kernel(fastmath=FASTMATH, error_model="numpy")
     def _block_contacts(blk, E, G, gtr, bcoef, mu, mur, dt):
         # The contact law on BLOCK contacts held field-major in ``blk`` (see pair_forces). A
         # fixed trip count, constant field offsets, no branches and no division checks
@@ -296,7 +309,7 @@ def make_force_kernels(rolling: bool, periodic: bool):
             blk[F_TJZ * BLOCK + q] = rj * cz - mrz
             blk[F_DELTA * BLOCK + q] = delta
 
-    @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+    @kernel(fastmath=FASTMATH, error_model="numpy")
     def _collect(i0, i1, base, pos, radius, start, nbr, hist, buf_k, buf_i, prm):
         # Walk rows i0..i1 of the Verlet list without branches; the entries in contact go to
         # buf_k/buf_i from ``base`` on, the others get their history cleared. Returns the count.
@@ -327,7 +340,7 @@ def make_force_kernels(rolling: bool, periodic: bool):
                 nc += 1 if touch else 0
         return nc - base
 
-    @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+    @kernel(fastmath=FASTMATH, error_model="numpy")
     def _contacts(base, nc, pos, vel, omg, radius, mass, nbr, hist, buf_k, buf_i, blk, frc,
                   trq, prm, dt):
         # Evaluate the contacts buf[base:base+nc] block by block; returns the largest overlap.
@@ -403,7 +416,7 @@ def make_force_kernels(rolling: bool, periodic: bool):
                 worst = max(worst, blk[F_DELTA * BLOCK + q])
         return worst
 
-    @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+    @kernel(fastmath=FASTMATH, error_model="numpy")
     def pair_forces(pos, vel, omg, radius, mass, start, nbr, hist, buf_k, buf_i, blk, frc, trq,
                     prm, dt):
         """Add particle-particle forces and torques; returns the largest overlap over the
@@ -420,7 +433,7 @@ def make_force_kernels(rolling: bool, periodic: bool):
                           trq, prm, dt)
         return worst * prm[P_INV_RMIN]
 
-    @njit(cache=True, parallel=True)
+    @kernel(parallel=True)
     def pair_forces_parallel(pos, vel, omg, radius, mass, start, nbr, hist, buf_k, buf_i,
                              blk_t, frc_t, trq_t, red, frc, trq, prm, dt):
         """:func:`pair_forces` on ``T = red.shape[0]`` threads.
@@ -484,7 +497,7 @@ def make_force_kernels(rolling: bool, periodic: bool):
         trq[1, i] += ri * (nz * tx - nx * tz) + ry
         trq[2, i] += ri * (nx * ty - ny * tx) + rz
 
-    @njit(cache=True)
+    @kernel()
     def plane_forces(i, side, pos, vel, omg, radius, mass, hist, frc, trq, prm, wall_w, dt):
         """Contact of particle ``i`` with the end wall ``z = 0`` (side 0) or ``z = L`` (side 1).
 
@@ -510,7 +523,7 @@ def make_force_kernels(rolling: bool, periodic: bool):
                       prm[P_G_W], prm[P_B_W], prm[P_MU_W], prm[P_MUR_W], dt)
         return delta / ri
 
-    @njit(cache=True)
+    @kernel()
     def _walls(i0, i1, pos, vel, omg, radius, mass, hist_c, hist_lo, hist_hi, frc, trq, prm,
                wall_w, dt):
         # drum-wall forces on particles i0..i1; returns the largest overlap / radius
@@ -564,7 +577,7 @@ def make_force_kernels(rolling: bool, periodic: bool):
                     hist_hi[i, 2] = 0.0
         return worst
 
-    @njit(cache=True)
+    @kernel()
     def wall_forces(pos, vel, omg, radius, mass, hist_c, hist_lo, hist_hi, frc, trq, prm,
                     wall_w, dt):
         """Add drum-wall forces (cylinder, and end walls unless periodic).
@@ -574,7 +587,7 @@ def make_force_kernels(rolling: bool, periodic: bool):
         return _walls(0, pos.shape[1], pos, vel, omg, radius, mass, hist_c, hist_lo, hist_hi,
                       frc, trq, prm, wall_w, dt)
 
-    @njit(cache=True, parallel=True)
+    @kernel(parallel=True)
     def wall_forces_parallel(pos, vel, omg, radius, mass, hist_c, hist_lo, hist_hi, frc, trq,
                              prm, wall_w, dt, red):
         """:func:`wall_forces` on ``red.shape[0]`` threads (each particle is its own)."""
@@ -588,12 +601,6 @@ def make_force_kernels(rolling: bool, periodic: bool):
         for c in range(T):
             worst = max(worst, red[c])
         return worst
-
-    stable_ids(f"contact-r{int(rolling)}p{int(periodic)}", contact=contact,
-               _block_contacts=_block_contacts, _collect=_collect, _contacts=_contacts,
-               pair_forces=pair_forces, pair_forces_parallel=pair_forces_parallel,
-               _wall_contact=_wall_contact, plane_forces=plane_forces, _walls=_walls,
-               wall_forces=wall_forces, wall_forces_parallel=wall_forces_parallel)
 
     class Kernels:
         pass

@@ -18,11 +18,11 @@ which continues exactly there (no step is lost or repeated).
 
 from __future__ import annotations
 
-from functools import cache
+from functools import cache, partial
 
-from numba import njit, prange
+from numba import prange
 
-from drumctl.dem.contact import P_GRAVITY, P_LENGTH, P_SKIN, make_force_kernels, stable_ids
+from drumctl.dem.contact import P_GRAVITY, P_LENGTH, P_SKIN, factory_njit, make_force_kernels
 from drumctl.dem.neighbours import build_list
 
 STATUS_OK = 0
@@ -42,12 +42,13 @@ def make_stepper(rolling: bool, periodic: bool, parallel: bool = False):
     the length of the scratch vector ``red`` the caller passes (one thread: the serial code).
     """
     k = make_force_kernels(rolling, periodic)
+    kernel = partial(factory_njit, f"r{int(rolling)}p{int(periodic)}t{int(parallel)}")
     pair_forces = k.pair_forces
     wall_forces = k.wall_forces
     pair_forces_parallel = k.pair_forces_parallel
     wall_forces_parallel = k.wall_forces_parallel
 
-    @njit(cache=True, error_model="numpy", parallel=parallel)
+    @kernel(error_model="numpy", parallel=parallel)
     def compute_forces(pos, vel, omg, radius, mass, start, nbr, hist, buf_k, buf_i, blk, hist_c,
                        hist_lo, hist_hi, frc, trq, prm, wall_w, dt, blk_t, frc_t, trq_t, red):
         n = pos.shape[1]
@@ -70,7 +71,7 @@ def make_stepper(rolling: bool, periodic: bool, parallel: bool = False):
                              prm, wall_w, dt)
         return max(w1, w2)
 
-    @njit(cache=True, error_model="numpy")
+    @kernel(error_model="numpy")
     def _kick_drift(i0, i1, pos, vel, omg, frc, trq, inv_mass, inv_inertia, x_ref, g, h,
                     length):
         # half kick and drift of particles i0..i1; returns the largest squared displacement
@@ -114,7 +115,7 @@ def make_stepper(rolling: bool, periodic: bool, parallel: bool = False):
                 move2 = m2
         return move2
 
-    @njit(cache=True, error_model="numpy")
+    @kernel(error_model="numpy")
     def _kick(i0, i1, vel, omg, frc, trq, inv_mass, inv_inertia, g, h):
         hh = 0.5 * h
         for i in range(i0, i1):
@@ -127,7 +128,7 @@ def make_stepper(rolling: bool, periodic: bool, parallel: bool = False):
             omg[1, i] += hh * trq[1, i] * ii
             omg[2, i] += hh * trq[2, i] * ii
 
-    @njit(cache=True, error_model="numpy", parallel=parallel)
+    @kernel(error_model="numpy", parallel=parallel)
     def advance(pos, vel, omg, frc, trq, radius, mass, inv_mass, inv_inertia,
                 start, nbr, hist, buf_k, buf_i, blk, hist_c, hist_lo, hist_hi, x_ref,
                 grid, cell_start, cell_items, pcell, tmp_start, tmp_nbr, tmp_hist,
@@ -214,7 +215,7 @@ def make_stepper(rolling: bool, periodic: bool, parallel: bool = False):
         stats[S_STEPS] = done
         return STATUS_OK
 
-    @njit(cache=True)
+    @kernel()
     def initial_build(pos, radius, grid, cell_start, cell_items, pcell, old_start, old_nbr,
                       old_hist, start, nbr, hist, x_ref, prm):
         """First list build (history from ``old_*``, e.g. a checkpoint); returns the count."""
@@ -226,10 +227,6 @@ def make_stepper(rolling: bool, periodic: bool, parallel: bool = False):
                 x_ref[1, i] = pos[1, i]
                 x_ref[2, i] = pos[2, i]
         return cnt
-
-    stable_ids(f"stepper-r{int(rolling)}p{int(periodic)}t{int(parallel)}",
-               compute_forces=compute_forces, _kick_drift=_kick_drift, _kick=_kick,
-               advance=advance, initial_build=initial_build)
 
     class Stepper:
         pass

@@ -38,3 +38,23 @@ def test_simulate_reports_bad_arguments(tmp_path, tiny, capsys):
     assert code == 1
     assert "revolutions" in capsys.readouterr().err
     assert not (tmp_path / "x.h5").exists()
+
+
+def test_simulate_on_two_threads_and_bad_thread_count(tmp_path, tiny, tiny_bed, capsys):
+    scene_file = tiny.write_toml(tmp_path / "tiny.toml")
+    bed = tiny_bed.write(tmp_path / "bed.h5")
+    runs = {}
+    for threads in ("1", "2"):
+        out = tmp_path / f"run{threads}.h5"
+        assert main(["simulate", str(scene_file), "--rpm", "90", "--revolutions", "1",
+                     "--warmup", "0", "--samples-per-revolution", "2", "--bed", str(bed),
+                     "--threads", threads, "-o", str(out), "--quiet"]) == 0
+        runs[threads] = Trajectory.read(out)
+    assert runs["2"].meta["threads"] == 2
+    np.testing.assert_array_equal(runs["2"].positions[0], runs["1"].positions[0])
+    # (half a revolution on, chaos has grown the rounding differences between the parallel and
+    # the serial kernels to a particle size; tests/dem/test_parallel.py compares them early)
+    assert runs["2"].positions.shape == runs["1"].positions.shape
+    assert main(["simulate", str(scene_file), "--threads", "0", "-o", str(tmp_path / "x.h5"),
+                 "--quiet"]) == 1
+    assert "--threads = 0" in capsys.readouterr().err
