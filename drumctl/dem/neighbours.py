@@ -53,7 +53,7 @@ def build_list(pos, radius, skin, grid, periodic, length, cell_start, cell_items
         Scratch for the counting sort of particles into cells.
     old_start, old_nbr, old_hist
         The current list (rows sorted by partner) whose history is carried over.
-    new_start : (N + 1,) int64, new_nbr : (cap,) int32, new_hist : (cap, 3) float64
+    new_start : (N + 1,) int64, new_nbr : (cap,) uint32, new_hist : (cap, 3) float64
         Output. ``new_nbr.shape[0]`` is the capacity.
 
     Returns
