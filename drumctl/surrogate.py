@@ -150,8 +150,7 @@ class SpeedScheduledModel:
         :meth:`with_startup`).
     """
 
-    def __init__(self, rpms, P_stack, counts, visited, grid, scene, lag_revolutions, method,
-                 startup=None):
+    def __init__(self, rpms, P_stack, counts, visited, grid, scene, lag_revolutions, method):
         # Private: use from_matrices(), which validates.
         self.rpms = rpms
         self.P_stack = P_stack
@@ -161,7 +160,7 @@ class SpeedScheduledModel:
         self.scene = scene
         self.lag_revolutions = lag_revolutions
         self.method = method
-        self.startup = startup
+        self.startup = None  # see with_startup
         for a in (rpms, P_stack, counts, visited):
             if a is not None:
                 a.setflags(write=False)
@@ -526,11 +525,11 @@ class SpeedScheduledModel:
         mats, index = self.schedule_matrices(rpm_schedule, method=method, clamp=clamp)
         if from_rest:
             startup = self._require_startup()
-        if from_rest and index.size:
-            w0 = float(_check_schedule(rpm_schedule)[0])
-            mats = np.concatenate([startup.P(w0, clamp=True)[None], mats])
-            index = index + 1
-            index[0] = 0
+            if index.size:
+                w0 = float(_check_schedule(rpm_schedule)[0])
+                mats = np.concatenate([startup.P(w0, clamp=True)[None], mats])
+                index = index + 1
+                index[0] = 0
         C = None if outputs is None else _check_outputs(outputs, n)
         return _propagate(mats, index, S0, C)
 
@@ -829,14 +828,11 @@ class SpeedScheduledModel:
         out.startup = startup
         return out
 
-    def rest_occupancy(self, rpm=None) -> np.ndarray:
-        """The bed at rest: the share of particles per cell at the start of the start-up runs
-        (averaged over the runs; ``rpm`` picks the runs at that speed, interpolated)."""
-        su = self._require_startup()
-        if rpm is None:
-            tot = su._col_totals.sum(axis=0)
-            return tot / tot.sum()
-        return su.occupancy(rpm, clamp=True)
+    def rest_occupancy(self) -> np.ndarray:
+        """The bed at rest: the share of particles per cell at the start of the start-up runs,
+        over all of them."""
+        tot = self._require_startup()._col_totals.sum(axis=0)
+        return tot / tot.sum()
 
     def _require_startup(self) -> SpeedScheduledModel:
         if self.startup is None:

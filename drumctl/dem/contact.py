@@ -137,14 +137,17 @@ def factory_njit(tag: str, **options):
       happened here: a drum with end walls ran the periodic kernels, and particles left it.
     * Each kernel gets a fixed uuid. numba keys the cache of a closure by a pickle of its
       cells, and a dispatcher pickles with a random uuid, so a kernel that calls another
-      factory-made kernel would miss the cache in every new process. The uuid includes a hash
+      factory-made kernel (inlined ones included: use this decorator for them too) would
+      miss the cache in every new process. The uuid includes a hash
       of the DEM sources: numba re-validates a cached function against its own file only, not
       against the files of the kernels it links. ``_set_uuid`` is private numba API; without
       it the kernels still work and merely compile once per process.
     """
+    options.setdefault("cache", True)
+
     def wrap(fn):
         fn.__qualname__ = f"{fn.__qualname__}_{tag}"
-        disp = njit(cache=True, **options)(fn)
+        disp = njit(**options)(fn)
         try:
             disp._set_uuid(f"drumctl.dem.{_SOURCE_HASH}.{fn.__qualname__}")
         except (AttributeError, AssertionError):  # pragma: no cover - other numba versions
@@ -171,7 +174,7 @@ def make_force_kernels(rolling: bool, periodic: bool):
     """
     kernel = partial(factory_njit, f"r{int(rolling)}p{int(periodic)}")
 
-    @njit(inline="always", fastmath=FASTMATH, error_model="numpy")
+    @kernel(inline="always", fastmath=FASTMATH, error_model="numpy")
     def contact(nx, ny, nz, delta, vx, vy, vz, wx, wy, wz, rstar, mstar, E, G, gtr, bcoef, mu,
                 mur, hist, k, dt):
         # n points from the particle to the other body; v is the velocity of the particle's
@@ -477,7 +480,7 @@ def make_force_kernels(rolling: bool, periodic: bool):
             worst = max(worst, red[c])
         return worst * prm[P_INV_RMIN]
 
-    @njit(inline="always")
+    @kernel(inline="always")
     def _wall_contact(i, nx, ny, nz, delta, wvx, wvy, wvz, wall_w, pos, vel, omg, radius, mass,
                       hist, frc, trq, E, G, bcoef, mu, mur, dt):
         ri = radius[i]

@@ -42,6 +42,7 @@ def test_every_feature_set_has_its_own_cache_files(factory):
 _SETTLE = """
 import numpy as np
 from drumctl.dem import settle
+from drumctl.dem.integrate import make_stepper
 from drumctl.scene import Scene
 for axial in {order!r}:
     scene = Scene.paper().updated(drum={{"diameter": 0.04, "length": 0.012, "axial": axial}},
@@ -50,18 +51,22 @@ for axial in {order!r}:
     z, r = bed.positions[:, 2], bed.radii
     if axial == "walls":
         assert np.all(z >= 0.9 * r) and np.all(z <= scene.drum.length - 0.9 * r), "left the drum"
+    if {warm!r}:  # everything came from the disk cache: this process compiled nothing
+        stats = make_stepper(True, axial == "periodic", False).advance.stats
+        assert stats.cache_hits and not stats.cache_misses, f"{{axial}}: compiled again"
 """
 
 
-def test_compiling_two_feature_sets_at_once_keeps_them_apart(tmp_path):
+def test_compiling_two_feature_sets_at_once_keeps_them_apart_and_cached(tmp_path):
     # The race itself (about 25 s; before the fix it failed on this machine): two processes
     # fill an empty cache at the same time, one with the periodic kernels and one with the
-    # end-wall ones; a third then loads both in one process.
+    # end-wall ones; a third then loads both in one process, from the cache only.
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
-    procs = [subprocess.Popen([sys.executable, "-c", _SETTLE.format(order=[axial])], env=env)
-             for axial in ("periodic", "walls")]
+    procs = [subprocess.Popen([sys.executable, "-c", _SETTLE.format(order=[axial], warm=False)],
+                              env=env) for axial in ("periodic", "walls")]
     for p in procs:
         p.wait(timeout=600)
-    res = subprocess.run([sys.executable, "-c", _SETTLE.format(order=["periodic", "walls"])],
+    res = subprocess.run([sys.executable, "-c",
+                          _SETTLE.format(order=["periodic", "walls"], warm=True)],
                          env=env, capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr[-2000:]
