@@ -8,6 +8,8 @@ Layout of a sweep folder::
       jobs/<job key>/seg_000.h5  trajectory segments of one speed, each followed by
       jobs/<job key>/seg_000.bed.h5   the checkpoint at its end
       model_<rpm>rpm.h5          the identified TransitionModel of one speed (the result)
+      startup_<rpm>rpm.h5        the first warm-up revolution out of the settled bed, recorded:
+                                 start-up data for ``drumctl surrogate build --startup``
       index.json                 every job: rpm, key, status, summary numbers, error
 
 A job's key is a hash of the scene (with the job's rpm), the grid and the segmenting; a re-run
@@ -97,6 +99,7 @@ class JobSpec:
     grid: str
     segment_revolutions: int
     velocities: bool = False
+    startup_path: str = ""
 
 
 @dataclass
@@ -174,12 +177,36 @@ def _run_job(spec: JobSpec) -> dict:
             except StoreError:
                 pass  # a damaged checkpoint: run the segment again
         warmup = scene.run.warmup_revolutions if i == 0 else 0
+        if warmup >= 1 and spec.startup_path:
+            bed = _startup_revolution(scene, spec, bed, job_dir)
+            warmup -= 1
         _, bed = dem.run(scene, bed=bed, rpm=spec.rpm, warmup_revolutions=warmup,
                          revolutions=revs, output=seg, velocities=spec.velocities,
                          progress=False, return_bed=True)
         bed.write(seg_bed)
     pieces = [Trajectory.read(job_dir / f"seg_{i:03d}.h5") for i in range(len(sizes))]
     return _identify(_concatenate(pieces, scene), spec)
+
+
+def _startup_revolution(scene, spec: JobSpec, bed, job_dir: Path):
+    """Run the first warm-up revolution on its own and record it; returns the bed after it.
+
+    The physics is unchanged (a run continues exactly from its checkpoint), and the recording is
+    what the surrogate's start-up operator is identified from: every speed of a sweep starts
+    from the same settled bed.
+    """
+    from drumctl import dem
+
+    ckpt = job_dir / "startup.bed.h5"
+    if Path(spec.startup_path).exists() and ckpt.exists():
+        try:
+            return dem.Bed.read(ckpt)
+        except StoreError:
+            pass  # damaged: run it again
+    _, after = dem.run(scene, bed=bed, rpm=spec.rpm, warmup_revolutions=0, revolutions=1,
+                       output=spec.startup_path, progress=False, return_bed=True)
+    after.write(ckpt)
+    return after
 
 
 def _concatenate(pieces, scene):
@@ -339,7 +366,7 @@ def plan(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
         key = scene_key(s, grid, segment_revolutions, velocities)
         specs.append(JobSpec(rpm, key, s.to_toml(), str(bed_path), str(directory / "jobs" / key),
                              str(directory / _result_name(rpm)), grid, int(segment_revolutions),
-                             velocities))
+                             velocities, str(directory / f"startup_{rpm:g}rpm.h5")))
     return specs
 
 

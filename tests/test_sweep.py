@@ -68,6 +68,34 @@ def test_sweep_writes_models_index_and_table(reference_sweep):
     assert "60" in table and "200" in table and "CDI" in table
 
 
+def test_sweep_records_the_startup_revolution_without_changing_the_physics(reference_sweep,
+                                                                          tmp_path):
+    from drumctl import dem
+    from drumctl.cli import main
+    from drumctl.markov import estimate_from_trajectory
+    from drumctl.trajectory import Trajectory
+
+    out, result = reference_sweep
+    scene = tiny_scene()
+    bed = dem.Bed.read(next(out.glob("bed_*.h5")))
+    for rpm in SPEEDS:
+        up = Trajectory.read(out / f"startup_{rpm:g}rpm.h5")
+        assert up.n_samples == scene.run.samples_per_revolution + 1
+        np.testing.assert_array_equal(up.positions[0], bed.positions)  # the bed at rest
+        np.testing.assert_array_equal(up.rpm, rpm)
+    # the warm-up split in two (recorded start-up revolution, then the rest) computes exactly
+    # what one uninterrupted run computes
+    one = dem.run(scene, bed=bed, rpm=SPEEDS[0], progress=False)
+    grid = result.models()[0].grid
+    np.testing.assert_array_equal(estimate_from_trajectory(one, grid=grid).counts,
+                                  result.models()[0].counts)
+    # and the surrogate takes the start-up data straight from the sweep folder
+    sur = tmp_path / "s.h5"
+    assert main(["surrogate", "build", *map(str, sorted(out.glob("model_*.h5"))), "--startup",
+                 *map(str, sorted(out.glob("startup_*.h5"))), "-o", str(sur)]) == 0
+    assert main(["surrogate", "simulate", str(sur), "--schedule", "100x3", "--from-rest"]) == 0
+
+
 def test_rerun_skips_finished_jobs(reference_sweep):
     out, _ = reference_sweep
     before = {p.name: p.stat().st_mtime_ns for p in out.glob("model_*.h5")}
