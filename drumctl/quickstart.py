@@ -145,10 +145,22 @@ def _plot_eigen(models, path):
 
 
 def _surrogate_demo(models, out: Path):
-    """Build the surrogate; follow a tagged left half through a schedule crossing regimes."""
-    from drumctl.surrogate import SpeedScheduledModel
+    """Build the surrogate (with the start-up operator from the sweep's first revolutions);
+    follow a tagged left half through a schedule crossing regimes."""
+    from drumctl.surrogate import SpeedScheduledModel, tv_distance
+    from drumctl.trajectory import Trajectory
 
     model = SpeedScheduledModel.from_models(models)
+    runs = sorted((out / "sweep").glob("startup_*rpm.h5"))
+    startup_tv = None
+    if runs:
+        model = model.with_startup_runs([Trajectory.read(p) for p in runs])
+        rest = model.rest_occupancy()
+        lo = float(model.rpms[0])
+        # how much the first revolution out of the bed at rest differs from what the steady
+        # operator alone predicts
+        startup_tv = float(tv_distance(model.simulate(rest, [lo], from_rest=True)[1],
+                                       model.simulate(rest, [lo])[1]))
     model.write(out / "surrogate.h5")
     lo, hi = model.rpm_range
     mid = float(np.median(model.rpms))
@@ -173,7 +185,7 @@ def _surrogate_demo(models, out: Path):
         model.simulate(S0, schedule)
     per_schedule = (time.perf_counter() - t) / n_rep
     return model, {"schedule": schedule, "frac_left": frac_left,
-                   "seconds_per_prediction": per_schedule}
+                   "seconds_per_prediction": per_schedule, "startup_tv": startup_tv}
 
 
 def _schedule_demo(model, out: Path):
@@ -245,6 +257,14 @@ def _report(scene, sweep, surrogate, demo, design, timings, full) -> str:
               f"15 revolutions is {demo['frac_left'][-1]:.3f} (well mixed: about 0.5). "
               f"One 15-revolution prediction takes {1e3 * demo['seconds_per_prediction']:.2f} ms.",
               "", "![tagged subset](surrogate_tagged.png)", ""]
+    if demo["startup_tv"] is not None:
+        lo, hi = surrogate.rpm_range
+        lines += [f"The sweep recorded the first revolution out of the settled bed at every "
+                  f"speed, so the surrogate also has a start-up operator: from the bed at rest, "
+                  f"its first revolution at {lo:g} rpm differs from what the steady-state "
+                  f"operator alone predicts by TV {demo['startup_tv']:.3f}. Try `drumctl "
+                  f"surrogate simulate surrogate.h5 --schedule \"{lo:g}x3,{hi:g}x3\" "
+                  "--from-rest`.", ""]
     lines += ["## A designed speed schedule", ""]
     if "error" in design:
         lines += [f"Designing a schedule to {design['regime']} failed: {design['error']}", ""]

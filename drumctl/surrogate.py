@@ -828,6 +828,34 @@ class SpeedScheduledModel:
         out.startup = startup
         return out
 
+    def with_startup_runs(self, trajectories) -> SpeedScheduledModel:
+        """:meth:`with_startup` from DEM runs that start from a settled bed.
+
+        Parameters
+        ----------
+        trajectories : sequence of Trajectory
+            Runs whose first sample is the bed at rest (``drumctl.dem.run(...,
+            warmup_revolutions=0)``, or the ``startup_<rpm>rpm.h5`` files of a sweep); their
+            first step, pooled by the speed of the run, makes the start-up operator.
+        """
+        if self.grid is None:
+            raise ValidationError("start-up runs need a model that carries its cell grid")
+        by_speed: dict[float, np.ndarray] = {}
+        for traj in trajectories:
+            lag = traj.samples_per_revolution * self.lag_revolutions
+            if abs(lag - round(lag)) > 1e-9:
+                raise ValidationError(f"a start-up run has {traj.samples_per_revolution} samples "
+                                      f"per revolution, which gives no whole lag of "
+                                      f"{self.lag_revolutions:g} revolutions")
+            cells = self.grid.assign(traj.cross_section, drop_outside=True)
+            w = round(float(traj.rpm[0]), 6)
+            by_speed[w] = by_speed.get(w, 0.0) + startup_counts(cells, int(round(lag)),
+                                                                n_cells=self.n_cells)
+        if not by_speed:
+            raise ValidationError("trajectories is empty; at least one start-up run is required")
+        speeds = sorted(by_speed)
+        return self.with_startup(speeds, np.stack([by_speed[w] for w in speeds]))
+
     def rest_occupancy(self) -> np.ndarray:
         """The bed at rest: the share of particles per cell at the start of the start-up runs,
         over all of them."""

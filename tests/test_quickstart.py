@@ -20,4 +20,10 @@ def test_quickstart_pipeline_on_a_tiny_drum(tmp_path):
     for image in re.findall(r"!\[[^\]]*\]\(([^)]+)\)", text):
         assert (tmp_path / image).stat().st_size > 1000, image
     assert (tmp_path / "surrogate.h5").exists()
+    # the sweep's start-up revolutions give the surrogate its start-up operator
+    from drumctl.surrogate import SpeedScheduledModel
+
+    model = SpeedScheduledModel.read(tmp_path / "surrogate.h5")
+    assert model.startup is not None and model.startup.rpms.tolist() == [60.0, 150.0, 250.0]
+    assert "start-up operator" in text and "--from-rest" in text
     assert "SHORT RUNS" in text or "full quality" in text

@@ -667,6 +667,8 @@ def test_startup_validation_and_files(model, tmp_path):
         model.simulate(np.full(N, 1.0 / N), [100.0], from_rest=True)
     with pytest.raises(ValidationError, match="shape"):
         model.with_startup([60.0], np.ones((1, N, N + 1)))
+    with pytest.raises(ValidationError, match="cell grid"):
+        model.with_startup_runs([])
     with pytest.raises(ValidationError, match="without any transition"):
         model.with_startup([60.0, 90.0], np.stack([np.ones((N, N)), np.zeros((N, N))]))
     rng = np.random.default_rng(2)
@@ -700,7 +702,7 @@ def test_build_with_startup_runs_and_simulate_from_rest(tmp_path, grid88, capsys
     out = tmp_path / "s.h5"
     assert main(["surrogate", "build", *map(str, paths), "-o", str(out),
                  "--startup", *map(str, runs)]) == 0
-    assert "start-up at 40 rpm, 30 transitions" in capsys.readouterr().out
+    assert "start-up at 40 rpm: 60 transitions" in capsys.readouterr().out
     model = SpeedScheduledModel.read(out)
     np.testing.assert_array_equal(model.startup.counts, np.stack([counts[40.0], counts[120.0]]))
     csv = tmp_path / "rest.csv"

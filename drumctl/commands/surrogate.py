@@ -96,24 +96,12 @@ def _trajectory_lag(model, path, traj) -> int:
 
 
 def _with_startup(model, paths):
-    import numpy as np
-
-    from drumctl.errors import ValidationError
-    from drumctl.surrogate import startup_counts
     from drumctl.trajectory import Trajectory
 
-    if model.grid is None:
-        raise ValidationError("--startup needs models that carry their cell grid")
-    by_speed: dict[float, np.ndarray] = {}
-    for path in paths:
-        traj = Trajectory.read(path)
-        w = round(float(traj.rpm[0]), 6)
-        cells = model.grid.assign(traj.cross_section, drop_outside=True)
-        C = startup_counts(cells, _trajectory_lag(model, path, traj), n_cells=model.n_cells)
-        by_speed[w] = by_speed.get(w, 0.0) + C
-        print(f"{path}: start-up at {w:g} rpm, {int(C.sum())} transitions out of the bed at rest")
-    speeds = sorted(by_speed)
-    return model.with_startup(speeds, np.stack([by_speed[w] for w in speeds]))
+    model = model.with_startup_runs([Trajectory.read(p) for p in paths])
+    for w, C in zip(model.startup.rpms, model.startup.counts):
+        print(f"start-up at {w:g} rpm: {int(C.sum())} transitions out of the bed at rest")
+    return model
 
 
 def _parse_tag(text: str):
