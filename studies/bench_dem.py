@@ -14,8 +14,8 @@ scene's rpm ``--repeat`` times and reports the best and the median. Variants:
 * ``periodic`` / ``walls``: the scene with a periodic axis and with end walls (``walls`` is the
   set-up LIGGGHTS needs a mesh for);
 * with ``--scaling``: 10x the particles (a 10x longer periodic slice), with ``--big`` also 100x;
-* with ``--threads T`` (default 2): the largest size again with the numba-parallel kernels on T
-  threads, quoted as a speed-up over the one-thread run of the same size in this run.
+* with ``--threads T`` (default 2): the largest size again, on one thread and with the
+  numba-parallel kernels on T threads, their repeats interleaved; the speed-up is their ratio.
 
 Speeds are quoted as ratios against the first variant measured in the same run (the machines
 are shared and noisy). The neighbour-list share is (rebuilds x time of one rebuild) over the
@@ -99,22 +99,42 @@ def _threading_layer():
 
 
 def measure(name, scene, bed, steps, repeat, threads=1):
+    """One variant timed on its own (see :func:`measure_interleaved`)."""
+    return measure_interleaved([(name, scene, bed, threads)], steps, repeat)[0]
+
+
+def measure_interleaved(variants, steps, repeat):
+    """Time several variants ``(name, scene, bed, threads)`` with their repeats interleaved.
+
+    Each repeat runs every variant once in turn, so a burst of load on the shared machine hits
+    all of them rather than one; ratios between them are then steadier.
+    """
     from drumctl.dem.engine import State
     from drumctl.dem.neighbours import build_list
 
-    t0 = time.perf_counter()
-    state = State(scene, bed, threads=threads)
-    dt, w = scene.time_step, scene.run.omega
-    state.advance(1, dt, 0.0, w, 0.0)
-    first = time.perf_counter() - t0
-    state.advance(max(50, steps // 10), dt, 0.0, w, 0.0)  # leave the start transient
-    times, rebuilds = [], []
+    runs = []
+    for name, scene, bed, threads in variants:
+        t0 = time.perf_counter()
+        state = State(scene, bed, threads=threads)
+        dt, w = scene.time_step, scene.run.omega
+        state.advance(1, dt, 0.0, w, 0.0)
+        first = time.perf_counter() - t0
+        state.advance(max(50, steps // 10), dt, 0.0, w, 0.0)  # leave the start transient
+        runs.append({"name": name, "scene": scene, "threads": threads, "state": state,
+                     "first": first, "times": [], "rebuilds": []})
     for _ in range(repeat):
-        r0 = state.rebuilds
-        t = time.perf_counter()
-        state.advance(steps, dt, 0.0, w, 0.0)
-        times.append(time.perf_counter() - t)
-        rebuilds.append(state.rebuilds - r0)
+        for run in runs:
+            state, scene = run["state"], run["scene"]
+            r0 = state.rebuilds
+            t = time.perf_counter()
+            state.advance(steps, scene.time_step, 0.0, scene.run.omega, 0.0)
+            run["times"].append(time.perf_counter() - t)
+            run["rebuilds"].append(state.rebuilds - r0)
+    return [_row(run, steps, repeat, build_list) for run in runs]
+
+
+def _row(run, steps, repeat, build_list):
+    state, scene, times, threads = run["state"], run["scene"], run["times"], run["threads"]
     # one rebuild, timed on the current state into the scratch arrays (the list is untouched)
     tb = []
     for _ in range(5):
@@ -126,18 +146,18 @@ def measure(name, scene, bed, steps, repeat, threads=1):
         tb.append(time.perf_counter() - t)
     best = min(times)
     med = statistics.median(times)
-    i_best = times.index(best)
+    rebuilds = run["rebuilds"][times.index(best)]
     n = state.n
     return {
-        "variant": name, "particles": n, "axial": scene.drum.axial, "threads": threads,
+        "variant": run["name"], "particles": n, "axial": scene.drum.axial, "threads": threads,
         "steps": steps, "repeat": repeat,
         "particle_steps_per_second": n * steps / best,
         "particle_steps_per_second_median": n * steps / med,
         "ns_per_particle_step": best / (n * steps) * 1e9,
-        "first_call_seconds": first,
-        "rebuilds_per_1000_steps": 1000.0 * rebuilds[i_best] / steps,
+        "first_call_seconds": run["first"],
+        "rebuilds_per_1000_steps": 1000.0 * rebuilds / steps,
         "rebuild_seconds": min(tb),
-        "neighbour_share": min(1.0, rebuilds[i_best] * min(tb) / best),
+        "neighbour_share": min(1.0, rebuilds * min(tb) / best),
         "list_entries_per_particle": state.list_size / n,
         "bytes_per_particle": state.nbytes() / n,
         "threading_layer": _threading_layer() if threads > 1 else None,
@@ -193,14 +213,13 @@ def main(argv=None) -> int:
     if args.threads > 1:
         sc, b, name = largest
         steps = steps_for(sc.particles.count // periodic.particles.count)
-        serial = next(r for r in rows if r["variant"] == name)
-        if serial["steps"] != steps:
-            serial = measure(name, sc, b, steps, args.repeat)
-        par = measure(f"{name} {args.threads} threads", sc, b, steps, args.repeat,
-                      threads=args.threads)
+        # serial and parallel timed again, interleaved: the speed-up is their ratio
+        serial, par = measure_interleaved(
+            [(f"{name} (paired)", sc, b, 1), (f"{name} {args.threads} threads", sc, b,
+                                              args.threads)], steps, args.repeat)
         par["parallel_speedup"] = (par["particle_steps_per_second"]
                                    / serial["particle_steps_per_second"])
-        rows.append(par)
+        rows += [serial, par]
 
     compile_info = {}
     if not args.no_compile:
