@@ -116,3 +116,54 @@ def test_bad_arguments_are_named(kwargs, word):
     args.update({k: v for k, v in kwargs.items() if k in args})
     with pytest.raises(ValidationError, match=word):
         impact(**args, **extra)
+
+
+def _unequal_impact(r1, r2, rho, E, nu, v, restitution, steps_per_contact=2000):
+    """Head-on impact of two spheres of different sizes on the drum kernels: the per-particle
+    radius and mass path (R* and m* per pair) that a polydisperse bed uses."""
+    import numpy as np
+
+    from drumctl.dem.contact import make_params
+    from drumctl.dem.engine import Bed, State
+    from drumctl.scene import Drum, Material, Particles, Run, Scene
+
+    m1, m2 = sphere_mass(r1, rho), sphere_mass(r2, rho)
+    mstar, rstar = m1 * m2 / (m1 + m2), r1 * r2 / (r1 + r2)
+    estar, _ = effective_moduli(E, nu)
+    tc = hertz_contact_time(mstar, rstar, estar, 2.0 * v)
+    dt = tc / steps_per_contact
+    box = 40.0 * r1
+    scene = Scene(drum=Drum(diameter=box, length=box, axial="walls"),
+                  particles=Particles(count=2, diameter=2.0 * min(r1, r2), density=rho),
+                  material=Material(youngs_modulus=E, poisson_ratio=nu,
+                                    restitution=restitution, friction=0.0, rolling_friction=0.0),
+                  run=Run(rpm=1.0, time_step=dt))
+    zc, gap = 0.5 * box, 1e-4 * r2
+    pos = np.array([[0.0, 0.0, zc - r1 - gap], [0.0, 0.0, zc + r2 + gap]])
+    vel = np.array([[0.0, 0.0, v], [0.0, 0.0, -v]])
+    z = np.zeros((2, 3))
+    bed = Bed(pos, vel, z.copy(), z.copy(), z.copy(), np.array([r1, r2]), np.array([m1, m2]),
+              scene=scene)
+    state = State(scene, bed, prm=make_params(scene, 0.2 * r2, gravity=0.0))
+    steps_in_contact = 0
+    for _ in range(20 * steps_per_contact):
+        state.advance(1, dt)
+        touching = state.pos[2, 1] - state.pos[2, 0] < r1 + r2
+        steps_in_contact += touching
+        if steps_in_contact and not touching:
+            break
+    momentum = m1 * state.vel[2, 0] + m2 * state.vel[2, 1]
+    en = (state.vel[2, 1] - state.vel[2, 0]) / (2.0 * v)
+    return steps_in_contact * dt, tc, en, momentum, m1 * v - m2 * v
+
+
+@pytest.mark.parametrize("ratio", [1.0, 0.5, 0.25])
+def test_unequal_spheres_use_their_own_effective_radius_and_mass(ratio):
+    r1, rho, E, nu, v = 0.01, 2500.0, 1e8, 0.3, 0.5
+    t, tc, en, p_after, p_before = _unequal_impact(r1, ratio * r1, rho, E, nu, v, 1.0)
+    assert t == pytest.approx(tc, rel=TOL)
+    assert en == pytest.approx(1.0, rel=TOL)
+    assert p_after == pytest.approx(p_before, rel=1e-9, abs=1e-12 * abs(p_before) + 1e-15)
+    # damping is scaled with m*, so the restitution holds whatever the size ratio
+    _, _, en, _, _ = _unequal_impact(r1, ratio * r1, rho, E, nu, v, 0.5)
+    assert en == pytest.approx(0.5, rel=TOL)
