@@ -74,6 +74,13 @@ class Bed:
         Cumulative drum angle, rad.
     rpm : float
         Drum speed at ``time``.
+    angle_origin : float
+        Drum angle of the sample grid this bed continues: a run from it samples at
+        ``angle_origin + 2 pi (turns + k + s / samples_per_revolution)``. The final bed of
+        :func:`run` keeps the grid of the run (so a run split at a revolution boundary computes
+        exactly what the whole run computes); any other bed starts a grid at its own angle.
+    turns : int
+        Whole revolutions of that grid already run.
     contact_pairs : ndarray, shape (K, 2), int
         Particle pairs ``i < j`` in contact, and ``contact_history`` (K, 3) their tangential
         springs, m.
@@ -99,6 +106,8 @@ class Bed:
     wall_history: np.ndarray | None = None
     scene: object | None = None
     meta: dict = field(default_factory=dict)
+    angle_origin: float | None = None
+    turns: int = 0
 
     _VECTORS = ("positions", "velocities", "spins", "forces", "torques")
 
@@ -121,6 +130,9 @@ class Bed:
         self.contact_history = np.asarray(self.contact_history, dtype=float).reshape(-1, 3)
         if self.contact_history.shape[0] != self.contact_pairs.shape[0]:
             raise ValidationError("Bed.contact_history must have one row per contact pair")
+        if self.angle_origin is None:
+            self.angle_origin = float(self.drum_angle)
+        self.turns = int(self.turns)
         if self.wall_history is None:
             self.wall_history = np.zeros((3, n, 3))
         self.wall_history = np.asarray(self.wall_history, dtype=float)
@@ -147,8 +159,9 @@ class Bed:
             for name in self._VECTORS + ("radii", "masses", "contact_pairs", "contact_history",
                                          "wall_history"):
                 fh.create_dataset(name, data=getattr(self, name))
-            for name in ("time", "drum_angle", "rpm"):
+            for name in ("time", "drum_angle", "rpm", "angle_origin"):
                 fh.attrs[name] = float(getattr(self, name))
+            fh.attrs["turns"] = int(self.turns)
             for key, value in self.meta.items():
                 fh.attrs[f"meta_{key}"] = value
         return Path(path)
@@ -163,6 +176,10 @@ class Bed:
                 data = {name: fh[name][()] for name in cls._VECTORS + (
                     "radii", "masses", "contact_pairs", "contact_history", "wall_history")}
                 scalars = {name: float(fh.attrs[name]) for name in ("time", "drum_angle", "rpm")}
+                # beds written before the sample grid was kept start a grid at their angle
+                if "angle_origin" in fh.attrs:
+                    scalars["angle_origin"] = float(fh.attrs["angle_origin"])
+                    scalars["turns"] = int(fh.attrs["turns"])
             except KeyError as exc:
                 raise StoreError(f"{path}: damaged bed file, missing {exc}") from None
             meta = read_meta(fh)
@@ -343,14 +360,15 @@ class State:
         pairs = np.stack([rows[live], self.nbr[:used][live].astype(np.int64)], axis=1)
         return pairs, h[live].copy()
 
-    def to_bed(self, meta: dict | None = None) -> Bed:
-        """A checkpoint of the current state (copies)."""
+    def to_bed(self, meta: dict | None = None, *, angle_origin: float | None = None,
+               turns: int = 0) -> Bed:
+        """A checkpoint of the current state (copies); see :class:`Bed` for the grid."""
         pairs, hist = self.contact_pairs()
         return Bed(self.pos.T.copy(), self.vel.T.copy(), self.omg.T.copy(), self.frc.T.copy(),
                    self.trq.T.copy(), self.radius.copy(), self.mass.copy(), self.time,
                    self.angle, self.rpm, pairs, hist,
                    np.stack([self.hist_c, self.hist_lo, self.hist_hi]).copy(), self.scene,
-                   dict(meta or {}))
+                   dict(meta or {}), angle_origin, turns)
 
     def kinetic_energy(self) -> float:
         inertia = 0.4 * self.mass * self.radius**2
@@ -642,7 +660,9 @@ def run(scene, *, bed: Bed | None = None, rpm: float | None = None, schedule=Non
         else:
             blocks.append(sample)
 
-    angle0 = state.angle
+    # Sample angles continue the bed's grid, computed the same way however a run is split, so
+    # that a run continued from its final bed reproduces the whole run bit for bit.
+    origin, turns = bed.angle_origin, bed.turns
     last_good = state.to_bed()
     wall_clock = _time.perf_counter()
     steps0 = state.steps
@@ -656,7 +676,7 @@ def run(scene, *, bed: Bed | None = None, rpm: float | None = None, schedule=Non
             if k == warmup:
                 record()
             for s in range(1, spr + 1):
-                target = angle0 + 2.0 * math.pi * (k + s / spr)
+                target = origin + 2.0 * math.pi * ((turns + k) + s / spr)
                 tau, worst = _advance_to(state, target, wa, wb, tr, tau, dt)
                 state.angle = target  # exact sample angles (the kernel agrees to rounding)
                 state.rpm = rb if tau >= tr else ra + (rb - ra) * tau / tr
@@ -693,7 +713,7 @@ def run(scene, *, bed: Bed | None = None, rpm: float | None = None, schedule=Non
                           state.radius.copy(), np.stack(vel) if velocities else None,
                           np.stack(spin) if spins else None, used, meta)
     if return_bed:
-        return traj, state.to_bed()
+        return traj, state.to_bed(angle_origin=origin, turns=turns + n_total)
     return traj
 
 

@@ -64,14 +64,20 @@ def test_same_seed_same_trajectory_bit_for_bit(tiny):
     assert not np.array_equal(a.positions, c.positions)
 
 
-def test_restart_from_a_checkpoint_continues_exactly(tiny, tiny_bed):
-    whole = run(tiny, bed=tiny_bed, revolutions=2, samples_per_revolution=2, progress=False)
-    first, bed = run(tiny, bed=tiny_bed, revolutions=1, samples_per_revolution=2,
+@pytest.mark.parametrize("spr", [2, 10])
+def test_restart_from_a_checkpoint_continues_exactly(tiny, tiny_bed, tmp_path, spr):
+    # spr = 10: sample angles are no binary fractions of a turn, so a grid restarted at the
+    # checkpoint's angle would round differently from the whole run's (and chaos grows the
+    # difference to a particle size within a revolution)
+    whole = run(tiny, bed=tiny_bed, revolutions=2, samples_per_revolution=spr, progress=False)
+    first, bed = run(tiny, bed=tiny_bed, revolutions=1, samples_per_revolution=spr,
                      progress=False, return_bed=True)
-    second = run(tiny, bed=bed, revolutions=1, samples_per_revolution=2, progress=False)
-    np.testing.assert_array_equal(whole.positions[:3], first.positions)
-    np.testing.assert_array_equal(whole.positions[2:], second.positions)
-    np.testing.assert_allclose(whole.times[2:], second.times, rtol=1e-12)
+    bed = Bed.read(bed.write(tmp_path / "ckpt.h5"))  # through the file, as sweeps do
+    second = run(tiny, bed=bed, revolutions=1, samples_per_revolution=spr, progress=False)
+    np.testing.assert_array_equal(whole.positions[:spr + 1], first.positions)
+    np.testing.assert_array_equal(whole.positions[spr:], second.positions)
+    np.testing.assert_array_equal(whole.drum_angle[spr:], second.drum_angle)
+    np.testing.assert_allclose(whole.times[spr:], second.times, rtol=1e-12)
 
 
 def test_bed_file_round_trip(tmp_path, tiny, tiny_bed):
@@ -82,6 +88,15 @@ def test_bed_file_round_trip(tmp_path, tiny, tiny_bed):
         np.testing.assert_array_equal(getattr(back, name), getattr(tiny_bed, name))
     assert back.scene == tiny
     assert back.meta["settle_seconds"] == tiny_bed.meta["settle_seconds"]
+    assert (back.angle_origin, back.turns) == (tiny_bed.angle_origin, tiny_bed.turns) == (0.0, 0)
+    # a bed file from before the sample grid was kept: the grid starts at its drum angle
+    import h5py
+
+    with h5py.File(path, "r+") as fh:
+        fh.attrs["drum_angle"] = 3.0
+        del fh.attrs["angle_origin"], fh.attrs["turns"]
+    old = Bed.read(path)
+    assert (old.angle_origin, old.turns) == (3.0, 0)
     traj_path = tmp_path / "t.h5"
     Trajectory(np.zeros((1, 2, 3)), [0.0], [0.0], [1.0], 1, [1.0, 1.0]).write(traj_path)
     with pytest.raises(StoreError, match="bed"):
