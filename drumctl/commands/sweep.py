@@ -13,7 +13,10 @@ def register(sub) -> None:
     p = sub.add_parser(
         "sweep", help="run the DEM and identify P at many drum speeds (resumable)",
         description="Settle the bed once, run the DEM at every speed, identify the Markov "
-                    "operator P per speed and write one model file per speed plus index.json. "
+                    "operator P per speed and write one model file per speed "
+                    "(model_<rpm>rpm.h5), the first warm-up revolution of each speed out of "
+                    "the settled bed (startup_<rpm>rpm.h5, for 'surrogate build --startup') "
+                    "and index.json. "
                     "Re-running the same command resumes: finished speeds are skipped, "
                     "unfinished ones restart from their latest checkpoint.",
         epilog="Example: drumctl sweep drum.toml --rpm 10:320:20 -o sweep/   "
