@@ -151,7 +151,9 @@ def _surrogate_demo(models, out: Path):
     from drumctl.trajectory import Trajectory
 
     model = SpeedScheduledModel.from_models(models)
-    runs = sorted((out / "sweep").glob("startup_*rpm.h5"))
+    # the start-up runs of this sweep's speeds (jobs finished by older versions have none)
+    runs = [path for path in (out / "sweep" / f"startup_{m.rpm:g}rpm.h5" for m in models)
+            if path.exists()]
     startup_tv = None
     if runs:
         model = model.with_startup_runs([Trajectory.read(p) for p in runs])
