@@ -20,10 +20,11 @@ from __future__ import annotations
 
 from functools import cache, partial
 
+import numpy as np
 from numba import prange
 
 from drumctl.dem.contact import P_GRAVITY, P_LENGTH, P_SKIN, factory_njit, make_force_kernels
-from drumctl.dem.neighbours import build_list
+from drumctl.dem.neighbours import build_list, build_list_parallel
 
 STATUS_OK = 0
 STATUS_CAPACITY = 1
@@ -142,6 +143,7 @@ def make_stepper(rolling: bool, periodic: bool, parallel: bool = False):
         n = pos.shape[1]
         T = red.shape[0]
         chunk = (n + T - 1) // T
+        ends = np.zeros(T, dtype=np.int64)  # scratch of the parallel list build
         g = prm[P_GRAVITY]
         length = prm[P_LENGTH]
         skin = prm[P_SKIN]
@@ -177,21 +179,27 @@ def make_stepper(rolling: bool, periodic: bool, parallel: bool = False):
                 rebuild = move2 > lim2
             resume = False
             if rebuild:
-                cnt = build_list(pos, radius, skin, grid, periodic, length, cell_start,
-                                 cell_items, pcell, start, nbr, hist, tmp_start, tmp_nbr,
-                                 tmp_hist)
+                if parallel:
+                    cnt = build_list_parallel(pos, radius, skin, grid, periodic, length,
+                                              cell_start, cell_items, pcell, start, nbr, hist,
+                                              tmp_start, tmp_nbr, tmp_hist, ends)
+                else:
+                    cnt = build_list(pos, radius, skin, grid, periodic, length, cell_start,
+                                     cell_items, pcell, start, nbr, hist, tmp_start, tmp_nbr,
+                                     tmp_hist)
                 if cnt < 0:
                     stats[S_STEPS] = done
                     stats[S_NEED] = 2 * nbr.shape[0]
                     return STATUS_CAPACITY
-                for i in range(n + 1):
-                    start[i] = tmp_start[i]
-                for q in range(cnt):
-                    nbr[q] = tmp_nbr[q]
-                    hist[q, 0] = tmp_hist[q, 0]
-                    hist[q, 1] = tmp_hist[q, 1]
-                    hist[q, 2] = tmp_hist[q, 2]
-                for i in range(n):
+                if not parallel:  # (the parallel build packs its slabs into the list itself)
+                    for i in range(n + 1):
+                        start[i] = tmp_start[i]
+                    for q in range(cnt):
+                        nbr[q] = tmp_nbr[q]
+                        hist[q, 0] = tmp_hist[q, 0]
+                        hist[q, 1] = tmp_hist[q, 1]
+                        hist[q, 2] = tmp_hist[q, 2]
+                for i in prange(n):
                     x_ref[0, i] = pos[0, i]
                     x_ref[1, i] = pos[1, i]
                     x_ref[2, i] = pos[2, i]

@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 
 @njit(cache=True)
@@ -36,41 +36,15 @@ def _cell_of(x, y, z, x0, inv_cs, ncx, ncy, ncz):
 
 
 @njit(cache=True, error_model="numpy")
-def build_list(pos, radius, skin, grid, periodic, length, cell_start, cell_items, pcell,
-               old_start, old_nbr, old_hist, new_start, new_nbr, new_hist):
-    """Build the Verlet list into ``new_*`` and carry contact history over from ``old_*``.
-
-    Parameters
-    ----------
-    pos : (3, N) float64
-    radius : (N,) float64
-    skin : float
-    grid : (7,) float64
-        ``x0, 1/csx, 1/csy, 1/csz, ncx, ncy, ncz`` (see :func:`cell_grid`).
-    periodic : bool
-        Wrap cells and distances along z with period ``length``.
-    cell_start : (ncells + 1,) int64, cell_items : (N,) int64, pcell : (N,) int64
-        Scratch for the counting sort of particles into cells.
-    old_start, old_nbr, old_hist
-        The current list (rows sorted by partner) whose history is carried over.
-    new_start : (N + 1,) int64, new_nbr : (cap,) uint32, new_hist : (cap, 3) float64
-        Output. ``new_nbr.shape[0]`` is the capacity.
-
-    Returns
-    -------
-    int
-        Number of list entries, or -1 if the capacity is too small (outputs then undefined, the
-        old list untouched).
-    """
+def _sort_into_cells(pos, grid, cell_start, cell_items, pcell):
+    # counting sort of particles by cell: cell c holds cell_items[cell_start[c]:cell_start[c+1]]
     n = pos.shape[1]
-    cap = new_nbr.shape[0]
     x0 = grid[0]
     inv_cs = grid[1:4]
     ncx = int(grid[4])
     ncy = int(grid[5])
     ncz = int(grid[6])
     ncells = ncx * ncy * ncz
-    # counting sort of particles by cell
     for c in range(ncells + 1):
         cell_start[c] = 0
     for i in range(n):
@@ -89,6 +63,15 @@ def build_list(pos, radius, skin, grid, periodic, length, cell_start, cell_items
         cell_start[c] = cell_start[c - 1]
     cell_start[0] = 0
 
+
+@njit(cache=True, error_model="numpy")
+def _rows(i0, i1, base, limit, pos, radius, skin, grid, periodic, length, cell_start,
+          cell_items, pcell, old_start, old_nbr, old_hist, new_start, new_nbr, new_hist):
+    # Rows i0..i1 of the list, written from offset ``base`` on; returns the end offset, or -1
+    # if the rows would pass ``limit``.
+    ncx = int(grid[4])
+    ncy = int(grid[5])
+    ncz = int(grid[6])
     # z offsets without duplicates when the periodic axis has fewer than 3 cells
     if periodic:
         if ncz >= 3:
@@ -100,8 +83,8 @@ def build_list(pos, radius, skin, grid, periodic, length, cell_start, cell_items
     else:
         zlo, zhi = -1, 1
     half = 0.5 * length
-    count = 0
-    for i in range(n):
+    count = base
+    for i in range(i0, i1):
         new_start[i] = count
         xi = pos[0, i]
         yi = pos[1, i]
@@ -131,7 +114,7 @@ def build_list(pos, radius, skin, grid, periodic, length, cell_start, cell_items
                     cc = (z * ncy + y) * ncx + x
                     for p in range(cell_start[cc], cell_start[cc + 1]):
                         # branch-free: write the candidate, keep it by advancing the count
-                        if count >= cap:
+                        if count >= limit:
                             return -1
                         j = cell_items[p]
                         dx = pos[0, j] - xi
@@ -168,8 +151,83 @@ def build_list(pos, radius, skin, grid, periodic, length, cell_start, cell_items
                 new_hist[b, 0] = 0.0
                 new_hist[b, 1] = 0.0
                 new_hist[b, 2] = 0.0
-    new_start[n] = count
     return count
+
+
+@njit(cache=True, error_model="numpy")
+def build_list(pos, radius, skin, grid, periodic, length, cell_start, cell_items, pcell,
+               old_start, old_nbr, old_hist, new_start, new_nbr, new_hist):
+    """Build the Verlet list into ``new_*`` and carry contact history over from ``old_*``.
+
+    Parameters
+    ----------
+    pos : (3, N) float64
+    radius : (N,) float64
+    skin : float
+    grid : (7,) float64
+        ``x0, 1/csx, 1/csy, 1/csz, ncx, ncy, ncz`` (see :func:`cell_grid`).
+    periodic : bool
+        Wrap cells and distances along z with period ``length``.
+    cell_start : (ncells + 1,) int64, cell_items : (N,) int64, pcell : (N,) int64
+        Scratch for the counting sort of particles into cells.
+    old_start, old_nbr, old_hist
+        The current list (rows sorted by partner) whose history is carried over.
+    new_start : (N + 1,) int64, new_nbr : (cap,) uint32, new_hist : (cap, 3) float64
+        Output. ``new_nbr.shape[0]`` is the capacity.
+
+    Returns
+    -------
+    int
+        Number of list entries, or -1 if the capacity is too small (outputs then undefined, the
+        old list untouched).
+    """
+    n = pos.shape[1]
+    _sort_into_cells(pos, grid, cell_start, cell_items, pcell)
+    count = _rows(0, n, 0, new_nbr.shape[0], pos, radius, skin, grid, periodic, length,
+                  cell_start, cell_items, pcell, old_start, old_nbr, old_hist, new_start,
+                  new_nbr, new_hist)
+    new_start[n] = max(count, 0)
+    return count
+
+
+@njit(cache=True, error_model="numpy", parallel=True)
+def build_list_parallel(pos, radius, skin, grid, periodic, length, cell_start, cell_items, pcell,
+                        start, nbr, hist, tmp_start, tmp_nbr, tmp_hist, ends):
+    """:func:`build_list` on ``T = ends.shape[0]`` threads, straight into ``start/nbr/hist``.
+
+    Thread ``c`` builds its share of the rows into slab ``c`` of the scratch ``tmp_*`` (the
+    current list is read for the history meanwhile); the slabs are then packed into the list.
+    Returns the number of entries, or -1 if a slab is too small (the list is then untouched).
+    """
+    n = pos.shape[1]
+    T = ends.shape[0]
+    slab = tmp_nbr.shape[0] // T
+    chunk = (n + T - 1) // T
+    _sort_into_cells(pos, grid, cell_start, cell_items, pcell)
+    for c in prange(T):
+        ends[c] = _rows(min(n, c * chunk), min(n, (c + 1) * chunk), c * slab, (c + 1) * slab,
+                        pos, radius, skin, grid, periodic, length, cell_start, cell_items,
+                        pcell, start, nbr, hist, tmp_start, tmp_nbr, tmp_hist)
+    total = 0
+    for c in range(T):
+        if ends[c] < 0:
+            return -1
+        total += ends[c] - c * slab
+    for c in prange(T):
+        # where slab c goes: after the entries of the slabs before it
+        off = 0
+        for b in range(c):
+            off += ends[b] - b * slab
+        shift = off - c * slab
+        for i in range(min(n, c * chunk), min(n, (c + 1) * chunk)):
+            start[i] = tmp_start[i] + shift
+        for q in range(c * slab, ends[c]):
+            nbr[q + shift] = tmp_nbr[q]
+            hist[q + shift, 0] = tmp_hist[q, 0]
+            hist[q + shift, 1] = tmp_hist[q, 1]
+            hist[q + shift, 2] = tmp_hist[q, 2]
+    start[n] = total
+    return total
 
 
 def cell_grid(drum_radius: float, length: float, cutoff: float) -> np.ndarray:

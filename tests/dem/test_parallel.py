@@ -5,6 +5,7 @@ serial run by rounding only, and a run is reproducible for a given thread count.
 """
 
 import numpy as np
+import pytest
 
 from drumctl.dem.engine import State
 
@@ -35,3 +36,25 @@ def test_two_threads_are_reproducible(tiny, tiny_bed):
     a = advanced(tiny, tiny_bed, 2, 200)
     b = advanced(tiny, tiny_bed, 2, 200)
     assert np.array_equal(a.pos, b.pos) and np.array_equal(a.omg, b.omg)
+
+
+def test_parallel_list_build_gives_the_serial_list(tiny, tiny_bed):
+    serial = advanced(tiny, tiny_bed, 1, 400)
+    parallel = advanced(tiny, tiny_bed, 2, 400)
+    # the same rebuild steps (same positions to rounding), so the same list, entry by entry
+    used = serial.list_size
+    np.testing.assert_array_equal(parallel.start, serial.start)
+    np.testing.assert_array_equal(parallel.nbr[:used], serial.nbr[:used])
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_a_full_neighbour_list_grows_without_changing_the_run(tiny, tiny_bed, threads):
+    reference = advanced(tiny, tiny_bed, threads, 400)
+    state = State(tiny, tiny_bed, threads=threads)
+    # the scratch the next rebuild writes into is far too small: the kernel stops before that
+    # rebuild, the list grows, and the run resumes exactly there
+    state.tmp_nbr, state.tmp_hist = state.tmp_nbr[:10].copy(), state.tmp_hist[:10].copy()
+    state.advance(400, tiny.time_step, 0.0, tiny.run.omega, 0.0)
+    assert state.tmp_nbr.shape[0] >= state.list_size
+    np.testing.assert_array_equal(state.pos, reference.pos)
+    np.testing.assert_array_equal(state.omg, reference.omg)
