@@ -828,6 +828,15 @@ class SpeedScheduledModel:
         out.startup = startup
         return out
 
+    def lag_in_samples(self, samples_per_revolution: int) -> int:
+        """The model's step in samples of a trajectory; an error unless it is a whole number."""
+        lag = samples_per_revolution * self.lag_revolutions
+        if abs(lag - round(lag)) > 1e-9:
+            raise ValidationError(f"a trajectory with {samples_per_revolution} samples per "
+                                  f"revolution has no whole lag of {self.lag_revolutions:g} "
+                                  "revolutions")
+        return int(round(lag))
+
     def with_startup_runs(self, trajectories) -> SpeedScheduledModel:
         """:meth:`with_startup` from DEM runs that start from a settled bed.
 
@@ -842,15 +851,10 @@ class SpeedScheduledModel:
             raise ValidationError("start-up runs need a model that carries its cell grid")
         by_speed: dict[float, np.ndarray] = {}
         for traj in trajectories:
-            lag = traj.samples_per_revolution * self.lag_revolutions
-            if abs(lag - round(lag)) > 1e-9:
-                raise ValidationError(f"a start-up run has {traj.samples_per_revolution} samples "
-                                      f"per revolution, which gives no whole lag of "
-                                      f"{self.lag_revolutions:g} revolutions")
             cells = self.grid.assign(traj.cross_section, drop_outside=True)
             w = round(float(traj.rpm[0]), 6)
-            by_speed[w] = by_speed.get(w, 0.0) + startup_counts(cells, int(round(lag)),
-                                                                n_cells=self.n_cells)
+            by_speed[w] = by_speed.get(w, 0.0) + startup_counts(
+                cells, self.lag_in_samples(traj.samples_per_revolution), n_cells=self.n_cells)
         if not by_speed:
             raise ValidationError("trajectories is empty; at least one start-up run is required")
         speeds = sorted(by_speed)

@@ -70,9 +70,12 @@ def _build(args) -> int:
         extra = np.zeros_like(model.counts)
         for path in args.transient:
             traj = Trajectory.read(path)
+            try:
+                lag = model.lag_in_samples(traj.samples_per_revolution)
+            except ValidationError as exc:
+                raise ValidationError(f"{path}: {exc}") from None
             cells = model.grid.assign(traj.cross_section, drop_outside=True)
-            counts, unmatched = pool_counts_by_speed(cells, traj.rpm, model.rpms,
-                                                     _trajectory_lag(model, path, traj),
+            counts, unmatched = pool_counts_by_speed(cells, traj.rpm, model.rpms, lag,
                                                      n_cells=model.n_cells)
             extra += counts
             print(f"{path}: pooled {int(counts.sum())} transitions by start speed; "
@@ -83,16 +86,6 @@ def _build(args) -> int:
     model.write(args.output)
     print(f"wrote {args.output}")
     return 0
-
-
-def _trajectory_lag(model, path, traj) -> int:
-    from drumctl.errors import ValidationError
-
-    lag = traj.samples_per_revolution * model.lag_revolutions
-    if abs(lag - round(lag)) > 1e-9:
-        raise ValidationError(f"{path}: {traj.samples_per_revolution} samples per revolution do "
-                              f"not give a whole lag of {model.lag_revolutions:g} revolutions")
-    return int(round(lag))
 
 
 def _with_startup(model, paths):
