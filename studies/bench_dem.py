@@ -110,7 +110,6 @@ def measure_interleaved(variants, steps, repeat):
     all of them rather than one; ratios between them are then steadier.
     """
     from drumctl.dem.engine import State
-    from drumctl.dem.neighbours import build_list
 
     runs = []
     for name, scene, bed, threads in variants:
@@ -130,19 +129,17 @@ def measure_interleaved(variants, steps, repeat):
             state.advance(steps, scene.time_step, 0.0, scene.run.omega, 0.0)
             run["times"].append(time.perf_counter() - t)
             run["rebuilds"].append(state.rebuilds - r0)
-    return [_row(run, steps, repeat, build_list) for run in runs]
+    return [_row(run, steps, repeat) for run in runs]
 
 
-def _row(run, steps, repeat, build_list):
+def _row(run, steps, repeat):
     state, scene, times, threads = run["state"], run["scene"], run["times"], run["threads"]
-    # one rebuild, timed on the current state into the scratch arrays (the list is untouched)
+    # one rebuild, timed on the current state (the list it gives is the one it replaces, bar
+    # the pairs that moved into the skin since the last build)
     tb = []
     for _ in range(5):
         t = time.perf_counter()
-        build_list(state.pos, state.radius, state.skin, state.grid, state.periodic,
-                   scene.drum.length, state.cell_start, state.cell_items, state.pcell,
-                   state.start, state.nbr, state.hist, state.tmp_start, state.tmp_nbr,
-                   state.tmp_hist)
+        state.rebuild()
         tb.append(time.perf_counter() - t)
     best = min(times)
     med = statistics.median(times)

@@ -313,18 +313,19 @@ def make_force_kernels(rolling: bool, periodic: bool):
             blk[F_DELTA * BLOCK + q] = delta
 
     @kernel(fastmath=FASTMATH, error_model="numpy")
-    def _collect(i0, i1, base, pos, radius, start, nbr, hist, buf_k, buf_i, prm):
-        # Walk rows i0..i1 of the Verlet list without branches; the entries in contact go to
+    def _collect(r0, r1, base, pos, radius, start, nbr, hist, order, buf_k, buf_i, prm):
+        # Walk rows r0..r1 of the Verlet list without branches; the entries in contact go to
         # buf_k/buf_i from ``base`` on, the others get their history cleared. Returns the count.
         length = prm[P_LENGTH]
         half = 0.5 * length
         nc = base
-        for i in range(i0, i1):
+        for r in range(r0, r1):
+            i = order[r]
             xi = pos[0, i]
             yi = pos[1, i]
             zi = pos[2, i]
             ri = radius[i]
-            for k in range(start[i], start[i + 1]):
+            for k in range(start[r], start[r + 1]):
                 j = nbr[k]
                 dx = pos[0, j] - xi
                 dy = pos[1, j] - yi
@@ -420,8 +421,8 @@ def make_force_kernels(rolling: bool, periodic: bool):
         return worst
 
     @kernel(fastmath=FASTMATH, error_model="numpy")
-    def pair_forces(pos, vel, omg, radius, mass, start, nbr, hist, buf_k, buf_i, blk, frc, trq,
-                    prm, dt):
+    def pair_forces(pos, vel, omg, radius, mass, start, nbr, hist, order, buf_k, buf_i, blk, frc,
+                    trq, prm, dt):
         """Add particle-particle forces and torques; returns the largest overlap over the
         smallest radius of the bed (``prm[P_INV_RMIN]``).
 
@@ -431,17 +432,17 @@ def make_force_kernels(rolling: bool, periodic: bool):
         ``N_FIELDS * BLOCK``) and evaluate the contact law in SIMD; (3) scatter the forces.
         """
         n = pos.shape[1]
-        nc = _collect(0, n, 0, pos, radius, start, nbr, hist, buf_k, buf_i, prm)
+        nc = _collect(0, n, 0, pos, radius, start, nbr, hist, order, buf_k, buf_i, prm)
         worst = _contacts(0, nc, pos, vel, omg, radius, mass, nbr, hist, buf_k, buf_i, blk, frc,
                           trq, prm, dt)
         return worst * prm[P_INV_RMIN]
 
     @kernel(parallel=True)
-    def pair_forces_parallel(pos, vel, omg, radius, mass, start, nbr, hist, buf_k, buf_i,
+    def pair_forces_parallel(pos, vel, omg, radius, mass, start, nbr, hist, order, buf_k, buf_i,
                              blk_t, frc_t, trq_t, red, frc, trq, prm, dt):
         """:func:`pair_forces` on ``T = red.shape[0]`` threads.
 
-        The particles are cut into T ranges holding equal shares of the list; each thread
+        The rows are cut into T ranges holding equal shares of the list; each thread
         evaluates its range into its own force buffers ``frc_t[c]``/``trq_t[c]``, which are
         then summed in a fixed order (so a run is reproducible for a given T).
         """
@@ -462,7 +463,7 @@ def make_force_kernels(rolling: bool, periodic: bool):
                 trq_t[c, 0, i] = 0.0
                 trq_t[c, 1, i] = 0.0
                 trq_t[c, 2, i] = 0.0
-            nc = _collect(i0, i1, base, pos, radius, start, nbr, hist, buf_k, buf_i, prm)
+            nc = _collect(i0, i1, base, pos, radius, start, nbr, hist, order, buf_k, buf_i, prm)
             red[c] = _contacts(base, nc, pos, vel, omg, radius, mass, nbr, hist, buf_k, buf_i,
                                blk_t[c], frc_t[c], trq_t[c], prm, dt)
         chunk = (n + T - 1) // T

@@ -86,6 +86,11 @@ class Bed:
         springs, m.
     wall_history : ndarray, shape (3, N, 3)
         Tangential springs against the cylinder, the end wall z = 0 and the end wall z = L.
+    list_positions : ndarray, shape (N, 3), or None
+        Centres at the last build of the neighbour list. A run from the bed builds its list
+        there, so that it sums the contact forces in the order the interrupted run did (the
+        list's rows are in the cell order of its build) and rebuilds when it would have;
+        None: the list is built at ``positions``.
     scene : Scene or None
     meta : dict
         Scalars (e.g. how the bed was settled).
@@ -108,6 +113,7 @@ class Bed:
     meta: dict = field(default_factory=dict)
     angle_origin: float | None = None
     turns: int = 0
+    list_positions: np.ndarray | None = None
 
     _VECTORS = ("positions", "velocities", "spins", "forces", "torques")
 
@@ -139,6 +145,11 @@ class Bed:
         if self.wall_history.shape != (3, n, 3):
             raise ValidationError(f"Bed.wall_history has shape {self.wall_history.shape}; "
                                   f"(3, {n}, 3) is required")
+        if self.list_positions is not None:
+            self.list_positions = np.asarray(self.list_positions, dtype=float)
+            if self.list_positions.shape != (n, 3):
+                raise ValidationError(f"Bed.list_positions has shape "
+                                      f"{self.list_positions.shape}; ({n}, 3) is required")
 
     @property
     def n_particles(self) -> int:
@@ -159,6 +170,8 @@ class Bed:
             for name in self._VECTORS + ("radii", "masses", "contact_pairs", "contact_history",
                                          "wall_history"):
                 fh.create_dataset(name, data=getattr(self, name))
+            if self.list_positions is not None:
+                fh.create_dataset("list_positions", data=self.list_positions)
             for name in ("time", "drum_angle", "rpm", "angle_origin"):
                 fh.attrs[name] = float(getattr(self, name))
             fh.attrs["turns"] = int(self.turns)
@@ -176,6 +189,8 @@ class Bed:
                 data = {name: fh[name][()] for name in cls._VECTORS + (
                     "radii", "masses", "contact_pairs", "contact_history", "wall_history")}
                 scalars = {name: float(fh.attrs[name]) for name in ("time", "drum_angle", "rpm")}
+                if "list_positions" in fh:
+                    data["list_positions"] = fh["list_positions"][()]
                 # beds written before the sample grid was kept start a grid at their angle
                 if "angle_origin" in fh.attrs:
                     scalars["angle_origin"] = float(fh.attrs["angle_origin"])
@@ -267,10 +282,14 @@ class State:
         cutoff = 2.0 * rmax + self.skin
         self.grid, ncells = cell_grid(scene.drum.radius, scene.drum.length, cutoff)
         self.cell_start = np.zeros(ncells + 1, dtype=np.int64)
-        self.cell_items = np.zeros(n, dtype=np.int64)
         self.pcell = np.zeros(n, dtype=np.int64)
+        self.cpos = np.zeros((4, n))
+        self.rank = np.zeros(n, dtype=np.int64)
         self.start = np.zeros(n + 1, dtype=np.int64)
+        self.order = np.arange(n, dtype=np.uint32)  # row r of the list is particle order[r]
         self.tmp_start = np.zeros(n + 1, dtype=np.int64)
+        self.tmp_end = np.zeros(n + 1, dtype=np.int64)
+        self.tmp_order = np.zeros(n, dtype=np.uint32)
         self.stats = np.zeros(N_STATS)
         self.blk = new_block()
         t = self.threads
@@ -281,21 +300,16 @@ class State:
         self.trq_t = np.zeros_like(self.frc_t)
         self.rebuilds = 0
         self.steps = 0
-        self._allocate(max(64, 8 * n))
-        # restore the checkpoint's contact history through a CSR list of its contact pairs
+        # the checkpoint's contact pairs, one row per particle, are the list the first build
+        # carries the springs over from
         pairs = bed.contact_pairs
-        order = np.lexsort((pairs[:, 1], pairs[:, 0])) if len(pairs) else np.zeros(0, int)
-        old_nbr = pairs[order, 1].astype(np.uint32)
-        old_hist = c(bed.contact_history[order])
-        old_start = np.zeros(n + 1, dtype=np.int64)
-        np.cumsum(np.bincount(pairs[:, 0], minlength=n), out=old_start[1:])
-        while True:
-            cnt = self.stepper.initial_build(
-                self.pos, self.radius, self.grid, self.cell_start, self.cell_items, self.pcell,
-                old_start, old_nbr, old_hist, self.start, self.nbr, self.hist, self.x_ref,
-                self.prm)
-            if cnt >= 0:
-                break
+        by_row = np.argsort(pairs[:, 0], kind="stable")
+        self._allocate(max(64, 8 * n, 2 * len(pairs)))
+        self.nbr[:len(pairs)] = pairs[by_row, 1]
+        self.hist[:len(pairs)] = bed.contact_history[by_row]
+        np.cumsum(np.bincount(pairs[:, 0], minlength=n), out=self.start[1:])
+        at = self.pos if bed.list_positions is None else c(bed.list_positions.T)
+        while self._build(at) < 0:
             self._allocate(2 * self.nbr.shape[0])
 
     def _allocate(self, cap: int) -> None:
@@ -312,6 +326,22 @@ class State:
         # unsigned indices: numba skips its negative-index check on every access (7 % faster)
         self.buf_k = np.zeros(cap, dtype=np.uint32)  # list entries in contact, this step
         self.buf_i = np.zeros(cap, dtype=np.uint32)
+
+    def rebuild(self) -> int:
+        """Rebuild the Verlet list at the current positions (springs carried over).
+
+        Returns the number of entries, or -1 if the list arrays are too small (nothing is
+        changed then; grow them with :meth:`_allocate`).
+        """
+        return self._build(self.pos)
+
+    def _build(self, at: np.ndarray) -> int:
+        # the list of the particles at positions ``at`` (the current ones, or a checkpoint's
+        # list positions), which become the reference of the rebuild criterion
+        return self.stepper.initial_build(
+            at, self.radius, self.grid, self.cell_start, self.pcell, self.cpos, self.rank,
+            self.start, self.nbr, self.hist, self.order, self.tmp_start, self.tmp_end,
+            self.tmp_nbr, self.tmp_hist, self.tmp_order, self.x_ref, self.prm)
 
     @property
     def list_size(self) -> int:
@@ -331,10 +361,10 @@ class State:
         while True:
             status = self.stepper.advance(
                 self.pos, self.vel, self.omg, self.frc, self.trq, self.radius, self.mass,
-                self.inv_mass, self.inv_inertia, self.start, self.nbr, self.hist, self.buf_k,
-                self.buf_i, self.blk, self.hist_c,
-                self.hist_lo, self.hist_hi, self.x_ref, self.grid, self.cell_start,
-                self.cell_items, self.pcell, self.tmp_start, self.tmp_nbr, self.tmp_hist,
+                self.inv_mass, self.inv_inertia, self.start, self.nbr, self.hist, self.order,
+                self.buf_k, self.buf_i, self.blk, self.hist_c, self.hist_lo, self.hist_hi,
+                self.x_ref, self.grid, self.cell_start, self.pcell, self.cpos, self.rank,
+                self.tmp_start, self.tmp_end, self.tmp_nbr, self.tmp_hist, self.tmp_order,
                 self.prm, int(n_steps), float(dt), float(dt_last), float(omega0),
                 float(alpha), resume, self.stats, self.blk_t, self.frc_t, self.trq_t, self.red)
             if status != STATUS_CAPACITY:
@@ -351,14 +381,19 @@ class State:
         return float(self.stats[S_WORST])
 
     def contact_pairs(self):
-        """Pairs (i, j) with a non-zero tangential history and their springs."""
+        """Pairs (i, j), i < j, with a non-zero tangential history, and their springs (of i),
+        sorted by pair."""
         n = self.n
         used = self.list_size
-        rows = np.repeat(np.arange(n), np.diff(self.start))
+        rows = self.order[np.repeat(np.arange(n), np.diff(self.start))].astype(np.int64)
         h = self.hist[:used]
         live = np.any(h != 0.0, axis=1)
-        pairs = np.stack([rows[live], self.nbr[:used][live].astype(np.int64)], axis=1)
-        return pairs, h[live].copy()
+        i, j, h = rows[live], self.nbr[:used][live].astype(np.int64), h[live].copy()
+        flip = i > j  # the spring seen from the other particle changes sign
+        h[flip] *= -1.0
+        pairs = np.stack([np.minimum(i, j), np.maximum(i, j)], axis=1)
+        by_pair = np.lexsort((pairs[:, 1], pairs[:, 0]))
+        return pairs[by_pair], h[by_pair]
 
     def to_bed(self, meta: dict | None = None, *, angle_origin: float | None = None,
                turns: int = 0) -> Bed:
@@ -368,7 +403,7 @@ class State:
                    self.trq.T.copy(), self.radius.copy(), self.mass.copy(), self.time,
                    self.angle, self.rpm, pairs, hist,
                    np.stack([self.hist_c, self.hist_lo, self.hist_hi]).copy(), self.scene,
-                   dict(meta or {}), angle_origin, turns)
+                   dict(meta or {}), angle_origin, turns, self.x_ref.T.copy())
 
     def kinetic_energy(self) -> float:
         inertia = 0.4 * self.mass * self.radius**2

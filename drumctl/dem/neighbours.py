@@ -1,4 +1,4 @@
-"""Neighbour search: linked cells feeding a Verlet list (CSR of pairs i < j) with a skin.
+"""Neighbour search: linked cells feeding a Verlet list (CSR of pairs) with a skin.
 
 The list holds every pair whose centres are closer than ``r_i + r_j + skin``. It is valid until
 some particle has moved more than half the skin since the build (then two particles may have
@@ -6,10 +6,15 @@ closed the whole skin between them), so the integrator rebuilds only then.
 
 Layout (all arrays owned by the caller, nothing allocated here):
 
-* ``start[i] : start[i + 1]`` indexes row ``i`` of ``nbr`` (partners ``j > i``, sorted), so the
-  force loop streams through memory;
-* ``hist[k]`` is the tangential spring (3 floats) of list entry ``k``. On a rebuild the new rows
-  are matched against the old ones by partner id, so contact history survives rebuilds.
+* the rows are in cell order: row ``r`` belongs to particle ``order[r]``, and neighbouring rows
+  to neighbouring particles, so the force loop finds the partners of one row in the cache lines
+  the rows before it loaded;
+* ``start[r] : start[r + 1]`` indexes row ``r`` of ``nbr``: the partners of higher rank (each
+  pair is held once, by the particle that comes first in cell order). At a build, the cells are
+  searched in runs of three consecutive cells, and only the runs that can hold higher ranks;
+* ``hist[k]`` is the tangential spring (3 floats) of list entry ``k``, seen from the row's
+  particle. On a rebuild every spring is moved to its pair's new entry (and changes sign if the
+  pair's order flipped), so contact history survives rebuilds.
 
 Cells cover the box ``[-R, R]^2 x [0, L]`` of the drum; particles slightly outside (pressed into
 the wall) are clamped into the edge cells. Along a periodic axis the cells wrap and distances use
@@ -36,8 +41,10 @@ def _cell_of(x, y, z, x0, inv_cs, ncx, ncy, ncz):
 
 
 @njit(cache=True, error_model="numpy")
-def _sort_into_cells(pos, grid, cell_start, cell_items, pcell):
-    # counting sort of particles by cell: cell c holds cell_items[cell_start[c]:cell_start[c+1]]
+def _sort_into_cells(pos, radius, grid, cell_start, pcell, order, rank, cpos):
+    # Counting sort of the particles by cell: rank r holds particle order[r], the particles of
+    # cell c have ranks cell_start[c]:cell_start[c + 1], and cpos[:, r] = (x, y, z, radius) of
+    # rank r, so that the search below reads neighbours from contiguous memory.
     n = pos.shape[1]
     x0 = grid[0]
     inv_cs = grid[1:4]
@@ -57,7 +64,13 @@ def _sort_into_cells(pos, grid, cell_start, cell_items, pcell):
     for i in range(n):
         c = pcell[i]
         # cell_start[c] is used as a running cursor, restored below
-        cell_items[cell_start[c]] = i
+        r = cell_start[c]
+        order[r] = i
+        rank[i] = r
+        cpos[0, r] = pos[0, i]
+        cpos[1, r] = pos[1, i]
+        cpos[2, r] = pos[2, i]
+        cpos[3, r] = radius[i]
         cell_start[c] += 1
     for c in range(ncells, 0, -1):
         cell_start[c] = cell_start[c - 1]
@@ -65,10 +78,11 @@ def _sort_into_cells(pos, grid, cell_start, cell_items, pcell):
 
 
 @njit(cache=True, error_model="numpy")
-def _rows(i0, i1, base, limit, pos, radius, skin, grid, periodic, length, cell_start,
-          cell_items, pcell, old_start, old_nbr, old_hist, new_start, new_nbr, new_hist):
-    # Rows i0..i1 of the list, written from offset ``base`` on; returns the end offset, or -1
-    # if the rows would pass ``limit``.
+def _rows(r0, r1, base, limit, skin, grid, periodic, length, cell_start, pcell, order, cpos,
+          new_start, new_end, new_nbr):
+    # Rows r0..r1 of the list, written from offset ``base`` on; returns the end offset, or -1
+    # if the rows would pass ``limit``. Row r (particle order[r]) holds its partners of higher
+    # rank: those in later cells of the 3x3x3 block, and the later ones of its own cell.
     ncx = int(grid[4])
     ncy = int(grid[5])
     ncz = int(grid[6])
@@ -84,16 +98,17 @@ def _rows(i0, i1, base, limit, pos, radius, skin, grid, periodic, length, cell_s
         zlo, zhi = -1, 1
     half = 0.5 * length
     count = base
-    for i in range(i0, i1):
-        new_start[i] = count
-        xi = pos[0, i]
-        yi = pos[1, i]
-        zi = pos[2, i]
-        ri = radius[i] + skin
-        c = pcell[i]
+    for r in range(r0, r1):
+        new_start[r] = count
+        xi = cpos[0, r]
+        yi = cpos[1, r]
+        zi = cpos[2, r]
+        ri = cpos[3, r] + skin
+        c = pcell[order[r]]
         cx = c % ncx
         cy = (c // ncx) % ncy
         cz = c // (ncx * ncy)
+        own_row = c - cx
         for oz in range(zlo, zhi + 1):
             z = cz + oz
             if periodic:
@@ -107,57 +122,68 @@ def _rows(i0, i1, base, limit, pos, radius, skin, grid, periodic, length, cell_s
                 y = cy + oy
                 if y < 0 or y >= ncy:
                     continue
-                for ox in range(-1, 2):
-                    x = cx + ox
-                    if x < 0 or x >= ncx:
-                        continue
-                    cc = (z * ncy + y) * ncx + x
-                    for p in range(cell_start[cc], cell_start[cc + 1]):
-                        # branch-free: write the candidate, keep it by advancing the count
-                        if count >= limit:
-                            return -1
-                        j = cell_items[p]
-                        dx = pos[0, j] - xi
-                        dy = pos[1, j] - yi
-                        dz = pos[2, j] - zi
-                        if periodic:
-                            dz = dz - length if dz > half else dz
-                            dz = dz + length if dz < -half else dz
-                        cut = ri + radius[j]
-                        near = (dx * dx + dy * dy + dz * dz < cut * cut) and (j > i)
-                        new_nbr[count] = j
-                        count += 1 if near else 0
-        # sort the row by partner (rows are short: insertion sort)
-        s = new_start[i]
-        for a in range(s + 1, count):
-            v = new_nbr[a]
-            b = a - 1
-            while b >= s and new_nbr[b] > v:
-                new_nbr[b + 1] = new_nbr[b]
-                b -= 1
-            new_nbr[b + 1] = v
-        # carry the history over: merge the sorted old and new rows
-        a = old_start[i]
-        a_end = old_start[i + 1]
-        for b in range(s, count):
-            j = new_nbr[b]
-            while a < a_end and old_nbr[a] < j:
-                a += 1
-            if a < a_end and old_nbr[a] == j:
-                new_hist[b, 0] = old_hist[a, 0]
-                new_hist[b, 1] = old_hist[a, 1]
-                new_hist[b, 2] = old_hist[a, 2]
-            else:
-                new_hist[b, 0] = 0.0
-                new_hist[b, 1] = 0.0
-                new_hist[b, 2] = 0.0
+                # cells x-1..x+1 of a row of cells are consecutive, and so are their particles:
+                # one range per row. Rows before the particle's own hold only lower ranks.
+                row = (z * ncy + y) * ncx
+                if row < own_row:
+                    continue
+                p0 = r + 1 if row == own_row else cell_start[row + max(cx - 1, 0)]
+                p1 = cell_start[row + min(cx + 1, ncx - 1) + 1]
+                if count + (p1 - p0) > limit:
+                    return -1
+                for p in range(p0, p1):
+                    # branch-free: write the candidate, keep it by advancing the count
+                    dx = cpos[0, p] - xi
+                    dy = cpos[1, p] - yi
+                    dz = cpos[2, p] - zi
+                    if periodic:
+                        dz = dz - length if dz > half else dz
+                        dz = dz + length if dz < -half else dz
+                    cut = ri + cpos[3, p]
+                    new_nbr[count] = order[p]
+                    count += 1 if dx * dx + dy * dy + dz * dz < cut * cut else 0
+        new_end[r] = count
     return count
 
 
 @njit(cache=True, error_model="numpy")
-def build_list(pos, radius, skin, grid, periodic, length, cell_start, cell_items, pcell,
-               old_start, old_nbr, old_hist, new_start, new_nbr, new_hist):
-    """Build the Verlet list into ``new_*`` and carry contact history over from ``old_*``.
+def _carry_history(r0, r1, old_start, old_nbr, old_hist, old_order, new_start, new_end,
+                   new_nbr, new_hist, new_rank):
+    # Move the springs of old rows r0..r1 to the new list (whose springs are zero). A pair
+    # (i, j) sits in the new row of i or, if j now ranks first, in the row of j: the spring is
+    # then seen from j, and changes sign.
+    for ro in range(r0, r1):
+        i = old_order[ro]
+        for a in range(old_start[ro], old_start[ro + 1]):
+            hx = old_hist[a, 0]
+            hy = old_hist[a, 1]
+            hz = old_hist[a, 2]
+            if hx == 0.0 and hy == 0.0 and hz == 0.0:  # not in contact: nothing to carry
+                continue
+            j = old_nbr[a]
+            rn = new_rank[i]
+            placed = False
+            for b in range(new_start[rn], new_end[rn]):
+                if new_nbr[b] == j:
+                    new_hist[b, 0] = hx
+                    new_hist[b, 1] = hy
+                    new_hist[b, 2] = hz
+                    placed = True
+                    break
+            if not placed:
+                rn = new_rank[j]
+                for b in range(new_start[rn], new_end[rn]):
+                    if new_nbr[b] == i:
+                        new_hist[b, 0] = -hx
+                        new_hist[b, 1] = -hy
+                        new_hist[b, 2] = -hz
+                        break
+
+
+@njit(cache=True, error_model="numpy")
+def build_list(pos, radius, skin, grid, periodic, length, cell_start, pcell, cpos, rank,
+               start, nbr, hist, order, tmp_start, tmp_end, tmp_nbr, tmp_hist, tmp_order):
+    """Rebuild the Verlet list ``start/nbr/hist/order`` in place, carrying the history over.
 
     Parameters
     ----------
@@ -168,59 +194,85 @@ def build_list(pos, radius, skin, grid, periodic, length, cell_start, cell_items
         ``x0, 1/csx, 1/csy, 1/csz, ncx, ncy, ncz`` (see :func:`cell_grid`).
     periodic : bool
         Wrap cells and distances along z with period ``length``.
-    cell_start : (ncells + 1,) int64, cell_items : (N,) int64, pcell : (N,) int64
-        Scratch for the counting sort of particles into cells.
-    old_start, old_nbr, old_hist
-        The current list (rows sorted by partner) whose history is carried over.
-    new_start : (N + 1,) int64, new_nbr : (cap,) uint32, new_hist : (cap, 3) float64
-        Output. ``new_nbr.shape[0]`` is the capacity.
+    cell_start : (ncells + 1,) int64, pcell : (N,) int64, cpos : (4, N) float64, rank : (N,)
+        Scratch for the sort of the particles into cells.
+    start : (N + 1,) int64, nbr : (cap,) uint32, hist : (cap, 3) float64, order : (N,) uint32
+        The list: row ``r`` is particle ``order[r]``, its partners are
+        ``nbr[start[r]:start[r + 1]]`` and ``hist`` holds the spring of each entry.
+    tmp_start, tmp_end : (N + 1,) int64, tmp_nbr, tmp_hist, tmp_order
+        Scratch of the same shapes, for the new list.
 
     Returns
     -------
     int
-        Number of list entries, or -1 if the capacity is too small (outputs then undefined, the
-        old list untouched).
+        Number of list entries, or -1 if the capacity is too small (the list is then
+        untouched).
     """
     n = pos.shape[1]
-    _sort_into_cells(pos, grid, cell_start, cell_items, pcell)
-    count = _rows(0, n, 0, new_nbr.shape[0], pos, radius, skin, grid, periodic, length,
-                  cell_start, cell_items, pcell, old_start, old_nbr, old_hist, new_start,
-                  new_nbr, new_hist)
-    new_start[n] = max(count, 0)
+    _sort_into_cells(pos, radius, grid, cell_start, pcell, tmp_order, rank, cpos)
+    count = _rows(0, n, 0, tmp_nbr.shape[0], skin, grid, periodic, length, cell_start, pcell,
+                  tmp_order, cpos, tmp_start, tmp_end, tmp_nbr)
+    if count < 0:
+        return -1
+    for q in range(count):
+        tmp_hist[q, 0] = 0.0
+        tmp_hist[q, 1] = 0.0
+        tmp_hist[q, 2] = 0.0
+    _carry_history(0, n, start, nbr, hist, order, tmp_start, tmp_end, tmp_nbr, tmp_hist, rank)
+    for r in range(n):
+        start[r] = tmp_start[r]
+        order[r] = tmp_order[r]
+    start[n] = count
+    for q in range(count):
+        nbr[q] = tmp_nbr[q]
+        hist[q, 0] = tmp_hist[q, 0]
+        hist[q, 1] = tmp_hist[q, 1]
+        hist[q, 2] = tmp_hist[q, 2]
     return count
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
-def build_list_parallel(pos, radius, skin, grid, periodic, length, cell_start, cell_items, pcell,
-                        start, nbr, hist, tmp_start, tmp_nbr, tmp_hist, ends):
-    """:func:`build_list` on ``T = ends.shape[0]`` threads, straight into ``start/nbr/hist``.
+def build_list_parallel(pos, radius, skin, grid, periodic, length, cell_start, pcell, cpos,
+                        rank, start, nbr, hist, order, tmp_start, tmp_end, tmp_nbr, tmp_hist,
+                        tmp_order, ends):
+    """:func:`build_list` on ``T = ends.shape[0]`` threads.
 
-    Thread ``c`` builds its share of the rows into slab ``c`` of the scratch ``tmp_*`` (the
-    current list is read for the history meanwhile); the slabs are then packed into the list.
-    Returns the number of entries, or -1 if a slab is too small (the list is then untouched).
+    Thread ``c`` builds its share of the rows into slab ``c`` of the scratch ``tmp_*``; the
+    springs are carried over from the current list (its rows split between the threads, each
+    pair has one destination); then the slabs are packed into the list. Returns the number of
+    entries, or -1 if a slab is too small (the list is then untouched).
     """
     n = pos.shape[1]
     T = ends.shape[0]
     slab = tmp_nbr.shape[0] // T
     chunk = (n + T - 1) // T
-    _sort_into_cells(pos, grid, cell_start, cell_items, pcell)
+    _sort_into_cells(pos, radius, grid, cell_start, pcell, tmp_order, rank, cpos)
     for c in prange(T):
         ends[c] = _rows(min(n, c * chunk), min(n, (c + 1) * chunk), c * slab, (c + 1) * slab,
-                        pos, radius, skin, grid, periodic, length, cell_start, cell_items,
-                        pcell, start, nbr, hist, tmp_start, tmp_nbr, tmp_hist)
+                        skin, grid, periodic, length, cell_start, pcell, tmp_order, cpos,
+                        tmp_start, tmp_end, tmp_nbr)
     total = 0
     for c in range(T):
         if ends[c] < 0:
             return -1
         total += ends[c] - c * slab
     for c in prange(T):
+        for q in range(c * slab, ends[c]):
+            tmp_hist[q, 0] = 0.0
+            tmp_hist[q, 1] = 0.0
+            tmp_hist[q, 2] = 0.0
+    for c in prange(T):
+        _carry_history(min(n, c * chunk), min(n, (c + 1) * chunk), start, nbr, hist, order,
+                       tmp_start, tmp_end, tmp_nbr, tmp_hist, rank)
+    for c in prange(T):
         # where slab c goes: after the entries of the slabs before it
         off = 0
         for b in range(c):
             off += ends[b] - b * slab
         shift = off - c * slab
-        for i in range(min(n, c * chunk), min(n, (c + 1) * chunk)):
-            start[i] = tmp_start[i] + shift
+        for r in range(min(n, c * chunk), min(n, (c + 1) * chunk)):
+            start[r] = tmp_start[r] + shift
+            order[r] = tmp_order[r]
         for q in range(c * slab, ends[c]):
             nbr[q + shift] = tmp_nbr[q]
             hist[q + shift, 0] = tmp_hist[q, 0]
@@ -255,10 +307,13 @@ def all_pairs(pos: np.ndarray, radius: np.ndarray, skin: float, periodic: bool,
     return set(zip(i.tolist(), j.tolist()))
 
 
-def list_pairs(start: np.ndarray, nbr: np.ndarray) -> set[tuple[int, int]]:
-    """The pairs held by a CSR list, as a set (for comparison with :func:`all_pairs`)."""
+def list_pairs(start: np.ndarray, nbr: np.ndarray, order: np.ndarray) -> set[tuple[int, int]]:
+    """The pairs ``(i, j)``, ``i < j``, held by a list, as a set (to compare with
+    :func:`all_pairs`)."""
     out = set()
-    for i in range(start.shape[0] - 1):
-        for k in range(start[i], start[i + 1]):
-            out.add((i, int(nbr[k])))
+    for r in range(start.shape[0] - 1):
+        i = int(order[r])
+        for k in range(start[r], start[r + 1]):
+            j = int(nbr[k])
+            out.add((min(i, j), max(i, j)))
     return out

@@ -5,7 +5,7 @@ import pytest
 
 from drumctl.dem import fill
 from drumctl.dem.engine import State
-from drumctl.dem.neighbours import all_pairs, build_list, list_pairs
+from drumctl.dem.neighbours import all_pairs, list_pairs
 from drumctl.scene import Scene
 
 
@@ -27,11 +27,10 @@ def test_build_equals_all_pairs(axial, length, seed):
     rng = np.random.default_rng(seed)
     bed = fill(scene)
     state = State(scene, bed)
-    pos = np.ascontiguousarray(_random_positions(scene, state.n, rng))
-    cnt = build_list(pos, state.radius, state.skin, state.grid, axial == "periodic", length,
-                     state.cell_start, state.cell_items, state.pcell, state.start, state.nbr,
-                     state.hist, state.tmp_start, state.tmp_nbr, state.tmp_hist)
-    got = list_pairs(state.tmp_start, state.tmp_nbr)
+    pos = _random_positions(scene, state.n, rng)
+    state.pos[:] = pos
+    cnt = state.rebuild()
+    got = list_pairs(state.start, state.nbr, state.order)
     want = all_pairs(pos, state.radius, state.skin, axial == "periodic", length)
     assert len(want) > 0
     assert got == want
@@ -47,7 +46,7 @@ def test_list_holds_every_contact_between_rebuilds_and_equals_all_pairs_at_build
     last = state.rebuilds
     for _ in range(300):
         state.advance(5, dt, 0.0, scene.run.omega, 0.0)
-        listed = list_pairs(state.start, state.nbr)
+        listed = list_pairs(state.start, state.nbr, state.order)
         touching = all_pairs(state.pos, state.radius, 0.0, True, scene.drum.length)
         assert touching <= listed
         if state.rebuilds != last:
@@ -63,19 +62,19 @@ def test_list_holds_every_contact_between_rebuilds_and_equals_all_pairs_at_build
 def test_history_survives_a_rebuild(tiny, tiny_bed):
     state = State(tiny, tiny_bed)
     state.advance(200, tiny.time_step, 0.0, tiny.run.omega, 0.0)
-    before = {p: h for p, h in zip(map(tuple, state.contact_pairs()[0]),
-                                   state.contact_pairs()[1])}
-    assert len(before) > 100
-    cnt = build_list(state.pos, state.radius, state.skin, state.grid, True, tiny.drum.length,
-                     state.cell_start, state.cell_items, state.pcell, state.start, state.nbr,
-                     state.hist, state.tmp_start, state.tmp_nbr, state.tmp_hist)
-    rows = np.repeat(np.arange(state.n), np.diff(state.tmp_start))
-    after = {(int(i), int(j)): state.tmp_hist[k]
-             for k, (i, j) in enumerate(zip(rows, state.tmp_nbr[:cnt]))
-             if np.any(state.tmp_hist[k] != 0)}
-    assert after.keys() == before.keys()
-    for p, h in before.items():
-        np.testing.assert_array_equal(after[p], h)
+    pairs, springs = state.contact_pairs()
+    assert len(pairs) > 100
+    # particles moved since the last build, so the cell order of some pairs flips: their
+    # springs must move to the other particle's row with the sign changed
+    old_rank = np.argsort(state.order)
+    assert state.rebuild() > 0
+    new_rank = np.argsort(state.order)
+    i, j = pairs.T
+    flipped = (old_rank[i] < old_rank[j]) != (new_rank[i] < new_rank[j])
+    assert flipped.sum() > 0
+    pairs_after, springs_after = state.contact_pairs()
+    np.testing.assert_array_equal(pairs_after, pairs)
+    np.testing.assert_array_equal(springs_after, springs)
 
 
 def test_checkpoint_restores_history(tiny, tiny_bed):
