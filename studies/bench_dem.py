@@ -5,17 +5,24 @@ Usage::
     python studies/bench_dem.py [--scene FILE.toml] [--steps 2000] [--repeat 5]
                                 [--scaling] [--big] [--threads 2] [--json OUT.json]
 
-For each variant it settles a bed (once; periodic slices of 10x and 100x the particles are the
-settled bed tiled along the axis, which is the same physics), warms the kernels up (the first
-call's time in this process is ``first_call_seconds``; compile time proper is measured in fresh
-processes, with an empty and with a filled numba cache), then times ``--steps`` steps at the
-scene's rpm ``--repeat`` times and reports the best and the median. Variants:
+For each variant it settles a bed and turns the drum at the scene's rpm for
+``--flow-revolutions`` (default 1), so that the timed steps see the flowing bed a run spends its
+time in: a bed just settled has fewer contacts, and it turns as a solid (rebuilding its list a
+third as often) until its first avalanche, a third of a revolution in at 40 rpm. Periodic slices of
+10x and 100x the particles are that bed tiled along the axis, which is the same physics. It
+warms the kernels up (the first call's time in this process is ``first_call_seconds``; compile
+time proper is measured in fresh processes, with an empty and with a filled numba cache), then
+times ``--steps`` steps ``--repeat`` times and reports the best and the median. Variants:
 
 * ``periodic`` / ``walls``: the scene with a periodic axis and with end walls (``walls`` is the
   set-up LIGGGHTS needs a mesh for);
 * with ``--scaling``: 10x the particles (a 10x longer periodic slice), with ``--big`` also 100x;
 * with ``--threads T`` (default 2): the largest size again, on one thread and with the
   numba-parallel kernels on T threads, their repeats interleaved; the speed-up is their ratio.
+
+It also reports a floor: what the square roots and divisions of the contact law cost at the
+least on this CPU (their throughput in vectorised loops, times the 5 roots and 4 divisions of a
+contact with rolling resistance, times the contacts per particle of the timed bed).
 
 Speeds are quoted as ratios against the first variant measured in the same run (the machines
 are shared and noisy). The neighbour-list share is (rebuilds x time of one rebuild) over the
@@ -26,6 +33,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import statistics
 import time
 from pathlib import Path
@@ -52,6 +60,18 @@ def tiled_bed(bed, scene, k: int):
                np.tile(bed.masses, k), contact_pairs=pairs,
                contact_history=np.concatenate([bed.contact_history] * k),
                wall_history=np.concatenate([bed.wall_history] * k, axis=1))
+
+
+def flowing_bed(scene, revolutions: float):
+    """The settled bed of ``scene`` after ``revolutions`` of the drum at the scene's rpm."""
+    from drumctl.dem import settle
+    from drumctl.dem.engine import State
+
+    state = State(scene, settle(scene, progress=False))
+    steps = int(round(revolutions * 2.0 * math.pi / scene.run.omega / scene.time_step))
+    if steps:
+        state.advance(steps, scene.time_step, 0.0, scene.run.omega, 0.0)
+    return state.to_bed()
 
 
 _FIRST_CALL = """
@@ -87,6 +107,58 @@ def first_call_times(scene) -> dict:
                                  text=True, check=True)
             out[key] = float(res.stdout.strip().splitlines()[-1])
     return out
+
+
+_SQRT_DIV_COUNTS = {True: (5, 4), False: (4, 3)}
+"""Square roots and divisions per contact, with and without rolling resistance: the distance
+and its inverse, sqrt(R* delta), the damping's sqrt(S_n m*), the spring's length and the Coulomb
+cut, the spin's length and its inverse, and the R*, m* of the pair (one division for both)."""
+
+
+def divider_throughput(repeat: int = 5) -> dict:
+    """Nanoseconds per float64 square root and per division, in vectorised loops (the best of
+    ``repeat``): the rate at which this CPU can do them when nothing else limits it."""
+    from numba import njit
+
+    flags = {"contract": True, "arcp": True, "nsz": True}
+
+    @njit(fastmath=flags, error_model="numpy")
+    def roots(a, out, reps):
+        for r in range(reps):
+            for q in range(a.shape[0]):
+                out[q] = math.sqrt(a[q] + r)
+
+    @njit(fastmath=flags, error_model="numpy")
+    def divisions(a, out, reps):
+        for r in range(reps):
+            for q in range(a.shape[0]):
+                out[q] = 1.0 / (a[q] + r)
+
+    a = np.linspace(1.0, 2.0, 512)
+    out = np.empty_like(a)
+    res = {}
+    for name, fn in (("sqrt_ns", roots), ("div_ns", divisions)):
+        fn(a, out, 1)
+        best = math.inf
+        for _ in range(repeat):
+            t = time.perf_counter()
+            fn(a, out, 20000)
+            best = min(best, time.perf_counter() - t)
+        res[name] = best / (20000 * a.size) * 1e9
+    return res
+
+
+def contacts_per_particle(state) -> float:
+    """Pairs in contact (overlapping) per particle in ``state``."""
+    used = state.list_size
+    rows = np.repeat(np.arange(state.n), np.diff(state.start))
+    j = state.nbr[:used]
+    d = state.pos[:, j] - state.pos[:, rows]
+    if state.periodic:
+        length = state.scene.drum.length
+        d[2] -= length * np.round(d[2] / length)
+    reach = state.radius[rows] + state.radius[j]
+    return float(np.count_nonzero(np.einsum("kn,kn->n", d, d) < reach * reach)) / state.n
 
 
 def _threading_layer():
@@ -156,13 +228,13 @@ def _row(run, steps, repeat):
         "rebuild_seconds": min(tb),
         "neighbour_share": min(1.0, rebuilds * min(tb) / best),
         "list_entries_per_particle": state.list_size / n,
+        "contacts_per_particle": contacts_per_particle(state),
         "bytes_per_particle": state.nbytes() / n,
         "threading_layer": _threading_layer() if threads > 1 else None,
     }
 
 
 def main(argv=None) -> int:
-    from drumctl.dem import settle
     from drumctl.scene import Scene
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -176,6 +248,8 @@ def main(argv=None) -> int:
     ap.add_argument("--no-walls", action="store_true", help="skip the end-walls variant")
     ap.add_argument("--no-compile", action="store_true",
                     help="skip timing compilation in fresh processes")
+    ap.add_argument("--flow-revolutions", type=float, default=1.0,
+                    help="revolutions of the drum before the timing (default 1)")
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args(argv)
 
@@ -183,13 +257,13 @@ def main(argv=None) -> int:
     periodic = base.updated(drum={"axial": "periodic"})
     rows = []
     t = time.perf_counter()
-    bed = settle(periodic, progress=False)
-    print(f"settled {periodic.particles.count} particles in {time.perf_counter() - t:.1f} s "
-          f"(simulated {bed.meta['settle_seconds']:.3f} s)")
+    bed = flowing_bed(periodic, args.flow_revolutions)
+    print(f"settled {periodic.particles.count} particles and turned the drum "
+          f"{args.flow_revolutions} revolutions in {time.perf_counter() - t:.1f} s")
     rows.append(measure("periodic", periodic, bed, args.steps, args.repeat))
     if not args.no_walls:
         walls = base.updated(drum={"axial": "walls"})
-        rows.append(measure("walls", walls, settle(walls, progress=False), args.steps,
+        rows.append(measure("walls", walls, flowing_bed(walls, args.flow_revolutions), args.steps,
                             args.repeat))
     def steps_for(k):
         # at least 200 steps, so that the timed run of a big bed includes list rebuilds (one
@@ -223,6 +297,10 @@ def main(argv=None) -> int:
         for sc_name, sc in (("periodic", periodic),
                             ("walls", base.updated(drum={"axial": "walls"}))):
             compile_info[sc_name] = first_call_times(sc)
+    divider = divider_throughput()
+    roots, divs = _SQRT_DIV_COUNTS[periodic.material.rolling_friction > 0.0]
+    floor_ns = rows[0]["contacts_per_particle"] * (roots * divider["sqrt_ns"]
+                                                   + divs * divider["div_ns"])
     ref = rows[0]["particle_steps_per_second"]
     for r in rows:
         r["ratio_to_first"] = r["particle_steps_per_second"] / ref
@@ -246,12 +324,19 @@ def main(argv=None) -> int:
         print(f"first step in a fresh process ({sc_name}): "
               f"{info['cold_cache_seconds']:.1f} s with an empty numba cache (compiling), "
               f"{info['warm_cache_seconds']:.1f} s with the cache")
+    budget = 1e9 / 25e6
+    print(f"floor: the contact law's {roots} square roots and {divs} divisions per contact cost "
+          f"{divider['sqrt_ns']:.2f} and {divider['div_ns']:.2f} ns each at best here; at "
+          f"{rows[0]['contacts_per_particle']:.2f} contacts per particle that is {floor_ns:.1f} ns "
+          f"per particle-step ({100 * floor_ns / budget:.0f} % of the {budget:.0f} ns that "
+          f"25 M particle-steps/s allow; measured: {rows[0]['ns_per_particle_step']:.1f} ns)")
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps({
             "scene": str(args.scene) if args.scene else "paper",
             "particle_steps_per_second": rows[0]["particle_steps_per_second"],
-            "compile": compile_info, "rows": rows}, indent=2))
+            "compile": compile_info, "divider": divider, "divider_floor_ns": floor_ns,
+            "rows": rows}, indent=2))
         print(f"wrote {args.json}")
     return 0
 

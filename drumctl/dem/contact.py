@@ -313,19 +313,18 @@ def make_force_kernels(rolling: bool, periodic: bool):
             blk[F_DELTA * BLOCK + q] = delta
 
     @kernel(fastmath=FASTMATH, error_model="numpy")
-    def _collect(r0, r1, base, pos, radius, start, nbr, hist, order, buf_k, buf_i, prm):
-        # Walk rows r0..r1 of the Verlet list without branches; the entries in contact go to
+    def _collect(i0, i1, base, pos, radius, start, nbr, hist, buf_k, buf_i, prm):
+        # Walk rows i0..i1 of the Verlet list without branches; the entries in contact go to
         # buf_k/buf_i from ``base`` on, the others get their history cleared. Returns the count.
         length = prm[P_LENGTH]
         half = 0.5 * length
         nc = base
-        for r in range(r0, r1):
-            i = order[r]
+        for i in range(i0, i1):
             xi = pos[0, i]
             yi = pos[1, i]
             zi = pos[2, i]
             ri = radius[i]
-            for k in range(start[r], start[r + 1]):
+            for k in range(start[i], start[i + 1]):
                 j = nbr[k]
                 dx = pos[0, j] - xi
                 dy = pos[1, j] - yi
@@ -421,8 +420,8 @@ def make_force_kernels(rolling: bool, periodic: bool):
         return worst
 
     @kernel(fastmath=FASTMATH, error_model="numpy")
-    def pair_forces(pos, vel, omg, radius, mass, start, nbr, hist, order, buf_k, buf_i, blk, frc,
-                    trq, prm, dt):
+    def pair_forces(pos, vel, omg, radius, mass, start, nbr, hist, buf_k, buf_i, blk, frc, trq,
+                    prm, dt):
         """Add particle-particle forces and torques; returns the largest overlap over the
         smallest radius of the bed (``prm[P_INV_RMIN]``).
 
@@ -432,19 +431,20 @@ def make_force_kernels(rolling: bool, periodic: bool):
         ``N_FIELDS * BLOCK``) and evaluate the contact law in SIMD; (3) scatter the forces.
         """
         n = pos.shape[1]
-        nc = _collect(0, n, 0, pos, radius, start, nbr, hist, order, buf_k, buf_i, prm)
+        nc = _collect(0, n, 0, pos, radius, start, nbr, hist, buf_k, buf_i, prm)
         worst = _contacts(0, nc, pos, vel, omg, radius, mass, nbr, hist, buf_k, buf_i, blk, frc,
                           trq, prm, dt)
         return worst * prm[P_INV_RMIN]
 
     @kernel(parallel=True)
-    def pair_forces_parallel(pos, vel, omg, radius, mass, start, nbr, hist, order, buf_k, buf_i,
+    def pair_forces_parallel(pos, vel, omg, radius, mass, start, nbr, hist, buf_k, buf_i,
                              blk_t, frc_t, trq_t, red, frc, trq, prm, dt):
         """:func:`pair_forces` on ``T = red.shape[0]`` threads.
 
-        The rows are cut into T ranges holding equal shares of the list; each thread
-        evaluates its range into its own force buffers ``frc_t[c]``/``trq_t[c]``, which are
-        then summed in a fixed order (so a run is reproducible for a given T).
+        The particles are cut into T ranges holding equal shares of the list. Thread 0 adds
+        its forces to ``frc``/``trq`` (zero on entry), thread ``c > 0`` to its own buffers
+        ``frc_t[c - 1]``/``trq_t[c - 1]``, which are then added in a fixed order (so a run is
+        reproducible for a given T).
         """
         n = pos.shape[1]
         T = red.shape[0]
@@ -456,20 +456,23 @@ def make_force_kernels(rolling: bool, periodic: bool):
             i0 = min(i0, n)
             i1 = min(max(i1, i0), n)
             base = start[i0]
-            for i in range(n):
-                frc_t[c, 0, i] = 0.0
-                frc_t[c, 1, i] = 0.0
-                frc_t[c, 2, i] = 0.0
-                trq_t[c, 0, i] = 0.0
-                trq_t[c, 1, i] = 0.0
-                trq_t[c, 2, i] = 0.0
-            nc = _collect(i0, i1, base, pos, radius, start, nbr, hist, order, buf_k, buf_i, prm)
+            f = frc if c == 0 else frc_t[c - 1]
+            tq = trq if c == 0 else trq_t[c - 1]
+            if c > 0:
+                for i in range(n):
+                    f[0, i] = 0.0
+                    f[1, i] = 0.0
+                    f[2, i] = 0.0
+                    tq[0, i] = 0.0
+                    tq[1, i] = 0.0
+                    tq[2, i] = 0.0
+            nc = _collect(i0, i1, base, pos, radius, start, nbr, hist, buf_k, buf_i, prm)
             red[c] = _contacts(base, nc, pos, vel, omg, radius, mass, nbr, hist, buf_k, buf_i,
-                               blk_t[c], frc_t[c], trq_t[c], prm, dt)
+                               blk_t[c], f, tq, prm, dt)
         chunk = (n + T - 1) // T
         for c in prange(T):
             for i in range(c * chunk, min(n, (c + 1) * chunk)):
-                for t in range(T):
+                for t in range(T - 1):
                     frc[0, i] += frc_t[t, 0, i]
                     frc[1, i] += frc_t[t, 1, i]
                     frc[2, i] += frc_t[t, 2, i]

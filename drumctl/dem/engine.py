@@ -88,8 +88,9 @@ class Bed:
         Tangential springs against the cylinder, the end wall z = 0 and the end wall z = L.
     list_positions : ndarray, shape (N, 3), or None
         Centres at the last build of the neighbour list. A run from the bed builds its list
-        there, so that it sums the contact forces in the order the interrupted run did (the
-        list's rows are in the cell order of its build) and rebuilds when it would have;
+        there, so that it sums the contact forces in the order the interrupted run did (which
+        particle of a pair holds it, and the order of a row, follow the cell order at the
+        build) and rebuilds when it would have;
         None: the list is built at ``positions``.
     scene : Scene or None
     meta : dict
@@ -285,18 +286,17 @@ class State:
         self.pcell = np.zeros(n, dtype=np.int64)
         self.cpos = np.zeros((4, n))
         self.rank = np.zeros(n, dtype=np.int64)
+        self.cell_order = np.zeros(n, dtype=np.uint32)
         self.start = np.zeros(n + 1, dtype=np.int64)
-        self.order = np.arange(n, dtype=np.uint32)  # row r of the list is particle order[r]
-        self.tmp_start = np.zeros(n + 1, dtype=np.int64)
-        self.tmp_end = np.zeros(n + 1, dtype=np.int64)
-        self.tmp_order = np.zeros(n, dtype=np.uint32)
+        self.tmp_start = np.zeros(n, dtype=np.int64)
+        self.tmp_end = np.zeros(n, dtype=np.int64)
         self.stats = np.zeros(N_STATS)
         self.blk = new_block()
         t = self.threads
         self.red = np.zeros(t)
         # per-thread scratch of the parallel kernels (empty for one thread)
         self.blk_t = np.stack([new_block() for _ in range(t)]) if t > 1 else np.zeros((1, 1))
-        self.frc_t = np.zeros((t, 3, n) if t > 1 else (1, 3, 1))
+        self.frc_t = np.zeros((t - 1, 3, n) if t > 1 else (1, 3, 1))  # threads 1..t-1
         self.trq_t = np.zeros_like(self.frc_t)
         self.rebuilds = 0
         self.steps = 0
@@ -340,8 +340,8 @@ class State:
         # list positions), which become the reference of the rebuild criterion
         return self.stepper.initial_build(
             at, self.radius, self.grid, self.cell_start, self.pcell, self.cpos, self.rank,
-            self.start, self.nbr, self.hist, self.order, self.tmp_start, self.tmp_end,
-            self.tmp_nbr, self.tmp_hist, self.tmp_order, self.x_ref, self.prm)
+            self.cell_order, self.start, self.nbr, self.hist, self.tmp_start, self.tmp_end,
+            self.tmp_nbr, self.tmp_hist, self.x_ref, self.prm)
 
     @property
     def list_size(self) -> int:
@@ -361,12 +361,12 @@ class State:
         while True:
             status = self.stepper.advance(
                 self.pos, self.vel, self.omg, self.frc, self.trq, self.radius, self.mass,
-                self.inv_mass, self.inv_inertia, self.start, self.nbr, self.hist, self.order,
-                self.buf_k, self.buf_i, self.blk, self.hist_c, self.hist_lo, self.hist_hi,
-                self.x_ref, self.grid, self.cell_start, self.pcell, self.cpos, self.rank,
-                self.tmp_start, self.tmp_end, self.tmp_nbr, self.tmp_hist, self.tmp_order,
-                self.prm, int(n_steps), float(dt), float(dt_last), float(omega0),
-                float(alpha), resume, self.stats, self.blk_t, self.frc_t, self.trq_t, self.red)
+                self.inv_mass, self.inv_inertia, self.start, self.nbr, self.hist, self.buf_k,
+                self.buf_i, self.blk, self.hist_c, self.hist_lo, self.hist_hi, self.x_ref,
+                self.grid, self.cell_start, self.pcell, self.cpos, self.rank, self.cell_order,
+                self.tmp_start, self.tmp_end, self.tmp_nbr, self.tmp_hist, self.prm,
+                int(n_steps), float(dt), float(dt_last), float(omega0), float(alpha), resume,
+                self.stats, self.blk_t, self.frc_t, self.trq_t, self.red)
             if status != STATUS_CAPACITY:
                 break
             self._allocate(int(self.stats[S_NEED]))
@@ -385,7 +385,7 @@ class State:
         sorted by pair."""
         n = self.n
         used = self.list_size
-        rows = self.order[np.repeat(np.arange(n), np.diff(self.start))].astype(np.int64)
+        rows = np.repeat(np.arange(n), np.diff(self.start))
         h = self.hist[:used]
         live = np.any(h != 0.0, axis=1)
         i, j, h = rows[live], self.nbr[:used][live].astype(np.int64), h[live].copy()

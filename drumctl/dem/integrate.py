@@ -50,9 +50,8 @@ def make_stepper(rolling: bool, periodic: bool, parallel: bool = False):
     wall_forces_parallel = k.wall_forces_parallel
 
     @kernel(error_model="numpy", parallel=parallel)
-    def compute_forces(pos, vel, omg, radius, mass, start, nbr, hist, order, buf_k, buf_i, blk,
-                       hist_c, hist_lo, hist_hi, frc, trq, prm, wall_w, dt, blk_t, frc_t, trq_t,
-                       red):
+    def compute_forces(pos, vel, omg, radius, mass, start, nbr, hist, buf_k, buf_i, blk, hist_c,
+                       hist_lo, hist_hi, frc, trq, prm, wall_w, dt, blk_t, frc_t, trq_t, red):
         n = pos.shape[1]
         for i in prange(n):
             frc[0, i] = 0.0
@@ -62,13 +61,13 @@ def make_stepper(rolling: bool, periodic: bool, parallel: bool = False):
             trq[1, i] = 0.0
             trq[2, i] = 0.0
         if parallel:
-            w1 = pair_forces_parallel(pos, vel, omg, radius, mass, start, nbr, hist, order,
-                                      buf_k, buf_i, blk_t, frc_t, trq_t, red, frc, trq, prm, dt)
+            w1 = pair_forces_parallel(pos, vel, omg, radius, mass, start, nbr, hist, buf_k,
+                                      buf_i, blk_t, frc_t, trq_t, red, frc, trq, prm, dt)
             w2 = wall_forces_parallel(pos, vel, omg, radius, mass, hist_c, hist_lo, hist_hi,
                                       frc, trq, prm, wall_w, dt, red)
         else:
-            w1 = pair_forces(pos, vel, omg, radius, mass, start, nbr, hist, order, buf_k, buf_i,
-                             blk, frc, trq, prm, dt)
+            w1 = pair_forces(pos, vel, omg, radius, mass, start, nbr, hist, buf_k, buf_i, blk,
+                             frc, trq, prm, dt)
             w2 = wall_forces(pos, vel, omg, radius, mass, hist_c, hist_lo, hist_hi, frc, trq,
                              prm, wall_w, dt)
         return max(w1, w2)
@@ -132,9 +131,9 @@ def make_stepper(rolling: bool, periodic: bool, parallel: bool = False):
 
     @kernel(error_model="numpy", parallel=parallel)
     def advance(pos, vel, omg, frc, trq, radius, mass, inv_mass, inv_inertia,
-                start, nbr, hist, order, buf_k, buf_i, blk, hist_c, hist_lo, hist_hi, x_ref,
-                grid, cell_start, pcell, cpos, rank, tmp_start, tmp_end, tmp_nbr, tmp_hist,
-                tmp_order, prm, n_steps, dt, dt_last, omega0, alpha, resume, stats,
+                start, nbr, hist, buf_k, buf_i, blk, hist_c, hist_lo, hist_hi, x_ref,
+                grid, cell_start, pcell, cpos, rank, cell_order, tmp_start, tmp_end, tmp_nbr,
+                tmp_hist, prm, n_steps, dt, dt_last, omega0, alpha, resume, stats,
                 blk_t, frc_t, trq_t, red):
         """Advance ``n_steps`` steps of ``dt`` then one of ``dt_last`` (if > 0).
 
@@ -182,13 +181,13 @@ def make_stepper(rolling: bool, periodic: bool, parallel: bool = False):
             if rebuild:
                 if parallel:
                     cnt = build_list_parallel(pos, radius, skin, grid, periodic, length,
-                                              cell_start, pcell, cpos, rank, start, nbr, hist,
-                                              order, tmp_start, tmp_end, tmp_nbr, tmp_hist,
-                                              tmp_order, ends)
+                                              cell_start, pcell, cpos, rank, cell_order, start,
+                                              nbr, hist, tmp_start, tmp_end, tmp_nbr, tmp_hist,
+                                              ends)
                 else:
                     cnt = build_list(pos, radius, skin, grid, periodic, length, cell_start,
-                                     pcell, cpos, rank, start, nbr, hist, order, tmp_start,
-                                     tmp_end, tmp_nbr, tmp_hist, tmp_order)
+                                     pcell, cpos, rank, cell_order, start, nbr, hist,
+                                     tmp_start, tmp_end, tmp_nbr, tmp_hist)
                 if cnt < 0:
                     stats[S_STEPS] = done
                     stats[S_NEED] = 2 * nbr.shape[0]
@@ -201,8 +200,8 @@ def make_stepper(rolling: bool, periodic: bool, parallel: bool = False):
             w_old = omega0 + alpha * t
             t += h
             w_new = omega0 + alpha * t
-            worst = compute_forces(pos, vel, omg, radius, mass, start, nbr, hist, order, buf_k,
-                                   buf_i, blk, hist_c, hist_lo, hist_hi, frc, trq, prm, w_new, h,
+            worst = compute_forces(pos, vel, omg, radius, mass, start, nbr, hist, buf_k, buf_i,
+                                   blk, hist_c, hist_lo, hist_hi, frc, trq, prm, w_new, h,
                                    blk_t, frc_t, trq_t, red)
             if worst > stats[S_WORST]:
                 stats[S_WORST] = worst
@@ -218,13 +217,13 @@ def make_stepper(rolling: bool, periodic: bool, parallel: bool = False):
         return STATUS_OK
 
     @kernel()
-    def initial_build(pos, radius, grid, cell_start, pcell, cpos, rank, start, nbr, hist, order,
-                      tmp_start, tmp_end, tmp_nbr, tmp_hist, tmp_order, x_ref, prm):
+    def initial_build(pos, radius, grid, cell_start, pcell, cpos, rank, cell_order, start, nbr,
+                      hist, tmp_start, tmp_end, tmp_nbr, tmp_hist, x_ref, prm):
         """First build of the list, in place from the list it holds (e.g. the contacts of a
         checkpoint, whose springs it carries over); returns the count (-1: capacity)."""
         cnt = build_list(pos, radius, prm[P_SKIN], grid, periodic, prm[P_LENGTH], cell_start,
-                         pcell, cpos, rank, start, nbr, hist, order, tmp_start, tmp_end,
-                         tmp_nbr, tmp_hist, tmp_order)
+                         pcell, cpos, rank, cell_order, start, nbr, hist, tmp_start, tmp_end,
+                         tmp_nbr, tmp_hist)
         if cnt >= 0:
             for i in range(pos.shape[1]):
                 x_ref[0, i] = pos[0, i]

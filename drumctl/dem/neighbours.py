@@ -6,15 +6,17 @@ closed the whole skin between them), so the integrator rebuilds only then.
 
 Layout (all arrays owned by the caller, nothing allocated here):
 
-* the rows are in cell order: row ``r`` belongs to particle ``order[r]``, and neighbouring rows
-  to neighbouring particles, so the force loop finds the partners of one row in the cache lines
-  the rows before it loaded;
-* ``start[r] : start[r + 1]`` indexes row ``r`` of ``nbr``: the partners of higher rank (each
-  pair is held once, by the particle that comes first in cell order). At a build, the cells are
-  searched in runs of three consecutive cells, and only the runs that can hold higher ranks;
+* ``start[i] : start[i + 1]`` indexes row ``i`` of ``nbr``: the partners of particle ``i``
+  that come after it in cell order (each pair is held once, by the particle of lower rank in
+  the cell sort of the build), so the force loop streams through memory;
 * ``hist[k]`` is the tangential spring (3 floats) of list entry ``k``, seen from the row's
   particle. On a rebuild every spring is moved to its pair's new entry (and changes sign if the
-  pair's order flipped), so contact history survives rebuilds.
+  pair now sits in the other particle's row), so contact history survives rebuilds.
+
+A build sorts the particles into cells (their coordinates copied in cell order, so that the
+search reads contiguous memory), searches the cells in runs of three consecutive cells and only
+the runs that can hold higher ranks, writes the rows in rank order, moves the springs over and
+copies the rows into particle order.
 
 Cells cover the box ``[-R, R]^2 x [0, L]`` of the drum; particles slightly outside (pressed into
 the wall) are clamped into the edge cells. Along a periodic axis the cells wrap and distances use
@@ -147,21 +149,21 @@ def _rows(r0, r1, base, limit, skin, grid, periodic, length, cell_start, pcell, 
 
 
 @njit(cache=True, error_model="numpy")
-def _carry_history(r0, r1, old_start, old_nbr, old_hist, old_order, new_start, new_end,
-                   new_nbr, new_hist, new_rank):
-    # Move the springs of old rows r0..r1 to the new list (whose springs are zero). A pair
-    # (i, j) sits in the new row of i or, if j now ranks first, in the row of j: the spring is
-    # then seen from j, and changes sign.
-    for ro in range(r0, r1):
-        i = old_order[ro]
-        for a in range(old_start[ro], old_start[ro + 1]):
+def _carry_history(i0, i1, old_start, old_nbr, old_hist, new_start, new_end, new_nbr, new_hist,
+                   rank):
+    # Move the springs of the old rows of particles i0..i1 to the new list, whose rows are in
+    # rank order (row rank[i] is particle i's) and whose springs are zero. A pair (i, j) sits in
+    # the new row of i or, if j now ranks first, in the row of j: the spring is then seen from
+    # j, and changes sign.
+    for i in range(i0, i1):
+        for a in range(old_start[i], old_start[i + 1]):
             hx = old_hist[a, 0]
             hy = old_hist[a, 1]
             hz = old_hist[a, 2]
             if hx == 0.0 and hy == 0.0 and hz == 0.0:  # not in contact: nothing to carry
                 continue
             j = old_nbr[a]
-            rn = new_rank[i]
+            rn = rank[i]
             placed = False
             for b in range(new_start[rn], new_end[rn]):
                 if new_nbr[b] == j:
@@ -171,7 +173,7 @@ def _carry_history(r0, r1, old_start, old_nbr, old_hist, old_order, new_start, n
                     placed = True
                     break
             if not placed:
-                rn = new_rank[j]
+                rn = rank[j]
                 for b in range(new_start[rn], new_end[rn]):
                     if new_nbr[b] == i:
                         new_hist[b, 0] = -hx
@@ -181,9 +183,32 @@ def _carry_history(r0, r1, old_start, old_nbr, old_hist, old_order, new_start, n
 
 
 @njit(cache=True, error_model="numpy")
+def _particle_starts(n, rank, tmp_start, tmp_end, start):
+    # row offsets in particle order from the lengths of the rows in rank order
+    start[0] = 0
+    for i in range(n):
+        r = rank[i]
+        start[i + 1] = start[i] + tmp_end[r] - tmp_start[r]
+
+
+@njit(cache=True, error_model="numpy")
+def _copy_rows(i0, i1, rank, tmp_start, tmp_end, tmp_nbr, tmp_hist, start, nbr, hist):
+    # rows of particles i0..i1 from rank order (tmp) to particle order (the list)
+    for i in range(i0, i1):
+        r = rank[i]
+        q = start[i]
+        for b in range(tmp_start[r], tmp_end[r]):
+            nbr[q] = tmp_nbr[b]
+            hist[q, 0] = tmp_hist[b, 0]
+            hist[q, 1] = tmp_hist[b, 1]
+            hist[q, 2] = tmp_hist[b, 2]
+            q += 1
+
+
+@njit(cache=True, error_model="numpy")
 def build_list(pos, radius, skin, grid, periodic, length, cell_start, pcell, cpos, rank,
-               start, nbr, hist, order, tmp_start, tmp_end, tmp_nbr, tmp_hist, tmp_order):
-    """Rebuild the Verlet list ``start/nbr/hist/order`` in place, carrying the history over.
+               cell_order, start, nbr, hist, tmp_start, tmp_end, tmp_nbr, tmp_hist):
+    """Rebuild the Verlet list ``start/nbr/hist`` in place, carrying the history over.
 
     Parameters
     ----------
@@ -194,13 +219,14 @@ def build_list(pos, radius, skin, grid, periodic, length, cell_start, pcell, cpo
         ``x0, 1/csx, 1/csy, 1/csz, ncx, ncy, ncz`` (see :func:`cell_grid`).
     periodic : bool
         Wrap cells and distances along z with period ``length``.
-    cell_start : (ncells + 1,) int64, pcell : (N,) int64, cpos : (4, N) float64, rank : (N,)
+    cell_start : (ncells + 1,) int64, pcell : (N,) int64, cpos : (4, N) float64,
+    rank : (N,) int64, cell_order : (N,) uint32
         Scratch for the sort of the particles into cells.
-    start : (N + 1,) int64, nbr : (cap,) uint32, hist : (cap, 3) float64, order : (N,) uint32
-        The list: row ``r`` is particle ``order[r]``, its partners are
-        ``nbr[start[r]:start[r + 1]]`` and ``hist`` holds the spring of each entry.
-    tmp_start, tmp_end : (N + 1,) int64, tmp_nbr, tmp_hist, tmp_order
-        Scratch of the same shapes, for the new list.
+    start : (N + 1,) int64, nbr : (cap,) uint32, hist : (cap, 3) float64
+        The list: the partners of particle ``i`` are ``nbr[start[i]:start[i + 1]]``, and
+        ``hist`` holds the spring of each entry.
+    tmp_start, tmp_end : (N,) int64, tmp_nbr : (cap,) uint32, tmp_hist : (cap, 3) float64
+        Scratch for the new list in rank order.
 
     Returns
     -------
@@ -209,47 +235,40 @@ def build_list(pos, radius, skin, grid, periodic, length, cell_start, pcell, cpo
         untouched).
     """
     n = pos.shape[1]
-    _sort_into_cells(pos, radius, grid, cell_start, pcell, tmp_order, rank, cpos)
+    _sort_into_cells(pos, radius, grid, cell_start, pcell, cell_order, rank, cpos)
     count = _rows(0, n, 0, tmp_nbr.shape[0], skin, grid, periodic, length, cell_start, pcell,
-                  tmp_order, cpos, tmp_start, tmp_end, tmp_nbr)
+                  cell_order, cpos, tmp_start, tmp_end, tmp_nbr)
     if count < 0:
         return -1
     for q in range(count):
         tmp_hist[q, 0] = 0.0
         tmp_hist[q, 1] = 0.0
         tmp_hist[q, 2] = 0.0
-    _carry_history(0, n, start, nbr, hist, order, tmp_start, tmp_end, tmp_nbr, tmp_hist, rank)
-    for r in range(n):
-        start[r] = tmp_start[r]
-        order[r] = tmp_order[r]
-    start[n] = count
-    for q in range(count):
-        nbr[q] = tmp_nbr[q]
-        hist[q, 0] = tmp_hist[q, 0]
-        hist[q, 1] = tmp_hist[q, 1]
-        hist[q, 2] = tmp_hist[q, 2]
+    _carry_history(0, n, start, nbr, hist, tmp_start, tmp_end, tmp_nbr, tmp_hist, rank)
+    _particle_starts(n, rank, tmp_start, tmp_end, start)
+    _copy_rows(0, n, rank, tmp_start, tmp_end, tmp_nbr, tmp_hist, start, nbr, hist)
     return count
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
 def build_list_parallel(pos, radius, skin, grid, periodic, length, cell_start, pcell, cpos,
-                        rank, start, nbr, hist, order, tmp_start, tmp_end, tmp_nbr, tmp_hist,
-                        tmp_order, ends):
+                        rank, cell_order, start, nbr, hist, tmp_start, tmp_end, tmp_nbr,
+                        tmp_hist, ends):
     """:func:`build_list` on ``T = ends.shape[0]`` threads.
 
     Thread ``c`` builds its share of the rows into slab ``c`` of the scratch ``tmp_*``; the
     springs are carried over from the current list (its rows split between the threads, each
-    pair has one destination); then the slabs are packed into the list. Returns the number of
-    entries, or -1 if a slab is too small (the list is then untouched).
+    pair has one destination); then the rows are copied into the list in particle order.
+    Returns the number of entries, or -1 if a slab is too small (the list is then untouched).
     """
     n = pos.shape[1]
     T = ends.shape[0]
     slab = tmp_nbr.shape[0] // T
     chunk = (n + T - 1) // T
-    _sort_into_cells(pos, radius, grid, cell_start, pcell, tmp_order, rank, cpos)
+    _sort_into_cells(pos, radius, grid, cell_start, pcell, cell_order, rank, cpos)
     for c in prange(T):
         ends[c] = _rows(min(n, c * chunk), min(n, (c + 1) * chunk), c * slab, (c + 1) * slab,
-                        skin, grid, periodic, length, cell_start, pcell, tmp_order, cpos,
+                        skin, grid, periodic, length, cell_start, pcell, cell_order, cpos,
                         tmp_start, tmp_end, tmp_nbr)
     total = 0
     for c in range(T):
@@ -262,23 +281,12 @@ def build_list_parallel(pos, radius, skin, grid, periodic, length, cell_start, p
             tmp_hist[q, 1] = 0.0
             tmp_hist[q, 2] = 0.0
     for c in prange(T):
-        _carry_history(min(n, c * chunk), min(n, (c + 1) * chunk), start, nbr, hist, order,
+        _carry_history(min(n, c * chunk), min(n, (c + 1) * chunk), start, nbr, hist,
                        tmp_start, tmp_end, tmp_nbr, tmp_hist, rank)
+    _particle_starts(n, rank, tmp_start, tmp_end, start)
     for c in prange(T):
-        # where slab c goes: after the entries of the slabs before it
-        off = 0
-        for b in range(c):
-            off += ends[b] - b * slab
-        shift = off - c * slab
-        for r in range(min(n, c * chunk), min(n, (c + 1) * chunk)):
-            start[r] = tmp_start[r] + shift
-            order[r] = tmp_order[r]
-        for q in range(c * slab, ends[c]):
-            nbr[q + shift] = tmp_nbr[q]
-            hist[q + shift, 0] = tmp_hist[q, 0]
-            hist[q + shift, 1] = tmp_hist[q, 1]
-            hist[q + shift, 2] = tmp_hist[q, 2]
-    start[n] = total
+        _copy_rows(min(n, c * chunk), min(n, (c + 1) * chunk), rank, tmp_start, tmp_end,
+                   tmp_nbr, tmp_hist, start, nbr, hist)
     return total
 
 
@@ -307,13 +315,12 @@ def all_pairs(pos: np.ndarray, radius: np.ndarray, skin: float, periodic: bool,
     return set(zip(i.tolist(), j.tolist()))
 
 
-def list_pairs(start: np.ndarray, nbr: np.ndarray, order: np.ndarray) -> set[tuple[int, int]]:
+def list_pairs(start: np.ndarray, nbr: np.ndarray) -> set[tuple[int, int]]:
     """The pairs ``(i, j)``, ``i < j``, held by a list, as a set (to compare with
     :func:`all_pairs`)."""
     out = set()
-    for r in range(start.shape[0] - 1):
-        i = int(order[r])
-        for k in range(start[r], start[r + 1]):
+    for i in range(start.shape[0] - 1):
+        for k in range(start[i], start[i + 1]):
             j = int(nbr[k])
             out.add((min(i, j), max(i, j)))
     return out

@@ -30,7 +30,7 @@ def test_build_equals_all_pairs(axial, length, seed):
     pos = _random_positions(scene, state.n, rng)
     state.pos[:] = pos
     cnt = state.rebuild()
-    got = list_pairs(state.start, state.nbr, state.order)
+    got = list_pairs(state.start, state.nbr)
     want = all_pairs(pos, state.radius, state.skin, axial == "periodic", length)
     assert len(want) > 0
     assert got == want
@@ -46,7 +46,7 @@ def test_list_holds_every_contact_between_rebuilds_and_equals_all_pairs_at_build
     last = state.rebuilds
     for _ in range(300):
         state.advance(5, dt, 0.0, scene.run.omega, 0.0)
-        listed = list_pairs(state.start, state.nbr, state.order)
+        listed = list_pairs(state.start, state.nbr)
         touching = all_pairs(state.pos, state.radius, 0.0, True, scene.drum.length)
         assert touching <= listed
         if state.rebuilds != last:
@@ -66,12 +66,16 @@ def test_history_survives_a_rebuild(tiny, tiny_bed):
     assert len(pairs) > 100
     # particles moved since the last build, so the cell order of some pairs flips: their
     # springs must move to the other particle's row with the sign changed
-    old_rank = np.argsort(state.order)
+    # particles moved since the last build, so some pairs now sit in the other particle's row:
+    # their springs must move there with the sign changed
+    def owners():
+        rows = np.repeat(np.arange(state.n), np.diff(state.start))
+        return {(min(i, j), max(i, j)): i for i, j in zip(rows, state.nbr[:state.list_size])}
+
+    before = owners()
     assert state.rebuild() > 0
-    new_rank = np.argsort(state.order)
-    i, j = pairs.T
-    flipped = (old_rank[i] < old_rank[j]) != (new_rank[i] < new_rank[j])
-    assert flipped.sum() > 0
+    after = owners()
+    assert sum(before[tuple(p)] != after[tuple(p)] for p in pairs) > 0
     pairs_after, springs_after = state.contact_pairs()
     np.testing.assert_array_equal(pairs_after, pairs)
     np.testing.assert_array_equal(springs_after, springs)
