@@ -539,14 +539,21 @@ class SpeedScheduledModel:
                    S0=None) -> np.ndarray:
         """Stationary distribution S̄ of ``P(rpm)``.
 
-        Unvisited cells (isolated self-loops) get zero weight. If P has several closed classes
-        (a centrifuging bed: particles stay in their cells) the stationary distribution is not
+        Unvisited cells (isolated self-loops) get zero weight, and so do cells that particles
+        entered but never left in the identification runs (the last sample of a particle):
+        their self-loop, kept only so that P stays stochastic, would otherwise be a trap that
+        the long-run limit pours the whole bed into. If P has several closed classes (a
+        centrifuging bed: particles stay in their cells) the stationary distribution is not
         unique; it is then the long-run limit from ``S0``, by default from the bed observed at
         that speed (:meth:`occupancy`; see :func:`drumctl.analysis.stationary_distribution`).
         """
+        occupancy = self.occupancy(rpm, clamp=clamp)
         if S0 is None:
-            S0 = self.occupancy(rpm, clamp=clamp)
-        return stationary_distribution(self.P(rpm, method=method, clamp=clamp), S0)
+            S0 = occupancy
+        P = self.P(rpm, method=method, clamp=clamp)
+        if occupancy is not None:
+            P = _without_dead_ends(P, occupancy > 0)
+        return stationary_distribution(P, S0)
 
     def occupancy(self, rpm, *, clamp: bool = False) -> np.ndarray | None:
         """Observed share of the bed per cell (transitions counted out of each cell).
@@ -1219,3 +1226,23 @@ def read_model(path) -> SpeedScheduledModel:
         return model if startup is None else model.with_startup(*startup)
     except ValidationError as exc:
         raise StoreError(f"{path}: damaged surrogate file: {exc}") from None
+
+
+def _without_dead_ends(P: np.ndarray, left: np.ndarray) -> np.ndarray:
+    """P without the moves into cells no particle was seen to leave (``~left``).
+
+    The columns of the cells that were left are renormalised (a column that only led into such
+    cells keeps a self-loop); the other cells keep their self-loop and become isolated.
+    """
+    if left.all():
+        return P
+    out = np.array(P, dtype=float, copy=True)
+    out[np.ix_(~left, left)] = 0.0
+    total = out[:, left].sum(axis=0)
+    cols = np.flatnonzero(left)
+    empty = total <= 0.0
+    out[cols[empty], cols[empty]] = 1.0
+    total[empty] = 1.0
+    out[:, cols] /= total
+    return out
+

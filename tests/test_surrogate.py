@@ -281,6 +281,24 @@ def test_stationary_distribution_and_isolated_cells(model):
     assert s[3] == 0 and abs(s.sum() - 1) < 1e-12
 
 
+def test_stationary_ignores_cells_entered_but_never_left():
+    # a particle's last move went into cell 5, which no particle was seen to leave: the
+    # self-loop P keeps there must not become a trap that the whole bed drains into
+    rng = np.random.default_rng(3)
+    C = random_counts(rng)
+    C[:, :, 5] = 0.0
+    C[:, 5, :] = 0.0
+    C[:, 5, 2] = 1.0
+    m = SpeedScheduledModel.from_matrices(RPMS, ref_counts_to_P(C), C)
+    P = m.P(RPMS[1])
+    assert P[5, 5] == 1.0 and P[5, 2] > 0.0
+    s = m.stationary(RPMS[1])
+    assert s[5] == 0.0 and s.max() < 0.5
+    # the stationary distribution of the chain without the move into the dead end
+    C[:, 5, 2] = 0.0
+    np.testing.assert_allclose(s, stationary_distribution(ref_counts_to_P(C)[1]), atol=1e-12)
+
+
 def test_tag_explicit_cells_and_weights(model):
     t = model.tag([0, 1, 2])
     np.testing.assert_allclose(t[:3], 1 / 3)

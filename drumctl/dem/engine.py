@@ -53,6 +53,9 @@ SETTLE_KE_FRACTION = 1e-5
 
 RPM_TO_RAD_S = 2.0 * math.pi / 60.0
 
+SORT_INTERVAL = 1000
+"""Steps between re-sorts of the particles into cell order (see :meth:`State.sort`)."""
+
 SETTLE_CHECK_INTERVAL = 0.01
 """Seconds of simulated time between kinetic-energy checks while settling."""
 
@@ -92,6 +95,13 @@ class Bed:
         particle of a pair holds it, and the order of a row, follow the cell order at the
         build) and rebuilds when it would have;
         None: the list is built at ``positions``.
+    storage_order : ndarray, shape (N,), int, or None
+        The order the simulation kept the particles in (it re-sorts them into cell order now
+        and then, for memory locality): ``storage_order[s]`` is the particle in slot ``s``.
+        A run from the bed starts in that order, so that it computes what the interrupted run
+        did. None: the particles' own order. All arrays of the bed are in particle order.
+    steps_since_sort : int
+        Steps run since that order was last sorted.
     scene : Scene or None
     meta : dict
         Scalars (e.g. how the bed was settled).
@@ -115,6 +125,8 @@ class Bed:
     angle_origin: float | None = None
     turns: int = 0
     list_positions: np.ndarray | None = None
+    storage_order: np.ndarray | None = None
+    steps_since_sort: int = 0
 
     _VECTORS = ("positions", "velocities", "spins", "forces", "torques")
 
@@ -146,6 +158,12 @@ class Bed:
         if self.wall_history.shape != (3, n, 3):
             raise ValidationError(f"Bed.wall_history has shape {self.wall_history.shape}; "
                                   f"(3, {n}, 3) is required")
+        if self.storage_order is not None:
+            order = np.asarray(self.storage_order, dtype=np.int64)
+            if order.shape != (n,) or not np.array_equal(np.sort(order), np.arange(n)):
+                raise ValidationError(f"Bed.storage_order must be a permutation of 0..{n - 1}")
+            self.storage_order = order
+        self.steps_since_sort = int(self.steps_since_sort)
         if self.list_positions is not None:
             self.list_positions = np.asarray(self.list_positions, dtype=float)
             if self.list_positions.shape != (n, 3):
@@ -171,8 +189,10 @@ class Bed:
             for name in self._VECTORS + ("radii", "masses", "contact_pairs", "contact_history",
                                          "wall_history"):
                 fh.create_dataset(name, data=getattr(self, name))
-            if self.list_positions is not None:
-                fh.create_dataset("list_positions", data=self.list_positions)
+            for name in ("list_positions", "storage_order"):
+                if getattr(self, name) is not None:
+                    fh.create_dataset(name, data=getattr(self, name))
+            fh.attrs["steps_since_sort"] = int(self.steps_since_sort)
             for name in ("time", "drum_angle", "rpm", "angle_origin"):
                 fh.attrs[name] = float(getattr(self, name))
             fh.attrs["turns"] = int(self.turns)
@@ -190,8 +210,10 @@ class Bed:
                 data = {name: fh[name][()] for name in cls._VECTORS + (
                     "radii", "masses", "contact_pairs", "contact_history", "wall_history")}
                 scalars = {name: float(fh.attrs[name]) for name in ("time", "drum_angle", "rpm")}
-                if "list_positions" in fh:
-                    data["list_positions"] = fh["list_positions"][()]
+                for name in ("list_positions", "storage_order"):
+                    if name in fh:
+                        data[name] = fh[name][()]
+                scalars["steps_since_sort"] = int(fh.attrs.get("steps_since_sort", 0))
                 # beds written before the sample grid was kept start a grid at their angle
                 if "angle_origin" in fh.attrs:
                     scalars["angle_origin"] = float(fh.attrs["angle_origin"])
@@ -239,10 +261,17 @@ class State:
     threads : int
         1: the serial kernels (bit-reproducible); more: the numba-parallel kernels on that
         many threads (reproducible for the same thread count, not equal to the serial run).
+    sort_interval : int
+        Re-sort the particles into cell order every this many steps (0: never); see
+        :meth:`sort`.
+
+    The arrays hold the particles in storage order: slot ``s`` is particle ``ids[s]``. Read
+    them in particle order with :meth:`positions`, :meth:`velocities`, :meth:`spins` and
+    :meth:`radii`.
     """
 
     def __init__(self, scene, bed: Bed, *, skin: float | None = None, prm=None,
-                 threads: int = 1):
+                 threads: int = 1, sort_interval: int = SORT_INTERVAL):
         n = bed.n_particles
         self.scene = scene
         self.n = n
@@ -261,21 +290,32 @@ class State:
 
             _prefer_openmp()
             numba.set_num_threads(min(self.threads, numba.config.NUMBA_NUM_THREADS))
-        def c(a):  # always a private C-ordered copy: the bed must never be changed
-            return np.array(a, dtype=a.dtype, order="C", copy=True)
+        if isinstance(sort_interval, bool) or not isinstance(sort_interval, (int, np.integer)) \
+                or sort_interval < 0:
+            raise ValidationError(f"sort_interval = {sort_interval!r}: an integer >= 0 (steps; "
+                                  "0: never re-sort) is required")
+        self.sort_interval = int(sort_interval)
+        self.steps_since_sort = bed.steps_since_sort
+        ids = np.arange(n) if bed.storage_order is None else bed.storage_order
+        self.ids = np.array(ids, dtype=np.int64)
+        slot = np.empty(n, dtype=np.int64)
+        slot[self.ids] = np.arange(n)
 
-        self.pos = c(bed.positions.T)
-        self.vel = c(bed.velocities.T)
-        self.omg = c(bed.spins.T)
-        self.frc = c(bed.forces.T)
-        self.trq = c(bed.torques.T)
+        def c(a):  # a private C-ordered copy in storage order: the bed must never be changed
+            return np.ascontiguousarray(a[self.ids].T if a.ndim == 2 else a[self.ids])
+
+        self.pos = c(bed.positions)
+        self.vel = c(bed.velocities)
+        self.omg = c(bed.spins)
+        self.frc = c(bed.forces)
+        self.trq = c(bed.torques)
         self.radius = c(bed.radii)
         self.mass = c(bed.masses)
         self.inv_mass = 1.0 / self.mass
         self.inv_inertia = 1.0 / (0.4 * self.mass * self.radius**2)
-        self.hist_c = c(bed.wall_history[0])
-        self.hist_lo = c(bed.wall_history[1])
-        self.hist_hi = c(bed.wall_history[2])
+        self.hist_c = np.ascontiguousarray(bed.wall_history[0][self.ids])
+        self.hist_lo = np.ascontiguousarray(bed.wall_history[1][self.ids])
+        self.hist_hi = np.ascontiguousarray(bed.wall_history[2][self.ids])
         self.x_ref = np.empty_like(self.pos)
         self.time = float(bed.time)
         self.angle = float(bed.drum_angle)
@@ -302,13 +342,13 @@ class State:
         self.steps = 0
         # the checkpoint's contact pairs, one row per particle, are the list the first build
         # carries the springs over from
-        pairs = bed.contact_pairs
+        pairs = slot[bed.contact_pairs]
         by_row = np.argsort(pairs[:, 0], kind="stable")
         self._allocate(max(64, 8 * n, 2 * len(pairs)))
         self.nbr[:len(pairs)] = pairs[by_row, 1]
         self.hist[:len(pairs)] = bed.contact_history[by_row]
         np.cumsum(np.bincount(pairs[:, 0], minlength=n), out=self.start[1:])
-        at = self.pos if bed.list_positions is None else c(bed.list_positions.T)
+        at = self.pos if bed.list_positions is None else c(bed.list_positions)
         while self._build(at) < 0:
             self._allocate(2 * self.nbr.shape[0])
 
@@ -355,8 +395,12 @@ class State:
                 alpha: float = 0.0) -> float:
         """Advance ``n_steps`` of ``dt`` plus one of ``dt_last``; returns the worst overlap.
 
-        The drum turns at ``omega0 + alpha t`` (t from the start of this call).
+        The drum turns at ``omega0 + alpha t`` (t from the start of this call). The particles
+        are first re-sorted into cell order if ``sort_interval`` steps have passed since the
+        last sort.
         """
+        if self.sort_interval and self.steps_since_sort >= self.sort_interval:
+            self.sort()
         resume = False
         while True:
             status = self.stepper.advance(
@@ -373,6 +417,7 @@ class State:
             resume = True
         done = int(self.stats[S_STEPS])
         self.steps += done
+        self.steps_since_sort += done
         self.rebuilds += int(self.stats[S_REBUILDS])
         self.time += n_steps * dt + (dt_last if dt_last > 0 else 0.0)
         self.angle += float(self.stats[S_ANGLE])
@@ -380,15 +425,73 @@ class State:
             raise _Blowup("nan", f"positions became NaN/inf after {done} of {n_steps} steps")
         return float(self.stats[S_WORST])
 
+    def sort(self) -> None:
+        """Re-sort the particles into cell order (ties by particle id).
+
+        The drum mixes its bed, so particles that start as neighbours in memory end up far
+        apart in it, and the force loop then misses the cache on every partner (measured: a
+        bed of 200 000 particles in random order ran 2.2x slower than in cell order). The
+        list is renumbered and then rebuilt at the positions of its last build, which is the
+        list a run restarted from a checkpoint builds: the sort changes the order in which
+        forces are summed, but not when the list is rebuilt.
+        """
+        n = self.n
+        x0, icx, icy, icz = self.grid[:4]
+        ncx, ncy, ncz = (int(v) for v in self.grid[4:7])
+        cx = np.clip(np.floor((self.pos[0] - x0) * icx), 0, ncx - 1).astype(np.int64)
+        cy = np.clip(np.floor((self.pos[1] - x0) * icy), 0, ncy - 1).astype(np.int64)
+        cz = np.clip(np.floor(self.pos[2] * icz), 0, ncz - 1).astype(np.int64)
+        perm = np.lexsort((self.ids, (cz * ncy + cy) * ncx + cx))  # new slot s: old perm[s]
+        self.steps_since_sort = 0
+        if np.array_equal(perm, np.arange(n)):
+            return
+        for name in ("pos", "vel", "omg", "frc", "trq", "x_ref"):
+            setattr(self, name, np.ascontiguousarray(getattr(self, name)[:, perm]))
+        for name in ("radius", "mass", "inv_mass", "inv_inertia", "ids", "hist_c", "hist_lo",
+                     "hist_hi"):
+            setattr(self, name, np.ascontiguousarray(getattr(self, name)[perm]))
+        slot = np.empty(n, dtype=np.int64)
+        slot[perm] = np.arange(n)
+        used = self.list_size
+        rows = slot[np.repeat(np.arange(n), np.diff(self.start))]
+        by_row = np.argsort(rows, kind="stable")
+        self.nbr[:used] = slot[self.nbr[:used][by_row]]
+        self.hist[:used] = self.hist[:used][by_row]
+        np.cumsum(np.bincount(rows, minlength=n), out=self.start[1:])
+        while self._build(self.x_ref.copy()) < 0:
+            self._allocate(2 * self.nbr.shape[0])
+
+    def positions(self) -> np.ndarray:
+        """Centres, (N, 3), in particle order."""
+        return self._by_particle(self.pos.T)
+
+    def velocities(self) -> np.ndarray:
+        """Velocities, (N, 3), in particle order."""
+        return self._by_particle(self.vel.T)
+
+    def spins(self) -> np.ndarray:
+        """Angular velocities, (N, 3), in particle order."""
+        return self._by_particle(self.omg.T)
+
+    def radii(self) -> np.ndarray:
+        """Radii, (N,), in particle order."""
+        return self._by_particle(self.radius)
+
+    def _by_particle(self, a: np.ndarray) -> np.ndarray:
+        # a copy of per-slot rows ``a`` (leading axis: slots) in particle order
+        out = np.empty(a.shape, dtype=a.dtype)
+        out[self.ids] = a
+        return out
+
     def contact_pairs(self):
-        """Pairs (i, j), i < j, with a non-zero tangential history, and their springs (of i),
-        sorted by pair."""
+        """Pairs (i, j), i < j, of particles with a non-zero tangential history, and their
+        springs (of i), sorted by pair."""
         n = self.n
         used = self.list_size
         rows = np.repeat(np.arange(n), np.diff(self.start))
         h = self.hist[:used]
         live = np.any(h != 0.0, axis=1)
-        i, j, h = rows[live], self.nbr[:used][live].astype(np.int64), h[live].copy()
+        i, j, h = self.ids[rows[live]], self.ids[self.nbr[:used][live]], h[live].copy()
         flip = i > j  # the spring seen from the other particle changes sign
         h[flip] *= -1.0
         pairs = np.stack([np.minimum(i, j), np.maximum(i, j)], axis=1)
@@ -399,11 +502,13 @@ class State:
                turns: int = 0) -> Bed:
         """A checkpoint of the current state (copies); see :class:`Bed` for the grid."""
         pairs, hist = self.contact_pairs()
-        return Bed(self.pos.T.copy(), self.vel.T.copy(), self.omg.T.copy(), self.frc.T.copy(),
-                   self.trq.T.copy(), self.radius.copy(), self.mass.copy(), self.time,
-                   self.angle, self.rpm, pairs, hist,
-                   np.stack([self.hist_c, self.hist_lo, self.hist_hi]).copy(), self.scene,
-                   dict(meta or {}), angle_origin, turns, self.x_ref.T.copy())
+        by = self._by_particle
+        return Bed(by(self.pos.T), by(self.vel.T), by(self.omg.T), by(self.frc.T),
+                   by(self.trq.T), by(self.radius), by(self.mass), self.time, self.angle,
+                   self.rpm, pairs, hist,
+                   np.stack([by(self.hist_c), by(self.hist_lo), by(self.hist_hi)]), self.scene,
+                   dict(meta or {}), angle_origin, turns, by(self.x_ref.T),
+                   self.ids.copy(), self.steps_since_sort)
 
     def kinetic_energy(self) -> float:
         inertia = 0.4 * self.mass * self.radius**2
@@ -421,7 +526,7 @@ class State:
             z = self.pos[2]
             out = np.nonzero((z < 0.0) | (z > self.scene.drum.length))[0]
         if out.size:
-            raise _Blowup("escape", f"particle {int(out[0])} left the drum (centre at "
+            raise _Blowup("escape", f"particle {int(self.ids[out[0]])} left the drum (centre at "
                           f"r = {r[out[0]]:.4g} m, z = {self.pos[2, out[0]]:.4g} m; drum radius "
                           f"{R:.4g} m)")
         if worst_overlap > MAX_OVERLAP_FRACTION:
@@ -682,14 +787,14 @@ def run(scene, *, bed: Bed | None = None, rpm: float | None = None, schedule=Non
     writer = None
     blocks: list = []
     if output is not None:
-        writer = TrajectoryWriter(output, state.radius, spr, scene=used, velocities=velocities,
+        writer = TrajectoryWriter(output, state.radii(), spr, scene=used, velocities=velocities,
                                   spins=spins, meta=meta)
 
     def record():
         rpm_now = state.rpm
-        sample = (state.pos.T.copy(), state.time, state.angle, rpm_now,
-                  state.vel.T.copy() if velocities else None,
-                  state.omg.T.copy() if spins else None)
+        sample = (state.positions(), state.time, state.angle, rpm_now,
+                  state.velocities() if velocities else None,
+                  state.spins() if spins else None)
         if writer is not None:
             writer.append(*sample)
         else:
@@ -745,7 +850,7 @@ def run(scene, *, bed: Bed | None = None, rpm: float | None = None, schedule=Non
     else:
         pos, times, angles, rpms, vel, spin = zip(*blocks)
         traj = Trajectory(np.stack(pos), np.array(times), np.array(angles), np.array(rpms), spr,
-                          state.radius.copy(), np.stack(vel) if velocities else None,
+                          state.radii(), np.stack(vel) if velocities else None,
                           np.stack(spin) if spins else None, used, meta)
     if return_bed:
         return traj, state.to_bed(angle_origin=origin, turns=turns + n_total)

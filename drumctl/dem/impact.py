@@ -150,7 +150,7 @@ def impact(radius, density, youngs_modulus, poisson_ratio, speed, *, restitution
     prm = make_params(scene, 0.2 * radius,
                       wall_youngs_modulus=math.inf if rigid else None, gravity=0.0)
     assert prm[P_GRAVITY] == 0.0
-    state = State(scene, bed, prm=prm)
+    state = State(scene, bed, prm=prm, sort_interval=0)  # particles 0 and 1 stay in place
 
     def overlap():
         if rigid:

@@ -144,7 +144,7 @@ def _unequal_impact(r1, r2, rho, E, nu, v, restitution, steps_per_contact=2000):
     z = np.zeros((2, 3))
     bed = Bed(pos, vel, z.copy(), z.copy(), z.copy(), np.array([r1, r2]), np.array([m1, m2]),
               scene=scene)
-    state = State(scene, bed, prm=make_params(scene, 0.2 * r2, gravity=0.0))
+    state = State(scene, bed, prm=make_params(scene, 0.2 * r2, gravity=0.0), sort_interval=0)
     steps_in_contact = 0
     for _ in range(20 * steps_per_contact):
         state.advance(1, dt)

@@ -69,8 +69,9 @@ def test_history_survives_a_rebuild(tiny, tiny_bed):
     # particles moved since the last build, so some pairs now sit in the other particle's row:
     # their springs must move there with the sign changed
     def owners():
-        rows = np.repeat(np.arange(state.n), np.diff(state.start))
-        return {(min(i, j), max(i, j)): i for i, j in zip(rows, state.nbr[:state.list_size])}
+        rows = state.ids[np.repeat(np.arange(state.n), np.diff(state.start))]
+        partners = state.ids[state.nbr[:state.list_size]]
+        return {(min(i, j), max(i, j)): i for i, j in zip(rows, partners)}
 
     before = owners()
     assert state.rebuild() > 0
