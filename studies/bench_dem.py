@@ -191,6 +191,7 @@ def measure_interleaved(variants, steps, repeat):
         state.advance(1, dt, 0.0, w, 0.0)
         first = time.perf_counter() - t0
         state.advance(max(50, steps // 10), dt, 0.0, w, 0.0)  # leave the start transient
+        state.sort()  # as a run keeps it (every SORT_INTERVAL steps): in cell order
         runs.append({"name": name, "scene": scene, "threads": threads, "state": state,
                      "first": first, "times": [], "rebuilds": []})
     for _ in range(repeat):

@@ -426,7 +426,7 @@ class State:
         return float(self.stats[S_WORST])
 
     def sort(self) -> None:
-        """Re-sort the particles into cell order (ties by particle id).
+        """Re-sort the particles into the cell order of the last list build (ties by id).
 
         The drum mixes its bed, so particles that start as neighbours in memory end up far
         apart in it, and the force loop then misses the cache on every partner (measured: a
@@ -436,12 +436,8 @@ class State:
         forces are summed, but not when the list is rebuilt.
         """
         n = self.n
-        x0, icx, icy, icz = self.grid[:4]
-        ncx, ncy, ncz = (int(v) for v in self.grid[4:7])
-        cx = np.clip(np.floor((self.pos[0] - x0) * icx), 0, ncx - 1).astype(np.int64)
-        cy = np.clip(np.floor((self.pos[1] - x0) * icy), 0, ncy - 1).astype(np.int64)
-        cz = np.clip(np.floor(self.pos[2] * icz), 0, ncz - 1).astype(np.int64)
-        perm = np.lexsort((self.ids, (cz * ncy + cy) * ncx + cx))  # new slot s: old perm[s]
+        # pcell: the cell of each slot at the last build (positions x_ref)
+        perm = np.lexsort((self.ids, self.pcell))  # new slot s holds old slot perm[s]
         self.steps_since_sort = 0
         if np.array_equal(perm, np.arange(n)):
             return

@@ -28,10 +28,11 @@ def test_sort_keeps_the_state_and_puts_the_slots_in_cell_order(tiny, tiny_bed):
     np.testing.assert_array_equal(state.x_ref, ref[:, old_slot[state.ids]])
     assert list_pairs(state.start, state.nbr) == all_pairs(
         state.x_ref, state.radius, state.skin, True, tiny.drum.length)
-    # slots follow the cells: x-neighbours in memory are neighbours in space
-    g = state.grid
-    cell = (np.floor(state.pos[2] * g[3]) * g[5] + np.floor((state.pos[1] - g[0]) * g[2])) \
-        * g[4] + np.floor((state.pos[0] - g[0]) * g[1])
+    # slots follow the cells (of the build's positions): neighbours in memory are neighbours
+    # in space
+    g, x = state.grid, state.x_ref
+    cell = (np.floor(x[2] * g[3]) * g[5] + np.floor((x[1] - g[0]) * g[2])) * g[4] \
+        + np.floor((x[0] - g[0]) * g[1])
     assert np.all(np.diff(cell) >= 0)
 
 
