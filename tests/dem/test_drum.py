@@ -76,16 +76,20 @@ def test_paper_drum_40_rpm_rolling(axial):
 def test_paper_drum_corotates_at_three_times_critical():
     # Started from rest, the paper drum's bed slips on the wall at 2x the critical speed (median
     # co-rotation ~0.1 after 10 revolutions: the wall, mu_w = 0.3, drags it but cannot lift it
-    # into co-rotation); at 3x it centrifuges.
+    # into co-rotation); at 3x it centrifuges. It locks in gradually: in some trajectories a
+    # third of the bed still slips at revolution 10 and all of it co-rotates by revolution 13
+    # (the fraction rises sample by sample), so the last revolution is the one judged.
     scene = Scene.paper()
     bed = settle(scene, progress=False)
+    spr = 4
     traj = run(scene, bed=bed, rpm=3.0 * scene.critical_rpm, warmup_revolutions=10,
-               revolutions=1, samples_per_revolution=4, velocities=True, progress=False)
+               revolutions=3, samples_per_revolution=spr, velocities=True, progress=False)
     ratio = corotation(traj)
-    print(f"paper drum, 3x critical: median co-rotation {np.median(ratio):.3f}, "
-          f"{100 * np.mean(ratio > 0.95):.0f} % of particle samples above 0.95")
+    last = ratio[-spr:]
+    print(f"paper drum, 3x critical: median co-rotation {np.median(ratio):.3f}; share of "
+          f"particles above 0.95 per sample {np.round(np.mean(ratio > 0.95, axis=1), 3)}")
     assert np.median(ratio) > 0.95
-    assert np.mean(ratio > 0.95) > 0.8
+    assert np.mean(last > 0.95) > 0.9
 
 
 def test_periodic_then_walls_in_one_process_keeps_the_end_walls():
