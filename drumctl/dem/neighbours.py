@@ -82,9 +82,10 @@ def _sort_into_cells(pos, radius, grid, cell_start, pcell, order, rank, cpos):
 @njit(cache=True, error_model="numpy")
 def _rows(r0, r1, base, limit, skin, grid, periodic, length, cell_start, pcell, order, cpos,
           new_start, new_end, new_nbr):
-    # Rows r0..r1 of the list, written from offset ``base`` on; returns the end offset, or -1
-    # if the rows would pass ``limit``. Row r (particle order[r]) holds its partners of higher
-    # rank: those in later cells of the 3x3x3 block, and the later ones of its own cell.
+    # Rows of ranks r0..r1 (row r: particle order[r]), written from offset ``base`` on;
+    # returns the end offset, or -1 if the rows would pass ``limit``. Row r holds the partners
+    # of higher rank: those in later cells of the 3x3x3 block, and the later ones of its own
+    # cell.
     ncx = int(grid[4])
     ncy = int(grid[5])
     ncz = int(grid[6])
