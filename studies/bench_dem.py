@@ -41,10 +41,18 @@ from pathlib import Path
 import numpy as np
 
 
-def tiled_bed(bed, scene, k: int):
-    """The bed of a periodic slice ``k`` times as long: ``k`` copies shifted along z."""
-    from drumctl.dem import Bed
+def tiled_bed(bed, scene, k: int, bed_cls=None):
+    """The bed of a periodic slice ``k`` times as long: ``k`` copies shifted along z.
 
+    ``bed_cls`` builds it (default :class:`drumctl.dem.Bed`; another revision's Bed class in
+    ``bench_dem_ab``).
+    """
+    if bed_cls is None:
+        from drumctl.dem import Bed
+
+        bed_cls = Bed
+    if k == 1:
+        return bed
     L = scene.drum.length
     n = bed.n_particles
 
@@ -55,11 +63,11 @@ def tiled_bed(bed, scene, k: int):
         return out
 
     pairs = np.concatenate([bed.contact_pairs + c * n for c in range(k)])
-    return Bed(tile(bed.positions, True), tile(bed.velocities), tile(bed.spins),
-               tile(bed.forces), tile(bed.torques), np.tile(bed.radii, k),
-               np.tile(bed.masses, k), contact_pairs=pairs,
-               contact_history=np.concatenate([bed.contact_history] * k),
-               wall_history=np.concatenate([bed.wall_history] * k, axis=1))
+    return bed_cls(tile(bed.positions, True), tile(bed.velocities), tile(bed.spins),
+                   tile(bed.forces), tile(bed.torques), np.tile(bed.radii, k),
+                   np.tile(bed.masses, k), contact_pairs=pairs,
+                   contact_history=np.concatenate([bed.contact_history] * k),
+                   wall_history=np.concatenate([bed.wall_history] * k, axis=1))
 
 
 def flowing_bed(scene, revolutions: float):

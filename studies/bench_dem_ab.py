@@ -29,7 +29,7 @@ import time
 from io import BytesIO
 from pathlib import Path
 
-import numpy as np
+from bench_dem import tiled_bed
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -46,26 +46,6 @@ def export_baseline(rev: str, into: Path) -> None:
         text = path.read_text()
         text = re.sub(r"\b(from|import) drumctl\b", r"\1 drumctl_base", text)
         path.write_text(text.replace('"drumctl.dem.', '"drumctl_base.dem.'))
-
-
-def tiled(bed_cls, bed, length: float, k: int):
-    """``bed`` repeated ``k`` times along a periodic axis of period ``length``."""
-    if k == 1:
-        return bed
-    n = bed.n_particles
-
-    def tile(a, shift=False):
-        out = np.concatenate([a] * k)
-        if shift:
-            out[:, 2] += np.repeat(np.arange(k) * length, n)
-        return out
-
-    return bed_cls(tile(bed.positions, True), tile(bed.velocities), tile(bed.spins),
-                   tile(bed.forces), tile(bed.torques), np.tile(bed.radii, k),
-                   np.tile(bed.masses, k),
-                   contact_pairs=np.concatenate([bed.contact_pairs + c * n for c in range(k)]),
-                   contact_history=np.concatenate([bed.contact_history] * k),
-                   wall_history=np.concatenate([bed.wall_history] * k, axis=1))
 
 
 def main(argv=None) -> int:
@@ -111,7 +91,7 @@ def main(argv=None) -> int:
                 bed = dataclasses.replace(bed, storage_order=None, steps_since_sort=0)
             big = sc.updated(drum={"length": sc.drum.length * k},
                              particles={"count": sc.particles.count * k})
-            st = state_cls(big, tiled(bed_cls, bed, sc.drum.length, k), threads=args.threads)
+            st = state_cls(big, tiled_bed(bed, sc, k, bed_cls), threads=args.threads)
             st.advance(100, dt, 0.0, w, 0.0)
             runs[name] = st
         times = {name: [] for name in runs}
