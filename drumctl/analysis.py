@@ -8,7 +8,7 @@
   movement per step.
 * Stationary distribution (GTH elimination), second-largest eigenvalue modulus, mixing time, and
   propagation ``S_k = P^k S_0``.
-* A documented flow-regime heuristic (:func:`regime_guess`).
+* The paper's regime table as speed bands (:func:`regime_bands`), a reference for plots.
 """
 
 from __future__ import annotations
@@ -501,54 +501,3 @@ def regime_bands(scene=None) -> list[tuple[str, float, float]]:
     paper = Scene.paper()
     scale = 1.0 if scene is None else scene.critical_rpm / paper.critical_rpm
     return [(name, lo * scale, hi * scale) for name, lo, hi in PAPER_REGIME_RPM]
-
-
-def regime_guess(cdi_value, rpm=None, scene=None, *, cdi_static: float = 0.05,
-                 explain: bool = False):
-    """A heuristic flow-regime label for one operating point.
-
-    Rules (in order):
-
-    1. Without an rpm the CDI alone cannot tell: it rises with speed through rolling,
-       cascading and cataracting and collapses to about zero when the bed centrifuges, so a
-       CDI is not monotone in speed. Returns ``"unknown"``.
-    2. With an rpm, the speed band of :func:`regime_bands` (the paper's table scaled to the
-       drum of ``scene``; the paper's drum when no scene is given) gives the first guess.
-    3. If that band is cataracting and the CDI is below ``cdi_static`` (the collapse the
-       paper reports at the onset of centrifuging), the guess becomes ``"centrifuging"``; if
-       the band is centrifuging but the CDI is above ``cdi_static`` the bed still moves, and
-       the guess becomes ``"cataracting"``.
-
-    ``cdi_static`` is a threshold chosen by us, not calibrated against DEM runs; treat the
-    result as a label for plots and logs, not a measurement.
-
-    Returns
-    -------
-    str or (str, str)
-        The regime (one of :data:`REGIMES` or ``"unknown"``), with the reason when
-        ``explain=True``.
-    """
-    try:
-        c = float(cdi_value)
-    except (TypeError, ValueError):
-        raise ValidationError(f"cdi = {cdi_value!r}; a finite number >= 0 is required") from None
-    if not math.isfinite(c) or c < 0:
-        raise ValidationError(f"cdi = {cdi_value!r}; a finite number >= 0 is required")
-    if rpm is None:
-        out = ("unknown", "no rpm given: the CDI alone does not determine the regime")
-        return out if explain else out[0]
-    rpm = float(rpm)
-    if not math.isfinite(rpm) or rpm < 0:
-        raise ValidationError(f"rpm = {rpm!r}; a finite number >= 0 is required")
-    bands = regime_bands(scene)
-    band = next(name for name, lo, hi in bands if lo <= rpm < hi)
-    reason = f"{rpm:g} rpm lies in the {band} band " + ", ".join(
-        f"{name} [{lo:.0f}, {hi:.0f})" for name, lo, hi in bands)
-    regime = band
-    if band == "cataracting" and c < cdi_static:
-        regime = "centrifuging"
-        reason += f"; CDI {c:.3g} < {cdi_static:g}: the bed moves as a solid, centrifuging"
-    elif band == "centrifuging" and c >= cdi_static:
-        regime = "cataracting"
-        reason += f"; CDI {c:.3g} >= {cdi_static:g}: particles still move, not yet centrifuging"
-    return (regime, reason) if explain else regime

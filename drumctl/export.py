@@ -3,7 +3,9 @@
 The case is the peer against which drumctl's DEM is compared (speed, angle of repose, P, CDI).
 LIGGGHTS has no analytic rotating cylinder, so the drum is a triangle mesh (``fix mesh/surface``)
 turned by ``fix move/mesh rotate``; mesh walls cannot cross a periodic boundary, so the exported
-drum always has flat end walls turning with it (the scene's ``axial = "walls"`` case). Contacts
+drum always has flat end walls turning with it (the scene's ``axial = "walls"`` case, the
+default). The cylinder and the end walls are two meshes of two wall types, so that the end walls
+carry ``drum.end_wall_friction``. Contacts
 use the same law as drumctl: Hertz with restitution damping, Mindlin tangential history, and
 constant-torque rolling resistance (``rolling_friction cdt``).
 
@@ -23,8 +25,12 @@ from drumctl.scene import GRAVITY, Scene
 from drumctl.store import atomic_write_text
 
 
-def drum_mesh(radius: float, length: float, segments: int = 96, *, end_walls: bool = True):
-    """Triangles of a closed cylinder about the z axis from z = 0 to ``length``.
+def drum_mesh(radius: float, length: float, segments: int = 96, *, cylinder: bool = True,
+              end_walls: bool = True):
+    """Triangles of a cylinder about the z axis from z = 0 to ``length``.
+
+    ``cylinder`` and ``end_walls`` choose the parts: both give a closed drum; the deck uses
+    them as two meshes so that the end walls can have a friction of their own.
 
     Returns
     -------
@@ -39,10 +45,11 @@ def drum_mesh(radius: float, length: float, segments: int = 96, *, end_walls: bo
         b0 = (*ring[k + 1], 0.0)
         a1 = (*ring[k], length)
         b1 = (*ring[k + 1], length)
-        tris += [(a0, a1, b0), (b0, a1, b1)]
+        if cylinder:
+            tris += [(a0, a1, b0), (b0, a1, b1)]
         if end_walls:
             tris += [((0.0, 0.0, 0.0), b0, a0), ((0.0, 0.0, length), a1, b1)]
-    return np.asarray(tris, dtype=float)
+    return np.asarray(tris, dtype=float).reshape(-1, 3, 3)
 
 
 def write_stl(path: str | Path, triangles: np.ndarray, name: str = "drum") -> Path:
@@ -73,8 +80,8 @@ def _sampling_step(scene: Scene) -> tuple[float, int]:
     return scene.revolution_period / (spr * per_sample), per_sample
 
 
-def liggghts_deck(scene: Scene, *, mesh_file: str = "drum.stl", dump_file: str = "dump.drum",
-                  settle_time: float | None = None) -> str:
+def liggghts_deck(scene: Scene, *, mesh_file: str = "drum.stl", caps_file: str = "caps.stl",
+                  dump_file: str = "dump.drum", settle_time: float | None = None) -> str:
     """The LIGGGHTS input deck of a scene, as text."""
     d, p, m, r = scene.drum, scene.particles, scene.material, scene.run
     R, L = d.radius, d.length
@@ -100,7 +107,8 @@ def liggghts_deck(scene: Scene, *, mesh_file: str = "drum.stl", dump_file: str =
             f"overlapcheck yes all_in yes particles_in_region {p.count - first} region insreg2\n"
             f"run {fall_steps}\n"
             "unfix ins2\n")
-    e, mu, muw, mur = m.restitution, m.friction, d.wall_friction, m.rolling_friction
+    e, mu, muw, mue, mur = (m.restitution, m.friction, d.wall_friction, d.end_friction,
+                            m.rolling_friction)
     return f"""# LIGGGHTS 3.8 case exported by drumctl (drumctl export liggghts)
 # drum D = {d.diameter} m, L = {L} m with end walls; {p.count} particles of {p.diameter} m
 # {r.rpm} rpm ({period:.6g} s per revolution), dt = {dt:.6g} s
@@ -115,18 +123,20 @@ processors 1 1 1
 
 region domain block {-R - margin:.9g} {R + margin:.9g} {-R - margin:.9g} {R + margin:.9g} \
 {-margin:.9g} {L + margin:.9g} units box
-create_box 2 domain
+create_box 3 domain
 neighbor {skin:.9g} bin
 neigh_modify delay 0
 
-# type 1: particles, type 2: drum wall
+# type 1: particles, type 2: cylinder wall, type 3: end walls (walls never touch each other)
 fix m1 all property/global youngsModulus peratomtype {m.youngs_modulus:.9g} \
-{m.youngs_modulus:.9g}
+{m.youngs_modulus:.9g} {m.youngs_modulus:.9g}
 fix m2 all property/global poissonsRatio peratomtype {m.poisson_ratio:.9g} \
-{m.poisson_ratio:.9g}
-fix m3 all property/global coefficientRestitution peratomtypepair 2 {e} {e} {e} {e}
-fix m4 all property/global coefficientFriction peratomtypepair 2 {mu} {muw} {muw} {muw}
-fix m5 all property/global coefficientRollingFriction peratomtypepair 2 {mur} {mur} {mur} {mur}
+{m.poisson_ratio:.9g} {m.poisson_ratio:.9g}
+fix m3 all property/global coefficientRestitution peratomtypepair 3 {" ".join([str(e)] * 9)}
+fix m4 all property/global coefficientFriction peratomtypepair 3 {mu} {muw} {mue} \
+{muw} {muw} {muw} {mue} {muw} {mue}
+fix m5 all property/global coefficientRollingFriction peratomtypepair 3 \
+{" ".join([str(mur)] * 9)}
 
 pair_style gran model hertz tangential history rolling_friction cdt
 pair_coeff * *
@@ -134,8 +144,9 @@ timestep {dt:.9g}
 fix gravi all gravity {GRAVITY} vector 0.0 -1.0 0.0
 
 fix cad all mesh/surface file {mesh_file} type 2
-fix walls all wall/gran model hertz tangential history rolling_friction cdt mesh n_meshes 1 \
-meshes cad
+fix caps all mesh/surface file {caps_file} type 3
+fix walls all wall/gran model hertz tangential history rolling_friction cdt mesh n_meshes 2 \
+meshes cad caps
 
 region insreg cylinder z 0.0 0.0 {ins_r:.9g} {margin:.9g} {L - margin:.9g} units box
 fix pts all particletemplate/sphere 15485863 atom_type 1 density constant {p.density:.9g} \
@@ -157,7 +168,10 @@ unfix ins1
 run {settle_steps}
 
 # rotate: warm-up + learning revolutions, dump {r.samples_per_revolution} times per revolution
+# (dumps fall on multiples of the dump interval: count from 0, so the first is the bed at rest)
+reset_timestep 0
 fix rot all move/mesh mesh cad rotate origin 0. 0. 0. axis 0. 0. 1. period {period:.9g}
+fix rotcaps all move/mesh mesh caps rotate origin 0. 0. 0. axis 0. 0. 1. period {period:.9g}
 dump dmp all custom {dump_every} {dump_file} id type x y z vx vy vz radius
 dump_modify dmp sort id
 run {rotate_steps}
@@ -165,21 +179,23 @@ run {rotate_steps}
 
 
 def export_liggghts(scene: Scene, directory: str | Path, *, segments: int = 96) -> dict:
-    """Write ``in.drum`` and ``drum.stl`` for a scene into ``directory``.
+    """Write ``in.drum``, ``drum.stl`` (the cylinder) and ``caps.stl`` (the end walls).
 
     Returns
     -------
     dict
-        Paths written (``deck``, ``mesh``) and the run facts a comparison needs
+        Paths written (``deck``, ``mesh``, ``caps``) and the run facts a comparison needs
         (``time_step``, ``dump_every``, ``samples_per_revolution``, ``rpm``).
     """
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
-    mesh = write_stl(directory / "drum.stl", drum_mesh(scene.drum.radius, scene.drum.length,
-                                                        segments))
+    R, L = scene.drum.radius, scene.drum.length
+    mesh = write_stl(directory / "drum.stl", drum_mesh(R, L, segments, end_walls=False))
+    caps = write_stl(directory / "caps.stl", drum_mesh(R, L, segments, cylinder=False),
+                     name="caps")
     deck = atomic_write_text(directory / "in.drum", liggghts_deck(scene))
     spr = scene.run.samples_per_revolution
-    return {"deck": deck, "mesh": mesh, "time_step": _sampling_step(scene)[0],
+    return {"deck": deck, "mesh": mesh, "caps": caps, "time_step": _sampling_step(scene)[0],
             "rpm": scene.run.rpm,
             "samples_per_revolution": spr,
             "dump_every": _sampling_step(scene)[1]}

@@ -75,8 +75,9 @@ def co_rotating_fraction(positions, velocities, omega: float, drum_radius: float
 
 def free_flight_fraction(positions, radii, drum_radius: float,
                          contact_factor: float = THRESHOLDS["contact_factor"],
-                         box_length: float | None = None) -> float:
-    """Fraction of particles touching neither another particle nor the drum wall.
+                         box_length: float | None = None,
+                         end_walls: float | None = None) -> float:
+    """Fraction of particles touching neither another particle nor a wall of the drum.
 
     Parameters
     ----------
@@ -87,6 +88,9 @@ def free_flight_fraction(positions, radii, drum_radius: float,
         A neighbour closer than ``contact_factor * (r_i + r_j)`` counts as touching.
     box_length : float, optional
         Period along z for a periodic drum (neighbours are then found across it).
+    end_walls : float, optional
+        Drum length for a drum with end walls at ``z = 0`` and ``z = end_walls``: a particle
+        resting against an end wall is not in free flight.
     """
     pos = np.asarray(positions, dtype=float)
     radii = np.asarray(radii, dtype=float)
@@ -104,7 +108,11 @@ def free_flight_fraction(positions, radii, drum_radius: float,
     nearest = d[:, 1]
     touching_particle = nearest < contact_factor * 2.0 * radii  # monodisperse reach test
     r = np.hypot(pos[:, 0], pos[:, 1])
-    touching_wall = r + radii >= drum_radius - (contact_factor - 1.0) * 2.0 * radii
+    gap = (contact_factor - 1.0) * 2.0 * radii
+    touching_wall = r + radii >= drum_radius - gap
+    if end_walls is not None:
+        z = pos[:, 2]
+        touching_wall |= (z - radii <= gap) | (z + radii >= end_walls - gap)
     return float(np.mean(~touching_particle & ~touching_wall))
 
 
@@ -154,6 +162,58 @@ def surface_angle(positions, diameter: float, drum_radius: float, n_columns: int
     return math.degrees(math.atan(slope)), float(np.sqrt(np.mean(resid**2)) / diameter)
 
 
+def _check_traj(traj) -> None:
+    if traj.velocities is None:
+        raise ValidationError("the trajectory has no velocities: run the DEM with "
+                              "velocities=True (drumctl simulate --velocities)")
+    if traj.scene is None:
+        raise ValidationError("the trajectory carries no scene: the drum size is needed")
+
+
+def sample_measures(traj, samples=None) -> dict:
+    """Co-rotating and free-flight fractions, surface angle and curvature of each sample.
+
+    Parameters
+    ----------
+    traj : Trajectory
+        With ``velocities`` and ``scene``.
+    samples : slice or index array, optional
+        Samples to measure (default: all).
+
+    Returns
+    -------
+    dict of ndarray
+        ``co_rotating``, ``free_flight``, ``angle_of_repose`` and ``surface_curvature``, one
+        value per sample (the surface measures NaN where no surface is found).
+    """
+    _check_traj(traj)
+    scene = traj.scene
+    idx = np.arange(traj.n_samples)[samples if samples is not None else slice(None)]
+    R, d = scene.drum.radius, scene.particles.diameter
+    box = scene.drum.length if scene.drum.axial == "periodic" else None
+    ends = scene.drum.length if scene.drum.axial == "walls" else None
+    out = {key: np.empty(idx.size) for key in
+           ("co_rotating", "free_flight", "angle_of_repose", "surface_curvature")}
+    for j, k in enumerate(idx):
+        pos, vel = traj.positions[k], traj.velocities[k]
+        omega = traj.rpm[k] * 2.0 * math.pi / 60.0
+        out["co_rotating"][j] = co_rotating_fraction(pos, vel, omega, R)
+        out["free_flight"][j] = free_flight_fraction(pos, traj.radii, R, box_length=box,
+                                                     end_walls=ends)
+        out["angle_of_repose"][j], out["surface_curvature"][j] = surface_angle(pos, d, R)
+    return out
+
+
+def _summarise(m: dict) -> KinematicRegime:
+    def mean(a):
+        return float(np.nanmean(a)) if np.any(np.isfinite(a)) else math.nan
+
+    co_f, ff_f = float(np.mean(m["co_rotating"])), float(np.mean(m["free_flight"]))
+    curvature = mean(m["surface_curvature"])
+    return KinematicRegime(classify(co_f, ff_f, curvature), co_f, ff_f,
+                           mean(m["angle_of_repose"]), curvature, int(m["co_rotating"].size))
+
+
 def label_trajectory(traj, *, samples=None) -> KinematicRegime:
     """Kinematic regime label of a trajectory (needs velocities and a scene).
 
@@ -164,29 +224,28 @@ def label_trajectory(traj, *, samples=None) -> KinematicRegime:
     samples : slice or index array, optional
         Samples to analyse (default: all). Averages are taken over them.
     """
-    if traj.velocities is None:
-        raise ValidationError("the trajectory has no velocities: run the DEM with "
-                              "velocities=True (drumctl simulate --velocities)")
-    if traj.scene is None:
-        raise ValidationError("the trajectory carries no scene: the drum size is needed")
-    scene = traj.scene
-    idx = np.arange(traj.n_samples)[samples if samples is not None else slice(None)]
-    R, d = scene.drum.radius, scene.particles.diameter
-    box = scene.drum.length if scene.drum.axial == "periodic" else None
-    co, ff, ang, curv = [], [], [], []
-    for k in idx:
-        pos, vel = traj.positions[k], traj.velocities[k]
-        omega = traj.rpm[k] * 2.0 * math.pi / 60.0
-        co.append(co_rotating_fraction(pos, vel, omega, R))
-        ff.append(free_flight_fraction(pos, traj.radii, R, box_length=box))
-        a, c = surface_angle(pos, d, R)
-        ang.append(a)
-        curv.append(c)
-    co_f, ff_f = float(np.mean(co)), float(np.mean(ff))
-    angle = float(np.nanmean(ang)) if np.any(np.isfinite(ang)) else math.nan
-    curvature = float(np.nanmean(curv)) if np.any(np.isfinite(curv)) else math.nan
-    label = classify(co_f, ff_f, curvature)
-    return KinematicRegime(label, co_f, ff_f, angle, curvature, int(idx.size))
+    return _summarise(sample_measures(traj, samples))
+
+
+def regime_meta(traj) -> dict:
+    """The observed regime of a trajectory as model metadata (empty without velocities).
+
+    Keys: ``regime`` (the label of :func:`label_trajectory` over all samples), the window's
+    ``co_rotating``, ``free_flight``, ``angle_of_repose`` and ``surface_curvature``, and
+    ``co_rotating_per_revolution`` (one value per whole revolution: how the bed locked in).
+    """
+    if traj.velocities is None or traj.scene is None:
+        return {}
+    m = sample_measures(traj)
+    whole = _summarise(m)
+    spr = traj.samples_per_revolution
+    revs = (traj.n_samples - 1) // spr
+    per_rev = m["co_rotating"][:revs * spr].reshape(revs, spr).mean(axis=1)
+    return {"regime": whole.label, "co_rotating": whole.co_rotating_fraction,
+            "free_flight": whole.free_flight_fraction,
+            "angle_of_repose": whole.angle_of_repose,
+            "surface_curvature": whole.surface_curvature,
+            "co_rotating_per_revolution": per_rev}
 
 
 def classify(co_rotating: float, free_flight: float, curvature: float) -> str:
@@ -198,3 +257,4 @@ def classify(co_rotating: float, free_flight: float, curvature: float) -> str:
     if np.isfinite(curvature) and curvature >= THRESHOLDS["curvature_diameters"]:
         return "cascading"
     return "rolling"
+

@@ -496,6 +496,14 @@ class TransitionModel:
                           float(r_hi))
 
     # ------------------------------------------------------------------ conversion
+    @property
+    def regime(self) -> str | None:
+        """The flow regime observed in the bed the model was identified from (co-rotating
+        share, free flight, surface shape; :mod:`drumctl.kinematics`), or None when the data
+        had no velocities."""
+        label = self.meta.get("regime")
+        return None if label is None else str(label)
+
     def to_row_stochastic(self) -> np.ndarray:
         """``P.T``: the row-stochastic convention of deeptime / PyEMMA / msmtools."""
         return np.array(self.P.T)
@@ -773,8 +781,14 @@ def estimate_from_trajectory(traj, grid=None, lag=None, *, mode: str = "sliding"
         See :func:`estimate`.
     drop_outside : bool
         Ignore samples of particles outside the drum instead of raising.
+
+    Notes
+    -----
+    A trajectory with velocities and a scene also gives the model its observed flow regime
+    (:func:`drumctl.kinematics.regime_meta`, in ``meta``; see :attr:`TransitionModel.regime`).
     """
     from drumctl.cells import CellGrid
+    from drumctl.kinematics import regime_meta
 
     spr = traj.samples_per_revolution
     if grid is None:
@@ -785,7 +799,7 @@ def estimate_from_trajectory(traj, grid=None, lag=None, *, mode: str = "sliding"
     lag = spr if lag is None else parse_lag(lag, spr)
     cells = grid.assign(traj.cross_section, drop_outside=drop_outside)
     meta = {"source": str(traj.meta.get("source", "trajectory")), "n_particles": traj.n_particles,
-            "n_samples": traj.n_samples}
+            "n_samples": traj.n_samples, **regime_meta(traj)}
     return estimate(cells, lag, rpm=constant_rpm(traj.rpm), scene=traj.scene, grid=grid,
                     mode=mode, samples_per_revolution=spr, start_mask=start_mask,
                     count_correction=count_correction, prior=prior, meta=meta)

@@ -183,18 +183,43 @@ _BAND_COLOURS = {"rolling": "#e5f5e0", "cascading": "#deebf7", "cataracting": "#
                  "centrifuging": "#f2f0f7"}
 
 
-def cdi_vs_rpm(rpm, cdi, low=None, high=None, regimes="paper", ax=None, *, scene=None,
-               title: str | None = None):
+def observed_bands(rpm, labels) -> list[tuple[str, float, float]]:
+    """Speed bands of observed regime labels: each speed's label holds from midway to its lower
+    neighbour to midway to its upper one (runs of one label merge; ``"unknown"`` is left out).
+    """
+    x = np.asarray(rpm, dtype=float)
+    order = np.argsort(x)
+    x = x[order]
+    labs = [str(labels[i]) for i in order]
+    mids = 0.5 * (x[1:] + x[:-1])
+    edges = np.concatenate([[x[0] - (mids[0] - x[0]) if x.size > 1 else x[0] - 1.0], mids,
+                            [x[-1] + (x[-1] - mids[-1]) if x.size > 1 else x[-1] + 1.0]])
+    bands: list[tuple[str, float, float]] = []
+    for k, lab in enumerate(labs):
+        lo, hi = max(0.0, float(edges[k])), float(edges[k + 1])
+        if bands and bands[-1][0] == lab:
+            bands[-1] = (lab, bands[-1][1], hi)
+        else:
+            bands.append((lab, lo, hi))
+    return [b for b in bands if b[0] != "unknown"]
+
+
+def cdi_vs_rpm(rpm, cdi, low=None, high=None, labels=None, ax=None, *, paper_bands: bool = True,
+               scene=None, title: str | None = None):
     """CDI against drum speed with credible intervals and regime bands (the paper's Fig. 3).
 
     Parameters
     ----------
     rpm, cdi : array_like, shape (m,)
     low, high : array_like, shape (m,), optional
-        Credible interval bounds drawn as error bars.
-    regimes : "paper", None or sequence of (name, rpm_low, rpm_high)
-        ``"paper"``: :func:`drumctl.analysis.regime_bands` for ``scene`` (the paper's drum when
-        ``scene`` is None); None: no bands.
+        Interval bounds drawn as error bars.
+    labels : sequence of str, shape (m,), optional
+        The regime observed in the bed at each speed (e.g. ``TransitionModel.regime``); the
+        background is shaded and named by them (:func:`observed_bands`).
+    paper_bands : bool
+        Also draw the paper's regime table (scaled to ``scene`` by its critical speed,
+        :func:`drumctl.analysis.regime_bands`) as a thin strip along the bottom, labelled as the
+        paper's: a reference, not a label of these data.
     """
     from drumctl.analysis import regime_bands
 
@@ -205,18 +230,25 @@ def cdi_vs_rpm(rpm, cdi, low=None, high=None, regimes="paper", ax=None, *, scene
                               "are required")
     if (low is None) != (high is None):
         raise ValidationError("give both low and high, or neither")
+    if labels is not None and len(labels) != x.size:
+        raise ValidationError(f"labels has {len(labels)} entries; one per speed ({x.size}) is "
+                              "required")
     ax = _axes(ax)
-    if regimes is not None:
-        bands = regime_bands(scene) if isinstance(regimes, str) and regimes == "paper" else (
-            list(regimes))
-        top = x.max() * 1.1 if x.size else 1.0
-        for name, lo, hi in bands:
+    top = x.max() * 1.1 if x.size else 1.0
+    if labels is not None and x.size:
+        for name, lo, hi in observed_bands(x, labels):
+            ax.axvspan(lo, hi, color=_BAND_COLOURS.get(name, "0.95"), zorder=0)
+            ax.text(0.5 * (lo + hi), 1.0, name, transform=ax.get_xaxis_transform(),
+                    ha="center", va="bottom", fontsize=7)
+    if paper_bands:
+        for name, lo, hi in regime_bands(scene):
             hi_draw = min(hi, max(top, lo)) if math.isinf(hi) else hi
             if hi_draw <= lo:
                 continue
-            ax.axvspan(lo, hi_draw, color=_BAND_COLOURS.get(name, "0.95"), zorder=0)
-            ax.text(0.5 * (lo + hi_draw), 1.0, name, transform=ax.get_xaxis_transform(),
-                    ha="center", va="bottom", fontsize=7)
+            ax.axvspan(lo, hi_draw, ymin=0.0, ymax=0.035, color=_BAND_COLOURS.get(name, "0.95"),
+                       ec="0.6", lw=0.5, zorder=1)
+        ax.text(0.01, 0.045, "paper's regime bands", transform=ax.transAxes, fontsize=6,
+                color="0.4", va="bottom")
     order = np.argsort(x)
     if low is not None:
         lo_, hi_ = np.asarray(low, dtype=float), np.asarray(high, dtype=float)
@@ -231,6 +263,33 @@ def cdi_vs_rpm(rpm, cdi, low=None, high=None, regimes="paper", ax=None, *, scene
     if title:
         ax.set_title(title, pad=14)
     return ax
+
+
+def sweep_cdi(result, path):
+    """Write the CDI-against-rpm figure of a :class:`drumctl.sweep.SweepResult` to ``path``:
+    CDI with its interval, shaded by the regime observed at each speed, the paper's bands as a
+    reference strip."""
+    import matplotlib.pyplot as plt
+
+    from drumctl.store import save_figure
+
+    done = result.finished
+    fig, ax = plt.subplots(figsize=(6, 4))
+    rpm = [j.rpm for j in done]
+    cdi_vs_rpm(rpm, [j.summary["cdi_corrected"] for j in done],
+               low=[j.summary["cdi_low"] for j in done],
+               high=[j.summary["cdi_high"] for j in done],
+               labels=[j.summary["regime"] for j in done], scene=result.scene, ax=ax)
+    ax.plot(rpm, [j.summary["cdi"] for j in done], "o", mfc="none", color="0.3",
+            label="CDI of the estimated P (eq. 19)")
+    ax.plot(rpm, [j.summary["cdi_resolved"] for j in done], "s", mfc="none", color="C0",
+            ms=4, label="resolved modes only")
+    ax.lines[0].set_label("bias-corrected, 95 % interval")
+    ax.legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    save_figure(fig, path, dpi=120)
+    plt.close(fig)
+    return path
 
 
 def chapman_kolmogorov(result, ax=None, *, title: str | None = None):

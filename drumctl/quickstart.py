@@ -18,7 +18,7 @@ import numpy as np
 from drumctl.scene import Scene
 from drumctl.store import atomic_write_text, save_figure
 
-QUICK_SPEEDS = (40.0, 100.0, 150.0, 190.0, 210.0, 250.0)
+QUICK_SPEEDS = (40.0, 70.0, 100.0, 150.0, 210.0, 260.0)
 """Speeds of the quickstart sweep, rpm: rolling to centrifuging on the paper's drum."""
 
 QUICK_RUN = {"warmup_revolutions": 1, "revolutions": 6}
@@ -53,7 +53,7 @@ def quickstart(out_dir: str | Path = "drumctl-quickstart", *, full: bool = False
     Path
         The report.
     """
-    from drumctl.commands.sweep import plot_sweep
+    from drumctl.plots import sweep_cdi
     from drumctl.sweep import run_sweep
 
     out = Path(out_dir)
@@ -74,7 +74,7 @@ def quickstart(out_dir: str | Path = "drumctl-quickstart", *, full: bool = False
     if not sweep.finished:
         raise_failed(sweep)
     t = time.perf_counter()
-    plot_sweep(sweep, out / "cdi_vs_rpm.png")
+    sweep_cdi(sweep, out / "cdi_vs_rpm.png")
     models = sweep.models()
     _plot_u1(models, out / "u1_maps.png")
     _plot_eigen(models, out / "eigenvalues.png")
@@ -171,8 +171,12 @@ def _surrogate_demo(models, out: Path):
     left = model.region("left-half", rpm=lo).astype(float)
     S = model.simulate(S0, schedule)
     frac_left = S @ left
+    # well mixed: the tagged particles spread like the whole bed at the last speed
+    mixed_left = float(model.stationary(float(schedule[-1])) @ left)
     fig, ax = _figure(figsize=(6, 3.2))
     ax.step(np.arange(len(frac_left)), frac_left, where="post", color="C0")
+    ax.axhline(mixed_left, color="C0", ls=":", lw=1)
+    ax.text(0, mixed_left, " well mixed", color="C0", fontsize=7, va="bottom")
     ax.set_xlabel("revolution")
     ax.set_ylabel("tagged particles in the left half", color="C0")
     ax2 = ax.twinx()
@@ -186,7 +190,7 @@ def _surrogate_demo(models, out: Path):
     for _ in range(n_rep):
         model.simulate(S0, schedule)
     per_schedule = (time.perf_counter() - t) / n_rep
-    return model, {"schedule": schedule, "frac_left": frac_left,
+    return model, {"schedule": schedule, "frac_left": frac_left, "mixed_left": mixed_left,
                    "seconds_per_prediction": per_schedule, "startup_tv": startup_tv}
 
 
@@ -245,8 +249,10 @@ def _report(scene, sweep, surrogate, demo, design, timings, full) -> str:
         ]
     lines += ["## Identified operators", "", "```", sweep.table(), "```", "",
               "CDI = sum r_i |omega_i| over the eigenvalues of P (95 % credible interval from "
-              "Dirichlet posterior samples of P). Regime: the paper's speed bands scaled by the "
-              "critical speed, corrected by the CDI collapse at centrifuging.", "",
+              "Dirichlet posterior samples of P). Regime: observed in the bed at each speed "
+              "(share of particles turning with the drum, particles in free flight, shape of "
+              "the free surface; `drumctl.kinematics`). The figure shades the observed regimes; "
+              "the strip along its bottom is the paper's speed table, for reference.", "",
               "![CDI against rpm](cdi_vs_rpm.png)", "",
               "![u1: dominant spatial pattern of net particle movement](u1_maps.png)", "",
               "![eigenvalues of P in the unit circle](eigenvalues.png)", ""]
@@ -256,7 +262,9 @@ def _report(scene, sweep, surrogate, demo, design, timings, full) -> str:
               "linear interpolation): `surrogate.h5`. Particles tagged in the left half of the "
               "bed, followed through the schedule "
               f"{_schedule_text(demo['schedule'])}: the fraction still in the left half after "
-              f"15 revolutions is {demo['frac_left'][-1]:.3f} (well mixed: about 0.5). "
+              f"15 revolutions is {demo['frac_left'][-1]:.3f} (well mixed, the share of the whole "
+              f"bed in the left half at {demo['schedule'][-1]:g} rpm: "
+              f"{demo['mixed_left']:.3f}). "
               f"One 15-revolution prediction takes {1e3 * demo['seconds_per_prediction']:.2f} ms.",
               "", "![tagged subset](surrogate_tagged.png)", ""]
     if demo["startup_tv"] is not None:

@@ -1,10 +1,8 @@
 """A flow-regime classifier calibrated on a speed sweep.
 
-:func:`drumctl.analysis.regime_guess` labels an operating point from the paper's regime table
-(scaled to the drum by its critical speed) and a fixed CDI threshold; nothing in it is fitted to
-the drum at hand. :class:`RegimeClassifier` is fitted: it takes a sweep of labelled operating
-points ``(rpm, CDI, label)`` (labels from an independent kinematic criterion, e.g. the paper
-study's), and learns
+Regime labels are read from the bed (:mod:`drumctl.kinematics`) wherever the DEM was run. For
+speeds nobody ran, :class:`RegimeClassifier` predicts them: it takes a sweep of operating points
+``(rpm, CDI, label)`` whose labels were observed (the kinematic labels of a sweep), and learns
 
 * the Froude-number edges between consecutive regimes (a one-dimensional decision stump per pair
   of neighbouring regimes, so a mislabelled point costs one error instead of moving an edge to
@@ -20,8 +18,7 @@ Where it is trusted
 Only inside the Froude range the sweep covered and for drums like the sweep's (fill level,
 particle size and friction move the edges, and the Froude number accounts only for drum radius
 and speed). An edge is known to within half the gap between the two sweep points that bracket
-it (``edge_uncertainty_rpm``). Outside the calibrated range the classifier falls back to
-``regime_guess`` and says so (``trusted=False``).
+it (``edge_uncertainty_rpm``). Outside the calibrated range the classifier answers ``"unknown"``.
 """
 
 from __future__ import annotations
@@ -31,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from drumctl.analysis import REGIMES, regime_guess
+from drumctl.analysis import REGIMES
 from drumctl.errors import ValidationError
 from drumctl.scene import GRAVITY
 
@@ -188,7 +185,7 @@ class RegimeClassifier:
         cdi : float, optional
             Collective dynamics index of P at that speed; confirms or moves the speed label.
         scene : Scene, optional
-            Passed to ``regime_guess`` for points outside the calibrated range.
+            Unused; accepted so that callers can pass the drum they classify.
         """
         r = float(rpm)
         if not math.isfinite(r) or r < 0:
@@ -196,11 +193,8 @@ class RegimeClassifier:
         if cdi is not None and (not math.isfinite(float(cdi)) or float(cdi) < 0):
             raise ValidationError(f"cdi = {cdi!r} is not allowed: a finite number >= 0")
         if not self.trusted(r):
-            if cdi is None:
-                return RegimeCall("unknown", False, f"{r:g} rpm lies outside the calibrated "
-                                  "range and no CDI was given")
-            lab, why = regime_guess(float(cdi), r, scene, explain=True)
-            return RegimeCall(lab, False, f"outside the calibrated range; heuristic: {why}")
+            return RegimeCall("unknown", False, f"{r:g} rpm lies outside the calibrated range "
+                              f"(Froude {self.froude_range[0]:.3g}-{self.froude_range[1]:.3g})")
         f = float(froude(r, self.radius))
         i = int(np.searchsorted(np.asarray(self.edges), f, side="right"))
         label = self.labels[i]

@@ -11,8 +11,10 @@ TOML schema (every key optional; shown with the paper defaults)::
     [drum]
     diameter = 0.1            # m
     length = 0.017            # m, axial extent of the simulated slice
-    axial = "periodic"        # "periodic" or "walls" (flat end walls turning with the drum)
-    wall_friction = 0.3       # sliding friction particle-wall
+    axial = "walls"           # "walls" (flat end walls turning with the drum, the paper's drum)
+                              # or "periodic" (an infinitely long drum: no end walls)
+    wall_friction = 0.3       # sliding friction particle-cylinder wall
+    end_wall_friction = 0.3   # sliding friction particle-end wall (unset: wall_friction)
 
     [particles]
     count = 2000
@@ -105,12 +107,21 @@ def _positive_int(section: str, key: str, value, *, minimum: int = 1) -> int:
 
 @dataclass(frozen=True)
 class Drum:
-    """The drum: a horizontal cylinder turning about its axis (the z axis)."""
+    """The drum: a horizontal cylinder turning about its axis (the z axis).
+
+    ``axial = "walls"`` closes the drum with flat end walls at ``z = 0`` and ``z = length``
+    that turn with it: the physical drum. In a short drum such as the paper's (5.7 particle
+    diameters long) the end walls touch more of the bed than the cylinder does and drag it into
+    centrifuging. ``axial = "periodic"`` models an infinitely long drum (no end walls).
+    ``end_wall_friction`` is the sliding friction of the end walls; unset (None), it is
+    ``wall_friction`` (see :attr:`end_friction`).
+    """
 
     diameter: float = 0.1
     length: float = 0.017
-    axial: str = "periodic"
+    axial: str = "walls"
     wall_friction: float = 0.3
+    end_wall_friction: float | None = None
 
     def __post_init__(self):
         _positive("drum", "diameter", self.diameter)
@@ -119,10 +130,17 @@ class Drum:
             raise SceneError(_section_error("drum", "axial", f"{self.axial!r} is not allowed: "
                                             f"use one of {', '.join(map(repr, AXIAL_MODES))}"))
         _positive("drum", "wall_friction", self.wall_friction, allow_zero=True)
+        if self.end_wall_friction is not None:
+            _positive("drum", "end_wall_friction", self.end_wall_friction, allow_zero=True)
 
     @property
     def radius(self) -> float:
         return 0.5 * self.diameter
+
+    @property
+    def end_friction(self) -> float:
+        """Sliding friction of the end walls (``end_wall_friction``, else ``wall_friction``)."""
+        return self.wall_friction if self.end_wall_friction is None else self.end_wall_friction
 
 
 @dataclass(frozen=True)
@@ -295,7 +313,7 @@ class Scene:
     # ------------------------------------------------------------------ construction
     @classmethod
     def paper(cls) -> Scene:
-        """The paper's drum: 100 mm x 17 mm, 2000 particles of 3 mm, periodic axis, 40 rpm."""
+        """The paper's drum: 100 mm x 17 mm with end walls, 2000 particles of 3 mm, 40 rpm."""
         return cls()
 
     def updated(self, **sections: dict) -> Scene:
@@ -378,6 +396,9 @@ class Scene:
             lines.append(f"[{name}]")
             for key, value in values.items():
                 lines.append(f"{key} = {_toml_value(value)}")
+            if name == "drum" and self.drum.end_wall_friction is None:
+                lines.append(f"# end_wall_friction = {_toml_value(self.drum.end_friction)}"
+                             "  (unset: the end walls take wall_friction)")
         return "\n".join(lines) + "\n"
 
     def write_toml(self, path: str | Path) -> Path:
@@ -463,6 +484,9 @@ class Scene:
         for name, values in self.to_dict().items():
             for key, value in values.items():
                 rows.append((f"{name}.{key}", _fmt(value), units.get(key, "")))
+            if name == "drum" and self.drum.end_wall_friction is None:
+                rows.append(("drum.end_wall_friction",
+                             f"{_fmt(self.drum.end_friction)} (= wall_friction)", ""))
         derived_units = {"fill_fraction": "", "froude": "", "critical_rpm": "rpm",
                          "rayleigh_time_step": "s", "time_step": "s", "time_step_fraction": "",
                          "steps_per_revolution": "", "particle_mass": "kg"}

@@ -125,8 +125,8 @@ class Target:
     bed : ndarray or None
         Whole-bed distribution at the start (mixing); default: stationary at the current speed.
     classifier : object or None
-        A :class:`~drumctl.regimes.RegimeClassifier` used for the labels, or None for
-        :func:`drumctl.analysis.regime_guess`.
+        A :class:`~drumctl.regimes.RegimeClassifier` used for the labels, or None for the
+        regimes observed at the identified speeds (:meth:`SpeedScheduledModel.regime`).
     """
 
     kind: str
@@ -161,34 +161,34 @@ def _check_tolerance(tolerance) -> float:
     return t
 
 
-def _label(rpm: float, P: np.ndarray, classifier, scene) -> str:
-    from drumctl.analysis import cdi, regime_guess
+def _label(model: SpeedScheduledModel, rpm: float, classifier, method=None) -> str:
+    """The regime at ``rpm``: observed in the bed at the nearest identified speed
+    (:meth:`SpeedScheduledModel.regime`), or from a calibrated classifier when given."""
+    from drumctl.analysis import cdi
 
-    c = cdi(P)
-    if classifier is not None:
-        return classifier.classify(rpm, c, scene=scene).label
-    return regime_guess(c, rpm, scene)
+    if classifier is None:
+        return model.regime(rpm)
+    c = cdi(model.P(float(rpm), method=method, clamp=True))
+    return classifier.classify(rpm, c, scene=model.scene).label
 
 
 def speed_labels(model: SpeedScheduledModel, *, classifier=None) -> list[tuple[float, str, float]]:
     """``(rpm, regime, CDI)`` of every identified speed of ``model``."""
     from drumctl.analysis import cdi
 
-    out = []
-    for r, P in zip(model.rpms, model.P_stack):
-        out.append((float(r), _label(float(r), P, classifier, model.scene), float(cdi(P))))
-    return out
+    return [(float(r), _label(model, float(r), classifier), float(cdi(P)))
+            for r, P in zip(model.rpms, model.P_stack)]
 
 
 def regime_target(model: SpeedScheduledModel, regime: str, *, classifier=None,
                   tolerance: float = 0.05) -> Target:
     """Target a flow regime as identified in ``model``.
 
-    The identified speeds are labelled (``classifier.classify(rpm, cdi)`` when a calibrated
-    :class:`~drumctl.regimes.RegimeClassifier` is given, else
-    :func:`drumctl.analysis.regime_guess`); the representative speed is the labelled speed
-    nearest the middle of the labelled ones (the lower on a tie), and the target state is its
-    stationary distribution.
+    The identified speeds are labelled by the regime observed in the bed there
+    (``model.regimes``; ``classifier.classify(rpm, cdi)`` instead when a calibrated
+    :class:`~drumctl.regimes.RegimeClassifier` is given); the representative speed is the
+    labelled speed nearest the middle of the labelled ones (the lower on a tie), and the target
+    state is its stationary distribution.
 
     Raises
     ------
@@ -205,8 +205,12 @@ def regime_target(model: SpeedScheduledModel, regime: str, *, classifier=None,
     mine = [(r, c) for r, lab, c in labels if lab == regime]
     if not mine:
         seen = ", ".join(f"{r:g} rpm: {lab}" for r, lab, _ in labels)
+        hint = ("the surrogate's speeds carry no observed regime: build it from models "
+                "identified with velocities (drumctl sweep records them by default)"
+                if classifier is None and all(lab == "unknown" for _, lab, _ in labels)
+                else "identify speeds in that regime")
         raise ValidationError(f"regime = {regime!r}: no identified speed of the surrogate is "
-                              f"labelled {regime} ({seen}); identify speeds in that regime")
+                              f"labelled {regime} ({seen}); {hint}")
     rs = np.array([r for r, _ in mine])
     cs = np.array([c for _, c in mine])
     mid = 0.5 * (rs.min() + rs.max())
@@ -371,9 +375,8 @@ class ScheduleProblem:
         for k, w in enumerate(speeds):
             if w not in cache:
                 if lo <= w <= hi:
-                    P = self.model.P(float(w), method=self.interpolation)
-                    cache[w] = _label(float(w), P, self.target.classifier,
-                                      self.model.scene) == self.target.regime
+                    cache[w] = _label(self.model, float(w), self.target.classifier,
+                                      self.interpolation) == self.target.regime
                 else:
                     cache[w] = False
             out[k] = cache[w]
@@ -679,8 +682,8 @@ def _labels_of(problem: ScheduleProblem, rpm) -> list[str]:
     out = []
     for w in np.asarray(rpm, dtype=float):
         if w not in cache:
-            P = problem.model.P(float(w), method=problem.interpolation, clamp=True)
-            cache[w] = _label(float(w), P, problem.target.classifier, problem.model.scene)
+            cache[w] = _label(problem.model, float(w), problem.target.classifier,
+                              problem.interpolation)
         out.append(cache[w])
     return out
 
@@ -1484,5 +1487,9 @@ def synthetic_surrogate(rpms=(40.0, 80.0, 120.0, 160.0, 200.0, 240.0), *, seed: 
         if rpm >= 230.0:
             P = 0.995 * np.eye(n) + 0.005 * P
         Ps.append(P / P.sum(axis=0, keepdims=True))
+    # the synthetic bed is built to change regime at the paper's speeds, so it is labelled so
+    from drumctl.analysis import PAPER_REGIME_RPM
+
+    labels = [next(name for name, lo, hi in PAPER_REGIME_RPM if lo <= r < hi) for r in rpms]
     return SpeedScheduledModel.from_matrices(np.asarray(rpms, dtype=float), np.stack(Ps),
-                                             grid=grid)
+                                             grid=grid, regimes=labels)

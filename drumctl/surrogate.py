@@ -148,9 +148,13 @@ class SpeedScheduledModel:
     startup : SpeedScheduledModel or None
         The start-up operator: the first revolution out of a bed at rest, per speed (see
         :meth:`with_startup`).
+    regimes : tuple of str, shape (K,)
+        The flow regime observed in the bed at each identified speed (``"unknown"`` where the
+        data had no velocities); :meth:`regime` extends them to any speed.
     """
 
-    def __init__(self, rpms, P_stack, counts, visited, grid, scene, lag_revolutions, method):
+    def __init__(self, rpms, P_stack, counts, visited, grid, scene, lag_revolutions, method,
+                 regimes):
         # Private: use from_matrices(), which validates.
         self.rpms = rpms
         self.P_stack = P_stack
@@ -160,6 +164,7 @@ class SpeedScheduledModel:
         self.scene = scene
         self.lag_revolutions = lag_revolutions
         self.method = method
+        self.regimes = regimes
         self.startup = None  # see with_startup
         for a in (rpms, P_stack, counts, visited):
             if a is not None:
@@ -169,7 +174,7 @@ class SpeedScheduledModel:
 
     @classmethod
     def from_matrices(cls, rpms, P_stack, counts=None, *, grid=None, scene=None, visited=None,
-                      lag_revolutions: float = 1.0, method: str = "linear"
+                      lag_revolutions: float = 1.0, method: str = "linear", regimes=None
                       ) -> SpeedScheduledModel:
         """Build a model from plain arrays.
 
@@ -191,11 +196,15 @@ class SpeedScheduledModel:
             Revolutions per step of P (default 1).
         method : str
             Default interpolation rule, one of :data:`METHODS`.
+        regimes : sequence of str, shape (K,), optional
+            The regime observed in the bed at each speed (one of
+            :data:`drumctl.analysis.REGIMES` or ``"unknown"``); default all ``"unknown"``.
 
         Raises
         ------
         ValidationError
-            On shapes, non-stochastic columns, repeated speeds, negative counts.
+            On shapes, non-stochastic columns, repeated speeds, negative counts, unknown
+            regime names.
         """
         r = np.asarray(rpms, dtype=float)
         if r.ndim != 1 or r.size == 0 or not np.all(np.isfinite(r)):
@@ -244,7 +253,9 @@ class SpeedScheduledModel:
                                   "be a finite number > 0")
         if grid is not None and getattr(grid, "n_cells", n) != n:
             raise ValidationError(f"grid has {grid.n_cells} cells but P_stack is {n} x {n}")
-        return cls(r, P, C, vis, grid, scene, lag, method)
+        labels = _check_regimes(regimes, r.size)
+        labels = tuple(labels[i] for i in order)
+        return cls(r, P, C, vis, grid, scene, lag, method, labels)
 
     @classmethod
     def from_models(cls, models: Sequence, *, method: str = "linear") -> SpeedScheduledModel:
@@ -288,7 +299,9 @@ class SpeedScheduledModel:
         return cls.from_matrices([float(m.rpm) for m in models],
                                  np.stack([np.asarray(m.P, dtype=float) for m in models]),
                                  counts, grid=ref.grid, scene=getattr(ref, "scene", None),
-                                 visited=visited, lag_revolutions=lag_rev(ref), method=method)
+                                 visited=visited, lag_revolutions=lag_rev(ref), method=method,
+                                 regimes=[getattr(m, "regime", None) or "unknown"
+                                          for m in models])
 
     # -- basic properties -------------------------------------------------------------------
 
@@ -303,6 +316,14 @@ class SpeedScheduledModel:
     @property
     def rpm_range(self) -> tuple[float, float]:
         return float(self.rpms[0]), float(self.rpms[-1])
+
+    def regime(self, rpm) -> str:
+        """The regime observed at the identified speed nearest ``rpm`` (the lower one on a
+        tie); ``"unknown"`` outside the identified range or where it was not observed."""
+        w, _ = self._check_rpm(rpm, clamp=True)
+        if not self.rpm_range[0] <= float(rpm) <= self.rpm_range[1]:
+            return "unknown"
+        return self.regimes[int(np.argmin(np.abs(self.rpms - w)))]
 
     def __repr__(self) -> str:
         return (f"SpeedScheduledModel({self.n_speeds} speeds {self.rpms.tolist()} rpm, "
@@ -794,7 +815,7 @@ class SpeedScheduledModel:
         out = SpeedScheduledModel.from_matrices(
             self.rpms, P, C, grid=self.grid, scene=self.scene,
             visited=self.visited | (E.sum(axis=1) > 0),
-            lag_revolutions=self.lag_revolutions, method=self.method)
+            lag_revolutions=self.lag_revolutions, method=self.method, regimes=self.regimes)
         out.startup = self.startup
         return out
 
@@ -1053,6 +1074,22 @@ def pool_counts_by_speed(cell_traj, rpm_per_sample, rpms, lag: int, *, mode: str
     n_unmatched = int((~matched[starts]).sum()) * traj.shape[1]
     return out, n_unmatched
 
+def _check_regimes(regimes, k: int) -> tuple:
+    from drumctl.analysis import REGIMES
+
+    if regimes is None:
+        return ("unknown",) * k
+    labels = tuple(str(x) for x in regimes)
+    if len(labels) != k:
+        raise ValidationError(f"regimes has {len(labels)} labels; one per speed ({k}) is "
+                              "required")
+    bad = [x for x in labels if x not in REGIMES + ("unknown",)]
+    if bad:
+        raise ValidationError(f"regimes: {bad[0]!r} is not allowed: one of "
+                              f"{', '.join(REGIMES)} or 'unknown'")
+    return labels
+
+
 def _check_outputs(outputs, n: int) -> np.ndarray:
     """An output matrix (p, n) of cell groups; a single row may be given as (n,)."""
     C = np.asarray(outputs, dtype=float)
@@ -1170,6 +1207,8 @@ def write_model(model: SpeedScheduledModel, path):
     group ``startup`` (``rpms``, ``counts``) when it has a start-up operator; the scene as TOML
     (root attribute, see :mod:`drumctl.store`).
     """
+    import h5py
+
     from drumctl.store import atomic_h5
 
     with atomic_h5(path, KIND, scene=model.scene) as fh:
@@ -1180,6 +1219,8 @@ def write_model(model: SpeedScheduledModel, path):
             fh.create_dataset("counts", data=model.counts, compression="gzip")
         fh.attrs["lag_revolutions"] = model.lag_revolutions
         fh.attrs["method"] = model.method
+        fh.create_dataset("regimes", data=np.array(model.regimes, dtype=object),
+                          dtype=h5py.string_dtype())
         if model.grid is not None:
             model.grid.to_h5(fh.create_group("grid"))
         if model.startup is not None:
@@ -1208,6 +1249,8 @@ def read_model(path) -> SpeedScheduledModel:
             counts = fh["counts"][()] if "counts" in fh else None
             lag = float(fh.attrs["lag_revolutions"])
             method = attr_text(fh.attrs.get("method", "linear"))
+            regimes = ([attr_text(v) for v in fh["regimes"][()]] if "regimes" in fh
+                       else None)
             grid = None
             if "grid" in fh:
                 from drumctl.cells import CellGrid
@@ -1222,7 +1265,7 @@ def read_model(path) -> SpeedScheduledModel:
     try:
         model = SpeedScheduledModel.from_matrices(rpms, P, counts, grid=grid, scene=scene,
                                                   visited=visited, lag_revolutions=lag,
-                                                  method=method)
+                                                  method=method, regimes=regimes)
         return model if startup is None else model.with_startup(*startup)
     except ValidationError as exc:
         raise StoreError(f"{path}: damaged surrogate file: {exc}") from None

@@ -98,7 +98,7 @@ class JobSpec:
     result_path: str
     grid: str
     segment_revolutions: int
-    velocities: bool = False
+    velocities: bool = True
     startup_path: str = ""
 
 
@@ -239,14 +239,16 @@ def _identify(traj, spec: JobSpec) -> dict:
 
 
 def summarize(model, n_posterior: int = 200) -> dict:
-    """CDI with uncertainty, sigma1 and the regime guess of one model.
+    """CDI with uncertainty, sigma1 and the observed regime of one model.
 
     ``cdi`` is the paper's eq. 19 on the estimated P. Finite data bias it upwards (noise
     scatters small eigenvalues over the disc), so the summary also carries the posterior
     estimate of that ``cdi_bias``, the bias-corrected ``cdi_corrected`` with its reflected 95 %
     interval ``[cdi_low, cdi_high]``, and ``cdi_resolved`` (modes above the noise radius only);
     see :meth:`drumctl.markov.TransitionModel.cdi_summary`. The posterior draws use a fixed
-    seed, so a summary is the same every time it is made.
+    seed, so a summary is the same every time it is made. ``regime`` is what the bed did
+    (:attr:`~drumctl.markov.TransitionModel.regime`), ``"unknown"`` for a run without
+    velocities.
     """
     from drumctl import analysis
 
@@ -255,7 +257,8 @@ def summarize(model, n_posterior: int = 200) -> dict:
     return {"cdi": c.value, "cdi_bias": c.bias, "cdi_corrected": c.corrected,
             "cdi_low": c.corrected_low, "cdi_high": c.corrected_high,
             "cdi_resolved": c.resolved, "sigma1": float(sigma[0]),
-            "regime": analysis.regime_guess(c.value, rpm=model.rpm, scene=model.scene)}
+            "regime": model.regime or "unknown",
+            "co_rotating": float(model.meta.get("co_rotating", float("nan")))}
 
 
 # ---------------------------------------------------------------------- the sweep
@@ -265,6 +268,11 @@ class SweepResult:
 
     directory: Path
     jobs: list[JobOutcome]
+
+    @property
+    def scene(self) -> Scene:
+        """The sweep's scene (its ``scene.toml``)."""
+        return Scene.from_toml(self.directory / "scene.toml")
 
     @property
     def failed(self) -> list[JobOutcome]:
@@ -345,7 +353,7 @@ def _write_index(directory: Path, scene: Scene, outcomes: dict[float, JobOutcome
 
 
 def plan(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
-         segment_revolutions: int = 5, velocities: bool = False) -> list[JobSpec]:
+         segment_revolutions: int = 5, velocities: bool = True) -> list[JobSpec]:
     """The jobs of a sweep (one per speed), without running anything."""
     if isinstance(segment_revolutions, bool) or int(segment_revolutions) != segment_revolutions \
             or segment_revolutions < 1:
@@ -384,7 +392,7 @@ def _finished(spec: JobSpec) -> bool:
 
 
 def run_sweep(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
-              segment_revolutions: int = 5, velocities: bool = False, workers: int | None = None,
+              segment_revolutions: int = 5, velocities: bool = True, workers: int | None = None,
               dask: str | None = None, progress: bool = True, log=print) -> SweepResult:
     """Settle once, run the DEM and identify P at every speed; resumable.
 
@@ -402,7 +410,8 @@ def run_sweep(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
     segment_revolutions : int
         Learning revolutions per checkpointed segment of a job.
     velocities : bool
-        Store particle velocities in the trajectories (for kinematic regime labels).
+        Store particle velocities in the trajectories: each model then carries the regime
+        observed in its bed (:mod:`drumctl.kinematics`). Without them regimes are unknown.
     workers : int, optional
         Parallel jobs (default: the number of cores).
     dask : str, optional

@@ -323,7 +323,7 @@ _AXES = {"x": 0, "y": 1, "z": 2}
 
 def read_liggghts_dump(paths, samples_per_revolution: int, *, rpm: float | None = None,
                        time_step: float | None = None, axis: str = "z",
-                       center=(0.0, 0.0)) -> Trajectory:
+                       center=(0.0, 0.0), scene=None) -> Trajectory:
     """Read LIGGGHTS/LAMMPS ``dump custom`` text files into a Trajectory.
 
     Parameters
@@ -331,7 +331,7 @@ def read_liggghts_dump(paths, samples_per_revolution: int, *, rpm: float | None 
     paths : path-like or sequence of path-likes
         One file with many frames, or one file per frame (e.g. ``dump.*``; ordered by timestep).
         Columns must include ``id`` and ``x y z`` (or ``xs ys zs`` are refused: unscale first);
-        ``radius`` is read when present.
+        ``radius`` and the velocities ``vx vy vz`` are read when present.
     samples_per_revolution : int
         Frames per drum revolution in the dump.
     rpm : float, optional
@@ -343,6 +343,8 @@ def read_liggghts_dump(paths, samples_per_revolution: int, *, rpm: float | None 
         cross-section (x, y) of drumctl's frame; the axis becomes z.
     center : (float, float)
         Position of the drum axis in those cross-section coordinates.
+    scene : Scene, optional
+        The drum the dump simulates, carried by the trajectory (regime labels need it).
 
     Notes
     -----
@@ -367,8 +369,9 @@ def read_liggghts_dump(paths, samples_per_revolution: int, *, rpm: float | None 
     a = _AXES[axis]
     order = [(a + 1) % 3, (a + 2) % 3, a]
     positions = np.empty((len(frames), ids0.size, 3))
+    velocities = None if frames[0][4] is None else np.empty_like(positions)
     radii = None
-    for k, (step, ids, xyz, rad) in enumerate(frames):
+    for k, (step, ids, xyz, rad, vel) in enumerate(frames):
         if ids.size != ids0.size or not np.array_equal(ids, ids0):
             missing = np.setdiff1d(ids0, ids)
             extra = np.setdiff1d(ids, ids0)
@@ -376,6 +379,11 @@ def read_liggghts_dump(paths, samples_per_revolution: int, *, rpm: float | None 
                              f"first frame ({missing.size} missing, {extra.size} new): particles "
                              "must persist across frames")
         positions[k] = xyz[:, order]
+        if velocities is not None:
+            if vel is None:
+                raise StoreError(f"dump frame at timestep {step} has no velocities but the "
+                                 "first frame has: dump the same columns in every frame")
+            velocities[k] = vel[:, order]
         if rad is not None and radii is None:
             radii = rad
     positions[:, :, 0] -= center[0]
@@ -386,12 +394,13 @@ def read_liggghts_dump(paths, samples_per_revolution: int, *, rpm: float | None 
     if rpm is not None and times is not None:
         angle = rpm * 2 * np.pi / 60.0 * (times - times[0])
     return Trajectory.from_arrays(positions, samples_per_revolution, times=times, rpm=rpm,
-                                  radii=radii, drum_angle=angle,
-                                  meta={"source": "liggghts_dump"})
+                                  radii=radii, drum_angle=angle, velocities=velocities,
+                                  scene=scene, meta={"source": "liggghts_dump"})
 
 
 def _parse_dump(path: Path):
-    """Yield (timestep, ids sorted, xyz sorted by id, radius or None) per frame."""
+    """Yield (timestep, ids sorted, xyz sorted by id, radius or None, velocity or None) per
+    frame."""
     with open(path, encoding="utf-8") as fh:
         lines = fh.read().splitlines()
     i, n_lines, out = 0, len(lines), []
@@ -429,7 +438,9 @@ def _parse_dump(path: Path):
         srt = np.argsort(ids, kind="stable")
         xyz = data[srt][:, [cols.index(c) for c in ("x", "y", "z")]]
         rad = data[srt, cols.index("radius")] if "radius" in cols else None
-        out.append((step, ids[srt], xyz, rad))
+        vel = (data[srt][:, [cols.index(c) for c in ("vx", "vy", "vz")]]
+               if all(c in cols for c in ("vx", "vy", "vz")) else None)
+        out.append((step, ids[srt], xyz, rad, vel))
         i = j + 1 + n
     return out
 

@@ -1,14 +1,23 @@
-"""drumctl's DEM against LIGGGHTS 3.8 on the same drum: speed, angle of repose, P and CDI.
+"""drumctl's DEM against LIGGGHTS 3.8 on the same drum at several speeds: speed, bed, P, CDI.
 
-    python studies/bench_liggghts.py --rpm 40 --revolutions 3 --json studies/out/liggghts.json
+    python studies/bench_liggghts.py --rpm-list 40,150,210,260 --revolutions 20 --warmup 2 \\
+        --json docs/peer/liggghts.json
 
-Both codes run the paper's drum with end walls turning with the drum (``axial = "walls"``: a
+Both codes run the paper's drum with end walls turning with the drum (the default scene; a
 LIGGGHTS mesh cannot cross a periodic boundary), the same contact law, time step and sampling.
-LIGGGHTS reads the deck and STL written by ``drumctl export liggghts``; its dump is read back
-with drumctl's LIGGGHTS reader and identified with the same code as drumctl's own trajectory.
-Speed is quoted as particle-steps per second of the rotating phase, measured in the same run
-(LIGGGHTS' own "Loop time" line; drumctl timed after a compile warm-up), and as their ratio.
-Needs the Debian package ``liggghts`` (``apt-get install liggghts``).
+LIGGGHTS reads the deck and STL files written by ``drumctl export liggghts``; its dump
+(positions and velocities) is read back with drumctl's LIGGGHTS reader and identified and
+labelled with the same code as drumctl's own trajectory. Each speed compares:
+
+* the cell occupancy of the bed (TV distance), the CDI (eq. 19), sigma1 of P - I, the dynamic
+  angle of repose, and the columns of P both codes sampled well (mean column TV);
+* the co-rotating share per revolution from the start (warm-up included): how the bed locks in
+  when it centrifuges, and the regime each code's bed shows over the learning window.
+
+Speed is quoted as particle-steps per second of the rotating phase (LIGGGHTS' own "Loop time";
+drumctl timed after its kernels are loaded) and as their ratio. The LIGGGHTS and drumctl runs of
+all speeds are spread over ``--workers`` processes (longest first), so the two codes share the
+machine's load alike. Needs the Debian package ``liggghts`` (``apt-get install liggghts``).
 """
 
 from __future__ import annotations
@@ -21,122 +30,171 @@ import subprocess
 import sys
 import tempfile
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
 
-from drumctl import analysis, dem, markov
-from drumctl.cells import CellGrid
-from drumctl.export import export_liggghts
-from drumctl.kinematics import surface_angle
-from drumctl.scene import Scene
-from drumctl.trajectory import read_liggghts_dump
+
+def _scene(rpm: float, args):
+    from drumctl.scene import Scene
+
+    return Scene.paper().updated(particles={"count": args.particles},
+                                 run={"rpm": rpm, "revolutions": args.revolutions,
+                                      "warmup_revolutions": args.warmup})
 
 
-def _angle(traj, scene) -> float:
-    angles = [surface_angle(traj.positions[k], scene.particles.diameter, scene.drum.radius)[0]
-              for k in range(traj.n_samples)]
-    return float(np.nanmean(angles))
+def _run_liggghts(task):
+    """Run LIGGGHTS on one speed; returns the case folder and its speed."""
+    rpm, args, exe = task
+    from drumctl.export import export_liggghts
+
+    scene = _scene(rpm, args)
+    case = (args.keep / f"{rpm:g}rpm") if args.keep else Path(
+        tempfile.mkdtemp(prefix=f"drumctl-liggghts-{rpm:g}-"))
+    info = export_liggghts(scene, case)
+    t = time.perf_counter()
+    proc = subprocess.run([exe, "-in", "in.drum"], cwd=case, capture_output=True, text=True)
+    wall = time.perf_counter() - t
+    if proc.returncode != 0:
+        raise RuntimeError(f"LIGGGHTS failed at {rpm:g} rpm:\n{proc.stdout[-2000:]}\n"
+                           f"{proc.stderr[-2000:]}")
+    loops = re.findall(r"Loop time of ([0-9.eE+-]+) on \d+ procs for (\d+) steps with (\d+) "
+                       r"atoms", proc.stdout)
+    sec, steps, atoms = float(loops[-1][0]), int(loops[-1][1]), int(loops[-1][2])
+    return {"code": "liggghts", "rpm": rpm, "case": str(case), "atoms": atoms,
+            "rate": steps * atoms / sec, "wall": wall, "time_step": info["time_step"]}
 
 
-def _occupancy(grid, traj) -> np.ndarray:
-    cells = grid.assign(traj.cross_section, drop_outside=True)
-    counts = np.bincount(cells[cells >= 0], minlength=grid.n_cells).astype(float)
-    return counts / counts.sum()
+def _run_drumctl(task):
+    """Run drumctl on one speed (one thread); returns the trajectory file and its speed."""
+    rpm, args, out = task
+    import numba
+
+    from drumctl import dem
+
+    numba.set_num_threads(1)
+    scene = _scene(rpm, args)
+    bed = dem.settle(scene, progress=False)  # loads the kernels before the timing
+    path = out / f"drumctl_{rpm:g}rpm.h5"
+    t = time.perf_counter()
+    dem.run(scene, bed=bed, warmup_revolutions=0,
+            revolutions=args.warmup + args.revolutions, velocities=True, output=path,
+            progress=False)
+    sec = time.perf_counter() - t
+    steps = (args.warmup + args.revolutions) * scene.steps_per_revolution
+    return {"code": "drumctl", "rpm": rpm, "path": str(path),
+            "rate": steps * scene.particles.count / sec, "wall": sec,
+            "time_step": scene.time_step}
+
+
+def _compare(rpm, lig, dc, args) -> dict:
+    from drumctl import analysis, markov
+    from drumctl.cells import CellGrid
+    from drumctl.kinematics import regime_meta, sample_measures
+    from drumctl.trajectory import Trajectory, read_liggghts_dump
+
+    scene = _scene(rpm, args)
+    spr = scene.run.samples_per_revolution
+    grid = CellGrid.paper(scene.drum.diameter)
+    # The dump's time step is the deck's (shortened so that dumps fall on the revolution grid).
+    full = {"liggghts": read_liggghts_dump(Path(lig["case"]) / "dump.drum", spr, rpm=rpm,
+                                           time_step=lig["time_step"], scene=scene),
+            "drumctl": Trajectory.read(dc["path"])}
+    # LIGGGHTS dumps the warm-up too, from the end of the settling; so does our drumctl run.
+    res = {}
+    for code, tr in full.items():
+        learn = tr.select(slice(args.warmup * spr, None))
+        model = markov.estimate_from_trajectory(learn, grid=grid)
+        cells = grid.assign(learn.cross_section, drop_outside=True)
+        occ = np.bincount(cells[cells >= 0], minlength=grid.n_cells).astype(float)
+        m = sample_measures(tr)
+        revs = (tr.n_samples - 1) // spr
+        co = m["co_rotating"][:revs * spr].reshape(revs, spr).mean(axis=1)
+        angle = m["angle_of_repose"][args.warmup * spr:]
+        res[code] = {"model": model, "occupancy": occ / occ.sum(),
+                     "co_rotating_per_revolution": co.tolist(),
+                     "regime": regime_meta(learn)["regime"],
+                     "angle": float(np.nanmean(angle)) if np.any(np.isfinite(angle))
+                     else float("nan")}
+    a, b = res["liggghts"], res["drumctl"]
+    out_a, out_b = a["model"].counts.sum(axis=0), b["model"].counts.sum(axis=0)
+    well = (out_a >= args.min_counts) & (out_b >= args.min_counts)
+    col_tv = 0.5 * np.abs(a["model"].P[:, well] - b["model"].P[:, well]).sum(axis=0)
+    cdi = {c: analysis.cdi(r["model"].P) for c, r in res.items()}
+    return {
+        "rpm": rpm,
+        "time_step": {"liggghts": lig["time_step"], "drumctl": dc["time_step"]},
+        "particle_steps_per_second": {"liggghts": lig["rate"], "drumctl": dc["rate"]},
+        "speed_ratio_drumctl_over_liggghts": dc["rate"] / lig["rate"],
+        "cdi": cdi,
+        "cdi_difference": abs(cdi["liggghts"] - cdi["drumctl"]),
+        "cdi_relative_difference": abs(cdi["liggghts"] - cdi["drumctl"]) / cdi["liggghts"],
+        "sigma1": {c: float(analysis.singular_values(r["model"].P)[0]) for c, r in res.items()},
+        "angle_of_repose_deg": {c: r["angle"] for c, r in res.items()},
+        "occupancy_tv": float(0.5 * np.abs(a["occupancy"] - b["occupancy"]).sum()),
+        "well_sampled_columns": int(well.sum()),
+        "P_column_tv_mean": float(col_tv.mean()) if col_tv.size else float("nan"),
+        "regime": {c: r["regime"] for c, r in res.items()},
+        "co_rotating_per_revolution": {c: r["co_rotating_per_revolution"]
+                                       for c, r in res.items()},
+    }
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--rpm", type=float, default=40.0)
-    ap.add_argument("--revolutions", type=int, default=3)
-    ap.add_argument("--warmup", type=int, default=1)
+    ap.add_argument("--rpm-list", default="40,150,210,260", help="speeds, comma-separated")
+    ap.add_argument("--revolutions", type=int, default=20)
+    ap.add_argument("--warmup", type=int, default=2)
     ap.add_argument("--particles", type=int, default=2000)
     ap.add_argument("--min-counts", type=int, default=200,
                     help="columns of P compared: at least this many counted exits in both")
+    ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--json", type=Path)
-    ap.add_argument("--keep", type=Path, help="keep the LIGGGHTS case in this folder")
+    ap.add_argument("--keep", type=Path, help="keep the LIGGGHTS cases in this folder")
     args = ap.parse_args(argv)
     exe = shutil.which("liggghts")
     if exe is None:
         print("liggghts not found: apt-get install liggghts", file=sys.stderr)
         return 2
-    scene = Scene.paper().updated(
-        drum={"axial": "walls"}, particles={"count": args.particles},
-        run={"rpm": args.rpm, "revolutions": args.revolutions,
-             "warmup_revolutions": args.warmup})
-    spr = scene.run.samples_per_revolution
-    grid = CellGrid.paper(scene.drum.diameter)
+    speeds = [float(v) for v in args.rpm_list.split(",") if v.strip()]
+    work = Path(tempfile.mkdtemp(prefix="drumctl-peer-"))
+    # LIGGGHTS first and slowest speed first: the pool then ends evenly
+    tasks = sorted([("liggghts", r) for r in speeds] + [("drumctl", r) for r in speeds],
+                   key=lambda t: (t[0] != "liggghts", t[1]))
+    import multiprocessing
 
-    # --- LIGGGHTS
-    case = args.keep or Path(tempfile.mkdtemp(prefix="drumctl-liggghts-"))
-    export_liggghts(scene, case)
-    t = time.perf_counter()
-    proc = subprocess.run([exe, "-in", "in.drum"], cwd=case, capture_output=True, text=True)
-    lig_wall = time.perf_counter() - t
-    if proc.returncode != 0:
-        print(proc.stdout[-3000:], proc.stderr[-3000:], file=sys.stderr)
-        return 1
-    loops = re.findall(r"Loop time of ([0-9.eE+-]+) on \d+ procs for (\d+) steps with (\d+) atoms",
-                       proc.stdout)
-    lig_sec, lig_steps, lig_atoms = float(loops[-1][0]), int(loops[-1][1]), int(loops[-1][2])
-    lig_rate = lig_steps * lig_atoms / lig_sec
-    lig_traj = read_liggghts_dump(case / "dump.drum", spr, rpm=args.rpm,
-                                  time_step=scene.time_step)
-    lig_traj = lig_traj.select(slice(args.warmup * spr, None))
-    lig_model = markov.estimate(grid.assign(lig_traj.cross_section, drop_outside=True), spr,
-                                rpm=args.rpm, grid=grid, samples_per_revolution=spr)
-
-    # --- drumctl (compile first, so the timing is the kernels)
-    warm = scene.updated(particles={"count": 200})
-    dem.run(warm, bed=dem.settle(warm, progress=False), revolutions=1, warmup_revolutions=0,
-            progress=False)
-    bed = dem.settle(scene, progress=False)
-    t = time.perf_counter()
-    traj = dem.run(scene, bed=bed, progress=False)
-    dc_sec = time.perf_counter() - t
-    n_steps = (args.warmup + args.revolutions) * scene.steps_per_revolution
-    dc_rate = n_steps * scene.particles.count / dc_sec
-    dc_model = markov.estimate_from_trajectory(traj, grid=grid)
-
-    # Short runs leave rarely visited cells with no counted exit (absorbing self-loops), which
-    # makes a stationary distribution meaningless: compare the observed bed (cell occupancy
-    # averaged over samples) and the columns of P that both codes sampled well.
-    occ_lig = _occupancy(grid, lig_traj)
-    occ_dc = _occupancy(grid, traj)
-    out_lig, out_dc = lig_model.counts.sum(axis=0), dc_model.counts.sum(axis=0)
-    well = (out_lig >= args.min_counts) & (out_dc >= args.min_counts)
-    col_tv = 0.5 * np.abs(lig_model.P[:, well] - dc_model.P[:, well]).sum(axis=0)
-    result = {
-        "scene": {"rpm": args.rpm, "particles": scene.particles.count, "axial": "walls",
-                  "time_step": scene.time_step, "revolutions": args.revolutions,
-                  "warmup": args.warmup},
-        "liggghts_particle_steps_per_second": lig_rate,
-        "drumctl_particle_steps_per_second": dc_rate,
-        "speed_ratio_drumctl_over_liggghts": dc_rate / lig_rate,
-        "liggghts_atoms": lig_atoms,
-        "liggghts_wall_seconds": lig_wall,
-        "drumctl_wall_seconds": dc_sec,
-        "angle_of_repose_deg": {"liggghts": _angle(lig_traj, scene),
-                                "drumctl": _angle(traj, scene)},
-        "cdi": {"liggghts": analysis.cdi(lig_model.P), "drumctl": analysis.cdi(dc_model.P)},
-        "cdi_bias_corrected": {"liggghts": lig_model.cdi_summary(n=200, rng=0).corrected,
-                               "drumctl": dc_model.cdi_summary(n=200, rng=0).corrected},
-        "sigma1": {"liggghts": float(analysis.singular_values(lig_model.P)[0]),
-                   "drumctl": float(analysis.singular_values(dc_model.P)[0])},
-        "occupancy_tv": float(0.5 * np.abs(occ_lig - occ_dc).sum()),
-        "well_sampled_columns": int(well.sum()),
-        "P_column_tv_mean": float(col_tv.mean()) if col_tv.size else float("nan"),
-        "P_column_tv_max": float(col_tv.max()) if col_tv.size else float("nan"),
-        "visited_cells": {"liggghts": int(lig_model.visited.sum()),
-                          "drumctl": int(dc_model.visited.sum()),
-                          "both": int((lig_model.visited & dc_model.visited).sum())},
-    }
-    width = max(len(k) for k in result)
-    for key, value in result.items():
-        print(f"{key:<{width}}  {value}")
+    ctx = multiprocessing.get_context("spawn")
+    t0 = time.perf_counter()
+    done = {}
+    with ProcessPoolExecutor(max_workers=args.workers, mp_context=ctx) as pool:
+        futures = {t: pool.submit(_run_liggghts, (t[1], args, exe)) if t[0] == "liggghts"
+                   else pool.submit(_run_drumctl, (t[1], args, work)) for t in tasks}
+        for t, f in futures.items():
+            done[t] = f.result()
+    rows = [_compare(r, done[("liggghts", r)], done[("drumctl", r)], args) for r in speeds]
+    wall = time.perf_counter() - t0
+    print(f"{'rpm':>5} {'regime L/D':>27} {'CDI L':>6} {'CDI D':>6} {'sig1 L':>6} "
+          f"{'sig1 D':>6} {'angle L':>7} {'angle D':>7} {'occ TV':>6} {'P col TV':>8} "
+          f"{'speed x':>7}")
+    for r in rows:
+        print(f"{r['rpm']:5g} {r['regime']['liggghts'] + '/' + r['regime']['drumctl']:>27} "
+              f"{r['cdi']['liggghts']:6.2f} {r['cdi']['drumctl']:6.2f} "
+              f"{r['sigma1']['liggghts']:6.3f} {r['sigma1']['drumctl']:6.3f} "
+              f"{r['angle_of_repose_deg']['liggghts']:7.1f} "
+              f"{r['angle_of_repose_deg']['drumctl']:7.1f} {r['occupancy_tv']:6.3f} "
+              f"{r['P_column_tv_mean']:8.3f} {r['speed_ratio_drumctl_over_liggghts']:7.2f}")
+        for code in ("liggghts", "drumctl"):
+            co = r["co_rotating_per_revolution"][code]
+            print(f"      co-rotating share per revolution, {code:>8}: "
+                  + " ".join(f"{c:.2f}" for c in co))
+    print(f"wall time: {wall:.0f} s on {args.workers} workers")
     if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(result, indent=1))
+        from drumctl.store import atomic_write_text
+
+        payload = {"scene": _scene(speeds[0], args).to_dict(), "speeds": rows,
+                   "revolutions": args.revolutions, "warmup": args.warmup, "wall_time": wall}
+        atomic_write_text(args.json, json.dumps(payload, indent=1))
     return 0
 
 

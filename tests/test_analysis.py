@@ -284,15 +284,3 @@ def test_regime_bands_and_guess():
     assert [b[1:] for b in bands] == [(0, 120), (120, 180), (180, 230), (230, math.inf)]
     big = Scene.paper().updated(drum={"diameter": 0.4}, particles={"count": 2000})
     assert an.regime_bands(big)[1][1] == pytest.approx(60.0)  # 120 rpm / sqrt(4)
-    assert an.regime_guess(1.0) == "unknown"
-    assert an.regime_guess(1.0, 40) == "rolling"
-    assert an.regime_guess(1.0, 150) == "cascading"
-    assert an.regime_guess(1.0, 200) == "cataracting"
-    assert an.regime_guess(0.01, 200) == "centrifuging"
-    assert an.regime_guess(0.01, 260) == "centrifuging"
-    assert an.regime_guess(1.0, 260) == "cataracting"
-    assert an.regime_guess(1.0, 70, big) == "cascading"
-    regime, why = an.regime_guess(1.0, 40, explain=True)
-    assert regime == "rolling" and "band" in why
-    with pytest.raises(ValidationError):
-        an.regime_guess(-1.0, 40)

@@ -12,7 +12,7 @@ def test_deck_carries_the_scene():
     deck = liggghts_deck(s)
     assert "period 0.4" in deck  # 60 / 150 s per revolution
     assert "timestep 2e-05" in deck
-    assert "coefficientRollingFriction peratomtypepair 2 0.004" in deck
+    assert "coefficientRollingFriction peratomtypepair 3 " + " ".join(["0.004"] * 9) in deck
     assert "youngsModulus peratomtype 10000000" in deck
     # Both insertion passes together place every particle.
     counts = [int(line.split("particles_in_region")[1].split()[0])
@@ -22,9 +22,24 @@ def test_deck_carries_the_scene():
     assert "dump dmp all custom 2000 " in deck
 
 
+def test_end_walls_get_their_own_friction():
+    s = Scene.paper().updated(drum={"wall_friction": 0.4, "end_wall_friction": 0.1},
+                              material={"friction": 0.3})
+    deck = liggghts_deck(s)
+    line = deck.split("coefficientFriction peratomtypepair 3 ")[1].split("\n")[0]
+    mu = np.array([float(v) for v in line.split()]).reshape(3, 3)
+    # types: 1 particles, 2 cylinder, 3 end walls; the table is symmetric
+    assert mu[0, 0] == 0.3 and mu[0, 1] == mu[1, 0] == 0.4 and mu[0, 2] == mu[2, 0] == 0.1
+    assert "file caps.stl type 3" in deck and "n_meshes 2 meshes cad caps" in deck
+    assert "move/mesh mesh caps rotate" in deck
+
+
 def test_mesh_is_a_closed_cylinder():
-    tris = drum_mesh(0.05, 0.017, segments=24)
-    assert tris.shape == (24 * 4, 3, 3)
+    cyl = drum_mesh(0.05, 0.017, segments=24, end_walls=False)
+    caps = drum_mesh(0.05, 0.017, segments=24, cylinder=False)
+    assert cyl.shape == caps.shape == (24 * 2, 3, 3)
+    assert np.all((caps[..., 2] == 0.0) | (caps[..., 2] == 0.017))
+    tris = np.concatenate([cyl, caps])
     r = np.hypot(tris[..., 0], tris[..., 1])
     on_hull = np.isclose(r, 0.05) | np.isclose(r, 0.0)
     assert on_hull.all()
@@ -40,6 +55,7 @@ def test_mesh_is_a_closed_cylinder():
 def test_cli_writes_case(tmp_path, capsys):
     assert main(["export", "liggghts", "-o", str(tmp_path), "--rpm", "60"]) == 0
     assert (tmp_path / "in.drum").exists() and (tmp_path / "drum.stl").exists()
+    assert (tmp_path / "caps.stl").exists()
     assert "liggghts -in in.drum" in capsys.readouterr().out
 
 

@@ -56,6 +56,12 @@ def test_free_flight_counts_only_isolated_particles():
     pos = np.concatenate([lattice, lone])
     frac = free_flight_fraction(pos, np.full(len(pos), D / 2), R)
     assert math.isclose(frac, 5 / len(pos))
+    # two of the lone particles rest against an end wall: not in free flight
+    lone[:2, 2] = [D / 2, 0.017 - D / 2]
+    pos = np.concatenate([lattice, lone])
+    frac = free_flight_fraction(pos, np.full(len(pos), D / 2), R, end_walls=0.017)
+    assert math.isclose(frac, 3 / len(pos))
+    assert math.isclose(free_flight_fraction(pos, np.full(len(pos), D / 2), R), 5 / len(pos))
 
 
 def test_classify_rules():
@@ -69,3 +75,36 @@ def test_label_needs_velocities():
     t = Trajectory.from_arrays(np.zeros((2, 3, 3)), 1, scene=Scene.paper())
     with pytest.raises(ValidationError, match="velocities"):
         label_trajectory(t)
+
+
+def test_models_carry_the_regime_observed_in_their_bed(tmp_path):
+    from drumctl.markov import TransitionModel, estimate_from_trajectory
+
+    rng = np.random.default_rng(4)
+    bed = _tilted_bed(0, rng, 400)
+    spr, revs, rpm = 4, 3, 120.0
+    w = rpm * 2 * math.pi / 60
+    # revolution 1 at rest, then the bed locks onto the wall and turns with it
+    pos, vel = [], []
+    for k in range(revs * spr + 1):
+        a = 0.0 if k <= spr else 2 * math.pi * (k - spr) / spr
+        c, s = math.cos(a), math.sin(a)
+        p = bed @ np.array([[c, s, 0], [-s, c, 0], [0, 0, 1]])
+        v = np.zeros_like(p) if k < spr else np.stack([-w * p[:, 1], w * p[:, 0],
+                                                       np.zeros(len(p))], axis=1)
+        pos.append(p)
+        vel.append(v)
+    traj = Trajectory.from_arrays(np.array(pos), spr, rpm=rpm, scene=Scene.paper(),
+                                  velocities=np.array(vel), radii=np.full(len(bed), D / 2))
+    model = estimate_from_trajectory(traj)
+    # samples 4..12 turn with the wall: 9 of 13, below the 0.85 threshold on average
+    assert model.meta["co_rotating"] == pytest.approx(9 / 13)
+    assert model.regime != "centrifuging"
+    np.testing.assert_allclose(model.meta["co_rotating_per_revolution"], [0.0, 1.0, 1.0])
+    back = TransitionModel.read(model.write(tmp_path / "m.h5"))
+    assert back.regime == model.regime
+    np.testing.assert_allclose(back.meta["co_rotating_per_revolution"], [0.0, 1.0, 1.0])
+    locked = estimate_from_trajectory(traj.select(slice(spr, None)))
+    assert locked.regime == "centrifuging" and locked.meta["co_rotating"] == 1.0
+    still = Trajectory.from_arrays(np.array(pos), spr, rpm=rpm, scene=Scene.paper())
+    assert estimate_from_trajectory(still).regime is None

@@ -69,15 +69,30 @@ def test_matrix_plots_and_cdi_vs_rpm(tmp_path):
     assert np.allclose(ax.images[0].get_array(), np.maximum(P, 1e-4))
     rpm = np.array([40.0, 150.0, 210.0, 240.0])
     cdi = np.array([1.0, 2.0, 3.0, 0.1])
-    ax = plots.cdi_vs_rpm(rpm, cdi, cdi - 0.2, cdi + 0.3)
+    labels = ["rolling", "rolling", "centrifuging", "centrifuging"]
+    ax = plots.cdi_vs_rpm(rpm, cdi, cdi - 0.2, cdi + 0.3, labels=labels)
     names = [t.get_text() for t in ax.texts]
-    assert names == ["rolling", "cascading", "cataracting", "centrifuging"]
+    # shaded by what the bed did; the paper's table only as a labelled strip
+    assert names == ["rolling", "centrifuging", "paper's regime bands"]
     ax.figure.savefig(tmp_path / "cdi.png")
     assert (tmp_path / "cdi.png").stat().st_size > 1000
     with pytest.raises(ValidationError):
         plots.cdi_vs_rpm(rpm, cdi[:2])
-    ax = plots.cdi_vs_rpm(rpm, cdi, regimes=None)
+    with pytest.raises(ValidationError, match="labels"):
+        plots.cdi_vs_rpm(rpm, cdi, labels=labels[:2])
+    ax = plots.cdi_vs_rpm(rpm, cdi, paper_bands=False)
     assert len(ax.texts) == 0
+
+
+def test_observed_bands_split_midway_between_speeds():
+    bands = plots.observed_bands([150.0, 40.0, 210.0, 100.0],
+                                 ["cascading", "rolling", "centrifuging", "rolling"])
+    # rolling runs 40-100 and extends to midway (125) to cascading, which meets
+    # centrifuging at 180; the ends extend by half a gap
+    assert bands == [("rolling", 10.0, 125.0), ("cascading", 125.0, 180.0),
+                     ("centrifuging", 180.0, 240.0)]
+    assert plots.observed_bands([40.0, 100.0], ["unknown", "rolling"]) == [
+        ("rolling", 70.0, 130.0)]
 
 
 def test_chapman_kolmogorov_plot():
@@ -94,8 +109,11 @@ def _solid_body_run(path, spr=4, n_rev=6, n_p=200, rpm=250.0):
     r = 0.045 * np.sqrt(rng.random(n_p))
     a = rng.random(n_p) * 2 * np.pi + 2 * np.pi * np.arange(n_rev * spr + 1)[:, None] / spr
     pos = np.stack([r * np.cos(a), r * np.sin(a)], axis=2)
+    w = rpm * 2 * np.pi / 60
+    vel = np.stack([-w * pos[..., 1], w * pos[..., 0], np.zeros(pos.shape[:2])], axis=2)
     scene = Scene.paper().updated(run={"rpm": rpm})
-    return Trajectory.from_arrays(pos, spr, rpm=rpm, scene=scene).write(path)
+    return Trajectory.from_arrays(pos, spr, rpm=rpm, scene=scene, velocities=vel,
+                                  radii=np.full(n_p, 0.0015)).write(path)
 
 
 def test_identify_and_analyze_commands(tmp_path, capsys):
@@ -108,7 +126,9 @@ def test_identify_and_analyze_commands(tmp_path, capsys):
     assert main(["analyze", str(tmp_path / "m.h5"), "--samples", "50",
                  "--plots", str(tmp_path / "figs")]) == 0
     out = capsys.readouterr().out
-    assert "CDI = 0.0000" in out and "regime guess: centrifuging" in out
+    # the bed turns as a solid body with the drum: observed centrifuging, every particle
+    assert "CDI = 0.0000" in out and "regime: centrifuging (observed" in out
+    assert "co-rotating share 1.00" in out
     assert sorted(p.name for p in (tmp_path / "figs").iterdir()) == [
         "eigenvalues.png", "transition_matrix.png", "u1.png"]
     # half-revolution lag and a polar grid
@@ -137,7 +157,7 @@ def test_analyze_prints_a_nonzero_cdi_with_bias(tmp_path, capsys):
     m.write(tmp_path / "m.h5")
     assert main(["analyze", str(tmp_path / "m.h5"), "--samples", "40"]) == 0
     out = capsys.readouterr().out
-    assert "finite-data bias" in out and "regime guess: cascading" in out
+    assert "finite-data bias" in out and "regime: unknown (no velocities" in out
     assert f"sigma1 = {spatial_modes(m.P)[0][0]:.4f}" in out
 
 

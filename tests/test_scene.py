@@ -11,7 +11,8 @@ from drumctl.scene import BED_PACKING_FRACTION, GRAVITY, Scene, SceneWarning
 
 def test_paper_defaults_match_the_issue():
     s = Scene.paper()
-    assert (s.drum.diameter, s.drum.length, s.drum.axial) == (0.1, 0.017, "periodic")
+    assert (s.drum.diameter, s.drum.length, s.drum.axial) == (0.1, 0.017, "walls")
+    assert s.drum.end_wall_friction is None and s.drum.end_friction == 0.3
     assert (s.particles.count, s.particles.diameter, s.particles.density) == (2000, 0.003, 2500.0)
     m = s.material
     assert (m.youngs_modulus, m.poisson_ratio, m.restitution) == (1e7, 0.3, 0.8)
@@ -21,12 +22,24 @@ def test_paper_defaults_match_the_issue():
 
 
 def test_toml_round_trip_is_exact(tmp_path):
-    s = Scene.paper().updated(run={"rpm": 173.25, "seed": 7}, drum={"axial": "walls"},
+    s = Scene.paper().updated(run={"rpm": 173.25, "seed": 7}, drum={"axial": "periodic"},
                               material={"youngs_modulus": 3.3e6})
     path = s.write_toml(tmp_path / "a.toml")
     back = Scene.from_toml(path)
     assert back == s
     assert back.to_toml() == s.to_toml()
+
+
+def test_end_wall_friction_defaults_to_the_wall_and_round_trips(tmp_path):
+    s = Scene.paper().updated(drum={"wall_friction": 0.5})
+    assert s.drum.end_friction == 0.5  # unset: follows the cylinder wall
+    assert "end_wall_friction = 0.5  (unset" in s.to_toml()
+    assert "drum.end_wall_friction" in s.table() and "(= wall_friction)" in s.table()
+    t = s.updated(drum={"end_wall_friction": 0.0})
+    assert t.drum.end_friction == 0.0 and t.drum.wall_friction == 0.5
+    back = Scene.from_toml(t.write_toml(tmp_path / "e.toml"))
+    assert back == t and back.drum.end_friction == 0.0
+    assert Scene.from_toml(s.write_toml(tmp_path / "u.toml")) == s
 
 
 def test_time_step_fraction_round_trip(tmp_path):
@@ -83,6 +96,7 @@ def test_derived_numbers_by_hand():
         ("material", "friction", -0.1),
         ("material", "rolling_friction", -1e-3),
         ("drum", "wall_friction", -0.3),
+        ("drum", "end_wall_friction", -1.0),
         ("drum", "axial", "open"),
         ("run", "rpm", 0.0),
         ("run", "time_step", -1e-5),
@@ -173,7 +187,10 @@ def test_drum_too_small_or_short():
     with pytest.raises(SceneError, match="at least 4 particle diameters"):
         Scene.paper().updated(drum={"diameter": 0.01}, particles={"count": 10})
     with pytest.raises(SceneError, match="periodic"):
-        Scene.paper().updated(drum={"length": 0.005}, particles={"count": 100})
+        Scene.paper().updated(drum={"length": 0.005, "axial": "periodic"},
+                              particles={"count": 100})
+    with pytest.raises(SceneError, match="shorter than one particle"):
+        Scene.paper().updated(drum={"length": 0.002}, particles={"count": 100})
 
 
 def test_scene_is_frozen():

@@ -32,7 +32,8 @@ def small_model():
         noise = rng.random((n, n))
         P = 0.7 * shift + 0.3 * noise / noise.sum(axis=0)
         Ps.append(P / P.sum(axis=0))
-    return SpeedScheduledModel.from_matrices(rpms, np.stack(Ps))
+    return SpeedScheduledModel.from_matrices(rpms, np.stack(Ps),
+                                             regimes=["rolling", "cascading", "cataracting"])
 
 
 @pytest.fixture(scope="module")

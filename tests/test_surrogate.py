@@ -382,6 +382,36 @@ def test_write_read_roundtrip_with_grid_and_scene(model, tmp_path):
     assert m2.scene.to_toml() == scene.to_toml()
 
 
+def test_observed_regimes_follow_their_speeds_and_round_trip(tmp_path):
+    P = np.stack([np.eye(3)] * 4)
+    # given out of speed order: each label must stay with its speed
+    m = SpeedScheduledModel.from_matrices(
+        [150.0, 40.0, 260.0, 210.0], P,
+        regimes=["cascading", "rolling", "centrifuging", "unknown"])
+    assert m.regimes == ("rolling", "cascading", "unknown", "centrifuging")
+    # nearest identified speed, the lower on a tie; nothing outside the identified range
+    assert m.regime(94.0) == "rolling" and m.regime(96.0) == "cascading"
+    assert m.regime(95.0) == "rolling" and m.regime(240.0) == "centrifuging"
+    assert m.regime(30.0) == "unknown" and m.regime(300.0) == "unknown"
+    assert SpeedScheduledModel.read(m.write(tmp_path / "r.h5")).regimes == m.regimes
+    assert SpeedScheduledModel.from_matrices([1.0, 2.0], P[:2]).regimes == ("unknown",) * 2
+    with pytest.raises(ValidationError, match="'slumping' is not allowed"):
+        SpeedScheduledModel.from_matrices([1.0, 2.0], P[:2], regimes=["rolling", "slumping"])
+    with pytest.raises(ValidationError, match="one per speed"):
+        SpeedScheduledModel.from_matrices([1.0, 2.0], P[:2], regimes=["rolling"])
+
+
+def test_from_models_takes_the_regime_each_model_observed():
+    rng = np.random.default_rng(2)
+    models = []
+    for rpm, label in ((40.0, "rolling"), (250.0, None)):
+        m = markov.estimate(rng.integers(0, 4, size=(30, 8)), 1, rpm=rpm, n_cells=4)
+        if label is not None:
+            m.meta["regime"] = label
+        models.append(m)
+    assert SpeedScheduledModel.from_models(models).regimes == ("rolling", "unknown")
+
+
 # -- analysis along the speed and transient identification ---------------------------------------
 
 def test_along_speed_matches_analysis_of_interpolated_P(model):

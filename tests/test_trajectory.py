@@ -85,6 +85,24 @@ def test_liggghts_dump_matches_ids_across_frames(tmp_path):
     np.testing.assert_allclose(t.drum_angle, [0.0, 2 * np.pi])
 
 
+def test_liggghts_dump_velocities_follow_ids_and_axis(tmp_path):
+    cols = "id type x y z vx vy vz radius"
+    f1 = [(1, 1, 0.01, 0.02, 0.003, 0.1, 0.2, 0.3, 0.0015),
+          (2, 1, -0.01, -0.02, 0.004, -0.1, -0.2, -0.3, 0.0015)]
+    f2 = [(2, 1, -0.01, -0.02, 0.004, 1.0, 2.0, 3.0, 0.0015),
+          (1, 1, 0.01, 0.02, 0.003, 4.0, 5.0, 6.0, 0.0015)]
+    _write_dump(tmp_path / "v.txt", [(0, f1), (10, f2)], cols=cols)
+    scene = Scene.paper()
+    t = read_liggghts_dump(tmp_path / "v.txt", 1, scene=scene)
+    np.testing.assert_allclose(t.velocities[1], [[4.0, 5.0, 6.0], [1.0, 2.0, 3.0]])
+    assert t.scene is scene
+    # drum axis along y: (vz, vx, vy) become drumctl's (vx, vy, vz)
+    t = read_liggghts_dump(tmp_path / "v.txt", 1, axis="y")
+    np.testing.assert_allclose(t.velocities[0, 0], [0.3, 0.1, 0.2])
+    _write_dump(tmp_path / "plain.txt", [(0, [r[:5] + r[8:] for r in f1])])
+    assert read_liggghts_dump(tmp_path / "plain.txt", 1).velocities is None
+
+
 def test_liggghts_dump_axis_mapping_and_files(tmp_path):
     # Drum axis along y in the dump: cross-section (z, x) -> drumctl (x, y).
     _write_dump(tmp_path / "d.0", [(0, [(1, 1, 1.0, 2.0, 3.0, 0.1)])])

@@ -12,13 +12,16 @@ def register(sub) -> None:
                        description="Write a scene as a case for another DEM code, to compare "
                                    "drumctl's DEM with it on the same drum.")
     ex = p.add_subparsers(dest="export_target", metavar="TARGET", required=True)
-    lig = ex.add_parser("liggghts", help="LIGGGHTS 3.8 input deck in.drum + drum.stl",
-                        description="Write in.drum and drum.stl. The drum is a rotating mesh "
-                                    "with end walls (LIGGGHTS mesh walls cannot cross a "
-                                    "periodic boundary). Run it with 'liggghts -in in.drum'; "
-                                    "read its dump with drumctl.trajectory.read_liggghts_dump "
-                                    "(the first warmup_revolutions x samples_per_revolution "
-                                    "frames are warm-up).")
+    lig = ex.add_parser("liggghts", help="LIGGGHTS 3.8 deck in.drum + drum.stl, caps.stl",
+                        description="Write in.drum, drum.stl (the cylinder) and caps.stl (the "
+                                    "end walls, a material of their own so that "
+                                    "drum.end_wall_friction carries over). The drum is a "
+                                    "rotating mesh with end walls (LIGGGHTS mesh walls cannot "
+                                    "cross a periodic boundary). Run it with 'liggghts -in "
+                                    "in.drum'; read its dump with "
+                                    "drumctl.trajectory.read_liggghts_dump (the first "
+                                    "warmup_revolutions x samples_per_revolution frames are "
+                                    "warm-up).")
     lig.add_argument("scene", metavar="SCENE.toml", type=Path, nargs="?",
                      help="scene file (default: the built-in paper drum)")
     lig.add_argument("-o", "--output", type=Path, required=True, metavar="DIR")
@@ -41,7 +44,7 @@ def _liggghts(args) -> int:
         print("note: the scene has a periodic axis; the LIGGGHTS case has end walls turning "
               "with the drum (compare with axial = \"walls\" in drumctl)")
     info = export_liggghts(scene, args.output, segments=args.segments)
-    print(f"wrote {info['deck']} and {info['mesh']}: dump every {info['dump_every']} steps "
-          f"({info['samples_per_revolution']} per revolution)")
+    print(f"wrote {info['deck']}, {info['mesh']} and {info['caps']}: dump every "
+          f"{info['dump_every']} steps ({info['samples_per_revolution']} per revolution)")
     print(f"run: cd {args.output} && liggghts -in in.drum")
     return 0

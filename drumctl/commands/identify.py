@@ -155,12 +155,22 @@ def _analyze(args) -> int:
     mix_txt = "inf" if math.isinf(mix) else f"{mix:.1f}"
     print(f"SLEM = {slem:.4f}, mixing time (1 %) = {mix_txt} steps of "
           f"{model.lag_revolutions:g} rev")
-    regime, why = an.regime_guess(summary.value, model.rpm, model.scene, explain=True)
-    print(f"regime guess: {regime} ({why})")
+    print(_regime_line(model))
     if args.plots is not None:
         written = _plots(model, args.plots, U[:, 0])
         print("plots: " + ", ".join(str(p) for p in written))
     return 0
+
+
+def _regime_line(model) -> str:
+    """The regime the bed showed in the identification data, with the measures behind it."""
+    if model.regime is None:
+        return "regime: unknown (no velocities: identify from a run made with --velocities)"
+    m = model.meta
+    return (f"regime: {model.regime} (observed in the bed: co-rotating share "
+            f"{m['co_rotating']:.2f}, free flight {m['free_flight']:.3f}, surface "
+            f"{m['surface_curvature']:.2f} diameters off a line; thresholds in "
+            "drumctl.kinematics.THRESHOLDS)")
 
 
 def _plots(model, folder: Path, u1) -> list[Path]:

@@ -27,7 +27,8 @@ def register(sub) -> None:
                          "at --from-rpm)")
     p.add_argument("--calibration", metavar="SWEEP.csv", type=Path, default=None,
                    help="label regimes with a classifier calibrated on a sweep: CSV with "
-                        "columns rpm,cdi,label (default: the paper's rpm table, regime_guess)")
+                        "columns rpm,cdi,label (default: the regime observed in the bed at "
+                        "the nearest identified speed)")
     p.add_argument("--horizon", type=int, required=True, help="revolutions to plan")
     p.add_argument("--max-ramp", type=float, default=None,
                    help="largest speed change per revolution, rpm (default: none)")

@@ -6,7 +6,6 @@ from pathlib import Path
 
 from drumctl.errors import ValidationError
 from drumctl.scene import Scene
-from drumctl.store import save_figure
 
 
 def register(sub) -> None:
@@ -37,7 +36,9 @@ def register(sub) -> None:
                    "polar:RINGSxSECTORS (default: paper)")
     p.add_argument("--segment", type=int, default=5, metavar="REVS",
                    help="learning revolutions per checkpointed segment (default: 5)")
-    p.add_argument("--velocities", action="store_true", help="store particle velocities")
+    p.add_argument("--no-velocities", dest="velocities", action="store_false",
+                   help="do not store particle velocities (smaller files, but the regime of "
+                        "each speed is then unknown: it is read from the bed's motion)")
     p.add_argument("--workers", type=int, help="parallel jobs (default: one per core)")
     ex = p.add_mutually_exclusive_group()
     ex.add_argument("--dask", choices=["local"], help="run the jobs on a Dask LocalCluster")
@@ -78,36 +79,9 @@ def _sweep(args) -> int:
     print()
     print(result.table())
     if result.finished:
-        figure = plot_sweep(result, args.output / "cdi_vs_rpm.png")
+        from drumctl.plots import sweep_cdi
+
+        figure = sweep_cdi(result, args.output / "cdi_vs_rpm.png")
         print(f"\nCDI against rpm: {figure}")
     print(f"results: {args.output}/model_*rpm.h5, index: {args.output}/index.json")
     return 1 if result.failed else 0
-
-
-def plot_sweep(result, path: Path) -> Path:
-    """Write the CDI-vs-rpm figure of a sweep (with credible intervals and regime bands)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from drumctl import plots
-
-    done = result.finished
-    scene = Scene.from_toml(result.directory / "scene.toml")
-    fig, ax = plt.subplots(figsize=(6, 4))
-    rpm = [j.rpm for j in done]
-    plots.cdi_vs_rpm(rpm, [j.summary["cdi_corrected"] for j in done],
-                     low=[j.summary["cdi_low"] for j in done],
-                     high=[j.summary["cdi_high"] for j in done],
-                     regimes="paper", scene=scene, ax=ax)
-    ax.plot(rpm, [j.summary["cdi"] for j in done], "o", mfc="none", color="0.3",
-            label="CDI of the estimated P (eq. 19)")
-    ax.plot(rpm, [j.summary["cdi_resolved"] for j in done], "s", mfc="none", color="C0",
-            ms=4, label="resolved modes only")
-    ax.lines[0].set_label("bias-corrected, 95 % interval")
-    ax.legend(fontsize=7, loc="best")
-    fig.tight_layout()
-    save_figure(fig, path, dpi=120)
-    plt.close(fig)
-    return path

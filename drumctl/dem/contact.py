@@ -35,7 +35,8 @@ from numba import njit, prange
 P_E_PP, P_G_PP, P_B_PP, P_MU_PP, P_MUR_PP = 0, 1, 2, 3, 4
 P_E_W, P_G_W, P_B_W, P_MU_W, P_MUR_W = 5, 6, 7, 8, 9
 P_DRUM_R, P_LENGTH, P_GRAVITY, P_SKIN, P_INV_RMIN = 10, 11, 12, 13, 14
-N_PARAMS = 15
+P_MU_END = 15
+N_PARAMS = 16
 
 FASTMATH = {"contract": True, "arcp": True, "nsz": True}
 """LLVM fast-math flags of the force kernels: fused multiply-adds and reciprocal
@@ -102,6 +103,7 @@ def make_params(scene, skin: float, *, wall_youngs_modulus=None, wall_poisson_ra
     prm[P_MU_PP], prm[P_MUR_PP] = mat.friction, mat.rolling_friction
     prm[P_E_W], prm[P_G_W], prm[P_B_W] = e_w, g_w, beta
     prm[P_MU_W], prm[P_MUR_W] = scene.drum.wall_friction, mat.rolling_friction
+    prm[P_MU_END] = scene.drum.end_friction
     prm[P_DRUM_R], prm[P_LENGTH] = scene.drum.radius, scene.drum.length
     prm[P_GRAVITY] = GRAVITY if gravity is None else gravity
     prm[P_SKIN] = skin
@@ -527,7 +529,7 @@ def make_force_kernels(rolling: bool, periodic: bool):
         # the wall point under the particle moves with the drum: Omega z x (x, y)
         _wall_contact(i, 0.0, 0.0, nz, delta, -wall_w * pos[1, i], wall_w * pos[0, i], 0.0,
                       wall_w, pos, vel, omg, radius, mass, hist, frc, trq, prm[P_E_W],
-                      prm[P_G_W], prm[P_B_W], prm[P_MU_W], prm[P_MUR_W], dt)
+                      prm[P_G_W], prm[P_B_W], prm[P_MU_END], prm[P_MUR_W], dt)
         return delta / ri
 
     @kernel()

@@ -68,8 +68,8 @@ def hertz_max_overlap(mstar: float, rstar: float, estar: float, speed: float) ->
 
 
 def impact(radius, density, youngs_modulus, poisson_ratio, speed, *, restitution=1.0,
-           friction=0.0, angle=0.0, target="sphere", steps_per_contact: int = 1000
-           ) -> ImpactResult:
+           friction=0.0, angle=0.0, target="sphere", steps_per_contact: int = 1000,
+           wall_friction=None) -> ImpactResult:
     """Run one impact on the DEM kernels and measure it.
 
     Parameters
@@ -85,6 +85,9 @@ def impact(radius, density, youngs_modulus, poisson_ratio, speed, *, restitution
         Normal coefficient of restitution in (0, 1].
     friction : float
         Sliding friction coefficient (sphere-sphere and sphere-wall).
+    wall_friction : float, optional
+        Sliding friction of the wall alone (the scene's ``drum.end_wall_friction``); default
+        ``friction``.
     angle : float
         Impact angle from the normal, degrees, in [0, 90).
     target : {"sphere", "wall"}
@@ -107,6 +110,8 @@ def impact(radius, density, youngs_modulus, poisson_ratio, speed, *, restitution
                 exc=ValidationError)
     check_range("restitution", restitution, 0.0, 1.0, low_open=True, exc=ValidationError)
     check_positive("friction", friction, allow_zero=True, exc=ValidationError)
+    if wall_friction is not None:
+        check_positive("wall_friction", wall_friction, allow_zero=True, exc=ValidationError)
     check_range("angle", angle, 0.0, 90.0, high_open=True, exc=ValidationError)
     if target not in TARGETS:
         raise ValidationError(f"target = {target!r} is not allowed: use 'sphere' or 'wall'")
@@ -126,7 +131,8 @@ def impact(radius, density, youngs_modulus, poisson_ratio, speed, *, restitution
     dt = hertz_contact_time(mstar, rstar, estar, vn) / steps_per_contact
     box = 40.0 * radius
     scene = Scene(
-        drum=Drum(diameter=box, length=box, axial="walls", wall_friction=float(friction)),
+        drum=Drum(diameter=box, length=box, axial="walls", wall_friction=float(friction),
+                  end_wall_friction=None if wall_friction is None else float(wall_friction)),
         particles=Particles(count=2 if not rigid else 1, diameter=2.0 * radius,
                             density=float(density)),
         material=Material(youngs_modulus=float(youngs_modulus),

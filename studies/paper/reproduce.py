@@ -1,11 +1,12 @@
 """Reproduce the paper's Fig. 3 (CDI against rpm), Fig. 4 (u1 at 40/150/210/230 rpm) and its
-regime table, with an independent kinematic regime label per speed.
+regime table on the paper drum (end walls), with the regime observed in the bed at every speed.
 
-    python studies/paper/reproduce.py --out studies/out/paper            # 12 speeds, short runs
-    python studies/paper/reproduce.py --out DIR --revolutions 20 --warmup 2   # the paper's length
+    python studies/paper/reproduce.py --out studies/out/paper     # 15 speeds, 2 + 20 revolutions
+    python studies/paper/reproduce.py --out DIR --revolutions 5 --warmup 1   # a quick look
 
-Writes into --out: cdi_vs_rpm.png (Fig. 3), u1_paper_speeds.png (Fig. 4), regimes.md (our table
-beside the paper's, CDI and kinematic labels), results.json, and the sweep folder (resumable).
+Writes into --out: cdi_vs_rpm.png (Fig. 3), u1_paper_speeds.png (Fig. 4), regimes.md (the
+observed regimes beside the paper's table, the onset of centrifuging and its Froude number),
+results.json, and the sweep folder (resumable).
 """
 
 from __future__ import annotations
@@ -19,15 +20,19 @@ from pathlib import Path
 import numpy as np
 
 from drumctl import analysis, plots
-from drumctl.analysis import PAPER_REGIME_RPM, regime_guess
-from drumctl.commands.sweep import plot_sweep
-from drumctl.kinematics import label_trajectory
+from drumctl.analysis import PAPER_REGIME_RPM
+from drumctl.plots import sweep_cdi
+from drumctl.regimes import froude
 from drumctl.scene import Scene
 from drumctl.store import atomic_write_text, save_figure
 from drumctl.sweep import parse_rpm_list, run_sweep
 
-SPEEDS = (10.0, 40.0, 70.0, 100.0, 120.0, 150.0, 180.0, 210.0, 230.0, 260.0, 290.0, 320.0)
+SPEEDS = (10.0, 40.0, 70.0, 100.0, 120.0, 150.0, 180.0, 190.0, 200.0, 210.0, 220.0, 230.0,
+          260.0, 290.0, 320.0)
+"""The paper's 12 speeds plus 190, 200 and 220 rpm, which resolve the collapse of the CDI."""
 FIG4_SPEEDS = (40.0, 150.0, 210.0, 230.0)
+
+
 def paper_regime(rpm: float) -> str:
     """The paper's regime table (rpm bands of its drum)."""
     return next(name for name, lo, hi in PAPER_REGIME_RPM if lo <= rpm < hi)
@@ -36,9 +41,11 @@ def paper_regime(rpm: float) -> str:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", type=Path, default=Path("studies/out/paper"))
-    ap.add_argument("--revolutions", type=int, default=5, help="learning revolutions per speed")
-    ap.add_argument("--warmup", type=int, default=1, help="warm-up revolutions per speed")
-    ap.add_argument("--rpm-list", help="speeds (default: 12 speeds from 10 to 320 rpm)")
+    ap.add_argument("--revolutions", type=int, default=20,
+                    help="learning revolutions per speed (default: 20)")
+    ap.add_argument("--warmup", type=int, default=2, help="warm-up revolutions per speed "
+                    "(default: 2)")
+    ap.add_argument("--rpm-list", help="speeds (default: 15 speeds from 10 to 320 rpm)")
     ap.add_argument("--workers", type=int)
     args = ap.parse_args(argv)
 
@@ -49,31 +56,47 @@ def main(argv=None) -> int:
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    sweep = run_sweep(scene, speeds, out / "sweep", velocities=True, workers=args.workers)
+    sweep = run_sweep(scene, speeds, out / "sweep", workers=args.workers)
     t_sweep = time.perf_counter() - t0
     print(sweep.table())
-    plot_sweep(sweep, out / "cdi_vs_rpm.png")
+    sweep_cdi(sweep, out / "cdi_vs_rpm.png")
 
     rows = []
     models = {m.rpm: m for m in sweep.models()}
     for job in sweep.finished:
         m = models[job.rpm]
-        kin = label_trajectory(sweep.trajectory(job.rpm))
         sigma = analysis.spatial_modes(m.P)[0]
-        rows.append({"rpm": job.rpm, "paper": paper_regime(job.rpm),
-                     "cdi_label": regime_guess(job.summary["cdi"], rpm=job.rpm, scene=scene),
-                     "kinematic": kin.label, **job.summary, "sigma1": float(sigma[0]),
-                     "co_rotating": kin.co_rotating_fraction,
-                     "free_flight": kin.free_flight_fraction,
-                     "angle_of_repose": kin.angle_of_repose,
-                     "surface_curvature": kin.surface_curvature,
+        u1 = analysis.spatial_modes(m.P)[1][:, 0]
+        rows.append({"rpm": job.rpm, "froude": float(froude(job.rpm, scene.drum.radius)),
+                     "paper": paper_regime(job.rpm), "observed": m.regime or "unknown",
+                     **job.summary, "sigma1": float(sigma[0]),
+                     "u1_max_abs": float(np.max(np.abs(u1))),
+                     "free_flight": float(m.meta.get("free_flight", np.nan)),
+                     "angle_of_repose": float(m.meta.get("angle_of_repose", np.nan)),
+                     "surface_curvature": float(m.meta.get("surface_curvature", np.nan)),
+                     "co_rotating_per_revolution": np.asarray(
+                         m.meta.get("co_rotating_per_revolution", [])).tolist(),
                      "wall_time": job.wall_time})
     _fig4(models, out / "u1_paper_speeds.png")
     t_total = time.perf_counter() - t0
     table = _regime_table(rows)
     resumed = sum(j.status == "skipped" for j in sweep.finished)
+    onset = next((r for r in rows if r["observed"] == "centrifuging"), None)
+    peak = max(rows, key=lambda r: r["cdi"]) if rows else None
+    onset_text = ("No speed centrifuged." if onset is None else
+                  f"The bed centrifuges from {onset['rpm']:g} rpm (Froude number "
+                  f"{onset['froude']:.2f}; the paper's table: 230 rpm, Froude "
+                  f"{float(froude(230.0, scene.drum.radius)):.2f}). The CDI peaks at "
+                  f"{peak['cdi']:.2f} ({peak['rpm']:g} rpm, {peak['observed']}); at the "
+                  f"centrifuging speeds it is "
+                  + ", ".join(f"{r['cdi']:.2f}" for r in rows if r["observed"] == "centrifuging")
+                  + ".")
     text = (f"# Paper reproduction: {len(rows)} speeds, {args.warmup} warm-up + "
             f"{args.revolutions} learning revolutions each\n\n"
+            f"The paper drum ({scene.drum.diameter * 1000:g} mm x "
+            f"{scene.drum.length * 1000:g} mm, axial = {scene.drum.axial!r}), "
+            f"{scene.particles.count} particles, dt = {scene.time_step:.3g} s "
+            f"({scene.time_step_fraction:.2f} of the Rayleigh step). {onset_text}\n\n"
             f"Wall time of this invocation: sweep {t_sweep:.0f} s, total {t_total:.0f} s"
             f" ({resumed} of {len(rows)} speeds resumed from an earlier run). DEM job wall "
             f"times, summed over speeds: {sum(r['wall_time'] for r in rows):.0f} s (longest "
@@ -83,6 +106,8 @@ def main(argv=None) -> int:
     atomic_write_text(out / "results.json", json.dumps(
         {"speeds": rows, "wall_time_sweep": t_sweep, "wall_time_total": t_total,
          "revolutions": args.revolutions, "warmup": args.warmup,
+         "scene": scene.to_dict(), "centrifuging_from_rpm": None if onset is None else
+         onset["rpm"],
          "failed": [{"rpm": j.rpm, "error": j.error} for j in sweep.failed]}, indent=1))
     print(text)
     return 0 if not sweep.failed else 1
@@ -99,22 +124,23 @@ def _fig4(models, path):
     for k, (ax, m) in enumerate(zip(axes.flat, picks)):
         u1 = analysis.spatial_modes(m.P)[1][:, 0]
         plots.cell_map(m.grid, u1, ax=ax, legend=(k == len(picks) - 1),
-                       title=f"{m.rpm:g} rpm ({paper_regime(m.rpm)})")
+                       title=f"{m.rpm:g} rpm ({m.regime or 'unknown'}; paper: "
+                             f"{paper_regime(m.rpm)})")
     fig.tight_layout()
     save_figure(fig, path, dpi=100)
     plt.close(fig)
 
 
 def _regime_table(rows) -> str:
-    head = ("| rpm | paper | CDI label | kinematic label | CDI (eq. 19) | bias-corrected [95 %] | "
-            "resolved | sigma1 | co-rotating | free flight | angle of repose (deg) |")
-    lines = [head, "|" + "---|" * 11]
+    head = ("| rpm | Froude | paper | observed | CDI (eq. 19) | bias-corrected [95 %] | "
+            "resolved | sigma1 | max abs u1 | co-rotating | free flight | angle of repose (deg) |")
+    lines = [head, "|" + "---|" * 12]
     for r in rows:
         lines.append(
-            f"| {r['rpm']:g} | {r['paper']} | {r['cdi_label']} | {r['kinematic']} | "
+            f"| {r['rpm']:g} | {r['froude']:.2f} | {r['paper']} | {r['observed']} | "
             f"{r['cdi']:.2f} | {r['cdi_corrected']:.2f} [{r['cdi_low']:.2f}, "
             f"{r['cdi_high']:.2f}] | {r['cdi_resolved']:.2f} | {r['sigma1']:.3f} | "
-            f"{r['co_rotating']:.2f} | {r['free_flight']:.3f} | "
+            f"{r['u1_max_abs']:.3f} | {r['co_rotating']:.2f} | {r['free_flight']:.3f} | "
             f"{_num(r['angle_of_repose'])} |")
     return "\n".join(lines)
 

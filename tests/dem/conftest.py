@@ -10,7 +10,7 @@ def tiny_scene(**run) -> Scene:
     values = {"time_step_fraction": 0.3, "rpm": 60.0, "revolutions": 1, "warmup_revolutions": 0,
               "settle_time": 0.6, "samples_per_revolution": 4}
     values.update(run)
-    return Scene().updated(drum={"diameter": 0.04, "length": 0.012},
+    return Scene().updated(drum={"diameter": 0.04, "length": 0.012, "axial": "periodic"},
                            particles={"count": 224}, run=values)
 
 

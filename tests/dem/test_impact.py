@@ -94,6 +94,19 @@ def test_4_oblique_impact_gross_sliding(angle):
     assert res.normal_restitution == pytest.approx(e, rel=TOL)
 
 
+def test_end_wall_has_its_own_friction():
+    # the same gross-sliding impact on the end wall, first with mu = 0.092 on the wall alone,
+    # then frictionless while the particles (and the drum's cylinder) keep mu = 0.3
+    R, rho, v, mu, angle = 0.0025, 4000.0, 3.9, 0.092, 60.0
+    vn = v * math.cos(math.radians(angle))
+    res = impact(R, rho, 3.8e11, 0.23, v, friction=0.3, wall_friction=mu, angle=angle,
+                 target="wall")
+    assert res.rebound_spin == pytest.approx(2.5 * mu * 2.0 * vn / R, rel=TOL)
+    free = impact(R, rho, 3.8e11, 0.23, v, friction=0.3, wall_friction=0.0, angle=angle,
+                  target="wall")
+    assert free.rebound_spin == 0.0 and free.tangential_restitution == pytest.approx(1.0)
+
+
 def test_sticking_impact_rolls_less_than_the_sliding_formula():
     # below the gross-sliding angle, friction cannot act for the whole contact: the spin stays
     # below the sliding value (a check that the test above could fail)

@@ -1,0 +1,302 @@
+"""The DEM time step from evidence: the paper drum at several time-step fractions and seeds.
+
+    python studies/timestep.py --out studies/out/timestep [--speeds 40,150,260]
+        [--fractions 0.1,0.2,0.3,0.4,0.5] [--seeds 3] [--revolutions 12] [--warmup 2]
+        [--workers 2]
+
+The paper drum with end walls (``Scene.paper()``, every value but the time step), at a rolling,
+a cataracting and a centrifuging speed. Every seed settles its own bed (its own random fill) at
+the reference fraction (the smallest); each (seed, speed, fraction) run starts from that bed at
+rest and is recorded from the start with velocities, ``--warmup`` revolutions then
+``--revolutions`` learning revolutions. Measured per run, on the learning window:
+
+* P (88 cells, lag one revolution) and its CDI (eq. 19);
+* the occupancy of the cells (mean share of particles per cell);
+* the dynamic angle of repose (mean over samples, :func:`drumctl.kinematics.surface_angle`);
+* the lock-in revolution: the first revolution (from the start, warm-up included) whose mean
+  co-rotating share is at least the centrifuging threshold (none if the bed never locks in).
+
+Each fraction is compared with the reference fraction of the same seed (column TV of P over the
+reference's columns with exits, |delta CDI|, occupancy TV, |delta angle|, |delta lock-in|). The
+runs of one bed at two time steps follow different chaotic trajectories after a few revolutions,
+so this is a comparison of statistics, and its yardstick is the **seed spread**: the same
+measures between the reference runs of two different seeds (every pair). A fraction is
+*indistinguishable* at a speed when, for every measure, its largest difference over the seeds is
+no larger than the largest seed-to-seed difference (for the lock-in: within one revolution of
+it). Cost: CPU seconds per simulated revolution, as a ratio to the reference's, from the same
+invocation.
+
+Runs are cached in ``--out/runs`` under names that hold every setting, so a re-run resumes.
+"""
+
+from __future__ import annotations
+
+import os
+
+# One core per run: BLAS threads must be fixed before numpy loads its BLAS.
+for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_v, "1")
+
+import argparse  # noqa: E402
+import itertools  # noqa: E402
+import json  # noqa: E402
+import math  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from concurrent.futures import ProcessPoolExecutor  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+MEASURES = ("col_tv", "cdi", "occupancy_tv", "angle", "lock_in")
+
+
+def float_list(text: str) -> list[float]:
+    try:
+        vals = sorted({float(v) for v in text.split(",") if v.strip()})
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: comma-separated numbers") from None
+    if not vals or vals[0] <= 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: positive numbers are required")
+    return vals
+
+
+def _scene(seed: int, fraction: float, rpm: float = 40.0):
+    from drumctl.scene import Scene
+
+    return Scene.paper().updated(run={"time_step_fraction": fraction, "seed": seed,
+                                      "rpm": rpm})
+
+
+def _bed_path(out: Path, seed: int, fraction: float) -> Path:
+    return out / "runs" / f"bed_seed{seed}_f{fraction:g}.h5"
+
+
+def _run_path(out: Path, job) -> Path:
+    seed, rpm, frac, warm, revs = job
+    return out / "runs" / f"run_seed{seed}_{rpm:g}rpm_f{frac:g}_w{warm}_r{revs}.h5"
+
+
+def _settle(args):
+    out, seed, fraction = args
+    import warnings
+
+    from drumctl import dem
+
+    path = _bed_path(out, seed, fraction)
+    if not path.exists():
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # fractions above 0.3 warn; that is the point
+            dem.settle(_scene(seed, fraction), progress=False).write(path)
+    return str(path)
+
+
+def _run(args):
+    """One DEM run (cached); returns its CPU seconds per revolution."""
+    out, job, ref_fraction = args
+    import warnings
+
+    import numba
+
+    from drumctl import dem
+    from drumctl.trajectory import Trajectory
+
+    numba.set_num_threads(1)
+    seed, rpm, frac, warm, revs = job
+    path = _run_path(out, job)
+    cost_path = path.with_suffix(".json")
+    if path.exists() and cost_path.exists():
+        try:
+            Trajectory.read(path)
+            return json.loads(cost_path.read_text())
+        except Exception:  # noqa: BLE001 - a damaged cache entry is run again
+            pass
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        scene = _scene(seed, frac, rpm)
+    bed = dem.Bed.read(_bed_path(out, seed, ref_fraction))
+    c0, t0 = time.process_time(), time.perf_counter()
+    dem.run(scene, bed=bed, warmup_revolutions=0, revolutions=warm + revs, velocities=True,
+            output=path, progress=False)
+    cost = {"cpu_per_rev": (time.process_time() - c0) / (warm + revs),
+            "wall_per_rev": (time.perf_counter() - t0) / (warm + revs),
+            "time_step": scene.time_step, "steps_per_revolution": scene.steps_per_revolution}
+    cost_path.write_text(json.dumps(cost))
+    return cost
+
+
+def statistics(path: Path, warm: int) -> dict:
+    """P, CDI, occupancy, angle of repose and lock-in revolution of one cached run."""
+    from drumctl import analysis, markov
+    from drumctl.cells import CellGrid
+    from drumctl.kinematics import THRESHOLDS, sample_measures
+    from drumctl.trajectory import Trajectory
+
+    tr = Trajectory.read(path)
+    spr = tr.samples_per_revolution
+    grid = CellGrid.paper(tr.scene.drum.diameter)
+    learn = tr.select(slice(warm * spr, None))
+    cells = grid.assign(learn.cross_section, drop_outside=True)
+    model = markov.estimate(cells, spr, rpm=float(tr.rpm[0]), grid=grid,
+                            samples_per_revolution=spr, n_cells=grid.n_cells)
+    occ = np.bincount(cells[cells >= 0].ravel(), minlength=grid.n_cells).astype(float)
+    m = sample_measures(tr)
+    revs = (tr.n_samples - 1) // spr
+    co = m["co_rotating"][:revs * spr].reshape(revs, spr).mean(axis=1)
+    locked = np.flatnonzero(co >= THRESHOLDS["co_rotating"])
+    angle = m["angle_of_repose"][warm * spr:]
+    return {"P": model.P, "exits": np.asarray(model.counts).sum(axis=0) > 0,
+            "cdi": analysis.cdi(model.P), "occupancy": occ / occ.sum(),
+            "angle": float(np.nanmean(angle)) if np.any(np.isfinite(angle)) else math.nan,
+            "lock_in": int(locked[0]) + 1 if locked.size else None,
+            "co_rotating_per_revolution": co}
+
+
+def differences(a: dict, b: dict) -> dict:
+    """The study's measures between two runs' statistics (``b`` is the reference)."""
+    cols = np.flatnonzero(b["exits"])
+    col_tv = float(np.mean(0.5 * np.abs(a["P"][:, cols] - b["P"][:, cols]).sum(axis=0)))
+    if a["lock_in"] is None and b["lock_in"] is None:
+        lock = 0.0
+    elif a["lock_in"] is None or b["lock_in"] is None:
+        lock = math.inf
+    else:
+        lock = float(abs(a["lock_in"] - b["lock_in"]))
+    return {"col_tv": col_tv, "cdi": abs(a["cdi"] - b["cdi"]),
+            "occupancy_tv": float(0.5 * np.abs(a["occupancy"] - b["occupancy"]).sum()),
+            "angle": abs(a["angle"] - b["angle"]), "lock_in": lock}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", type=Path, default=Path("studies/out/timestep"))
+    ap.add_argument("--speeds", type=float_list, default=[40.0, 150.0, 260.0])
+    ap.add_argument("--fractions", type=float_list, default=[0.1, 0.2, 0.3, 0.4, 0.5],
+                    help="time step / Rayleigh step; the smallest is the reference")
+    ap.add_argument("--seeds", type=int, default=3, help="beds (random fills) per setting")
+    ap.add_argument("--revolutions", type=int, default=12, help="learning revolutions")
+    ap.add_argument("--warmup", type=int, default=2)
+    ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    args = ap.parse_args(argv)
+    if args.seeds < 2:
+        ap.error("--seeds must be at least 2 (the yardstick is the seed spread)")
+    out = args.out
+    (out / "runs").mkdir(parents=True, exist_ok=True)
+    ref = args.fractions[0]
+    seeds = [101 + k for k in range(args.seeds)]
+    jobs = [(s, rpm, f, args.warmup, args.revolutions)
+            for rpm in args.speeds for f in args.fractions for s in seeds]
+    # the most expensive first (slow drum, small step), so the pool ends evenly
+    jobs.sort(key=lambda j: -(60.0 / j[1]) / j[2])
+    t0 = time.perf_counter()
+    import multiprocessing
+
+    ctx = multiprocessing.get_context("spawn")  # no forked numba or thread state
+    with ProcessPoolExecutor(max_workers=args.workers, mp_context=ctx) as pool:
+        list(pool.map(_settle, [(out, s, ref) for s in seeds]))
+        costs = dict(zip(jobs, pool.map(_run, [(out, j, ref) for j in jobs])))
+    wall = time.perf_counter() - t0
+
+    import warnings
+
+    from drumctl.scene import SceneWarning
+
+    warnings.simplefilter("ignore", SceneWarning)  # the large fractions warn, by design
+    stats = {j: statistics(_run_path(out, j), args.warmup) for j in jobs}
+    rows, verdicts = [], {}
+    for rpm in args.speeds:
+        refs = [stats[(s, rpm, ref, args.warmup, args.revolutions)] for s in seeds]
+        spread = [differences(a, b) for a, b in itertools.combinations(refs, 2)]
+        yard = {k: max(d[k] for d in spread) for k in MEASURES}
+        ref_cost = np.mean([costs[(s, rpm, ref, args.warmup, args.revolutions)]["cpu_per_rev"]
+                            for s in seeds])
+        for f in args.fractions:
+            runs = [(s, rpm, f, args.warmup, args.revolutions) for s in seeds]
+            row = {"rpm": rpm, "fraction": f, "time_step": costs[runs[0]]["time_step"],
+                   "cost_ratio": float(np.mean([costs[j]["cpu_per_rev"] for j in runs])
+                                       / ref_cost),
+                   "cdi_mean": float(np.mean([stats[j]["cdi"] for j in runs])),
+                   "angle_mean": float(np.mean([stats[j]["angle"] for j in runs])),
+                   "lock_in": [stats[j]["lock_in"] for j in runs]}
+            if f != ref:
+                diffs = [differences(stats[j], refs[k]) for k, j in enumerate(runs)]
+                worst = {k: max(d[k] for d in diffs) for k in MEASURES}
+                ok = {k: worst[k] <= yard[k] + (1.0 if k == "lock_in" else 0.0)
+                      for k in MEASURES}
+                row.update({f"{k}_worst": worst[k] for k in MEASURES})
+                row["indistinguishable"] = all(ok.values())
+                row["failing"] = [k for k in MEASURES if not ok[k]]
+                verdicts.setdefault(f, []).append(row["indistinguishable"])
+            row.update({f"{k}_seed_spread": yard[k] for k in MEASURES})
+            rows.append(row)
+    largest = max([f for f, v in verdicts.items() if all(v)] + [ref])
+    _print(rows)
+    print(f"\nlargest fraction indistinguishable from {ref:g} at every speed: {largest:g}")
+    print(f"wall time of this invocation: {wall:.0f} s on {args.workers} workers")
+    payload = {"speeds": args.speeds, "fractions": args.fractions, "seeds": seeds,
+               "revolutions": args.revolutions, "warmup": args.warmup, "reference": ref,
+               "rows": rows, "largest_indistinguishable": largest, "wall_time": wall}
+    from drumctl.store import atomic_write_text
+
+    atomic_write_text(out / "timestep.json", json.dumps(payload, indent=1, default=_plain))
+    _plot(rows, args, out / "timestep.png")
+    return 0
+
+
+def _plain(x):
+    if isinstance(x, np.generic):
+        return x.item()
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if x == math.inf:
+        return "inf"
+    raise TypeError(type(x).__name__)
+
+
+def _print(rows) -> None:
+    head = (f"{'rpm':>5} {'frac':>5} {'dt s':>9} {'cost':>5} {'CDI':>6} {'angle':>6} "
+            f"{'colTV':>13} {'dCDI':>11} {'occTV':>13} {'dangle':>11} {'lock-in':>12}  verdict")
+    print(head)
+    print("-" * len(head))
+    def pair(r, k, fmt):
+        if f"{k}_worst" not in r:
+            return f"({format(r[f'{k}_seed_spread'], fmt)})"
+        return f"{format(r[f'{k}_worst'], fmt)}/{format(r[f'{k}_seed_spread'], fmt)}"
+
+    for r in rows:
+        verdict = ("reference" if "indistinguishable" not in r else
+                   "same" if r["indistinguishable"] else "differs: " + ",".join(r["failing"]))
+        print(f"{r['rpm']:5g} {r['fraction']:5g} {r['time_step']:9.3g} {r['cost_ratio']:5.2f} "
+              f"{r['cdi_mean']:6.2f} {r['angle_mean']:6.1f} {pair(r, 'col_tv', '.3f'):>13} "
+              f"{pair(r, 'cdi', '.2f'):>11} {pair(r, 'occupancy_tv', '.3f'):>13} "
+              f"{pair(r, 'angle', '.1f'):>11} {str(r['lock_in']):>12}  {verdict}")
+    print("(worst over seeds against the same seed's reference / largest seed-to-seed spread)")
+
+
+def _plot(rows, args, path: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    from drumctl.store import save_figure
+
+    keys = [("col_tv", "column TV of P"), ("cdi", "|delta CDI|"),
+            ("occupancy_tv", "occupancy TV"), ("angle", "|delta angle| (deg)")]
+    fig, axes = plt.subplots(1, len(keys), figsize=(4.0 * len(keys), 3.4))
+    for ax, (k, label) in zip(axes, keys):
+        for c, rpm in enumerate(args.speeds):
+            sel = [r for r in rows if r["rpm"] == rpm and f"{k}_worst" in r]
+            ax.plot([r["fraction"] for r in sel], [r[f"{k}_worst"] for r in sel], "o-",
+                    color=f"C{c}", label=f"{rpm:g} rpm")
+            ax.axhline(sel[0][f"{k}_seed_spread"], color=f"C{c}", ls=":", lw=1)
+        ax.set_xlabel("time step / Rayleigh step")
+        ax.set_ylabel(label)
+        ax.set_ylim(bottom=0)
+    axes[0].legend(fontsize=7, title="dotted: seed spread", title_fontsize=7)
+    fig.suptitle(f"paper drum, {args.revolutions} learning revolutions, {len(rows) and args.seeds}"
+                 f" seeds: difference to the {args.fractions[0]:g} reference", fontsize=9)
+    fig.tight_layout()
+    save_figure(fig, path, dpi=110)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
