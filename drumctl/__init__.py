@@ -3,8 +3,14 @@
 numba DEM -> trajectories -> Markov operator P per drum speed -> analysis (modes, CDI, SVD of
 P - I) -> speed-scheduled surrogate S(k+1) = P(w_k) S(k) -> speed schedules designed with cvxpy.
 
-The main classes are importable from here; heavy modules (numba, cvxpy, matplotlib) load only
-when one of their names is first used, so ``import drumctl`` stays quick.
+The main classes and functions are importable from here; the modules behind them (numba,
+cvxpy, matplotlib come with them) load only when one of their names is first used, so ``import
+drumctl`` stays quick. The layers, bottom up: :mod:`drumctl.errors`, :mod:`drumctl.units`,
+:mod:`drumctl.stochastic`, :mod:`drumctl.store`; :mod:`drumctl.scene`; :mod:`drumctl.dem`,
+:mod:`drumctl.trajectory`, :mod:`drumctl.cells`; :mod:`drumctl.analysis`,
+:mod:`drumctl.regimes`, :mod:`drumctl.kinematics`; :mod:`drumctl.markov`;
+:mod:`drumctl.surrogate`, :mod:`drumctl.regions`, :mod:`drumctl.linear`; :mod:`drumctl.schedule`;
+:mod:`drumctl.sweep`, :mod:`drumctl.quickstart`; the command line in :mod:`drumctl.cli`.
 """
 
 __version__ = "0.1.0"
@@ -23,15 +29,24 @@ from drumctl.errors import (  # noqa: E402
 from drumctl.scene import Scene  # noqa: E402
 
 _LAZY = {
+    # data and identification
     "Trajectory": "drumctl.trajectory",
     "read_liggghts_dump": "drumctl.trajectory",
     "CellGrid": "drumctl.cells",
     "TransitionModel": "drumctl.markov",
     "estimate": "drumctl.markov",
     "estimate_from_trajectory": "drumctl.markov",
+    "chapman_kolmogorov": "drumctl.markov",
+    # the surrogate and what it steers
     "SpeedScheduledModel": "drumctl.surrogate",
-    "run_sweep": "drumctl.sweep",
     "design_schedule": "drumctl.schedule",
+    "regime_target": "drumctl.schedule",
+    "distribution_target": "drumctl.schedule",
+    "mixing_target": "drumctl.schedule",
+    "RegimeClassifier": "drumctl.regimes",
+    # many runs, and the main job
+    "run_sweep": "drumctl.sweep",
+    "quickstart": "drumctl.quickstart",
 }
 
 

@@ -8,7 +8,9 @@
   movement per step.
 * Stationary distribution (GTH elimination), second-largest eigenvalue modulus, mixing time, and
   propagation ``S_k = P^k S_0``.
-* The paper's regime table as speed bands (:func:`regime_bands`), a reference for plots.
+
+This is the array layer under the models: it takes bare matrices and never imports a model
+(:mod:`drumctl.markov`, :mod:`drumctl.surrogate` build on it).
 """
 
 from __future__ import annotations
@@ -19,13 +21,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from drumctl.errors import ValidationError
-
-REGIMES = ("rolling", "cascading", "cataracting", "centrifuging")
-
-# The paper's regime table for its drum (D = 100 mm, 2000 particles of 3 mm, 35 % fill), rpm.
-PAPER_REGIME_RPM = (("rolling", 0.0, 120.0), ("cascading", 120.0, 180.0),
-                    ("cataracting", 180.0, 230.0), ("centrifuging", 230.0, math.inf))
+from drumctl.errors import ValidationError, is_integer
+from drumctl.stochastic import check_distribution, check_stochastic, tv_distance
 
 
 def _as_matrix(P, name: str = "P", stochastic: bool = True) -> np.ndarray:
@@ -36,8 +33,6 @@ def _as_matrix(P, name: str = "P", stochastic: bool = True) -> np.ndarray:
         raise ValidationError(f"{name} has dtype {A.dtype}; a real matrix is required")
     A = np.asarray(A, dtype=float)
     if stochastic:
-        from drumctl.markov import check_stochastic
-
         check_stochastic(A, name, atol=1e-6)
     elif not np.all(np.isfinite(A)):
         raise ValidationError(f"{name} holds non-finite entries")
@@ -117,6 +112,13 @@ def eigen_modes(P) -> EigenModes:
 def modes(P, vectors: bool = False):
     """Magnitudes and normalised frequencies of the eigenvalues of P (eqs. 12-15), sorted.
 
+    Parameters
+    ----------
+    P : array_like, shape (n, n)
+        Column-stochastic.
+    vectors : bool
+        Also return the right eigenvectors.
+
     Returns
     -------
     r, omega : ndarray, shape (n,)
@@ -151,23 +153,41 @@ def cdi(P, r_min: float = 0.0) -> float:
         this is the *resolved* CDI, which leaves out modes that sampling noise makes up.
     """
     A = _as_matrix(P)
-    return float(_cdi_from_eigs(np.linalg.eigvals(A), r_min))
+    return float(cdi_from_eigenvalues(np.linalg.eigvals(A), r_min))
 
 
-def _cdi_from_eigs(w, r_min=0.0):
+def cdi_from_eigenvalues(w, r_min: float = 0.0):
+    """CDI ``sum_i r_i |omega_i|`` of given eigenvalues (the last axis holds one spectrum).
+
+    Parameters
+    ----------
+    w : array_like of complex, shape (..., n)
+        Eigenvalues, e.g. of a stack of posterior samples of P.
+    r_min : float
+        Sum only modes with ``r > r_min`` (see :func:`cdi`).
+    """
+    w = np.asarray(w)
     r = np.abs(w)
     om = np.arctan2(w.imag, w.real)
     return np.sum(np.where(r > r_min, r * np.abs(om), 0.0), axis=-1)
 
 
 def cdi_many(Ps, r_min: float = 0.0) -> np.ndarray:
-    """CDI of a stack of matrices, shape (m, n, n) -> (m,) (one batched LAPACK call)."""
+    """CDI of a stack of matrices, shape (m, n, n) -> (m,) (one batched LAPACK call).
+
+    Parameters
+    ----------
+    Ps : array_like, shape (m, n, n)
+        Finite matrices.
+    r_min : float
+        Sum only modes with ``r > r_min`` (see :func:`cdi`).
+    """
     A = np.asarray(Ps, dtype=float)
     if A.ndim != 3 or A.shape[1] != A.shape[2]:
         raise ValidationError(f"Ps has shape {A.shape}; (m, n, n) is required")
     if not np.all(np.isfinite(A)):
         raise ValidationError("Ps holds NaN or infinite entries; finite matrices are required")
-    return _cdi_from_eigs(np.linalg.eigvals(A), r_min)
+    return cdi_from_eigenvalues(np.linalg.eigvals(A), r_min)
 
 
 # ---------------------------------------------------------------------- spatial modes
@@ -188,6 +208,13 @@ def _fix_signs(U: np.ndarray) -> np.ndarray:
 
 def spatial_modes(P, right: bool = False):
     """SVD of ``P - I`` (paper eqs. 20-26).
+
+    Parameters
+    ----------
+    P : array_like, shape (n, n)
+        Column-stochastic.
+    right : bool
+        Also return the right singular vectors.
 
     Returns
     -------
@@ -217,13 +244,25 @@ def spatial_modes(P, right: bool = False):
 
 
 def singular_values(P) -> np.ndarray:
-    """Singular values of ``P - I``, decreasing (no vectors: cheap enough for posteriors)."""
+    """Singular values of ``P - I``, decreasing (no vectors: cheap enough for posteriors).
+
+    Parameters
+    ----------
+    P : array_like, shape (n, n)
+        Column-stochastic.
+    """
     A = _as_matrix(P)
     return np.linalg.svd(A - np.eye(A.shape[0]), compute_uv=False)
 
 
 def u1(P) -> np.ndarray:
-    """The dominant spatial pattern ``u_1`` (first column of :func:`spatial_modes`)."""
+    """The dominant spatial pattern ``u_1`` (first column of :func:`spatial_modes`).
+
+    Parameters
+    ----------
+    P : array_like, shape (n, n)
+        Column-stochastic.
+    """
     return spatial_modes(P)[1][:, 0]
 
 
@@ -233,6 +272,11 @@ def isolated_states(P) -> np.ndarray:
 
     These are the unvisited cells of an identified model; they are left out of the stationary
     distribution, SLEM and mixing time.
+
+    Parameters
+    ----------
+    P : array_like, shape (n, n)
+        Column-stochastic.
     """
     A = _as_matrix(P)
     off = A - np.diag(np.diag(A))
@@ -240,7 +284,13 @@ def isolated_states(P) -> np.ndarray:
 
 
 def closed_classes(P) -> list[np.ndarray]:
-    """The closed (recurrent) communicating classes of P, as arrays of state indices."""
+    """The closed (recurrent) communicating classes of P, as arrays of state indices.
+
+    Parameters
+    ----------
+    P : array_like, shape (n, n)
+        Column-stochastic.
+    """
     from scipy.sparse.csgraph import connected_components
 
     A = _as_matrix(P)
@@ -346,6 +396,61 @@ def stationary_distribution(P, S0=None) -> np.ndarray:
     return pi / pi.sum()
 
 
+def largest_connected_set(C, weights=None) -> np.ndarray:
+    """States of the largest strongly connected set of the transition graph ``C > 0``.
+
+    Parameters
+    ----------
+    C : array_like, shape (n, n)
+        Counts (or probabilities) ``C[to, from]``; an edge wherever an entry is positive.
+    weights : array_like, shape (n,), optional
+        Size of a set = the sum of its states' weights (e.g. the occupation of the cells);
+        default: the number of states.
+
+    Returns
+    -------
+    ndarray of int
+        The states of the heaviest set (the first on a tie), sorted.
+    """
+    from scipy.sparse.csgraph import connected_components
+
+    A = np.asarray(C)
+    if A.ndim != 2 or A.shape[0] != A.shape[1]:
+        raise ValidationError(f"C has shape {A.shape}; a square (n, n) matrix is required")
+    _, label = connected_components(A > 0, directed=True, connection="strong")
+    w = np.ones(A.shape[0]) if weights is None else np.asarray(weights, dtype=float)
+    if w.shape != (A.shape[0],):
+        raise ValidationError(f"weights has shape {w.shape}; ({A.shape[0]},) is required")
+    size = np.bincount(label, weights=w, minlength=label.max() + 1)
+    return np.flatnonzero(label == int(np.argmax(size)))
+
+
+def connected_stationary(P, C, weights=None) -> np.ndarray:
+    """Stationary distribution of ``P`` on the largest strongly connected set of ``C``.
+
+    An estimated P can have traps: a cell some particle entered in the last revolution of the
+    data and never left keeps its self-loop, is absorbing, and the long-run limit of the whole
+    chain then drains into it. As in Markov-state-model practice, P is restricted to the
+    largest strongly connected set of counted transitions (:func:`largest_connected_set`), its
+    columns renormalised, and the result embedded in all states (zero elsewhere).
+
+    Parameters
+    ----------
+    P : array_like, shape (n, n)
+        Column-stochastic.
+    C : array_like, shape (n, n)
+        The counts P was estimated from, ``C[to, from]``.
+    weights : array_like, shape (n,), optional
+        Which set is largest (see :func:`largest_connected_set`).
+    """
+    A = _as_matrix(P)
+    keep = largest_connected_set(C, weights)
+    B = A[np.ix_(keep, keep)]
+    out = np.zeros(A.shape[0])
+    out[keep] = stationary_distribution(B / B.sum(axis=0, keepdims=True))
+    return out
+
+
 def _absorption(A: np.ndarray, classes) -> np.ndarray:
     n = A.shape[0]
     recurrent = np.zeros(n, dtype=bool)
@@ -371,6 +476,11 @@ def slem(P) -> float:
 
     It is 1 for a chain with several closed classes or a periodic one, and sets the asymptotic
     rate ``slem**k`` at which ``S_k`` forgets ``S_0``.
+
+    Parameters
+    ----------
+    P : array_like, shape (n, n)
+        Column-stochastic.
     """
     A = _as_matrix(P)
     keep = ~isolated_states(A)
@@ -385,6 +495,8 @@ def mixing_time(P, tol: float = 0.01, method: str = "spectral", k_max: int = 100
 
     Parameters
     ----------
+    P : array_like, shape (n, n)
+        Column-stochastic.
     tol : float
         Target in (0, 1).
     method : {"spectral", "tv"}
@@ -392,6 +504,8 @@ def mixing_time(P, tol: float = 0.01, method: str = "spectral", k_max: int = 100
         ``tol`` (asymptotic; ``inf`` when slem = 1). ``"tv"``: the smallest k with
         ``max_j TV(P^k e_j, pi) <= tol`` over non-isolated start cells, by direct powers (``inf``
         if not reached by ``k_max``).
+    k_max : int
+        Largest power tried by the ``"tv"`` method.
     """
     if not 0.0 < tol < 1.0:
         raise ValidationError(f"tol = {tol!r}; it must lie in (0, 1)")
@@ -414,33 +528,9 @@ def mixing_time(P, tol: float = 0.01, method: str = "spectral", k_max: int = 100
     M = np.eye(B.shape[0])
     for k in range(1, int(k_max) + 1):
         M = _renormalise(B @ M)
-        if 0.5 * np.abs(M - pi[:, None]).sum(axis=0).max() <= tol:
+        if tv_distance(M, np.broadcast_to(pi[:, None], M.shape), axis=0).max() <= tol:
             return float(k)
     return math.inf
-
-
-def check_distribution(S, n: int, name: str = "S", *, normalised: bool = True,
-                       tol: float = 1e-6) -> np.ndarray:
-    """Return ``S``, shape (n,) or (n, m), as float if every column is a distribution.
-
-    ``normalised=True`` requires each column to sum to 1 within ``tol``; ``False`` accepts
-    any non-negative column with positive mass (a count vector, say).
-    """
-    s = np.asarray(S, dtype=float)
-    if s.ndim not in (1, 2) or s.shape[0] != n:
-        raise ValidationError(f"{name} has shape {s.shape}; ({n},) or ({n}, m) is required "
-                              "(one fraction per cell)")
-    if not np.all(np.isfinite(s)) or s.min(initial=0.0) < -tol:
-        raise ValidationError(f"{name} has negative or non-finite entries; fractions of "
-                              "particles per cell must be finite and >= 0")
-    sums = np.atleast_1d(s.sum(axis=0))
-    if np.any(sums <= 0):
-        raise ValidationError(f"{name} sums to 0; a distribution needs positive mass")
-    if normalised and np.any(np.abs(sums - 1.0) > tol):
-        bad = sums[np.argmax(np.abs(sums - 1.0))]
-        raise ValidationError(f"{name} sums to {bad:.6g}; each distribution must sum to 1 "
-                              "(normalise it)")
-    return s
 
 
 def _renormalise(M: np.ndarray) -> np.ndarray:
@@ -451,9 +541,17 @@ def _renormalise(M: np.ndarray) -> np.ndarray:
 
 
 def matrix_power(P, k: int) -> np.ndarray:
-    """``P^k`` by repeated squaring, kept column-stochastic after every product."""
+    """``P^k`` by repeated squaring, kept column-stochastic after every product.
+
+    Parameters
+    ----------
+    P : array_like, shape (n, n)
+        Column-stochastic.
+    k : int
+        The power (>= 0).
+    """
     A = _as_matrix(P)
-    if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 0:
+    if not is_integer(k) or k < 0:
         raise ValidationError(f"k = {k!r}; a whole number of steps >= 0 is required")
     result = np.eye(A.shape[0])
     base = A.copy()
@@ -487,17 +585,133 @@ def propagate(P, S0, k: int) -> np.ndarray:
     return S * (mass / S.sum(axis=0))
 
 
-# ---------------------------------------------------------------------- regimes
-def regime_bands(scene=None) -> list[tuple[str, float, float]]:
-    """The paper's regime table in rpm, scaled to a drum by its critical speed.
+def propagate_schedule(mats: np.ndarray, index: np.ndarray, S0: np.ndarray,
+                       C: np.ndarray | None = None) -> np.ndarray:
+    """S(k+1) = mats[index[k]] @ S(k) for k < K; returns S(0..K) or C @ S(0..K).
 
-    The paper gives rolling < 120 <= cascading < 180 <= cataracting < 230 <= centrifuging rpm
-    for its drum. Other drums get the same bands at the same Froude numbers
-    (rpm scaled by ``scene.critical_rpm / paper.critical_rpm``, i.e. by ``1/sqrt(D)``). This
-    ignores fill level, particle size and friction, which also move the boundaries.
+    Parameters
+    ----------
+    mats : ndarray, shape (u, n, n)
+        The distinct column-stochastic matrices of a schedule.
+    index : ndarray of int, shape (K,)
+        Which matrix each step uses.
+    S0 : ndarray, shape (n,) or (n, m)
+        Start distribution(s), as columns.
+    C : ndarray, shape (p, n), optional
+        Output matrix: return ``C @ S`` instead of the states. With many distributions
+        (m > n + p) the products of the schedule's matrices are formed once and applied to all
+        of S0 in one product, which is cheaper than propagating every distribution.
+
+    Returns
+    -------
+    ndarray, shape (K+1, n[, m]) or (K+1, p[, m])
     """
-    from drumctl.scene import Scene
+    K = index.size
+    n = mats.shape[1]
+    squeeze = S0.ndim == 1
+    X = S0[:, None] if squeeze else S0
+    m = X.shape[1]
+    if C is not None and m > n + C.shape[0]:
+        # Propagator path: G(k) = C P(k-1)...P(0) costs K(n^3 + p n^2) instead of K n^2 m, then
+        # one matrix product applies all G(k) to all of S0.
+        p = C.shape[0]
+        G = np.empty((K + 1, p, n))
+        G[0] = C
+        Phi = np.eye(n)
+        nxt = np.empty((n, n))
+        for k in range(K):
+            np.matmul(mats[index[k]], Phi, out=nxt)
+            Phi, nxt = nxt, Phi
+            np.matmul(C, Phi, out=G[k + 1])
+        Y = (G.reshape(-1, n) @ X).reshape(K + 1, p, m)
+        return Y[:, :, 0] if squeeze else Y
+    out = np.empty((K + 1, n, m))
+    out[0] = X
+    for k in range(K):
+        np.matmul(mats[index[k]], out[k], out=out[k + 1])
+    if C is not None:
+        out = np.matmul(C[None], out)
+    return out[:, :, 0] if squeeze else out
 
-    paper = Scene.paper()
-    scale = 1.0 if scene is None else scene.critical_rpm / paper.critical_rpm
-    return [(name, lo * scale, hi * scale) for name, lo, hi in PAPER_REGIME_RPM]
+
+def without_dead_ends(P: np.ndarray, left: np.ndarray) -> np.ndarray:
+    """P without the moves into cells no particle was seen to leave (``~left``).
+
+    The columns of the cells that were left are renormalised (a column that only led into such
+    cells keeps a self-loop); the other cells keep their self-loop and become isolated.
+
+    Parameters
+    ----------
+    P : ndarray, shape (n, n)
+        Column-stochastic.
+    left : ndarray of bool, shape (n,)
+        Cells some particle was seen to leave.
+    """
+    if left.all():
+        return P
+    out = np.array(P, dtype=float, copy=True)
+    out[np.ix_(~left, left)] = 0.0
+    total = out[:, left].sum(axis=0)
+    cols = np.flatnonzero(left)
+    empty = total <= 0.0
+    out[cols[empty], cols[empty]] = 1.0
+    total[empty] = 1.0
+    out[:, cols] /= total
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class SpeedAnalysis:
+    """Eigen and spatial analysis of P at several speeds (:func:`speed_analysis`,
+    :func:`drumctl.surrogate.along_speed`); arrays indexed by speed first.
+
+    Attributes
+    ----------
+    rpm : ndarray, shape (q,)
+    cdi : ndarray, shape (q,)
+        Collective dynamics index ``sum_i r_i |omega_i|``.
+    r, omega : ndarray, shape (q, n)
+        Mode magnitudes and normalised frequencies, sorted as :func:`drumctl.analysis.modes`.
+    sigma1 : ndarray, shape (q,)
+        Largest singular value of ``P - I``.
+    u1 : ndarray, shape (q, n)
+        Its left singular vector (sign: largest entry positive).
+    method : str
+    """
+
+    rpm: np.ndarray
+    cdi: np.ndarray
+    r: np.ndarray
+    omega: np.ndarray
+    sigma1: np.ndarray
+    u1: np.ndarray
+    method: str
+
+
+def speed_analysis(rpm, Ps, method: str = "") -> SpeedAnalysis:
+    """CDI, modes, ``sigma_1`` and ``u_1`` of a stack of matrices, one per speed.
+
+    Parameters
+    ----------
+    rpm : array_like, shape (q,)
+        The speeds.
+    Ps : array_like, shape (q, n, n)
+        Column-stochastic P at each speed.
+    method : str
+        The interpolation rule the matrices came from (recorded).
+    """
+    w = np.asarray(rpm, dtype=float)
+    Ps = np.asarray(Ps, dtype=float)
+    if Ps.ndim != 3 or Ps.shape[0] != w.size:
+        raise ValidationError(f"Ps has shape {Ps.shape}; ({w.size}, n, n) is required (one "
+                              "matrix per speed)")
+    r = np.empty((w.size, Ps.shape[1]))
+    om = np.empty_like(r)
+    u = np.empty_like(r)
+    sigma1 = np.empty(w.size)
+    for q, P in enumerate(Ps):
+        r[q], om[q] = modes(P)
+        sig, U = spatial_modes(P)
+        sigma1[q], u[q] = sig[0], U[:, 0]
+    return SpeedAnalysis(rpm=w, cdi=cdi_many(Ps), r=r, omega=om, sigma1=sigma1, u1=u,
+                         method=method)

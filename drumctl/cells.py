@@ -21,7 +21,8 @@ from functools import cached_property
 import numpy as np
 from numba import njit
 
-from drumctl.errors import ValidationError, check_positive
+from drumctl.errors import StoreError, ValidationError, check_integer, check_positive
+from drumctl.store import attr_text
 
 KINDS = ("square", "polar", "polygons")
 
@@ -31,13 +32,6 @@ _WALL_TOLERANCE = 1e-9
 
 # Vertices used to draw one full circle of the drum wall in outlines.
 _CIRCLE_VERTICES = 720
-
-
-def _check_count(name: str, value, minimum: int = 1) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        raise ValidationError(f"{name} = {value!r} is not allowed: it must be an integer "
-                              f">= {minimum}")
-    return int(value)
 
 
 @dataclass(frozen=True)
@@ -88,6 +82,13 @@ class CellGrid:
 
         ``paper`` (the paper's 88 cells), ``square:NX`` or ``square:NXxNY``, and
         ``polar:RINGSxSECTORS``.
+
+        Parameters
+        ----------
+        spec : str
+            The name (case-insensitive).
+        diameter : float
+            Drum diameter, m.
         """
         import re
 
@@ -105,7 +106,13 @@ class CellGrid:
 
     @classmethod
     def paper(cls, diameter: float) -> CellGrid:
-        """The paper's 88 cells: a 10 x 10 square grid keeping cells that meet the drum disc."""
+        """The paper's 88 cells: a 10 x 10 square grid keeping cells that meet the drum disc.
+
+        Parameters
+        ----------
+        diameter : float
+            Drum diameter, m.
+        """
         return cls.square(diameter, 10, 10, name="paper")
 
     @classmethod
@@ -115,9 +122,18 @@ class CellGrid:
 
         Cells whose interior meets the drum disc are kept (a cell touching the wall only at a
         corner is dropped).
+
+        Parameters
+        ----------
+        diameter : float
+            Drum diameter, m.
+        nx, ny : int
+            Cells along x and y (``ny`` defaults to ``nx``).
+        name : str
+            A label (default ``squareNXxNY``).
         """
-        nx = _check_count("nx", nx)
-        ny = nx if ny is None else _check_count("ny", ny)
+        nx = check_integer("nx", nx, 1)
+        ny = nx if ny is None else check_integer("ny", ny, 1)
         return cls("square", diameter, (nx, ny), name=name or f"square{nx}x{ny}")
 
     @classmethod
@@ -126,9 +142,20 @@ class CellGrid:
 
         Sector 0 starts at the +x axis and sectors run counter-clockwise; cell index =
         ``ring * sectors + sector`` with ring 0 at the centre.
+
+        Parameters
+        ----------
+        diameter : float
+            Drum diameter, m.
+        rings : int
+            Rings from the centre to the wall.
+        sectors : int
+            Sectors per ring.
+        name : str
+            A label (default ``polarRINGSxSECTORS``).
         """
-        rings = _check_count("rings", rings)
-        sectors = _check_count("sectors", sectors)
+        rings = check_integer("rings", rings, 1)
+        sectors = check_integer("sectors", sectors, 1)
         return cls("polar", diameter, (rings, sectors), name=name or f"polar{rings}x{sectors}")
 
     @classmethod
@@ -137,6 +164,15 @@ class CellGrid:
 
         A point belongs to the first polygon containing it (even-odd rule), so shared edges are
         assigned consistently. Points inside the drum that no polygon covers count as outside.
+
+        Parameters
+        ----------
+        diameter : float
+            Drum diameter, m.
+        polygons : sequence of array_like, shape (k, 2)
+            Vertices of each cell, m.
+        name : str
+            A label.
         """
         polys = []
         for i, poly in enumerate(polygons):
@@ -334,7 +370,13 @@ class CellGrid:
 
     # ------------------------------------------------------------------ files
     def to_h5(self, group) -> None:
-        """Store the grid in an open h5py group (attributes plus polygon vertices)."""
+        """Store the grid in an open h5py group (attributes plus polygon vertices).
+
+        Parameters
+        ----------
+        group : h5py.Group
+            Where the grid goes.
+        """
         group.attrs["cell_grid_kind"] = self.kind
         group.attrs["cell_grid_diameter"] = self.diameter
         group.attrs["cell_grid_shape"] = np.asarray(self.shape, dtype=np.int64)
@@ -346,10 +388,13 @@ class CellGrid:
 
     @classmethod
     def from_h5(cls, group) -> CellGrid:
-        """Read a grid written by :meth:`to_h5`."""
-        from drumctl.errors import StoreError
-        from drumctl.store import attr_text
+        """Read a grid written by :meth:`to_h5`.
 
+        Parameters
+        ----------
+        group : h5py.Group
+            Written by :meth:`to_h5`.
+        """
         try:
             kind = attr_text(group.attrs["cell_grid_kind"])
             diameter = float(group.attrs["cell_grid_diameter"])

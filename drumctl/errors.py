@@ -8,6 +8,10 @@ built-in type a caller would expect (``ValueError`` for a bad value,
 
 from __future__ import annotations
 
+import math
+
+import numpy as np
+
 
 class DrumctlError(Exception):
     """Base class of every error drumctl raises on purpose."""
@@ -28,6 +32,13 @@ class ValidationError(DrumctlError, ValueError):
 class SimulationError(DrumctlError, RuntimeError):
     """The DEM stopped because the state became unphysical (NaN, overlap, escape).
 
+    Parameters
+    ----------
+    message : str
+        What went wrong.
+    checkpoint : object, optional
+        The last good state.
+
     Attributes
     ----------
     checkpoint : object or None
@@ -46,6 +57,15 @@ class StoreError(DrumctlError, OSError):
 class ScheduleInfeasibleError(DrumctlError, ValueError):
     """A speed-schedule target cannot be reached within the bounds and horizon.
 
+    Parameters
+    ----------
+    message : str
+        What is out of reach and why.
+    closest : object, optional
+        The closest reachable result.
+    binding : str
+        Which constraint binds.
+
     Attributes
     ----------
     closest : object or None
@@ -60,15 +80,101 @@ class ScheduleInfeasibleError(DrumctlError, ValueError):
         self.binding = binding
 
 
+def is_integer(value) -> bool:
+    """True for a Python or NumPy integer, False for a bool and anything else.
+
+    ``bool`` is a subclass of ``int``, so ``True`` would pass a plain ``isinstance`` check and
+    silently count as 1.
+
+    Parameters
+    ----------
+    value : object
+        What the caller gave.
+    """
+    return not isinstance(value, bool) and isinstance(value, (int, np.integer))
+
+
+def is_number(value) -> bool:
+    """True for a Python or NumPy integer or float, False for a bool and anything else.
+
+    Parameters
+    ----------
+    value : object
+        What the caller gave.
+    """
+    return not isinstance(value, bool) and isinstance(value, (int, float, np.integer,
+                                                              np.floating))
+
+
+def check_integer(name: str, value, minimum: int | None = None, maximum: int | None = None, *,
+                  what: str = "an integer", exc=ValidationError) -> int:
+    """Return ``value`` as int if it is an integer in ``[minimum, maximum]``, else raise ``exc``.
+
+    Parameters
+    ----------
+    name : str
+        The parameter, as the message names it.
+    value : object
+        What the caller gave.
+    minimum, maximum : int, optional
+        Inclusive bounds (None: unbounded).
+    what : str
+        What the parameter must be, e.g. ``"an integer number of samples"``.
+    exc : type
+        The exception raised.
+    """
+    ok = is_integer(value) and (minimum is None or value >= minimum) and (
+        maximum is None or value <= maximum)
+    if not ok:
+        if maximum is not None:
+            where = f" in [{minimum}, {maximum}]"
+        else:
+            where = "" if minimum is None else f" >= {minimum}"
+        raise exc(f"{name} = {value!r} is not allowed: it must be {what}{where}")
+    return int(value)
+
+
+def check_finite(name: str, value, *, exc=ValidationError) -> float:
+    """Return ``value`` as float if it is a finite number, else raise ``exc``.
+
+    Parameters
+    ----------
+    name : str
+        The parameter, as the message names it.
+    value : object
+        What the caller gave.
+    exc : type
+        The exception raised.
+    """
+    if not is_number(value):
+        raise exc(f"{name} = {value!r} is not allowed: a number is required")
+    v = float(value)
+    if not math.isfinite(v):
+        raise exc(f"{name} = {value!r} is not allowed: a finite number is required")
+    return v
+
+
 def check_positive(name: str, value, *, allow_zero: bool = False, exc=SceneError) -> float:
     """Return ``value`` as float if it is a finite positive number, else raise ``exc``.
 
-    The message names the parameter, the value and the allowed range.
+    The message names the parameter, the value and the allowed range. A value that is no number
+    raises :class:`SceneTypeError` for a scene parameter (``exc=SceneError``), ``exc`` otherwise.
+
+    Parameters
+    ----------
+    name : str
+        The parameter, as the message names it.
+    value : object
+        What the caller gave.
+    allow_zero : bool
+        Accept 0.
+    exc : type
+        The exception raised.
     """
-    _check_number(name, value)
+    _check_number(name, value, exc)
     v = float(value)
     ok = (v >= 0.0) if allow_zero else (v > 0.0)
-    if not ok or v != v or v in (float("inf"), float("-inf")):
+    if not ok or not math.isfinite(v):
         allowed = ">= 0" if allow_zero else "> 0"
         raise exc(f"{name} = {value!r} is not allowed: it must be a finite number {allowed}")
     return v
@@ -76,8 +182,22 @@ def check_positive(name: str, value, *, allow_zero: bool = False, exc=SceneError
 
 def check_range(name: str, value, low: float, high: float, *, low_open=False, high_open=False,
                 exc=SceneError) -> float:
-    """Return ``value`` as float if it lies in the given interval, else raise ``exc``."""
-    _check_number(name, value)
+    """Return ``value`` as float if it lies in the given interval, else raise ``exc``.
+
+    Parameters
+    ----------
+    name : str
+        The parameter, as the message names it.
+    value : object
+        What the caller gave.
+    low, high : float
+        The interval's ends.
+    low_open, high_open : bool
+        Leave that end out of the interval.
+    exc : type
+        The exception raised (a value that is no number: see :func:`check_positive`).
+    """
+    _check_number(name, value, exc)
     v = float(value)
     above = v > low if low_open else v >= low
     below = v < high if high_open else v <= high
@@ -88,18 +208,11 @@ def check_range(name: str, value, low: float, high: float, *, low_open=False, hi
     return v
 
 
-def _check_number(name: str, value) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) and not _is_numpy_number(
-        value
-    ):
-        raise SceneTypeError(
-            f"{name} = {value!r} has type {type(value).__name__}; a number is required"
-        )
+# The type error that goes with a value error: a scene's wrong type has its own class.
+_TYPE_ERRORS = {SceneError: SceneTypeError}
 
 
-def _is_numpy_number(value) -> bool:
-    try:
-        import numpy as np
-    except ImportError:  # pragma: no cover - numpy is a hard dependency
-        return False
-    return isinstance(value, (np.integer, np.floating))
+def _check_number(name: str, value, exc) -> None:
+    if not is_number(value):
+        raise _TYPE_ERRORS.get(exc, exc)(
+            f"{name} = {value!r} has type {type(value).__name__}; a number is required")

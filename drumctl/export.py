@@ -32,6 +32,17 @@ def drum_mesh(radius: float, length: float, segments: int = 96, *, cylinder: boo
     ``cylinder`` and ``end_walls`` choose the parts: both give a closed drum; the deck uses
     them as two meshes so that the end walls can have a friction of their own.
 
+    Parameters
+    ----------
+    radius : float
+        Drum radius, m.
+    length : float
+        Drum length, m.
+    segments : int
+        Facets around the circumference.
+    cylinder, end_walls : bool
+        Which parts to mesh.
+
     Returns
     -------
     ndarray, shape (n_triangles, 3, 3)
@@ -53,7 +64,17 @@ def drum_mesh(radius: float, length: float, segments: int = 96, *, cylinder: boo
 
 
 def write_stl(path: str | Path, triangles: np.ndarray, name: str = "drum") -> Path:
-    """Write triangles as an ASCII STL file (atomically)."""
+    """Write triangles as an ASCII STL file (atomically).
+
+    Parameters
+    ----------
+    path : path-like
+        The file.
+    triangles : ndarray, shape (n_triangles, 3, 3)
+        Vertices (from :func:`drum_mesh`).
+    name : str
+        The solid's name.
+    """
     lines = [f"solid {name}"]
     for tri in triangles:
         n = np.cross(tri[1] - tri[0], tri[2] - tri[0])
@@ -82,7 +103,19 @@ def _sampling_step(scene: Scene) -> tuple[float, int]:
 
 def liggghts_deck(scene: Scene, *, mesh_file: str = "drum.stl", caps_file: str = "caps.stl",
                   dump_file: str = "dump.drum", settle_time: float | None = None) -> str:
-    """The LIGGGHTS input deck of a scene, as text."""
+    """The LIGGGHTS input deck of a scene, as text.
+
+    Parameters
+    ----------
+    scene : Scene
+        The drum.
+    mesh_file, caps_file : str
+        The STL files of the cylinder and the end walls, as the deck names them.
+    dump_file : str
+        Where LIGGGHTS writes the trajectory.
+    settle_time : float, optional
+        Settling time, s (default: the scene's).
+    """
     d, p, m, r = scene.drum, scene.particles, scene.material, scene.run
     R, L = d.radius, d.length
     dt, dump_every = _sampling_step(scene)
@@ -180,6 +213,15 @@ run {rotate_steps}
 
 def export_liggghts(scene: Scene, directory: str | Path, *, segments: int = 96) -> dict:
     """Write ``in.drum``, ``drum.stl`` (the cylinder) and ``caps.stl`` (the end walls).
+
+    Parameters
+    ----------
+    scene : Scene
+        The drum.
+    directory : path-like
+        The case folder (created).
+    segments : int
+        Facets around the circumference.
 
     Returns
     -------

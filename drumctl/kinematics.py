@@ -12,12 +12,9 @@ come from P. This module labels a trajectory from what the particles do:
   line fitted to its middle gives the **dynamic angle of repose**, and the root-mean-square
   deviation from that line, in particle diameters, says how curved ("S"/kidney shaped) it is.
 
-Labels (thresholds are ours, stated in :data:`THRESHOLDS`; the regime names are the paper's):
-
-1. centrifuging: co-rotating fraction >= 0.85 (the bed is a ring turning with the wall);
-2. cataracting: free-flight fraction >= 0.03 (a visible curtain of airborne particles);
-3. cascading: surface curvature >= 0.5 particle diameters RMS off a straight line;
-4. rolling: otherwise (a flat, inclined surface avalanching continuously).
+The label these measures point to is the rule :func:`drumctl.regimes.classify` (thresholds in
+:data:`drumctl.regimes.THRESHOLDS`): this module measures the bed, :mod:`drumctl.regimes` says
+what a regime is.
 """
 
 from __future__ import annotations
@@ -29,10 +26,12 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from drumctl.errors import ValidationError
+from drumctl.regimes import THRESHOLDS, classify
+from drumctl.units import rpm_to_rad_s
 
-THRESHOLDS = {"co_rotating": 0.85, "free_flight": 0.03, "curvature_diameters": 0.5,
-              "co_rotation_tolerance": 0.1, "contact_factor": 1.05}
-"""Thresholds of the kinematic labeller (see the module docstring)."""
+__all__ = ["KinematicRegime", "THRESHOLDS", "classify", "co_rotating_fraction",
+           "free_flight_fraction", "free_surface", "label_trajectory", "regime_meta",
+           "sample_measures", "surface_angle"]
 
 
 @dataclass(frozen=True)
@@ -40,6 +39,21 @@ class KinematicRegime:
     """Kinematic measures of a run and the regime they point to.
 
     Angles are in degrees; fractions are averages over the samples analysed.
+
+    Attributes
+    ----------
+    label : str
+        The regime the measures point to (:func:`drumctl.regimes.classify`).
+    co_rotating_fraction : float
+        Share of particles turning with the drum.
+    free_flight_fraction : float
+        Share of particles touching nothing.
+    angle_of_repose : float
+        Dynamic angle of repose, degrees.
+    surface_curvature : float
+        RMS deviation of the surface from a line, particle diameters.
+    n_samples : int
+        Samples analysed.
     """
 
     label: str
@@ -50,6 +64,7 @@ class KinematicRegime:
     n_samples: int
 
     def as_dict(self) -> dict:
+        """The measures by name."""
         return dict(self.__dict__)
 
 
@@ -122,6 +137,17 @@ def free_surface(positions, diameter: float, drum_radius: float, n_columns: int 
     The top of a column is the highest particle centre among those whose column neighbours are
     dense (airborne particles are excluded by requiring at least three particles within two
     diameters below the top one).
+
+    Parameters
+    ----------
+    positions : ndarray, shape (n_particles, 2 or 3)
+        Cross-section coordinates first (x, y), m.
+    diameter : float
+        Particle diameter, m.
+    drum_radius : float
+        m.
+    n_columns : int
+        Vertical columns across the drum.
     """
     x, y = positions[:, 0], positions[:, 1]
     edges = np.linspace(-drum_radius, drum_radius, n_columns + 1)
@@ -145,6 +171,19 @@ def surface_angle(positions, diameter: float, drum_radius: float, n_columns: int
     occupied columns (the ends meet the wall and bend). The angle is positive when the surface
     rises towards +x: a drum turning counter-clockwise (positive rpm) moves its wall upwards at
     +x and lifts the bed on that side.
+
+    Parameters
+    ----------
+    positions : ndarray, shape (n_particles, 2 or 3)
+        Cross-section coordinates first (x, y), m.
+    diameter : float
+        Particle diameter, m.
+    drum_radius : float
+        m.
+    n_columns : int
+        Vertical columns across the drum.
+    middle : float
+        Fraction of the occupied columns the line is fitted to.
     """
     xc, h = free_surface(positions, diameter, drum_radius, n_columns)
     ok = np.flatnonzero(np.isfinite(h))
@@ -196,7 +235,7 @@ def sample_measures(traj, samples=None) -> dict:
            ("co_rotating", "free_flight", "angle_of_repose", "surface_curvature")}
     for j, k in enumerate(idx):
         pos, vel = traj.positions[k], traj.velocities[k]
-        omega = traj.rpm[k] * 2.0 * math.pi / 60.0
+        omega = rpm_to_rad_s(traj.rpm[k])
         out["co_rotating"][j] = co_rotating_fraction(pos, vel, omega, R)
         out["free_flight"][j] = free_flight_fraction(pos, traj.radii, R, box_length=box,
                                                      end_walls=ends)
@@ -233,6 +272,11 @@ def regime_meta(traj) -> dict:
     Keys: ``regime`` (the label of :func:`label_trajectory` over all samples), the window's
     ``co_rotating``, ``free_flight``, ``angle_of_repose`` and ``surface_curvature``, and
     ``co_rotating_per_revolution`` (one value per whole revolution: how the bed locked in).
+
+    Parameters
+    ----------
+    traj : Trajectory
+        With velocities and a scene for a label.
     """
     if traj.velocities is None or traj.scene is None:
         return {}
@@ -246,15 +290,3 @@ def regime_meta(traj) -> dict:
             "angle_of_repose": whole.angle_of_repose,
             "surface_curvature": whole.surface_curvature,
             "co_rotating_per_revolution": per_rev}
-
-
-def classify(co_rotating: float, free_flight: float, curvature: float) -> str:
-    """The regime from the three kinematic measures (rules in the module docstring)."""
-    if co_rotating >= THRESHOLDS["co_rotating"]:
-        return "centrifuging"
-    if free_flight >= THRESHOLDS["free_flight"]:
-        return "cataracting"
-    if np.isfinite(curvature) and curvature >= THRESHOLDS["curvature_diameters"]:
-        return "cascading"
-    return "rolling"
-

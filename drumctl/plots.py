@@ -1,6 +1,10 @@
 """Figures in the style of the paper. matplotlib is imported only when a function is called.
 
-Every function takes ``ax=None`` (a new figure is made) and returns the Axes it drew on.
+Every drawing function takes ``ax=None`` (or ``axes=None``; a new figure is made) and returns
+what it drew on. Result objects hand their figures off to this module
+(:meth:`drumctl.schedule.ScheduleResult.plot` calls :func:`schedule`). Figures meant for a file
+come from :func:`new_figure` (drawn off-screen) and go out through :func:`save` (written
+atomically, then closed).
 """
 
 from __future__ import annotations
@@ -10,6 +14,7 @@ import math
 import numpy as np
 
 from drumctl.errors import ValidationError
+from drumctl.regimes import observed_bands, regime_bands
 
 # The paper's Fig. 5 colour table for u1 ("percentage particle movement"): five bins of
 # particles moving in (u > 0), exactly zero (no particles), five bins moving out (u < 0). The
@@ -35,7 +40,15 @@ def u1_bin_labels() -> list[str]:
 
 
 def u1_bins(values, zero_tol: float = 1e-12) -> np.ndarray:
-    """Index into :data:`U1_COLOURS` of every entry of u1 (``|u| <= zero_tol`` counts as 0)."""
+    """Index into :data:`U1_COLOURS` of every entry of u1 (``|u| <= zero_tol`` counts as 0).
+
+    Parameters
+    ----------
+    values : array_like
+        Entries of u1.
+    zero_tol : float
+        Magnitudes up to this count as zero.
+    """
     u = np.asarray(values, dtype=float)
     if not np.all(np.isfinite(u)):
         raise ValidationError("values hold non-finite entries")
@@ -53,6 +66,56 @@ def _plt():
     import matplotlib.pyplot as plt
 
     return plt
+
+
+def new_figure(nrows: int = 1, ncols: int = 1, **subplots_kw):
+    """A figure meant for a file: drawn off-screen (the Agg backend), so no display is needed.
+
+    Parameters
+    ----------
+    nrows, ncols : int
+        The grid of axes.
+    **subplots_kw
+        Passed to :func:`matplotlib.pyplot.subplots` (``figsize``, ``sharex``, ...).
+
+    Returns
+    -------
+    (Figure, Axes or ndarray of Axes)
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    return _plt().subplots(nrows, ncols, **subplots_kw)
+
+
+def save(fig, path, *, dpi: int = 120, tight: bool = True, **savefig_kw):
+    """Write ``fig`` to ``path`` atomically (the format follows the suffix), then close it.
+
+    Parameters
+    ----------
+    fig : Figure
+        The figure.
+    path : path-like
+        Where it goes (the folder is created).
+    dpi : int
+        Resolution.
+    tight : bool
+        Lay the axes out tightly first (``fig.tight_layout()``).
+    **savefig_kw
+        Passed to :meth:`matplotlib.figure.Figure.savefig` (``bbox_inches``, ...).
+
+    Returns
+    -------
+    Path
+    """
+    from drumctl.store import save_figure
+
+    if tight:
+        fig.tight_layout()
+    try:
+        return save_figure(fig, path, dpi=dpi, **savefig_kw)
+    finally:
+        _plt().close(fig)
 
 
 def _axes(ax, **subplot_kw):
@@ -76,6 +139,20 @@ def cell_map(grid, values, ax=None, *, scheme: str = "u1", cmap: str = "viridis"
 
     Parameters
     ----------
+    ax : Axes, optional
+        Where to draw (default: a new figure).
+    cmap : str
+        Colour map of the ``"continuous"`` scheme.
+    vmin, vmax : float, optional
+        Its limits (default: the values' range).
+    colorbar : bool
+        Draw the colour bar (``"continuous"``).
+    legend : bool
+        Draw the Fig. 5 legend (``"u1"``).
+    title : str, optional
+        The title.
+    zero_tol : float
+        See :func:`u1_bins`.
     grid : CellGrid
     values : array_like, shape (n_cells,)
         E.g. ``u1`` from :func:`drumctl.analysis.spatial_modes` or a distribution.
@@ -132,6 +209,17 @@ def eigenvalues(P, ax=None, *, annotate: int = 0, title: str | None = None):
     ``annotate`` labels the first that many modes (sorted as in
     :func:`drumctl.analysis.modes`) with ``r`` and ``omega``. For a TransitionModel only the
     cells with transitions are used (each other cell would add an eigenvalue at 1).
+
+    Parameters
+    ----------
+    P : array_like or TransitionModel
+        ``P[to, from]``.
+    ax : Axes, optional
+        Where to draw (default: a new figure).
+    annotate : int
+        Modes to label.
+    title : str, optional
+        The title.
     """
     from drumctl.analysis import eigen_modes
 
@@ -160,7 +248,23 @@ def eigenvalues(P, ax=None, *, annotate: int = 0, title: str | None = None):
 
 def transition_matrix(P, ax=None, *, log: bool = True, floor: float = 1e-4,
                       colorbar: bool = True, title: str | None = None):
-    """P as a heat map (rows: to-cell, columns: from-cell); log colour scale by default."""
+    """P as a heat map (rows: to-cell, columns: from-cell); log colour scale by default.
+
+    Parameters
+    ----------
+    P : array_like or TransitionModel
+        ``P[to, from]``.
+    ax : Axes, optional
+        Where to draw (default: a new figure).
+    log : bool
+        Logarithmic colour scale.
+    floor : float
+        Smallest probability drawn on the log scale.
+    colorbar : bool
+        Draw the colour bar.
+    title : str, optional
+        The title.
+    """
     from matplotlib.colors import LogNorm
 
     A = _matrix(P)
@@ -183,33 +287,18 @@ _BAND_COLOURS = {"rolling": "#e5f5e0", "cascading": "#deebf7", "cataracting": "#
                  "centrifuging": "#f2f0f7"}
 
 
-def observed_bands(rpm, labels) -> list[tuple[str, float, float]]:
-    """Speed bands of observed regime labels: each speed's label holds from midway to its lower
-    neighbour to midway to its upper one (runs of one label merge; ``"unknown"`` is left out).
-    """
-    x = np.asarray(rpm, dtype=float)
-    order = np.argsort(x)
-    x = x[order]
-    labs = [str(labels[i]) for i in order]
-    mids = 0.5 * (x[1:] + x[:-1])
-    edges = np.concatenate([[x[0] - (mids[0] - x[0]) if x.size > 1 else x[0] - 1.0], mids,
-                            [x[-1] + (x[-1] - mids[-1]) if x.size > 1 else x[-1] + 1.0]])
-    bands: list[tuple[str, float, float]] = []
-    for k, lab in enumerate(labs):
-        lo, hi = max(0.0, float(edges[k])), float(edges[k + 1])
-        if bands and bands[-1][0] == lab:
-            bands[-1] = (lab, bands[-1][1], hi)
-        else:
-            bands.append((lab, lo, hi))
-    return [b for b in bands if b[0] != "unknown"]
-
-
 def cdi_vs_rpm(rpm, cdi, low=None, high=None, labels=None, ax=None, *, paper_bands: bool = True,
                scene=None, title: str | None = None):
     """CDI against drum speed with credible intervals and regime bands (the paper's Fig. 3).
 
     Parameters
     ----------
+    ax : Axes, optional
+        Where to draw (default: a new figure).
+    scene : Scene, optional
+        The drum the paper's bands are scaled to (default: the paper's).
+    title : str, optional
+        The title.
     rpm, cdi : array_like, shape (m,)
     low, high : array_like, shape (m,), optional
         Interval bounds drawn as error bars.
@@ -218,11 +307,9 @@ def cdi_vs_rpm(rpm, cdi, low=None, high=None, labels=None, ax=None, *, paper_ban
         background is shaded and named by them (:func:`observed_bands`).
     paper_bands : bool
         Also draw the paper's regime table (scaled to ``scene`` by its critical speed,
-        :func:`drumctl.analysis.regime_bands`) as a thin strip along the bottom, labelled as the
+        :func:`drumctl.regimes.regime_bands`) as a thin strip along the bottom, labelled as the
         paper's: a reference, not a label of these data.
     """
-    from drumctl.analysis import regime_bands
-
     x = np.asarray(rpm, dtype=float)
     y = np.asarray(cdi, dtype=float)
     if x.shape != y.shape or x.ndim != 1:
@@ -268,13 +355,17 @@ def cdi_vs_rpm(rpm, cdi, low=None, high=None, labels=None, ax=None, *, paper_ban
 def sweep_cdi(result, path):
     """Write the CDI-against-rpm figure of a :class:`drumctl.sweep.SweepResult` to ``path``:
     CDI with its interval, shaded by the regime observed at each speed, the paper's bands as a
-    reference strip."""
-    import matplotlib.pyplot as plt
+    reference strip.
 
-    from drumctl.store import save_figure
-
+    Parameters
+    ----------
+    result : SweepResult
+        A sweep with finished speeds.
+    path : path-like
+        The image file.
+    """
     done = result.finished
-    fig, ax = plt.subplots(figsize=(6, 4))
+    fig, ax = new_figure(figsize=(6, 4))
     rpm = [j.rpm for j in done]
     cdi_vs_rpm(rpm, [j.summary["cdi_corrected"] for j in done],
                low=[j.summary["cdi_low"] for j in done],
@@ -286,16 +377,22 @@ def sweep_cdi(result, path):
             ms=4, label="resolved modes only")
     ax.lines[0].set_label("bias-corrected, 95 % interval")
     ax.legend(fontsize=7, loc="best")
-    fig.tight_layout()
-    save_figure(fig, path, dpi=120)
-    plt.close(fig)
-    return path
+    return save(fig, path, dpi=120)
 
 
 def chapman_kolmogorov(result, ax=None, *, title: str | None = None):
     """Chapman-Kolmogorov error against k with the finite-data noise level.
 
     ``result`` is a :class:`drumctl.markov.CKResult`.
+
+    Parameters
+    ----------
+    result : CKResult
+        From :func:`drumctl.markov.chapman_kolmogorov`.
+    ax : Axes, optional
+        Where to draw (default: a new figure).
+    title : str, optional
+        The title.
     """
     ax = _axes(ax)
     k = np.asarray(result.k)
@@ -309,3 +406,70 @@ def chapman_kolmogorov(result, ax=None, *, title: str | None = None):
     ax.legend(fontsize=7)
     ax.set_title(title or f"Chapman-Kolmogorov test (lag {result.lag} samples)")
     return ax
+
+
+def schedule(result, axes=None):
+    """A designed speed schedule: speed per revolution, and the distance to its target with
+    the tolerance and the revolution where it is reached.
+
+    Parameters
+    ----------
+    result : ScheduleResult
+        From :func:`drumctl.schedule.design_schedule` or a solver.
+    axes : pair of Axes, optional
+        Where to draw (default: a new figure with two panels).
+
+    Returns
+    -------
+    pair of Axes
+    """
+    if axes is None:
+        _, axes = _plt().subplots(2, 1, sharex=True, figsize=(6.5, 5.0))
+    a0, a1 = axes
+    K = result.rpm.size
+    a0.step(np.arange(K + 1), np.concatenate([result.rpm, result.rpm[-1:]]), where="post")
+    a0.axhline(result.problem.from_rpm, color="0.6", lw=0.8, ls=":")
+    a0.set_ylabel("drum speed (rpm)")
+    a0.set_title(result.problem.target.description, fontsize=8)
+    a1.plot(np.arange(K + 1), result.distance, marker=".")
+    a1.axhline(result.problem.target.tolerance, color="C3", ls="--", lw=0.8, label="tolerance")
+    if result.reached_at is not None:
+        a1.axvline(result.reached_at, color="C2", lw=0.8, label="reached")
+    a1.set_xlabel("revolution")
+    a1.set_ylabel("TV distance to target")
+    a1.legend(fontsize=8)
+    return axes
+
+
+def prediction(schedule, fraction, tv, axes=None, *, title: str | None = None):
+    """A surrogate prediction over a speed schedule: the speeds, the fraction of the followed
+    particles still in their start cells and the distance to the steady bed.
+
+    Parameters
+    ----------
+    schedule : array_like, shape (K,)
+        Speed per revolution, rpm.
+    fraction, tv : array_like, shape (K+1,)
+        Per revolution: fraction in the start cells, TV distance to the steady bed.
+    axes : pair of Axes, optional
+        Where to draw (default: a new figure with two panels).
+    title : str, optional
+
+    Returns
+    -------
+    pair of Axes
+    """
+    if axes is None:
+        _, axes = _plt().subplots(2, 1, sharex=True, figsize=(7, 5))
+    a0, a1 = axes
+    k = np.arange(len(fraction))
+    a0.step(np.arange(len(schedule)), schedule, where="post")
+    a0.set_ylabel("drum speed (rpm)")
+    a1.plot(k, fraction, label="fraction in start cells")
+    a1.plot(k, tv, label="TV distance to steady bed")
+    a1.set_xlabel("revolution")
+    a1.set_ylim(0, 1.05)
+    a1.legend()
+    if title:
+        a0.figure.suptitle(title)
+    return axes

@@ -15,8 +15,16 @@ from pathlib import Path
 
 import numpy as np
 
+from drumctl import analysis, plots, regions
+from drumctl import schedule as sch
+from drumctl.errors import DrumctlError
+from drumctl.markov import with_startup_runs
 from drumctl.scene import Scene
-from drumctl.store import atomic_write_text, save_figure
+from drumctl.stochastic import tv_distance
+from drumctl.store import atomic_write_text
+from drumctl.surrogate import SpeedScheduledModel
+from drumctl.sweep import run_sweep
+from drumctl.trajectory import Trajectory
 
 QUICK_SPEEDS = (40.0, 70.0, 100.0, 150.0, 210.0, 260.0)
 """Speeds of the quickstart sweep, rpm: rolling to centrifuging on the paper's drum."""
@@ -53,9 +61,6 @@ def quickstart(out_dir: str | Path = "drumctl-quickstart", *, full: bool = False
     Path
         The report.
     """
-    from drumctl.plots import sweep_cdi
-    from drumctl.sweep import run_sweep
-
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     timings: dict[str, float] = {}
@@ -74,7 +79,7 @@ def quickstart(out_dir: str | Path = "drumctl-quickstart", *, full: bool = False
     if not sweep.finished:
         raise_failed(sweep)
     t = time.perf_counter()
-    sweep_cdi(sweep, out / "cdi_vs_rpm.png")
+    plots.sweep_cdi(sweep, out / "cdi_vs_rpm.png")
     models = sweep.models()
     _plot_u1(models, out / "u1_maps.png")
     _plot_eigen(models, out / "eigenvalues.png")
@@ -96,67 +101,48 @@ def quickstart(out_dir: str | Path = "drumctl-quickstart", *, full: bool = False
 
 
 def raise_failed(sweep):
-    from drumctl.errors import DrumctlError
+    """Raise a DrumctlError that says why each speed of a sweep failed.
 
+    Parameters
+    ----------
+    sweep : SweepResult
+        A sweep in which no speed finished.
+    """
     reasons = "; ".join(f"{j.rpm:g} rpm: {j.error.splitlines()[0]}" for j in sweep.failed)
     raise DrumctlError(f"no speed of the sweep finished ({reasons})")
 
 
-def _figure(nrows=1, ncols=1, **kw):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt.subplots(nrows, ncols, **kw)
-
-
-def _close(fig, path):
-    import matplotlib.pyplot as plt
-
-    fig.tight_layout()
-    save_figure(fig, path, dpi=90)
-    plt.close(fig)
-
-
 def _plot_u1(models, path):
-    from drumctl import analysis, plots
-
     n = len(models)
     cols = min(3, n)
     rows = math.ceil(n / cols)
-    fig, axes = _figure(rows, cols, figsize=(3.6 * cols, 3.4 * rows), squeeze=False)
+    fig, axes = plots.new_figure(rows, cols, figsize=(3.6 * cols, 3.4 * rows), squeeze=False)
     for ax in axes.flat[n:]:
         ax.set_visible(False)
     for k, (ax, m) in enumerate(zip(axes.flat, models)):
         u1 = analysis.spatial_modes(m.P)[1][:, 0]
         plots.cell_map(m.grid, u1, ax=ax, legend=(k == n - 1), title=f"u1 at {m.rpm:g} rpm")
-    _close(fig, path)
+    plots.save(fig, path, dpi=90)
 
 
 def _plot_eigen(models, path):
-    from drumctl import plots
-
     picks = [models[0], models[len(models) // 2], models[-1]]
-    fig, axes = _figure(1, len(picks), figsize=(3.4 * len(picks), 3.4), squeeze=False)
+    fig, axes = plots.new_figure(1, len(picks), figsize=(3.4 * len(picks), 3.4), squeeze=False)
     for ax, m in zip(axes.flat, picks):
         plots.eigenvalues(m.P, ax=ax, title=f"{m.rpm:g} rpm")
-    _close(fig, path)
+    plots.save(fig, path, dpi=90)
 
 
 def _surrogate_demo(models, out: Path):
     """Build the surrogate (with the start-up operator from the sweep's first revolutions);
     follow a tagged left half through a schedule crossing regimes."""
-    from drumctl.surrogate import SpeedScheduledModel, tv_distance
-    from drumctl.trajectory import Trajectory
-
     model = SpeedScheduledModel.from_models(models)
     # the start-up runs of this sweep's speeds (jobs finished by older versions have none)
     runs = [path for path in (out / "sweep" / f"startup_{m.rpm:g}rpm.h5" for m in models)
             if path.exists()]
     startup_tv = None
     if runs:
-        model = model.with_startup_runs([Trajectory.read(p) for p in runs])
+        model = with_startup_runs(model, [Trajectory.read(p) for p in runs])
         rest = model.rest_occupancy()
         lo = float(model.rpms[0])
         # how much the first revolution out of the bed at rest differs from what the steady
@@ -167,13 +153,13 @@ def _surrogate_demo(models, out: Path):
     lo, hi = model.rpm_range
     mid = float(np.median(model.rpms))
     schedule = np.array([lo] * 5 + [mid] * 5 + [hi] * 5)
-    S0 = model.tag("left-half", rpm=lo)
-    left = model.region("left-half", rpm=lo).astype(float)
+    S0 = regions.tag(model, "left-half", rpm=lo)
+    left = regions.region(model, "left-half", rpm=lo).astype(float)
     S = model.simulate(S0, schedule)
     frac_left = S @ left
     # well mixed: the tagged particles spread like the whole bed at the last speed
     mixed_left = float(model.stationary(float(schedule[-1])) @ left)
-    fig, ax = _figure(figsize=(6, 3.2))
+    fig, ax = plots.new_figure(figsize=(6, 3.2))
     ax.step(np.arange(len(frac_left)), frac_left, where="post", color="C0")
     ax.axhline(mixed_left, color="C0", ls=":", lw=1)
     ax.text(0, mixed_left, " well mixed", color="C0", fontsize=7, va="bottom")
@@ -184,7 +170,7 @@ def _surrogate_demo(models, out: Path):
     ax2.set_ylabel("drum speed (rpm)", color="C3")
     ax.set_title("surrogate: spread of particles tagged in the left half at "
                  f"{lo:g} rpm", fontsize=9)
-    _close(fig, out / "surrogate_tagged.png")
+    plots.save(fig, out / "surrogate_tagged.png", dpi=90)
     t = time.perf_counter()
     n_rep = 200
     for _ in range(n_rep):
@@ -196,9 +182,6 @@ def _surrogate_demo(models, out: Path):
 
 def _schedule_demo(model, out: Path):
     """Design a schedule from the lowest speed to the cataracting regime (or the top speed)."""
-    from drumctl import schedule as sch
-    from drumctl.errors import DrumctlError
-
     lo, hi = model.rpm_range
     labels = [lab for _, lab, _ in sch.speed_labels(model)]
     regime = "cataracting" if "cataracting" in labels else labels[-1]
@@ -210,17 +193,11 @@ def _schedule_demo(model, out: Path):
     except DrumctlError as exc:
         return {"error": str(exc), "regime": regime}
     res.write_csv(out / "schedule.csv")
-    fig, axes = _figure(2, 1, figsize=(6, 4.4), sharex=True)
-    axes[0].step(np.arange(horizon + 1), np.append(res.rpm, res.rpm[-1]), where="post",
-                 color="C3")
-    axes[0].set_ylabel("rpm")
+    fig, axes = plots.new_figure(2, 1, figsize=(6, 4.4), sharex=True)
+    res.plot(axes)
     axes[0].set_title(f"designed schedule: {lo:g} rpm -> {regime} "
                       f"(ramp <= {ramp:g} rpm/rev)", fontsize=9)
-    axes[1].plot(np.arange(horizon + 1), res.distance, marker="o", ms=3)
-    axes[1].axhline(target.tolerance, color="0.5", ls="--", lw=1)
-    axes[1].set_ylabel("TV distance to target")
-    axes[1].set_xlabel("revolution")
-    _close(fig, out / "schedule.png")
+    plots.save(fig, out / "schedule.png", dpi=90)
     return {"result": res, "regime": regime, "target": target, "horizon": horizon,
             "ramp": ramp}
 

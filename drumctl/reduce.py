@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from drumctl.errors import ValidationError
+from drumctl.errors import ValidationError, is_integer
 
 
 @dataclass(frozen=True)
@@ -49,14 +49,26 @@ class DeviationSystem:
     live: np.ndarray
 
     def to_cells(self, z) -> np.ndarray:
-        """Map deviation coordinates z (r,) or (r, k) back to cell deviations (n,) or (n, k)."""
+        """Map deviation coordinates z (r,) or (r, k) back to cell deviations (n,) or (n, k).
+
+        Parameters
+        ----------
+        z : array_like, shape (r,) or (r, k)
+            Deviation coordinates.
+        """
         z = np.asarray(z, dtype=float)
         out = np.zeros((self.live.size,) + z.shape[1:])
         out[self.live] = self.basis @ z
         return out
 
     def from_cells(self, dS) -> np.ndarray:
-        """Deviation coordinates of a cell deviation (sum zero)."""
+        """Deviation coordinates of a cell deviation (sum zero).
+
+        Parameters
+        ----------
+        dS : array_like, shape (n,)
+            A cell deviation (sum zero, zero on dropped cells).
+        """
         dS = np.asarray(dS, dtype=float)
         return self.basis.T @ dS[self.live]
 
@@ -83,7 +95,13 @@ def _as_matrices(A, B, C):
 
 
 def sum_zero_basis(n: int) -> np.ndarray:
-    """Orthonormal basis (n, n-1) of the vectors in R^n whose entries sum to zero."""
+    """Orthonormal basis (n, n-1) of the vectors in R^n whose entries sum to zero.
+
+    Parameters
+    ----------
+    n : int
+        Dimension (>= 2).
+    """
     if n < 2:
         raise ValidationError(f"n = {n}: a sum-zero basis needs at least 2 cells")
     # Householder reflection mapping e_1 to 1/sqrt(n): its other columns span 1^⊥.
@@ -184,6 +202,13 @@ def split_marginal(A, B, C, *, tol: float = 1e-9):
     """Separate modes with ``|lambda| >= 1 - tol`` from the stable ones.
 
     Returns ``(As, Bs, Cs), (Am, Bm, Cm)`` whose transfer functions add up to the original.
+
+    Parameters
+    ----------
+    A, B, C : ndarray
+        A discrete-time model.
+    tol : float
+        Modes with ``|lambda| >= 1 - tol`` count as marginal.
     """
     from scipy.linalg import schur, solve_sylvester
 
@@ -234,7 +259,7 @@ def balanced_truncation(A, B, C=None, D=None, r: int = 10, *, tol: float = 1e-9
         raise ValidationError(f"D has shape {D.shape}; {(C.shape[0], B.shape[1])} is required")
     (As, Bs, Cs), (Am, Bm, Cm) = split_marginal(A, B, C, tol=tol)
     ns = As.shape[0]
-    if isinstance(r, bool) or not isinstance(r, (int, np.integer)) or not 0 <= r <= ns:
+    if not is_integer(r) or not 0 <= r <= ns:
         raise ValidationError(f"r = {r!r} is not allowed: an integer in [0, {ns}] (the order of "
                               f"the stable part; {Am.shape[0]} marginal modes are kept as well)")
     if ns == 0:
@@ -264,7 +289,17 @@ def balanced_truncation(A, B, C=None, D=None, r: int = 10, *, tol: float = 1e-9
 
 
 def frequency_response(A, B, C, D=None, thetas=None) -> np.ndarray:
-    """``G(e^{i theta}) = C (e^{i theta} I - A)^{-1} B + D`` on a grid: (len(thetas), p, m)."""
+    """``G(e^{i theta}) = C (e^{i theta} I - A)^{-1} B + D`` on a grid: (len(thetas), p, m).
+
+    Parameters
+    ----------
+    A, B, C : array_like
+        The model.
+    D : array_like, optional
+        Feed-through (default zero).
+    thetas : array_like, optional
+        Frequencies, rad per step (default 512 points on [0, pi]).
+    """
     A, B, C = _as_matrices(A, B, C)
     thetas = np.linspace(0.0, np.pi, 512) if thetas is None else np.asarray(thetas, float)
     D = np.zeros((C.shape[0], B.shape[1])) if D is None else np.atleast_2d(D)
@@ -277,5 +312,11 @@ def frequency_response(A, B, C, D=None, thetas=None) -> np.ndarray:
 
 
 def hinf_on_grid(G: np.ndarray) -> float:
-    """Largest singular value of a frequency response (from :func:`frequency_response`)."""
+    """Largest singular value of a frequency response (from :func:`frequency_response`).
+
+    Parameters
+    ----------
+    G : ndarray, shape (q, p, m)
+        A frequency response.
+    """
     return float(np.linalg.svd(G, compute_uv=False).max())

@@ -1,8 +1,21 @@
-"""A flow-regime classifier calibrated on a speed sweep.
+"""Flow regimes: their names, the paper's speed table, the rule that labels a bed, and a
+classifier calibrated on a speed sweep.
 
-Regime labels are read from the bed (:mod:`drumctl.kinematics`) wherever the DEM was run. For
-speeds nobody ran, :class:`RegimeClassifier` predicts them: it takes a sweep of operating points
-``(rpm, CDI, label)`` whose labels were observed (the kinematic labels of a sweep), and learns
+Regime labels are read from the bed wherever the DEM was run: :mod:`drumctl.kinematics`
+measures it, and :func:`classify` turns the measures into a label (thresholds are ours, stated
+in :data:`THRESHOLDS`; the regime names are the paper's):
+
+1. centrifuging: co-rotating fraction >= 0.85 (the bed is a ring turning with the wall);
+2. cataracting: free-flight fraction >= 0.03 (a visible curtain of airborne particles);
+3. cascading: surface curvature >= 0.5 particle diameters RMS off a straight line;
+4. rolling: otherwise (a flat, inclined surface avalanching continuously).
+
+The paper's regime table (:data:`PAPER_REGIME_RPM`, :func:`regime_bands`) is a reference for
+figures, never a label of data.
+
+For speeds nobody ran, :class:`RegimeClassifier` predicts labels: it takes a sweep of operating
+points ``(rpm, CDI, label)`` whose labels were observed (the kinematic labels of a sweep), and
+learns
 
 * the Froude-number edges between consecutive regimes (a one-dimensional decision stump per pair
   of neighbouring regimes, so a mislabelled point costs one error instead of moving an edge to
@@ -13,8 +26,8 @@ A point is labelled by its Froude number; its CDI then confirms the label or, wh
 the band of the neighbouring regime across the nearest edge and not in its own, moves the point
 across that edge (the CDI collapse at the onset of centrifuging is such a case).
 
-Where it is trusted
--------------------
+Where the classifier is trusted
+-------------------------------
 Only inside the Froude range the sweep covered and for drums like the sweep's (fill level,
 particle size and friction move the edges, and the Froude number accounts only for drum radius
 and speed). An edge is known to within half the gap between the two sweep points that bracket
@@ -28,14 +41,114 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from drumctl.analysis import REGIMES
 from drumctl.errors import ValidationError
-from drumctl.scene import GRAVITY
+from drumctl.scene import GRAVITY, Scene
+from drumctl.units import rpm_to_rad_s
+
+REGIMES = ("rolling", "cascading", "cataracting", "centrifuging")
+"""The flow regimes in order of increasing drum speed."""
+
+PAPER_REGIME_RPM = (("rolling", 0.0, 120.0), ("cascading", 120.0, 180.0),
+                    ("cataracting", 180.0, 230.0), ("centrifuging", 230.0, math.inf))
+"""The paper's regime table for its drum (D = 100 mm, 2000 particles of 3 mm, 35 % fill), rpm."""
+
+THRESHOLDS = {"co_rotating": 0.85, "free_flight": 0.03, "curvature_diameters": 0.5,
+              "co_rotation_tolerance": 0.1, "contact_factor": 1.05}
+"""Thresholds of the kinematic labeller (see the module docstring and :mod:`drumctl.kinematics`:
+a particle co-rotates within ``co_rotation_tolerance`` of the wall speed, and touches a
+neighbour closer than ``contact_factor`` times the sum of their radii)."""
+
+
+def classify(co_rotating: float, free_flight: float, curvature: float) -> str:
+    """The regime from the three kinematic measures (rules in the module docstring).
+
+    Parameters
+    ----------
+    co_rotating : float
+        Fraction of particles turning with the drum as a rigid body.
+    free_flight : float
+        Fraction of particles touching nothing.
+    curvature : float
+        RMS deviation of the free surface from a straight line, in particle diameters (NaN
+        where no surface was found).
+    """
+    if co_rotating >= THRESHOLDS["co_rotating"]:
+        return "centrifuging"
+    if free_flight >= THRESHOLDS["free_flight"]:
+        return "cataracting"
+    if np.isfinite(curvature) and curvature >= THRESHOLDS["curvature_diameters"]:
+        return "cascading"
+    return "rolling"
+
+
+def regime_bands(scene=None) -> list[tuple[str, float, float]]:
+    """The paper's regime table in rpm, scaled to a drum by its critical speed.
+
+    The paper gives rolling < 120 <= cascading < 180 <= cataracting < 230 <= centrifuging rpm
+    for its drum. Other drums get the same bands at the same Froude numbers
+    (rpm scaled by ``scene.critical_rpm / paper.critical_rpm``, i.e. by ``1/sqrt(D)``). This
+    ignores fill level, particle size and friction, which also move the boundaries.
+
+    Parameters
+    ----------
+    scene : Scene, optional
+        The drum (default: the paper's).
+    """
+    scale = 1.0 if scene is None else scene.critical_rpm / Scene.paper().critical_rpm
+    return [(name, lo * scale, hi * scale) for name, lo, hi in PAPER_REGIME_RPM]
+
+
+def paper_regime(rpm: float) -> str:
+    """The regime the paper's table gives for its drum at ``rpm`` (a reference, not a label
+    of data).
+
+    Parameters
+    ----------
+    rpm : float
+        Drum speed, rpm (>= 0).
+    """
+    return next(name for name, lo, hi in PAPER_REGIME_RPM if lo <= rpm < hi)
+
+
+def observed_bands(rpm, labels) -> list[tuple[str, float, float]]:
+    """Speed bands of observed regime labels: each speed's label holds from midway to its lower
+    neighbour to midway to its upper one (runs of one label merge; ``"unknown"`` is left out).
+
+    Parameters
+    ----------
+    rpm : array_like, shape (m,)
+        Speeds, any order.
+    labels : sequence of str, shape (m,)
+        The regime observed at each speed.
+    """
+    x = np.asarray(rpm, dtype=float)
+    order = np.argsort(x)
+    x = x[order]
+    labs = [str(labels[i]) for i in order]
+    mids = 0.5 * (x[1:] + x[:-1])
+    edges = np.concatenate([[x[0] - (mids[0] - x[0]) if x.size > 1 else x[0] - 1.0], mids,
+                            [x[-1] + (x[-1] - mids[-1]) if x.size > 1 else x[-1] + 1.0]])
+    bands: list[tuple[str, float, float]] = []
+    for k, lab in enumerate(labs):
+        lo, hi = max(0.0, float(edges[k])), float(edges[k + 1])
+        if bands and bands[-1][0] == lab:
+            bands[-1] = (lab, bands[-1][1], hi)
+        else:
+            bands.append((lab, lo, hi))
+    return [b for b in bands if b[0] != "unknown"]
 
 
 def froude(rpm, radius: float) -> np.ndarray:
-    """Froude number ``w^2 R / g`` of drum speed(s) ``rpm`` for a drum of ``radius`` m."""
-    w = np.asarray(rpm, dtype=float) * 2.0 * math.pi / 60.0
+    """Froude number ``w^2 R / g`` of drum speed(s) ``rpm`` for a drum of ``radius`` m.
+
+    Parameters
+    ----------
+    rpm : float or array_like
+        Drum speed(s), rpm.
+    radius : float
+        Drum radius, m.
+    """
+    w = rpm_to_rad_s(np.asarray(rpm, dtype=float))
     return w * w * radius / GRAVITY
 
 
@@ -46,7 +159,7 @@ class RegimeCall:
     Attributes
     ----------
     label : str
-        One of :data:`drumctl.analysis.REGIMES` or ``"unknown"``.
+        One of :data:`REGIMES` or ``"unknown"``.
     trusted : bool
         False outside the calibrated range or when the CDI fits no calibrated band.
     reason : str
@@ -96,7 +209,7 @@ class RegimeClassifier:
         Parameters
         ----------
         sweep : sequence of (rpm, cdi, label)
-            At least two points; labels from :data:`drumctl.analysis.REGIMES`. Regimes must
+            At least two points; labels from :data:`REGIMES`. Regimes must
             follow each other in the usual order with speed (rolling, cascading, cataracting,
             centrifuging); regimes missing from the sweep are simply not predicted.
         radius : float, optional
@@ -109,8 +222,6 @@ class RegimeClassifier:
             On malformed points, unknown labels or a sweep with fewer than two points.
         """
         if radius is None:
-            from drumctl.scene import Scene
-
             radius = (scene or Scene.paper()).drum.radius
         radius = float(radius)
         if not math.isfinite(radius) or radius <= 0:
@@ -162,7 +273,13 @@ class RegimeClassifier:
                    radius, errors)
 
     def band(self, label: str) -> tuple[float, float]:
-        """Calibrated CDI band ``(lo, hi)`` of a regime."""
+        """Calibrated CDI band ``(lo, hi)`` of a regime.
+
+        Parameters
+        ----------
+        label : str
+            A regime of the calibration sweep.
+        """
         for lab, lo, hi in self.cdi_bands:
             if lab == label:
                 return lo, hi
@@ -170,7 +287,13 @@ class RegimeClassifier:
                               f"{self.labels}")
 
     def trusted(self, rpm) -> bool:
-        """Whether ``rpm`` lies inside the calibrated Froude range."""
+        """Whether ``rpm`` lies inside the calibrated Froude range.
+
+        Parameters
+        ----------
+        rpm : float
+            Drum speed, rpm.
+        """
         f = float(froude(rpm, self.radius))
         lo, hi = self.froude_range
         return lo <= f <= hi

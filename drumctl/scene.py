@@ -52,7 +52,11 @@ from drumctl.errors import (
     SceneTypeError,
     check_positive,
     check_range,
+    is_integer,
+    is_number,
 )
+from drumctl.store import atomic_write_text, read_attr_text
+from drumctl.units import rad_s_to_rpm, rpm_to_rad_s
 
 GRAVITY = 9.81
 """Gravitational acceleration, m/s^2, acting along -y."""
@@ -75,7 +79,7 @@ def _section_error(section: str, key: str, message: str) -> str:
 
 
 def _number(section: str, key: str, value) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
+    if not is_number(value):
         raise SceneTypeError(
             _section_error(section, key, f"{value!r} has type {type(value).__name__}; "
                            "a number is required")
@@ -84,7 +88,7 @@ def _number(section: str, key: str, value) -> float:
 
 
 def _integer(section: str, key: str, value) -> int:
-    if isinstance(value, bool) or not isinstance(value, int):
+    if not is_integer(value):
         raise SceneTypeError(
             _section_error(section, key, f"{value!r} has type {type(value).__name__}; "
                            "an integer is required")
@@ -115,6 +119,19 @@ class Drum:
     centrifuging. ``axial = "periodic"`` models an infinitely long drum (no end walls).
     ``end_wall_friction`` is the sliding friction of the end walls; unset (None), it is
     ``wall_friction`` (see :attr:`end_friction`).
+
+    Attributes
+    ----------
+    diameter : float
+        m.
+    length : float
+        Axial extent of the simulated slice, m.
+    axial : {"walls", "periodic"}
+        End walls turning with the drum, or a periodic axis.
+    wall_friction : float
+        Sliding friction particle-cylinder wall.
+    end_wall_friction : float or None
+        Sliding friction particle-end wall (None: ``wall_friction``).
     """
 
     diameter: float = 0.1
@@ -149,6 +166,15 @@ class Particles:
 
     Per-particle radius and mass are arrays inside the DEM, so a size distribution is a change
     here (a new key), not in the kernels.
+
+    Attributes
+    ----------
+    count : int
+        Number of particles.
+    diameter : float
+        m.
+    density : float
+        kg/m^3.
     """
 
     count: int = 2000
@@ -177,7 +203,21 @@ class Particles:
 
 @dataclass(frozen=True)
 class Material:
-    """Contact material (Hertz-Mindlin with restitution damping and rolling resistance)."""
+    """Contact material (Hertz-Mindlin with restitution damping and rolling resistance).
+
+    Attributes
+    ----------
+    youngs_modulus : float
+        Pa.
+    poisson_ratio : float
+        In (0, 0.5).
+    restitution : float
+        Normal coefficient of restitution, (0, 1].
+    friction : float
+        Sliding friction particle-particle.
+    rolling_friction : float
+        Rolling friction coefficient (dimensionless, times R*).
+    """
 
     youngs_modulus: float = 1e7
     poisson_ratio: float = 0.3
@@ -204,7 +244,27 @@ class Material:
 
 @dataclass(frozen=True)
 class Run:
-    """Run control: drum speed, time step, settling, revolutions and sampling."""
+    """Run control: drum speed, time step, settling, revolutions and sampling.
+
+    Attributes
+    ----------
+    rpm : float
+        Drum speed.
+    time_step : float or None
+        s; or ``time_step_fraction``, not both.
+    time_step_fraction : float or None
+        The time step as a fraction of the Rayleigh step.
+    settle_time : float
+        Upper bound on settling under gravity, s.
+    warmup_revolutions : int
+        Revolutions before sampling.
+    revolutions : int
+        Learning revolutions.
+    samples_per_revolution : int
+        Samples per revolution.
+    seed : int
+        Seed of the random fill.
+    """
 
     rpm: float = 40.0
     time_step: float | None = 2e-5
@@ -240,7 +300,7 @@ class Run:
     @property
     def omega(self) -> float:
         """Drum angular speed, rad/s."""
-        return self.rpm * 2.0 * math.pi / 60.0
+        return rpm_to_rad_s(self.rpm)
 
 
 _SECTIONS = {"drum": Drum, "particles": Particles, "material": Material, "run": Run}
@@ -342,7 +402,15 @@ class Scene:
 
     @classmethod
     def from_dict(cls, data: dict, *, source: str = "scene") -> Scene:
-        """Build a scene from nested dicts ``{section: {key: value}}``; missing keys default."""
+        """Build a scene from nested dicts ``{section: {key: value}}``; missing keys default.
+
+        Parameters
+        ----------
+        data : dict
+            ``{section: {key: value}}``.
+        source : str
+            Where the data came from (named in errors).
+        """
         if not isinstance(data, dict):
             raise SceneTypeError(f"{source}: a table of sections is required, got "
                                  f"{type(data).__name__}")
@@ -364,7 +432,13 @@ class Scene:
 
     @classmethod
     def from_toml(cls, path: str | Path) -> Scene:
-        """Read a scene from a TOML file (see the module docstring for the schema)."""
+        """Read a scene from a TOML file (see the module docstring for the schema).
+
+        Parameters
+        ----------
+        path : path-like
+            The TOML file.
+        """
         path = Path(path)
         try:
             text = path.read_text(encoding="utf-8")
@@ -376,7 +450,15 @@ class Scene:
 
     @classmethod
     def from_toml_string(cls, text: str, *, source: str = "scene") -> Scene:
-        """Parse a scene from TOML text."""
+        """Parse a scene from TOML text.
+
+        Parameters
+        ----------
+        text : str
+            TOML text.
+        source : str
+            Where the text came from (named in errors).
+        """
         try:
             data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as exc:
@@ -402,9 +484,13 @@ class Scene:
         return "\n".join(lines) + "\n"
 
     def write_toml(self, path: str | Path) -> Path:
-        """Write the scene to ``path`` atomically (temporary file + rename)."""
-        from drumctl.store import atomic_write_text
+        """Write the scene to ``path`` atomically (temporary file + rename).
 
+        Parameters
+        ----------
+        path : path-like
+            The TOML file.
+        """
         return atomic_write_text(path, self.to_toml())
 
     # ------------------------------------------------------------------ derived numbers
@@ -432,7 +518,7 @@ class Scene:
     @property
     def critical_rpm(self) -> float:
         """Drum speed (rpm) at which w^2 R / g = 1."""
-        return math.sqrt(GRAVITY / self.drum.radius) * 60.0 / (2.0 * math.pi)
+        return rad_s_to_rpm(math.sqrt(GRAVITY / self.drum.radius))
 
     @property
     def rayleigh_time_step(self) -> float:
@@ -536,3 +622,22 @@ def _fmt(value) -> str:
     if isinstance(value, float):
         return f"{value:.6g}"
     return str(value)
+
+
+def read_scene(fh) -> Scene | None:
+    """The Scene stored beside the data of an open drumctl file (see :mod:`drumctl.store`).
+
+    Parameters
+    ----------
+    fh : h5py.File
+        An open drumctl file.
+
+    Returns
+    -------
+    Scene or None
+        None when the file carries no scene.
+    """
+    text = read_attr_text(fh, "scene_toml")
+    if text is None:
+        return None
+    return Scene.from_toml_string(text, source=f"{fh.filename}:scene_toml")

@@ -48,7 +48,15 @@ def _atomic_path(path: Path):
 
 
 def atomic_write_text(path: str | Path, text: str) -> Path:
-    """Write ``text`` to ``path`` atomically; returns the path."""
+    """Write ``text`` to ``path`` atomically; returns the path.
+
+    Parameters
+    ----------
+    path : path-like
+        The file.
+    text : str
+        Its content (UTF-8).
+    """
     path = Path(path)
     with _atomic_path(path) as tmp:
         tmp.write_text(text, encoding="utf-8")
@@ -66,7 +74,8 @@ def atomic_h5(path: str | Path, kind: str, *, scene=None):
     kind : str
         Value of the ``drumctl_kind`` root attribute.
     scene : Scene, optional
-        Stored beside the data as TOML text.
+        Stored beside the data as TOML text (anything with a ``to_toml()``: this module
+        imports no domain object; :func:`drumctl.scene.read_scene` reads it back).
 
     Yields
     ------
@@ -89,6 +98,13 @@ def atomic_h5(path: str | Path, kind: str, *, scene=None):
 def open_h5(path: str | Path, kind: str | tuple[str, ...]):
     """Open a drumctl HDF5 file for reading after checking what it is.
 
+    Parameters
+    ----------
+    path : path-like
+        The file.
+    kind : str or tuple of str
+        The ``drumctl_kind`` (or kinds) accepted.
+
     Raises
     ------
     StoreError
@@ -108,7 +124,7 @@ def open_h5(path: str | Path, kind: str | tuple[str, ...]):
         raise StoreError(f"{path}: not a readable HDF5 file ({size} bytes; truncated or "
                          f"corrupt): {exc}") from None
     try:
-        found_kind = _attr_str(fh, "drumctl_kind")
+        found_kind = read_attr_text(fh, "drumctl_kind")
         if found_kind is None:
             raise StoreError(f"{path}: an HDF5 file but not a drumctl file (no 'drumctl_kind' "
                              "attribute)")
@@ -128,40 +144,67 @@ def open_h5(path: str | Path, kind: str | tuple[str, ...]):
         fh.close()
 
 
-def read_scene(fh):
-    """The Scene stored in an open drumctl file, or None."""
-    text = _attr_str(fh, "scene_toml")
-    if text is None:
-        return None
-    from drumctl.scene import Scene
+def read_attr_text(fh, name: str) -> str | None:
+    """The text of the root attribute ``name`` of an open drumctl file, or None.
 
-    return Scene.from_toml_string(text, source=f"{fh.filename}:scene_toml")
-
-
-def _attr_str(fh, name: str) -> str | None:
+    Parameters
+    ----------
+    fh : h5py.File
+        An open file.
+    name : str
+        The attribute.
+    """
     value = fh.attrs.get(name)
     return None if value is None else attr_text(value)
 
 
 def attr_text(value) -> str:
-    """An HDF5 attribute as text (h5py returns bytes or str depending on how it was written)."""
+    """An HDF5 attribute as text (h5py returns bytes or str depending on how it was written).
+
+    Parameters
+    ----------
+    value : bytes or str
+        An attribute value.
+    """
     return value.decode("utf-8") if isinstance(value, bytes) else str(value)
 
 
 def attr_value(value):
-    """An HDF5 attribute as a plain Python value: numpy scalars unwrapped, bytes decoded."""
+    """An HDF5 attribute as a plain Python value: numpy scalars unwrapped, bytes decoded.
+
+    Parameters
+    ----------
+    value : object
+        An attribute value.
+    """
     if isinstance(value, np.generic):
         return value.item()
     return attr_text(value) if isinstance(value, bytes) else value
 
 
 def read_meta(fh) -> dict:
-    """The ``meta_<key>`` attributes of an open drumctl file, as ``{key: value}``."""
+    """The ``meta_<key>`` attributes of an open drumctl file, as ``{key: value}``.
+
+    Parameters
+    ----------
+    fh : h5py.File
+        An open drumctl file.
+    """
     return {k[5:]: attr_value(v) for k, v in fh.attrs.items() if k.startswith("meta_")}
 
 
 def save_figure(fig, path: str | Path, **kwargs) -> Path:
-    """Save a matplotlib figure atomically (the format follows the suffix of ``path``)."""
+    """Save a matplotlib figure atomically (the format follows the suffix of ``path``).
+
+    Parameters
+    ----------
+    fig : Figure
+        The figure.
+    path : path-like
+        The image file.
+    **kwargs
+        Passed to ``fig.savefig``.
+    """
     path = Path(path)
     with _atomic_path(path) as tmp:
         fig.savefig(tmp, format=path.suffix.lstrip(".") or "png", **kwargs)

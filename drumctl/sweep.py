@@ -47,7 +47,13 @@ INDEX_VERSION = 1
 
 # ---------------------------------------------------------------------- speeds
 def parse_rpm_range(text: str) -> list[float]:
-    """Parse ``START:STOP:STEP`` (STOP included when it falls on the grid) into speeds, rpm."""
+    """Parse ``START:STOP:STEP`` (STOP included when it falls on the grid) into speeds, rpm.
+
+    Parameters
+    ----------
+    text : str
+        ``START:STOP:STEP`` or one speed.
+    """
     parts = str(text).split(":")
     try:
         if len(parts) == 1:
@@ -67,7 +73,13 @@ def parse_rpm_range(text: str) -> list[float]:
 
 
 def parse_rpm_list(text: str) -> list[float]:
-    """Parse a comma-separated list of speeds, rpm."""
+    """Parse a comma-separated list of speeds, rpm.
+
+    Parameters
+    ----------
+    text : str
+        Comma-separated speeds.
+    """
     try:
         return [float(v) for v in str(text).split(",") if v.strip()]
     except ValueError:
@@ -88,7 +100,31 @@ def _check_speeds(rpms) -> list[float]:
 # ---------------------------------------------------------------------- jobs
 @dataclass(frozen=True)
 class JobSpec:
-    """Everything one speed needs; plain data, so any executor can ship it."""
+    """Everything one speed needs; plain data, so any executor can ship it.
+
+    Attributes
+    ----------
+    rpm : float
+        The speed.
+    key : str
+        Hash of the job's scene and settings.
+    scene_toml : str
+        The job's scene.
+    bed_path : str
+        The settled bed every speed starts from.
+    job_dir : str
+        Folder of the job's segments.
+    result_path : str
+        The model file it writes.
+    grid : str
+        The cell grid (:meth:`drumctl.cells.CellGrid.from_spec`).
+    segment_revolutions : int
+        Learning revolutions per checkpointed segment.
+    velocities : bool
+        Store velocities (for the regime labels).
+    startup_path : str
+        Where the first warm-up revolution is recorded (empty: not recorded).
+    """
 
     rpm: float
     key: str
@@ -104,7 +140,25 @@ class JobSpec:
 
 @dataclass
 class JobOutcome:
-    """What a finished (or failed) job reports back."""
+    """What a finished (or failed) job reports back.
+
+    Attributes
+    ----------
+    rpm : float
+        The speed.
+    key : str
+        The job's key.
+    status : {"done", "skipped", "failed"}
+        "skipped": finished by an earlier run.
+    result_path : str
+        The model file.
+    wall_time : float
+        Seconds the job took.
+    summary : dict
+        From :func:`summarize`.
+    error : str
+        Why it failed.
+    """
 
     rpm: float
     key: str
@@ -116,7 +170,15 @@ class JobOutcome:
 
 
 def scene_key(scene: Scene, *extra) -> str:
-    """A stable hash of a scene (its TOML) and any extra settings."""
+    """A stable hash of a scene (its TOML) and any extra settings.
+
+    Parameters
+    ----------
+    scene : Scene
+        The scene.
+    *extra
+        Further settings that make the key.
+    """
     text = scene.to_toml() + "\n".join(str(e) for e in extra)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
@@ -142,6 +204,11 @@ def run_job(spec: JobSpec) -> JobOutcome:
 
     Runs in a worker process (or the caller's). Never raises: a failure is reported in the
     outcome so that other speeds go on.
+
+    Parameters
+    ----------
+    spec : JobSpec
+        The job.
     """
     t0 = time.perf_counter()
     try:
@@ -249,6 +316,13 @@ def summarize(model, n_posterior: int = 200) -> dict:
     seed, so a summary is the same every time it is made. ``regime`` is what the bed did
     (:attr:`~drumctl.markov.TransitionModel.regime`), ``"unknown"`` for a run without
     velocities.
+
+    Parameters
+    ----------
+    model : TransitionModel
+        One speed's model.
+    n_posterior : int
+        Posterior samples.
     """
     from drumctl import analysis
 
@@ -264,7 +338,15 @@ def summarize(model, n_posterior: int = 200) -> dict:
 # ---------------------------------------------------------------------- the sweep
 @dataclass
 class SweepResult:
-    """Outcome of a sweep: one entry per speed, in rpm order."""
+    """Outcome of a sweep: one entry per speed, in rpm order.
+
+    Attributes
+    ----------
+    directory : Path
+        The sweep folder.
+    jobs : list of JobOutcome
+        One per speed.
+    """
 
     directory: Path
     jobs: list[JobOutcome]
@@ -289,7 +371,13 @@ class SweepResult:
         return [TransitionModel.read(j.result_path) for j in self.finished]
 
     def trajectory(self, rpm: float):
-        """The whole learning trajectory of one finished speed (its segments joined)."""
+        """The whole learning trajectory of one finished speed (its segments joined).
+
+        Parameters
+        ----------
+        rpm : float
+            A finished speed.
+        """
         from drumctl.markov import TransitionModel
         from drumctl.trajectory import Trajectory
 
@@ -322,7 +410,13 @@ class SweepResult:
 
 
 def read_index(directory: str | Path) -> dict:
-    """Read a sweep's ``index.json`` (error if it is missing, damaged or from a newer drumctl)."""
+    """Read a sweep's ``index.json`` (error if it is missing, damaged or from a newer drumctl).
+
+    Parameters
+    ----------
+    directory : path-like
+        A sweep folder.
+    """
     path = Path(directory) / INDEX_NAME
     try:
         data = json.loads(path.read_text())
@@ -354,7 +448,23 @@ def _write_index(directory: Path, scene: Scene, outcomes: dict[float, JobOutcome
 
 def plan(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
          segment_revolutions: int = 5, velocities: bool = True) -> list[JobSpec]:
-    """The jobs of a sweep (one per speed), without running anything."""
+    """The jobs of a sweep (one per speed), without running anything.
+
+    Parameters
+    ----------
+    scene : Scene
+        As in :func:`run_sweep`.
+    rpms : sequence of float
+        As in :func:`run_sweep`.
+    directory : path-like
+        As in :func:`run_sweep`.
+    grid : str
+        As in :func:`run_sweep`.
+    segment_revolutions : int
+        As in :func:`run_sweep`.
+    velocities : bool
+        As in :func:`run_sweep`.
+    """
     if isinstance(segment_revolutions, bool) or int(segment_revolutions) != segment_revolutions \
             or segment_revolutions < 1:
         raise ValidationError(f"segment_revolutions = {segment_revolutions!r}; a positive "

@@ -16,8 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
-from drumctl.errors import StoreError, ValidationError
-from drumctl.store import atomic_h5, open_h5, read_meta, read_scene
+from drumctl.errors import StoreError, ValidationError, check_integer
+from drumctl.scene import read_scene
+from drumctl.store import atomic_h5, open_h5, read_meta
+from drumctl.units import rpm_to_rad_s
 
 KIND = "trajectory"
 
@@ -28,6 +30,8 @@ class Trajectory:
 
     Attributes
     ----------
+    meta : dict
+        Scalars stored with the data (how it was made).
     positions : ndarray, shape (n_samples, n_particles, 3)
         Particle centres, m, in the drum frame convention of this module.
     times : ndarray, shape (n_samples,)
@@ -109,6 +113,11 @@ class Trajectory:
 
         A step thins the sampling: it must divide ``samples_per_revolution``, which becomes
         ``samples_per_revolution // step``, so a lag of one revolution stays one revolution.
+
+        Parameters
+        ----------
+        samples : slice
+            The samples kept.
         """
         samples, spr = _check_sample_slice(samples, self.samples_per_revolution)
 
@@ -126,6 +135,23 @@ class Trajectory:
 
         Missing times are sample indices / samples_per_revolution revolutions at ``rpm``
         (or unit spacing without rpm); missing radii are zeros.
+
+        Parameters
+        ----------
+        positions : array_like, shape (S, N, 2) or (S, N, 3)
+            Centres, m.
+        samples_per_revolution : int
+            Samples per drum revolution.
+        times : array_like, shape (S,), optional
+            s.
+        rpm : float or array_like, optional
+            Drum speed (per sample).
+        radii : array_like, shape (N,), optional
+            m.
+        drum_angle : array_like, shape (S,), optional
+            rad.
+        **kwargs
+            Further :class:`Trajectory` fields (``velocities``, ``spins``, ``scene``, ``meta``).
         """
         _check_samples_per_revolution(samples_per_revolution)
         pos = np.asarray(positions, dtype=float)
@@ -151,7 +177,13 @@ class Trajectory:
 
     # ------------------------------------------------------------------ files
     def write(self, path: str | Path) -> Path:
-        """Write to HDF5 atomically, with the scene beside the data."""
+        """Write to HDF5 atomically, with the scene beside the data.
+
+        Parameters
+        ----------
+        path : path-like
+            The file.
+        """
         with TrajectoryWriter(path, self.radii, self.samples_per_revolution, scene=self.scene,
                               velocities=self.velocities is not None,
                               spins=self.spins is not None, meta=self.meta) as writer:
@@ -162,7 +194,15 @@ class Trajectory:
     @classmethod
     def read(cls, path: str | Path, samples: slice = slice(None)) -> Trajectory:
         """Read a trajectory written by drumctl (optionally a slice of the samples, as in
-        :meth:`select`)."""
+        :meth:`select`).
+
+        Parameters
+        ----------
+        path : path-like
+            A file of kind ``"trajectory"``.
+        samples : slice
+            The samples to read.
+        """
         with open_h5(path, KIND) as fh:
             try:
                 spr = int(fh.attrs["samples_per_revolution"])
@@ -206,9 +246,7 @@ def _check_sample_slice(samples, spr: int) -> tuple[slice, int]:
 
 
 def _check_samples_per_revolution(spr) -> int:
-    if isinstance(spr, bool) or not isinstance(spr, (int, np.integer)) or spr < 1:
-        raise ValidationError(f"samples_per_revolution = {spr!r}; a positive integer is required")
-    return int(spr)
+    return check_integer("samples_per_revolution", spr, 1)
 
 
 class TrajectoryWriter:
@@ -216,6 +254,8 @@ class TrajectoryWriter:
 
     Parameters
     ----------
+    chunk_samples : int
+        Samples per HDF5 chunk.
     path : path-like
         Final file. While writing, data go to a temporary file beside it.
     radii : array_like, shape (n_particles,)
@@ -266,14 +306,38 @@ class TrajectoryWriter:
         return g
 
     def append(self, position, time, angle, rpm, velocity=None, spin=None) -> None:
-        """Append one sample (position of shape (n_particles, 3))."""
+        """Append one sample (position of shape (n_particles, 3)).
+
+        Parameters
+        ----------
+        position : array_like, shape (n_particles, 3)
+            Centres, m.
+        time : float
+            s.
+        angle : float
+            Drum angle, rad.
+        rpm : float
+            Drum speed.
+        velocity, spin : array_like, shape (n_particles, 3), optional
+            When the writer stores them.
+        """
         def one(a):
             return None if a is None else np.asarray(a)[None]
         self.append_block(np.asarray(position)[None], [time], [angle], [rpm], one(velocity),
                           one(spin))
 
     def append_block(self, positions, times, angles, rpms, velocities=None, spins=None) -> None:
-        """Append several samples at once."""
+        """Append several samples at once.
+
+        Parameters
+        ----------
+        positions : array_like, shape (k, n_particles, 3)
+            Centres, m.
+        times, angles, rpms : array_like, shape (k,)
+            Per sample.
+        velocities, spins : array_like, shape (k, n_particles, 3), optional
+            When the writer stores them.
+        """
         data = {"positions": positions, "velocities": velocities, "spins": spins}
         k = np.asarray(positions).shape[0]
         start = self.n_samples
@@ -289,9 +353,19 @@ class TrajectoryWriter:
             ds[start:] = np.asarray(values, dtype=float)
         self.n_samples = start + k
 
-    def close(self) -> Path:
-        """Mark the file complete and move it into place."""
+    def close(self, meta: dict | None = None) -> Path:
+        """Mark the file complete and move it into place.
+
+        Parameters
+        ----------
+        meta : dict, optional
+            Further scalars stored as attributes ``meta_<key>`` (numbers known only at the end,
+            such as the wall time).
+        """
         if not self._closed:
+            for key, value in (meta or {}).items():
+                _check_meta(key, value)
+                self._fh.attrs[f"meta_{key}"] = value
             self._fh.attrs["complete"] = True
             self._closed = True
             self._ctx.__exit__(None, None, None)
@@ -392,7 +466,7 @@ def read_liggghts_dump(paths, samples_per_revolution: int, *, rpm: float | None 
     times = steps * time_step if time_step is not None else None
     angle = None
     if rpm is not None and times is not None:
-        angle = rpm * 2 * np.pi / 60.0 * (times - times[0])
+        angle = rpm_to_rad_s(rpm) * (times - times[0])
     return Trajectory.from_arrays(positions, samples_per_revolution, times=times, rpm=rpm,
                                   radii=radii, drum_angle=angle, velocities=velocities,
                                   scene=scene, meta={"source": "liggghts_dump"})

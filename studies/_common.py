@@ -1,124 +1,36 @@
 """Helpers shared by the run-time-against-error studies (``bench_identification.py``,
-``bench_fidelity.py``): the small scene, timed DEM runs, error measures between identified
-operators, and the Pareto plot.
+``bench_fidelity.py``): an error measure between identified operators, the Pareto plot, JSON
+and text tables. The studies import it as a package module (``from studies import _common``;
+run them as ``python -m studies.NAME`` from the repository root); everything that is not
+particular to these studies lives in the library (the small study scene in
+:mod:`drumctl.testing`, timed and cached DEM runs in :mod:`drumctl.runcache`, the stationary
+distribution on the largest connected set in :mod:`drumctl.analysis`).
 
-Error measures (``P`` column-stochastic, ``P[to, from]``):
-
-* ``column_tv``: mean over the reference's columns with counted exits of the total-variation
-  distance ``0.5 * sum_j |P[j, i] - P_ref[j, i]|`` (0: same column, 1: disjoint supports). A
-  column the estimate never left is its self-loop and counts as it is (usually near 1).
-* ``stationary_tv``: TV between the stationary distributions, each on its chain's largest
-  strongly connected set of cells (see :func:`stationary`).
+``column_tv`` (``P`` column-stochastic, ``P[to, from]``): the mean over the reference's columns
+with counted exits of the total-variation distance ``0.5 * sum_j |P[j, i] - P_ref[j, i]|`` (0:
+same column, 1: disjoint supports). A column the estimate never left is its self-loop and
+counts as it is (usually near 1).
 """
 
 from __future__ import annotations
 
 import json
 import math
-import time
 from pathlib import Path
 
 import numpy as np
 
-# The paper's drum at 35 % fill with 6 mm particles (250 of them): a DEM revolution takes about
-# a second on one core (studies/surrogate_vs_dem.py uses the same scene).
-SMALL = {"particles": {"count": 250, "diameter": 0.006},
-         "run": {"time_step": None, "time_step_fraction": 0.2, "settle_time": 0.3}}
-
-
-def small_scene(rpm: float = 60.0, seed: int = 7, samples_per_revolution: int = 10, **updates):
-    """The small study scene; ``updates`` are section dicts merged over :data:`SMALL`."""
-    from drumctl.scene import Scene
-
-    sections = {k: dict(v) for k, v in SMALL.items()}
-    sections["run"].update(rpm=float(rpm), seed=int(seed),
-                           samples_per_revolution=int(samples_per_revolution))
-    for key, value in updates.items():
-        sections.setdefault(key, {}).update(value)
-    return Scene.paper().updated(**sections)
-
-
-def timed_settle(scene):
-    """Settled bed and the CPU seconds it took."""
-    from drumctl import dem
-
-    t0 = time.process_time()
-    bed = dem.settle(scene, progress=False)
-    return bed, time.process_time() - t0
-
-
-def timed_run(scene, bed, *, warmup: int, revolutions: int, samples_per_revolution=None,
-              velocities: bool = False):
-    """Run the DEM; returns ``(trajectory, cost)``.
-
-    ``cost`` is a dict of CPU and wall seconds per simulated revolution (``cpu_per_rev``,
-    ``wall_per_rev``). The CPU time of this process is the cost the studies quote: the
-    kernels run on one thread, and on a shared machine wall time mostly measures the other
-    jobs (it is kept for reference). Warm-up and learning revolutions count alike (both are
-    simulated); the kernels are compiled, or loaded from numba's cache, by the settle that
-    precedes every run.
-    """
-    from drumctl import dem
-
-    c0, t0 = time.process_time(), time.perf_counter()
-    tr = dem.run(scene, bed=bed, warmup_revolutions=warmup, revolutions=revolutions,
-                 samples_per_revolution=samples_per_revolution, velocities=velocities,
-                 progress=False, threads=1)
-    revs = warmup + revolutions
-    return tr, {"cpu_per_rev": (time.process_time() - c0) / revs,
-                "wall_per_rev": (time.perf_counter() - t0) / revs}
-
-
-def exits(model) -> np.ndarray:
-    """Columns (cells) with at least one counted transition out."""
-    return np.asarray(model.counts).sum(axis=0) > 0
+from drumctl import plots
+from drumctl.stochastic import tv_distance
+from drumctl.store import atomic_write_text
 
 
 def column_tv(P, P_ref, columns) -> float:
-    """Mean TV distance between the ``columns`` of ``P`` and ``P_ref``."""
+    """Mean TV distance between the ``columns`` (a bool mask) of ``P`` and ``P_ref``."""
     cols = np.flatnonzero(columns)
     if cols.size == 0:
         return math.nan
-    d = 0.5 * np.abs(np.asarray(P)[:, cols] - np.asarray(P_ref)[:, cols]).sum(axis=0)
-    return float(d.mean())
-
-
-def occupation(cells: np.ndarray, n: int) -> np.ndarray:
-    """Fraction of (particle, sample) pairs in each cell (cells < 0 are ignored)."""
-    c = np.asarray(cells).ravel()
-    h = np.bincount(c[c >= 0], minlength=n).astype(float)
-    return h / h.sum()
-
-
-def stationary(model, S0) -> np.ndarray:
-    """Stationary distribution of ``model.P`` on its largest strongly connected set of cells.
-
-    An estimated P can have traps: a cell some particle entered in the last revolution of the
-    data and never left keeps its self-loop, is absorbing, and the long-run limit of the whole
-    chain then drains into it (a TV of 1 to any other estimate). As in Markov-state-model
-    practice, P is restricted to the largest strongly connected set of counted transitions
-    (largest by the occupation ``S0``), its columns renormalised, and the result embedded in
-    all cells (zero elsewhere).
-    """
-    from scipy.sparse import csr_matrix
-    from scipy.sparse.csgraph import connected_components
-
-    from drumctl.analysis import stationary_distribution
-
-    C = np.asarray(model.counts)
-    _, label = connected_components(csr_matrix(C > 0), directed=True, connection="strong")
-    S0 = np.asarray(S0, dtype=float)
-    weight = np.bincount(label, weights=S0, minlength=label.max() + 1)
-    keep = np.flatnonzero(label == int(np.argmax(weight)))
-    P = np.asarray(model.P)[np.ix_(keep, keep)]
-    P = P / P.sum(axis=0, keepdims=True)
-    out = np.zeros(C.shape[0])
-    out[keep] = stationary_distribution(P)
-    return out
-
-
-def tv(a, b) -> float:
-    return float(0.5 * np.abs(np.asarray(a) - np.asarray(b)).sum())
+    return float(tv_distance(np.asarray(P)[:, cols], np.asarray(P_ref)[:, cols], axis=0).mean())
 
 
 def pareto_front(cost, err) -> np.ndarray:
@@ -150,14 +62,10 @@ def pareto_plot(path: Path, panels, title: str, floor=None, front: bool = True,
     floor_label : str
         Legend text of the floor lines.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     import matplotlib.ticker
 
-    fig, axes = plt.subplots(1, len(panels), figsize=(5.0 * len(panels), 4.0),
-                             squeeze=False)
+    fig, axes = plots.new_figure(1, len(panels), figsize=(5.0 * len(panels), 4.0),
+                                 squeeze=False)
     for k, (ax, (ylabel, series)) in enumerate(zip(axes[0], panels)):
         all_c, all_e = [], []
         for label, c, e, *names in series:
@@ -187,19 +95,12 @@ def pareto_plot(path: Path, panels, title: str, floor=None, front: bool = True,
         ax.set_ylabel(ylabel)
         ax.legend(fontsize=7)
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return plots.save(fig, path, dpi=110)
 
 
 def write_json(path: Path, payload: dict) -> Path:
-    from drumctl.store import atomic_write_text
-
+    """Write ``payload`` as JSON atomically (NumPy scalars and arrays as plain values)."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(path, json.dumps(payload, indent=2, default=_jsonable))
     return path
 

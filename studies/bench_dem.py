@@ -2,7 +2,7 @@
 
 Usage::
 
-    python studies/bench_dem.py [--scene FILE.toml] [--steps 2000] [--repeat 5]
+    python -m studies.bench_dem [--scene FILE.toml] [--steps 2000] [--repeat 5]
                                 [--scaling] [--big] [--threads 2] [--json OUT.json]
 
 For each variant it settles a bed and turns the drum at the scene's rpm for
@@ -40,47 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
-
-def tiled_bed(bed, scene, k: int, bed_cls=None):
-    """The bed of a periodic slice ``k`` times as long: ``k`` copies shifted along z.
-
-    ``bed_cls`` builds it (default :class:`drumctl.dem.Bed`; another revision's Bed class in
-    ``bench_dem_ab``).
-    """
-    if bed_cls is None:
-        from drumctl.dem import Bed
-
-        bed_cls = Bed
-    if k == 1:
-        return bed
-    L = scene.drum.length
-    n = bed.n_particles
-
-    def tile(a, shift=False):
-        out = np.concatenate([a] * k)
-        if shift:
-            out[:, 2] += np.repeat(np.arange(k) * L, n)
-        return out
-
-    pairs = np.concatenate([bed.contact_pairs + c * n for c in range(k)])
-    return bed_cls(tile(bed.positions, True), tile(bed.velocities), tile(bed.spins),
-                   tile(bed.forces), tile(bed.torques), np.tile(bed.radii, k),
-                   np.tile(bed.masses, k), contact_pairs=pairs,
-                   contact_history=np.concatenate([bed.contact_history] * k),
-                   wall_history=np.concatenate([bed.wall_history] * k, axis=1))
-
-
-def flowing_bed(scene, revolutions: float):
-    """The settled bed of ``scene`` after ``revolutions`` of the drum at the scene's rpm."""
-    from drumctl.dem import settle
-    from drumctl.dem.engine import State
-
-    state = State(scene, settle(scene, progress=False))
-    steps = int(round(revolutions * 2.0 * math.pi / scene.run.omega / scene.time_step))
-    if steps:
-        state.advance(steps, scene.time_step, 0.0, scene.run.omega, 0.0)
-    return state.to_bed()
-
+from drumctl.testing import flowing_bed, tiled_bed
 
 _FIRST_CALL = """
 import time

@@ -2,7 +2,7 @@
 
 Usage::
 
-    python studies/bench_dem_ab.py --baseline REV [--axial periodic|walls] [--tile 1]
+    python -m studies.bench_dem_ab --baseline REV [--axial periodic|walls] [--tile 1]
                                    [--threads 1] [--steps 2000] [--repeat 9]
 
 The shared test machine's speed drifts by up to 1.5x within an hour, so two benchmark runs in
@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import math
 import re
 import statistics
 import subprocess
@@ -29,7 +28,7 @@ import time
 from io import BytesIO
 from pathlib import Path
 
-from bench_dem import tiled_bed
+from drumctl.testing import flowing_bed, tiled_bed
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -61,7 +60,7 @@ def main(argv=None) -> int:
     if args.tile < 1 or (args.tile > 1 and args.axial != "periodic"):
         ap.error(f"--tile {args.tile}: a positive integer, and 1 with end walls")
 
-    from drumctl.dem import Bed, settle
+    from drumctl.dem import Bed
     from drumctl.dem.engine import State
     from drumctl.scene import Scene
 
@@ -74,11 +73,9 @@ def main(argv=None) -> int:
         from drumctl_base.scene import Scene as BaseScene
 
         scene = Scene.paper().updated(drum={"axial": args.axial})
-        state = State(scene, settle(scene, progress=False))
         dt, w = scene.time_step, scene.run.omega
-        state.advance(int(round(2.0 * math.pi / w / dt)), dt, 0.0, w, 0.0)
         bed_file = tmp / "flowing_bed.h5"
-        state.to_bed().write(bed_file)
+        flowing_bed(scene, 1.0).write(bed_file)
 
         k, steps = args.tile, max(200, args.steps // args.tile)
         runs = {}

@@ -2,13 +2,13 @@
 
 Usage::
 
-    python studies/bench_fidelity.py [--rpm 60] [--revolutions 16]
+    python -m studies.bench_fidelity [--rpm 60] [--revolutions 16]
         [--fractions 0.05,0.1,0.2,0.3,0.4] [--moduli 1e6,1e7,1e8] [--size-ratio]
         [--json OUT.json] [--plot OUT.png]
 
 All runs use the small study scene (the paper's drum, 35 % fill, 250 particles of 6 mm; see
-``studies/_common.py``) at ``--rpm``, ``--warmup`` revolutions then ``--revolutions`` learning
-revolutions sampled ``--spr`` times per revolution. Three axes, each against its own
+``drumctl.testing.small_scene``) at ``--rpm``, ``--warmup`` revolutions then ``--revolutions``
+learning revolutions sampled ``--spr`` times per revolution. Three axes, each against its own
 high-fidelity reference:
 
 * **time step** as a fraction of the Rayleigh step (E = 1e7 Pa); reference: the smallest
@@ -54,14 +54,18 @@ for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import argparse  # noqa: E402
 import math  # noqa: E402
-import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import _common as cm  # noqa: E402
+from drumctl import markov as mk  # noqa: E402
+from drumctl.analysis import connected_stationary  # noqa: E402
+from drumctl.cells import CellGrid  # noqa: E402
+from drumctl.runcache import timed_run, timed_settle  # noqa: E402
+from drumctl.stochastic import tv_distance  # noqa: E402
+from drumctl.testing import small_scene  # noqa: E402
+from studies import _common as cm  # noqa: E402
 
 BASE_E = 1e7  # Pa, the paper's modulus (the time-step axis runs at it)
 # errors measured against the two-seed floor (the angle is judged by its z instead)
@@ -81,14 +85,13 @@ def float_list(text: str) -> list[float]:
 
 def statistics_of(tr, grid, spr, posterior, rng):
     """P, CDI summary, stationary distribution and angle of repose of one run."""
-    from drumctl import markov as mk
     from drumctl.kinematics import surface_angle
 
     cells = grid.assign(tr.cross_section, drop_outside=True)
     model = mk.estimate(cells, spr, rpm=float(tr.rpm[0]), grid=grid,
                         samples_per_revolution=spr, n_cells=grid.n_cells)
     summ = model.cdi_summary(0.95, posterior, rng)
-    pi = cm.stationary(model, cm.occupation(cells, grid.n_cells))
+    pi = connected_stationary(model.P, model.counts, mk.occupancy(cells, grid.n_cells))
     d = 2.0 * float(np.mean(tr.radii))
     R = grid.radius
     ang = np.array([surface_angle(p, d, R)[0] for p in tr.positions[1:]])
@@ -104,10 +107,10 @@ def statistics_of(tr, grid, spr, posterior, rng):
 def compare(st, ref) -> dict:
     """Errors of one run's statistics against a reference run's."""
     return {
-        "col_tv": cm.column_tv(st["model"].P, ref["model"].P, cm.exits(ref["model"])),
+        "col_tv": cm.column_tv(st["model"].P, ref["model"].P, ref["model"].exits),
         "cdi_err_raw": abs(st["summary"].value - ref["summary"].value),
         "cdi_err_corrected": abs(st["summary"].corrected - ref["summary"].corrected),
-        "stat_tv": cm.tv(st["pi"], ref["pi"]),
+        "stat_tv": float(tv_distance(st["pi"], ref["pi"])),
         "angle_err": abs(st["angle"] - ref["angle"]),
         # the angle has its own error bar (standard errors over revolutions), steadier than
         # one two-seed draw
@@ -138,46 +141,40 @@ def main(argv=None) -> int:
     if args.revolutions < 2:
         ap.error("--revolutions must be at least 2")
 
-    # Every drumctl module this study uses is loaded now, not on first use minutes later: the
-    # tree is shared and edited while a study runs.
-    import drumctl.analysis  # noqa: F401
-    import drumctl.kinematics  # noqa: F401
-    import drumctl.markov  # noqa: F401
-    from drumctl.cells import CellGrid
-
     t_start = time.perf_counter()
     rng = np.random.default_rng(0)
     spr = args.spr
     runs = {}  # (axis, value) -> dict(stats, s_per_rev, dt)
 
     def run(key, scene, bed):
-        tr, cost = cm.timed_run(scene, bed, warmup=args.warmup, revolutions=args.revolutions)
+        tr, cost = timed_run(scene, bed, warmup_revolutions=args.warmup,
+                             revolutions=args.revolutions)
         st = statistics_of(tr, grid, spr, args.posterior, rng)
-        runs[key] = {"stats": st, "s_per_rev": cost["cpu_per_rev"],
-                     "wall_per_rev": cost["wall_per_rev"], "dt": scene.time_step,
+        runs[key] = {"stats": st, "s_per_rev": cost.cpu_per_rev,
+                     "wall_per_rev": cost.wall_per_rev, "dt": scene.time_step,
                      "fraction": scene.time_step_fraction,
                      "E": scene.material.youngs_modulus,
                      "particles": scene.particles.count,
                      "D_over_d": scene.drum.diameter / scene.particles.diameter}
         print(f"  {key[0]:>9} {key[1]:<8g} dt {scene.time_step:.3g} s, "
-              f"{cost['cpu_per_rev']:.3f} CPU s/rev, "
+              f"{cost.cpu_per_rev:.3f} CPU s/rev, "
               f"CDI {st['summary'].value:.3f}, angle {st['angle']:.1f} deg", flush=True)
         return runs[key]
 
     def scene_for(fraction, E, seed=args.seed, **extra):
-        return cm.small_scene(args.rpm, seed, spr, run={"time_step_fraction": fraction},
+        return small_scene(args.rpm, seed, spr, run={"time_step_fraction": fraction},
                               material={"youngs_modulus": E}, **extra)
 
     # time step axis (and the noise floor at its reference) --------------------------------
     f_ref = min(args.fractions)
     ref_scene = scene_for(f_ref, BASE_E)
     grid = CellGrid.paper(ref_scene.drum.diameter)
-    bed, _ = cm.timed_settle(ref_scene)
+    bed, _ = timed_settle(ref_scene)
     print(f"time step axis (E = {BASE_E:g} Pa, one bed settled at {f_ref:g} Rayleigh):")
     for f in sorted(args.fractions):
         run(("fraction", f), scene_for(f, BASE_E), bed)
     floor_scene = scene_for(f_ref, BASE_E, seed=args.floor_seed)
-    floor_bed, _ = cm.timed_settle(floor_scene)
+    floor_bed, _ = timed_settle(floor_scene)
     print(f"noise floor: seed {args.floor_seed} at the reference settings:")
     run(("floor", f_ref), floor_scene, floor_bed)
 
@@ -189,7 +186,7 @@ def main(argv=None) -> int:
             print(f"  {'E':>9} {E:<8g} (same run as fraction {args.modulus_fraction:g})")
             continue
         sc = scene_for(args.modulus_fraction, E)
-        b, _ = cm.timed_settle(sc)
+        b, _ = timed_settle(sc)
         run(("E", E), sc, b)
 
     # size ratio ---------------------------------------------------------------------------
@@ -201,7 +198,7 @@ def main(argv=None) -> int:
         print(f"size ratio axis (time step {args.modulus_fraction:g} Rayleigh, E = {BASE_E:g}):")
         sc = scene_for(args.modulus_fraction, BASE_E, particles={"count": n, "diameter": d},
                        drum={"length": ref_scene.drum.length / k})
-        b, _ = cm.timed_settle(sc)
+        b, _ = timed_settle(sc)
         run(("D/d", sc.drum.diameter / d), sc, b)
         key_small = ("fraction", args.modulus_fraction)
         if key_small in runs:

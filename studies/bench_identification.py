@@ -2,14 +2,14 @@
 
 Usage::
 
-    python studies/bench_identification.py [--rpm 60] [--revolutions 5,10,20,50,100]
+    python -m studies.bench_identification [--rpm 60] [--revolutions 5,10,20,50,100]
         [--spr 2,5,10,20] [--ref-revolutions 150] [--json OUT.json] [--plot OUT.png]
 
 One DEM run (seed ``--seed``) of the small study scene (the paper's drum, 35 % fill, 250
-particles of 6 mm; see ``studies/_common.py``) is sampled ``max(--spr)`` times per revolution
-and sliced: its first ``R`` learning revolutions, subsampled to ``s`` samples per revolution,
-give the estimate for ``(R, s)``. P is always the one-revolution operator (lag ``s`` samples,
-sliding windows, drumctl's default effective counts).
+particles of 6 mm; see ``drumctl.testing.small_scene``) is sampled ``max(--spr)`` times per
+revolution and sliced: its first ``R`` learning revolutions, subsampled to ``s`` samples per
+revolution, give the estimate for ``(R, s)``. P is always the one-revolution operator (lag ``s``
+samples, sliding windows, drumctl's default effective counts).
 
 The reference is **itself an estimate**: P from an independent run (another seed, so another
 settled bed) of ``--ref-revolutions`` revolutions at the finest sampling. Its own noise is
@@ -58,14 +58,18 @@ for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import argparse  # noqa: E402
 import math  # noqa: E402
-import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import _common as cm  # noqa: E402
+from drumctl import markov as mk  # noqa: E402
+from drumctl.analysis import connected_stationary  # noqa: E402
+from drumctl.cells import CellGrid  # noqa: E402
+from drumctl.runcache import timed_run, timed_settle  # noqa: E402
+from drumctl.stochastic import tv_distance  # noqa: E402
+from drumctl.testing import small_scene  # noqa: E402
+from studies import _common as cm  # noqa: E402
 
 LEVEL = 0.95
 Z95 = 1.959964
@@ -94,7 +98,7 @@ def dirichlet_var(model) -> np.ndarray:
 
 def p_coverage(model, ref, n_post: int, rng) -> tuple[float, float]:
     """(interval coverage of P_ref, noise-aware z coverage); see the module docstring."""
-    both = cm.exits(model) & cm.exits(ref)
+    both = model.exits & ref.exits
     C, Cr = np.asarray(model.counts), np.asarray(ref.counts)
     sel = ((C > 0) | (Cr > 0)) & both[None, :]
     if not sel.any():
@@ -113,13 +117,11 @@ def describe(model, cells, n_post: int, rng):
     """CDI summary, posterior sd of the CDI and stationary distribution of one estimate."""
     s = model.cdi_summary(LEVEL, n_post, rng)
     sd = (s.high - s.low) / (2 * Z95)
-    pi = cm.stationary(model, cm.occupation(cells, model.n_cells))
+    pi = connected_stationary(model.P, model.counts, mk.occupancy(cells, model.n_cells))
     return s, sd, pi
 
 
 def estimate(cells, spr, grid, rpm, count_correction="lag"):
-    from drumctl import markov as mk
-
     return mk.estimate(cells, spr, rpm=rpm, grid=grid, samples_per_revolution=spr,
                        n_cells=grid.n_cells, count_correction=count_correction)
 
@@ -145,42 +147,35 @@ def main(argv=None) -> int:
     if args.ref_revolutions < 2:
         ap.error("--ref-revolutions must be at least 2 (it is split into halves)")
 
-    # Every drumctl module this study uses is loaded now, not on first use minutes later: the
-    # tree is shared and edited while a study runs.
-    import drumctl.analysis  # noqa: F401
-    import drumctl.kinematics  # noqa: F401
-    import drumctl.markov  # noqa: F401
-    from drumctl.cells import CellGrid
-
     t_start = time.perf_counter()
     rng = np.random.default_rng(0)
-    scene = cm.small_scene(args.rpm, args.seed, spr_max)
-    ref_scene = cm.small_scene(args.rpm, args.ref_seed, spr_max)
+    scene = small_scene(args.rpm, args.seed, spr_max)
+    ref_scene = small_scene(args.rpm, args.ref_seed, spr_max)
     grid = CellGrid.paper(scene.drum.diameter)
     R_max = max(args.revolutions)
 
-    bed, t_settle = cm.timed_settle(scene)
-    tr, cost = cm.timed_run(scene, bed, warmup=args.warmup, revolutions=R_max)
-    s_per_rev = cost["cpu_per_rev"]
+    bed, t_settle = timed_settle(scene)
+    tr, cost = timed_run(scene, bed, warmup_revolutions=args.warmup, revolutions=R_max)
+    s_per_rev = cost.cpu_per_rev
     print(f"run seed {args.seed}: {args.warmup}+{R_max} revolutions at {args.rpm:g} rpm, "
           f"{spr_max} samples/rev, {s_per_rev:.3f} CPU s per revolution "
-          f"({cost['wall_per_rev']:.3f} wall; settle {t_settle:.1f} CPU s); "
+          f"({cost.wall_per_rev:.3f} wall; settle {t_settle:.1f} CPU s); "
           f"{scene.particles.count} particles, "
           f"dt = {scene.time_step:.3g} s ({scene.time_step_fraction:.2f} Rayleigh)")
     # Does the sampling rate cost anything? A few revolutions at the coarsest rate, same bed.
     check_revs = 5
-    _, c_min = cm.timed_run(scene, bed, warmup=0, revolutions=check_revs,
-                            samples_per_revolution=min(args.spr))
-    _, c_max = cm.timed_run(scene, bed, warmup=0, revolutions=check_revs)
-    s_per_rev_min, s_per_rev_max = c_min["cpu_per_rev"], c_max["cpu_per_rev"]
+    _, c_min = timed_run(scene, bed, warmup_revolutions=0, revolutions=check_revs,
+                         samples_per_revolution=min(args.spr))
+    _, c_max = timed_run(scene, bed, warmup_revolutions=0, revolutions=check_revs)
+    s_per_rev_min, s_per_rev_max = c_min.cpu_per_rev, c_max.cpu_per_rev
     print(f"sampling cost check ({check_revs} rev each): {min(args.spr)}/rev "
           f"{s_per_rev_min:.3f} CPU s/rev, {spr_max}/rev {s_per_rev_max:.3f} CPU s/rev "
           f"(ratio {s_per_rev_min / s_per_rev_max:.2f})")
 
-    ref_bed, _ = cm.timed_settle(ref_scene)
-    ref_tr, ref_cost = cm.timed_run(ref_scene, ref_bed, warmup=args.warmup,
-                                    revolutions=args.ref_revolutions)
-    ref_s_per_rev = ref_cost["cpu_per_rev"]
+    ref_bed, _ = timed_settle(ref_scene)
+    ref_tr, ref_cost = timed_run(ref_scene, ref_bed, warmup_revolutions=args.warmup,
+                                 revolutions=args.ref_revolutions)
+    ref_s_per_rev = ref_cost.cpu_per_rev
     print(f"reference seed {args.ref_seed}: {args.ref_revolutions} revolutions, "
           f"{ref_s_per_rev:.3f} CPU s per revolution")
 
@@ -192,7 +187,7 @@ def main(argv=None) -> int:
     # as independent): the other bracket of the honesty question.
     ref_n = estimate(ref_cells, spr_max, grid, args.rpm, "none")
     ref_sn, ref_sdn, _ = describe(ref_n, ref_cells, args.posterior, rng)
-    ref_cols = cm.exits(ref)
+    ref_cols = ref.exits
 
     # The reference's own noise: its two halves against each other.
     half = args.ref_revolutions // 2
@@ -203,10 +198,10 @@ def main(argv=None) -> int:
     s2, _, pi2 = describe(h2, h2c, args.posterior, rng)
     halves = {
         "revolutions_each": half,
-        "col_tv": cm.column_tv(h1.P, h2.P, cm.exits(h1) & cm.exits(h2)),
+        "col_tv": cm.column_tv(h1.P, h2.P, h1.exits & h2.exits),
         "cdi_raw_diff": abs(s1.value - s2.value),
         "cdi_corrected_diff": abs(s1.corrected - s2.corrected),
-        "stat_tv": cm.tv(pi1, pi2),
+        "stat_tv": float(tv_distance(pi1, pi2)),
     }
     ref_noise = {k: v / 2.0 for k, v in halves.items() if k != "revolutions_each"}
     print(f"reference: CDI {ref_s.value:.4f} (95 % {ref_s.low:.4f}..{ref_s.high:.4f}), "
@@ -224,7 +219,7 @@ def main(argv=None) -> int:
             c = cells[: R * spr_max + 1: step]
             m = estimate(c, s, grid, args.rpm)
             summ, sd, pi = describe(m, c, args.posterior, rng)
-            cols = cm.exits(m)
+            cols = m.exits
             cov_p, cov_pz = p_coverage(m, ref, args.posterior, rng)
             z = (summ.corrected - ref_s.corrected) / math.hypot(sd, ref_sd)
             z_raw = (summ.value - ref_s.value) / math.hypot(sd, ref_sd)
@@ -252,7 +247,7 @@ def main(argv=None) -> int:
                                                                                  ref_sdn),
                 "none_z_cdi_raw": (summ_n.value - ref_sn.value) / math.hypot(sd_n, ref_sdn),
                 "none_cov_Pz": cov_pz_n,
-                "stat_tv": cm.tv(pi, ref_pi),
+                "stat_tv": float(tv_distance(pi, ref_pi)),
                 "cov_P": cov_p, "cov_Pz": cov_pz,
             })
 
@@ -296,7 +291,7 @@ def main(argv=None) -> int:
         "study": "bench_identification", "scene": scene.to_toml(),
         "rpm": args.rpm, "seed": args.seed, "ref_seed": args.ref_seed,
         "warmup_revolutions": args.warmup, "cpu_seconds_per_revolution": s_per_rev,
-        "wall_seconds_per_revolution": cost["wall_per_rev"],
+        "wall_seconds_per_revolution": cost.wall_per_rev,
         "sampling_cost_check": {"revolutions": check_revs, "spr_min": min(args.spr),
                                 "s_per_rev_min": s_per_rev_min, "spr_max": spr_max,
                                 "s_per_rev_max": s_per_rev_max},

@@ -1,6 +1,6 @@
 """drumctl's DEM against LIGGGHTS 3.8 on the same drum at several speeds: speed, bed, P, CDI.
 
-    python studies/bench_liggghts.py --rpm-list 40,150,210,260 --revolutions 20 --warmup 2 \\
+    python -m studies.bench_liggghts --rpm-list 40,150,210,260 --revolutions 20 --warmup 2 \\
         --json docs/peer/liggghts.json
 
 Both codes run the paper's drum with end walls turning with the drum (the default scene; a
@@ -92,6 +92,7 @@ def _compare(rpm, lig, dc, args) -> dict:
     from drumctl import analysis, markov
     from drumctl.cells import CellGrid
     from drumctl.kinematics import regime_meta, sample_measures
+    from drumctl.stochastic import tv_distance
     from drumctl.trajectory import Trajectory, read_liggghts_dump
 
     scene = _scene(rpm, args)
@@ -120,7 +121,7 @@ def _compare(rpm, lig, dc, args) -> dict:
     a, b = res["liggghts"], res["drumctl"]
     out_a, out_b = a["model"].counts.sum(axis=0), b["model"].counts.sum(axis=0)
     well = (out_a >= args.min_counts) & (out_b >= args.min_counts)
-    col_tv = 0.5 * np.abs(a["model"].P[:, well] - b["model"].P[:, well]).sum(axis=0)
+    col_tv = tv_distance(a["model"].P[:, well], b["model"].P[:, well], axis=0)
     cdi = {c: analysis.cdi(r["model"].P) for c, r in res.items()}
     return {
         "rpm": rpm,
@@ -132,7 +133,7 @@ def _compare(rpm, lig, dc, args) -> dict:
         "cdi_relative_difference": abs(cdi["liggghts"] - cdi["drumctl"]) / cdi["liggghts"],
         "sigma1": {c: float(analysis.singular_values(r["model"].P)[0]) for c, r in res.items()},
         "angle_of_repose_deg": {c: r["angle"] for c, r in res.items()},
-        "occupancy_tv": float(0.5 * np.abs(a["occupancy"] - b["occupancy"]).sum()),
+        "occupancy_tv": float(tv_distance(a["occupancy"], b["occupancy"])),
         "well_sampled_columns": int(well.sum()),
         "P_column_tv_mean": float(col_tv.mean()) if col_tv.size else float("nan"),
         "regime": {c: r["regime"] for c, r in res.items()},

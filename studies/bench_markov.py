@@ -3,7 +3,7 @@ posterior sampling.
 
 Usage::
 
-    python studies/bench_markov.py [--json OUT.json] [--repeat 5] [--accuracy]
+    python -m studies.bench_markov [--json OUT.json] [--repeat 5] [--accuracy]
 
 Speed is reported as the best of ``--repeat`` runs and as a ratio against a plain-NumPy
 baseline measured in the same run (machines are shared and noisy). BLAS is pinned to one thread

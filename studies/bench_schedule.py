@@ -3,10 +3,10 @@
 
 Usage::
 
-    python studies/bench_schedule.py [--repeat 3] [--milp-horizons 3,4] [--milp-time 60]
+    python -m studies.bench_schedule [--repeat 3] [--milp-horizons 3,4] [--milp-time 60]
                                      [--json OUT.json]
 
-Surrogate: :func:`drumctl.schedule.synthetic_surrogate` (88 cells of the paper's grid, 6
+Surrogate: :func:`drumctl.testing.synthetic_surrogate` (88 cells of the paper's grid, 6
 identified speeds 40..240 rpm; drifting rotation-like stochastic matrices with speed-dependent
 mixing, not DEM data). Problem: from the steady bed at 40 rpm to the cataracting regime
 (stationary bed at 200 rpm), ramp limit 20 rpm per revolution for SCP-50 and 40 rpm (one level
@@ -53,8 +53,9 @@ def main(argv=None) -> int:
     import numpy as np
 
     from drumctl import schedule as sch
+    from drumctl.testing import synthetic_surrogate
 
-    model = sch.synthetic_surrogate()
+    model = synthetic_surrogate()
     target = sch.regime_target(model, "cataracting")
     rows, record = [], {"surrogate": "synthetic_surrogate() (88 cells, 6 speeds 40..240 rpm)",
                         "target": target.description}
@@ -97,11 +98,10 @@ def main(argv=None) -> int:
         p = sch.make_problem(model, target, from_rpm=40.0, horizon=K, max_ramp=40.0,
                              norm="l1")
         t0 = time.perf_counter()
-        m = sch.solve_milp(p, engine="cvxpy", time_limit=args.milp_time,
-                           raise_infeasible=False)
+        m = sch.solve_milp(p, engine="cvxpy", time_limit=args.milp_time)
         tm = time.perf_counter() - t0
         t0 = time.perf_counter()
-        b = sch.solve_milp(p, raise_infeasible=False)
+        b = sch.solve_milp(p)
         tb = time.perf_counter() - t0
         rows.append((f"cvxpy MILP 6x{K} (l1)", tm, tm, tm / base, f"{m.cost:.6g}",
                      f"proved {m.converged}; tree search {b.cost:.6g} in {tb:.3f} s"))

@@ -15,7 +15,7 @@ write floor      allocate the (K+1, n, m) float64 array of all states and write 
                  once: no computation, the least any full-state simulation costs (the states
                  of 1000 x 1000 x 88 cells are 0.7 GB)
 
-Run:  python studies/bench_surrogate.py [--revolutions 1000] [--distributions 1000]
+Run:  python -m studies.bench_surrogate [--revolutions 1000] [--distributions 1000]
       [--repeat 3] [--json OUT.json]
 """
 

@@ -1,11 +1,11 @@
 """Study: a speed schedule designed on the DEM-identified surrogate, run in the DEM.
 
-What it does (the small scene of ``studies/surrogate_vs_dem.py``: the paper's drum at 35 % fill
-with 250 particles of 6 mm; one core):
+What it does (the small study scene, ``drumctl.testing.small_scene``: the paper's drum at 35 %
+fill with 250 particles of 6 mm; one core):
 
-1. Identification: steady DEM runs at 30, 60, ..., 180 rpm from the settled bed (the trajectory
-   files of ``surrogate_vs_dem.py`` are reused when present in ``--steady-dir``, else run and
-   cached there under the same names); transitions after the first ``--transient-revs``
+1. Identification: steady DEM runs at 30, 60, ..., 180 rpm from the settled bed (the runs of
+   ``studies.surrogate_vs_dem`` are the same runs and are reused from the shared ``--cache``);
+   transitions after the first ``--transient-revs``
    revolutions give P per speed, the surrogate interpolates linearly in between.
 2. Design: from the steady bed at ``--from-rpm`` to ``--to-regime`` (its stationary bed at the
    representative identified speed) within ``--horizon`` revolutions and ``--max-ramp`` rpm per
@@ -30,13 +30,12 @@ with 250 particles of 6 mm; one core):
    it, and of its last ``--label-revs`` revolutions (a different run from the calibration
    runs: a transient under a changing speed).
 
-Run:  python studies/schedule_in_dem.py --out studies/out/schedule_in_dem
+Run:  python -m studies.schedule_in_dem --out studies/out/schedule_in_dem
 """
 
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import sys
 import time
@@ -44,14 +43,27 @@ from pathlib import Path
 
 import numpy as np
 
-HERE = Path(__file__).resolve().parent
+from drumctl import dem, plots
+from drumctl import schedule as sch
+from drumctl.analysis import cdi
+from drumctl.cells import CellGrid
+from drumctl.kinematics import label_trajectory
+from drumctl.markov import cell_distributions, count_transitions
+from drumctl.regimes import RegimeClassifier
+from drumctl.runcache import RunCache
+from drumctl.stochastic import tv_distance
+from drumctl.store import atomic_write_text
+from drumctl.surrogate import SpeedScheduledModel
+from drumctl.testing import small_scene
+
 SPEEDS = (30.0, 60.0, 90.0, 120.0, 150.0, 180.0)
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", type=Path, default=Path("studies/out/schedule_in_dem"))
-    ap.add_argument("--steady-dir", type=Path, default=Path("studies/out/surrogate_vs_dem"))
+    ap.add_argument("--cache", type=Path, default=Path("studies/out/dem_runs"),
+                    help="DEM run cache (content-hashed; shared with surrogate_vs_dem)")
     ap.add_argument("--revolutions", type=int, default=30, help="per steady run")
     ap.add_argument("--transient-revs", type=int, default=3)
     ap.add_argument("--from-rpm", type=float, default=30.0)
@@ -70,23 +82,11 @@ def main(argv=None) -> int:
                     help="DEM runs of the same schedule from beds settled with other seeds")
     args = ap.parse_args(argv)
 
-    sys.path.insert(0, str(HERE))
-    from surrogate_vs_dem import dem_run, per_revolution, scene_small
-
-    from drumctl import dem
-    from drumctl import schedule as sch
-    from drumctl.analysis import cdi
-    from drumctl.cells import CellGrid
-    from drumctl.kinematics import label_trajectory
-    from drumctl.markov import count_transitions
-    from drumctl.regimes import RegimeClassifier
-    from drumctl.store import atomic_write_text
-    from drumctl.surrogate import SpeedScheduledModel, counts_to_P, tv_distance
-
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
-    args.steady_dir.mkdir(parents=True, exist_ok=True)
-    scene = scene_small()
+    cache = RunCache(args.cache, warmup_revolutions=0)  # every run starts from its bed
+
+    scene = small_scene()
     grid = CellGrid.paper(scene.drum.diameter)
     n = grid.n_cells
     spr = scene.run.samples_per_revolution
@@ -97,23 +97,22 @@ def main(argv=None) -> int:
     # 1. identification ------------------------------------------------------------------------
     C, steady_S = [], {}
     for w in SPEEDS:
-        tr, wall = dem_run(args.steady_dir, f"steady_{int(w)}", scene, bed, rpm=w,
-                           revolutions=args.revolutions)
+        tr, _ = cache.run(scene, bed, label=f"steady_{int(w)}", rpm=w,
+                          revolutions=args.revolutions)
         c = grid.assign(tr.cross_section, drop_outside=True)
         first = np.arange(c.shape[0]) < args.transient_revs * spr
         C.append(count_transitions(c, spr, start_mask=~first, n_cells=n))
-        steady_S[w] = per_revolution(c, spr, n)[args.transient_revs:]
+        steady_S[w] = cell_distributions(c, n, every=spr)[args.transient_revs:]
     C = np.stack(C)
-    model = SpeedScheduledModel.from_matrices(SPEEDS, counts_to_P(C), C, grid=grid,
-                                              scene=scene)
+    model = SpeedScheduledModel.from_counts(SPEEDS, C, grid=grid, scene=scene)
     # Regime labels of the identified speeds: kinematic labels of short steady DEM runs with
     # velocities (the last revolutions of each), and a classifier calibrated on them and the
     # CDI; or the paper's rpm table scaled by the critical speed (regime_guess).
     clf, kin = None, {}
     if args.labels == "kinematic":
         for w in SPEEDS:
-            trk, _ = dem_run(out, f"kinematic_{int(w)}", scene, bed, rpm=w,
-                             revolutions=args.kin_revs, velocities=True)
+            trk, _ = cache.run(scene, bed, label=f"kinematic_{int(w)}", rpm=w,
+                               revolutions=args.kin_revs, velocities=True)
             kin[w] = label_trajectory(trk, samples=slice((args.kin_revs - 3) * spr, None))
         sweep = [(w, cdi(model.P(w)), kin[w].label) for w in SPEEDS]
         clf = RegimeClassifier.calibrate(sweep, scene=scene)
@@ -132,13 +131,13 @@ def main(argv=None) -> int:
     # The DEM run: lead revolutions, then the schedule. Design needs the DEM's bed at the end
     # of the lead, so run the lead first (cached), then design from it, then run the whole
     # thing from the settled bed (the lead is recomputed identically: same seed, same bed).
-    tr_lead, _ = dem_run(out, "lead", scene, bed, schedule=lead_sched)
+    tr_lead, _ = cache.run(scene, bed, label="lead", schedule=lead_sched)
     c_lead = grid.assign(tr_lead.cross_section, drop_outside=True)
-    S_lead = per_revolution(c_lead, spr, n)[-1]
+    S_lead = cell_distributions(c_lead, n, every=spr)[-1]
     problem = sch.make_problem(model, target, from_rpm=args.from_rpm, horizon=args.horizon,
                                max_ramp=args.max_ramp, S0=S_lead)
-    res = sch.solve_scp(problem, raise_infeasible=False)
-    lvl = sch.solve_milp(problem, raise_infeasible=False)
+    res = sch.solve_scp(problem)
+    lvl = sch.solve_milp(problem)
     print(res.summary())
     print(lvl.summary())
     print("designed schedule (rpm): " + " ".join(f"{w:.1f}" for w in res.rpm))
@@ -146,11 +145,12 @@ def main(argv=None) -> int:
     # 3. the DEM runs it -------------------------------------------------------------------------
     full = np.concatenate([lead_sched, res.rpm])
     t0 = time.perf_counter()
-    # The cache file is named by the schedule, so a changed design is run afresh.
-    key = hashlib.sha1(np.round(full, 6).tobytes()).hexdigest()[:12]
-    tr, wall = dem_run(out, f"designed_{key}", scene, bed, schedule=full, velocities=True)
+    # The cache is keyed by the run's content, the schedule included: a changed design is run
+    # afresh.
+    tr, cost = cache.run(scene, bed, label="designed", schedule=full, velocities=True)
+    wall = cost.wall_seconds
     c = grid.assign(tr.cross_section, drop_outside=True)
-    D = per_revolution(c, spr, n)[args.lead:]  # DEM distribution at schedule revolution k
+    D = cell_distributions(c, n, every=spr)[args.lead:]  # DEM distribution at schedule revolution k
     same_start = float(tv_distance(D[0], S_lead))
     pred = res.states[:, :, 0]
     K = args.horizon
@@ -162,9 +162,9 @@ def main(argv=None) -> int:
     for r in range(1, args.replicas):
         sc = scene.updated(run={"seed": scene.run.seed + 1000 * r})
         bed_r = dem.settle(sc, progress=False)
-        tr_r, _ = dem_run(out, f"designed_{key}_rep{r}", sc, bed_r, schedule=full)
+        tr_r, _ = cache.run(sc, bed_r, label=f"designed_rep{r}", schedule=full)
         c_r = grid.assign(tr_r.cross_section, drop_outside=True)
-        D_r = per_revolution(c_r, spr, n)
+        D_r = cell_distributions(c_r, n, every=spr)
         D_rep.append(D_r[args.lead:])
         P_rep.append(model.simulate(D_r[args.lead], res.rpm))
     D_mean, P_mean = np.mean(D_rep, axis=0), np.mean(P_rep, axis=0)
@@ -221,7 +221,7 @@ def main(argv=None) -> int:
           f"{lab_after.free_flight_fraction:.3f}, curvature {lab_after.surface_curvature:.2f} d]")
 
     record = {
-        "scene": "surrogate_vs_dem.scene_small()", "speeds": SPEEDS,
+        "scene": "drumctl.testing.small_scene()", "speeds": SPEEDS,
         "labels": [{"rpm": r, "label": lab, "cdi": cc} for r, lab, cc in labels],
         "label_source": args.labels,
         "kinematic_steady": {str(w): kin[w].as_dict() for w in kin},
@@ -245,13 +245,8 @@ def main(argv=None) -> int:
 
 
 def _plot(path, res, tv_pred, tv_dem_tgt, tv_pred_tgt, floor_95, tv_mean_pred, tv_mean_tgt, R):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     K = res.rpm.size
-    fig, (a0, a1) = plt.subplots(2, 1, sharex=True, figsize=(6.5, 5.5))
+    fig, (a0, a1) = plots.new_figure(2, 1, sharex=True, figsize=(6.5, 5.5))
     a0.step(np.arange(K + 1), np.concatenate([res.rpm, res.rpm[-1:]]), where="post")
     a0.set_ylabel("drum speed (rpm)")
     k = np.arange(K + 1)
@@ -264,9 +259,7 @@ def _plot(path, res, tv_pred, tv_dem_tgt, tv_pred_tgt, floor_95, tv_mean_pred, t
     a1.set_xlabel("revolution of the schedule")
     a1.set_ylabel("TV distance")
     a1.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    plots.save(fig, path, dpi=120)
 
 
 if __name__ == "__main__":

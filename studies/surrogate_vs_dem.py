@@ -8,8 +8,8 @@ What it does (all DEM runs of one small scene, one core):
    between whole-bed distributions of consecutive steady revolutions.
 2. A training schedule that steps between neighbouring identified speeds. Its transitions, and
    the first revolutions of the steady runs, are pooled by the speed of the revolution in which
-   they start (``pool_counts_by_speed``) and added to the steady counts: the model "with
-   transients".
+   they start (``drumctl.markov.pool_counts_by_speed``) and added to the steady counts
+   (``drumctl.markov.with_transients``): the model "with transients".
 3. Held-out speed: for each ``w*`` the surrogate is built without ``w*``; particles left of the
    bed's centre of mass are tagged at a steady revolution of the DEM run at ``w*`` and followed
    for 20 revolutions; the surrogate starts from the same tagged distribution. TV per revolution,
@@ -25,8 +25,10 @@ What it does (all DEM runs of one small scene, one core):
 6. The identified model in python-control: deviation coordinates, ``dlqr``, balanced
    truncation error against its bound, at speeds between the identified ones.
 
-Run:  python studies/surrogate_vs_dem.py --out studies/out/surrogate_vs_dem
-(DEM runs are cached as trajectory files in the out folder; delete them to rerun.)
+Run:  python -m studies.surrogate_vs_dem --out studies/out/surrogate_vs_dem
+(DEM runs are cached by their content in ``--cache``, shared with ``studies.schedule_in_dem``:
+a run is reused only when its scene, bed, options and the DEM sources are the same;
+``drumctl.runcache``.)
 """
 
 from __future__ import annotations
@@ -39,48 +41,27 @@ from pathlib import Path
 
 import numpy as np
 
+from drumctl import dem, linear, regions
+from drumctl.cells import CellGrid
+from drumctl.markov import (
+    cell_distributions,
+    count_transitions,
+    pool_counts_by_speed,
+    startup_counts,
+    with_transients,
+)
+from drumctl.runcache import RunCache
+from drumctl.stochastic import tv_distance
+from drumctl.store import atomic_write_text
+from drumctl.surrogate import SpeedScheduledModel, parse_schedule
+from drumctl.testing import small_scene
+
 SPEEDS = (30.0, 60.0, 90.0, 120.0, 150.0, 180.0)
 HELD_OUT = (90.0, 150.0)
 STARTUP_SEEDS = (8, 9, 10, 11)  # beds for the start-up operator; the test bed has seed 7
 TRAIN = (30, 60, 30, 90, 60, 120, 90, 150, 120, 180, 150, 180, 120, 150, 90, 120, 60, 90, 30, 60)
 TEST = "45x4,100x4,165x4,75x4,135x4,30x4"
 RAMP_S = 0.3  # s, linear speed ramps at the start of each revolution in the second test run
-
-
-def scene_small():
-    from drumctl.scene import Scene
-
-    # The paper's drum and fill (35 %) with 6 mm particles (250 of them) so that a run takes
-    # seconds per revolution on one core; time step 0.2 of the Rayleigh step.
-    return Scene.paper().updated(
-        particles={"count": 250, "diameter": 0.006},
-        run={"time_step": None, "time_step_fraction": 0.2, "settle_time": 0.3,
-             "samples_per_revolution": 10, "seed": 7})
-
-
-def dem_run(out: Path, name: str, scene, bed, **kw):
-    """Run (or reuse the cached file of) one DEM run; returns (Trajectory, wall seconds)."""
-    from drumctl import dem
-    from drumctl.trajectory import Trajectory
-
-    path = out / f"{name}.h5"
-    meta = out / f"{name}.json"
-    if path.exists() and meta.exists():
-        return Trajectory.read(path), json.loads(meta.read_text())["wall_s"]
-    t0 = time.perf_counter()
-    tr = dem.run(scene, bed=bed, warmup_revolutions=0, output=path, progress=False, **kw)
-    wall = time.perf_counter() - t0
-    meta.write_text(json.dumps({"wall_s": wall}))
-    return tr, wall
-
-
-def per_revolution(cells: np.ndarray, spr: int, n: int, who=None) -> np.ndarray:
-    """Distribution over cells at each whole revolution (samples 0, spr, 2 spr, ...)."""
-    rows = cells[::spr]
-    if who is not None:
-        rows = rows[:, who]
-    out = np.stack([np.bincount(r[r >= 0], minlength=n) for r in rows]).astype(float)
-    return out / out.sum(axis=1, keepdims=True)
 
 
 def iid_tv(S: np.ndarray, n_particles: int, rng, draws: int = 200) -> np.ndarray:
@@ -95,7 +76,7 @@ def iid_tv(S: np.ndarray, n_particles: int, rng, draws: int = 200) -> np.ndarray
     for k, p in enumerate(S):
         p = np.clip(p, 0.0, None)
         X = rng.multinomial(n_particles, p / p.sum(), size=draws) / n_particles
-        out[k] = 0.5 * np.abs(X - p[None, :]).sum(axis=1).mean()
+        out[k] = tv_distance(X, np.broadcast_to(p, X.shape)).mean()
     return out
 
 
@@ -105,25 +86,16 @@ def main(argv=None) -> int:
     ap.add_argument("--revolutions", type=int, default=30, help="per steady run")
     ap.add_argument("--transient-revs", type=int, default=3)
     ap.add_argument("--horizon", type=int, default=20, help="held-out prediction, revolutions")
+    ap.add_argument("--cache", type=Path, default=Path("studies/out/dem_runs"),
+                    help="DEM run cache (content-hashed; shared with schedule_in_dem)")
     args = ap.parse_args(argv)
-
-    from drumctl import dem
-    from drumctl.cells import CellGrid
-    from drumctl.markov import count_transitions
-    from drumctl.store import atomic_write_text
-    from drumctl.surrogate import (
-        SpeedScheduledModel,
-        counts_to_P,
-        parse_schedule,
-        pool_counts_by_speed,
-        startup_counts,
-        tv_distance,
-    )
 
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
+    cache = RunCache(args.cache, warmup_revolutions=0)  # every run starts from its bed
+
     rng = np.random.default_rng(0)
-    scene = scene_small()
+    scene = small_scene()
     grid = CellGrid.paper(scene.drum.diameter)
     n = grid.n_cells
     spr = scene.run.samples_per_revolution
@@ -135,40 +107,42 @@ def main(argv=None) -> int:
     # 1. steady runs ---------------------------------------------------------------------
     steady_C, trans_C, fluct, cells_at, wall_at, xy_at = {}, {}, {}, {}, {}, {}
     for w in SPEEDS:
-        tr, wall = dem_run(out, f"steady_{int(w)}", scene, bed, rpm=w,
-                           revolutions=args.revolutions)
+        tr, cost = cache.run(scene, bed, label=f"steady_{int(w)}", rpm=w,
+                             revolutions=args.revolutions)
+        wall = cost.wall_seconds
         c = grid.assign(tr.cross_section, drop_outside=True)
         cells_at[w], wall_at[w], xy_at[w] = c, wall, tr.cross_section
         first = np.arange(c.shape[0]) < args.transient_revs * spr
         steady_C[w] = count_transitions(c, spr, start_mask=~first, n_cells=n)
         trans_C[w] = count_transitions(c, spr, start_mask=first, n_cells=n)
-        S = per_revolution(c, spr, n)[args.transient_revs:]
+        S = cell_distributions(c, n, every=spr)[args.transient_revs:]
         fluct[w] = float(tv_distance(S[1:], S[:-1]).mean())
         print(f"steady {w:5.0f} rpm: {wall:6.1f} s wall, {int(steady_C[w].sum())} steady "
               f"transitions, rev-to-rev TV {fluct[w]:.3f}")
 
     def build(speeds, with_transients):
         C = np.stack([steady_C[w] + (trans_C[w] if with_transients else 0) for w in speeds])
-        return SpeedScheduledModel.from_matrices(speeds, counts_to_P(C), C, grid=grid,
-                                                 scene=scene)
+        return SpeedScheduledModel.from_counts(speeds, C, grid=grid, scene=scene)
 
     # 2. training schedule (transients) -----------------------------------------------------
     train_sched = np.repeat(np.asarray(TRAIN, float), 3)
-    tr, wall_train = dem_run(out, "train", scene, bed, schedule=train_sched)
+    tr, cost = cache.run(scene, bed, label="train", schedule=train_sched)
+    wall_train = cost.wall_seconds
     c_train = grid.assign(tr.cross_section, drop_outside=True)
     pooled, unmatched = pool_counts_by_speed(c_train, tr.rpm, SPEEDS, spr, n_cells=n)
     print(f"training schedule: {train_sched.size} revolutions, {wall_train:.1f} s wall, "
           f"{int(pooled.sum())} transitions pooled, {unmatched} unmatched")
     steady_model = build(SPEEDS, False)
-    full_model = build(SPEEDS, True).with_counts(pooled)
+    full_model = with_transients(build(SPEEDS, True), pooled)
 
     # 3. held-out speed -----------------------------------------------------------------------
     held = []
     for ws in HELD_OUT:
         others = tuple(w for w in SPEEDS if w != ws)
+        pooled_others = pool_counts_by_speed(c_train, tr.rpm, others, spr, n_cells=n)[0]
         variants = {"without w*": build(others, False),
-                    "without w*, +transients": build(others, True).with_counts(
-                        pool_counts_by_speed(c_train, tr.rpm, others, spr, n_cells=n)[0]),
+                    "without w*, +transients": with_transients(build(others, True),
+                                                               pooled_others),
                     "in-sample": steady_model}
         c = cells_at[ws]
         xy = xy_at[ws]
@@ -182,7 +156,8 @@ def main(argv=None) -> int:
                     # bed's centre of mass at the start revolution.
                     x = xy[k0 * spr, :, 0]
                     who = np.flatnonzero((x < x.mean()) & (c[k0 * spr] >= 0))
-                    D = per_revolution(c[k0 * spr:(k0 + args.horizon) * spr + 1], spr, n, who)
+                    D = cell_distributions(c[k0 * spr:(k0 + args.horizon) * spr + 1], n, every=spr,
+                                           particles=who)
                     S = model.simulate(D[0], [ws] * args.horizon, method=method)
                     errs.append(tv_distance(S, D))
                     iids.append(iid_tv(S[1:], who.size, rng, draws=50).mean())
@@ -218,8 +193,8 @@ def main(argv=None) -> int:
         sc_seed = scene.updated(run={"seed": seed})
         bed_seed = dem.settle(sc_seed, progress=False)
         for q, w in enumerate(SPEEDS):
-            tr_up, _ = dem_run(out, f"startup_seed{seed}_{int(w)}", sc_seed, bed_seed, rpm=w,
-                               revolutions=1)
+            tr_up, _ = cache.run(sc_seed, bed_seed, label=f"startup_seed{seed}_{int(w)}",
+                                 rpm=w, revolutions=1)
             C_rest[q] += startup_counts(grid.assign(tr_up.cross_section, drop_outside=True),
                                         spr, n_cells=n)
     models = {"steady only": (steady_model, False), "with transients": (full_model, False),
@@ -228,9 +203,11 @@ def main(argv=None) -> int:
           f"{STARTUP_SEEDS} at each identified speed")
     sched_rows, runs, walls = [], {}, {}
     for run_name, ramp in (("steps", 0.0), ("steps+ramps", RAMP_S)):
-        tr_test, walls[run_name] = dem_run(out, f"test_ramp{ramp:g}", scene, bed,
-                                           schedule=test_sched, ramp_time=ramp)
-        D = per_revolution(grid.assign(tr_test.cross_section, drop_outside=True), spr, n)
+        tr_test, cost = cache.run(scene, bed, label=f"test_ramp{ramp:g}", schedule=test_sched,
+                                  ramp_time=ramp)
+        walls[run_name] = cost.wall_seconds
+        D = cell_distributions(grid.assign(tr_test.cross_section, drop_outside=True), n,
+                               every=spr)
         runs[run_name] = D
         for label, (model, from_rest) in models.items():
             for method in ("linear", "count-weighted", "pchip"):
@@ -263,10 +240,10 @@ def main(argv=None) -> int:
     for rep in range(1, 5):
         pos = bed.positions + np.random.default_rng(rep).normal(scale=1e-7,
                                                                 size=bed.positions.shape)
-        tr_p, _ = dem_run(out, f"perturbed{rep}_45", scene,
-                          dataclasses.replace(bed, positions=pos), rpm=test_sched[0],
-                          revolutions=1)
-        D_p = per_revolution(grid.assign(tr_p.cross_section, drop_outside=True), spr, n)
+        tr_p, _ = cache.run(scene, dataclasses.replace(bed, positions=pos),
+                            label=f"perturbed{rep}_45", rpm=test_sched[0], revolutions=1)
+        D_p = cell_distributions(grid.assign(tr_p.cross_section, drop_outside=True), n,
+                                 every=spr)
         rev1_dem.append(float(tv_distance(D_p[1], D_test[1])))
     print(f"revolution 1, DEM from the test bed perturbed by 1e-7 m against the test run: TV "
           f"{np.mean(rev1_dem):.3f} (min {min(rev1_dem):.3f}, max {max(rev1_dem):.3f}; "
@@ -299,15 +276,15 @@ def main(argv=None) -> int:
     th = np.linspace(1e-3, np.pi, 2000)
     lin = []
     for w in (75.0, 100.0, 165.0):
-        C = steady_model.groups(["left-half", "right-half", "top", "bottom"], rpm=w)
-        dev = steady_model.statespace(w, outputs=C, deviation=True)
+        C = regions.groups(steady_model, ["left-half", "right-half", "top", "bottom"], rpm=w)
+        dev = linear.statespace(steady_model, w, outputs=C, deviation=True)
         _, _, E = control.dlqr(dev, np.eye(dev.nstates), np.eye(1))
         G = frequency_response(dev.A, dev.B, dev.C, thetas=th)
         row = {"rpm": w, "states": dev.nstates,
                "max_pole": float(np.abs(control.poles(dev)).max()),
                "dlqr_max_closed_loop": float(np.abs(E).max()), "reduced": []}
         for r in (2, 5, 10):
-            red = steady_model.reduced(w, r, outputs=C)
+            red = linear.reduced(steady_model, w, r, outputs=C)
             err = hinf_on_grid(G - frequency_response(red.A, red.B, red.C, thetas=th))
             row["reduced"].append({"r": r, "hinf_error_grid": err, "bound": red.error_bound})
         lin.append(row)

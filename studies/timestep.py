@@ -1,6 +1,6 @@
 """The DEM time step from evidence: the paper drum at several time-step fractions and seeds.
 
-    python studies/timestep.py --out studies/out/timestep [--speeds 40,150,260]
+    python -m studies.timestep --out studies/out/timestep [--speeds 40,150,260]
         [--fractions 0.1,0.2,0.3,0.4,0.5] [--seeds 3] [--revolutions 12] [--warmup 2]
         [--workers 2]
 
@@ -154,8 +154,10 @@ def statistics(path: Path, warm: int) -> dict:
 
 def differences(a: dict, b: dict) -> dict:
     """The study's measures between two runs' statistics (``b`` is the reference)."""
+    from drumctl.stochastic import tv_distance
+
     cols = np.flatnonzero(b["exits"])
-    col_tv = float(np.mean(0.5 * np.abs(a["P"][:, cols] - b["P"][:, cols]).sum(axis=0)))
+    col_tv = float(np.mean(tv_distance(a["P"][:, cols], b["P"][:, cols], axis=0)))
     if a["lock_in"] is None and b["lock_in"] is None:
         lock = 0.0
     elif a["lock_in"] is None or b["lock_in"] is None:
@@ -163,7 +165,7 @@ def differences(a: dict, b: dict) -> dict:
     else:
         lock = float(abs(a["lock_in"] - b["lock_in"]))
     return {"col_tv": col_tv, "cdi": abs(a["cdi"] - b["cdi"]),
-            "occupancy_tv": float(0.5 * np.abs(a["occupancy"] - b["occupancy"]).sum()),
+            "occupancy_tv": float(tv_distance(a["occupancy"], b["occupancy"])),
             "angle": abs(a["angle"] - b["angle"]), "lock_in": lock}
 
 
@@ -274,13 +276,11 @@ def _print(rows) -> None:
 
 
 def _plot(rows, args, path: Path) -> None:
-    import matplotlib.pyplot as plt
-
-    from drumctl.store import save_figure
+    from drumctl import plots
 
     keys = [("col_tv", "column TV of P"), ("cdi", "|delta CDI|"),
             ("occupancy_tv", "occupancy TV"), ("angle", "|delta angle| (deg)")]
-    fig, axes = plt.subplots(1, len(keys), figsize=(4.0 * len(keys), 3.4))
+    fig, axes = plots.new_figure(1, len(keys), figsize=(4.0 * len(keys), 3.4))
     for ax, (k, label) in zip(axes, keys):
         for c, rpm in enumerate(args.speeds):
             sel = [r for r in rows if r["rpm"] == rpm and f"{k}_worst" in r]
@@ -293,9 +293,7 @@ def _plot(rows, args, path: Path) -> None:
     axes[0].legend(fontsize=7, title="dotted: seed spread", title_fontsize=7)
     fig.suptitle(f"paper drum, {args.revolutions} learning revolutions, {len(rows) and args.seeds}"
                  f" seeds: difference to the {args.fractions[0]:g} reference", fontsize=9)
-    fig.tight_layout()
-    save_figure(fig, path, dpi=110)
-    plt.close(fig)
+    plots.save(fig, path, dpi=110)
 
 
 if __name__ == "__main__":

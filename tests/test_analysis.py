@@ -12,7 +12,6 @@ from hypothesis.extra.numpy import arrays
 from drumctl import analysis as an
 from drumctl.errors import ValidationError
 from drumctl.markov import estimate_from_counts
-from drumctl.scene import Scene
 
 
 def cycle(n):
@@ -279,8 +278,20 @@ def test_bad_matrices_are_refused():
 
 
 # ---------------------------------------------------------------------- regimes
-def test_regime_bands_and_guess():
-    bands = an.regime_bands()
-    assert [b[1:] for b in bands] == [(0, 120), (120, 180), (180, 230), (230, math.inf)]
-    big = Scene.paper().updated(drum={"diameter": 0.4}, particles={"count": 2000})
-    assert an.regime_bands(big)[1][1] == pytest.approx(60.0)  # 120 rpm / sqrt(4)
+
+
+def test_connected_stationary_leaves_out_a_trap_and_picks_the_heaviest_set():
+    # 0 -> 1 -> 2 -> 0 is the bed; particles seen entering cell 3 never left it (a trap), and
+    # cells 4 and 5 swap with each other, a second closed set.
+    C = np.zeros((6, 6))
+    C[1, 0], C[3, 0] = 4, 1
+    C[2, 1] = 5
+    C[0, 2] = 5
+    C[5, 4] = C[4, 5] = 3
+    P = estimate_from_counts(C, lag=1, samples_per_revolution=1).P
+    assert P[3, 3] == 1.0  # the self-loop that would swallow the bed
+    np.testing.assert_allclose(an.connected_stationary(P, C), [1 / 3] * 3 + [0.0] * 3)
+    heavy_pair = [0.1, 0.1, 0.1, 0.0, 0.4, 0.3]
+    np.testing.assert_allclose(an.connected_stationary(P, C, heavy_pair),
+                               [0.0] * 4 + [0.5, 0.5])
+    np.testing.assert_array_equal(an.largest_connected_set(C), [0, 1, 2])

@@ -2,7 +2,6 @@
 
 import numpy as np
 
-from drumctl.cli import main
 from drumctl.export import drum_mesh, liggghts_deck
 from drumctl.scene import Scene
 
@@ -50,13 +49,6 @@ def test_mesh_is_a_closed_cylinder():
             key = tuple(sorted((tuple(t[a]), tuple(t[b]))))
             edges[key] = edges.get(key, 0) + 1
     assert set(edges.values()) == {2}
-
-
-def test_cli_writes_case(tmp_path, capsys):
-    assert main(["export", "liggghts", "-o", str(tmp_path), "--rpm", "60"]) == 0
-    assert (tmp_path / "in.drum").exists() and (tmp_path / "drum.stl").exists()
-    assert (tmp_path / "caps.stl").exists()
-    assert "liggghts -in in.drum" in capsys.readouterr().out
 
 
 def test_dumps_fall_on_the_revolution_grid():

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import control
 import numpy as np
 import pytest
 
@@ -16,31 +15,10 @@ from drumctl.reduce import (
     split_marginal,
     sum_zero_basis,
 )
-from drumctl.surrogate import SpeedScheduledModel
+
+from factories import speed_model, transport_P
 
 THETAS = np.linspace(1e-3, np.pi, 1500)
-
-
-def transport_P(n, rng, shift=3, spread=0.35):
-    """A bed-like chain: particles advance around a loop of cells and smear out."""
-    P = np.zeros((n, n))
-    for j in range(n):
-        w = rng.dirichlet(np.ones(5) * 2.0)
-        for k, wk in enumerate(w):
-            P[(j + shift + k - 2) % n, j] += (1 - spread) * wk
-        P[:, j] += spread * rng.dirichlet(np.ones(n) * 0.05)
-    return P / P.sum(axis=0)
-
-
-def speed_model(n=30, seed=0, pad=0):
-    """Two speeds on n live cells plus ``pad`` unvisited (isolated self-loop) cells."""
-    rng = np.random.default_rng(seed)
-    Ps = []
-    for shift in (2, 4):
-        P = np.eye(n + pad)
-        P[:n, :n] = transport_P(n, rng, shift=shift)
-        Ps.append(P)
-    return SpeedScheduledModel.from_matrices([80.0, 160.0], np.stack(Ps))
 
 
 def test_sum_zero_basis():
@@ -146,61 +124,3 @@ def test_marginal_modes_kept_exactly():
 
 
 # -- python-control on the surrogate ------------------------------------------------------------
-
-def test_statespace_poles_and_shapes():
-    m = speed_model(n=15, pad=2)
-    sys = m.statespace(120.0)
-    assert sys.dt == 1 and sys.nstates == 17 and sys.ninputs == 1 and sys.noutputs == 17
-    np.testing.assert_allclose(np.sort_complex(control.poles(sys)),
-                               np.sort_complex(np.linalg.eigvals(m.P(120.0))), atol=1e-10)
-    groups = np.zeros((2, 17))
-    groups[0, :7] = groups[1, 7:] = 1
-    assert m.statespace(120.0, outputs=groups).noutputs == 2
-    with pytest.raises(ValidationError, match="outputs"):
-        m.statespace(120.0, outputs=np.ones((2, 5)))
-
-
-def test_forced_response_predicts_small_speed_change():
-    # The linearisation about S̄(w0) must predict the surrogate's response to a small speed step.
-    m = speed_model(n=25, seed=7)
-    w0, du, K = 120.0, 2.0, 40
-    sbar = m.stationary(w0)
-    S = m.simulate(sbar, [w0 + du] * K)
-    sys = m.statespace(w0)
-    resp = control.forced_response(sys, T=np.arange(K + 1), U=np.full(K + 1, du), X0=0)
-    dS_lin = np.asarray(resp.outputs).T  # (K+1, n)
-    dS_true = S - sbar
-    assert np.abs(dS_true).max() > 5e-4  # the step does move the bed
-    np.testing.assert_allclose(dS_lin, dS_true, atol=0.02 * np.abs(dS_true).max())
-    # and the deviation-coordinate system gives the same outputs
-    dsys = m.statespace(w0, deviation=True)
-    resp_d = control.forced_response(dsys, T=np.arange(K + 1), U=np.full(K + 1, du), X0=0)
-    np.testing.assert_allclose(np.asarray(resp_d.outputs).T, dS_lin, atol=1e-10)
-
-
-def test_dlqr_on_deviation_system():
-    m = speed_model(n=20, seed=8, pad=3)
-    dsys = m.statespace(100.0, deviation=True)
-    assert np.abs(control.poles(dsys)).max() < 1
-    Q = np.eye(dsys.nstates)
-    Kg, _, E = control.dlqr(dsys, Q, np.eye(1))
-    assert Kg.shape == (1, dsys.nstates)
-    np.testing.assert_allclose(np.sort_complex(E),
-                               np.sort_complex(np.linalg.eigvals(dsys.A - dsys.B @ Kg)),
-                               atol=1e-8)
-    assert np.abs(E).max() < 1
-
-
-def test_reduced_model_from_surrogate_within_bound():
-    m = speed_model(n=30, seed=9, pad=2)
-    C = m.groups([list(range(10)), list(range(10, 20)), list(range(20, 32))])
-    assert C.shape == (3, 32) and C.sum() == 32
-    red = m.reduced(110.0, 4, outputs=C)
-    full = m.statespace(110.0, outputs=C)
-    G = frequency_response(full.A, full.B, full.C, thetas=THETAS[::5])
-    Gr = frequency_response(red.A, red.B, red.C, thetas=THETAS[::5])
-    assert red.order == 4
-    assert hinf_on_grid(G - Gr) <= red.error_bound * (1 + 1e-6) + 1e-12
-    sys_r = red.statespace()
-    assert sys_r.dt == 1 and sys_r.nstates == 4
-    assert np.abs(control.poles(sys_r)).max() < 1

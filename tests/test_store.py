@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from drumctl.errors import StoreError
-from drumctl.scene import Scene
-from drumctl.store import SCHEMA_VERSION, atomic_h5, atomic_write_text, open_h5, read_scene
+from drumctl.scene import Scene, read_scene
+from drumctl.store import SCHEMA_VERSION, atomic_h5, atomic_write_text, open_h5
 
 
 def test_atomic_h5_round_trip_with_scene(tmp_path):

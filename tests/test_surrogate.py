@@ -11,50 +11,16 @@ from hypothesis import strategies as st
 
 from drumctl import markov
 from drumctl.analysis import stationary_distribution
-from drumctl.cells import CellGrid
-from drumctl.cli import main
 from drumctl.errors import StoreError, ValidationError
-from drumctl.surrogate import (
-    METHODS,
-    SpeedScheduledModel,
-    counts_to_P,
-    parse_schedule,
-    pool_counts_by_speed,
-    project_columns_to_simplex,
-    tv_distance,
-)
+from drumctl.stochastic import project_columns_to_simplex
+from drumctl.surrogate import METHODS, SpeedScheduledModel, along_speed, parse_schedule
 
-N = 12
-K = 4
-RPMS = [40.0, 100.0, 150.0, 220.0]
-
-
-def random_counts(rng, n=N, k=K, unvisited=()):
-    """Random sparse-ish counts; cells in ``unvisited`` get no data (self-loop in P)."""
-    C = rng.integers(0, 30, size=(k, n, n)).astype(float)
-    C *= rng.random((k, n, n)) < 0.5
-    C[:, np.arange(n), np.arange(n)] += 1.0
-    for s, cell in unvisited:
-        C[s, :, cell] = 0.0
-        C[s, cell, :] = 0.0
-    return C
-
-
-def ref_counts_to_P(C):
-    tot = C.sum(axis=1, keepdims=True)
-    P = np.where(tot > 0, C / np.where(tot > 0, tot, 1.0), 0.0)
-    n = C.shape[1]
-    for s in range(C.shape[0]):
-        empty = tot[s, 0] == 0
-        P[s][:, empty] = np.eye(n)[:, empty]
-    return P
+from factories import RPMS, N, random_counts, random_surrogate, ref_counts_to_P
 
 
 @pytest.fixture
 def model():
-    rng = np.random.default_rng(1)
-    C = random_counts(rng, unvisited=[(0, 3), (3, 5)])
-    return SpeedScheduledModel.from_matrices(RPMS, ref_counts_to_P(C), C)
+    return random_surrogate()
 
 
 # -- construction ------------------------------------------------------------------------------
@@ -214,22 +180,6 @@ def test_dP_at_a_knot_is_mean_of_one_sided_slopes(model):
     assert not model.dP(120.0, method="nearest").any()
 
 
-def test_project_columns_to_simplex_is_nearest_point():
-    rng = np.random.default_rng(3)
-    V = rng.normal(size=(6, 50)) * 0.7
-    X = project_columns_to_simplex(V)
-    assert X.min() >= 0
-    np.testing.assert_allclose(X.sum(axis=0), 1.0, atol=1e-12)
-    # no other point of the simplex is closer
-    Y = rng.dirichlet(np.ones(6) * 0.3, size=(50, 200)).transpose(2, 0, 1)  # (6, 50, 200)
-    dX = np.linalg.norm(X - V, axis=0)
-    dY = np.linalg.norm(Y - V[:, :, None], axis=0)
-    assert np.all(dY >= dX[:, None] - 1e-12)
-    # a point already on the simplex stays
-    Z = rng.dirichlet(np.ones(6), size=5).T
-    np.testing.assert_allclose(project_columns_to_simplex(Z), Z, atol=1e-15)
-
-
 # -- simulation -------------------------------------------------------------------------------
 
 def test_simulate_matches_naive_loop_and_stays_stochastic(model):
@@ -297,53 +247,6 @@ def test_stationary_ignores_cells_entered_but_never_left():
     # the stationary distribution of the chain without the move into the dead end
     C[:, 5, 2] = 0.0
     np.testing.assert_allclose(s, stationary_distribution(ref_counts_to_P(C)[1]), atol=1e-12)
-
-
-def test_tag_explicit_cells_and_weights(model):
-    t = model.tag([0, 1, 2])
-    np.testing.assert_allclose(t[:3], 1 / 3)
-    assert t[3:].sum() == 0
-    s = model.stationary(100.0)
-    t = model.tag([0, 1, 2], rpm=100.0)
-    np.testing.assert_allclose(t[:3], s[:3] / s[:3].sum())
-    mask = np.zeros(N, bool)
-    mask[[4, 7]] = True
-    np.testing.assert_allclose(model.tag(mask), model.tag([4, 7]))
-    with pytest.raises(ValidationError, match="indices"):
-        model.tag([0, N])
-    with pytest.raises(ValidationError, match="grid"):
-        model.tag("left-half", rpm=100.0)
-    with pytest.raises(ValidationError, match="one of"):
-        model.tag("middle", rpm=100.0)
-
-
-def test_named_regions_split_the_bed():
-    cells = pytest.importorskip("drumctl.cells")
-    grid = cells.CellGrid.paper(0.1)
-    n = grid.n_cells
-    rng = np.random.default_rng(2)
-    xy = np.asarray(grid.centres)[:, :2]
-    # a bed in the lower half of the drum that stirs among its own cells
-    bed = xy[:, 1] < 0
-    P = np.eye(n)
-    P[np.ix_(bed, bed)] = rng.dirichlet(np.ones(bed.sum()), size=bed.sum()).T
-    m = SpeedScheduledModel.from_matrices([50.0, 60.0], np.stack([P, P]), grid=grid)
-    s = m.stationary(55.0)
-    halves = [m.region(r, rpm=55.0) for r in ("left-half", "right-half")]
-    assert not (halves[0] & halves[1]).any() and (halves[0] | halves[1]).all()
-    cx = s @ xy[:, 0]
-    assert np.all(xy[halves[0], 0] < cx)
-    t = m.tag("left-half", rpm=55.0)
-    assert t[~halves[0]].sum() == 0 and abs(t.sum() - 1) < 1e-12
-    top, bottom = m.region("top", rpm=55.0), m.region("bottom", rpm=55.0)
-    assert not (top & bottom).any() and (s[top].sum() > 0) and (s[bottom].sum() > 0)
-
-
-def test_tagged_subset_spreads_to_stationary(model):
-    t0 = model.tag([0, 1], rpm=150.0)
-    S = model.simulate(t0, [150.0] * 60)
-    d = tv_distance(S, np.broadcast_to(model.stationary(150.0), S.shape))
-    assert d[0] > 0.3 and d[-1] < 1e-6
 
 
 def test_parse_schedule():
@@ -417,151 +320,17 @@ def test_from_models_takes_the_regime_each_model_observed():
 def test_along_speed_matches_analysis_of_interpolated_P(model):
     from drumctl import analysis
 
-    res = model.along_speed([40.0, 77.0, 150.0], method="pchip")
+    res = along_speed(model, [40.0, 77.0, 150.0], method="pchip")
     assert res.cdi.shape == (3,) and res.u1.shape == (3, N)
     for q, w in enumerate(res.rpm):
         P = model.P(w, method="pchip")
         assert res.cdi[q] == pytest.approx(analysis.cdi(P), rel=1e-10)
         np.testing.assert_allclose(res.u1[q], analysis.u1(P))
         np.testing.assert_allclose(res.r[q], analysis.modes(P)[0])
-    assert model.along_speed().rpm.size == 50
-
-
-def _walk(Ps, speeds_of_step, n_particles, rng):
-    """Cell trajectories of independent walkers; step k uses Ps[speeds_of_step[k]]."""
-    n = Ps[0].shape[0]
-    x = rng.integers(0, n, size=n_particles)
-    out = [x]
-    cdf = [np.cumsum(P, axis=0) for P in Ps]
-    for s in speeds_of_step:
-        u = rng.random(n_particles)
-        x = np.minimum((u[None, :] > cdf[s][:, x]).sum(axis=0), n - 1)
-        out.append(x)
-    return np.array(out)
-
-
-def test_pool_counts_by_speed_recovers_each_speeds_chain():
-    rng = np.random.default_rng(11)
-    n = 6
-    Pa = rng.dirichlet(np.ones(n), size=n).T
-    Pb = rng.dirichlet(np.ones(n), size=n).T
-    # one sample per revolution, lag 1: the speed alternates every 3 revolutions, with a
-    # revolution at 95 rpm (not identified) now and then
-    pattern = [0, 0, 0, 1, 1, 1, 2]
-    steps = np.array(pattern * 40)
-    Ps = [Pa, Pb, np.full((n, n), 1.0 / n)]
-    traj = _walk(Ps, steps, 3000, rng)
-    rpm_of_sample = np.append(np.array([60.0, 120.0, 95.0])[steps], 60.0)
-    counts, unmatched = pool_counts_by_speed(traj, rpm_of_sample, [60.0, 120.0], 1, n_cells=n)
-    assert unmatched == 40 * 3000
-    assert counts.sum() == (steps.size - 40) * 3000
-    est = counts_to_P(counts)
-    np.testing.assert_allclose(est[0], Pa, atol=0.02)
-    np.testing.assert_allclose(est[1], Pb, atol=0.02)
-    # the model combined with these counts
-    base_C = np.zeros((2, n, n))
-    base_C[0] = np.eye(n) * 5  # a steady-state run that saw nothing move
-    m = SpeedScheduledModel.from_matrices([60.0, 120.0], ref_counts_to_P(base_C), base_C)
-    m2 = m.with_counts(counts)
-    np.testing.assert_array_equal(m2.counts, base_C + counts)
-    np.testing.assert_allclose(m2.P(120.0), est[1])
-    assert m2.visited.all() and not m.visited[1].any()
-    with pytest.raises(ValidationError, match="extra_counts has shape"):
-        m.with_counts(counts[:1])
-
-
-def test_counts_to_P_self_loops_empty_columns():
-    C = np.array([[2.0, 0.0], [2.0, 0.0]])
-    np.testing.assert_array_equal(counts_to_P(C), [[0.5, 0.0], [0.5, 1.0]])
-    stack = random_counts(np.random.default_rng(0), unvisited=[(0, 1), (2, 4)])
-    np.testing.assert_array_equal(counts_to_P(stack), ref_counts_to_P(stack))
+    assert along_speed(model).rpm.size == 50
 
 
 # -- the command line (in-process) ------------------------------------------------------------
-
-CLI_RPMS = (40.0, 120.0, 200.0)
-
-
-@pytest.fixture
-def grid88():
-    return CellGrid.paper(0.1)
-
-
-def _model_files(tmp_path, grid, lag=10, spr=10):
-    rng = np.random.default_rng(0)
-    n = grid.n_cells
-    bed = np.asarray(grid.centres)[:, 1] < 0  # the bed lives in the lower half
-    paths = []
-    for w in CLI_RPMS:
-        C = np.zeros((n, n))
-        C[np.ix_(bed, bed)] = rng.integers(0, 20, size=(bed.sum(), bed.sum()))
-        tm = markov.estimate_from_counts(C, lag=lag, samples_per_revolution=spr, rpm=w,
-                                         grid=grid)
-        paths.append(tm.write(tmp_path / f"model_{int(w)}.h5"))
-    return paths
-
-
-def test_build_simulate_info(tmp_path, grid88, capsys):
-    paths = _model_files(tmp_path, grid88)
-    out = tmp_path / "surrogate.h5"
-    assert main(["surrogate", "build", *map(str, paths), "-o", str(out)]) == 0
-    model = SpeedScheduledModel.read(out)
-    assert model.rpms.tolist() == list(CLI_RPMS) and model.grid == grid88
-    np.testing.assert_allclose(model.P_stack[1], markov.TransitionModel.read(paths[1]).P)
-
-    csv, png = tmp_path / "out.csv", tmp_path / "out.png"
-    assert main(["surrogate", "simulate", str(out), "--schedule", "40x3,120x4",
-                 "--tag", "left-half", "-o", str(csv), "--plot", str(png)]) == 0
-    rows = [line.split(",") for line in csv.read_text().splitlines()]
-    assert rows[0][:4] == ["revolution", "rpm", "fraction_in_start_cells", "tv_to_steady"]
-    assert len(rows) == 1 + 8 and rows[1][1] == "40.0" and rows[5][1] == "120.0"
-    got = np.array([[float(x) for x in r[4:]] for r in rows[1:]])
-    ref = model.simulate(model.tag("left-half", rpm=40.0), [40.0] * 3 + [120.0] * 4)
-    np.testing.assert_allclose(got, ref, rtol=1e-15)
-    assert float(rows[1][2]) == pytest.approx(1.0) and float(rows[-1][2]) < 1.0
-    assert png.stat().st_size > 1000
-
-    assert main(["surrogate", "info", str(out)]) == 0
-    assert "CDI" in capsys.readouterr().out
-
-
-def test_build_reports_what_differs(tmp_path, grid88, capsys):
-    paths = _model_files(tmp_path, grid88)
-    odd = _model_files(tmp_path / "odd", grid88, lag=5, spr=10)[0]
-    assert main(["surrogate", "build", str(paths[1]), str(odd), "-o",
-                 str(tmp_path / "s.h5")]) == 1
-    err = capsys.readouterr().err
-    assert "0.5 revolutions" in err and not (tmp_path / "s.h5").exists()
-    assert main(["surrogate", "simulate", str(tmp_path / "missing.h5"), "--schedule", "40"]) == 1
-    out = tmp_path / "surrogate.h5"
-    assert main(["surrogate", "build", *map(str, paths), "-o", str(out)]) == 0
-    capsys.readouterr()
-    assert main(["surrogate", "simulate", str(out), "--schedule", "40x2,300x2"]) == 1
-    assert "outside the identified range" in capsys.readouterr().err
-    assert main(["surrogate", "simulate", str(out), "--schedule", "40x2,300x2", "--clamp"]) == 0
-    assert main(["surrogate", "simulate", str(out), "--schedule", "40", "--tag", "x,y"]) == 1
-
-
-def test_build_with_transient_runs(tmp_path, grid88, capsys):
-    from drumctl.trajectory import Trajectory
-
-    paths = _model_files(tmp_path, grid88)
-    rng = np.random.default_rng(3)
-    centres = np.asarray(grid88.centres)
-    bed = np.flatnonzero(centres[:, 1] < 0)
-    # a scheduled run, one sample per revolution: 40 rpm for 4 revolutions, then 120 rpm
-    n_rev, n_p = 10, 50
-    cell_traj = bed[rng.integers(0, bed.size, size=(n_rev + 1, n_p))]
-    rpm = np.array([40.0] * 4 + [120.0] * 7)
-    traj = Trajectory.from_arrays(centres[cell_traj], 1, rpm=rpm)
-    tpath = traj.write(tmp_path / "sched.h5")
-    out = tmp_path / "s.h5"
-    assert main(["surrogate", "build", *map(str, paths), "-o", str(out),
-                 "--transient", str(tpath)]) == 0
-    assert "pooled 500 transitions" in capsys.readouterr().out
-    base = SpeedScheduledModel.from_models([markov.TransitionModel.read(p) for p in paths])
-    extra, _ = pool_counts_by_speed(cell_traj, rpm, base.rpms, 1, n_cells=grid88.n_cells)
-    np.testing.assert_array_equal(SpeedScheduledModel.read(out).counts, base.counts + extra)
 
 
 def test_smooth_variants_keep_the_sparsity_of_the_neighbouring_speeds():
@@ -600,38 +369,6 @@ def test_identified_speeds_give_the_identified_matrix_bit_for_bit(model, method)
         assert np.array_equal(model.P(r, method=method), model.P_stack[i])
 
 
-def test_with_counts_fills_traps_from_the_nearest_speed():
-    n = 4
-    C = np.zeros((3, n, n))
-    C[:, :3, :3] = 5.0                        # a bed in cells 0-2 at every speed
-    C[2, :, 3] = [1.0, 2.0, 3.0, 0.0]         # at 200 rpm particles leave cell 3
-    C[1, :, 3] = [4.0, 0.0, 0.0, 1.0]         # ... and at 120 rpm
-    m = SpeedScheduledModel.from_matrices([50.0, 120.0, 200.0], ref_counts_to_P(C), C)
-    extra = np.zeros_like(C)
-    extra[0, 3, 0] = 2.0  # a scheduled run: entered cell 3 during a 50 rpm revolution
-    m2 = m.with_counts(extra)
-    np.testing.assert_allclose(m2.P_stack[0][:, 3], m.P_stack[1][:, 3])  # nearest: 120 rpm
-    assert not m2.visited[0, 3]          # still not observed at 50 rpm
-    raw = m.with_counts(extra, fill_traps=False)
-    assert raw.P_stack[0][3, 3] == 1.0   # the trap that filling avoids
-    S = raw.simulate(np.array([1.0, 0, 0, 0]), [50.0] * 200)
-    assert S[-1, 3] > 0.9                # ... which swallows the bed
-    S = m2.simulate(np.array([1.0, 0, 0, 0]), [50.0] * 200)
-    assert S[-1, 3] < 0.2
-
-
-def test_tag_with_several_closed_classes_needs_a_start():
-    # two separate beds: the steady bed is only defined from a start distribution
-    P = np.zeros((4, 4))
-    P[:2, :2] = [[0.5, 0.5], [0.5, 0.5]]
-    P[2:, 2:] = [[0.2, 0.6], [0.8, 0.4]]
-    m = SpeedScheduledModel.from_matrices([10.0, 20.0], np.stack([P, P]))
-    with pytest.raises(ValidationError, match="closed classes"):
-        m.tag([0, 2], rpm=15.0)
-    t = m.tag([0, 2], rpm=15.0, S0=[1.0, 0, 0, 0])
-    np.testing.assert_allclose(t, [1.0, 0, 0, 0])
-
-
 def test_stationary_of_a_centrifuging_bed_is_the_observed_bed():
     # At a centrifuging speed every particle stays in its cell: P is the identity on the visited
     # cells, the stationary distribution is not unique, and the bed observed there is the answer.
@@ -648,29 +385,7 @@ def test_stationary_of_a_centrifuging_bed_is_the_observed_bed():
     np.testing.assert_allclose(model.stationary(100.0), [0.5, 0.5, 0.0, 0.0])
 
 
-def test_statespace_at_a_centrifuging_speed_uses_the_observed_bed():
-    n = 3
-    counts = np.zeros((2, n, n))
-    counts[0] = [[4, 1, 1], [1, 4, 1], [1, 1, 4]]
-    counts[1] = np.diag([10.0, 20.0, 30.0])
-    P = counts / counts.sum(axis=1, keepdims=True)
-    model = SpeedScheduledModel.from_matrices([100.0, 300.0], P, counts)
-    sys_ = model.statespace(300.0)
-    np.testing.assert_allclose(sys_.A, np.eye(n))
-
-
 # -- start-up operator: the first revolution out of a bed at rest ------------------------------
-def test_startup_counts_take_only_the_first_step():
-    from drumctl.surrogate import startup_counts
-
-    cells = np.array([[0, 1, 1], [2, 2, 0], [1, 0, -1], [0, 0, 0]])  # 4 samples, 3 particles
-    C = startup_counts(cells, 2, n_cells=3)  # sample 0 -> sample 2; particle 2 left the grid
-    expected = np.zeros((3, 3))
-    expected[1, 0] = 1  # particle 0: cell 0 -> 1
-    expected[0, 1] = 1  # particle 1: cell 1 -> 0
-    np.testing.assert_array_equal(C, expected)
-    with pytest.raises(ValidationError, match="more than lag"):
-        startup_counts(cells, 4)
 
 
 def test_from_rest_uses_the_startup_operator_for_the_first_step_only(model):
@@ -716,7 +431,7 @@ def test_startup_validation_and_files(model, tmp_path):
     with pytest.raises(ValidationError, match="shape"):
         model.with_startup([60.0], np.ones((1, N, N + 1)))
     with pytest.raises(ValidationError, match="cell grid"):
-        model.with_startup_runs([])
+        markov.with_startup_runs(model, [])
     with pytest.raises(ValidationError, match="without any transition"):
         model.with_startup([60.0, 90.0], np.stack([np.ones((N, N)), np.zeros((N, N))]))
     rng = np.random.default_rng(2)
@@ -730,39 +445,4 @@ def test_startup_validation_and_files(model, tmp_path):
     np.testing.assert_array_equal(back.simulate(S0, [100.0] * 3, from_rest=True),
                                   m.simulate(S0, [100.0] * 3, from_rest=True))
     # combining more counts keeps the start-up operator
-    assert m.with_counts(np.zeros_like(m.counts)).startup is m.startup
-
-
-def test_build_with_startup_runs_and_simulate_from_rest(tmp_path, grid88, capsys):
-    from drumctl.surrogate import startup_counts
-    from drumctl.trajectory import Trajectory
-
-    paths = _model_files(tmp_path, grid88)
-    rng = np.random.default_rng(4)
-    centres = np.asarray(grid88.centres)
-    bed = np.flatnonzero(centres[:, 1] < 0)
-    runs, counts = [], {}
-    for w, name in ((40.0, "a"), (40.0, "b"), (120.0, "c")):
-        cell_traj = bed[rng.integers(0, bed.size, size=(3, 30))]  # one sample per revolution
-        traj = Trajectory.from_arrays(centres[cell_traj], 1, rpm=np.full(3, w))
-        runs.append(traj.write(tmp_path / f"rest_{name}.h5"))
-        counts[w] = counts.get(w, 0) + startup_counts(cell_traj, 1, n_cells=grid88.n_cells)
-    out = tmp_path / "s.h5"
-    assert main(["surrogate", "build", *map(str, paths), "-o", str(out),
-                 "--startup", *map(str, runs)]) == 0
-    assert "start-up at 40 rpm: 60 transitions" in capsys.readouterr().out
-    model = SpeedScheduledModel.read(out)
-    np.testing.assert_array_equal(model.startup.counts, np.stack([counts[40.0], counts[120.0]]))
-    csv = tmp_path / "rest.csv"
-    assert main(["surrogate", "simulate", str(out), "--schedule", "80x3", "--from-rest",
-                 "-o", str(csv)]) == 0
-    rows = [line.split(",") for line in csv.read_text().splitlines()[1:]]
-    got = np.array([[float(x) for x in r[4:]] for r in rows])
-    ref = model.simulate(model.rest_occupancy(), [80.0] * 3, from_rest=True)
-    np.testing.assert_allclose(got, ref, rtol=1e-15)
-    # a surrogate without start-up data says what to do
-    plain = tmp_path / "plain.h5"
-    assert main(["surrogate", "build", *map(str, paths), "-o", str(plain)]) == 0
-    capsys.readouterr()
-    assert main(["surrogate", "simulate", str(plain), "--schedule", "80", "--from-rest"]) == 1
-    assert "--startup" in capsys.readouterr().err
+    assert markov.with_transients(m, np.zeros_like(m.counts)).startup is m.startup

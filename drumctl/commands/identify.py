@@ -174,25 +174,19 @@ def _regime_line(model) -> str:
 
 
 def _plots(model, folder: Path, u1) -> list[Path]:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     from drumctl import plots
-    from drumctl.store import save_figure
 
-    folder.mkdir(parents=True, exist_ok=True)
     rpm = "" if model.rpm is None else f" at {model.rpm:g} rpm"
-    axes = []
+    figures = []
     if model.grid is not None:
-        axes.append(("u1.png", plots.cell_map(model.grid, u1, title=f"u1{rpm}")))
-    axes.append(("eigenvalues.png",
-                 plots.eigenvalues(model.P, annotate=3, title=f"eigenvalues of P{rpm}")))
-    axes.append(("transition_matrix.png",
-                 plots.transition_matrix(model.P, title=f"P[to, from]{rpm}")))
+        figures.append(("u1.png", lambda ax: plots.cell_map(model.grid, u1, ax, title=f"u1{rpm}")))
+    figures.append(("eigenvalues.png", lambda ax: plots.eigenvalues(
+        model.P, ax, annotate=3, title=f"eigenvalues of P{rpm}")))
+    figures.append(("transition_matrix.png", lambda ax: plots.transition_matrix(
+        model.P, ax, title=f"P[to, from]{rpm}")))
     out = []
-    for name, ax in axes:
-        out.append(save_figure(ax.figure, folder / name, dpi=120, bbox_inches="tight"))
-        plt.close(ax.figure)
+    for name, draw in figures:
+        fig, ax = plots.new_figure()
+        draw(ax)
+        out.append(plots.save(fig, folder / name, dpi=120, tight=False, bbox_inches="tight"))
     return out

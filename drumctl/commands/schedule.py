@@ -50,9 +50,10 @@ def _run(args) -> int:
     import numpy as np
 
     from drumctl import schedule as sch
-    from drumctl.surrogate import read_model
+    from drumctl.regions import tag
+    from drumctl.surrogate import SpeedScheduledModel
 
-    model = read_model(args.surrogate)
+    model = SpeedScheduledModel.read(args.surrogate)
     S0 = None
     if args.to_regime is not None:
         clf = None if args.calibration is None else _classifier(args.calibration, model)
@@ -67,19 +68,17 @@ def _run(args) -> int:
         target = sch.distribution_target(model, S.ravel(), tolerance=args.tolerance)
     else:
         target = sch.mixing_target(model, tolerance=args.tolerance)
-        S0 = model.tag(args.mix, rpm=args.from_rpm)
+        S0 = tag(model, args.mix, rpm=args.from_rpm)
     bounds = None
     if args.rpm_min is not None or args.rpm_max is not None:
         lo, hi = model.rpm_range
         bounds = (lo if args.rpm_min is None else args.rpm_min,
                   hi if args.rpm_max is None else args.rpm_max)
-    problem = sch.make_problem(model, target, from_rpm=args.from_rpm, horizon=args.horizon,
-                               max_ramp=args.max_ramp, S0=S0, bounds=bounds, dwell=args.dwell,
-                               lam=args.lam, norm=args.norm)
-    solve = sch.solve_scp if args.method == "scp" else sch.solve_milp
-    args.out.mkdir(parents=True, exist_ok=True)
     try:
-        result = solve(problem)
+        result = sch.design_schedule(model, target, from_rpm=args.from_rpm,
+                                     horizon=args.horizon, max_ramp=args.max_ramp,
+                                     method=args.method, S0=S0, bounds=bounds, dwell=args.dwell,
+                                     lam=args.lam, norm=args.norm)
     except ScheduleInfeasibleError as exc:
         if exc.closest is not None:
             _write(exc.closest, args.out, "closest_", not args.no_plot)
@@ -112,18 +111,12 @@ def _classifier(path: Path, model):
 
 
 def _write(result, out: Path, prefix: str, plot: bool) -> None:
+    out.mkdir(parents=True, exist_ok=True)
     result.write_csv(out / f"{prefix}schedule.csv")
     result.write_h5(out / f"{prefix}predicted.h5")
     if plot:
-        import matplotlib
+        from drumctl import plots
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        from drumctl.store import save_figure
-
-        axes = result.plot()
-        fig = axes[0].figure
-        fig.tight_layout()
-        save_figure(fig, out / f"{prefix}schedule.png", dpi=120)
-        plt.close(fig)
+        fig, axes = plots.new_figure(2, 1, sharex=True, figsize=(6.5, 5.0))
+        result.plot(axes)
+        plots.save(fig, out / f"{prefix}schedule.png", dpi=120)

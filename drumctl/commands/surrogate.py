@@ -55,32 +55,28 @@ def register(sub) -> None:
 def _build(args) -> int:
     import numpy as np
 
-    from drumctl.markov import TransitionModel
-    from drumctl.surrogate import SpeedScheduledModel, pool_counts_by_speed
+    from drumctl import markov
+    from drumctl.errors import ValidationError
+    from drumctl.surrogate import SpeedScheduledModel
     from drumctl.trajectory import Trajectory
 
-    model = SpeedScheduledModel.from_models([TransitionModel.read(p) for p in args.models],
+    model = SpeedScheduledModel.from_models([markov.TransitionModel.read(p) for p in args.models],
                                             method=args.method)
     print(model)
     if args.transient:
-        from drumctl.errors import ValidationError
-
         if model.grid is None:
             raise ValidationError("--transient needs models that carry their cell grid")
         extra = np.zeros_like(model.counts)
         for path in args.transient:
-            traj = Trajectory.read(path)
             try:
-                lag = model.lag_in_samples(traj.samples_per_revolution)
+                counts, unmatched = markov.pool_transients([Trajectory.read(path)], model.grid,
+                                                           model.rpms, model.lag_revolutions)
             except ValidationError as exc:
                 raise ValidationError(f"{path}: {exc}") from None
-            cells = model.grid.assign(traj.cross_section, drop_outside=True)
-            counts, unmatched = pool_counts_by_speed(cells, traj.rpm, model.rpms, lag,
-                                                     n_cells=model.n_cells)
             extra += counts
             print(f"{path}: pooled {int(counts.sum())} transitions by start speed; "
                   f"{unmatched} started at speeds not identified and were left out")
-        model = model.with_counts(extra)
+        model = markov.with_transients(model, extra)
     if args.startup:
         model = _with_startup(model, args.startup)
     model.write(args.output)
@@ -89,9 +85,10 @@ def _build(args) -> int:
 
 
 def _with_startup(model, paths):
+    from drumctl.markov import with_startup_runs
     from drumctl.trajectory import Trajectory
 
-    model = model.with_startup_runs([Trajectory.read(p) for p in paths])
+    model = with_startup_runs(model, [Trajectory.read(p) for p in paths])
     for w, C in zip(model.startup.rpms, model.startup.counts):
         print(f"start-up at {w:g} rpm: {int(C.sum())} transitions out of the bed at rest")
     return model
@@ -99,7 +96,7 @@ def _with_startup(model, paths):
 
 def _parse_tag(text: str):
     from drumctl.errors import ValidationError
-    from drumctl.surrogate import TAG_REGIONS
+    from drumctl.regions import TAG_REGIONS
 
     if text in TAG_REGIONS:
         return text
@@ -113,8 +110,10 @@ def _parse_tag(text: str):
 def _simulate(args) -> int:
     import numpy as np
 
+    from drumctl import regions
+    from drumctl.stochastic import tv_distance
     from drumctl.store import atomic_write_text
-    from drumctl.surrogate import SpeedScheduledModel, parse_schedule, tv_distance
+    from drumctl.surrogate import SpeedScheduledModel, parse_schedule
 
     model = SpeedScheduledModel.read(args.model)
     sched = parse_schedule(args.schedule)
@@ -123,7 +122,7 @@ def _simulate(args) -> int:
         rest = model.rest_occupancy()
         region = np.ones(model.n_cells, bool)
         if args.tag is not None:  # the tagged part of the bed at rest
-            region = model.region(_parse_tag(args.tag), rpm=w0, _sbar=rest)
+            region = regions.region(model, _parse_tag(args.tag), rpm=w0, bed=rest)
         S0 = rest * region
         if S0.sum() <= 0:
             from drumctl.errors import ValidationError
@@ -138,8 +137,8 @@ def _simulate(args) -> int:
         if args.clamp:  # the tagged bed is the one at the nearest identified end
             lo, hi = model.rpm_range
             w0 = min(max(w0, lo), hi)
-        region = model.region(tag, rpm=w0, method=args.method)
-        S0 = model.tag(tag, rpm=w0, method=args.method)
+        region = regions.region(model, tag, rpm=w0, method=args.method)
+        S0 = regions.tag(model, tag, rpm=w0, method=args.method)
     S = model.simulate(S0, sched, method=args.method, clamp=args.clamp,
                        from_rest=args.from_rest)
     # Distance to the steady bed at the speed of each revolution: how far the prediction is
@@ -174,27 +173,12 @@ def _simulate(args) -> int:
 
 
 def _plot(args, sched, frac, tv) -> None:
-    import matplotlib
+    from drumctl import plots
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
-
-    from drumctl.store import save_figure
-
-    k = np.arange(len(frac))
-    fig, (a0, a1) = plt.subplots(2, 1, sharex=True, figsize=(7, 5))
-    a0.step(np.arange(len(sched)), sched, where="post")
-    a0.set_ylabel("drum speed (rpm)")
-    a1.plot(k, frac, label="fraction in start cells")
-    a1.plot(k, tv, label="TV distance to steady bed")
-    a1.set_xlabel("revolution")
-    a1.set_ylim(0, 1.05)
-    a1.legend()
-    fig.suptitle(f"surrogate prediction: {args.schedule}" +
-                 (f", tag {args.tag}" if args.tag else ""))
-    save_figure(fig, args.plot, dpi=120)
-    plt.close(fig)
+    fig, axes = plots.new_figure(2, 1, sharex=True, figsize=(7, 5))
+    plots.prediction(sched, frac, tv, axes, title=f"surrogate prediction: {args.schedule}"
+                     + (f", tag {args.tag}" if args.tag else ""))
+    plots.save(fig, args.plot, dpi=120, tight=False)
     print(f"wrote {args.plot}")
 
 

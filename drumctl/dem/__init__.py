@@ -6,7 +6,9 @@ verification runs on the same kernels). Kernels are private; nothing outside ``d
 numba code.
 """
 
-from drumctl.dem.engine import Bed, State, fill, run, settle
+from drumctl.dem.bed import Bed
+from drumctl.dem.contact import SOURCE_HASH
+from drumctl.dem.engine import State, fill, run, settle
 from drumctl.dem.impact import ImpactResult, impact
 
-__all__ = ["Bed", "ImpactResult", "State", "fill", "impact", "run", "settle"]
+__all__ = ["SOURCE_HASH", "Bed", "ImpactResult", "State", "fill", "impact", "run", "settle"]

@@ -31,6 +31,8 @@ from functools import cache, partial
 import numpy as np
 from numba import njit, prange
 
+from drumctl.scene import GRAVITY
+
 # Indices into the float64 parameter vector ``prm`` shared by all kernels.
 P_E_PP, P_G_PP, P_B_PP, P_MU_PP, P_MUR_PP = 0, 1, 2, 3, 4
 P_E_W, P_G_W, P_B_W, P_MU_W, P_MUR_W = 5, 6, 7, 8, 9
@@ -65,7 +67,13 @@ DAMPING_FACTOR = 2.0 * math.sqrt(5.0 / 6.0)
 
 
 def damping_coefficient(restitution: float) -> float:
-    """``2 sqrt(5/6) |beta|`` for a coefficient of restitution in (0, 1]."""
+    """``2 sqrt(5/6) |beta|`` for a coefficient of restitution in (0, 1].
+
+    Parameters
+    ----------
+    restitution : float
+        Normal coefficient of restitution, (0, 1].
+    """
     if restitution >= 1.0:
         return 0.0
     le = math.log(restitution)
@@ -77,6 +85,13 @@ def effective_moduli(E1, nu1, E2=None, nu2=None):
 
     ``1/E* = (1 - nu1^2)/E1 + (1 - nu2^2)/E2`` and
     ``1/G* = 2 (2 - nu1)(1 + nu1)/E1 + 2 (2 - nu2)(1 + nu2)/E2``.
+
+    Parameters
+    ----------
+    E1, nu1 : float
+        Young's modulus (Pa) and Poisson ratio of the first body.
+    E2, nu2 : float, optional
+        The same of the second body (default: the first's; ``E2 = inf``: rigid).
     """
     if E2 is None:
         E2, nu2 = E1, nu1
@@ -88,9 +103,19 @@ def effective_moduli(E1, nu1, E2=None, nu2=None):
 
 def make_params(scene, skin: float, *, wall_youngs_modulus=None, wall_poisson_ratio=None,
                 gravity: float | None = None) -> np.ndarray:
-    """The ``prm`` vector of a scene. The drum wall is of the particles' material unless given."""
-    from drumctl.scene import GRAVITY
+    """The ``prm`` vector of a scene. The drum wall is of the particles' material unless given.
 
+    Parameters
+    ----------
+    scene : Scene
+        The drum and its material.
+    skin : float
+        Verlet skin, m.
+    wall_youngs_modulus, wall_poisson_ratio : float, optional
+        The wall's material (default: the particles').
+    gravity : float, optional
+        m/s^2 (default :data:`drumctl.scene.GRAVITY`).
+    """
     mat = scene.material
     prm = np.zeros(N_PARAMS)
     e_pp, g_pp = effective_moduli(mat.youngs_modulus, mat.poisson_ratio)
@@ -124,7 +149,9 @@ def _source_hash() -> str:
     return h.hexdigest()[:16]
 
 
-_SOURCE_HASH = _source_hash()
+SOURCE_HASH = _source_hash()
+"""Hash of the DEM's source files: a result of the DEM is reproducible only by the same sources
+(cache keys of DEM runs include it)."""
 
 
 def factory_njit(tag: str, **options):
@@ -144,6 +171,13 @@ def factory_njit(tag: str, **options):
       of the DEM sources: numba re-validates a cached function against its own file only, not
       against the files of the kernels it links. ``_set_uuid`` is private numba API; without
       it the kernels still work and merely compile once per process.
+
+    Parameters
+    ----------
+    tag : str
+        The feature set, part of the kernel's name.
+    **options
+        Passed to :func:`numba.njit`.
     """
     options.setdefault("cache", True)
 
@@ -151,7 +185,7 @@ def factory_njit(tag: str, **options):
         fn.__qualname__ = f"{fn.__qualname__}_{tag}"
         disp = njit(**options)(fn)
         try:
-            disp._set_uuid(f"drumctl.dem.{_SOURCE_HASH}.{fn.__qualname__}")
+            disp._set_uuid(f"drumctl.dem.{SOURCE_HASH}.{fn.__qualname__}")
         except (AttributeError, AssertionError):  # pragma: no cover - other numba versions
             pass
         return disp

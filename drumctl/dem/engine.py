@@ -19,11 +19,11 @@ from __future__ import annotations
 
 import math
 import time as _time
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from drumctl.dem.bed import Bed
 from drumctl.dem.contact import make_params, new_block
 from drumctl.dem.fill import random_fill
 from drumctl.dem.integrate import (
@@ -38,9 +38,16 @@ from drumctl.dem.integrate import (
     make_stepper,
 )
 from drumctl.dem.neighbours import cell_grid
-from drumctl.errors import SimulationError, StoreError, ValidationError
-
-BED_KIND = "bed"
+from drumctl.errors import (
+    SimulationError,
+    ValidationError,
+    check_integer,
+    check_positive,
+    is_integer,
+)
+from drumctl.scene import GRAVITY, Scene
+from drumctl.trajectory import Trajectory, TrajectoryWriter
+from drumctl.units import rpm_to_rad_s
 
 SKIN_FRACTION = 0.2
 """Verlet skin as a fraction of the largest particle diameter."""
@@ -51,178 +58,12 @@ MAX_OVERLAP_FRACTION = 0.3
 SETTLE_KE_FRACTION = 1e-5
 """Settled when the mean kinetic energy per particle is below this times m g d."""
 
-RPM_TO_RAD_S = 2.0 * math.pi / 60.0
 
 SORT_INTERVAL = 1000
 """Steps between re-sorts of the particles into cell order (see :meth:`State.sort`)."""
 
 SETTLE_CHECK_INTERVAL = 0.01
 """Seconds of simulated time between kinetic-energy checks while settling."""
-
-
-# ---------------------------------------------------------------------- checkpoint
-@dataclass(eq=False)
-class Bed:
-    """A complete DEM state: enough to continue a run exactly where it stopped.
-
-    Attributes
-    ----------
-    positions, velocities, spins, forces, torques : ndarray, shape (N, 3)
-        Centres (m), velocities (m/s), angular velocities (rad/s), and the contact forces and
-        torques last evaluated at these positions (needed by the first half-kick).
-    radii, masses : ndarray, shape (N,)
-    time : float
-        Simulated time, s.
-    drum_angle : float
-        Cumulative drum angle, rad.
-    rpm : float
-        Drum speed at ``time``.
-    angle_origin : float
-        Drum angle of the sample grid this bed continues: a run from it samples at
-        ``angle_origin + 2 pi (turns + k + s / samples_per_revolution)``. The final bed of
-        :func:`run` keeps the grid of the run (so a run split at a revolution boundary computes
-        exactly what the whole run computes); any other bed starts a grid at its own angle.
-    turns : int
-        Whole revolutions of that grid already run.
-    contact_pairs : ndarray, shape (K, 2), int
-        Particle pairs ``i < j`` in contact, and ``contact_history`` (K, 3) their tangential
-        springs, m.
-    wall_history : ndarray, shape (3, N, 3)
-        Tangential springs against the cylinder, the end wall z = 0 and the end wall z = L.
-    list_positions : ndarray, shape (N, 3), or None
-        Centres at the last build of the neighbour list. A run from the bed builds its list
-        there, so that it sums the contact forces in the order the interrupted run did (which
-        particle of a pair holds it, and the order of a row, follow the cell order at the
-        build) and rebuilds when it would have;
-        None: the list is built at ``positions``.
-    storage_order : ndarray, shape (N,), int, or None
-        The order the simulation kept the particles in (it re-sorts them into cell order now
-        and then, for memory locality): ``storage_order[s]`` is the particle in slot ``s``.
-        A run from the bed starts in that order, so that it computes what the interrupted run
-        did. None: the particles' own order. All arrays of the bed are in particle order.
-    steps_since_sort : int
-        Steps run since that order was last sorted.
-    scene : Scene or None
-    meta : dict
-        Scalars (e.g. how the bed was settled).
-    """
-
-    positions: np.ndarray
-    velocities: np.ndarray
-    spins: np.ndarray
-    forces: np.ndarray
-    torques: np.ndarray
-    radii: np.ndarray
-    masses: np.ndarray
-    time: float = 0.0
-    drum_angle: float = 0.0
-    rpm: float = 0.0
-    contact_pairs: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.int64))
-    contact_history: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
-    wall_history: np.ndarray | None = None
-    scene: object | None = None
-    meta: dict = field(default_factory=dict)
-    angle_origin: float | None = None
-    turns: int = 0
-    list_positions: np.ndarray | None = None
-    storage_order: np.ndarray | None = None
-    steps_since_sort: int = 0
-
-    _VECTORS = ("positions", "velocities", "spins", "forces", "torques")
-
-    def __post_init__(self):
-        pos = np.asarray(self.positions, dtype=float)
-        if pos.ndim != 2 or pos.shape[1] != 3:
-            raise ValidationError(f"Bed.positions has shape {pos.shape}; (N, 3) is required")
-        n = pos.shape[0]
-        for name in self._VECTORS:
-            arr = np.asarray(getattr(self, name), dtype=float)
-            if arr.shape != (n, 3):
-                raise ValidationError(f"Bed.{name} has shape {arr.shape}; ({n}, 3) is required")
-            setattr(self, name, arr)
-        for name in ("radii", "masses"):
-            arr = np.asarray(getattr(self, name), dtype=float)
-            if arr.shape != (n,):
-                raise ValidationError(f"Bed.{name} has shape {arr.shape}; ({n},) is required")
-            setattr(self, name, arr)
-        self.contact_pairs = np.asarray(self.contact_pairs, dtype=np.int64).reshape(-1, 2)
-        self.contact_history = np.asarray(self.contact_history, dtype=float).reshape(-1, 3)
-        if self.contact_history.shape[0] != self.contact_pairs.shape[0]:
-            raise ValidationError("Bed.contact_history must have one row per contact pair")
-        if self.angle_origin is None:
-            self.angle_origin = float(self.drum_angle)
-        self.turns = int(self.turns)
-        if self.wall_history is None:
-            self.wall_history = np.zeros((3, n, 3))
-        self.wall_history = np.asarray(self.wall_history, dtype=float)
-        if self.wall_history.shape != (3, n, 3):
-            raise ValidationError(f"Bed.wall_history has shape {self.wall_history.shape}; "
-                                  f"(3, {n}, 3) is required")
-        if self.storage_order is not None:
-            order = np.asarray(self.storage_order, dtype=np.int64)
-            if order.shape != (n,) or not np.array_equal(np.sort(order), np.arange(n)):
-                raise ValidationError(f"Bed.storage_order must be a permutation of 0..{n - 1}")
-            self.storage_order = order
-        self.steps_since_sort = int(self.steps_since_sort)
-        if self.list_positions is not None:
-            self.list_positions = np.asarray(self.list_positions, dtype=float)
-            if self.list_positions.shape != (n, 3):
-                raise ValidationError(f"Bed.list_positions has shape "
-                                      f"{self.list_positions.shape}; ({n}, 3) is required")
-
-    @property
-    def n_particles(self) -> int:
-        return self.positions.shape[0]
-
-    def kinetic_energy(self) -> float:
-        """Translational plus rotational kinetic energy, J."""
-        m = self.masses
-        inertia = 0.4 * m * self.radii**2
-        return 0.5 * float(np.sum(m * np.sum(self.velocities**2, axis=1))
-                           + np.sum(inertia * np.sum(self.spins**2, axis=1)))
-
-    def write(self, path: str | Path) -> Path:
-        """Write the bed to HDF5 (kind ``"bed"``), atomically, with its scene."""
-        from drumctl.store import atomic_h5
-
-        with atomic_h5(path, BED_KIND, scene=self.scene) as fh:
-            for name in self._VECTORS + ("radii", "masses", "contact_pairs", "contact_history",
-                                         "wall_history"):
-                fh.create_dataset(name, data=getattr(self, name))
-            for name in ("list_positions", "storage_order"):
-                if getattr(self, name) is not None:
-                    fh.create_dataset(name, data=getattr(self, name))
-            fh.attrs["steps_since_sort"] = int(self.steps_since_sort)
-            for name in ("time", "drum_angle", "rpm", "angle_origin"):
-                fh.attrs[name] = float(getattr(self, name))
-            fh.attrs["turns"] = int(self.turns)
-            for key, value in self.meta.items():
-                fh.attrs[f"meta_{key}"] = value
-        return Path(path)
-
-    @classmethod
-    def read(cls, path: str | Path) -> Bed:
-        """Read a bed written by :meth:`write`."""
-        from drumctl.store import open_h5, read_meta, read_scene
-
-        with open_h5(path, BED_KIND) as fh:
-            try:
-                data = {name: fh[name][()] for name in cls._VECTORS + (
-                    "radii", "masses", "contact_pairs", "contact_history", "wall_history")}
-                scalars = {name: float(fh.attrs[name]) for name in ("time", "drum_angle", "rpm")}
-                for name in ("list_positions", "storage_order"):
-                    if name in fh:
-                        data[name] = fh[name][()]
-                scalars["steps_since_sort"] = int(fh.attrs.get("steps_since_sort", 0))
-                # beds written before the sample grid was kept start a grid at their angle
-                if "angle_origin" in fh.attrs:
-                    scalars["angle_origin"] = float(fh.attrs["angle_origin"])
-                    scalars["turns"] = int(fh.attrs["turns"])
-            except KeyError as exc:
-                raise StoreError(f"{path}: damaged bed file, missing {exc}") from None
-            meta = read_meta(fh)
-            scene = read_scene(fh)
-        return cls(**data, **scalars, scene=scene, meta=meta)
 
 
 # ---------------------------------------------------------------------- state
@@ -280,8 +121,7 @@ class State:
         self.prm = make_params(scene, self.skin) if prm is None else np.asarray(prm, float)
         self.periodic = scene.drum.axial == "periodic"
         self.rolling = scene.material.rolling_friction > 0.0
-        if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) \
-                or threads < 1:
+        if not is_integer(threads) or threads < 1:
             raise ValidationError(f"threads = {threads!r}: a positive integer is required")
         self.threads = int(threads)
         self.stepper = make_stepper(self.rolling, self.periodic, self.threads > 1)
@@ -290,8 +130,7 @@ class State:
 
             _prefer_openmp()
             numba.set_num_threads(min(self.threads, numba.config.NUMBA_NUM_THREADS))
-        if isinstance(sort_interval, bool) or not isinstance(sort_interval, (int, np.integer)) \
-                or sort_interval < 0:
+        if not is_integer(sort_interval) or sort_interval < 0:
             raise ValidationError(f"sort_interval = {sort_interval!r}: an integer >= 0 (steps; "
                                   "0: never re-sort) is required")
         self.sort_interval = int(sort_interval)
@@ -398,6 +237,19 @@ class State:
         The drum turns at ``omega0 + alpha t`` (t from the start of this call). The particles
         are first re-sorted into cell order if ``sort_interval`` steps have passed since the
         last sort.
+
+        Parameters
+        ----------
+        n_steps : int
+            Steps of ``dt``.
+        dt : float
+            Time step, s.
+        dt_last : float
+            One more step of this length, s (0: none).
+        omega0 : float
+            Drum angular speed at the start, rad/s.
+        alpha : float
+            Its angular acceleration, rad/s^2.
         """
         if self.sort_interval and self.steps_since_sort >= self.sort_interval:
             self.sort()
@@ -496,7 +348,17 @@ class State:
 
     def to_bed(self, meta: dict | None = None, *, angle_origin: float | None = None,
                turns: int = 0) -> Bed:
-        """A checkpoint of the current state (copies); see :class:`Bed` for the grid."""
+        """A checkpoint of the current state (copies); see :class:`Bed` for the grid.
+
+        Parameters
+        ----------
+        meta : dict, optional
+            Scalars stored with the bed.
+        angle_origin : float, optional
+            Drum angle of the sample grid the bed continues (see :class:`Bed`).
+        turns : int
+            Whole revolutions of that grid already run.
+        """
         pairs, hist = self.contact_pairs()
         by = self._by_particle
         return Bed(by(self.pos.T), by(self.vel.T), by(self.omg.T), by(self.frc.T),
@@ -512,7 +374,13 @@ class State:
                            + np.sum(inertia * np.sum(self.omg**2, axis=0)))
 
     def check(self, worst_overlap: float) -> None:
-        """Raise :class:`_Blowup` if the state is unphysical."""
+        """Raise :class:`_Blowup` if the state is unphysical.
+
+        Parameters
+        ----------
+        worst_overlap : float
+            Largest overlap over the smaller radius, from :meth:`advance`.
+        """
         if not np.all(np.isfinite(self.pos)) or not np.all(np.isfinite(self.vel)):
             raise _Blowup("nan", "positions or velocities became NaN/inf")
         R = self.scene.drum.radius
@@ -565,7 +433,13 @@ def _bed_from_positions(scene, positions: np.ndarray) -> Bed:
 
 
 def fill(scene) -> Bed:
-    """A bed of non-overlapping particles at random (seed ``scene.run.seed``), at rest."""
+    """A bed of non-overlapping particles at random (seed ``scene.run.seed``), at rest.
+
+    Parameters
+    ----------
+    scene : Scene
+        The drum and its particles.
+    """
     rng = np.random.default_rng(scene.run.seed)
     radii = np.full(scene.particles.count, scene.particles.radius)
     return _bed_from_positions(scene, random_fill(scene, radii, rng))
@@ -595,8 +469,6 @@ def settle(scene, *, progress: bool = True, skin: float | None = None,
         The settled bed, at time 0 and drum angle 0 (settling time is not part of the run);
         ``meta`` records ``settle_seconds`` and ``settle_kinetic_energy``.
     """
-    from drumctl.scene import GRAVITY, Scene
-
     if not isinstance(scene, Scene):
         raise ValidationError(f"scene must be a drumctl Scene, got {type(scene).__name__}")
     bed = fill(scene)
@@ -652,21 +524,14 @@ class _SpeedProfile:
 
 
 def _validate_run_args(scene, rpm, schedule, ramp_time, warmup, revolutions, spr):
-    from drumctl.errors import check_positive
-
     run = scene.run
     warmup = run.warmup_revolutions if warmup is None else warmup
     spr = run.samples_per_revolution if spr is None else spr
-    for name, value, low in (("warmup_revolutions", warmup, 0),
-                             ("samples_per_revolution", spr, 1)):
-        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
-            raise ValidationError(f"{name} = {value!r} is not allowed: it must be an integer "
-                                  f">= {low}")
+    check_integer("warmup_revolutions", warmup, 0)
+    check_integer("samples_per_revolution", spr, 1)
     ramp_time = check_positive("ramp_time", ramp_time, allow_zero=True, exc=ValidationError)
-    if revolutions is not None and (isinstance(revolutions, bool)
-                                    or not isinstance(revolutions, (int, np.integer))):
-        raise ValidationError(f"revolutions = {revolutions!r} is not allowed: it must be an "
-                              "integer >= 1")
+    if revolutions is not None and not is_integer(revolutions):
+        check_integer("revolutions", revolutions, 1)
     if schedule is not None:
         if rpm is not None:
             raise ValidationError("give rpm or schedule, not both (rpm = "
@@ -684,14 +549,11 @@ def _validate_run_args(scene, rpm, schedule, ramp_time, warmup, revolutions, spr
     else:
         rpm = run.rpm if rpm is None else check_positive("rpm", rpm, exc=ValidationError)
         revolutions = run.revolutions if revolutions is None else revolutions
-    if isinstance(revolutions, bool) or not isinstance(revolutions, (int, np.integer)) \
-            or revolutions < 1:
-        raise ValidationError(f"revolutions = {revolutions!r} is not allowed: it must be an "
-                              "integer >= 1")
+    check_integer("revolutions", revolutions, 1)
     if schedule is None:
         sched = np.full(warmup + int(revolutions), float(rpm))
     # a ramp must finish within its revolution
-    w = sched * 2.0 * math.pi / 60.0
+    w = rpm_to_rad_s(sched)
     if ramp_time > 0.0 and sched.size > 1:
         turn = 0.5 * (w[:-1] + w[1:]) * ramp_time
         bad = np.nonzero((turn >= 2.0 * math.pi) & (w[:-1] != w[1:]))[0]
@@ -754,9 +616,6 @@ def run(scene, *, bed: Bed | None = None, rpm: float | None = None, schedule=Non
         On NaN, an overlap above :data:`MAX_OVERLAP_FRACTION` of a radius, or a particle outside
         the drum; ``.checkpoint`` holds the last good :class:`Bed`.
     """
-    from drumctl.scene import Scene
-    from drumctl.trajectory import Trajectory, TrajectoryWriter
-
     if not isinstance(scene, Scene):
         raise ValidationError(f"scene must be a drumctl Scene, got {type(scene).__name__}")
     sched, ramp_time, warmup, revolutions, spr = _validate_run_args(
@@ -806,7 +665,7 @@ def run(scene, *, bed: Bed | None = None, rpm: float | None = None, schedule=Non
     try:
         for k in range(n_total):
             ra, rb, tr = profile.revolution(k)
-            wa, wb = ra * RPM_TO_RAD_S, rb * RPM_TO_RAD_S
+            wa, wb = rpm_to_rad_s(ra), rpm_to_rad_s(rb)
             tau = 0.0  # time since the start of this revolution
             state.rpm = ra
             if k == warmup:
@@ -839,9 +698,8 @@ def run(scene, *, bed: Bed | None = None, rpm: float | None = None, schedule=Non
     meta["particle_steps_per_second"] = (state.steps - steps0) * state.n / max(elapsed, 1e-9)
     meta["rebuilds"] = state.rebuilds
     if writer is not None:
-        for key in ("wall_seconds", "particle_steps_per_second", "rebuilds"):
-            writer._fh.attrs[f"meta_{key}"] = meta[key]
-        writer.close()
+        writer.close({key: meta[key] for key in ("wall_seconds", "particle_steps_per_second",
+                                                 "rebuilds")})
         traj = Trajectory.read(output)
     else:
         pos, times, angles, rpms, vel, spin = zip(*blocks)

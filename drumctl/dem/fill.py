@@ -99,6 +99,17 @@ def random_fill(scene, radii: np.ndarray, rng: np.random.Generator, *,
     settles from there under gravity. Particles are numbered by cell (bottom up) so that
     neighbours are close in memory.
 
+    Parameters
+    ----------
+    scene : Scene
+        The drum.
+    radii : ndarray, shape (N,)
+        Particle radii, m.
+    rng : numpy.random.Generator
+        The random source.
+    gap : float
+        Relative clearance: particles and walls are kept ``(1 + gap)`` times their size apart.
+
     Raises
     ------
     ValidationError

@@ -14,7 +14,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from drumctl.errors import ValidationError, check_positive, check_range
+from drumctl.dem.contact import P_GRAVITY, effective_moduli, make_params
+from drumctl.dem.engine import Bed, State
+from drumctl.errors import ValidationError, check_positive, check_range, is_integer
+from drumctl.scene import Drum, Material, Particles, Run, Scene
 
 TARGETS = ("sphere", "wall")
 
@@ -56,6 +59,17 @@ def hertz_contact_time(mstar: float, rstar: float, estar: float, speed: float) -
 
     ``t_c = 2 (delta_max / v) * integral_0^1 (1 - x^(5/2))^(-1/2) dx`` with the integral
     ``(2/5) B(2/5, 1/2) = 1.4716...``, i.e. ``2.868 (m*^2 / (R* E*^2 v))^(1/5)``.
+
+    Parameters
+    ----------
+    mstar : float
+        Effective mass m*, kg.
+    rstar : float
+        Effective radius R*, m.
+    estar : float
+        Effective modulus E*, Pa.
+    speed : float
+        Normal approach speed, m/s.
     """
     from scipy.special import beta
 
@@ -63,7 +77,19 @@ def hertz_contact_time(mstar: float, rstar: float, estar: float, speed: float) -
 
 
 def hertz_max_overlap(mstar: float, rstar: float, estar: float, speed: float) -> float:
-    """Largest overlap of an elastic Hertz impact: ``(15 m* v^2 / (16 R*^0.5 E*))^(2/5)``."""
+    """Largest overlap of an elastic Hertz impact: ``(15 m* v^2 / (16 R*^0.5 E*))^(2/5)``.
+
+    Parameters
+    ----------
+    mstar : float
+        Effective mass m*, kg.
+    rstar : float
+        Effective radius R*, m.
+    estar : float
+        Effective modulus E*, Pa.
+    speed : float
+        Normal approach speed, m/s.
+    """
     return (15.0 * mstar * speed**2 / (16.0 * math.sqrt(rstar) * estar)) ** 0.4
 
 
@@ -99,10 +125,6 @@ def impact(radius, density, youngs_modulus, poisson_ratio, speed, *, restitution
     -------
     ImpactResult
     """
-    from drumctl.dem.contact import P_GRAVITY, effective_moduli, make_params
-    from drumctl.dem.engine import Bed, State
-    from drumctl.scene import Drum, Material, Particles, Run, Scene
-
     for name, value in (("radius", radius), ("density", density),
                         ("youngs_modulus", youngs_modulus), ("speed", speed)):
         check_positive(name, value, exc=ValidationError)
@@ -115,8 +137,7 @@ def impact(radius, density, youngs_modulus, poisson_ratio, speed, *, restitution
     check_range("angle", angle, 0.0, 90.0, high_open=True, exc=ValidationError)
     if target not in TARGETS:
         raise ValidationError(f"target = {target!r} is not allowed: use 'sphere' or 'wall'")
-    if isinstance(steps_per_contact, bool) or not isinstance(steps_per_contact, int) \
-            or steps_per_contact < 20:
+    if not is_integer(steps_per_contact) or steps_per_contact < 20:
         raise ValidationError(f"steps_per_contact = {steps_per_contact!r}: an integer >= 20 "
                               "is required")
 

@@ -295,6 +295,15 @@ def cell_grid(drum_radius: float, length: float, cutoff: float) -> np.ndarray:
     """Cell grid over the drum's box with cells at least ``cutoff`` wide.
 
     Returns the ``grid`` vector of :func:`build_list` and the number of cells.
+
+    Parameters
+    ----------
+    drum_radius : float
+        m.
+    length : float
+        Drum length, m.
+    cutoff : float
+        Smallest cell width, m.
     """
     extent = 2.0 * drum_radius
     ncx = max(1, int(extent // cutoff))
@@ -306,7 +315,21 @@ def cell_grid(drum_radius: float, length: float, cutoff: float) -> np.ndarray:
 
 def all_pairs(pos: np.ndarray, radius: np.ndarray, skin: float, periodic: bool,
               length: float) -> set[tuple[int, int]]:
-    """Reference: every pair ``i < j`` closer than ``r_i + r_j + skin`` (NumPy, O(N^2))."""
+    """Reference: every pair ``i < j`` closer than ``r_i + r_j + skin`` (NumPy, O(N^2)).
+
+    Parameters
+    ----------
+    pos : ndarray, shape (3, N)
+        Centres, m.
+    radius : ndarray, shape (N,)
+        Radii, m.
+    skin : float
+        Verlet skin, m.
+    periodic : bool
+        Periodic along z.
+    length : float
+        The period, m.
+    """
     d = pos[:, None, :] - pos[:, :, None]
     if periodic:
         d[2] -= length * np.round(d[2] / length)
@@ -318,7 +341,13 @@ def all_pairs(pos: np.ndarray, radius: np.ndarray, skin: float, periodic: bool,
 
 def list_pairs(start: np.ndarray, nbr: np.ndarray) -> set[tuple[int, int]]:
     """The pairs ``(i, j)``, ``i < j``, held by a list, as a set (to compare with
-    :func:`all_pairs`)."""
+    :func:`all_pairs`).
+
+    Parameters
+    ----------
+    start, nbr : ndarray of int
+        The list: the neighbours of ``i`` are ``nbr[start[i]:start[i + 1]]``.
+    """
     out = set()
     for i in range(start.shape[0] - 1):
         for k in range(start[i], start[i + 1]):

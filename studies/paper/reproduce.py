@@ -1,8 +1,8 @@
 """Reproduce the paper's Fig. 3 (CDI against rpm), Fig. 4 (u1 at 40/150/210/230 rpm) and its
 regime table on the paper drum (end walls), with the regime observed in the bed at every speed.
 
-    python studies/paper/reproduce.py --out studies/out/paper     # 15 speeds, 2 + 20 revolutions
-    python studies/paper/reproduce.py --out DIR --revolutions 5 --warmup 1   # a quick look
+    python -m studies.paper.reproduce --out studies/out/paper     # 15 speeds, 2 + 20 revolutions
+    python -m studies.paper.reproduce --out DIR --revolutions 5 --warmup 1   # a quick look
 
 Writes into --out: cdi_vs_rpm.png (Fig. 3), u1_paper_speeds.png (Fig. 4), regimes.md (the
 observed regimes beside the paper's table, the onset of centrifuging and its Froude number),
@@ -20,22 +20,16 @@ from pathlib import Path
 import numpy as np
 
 from drumctl import analysis, plots
-from drumctl.analysis import PAPER_REGIME_RPM
 from drumctl.plots import sweep_cdi
-from drumctl.regimes import froude
+from drumctl.regimes import froude, paper_regime
 from drumctl.scene import Scene
-from drumctl.store import atomic_write_text, save_figure
+from drumctl.store import atomic_write_text
 from drumctl.sweep import parse_rpm_list, run_sweep
 
 SPEEDS = (10.0, 40.0, 70.0, 100.0, 120.0, 150.0, 180.0, 190.0, 200.0, 210.0, 220.0, 230.0,
           260.0, 290.0, 320.0)
 """The paper's 12 speeds plus 190, 200 and 220 rpm, which resolve the collapse of the CDI."""
 FIG4_SPEEDS = (40.0, 150.0, 210.0, 230.0)
-
-
-def paper_regime(rpm: float) -> str:
-    """The paper's regime table (rpm bands of its drum)."""
-    return next(name for name, lo, hi in PAPER_REGIME_RPM if lo <= rpm < hi)
 
 
 def main(argv=None) -> int:
@@ -114,21 +108,14 @@ def main(argv=None) -> int:
 
 
 def _fig4(models, path):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     picks = [models[r] for r in FIG4_SPEEDS if r in models]
-    fig, axes = plt.subplots(1, len(picks), figsize=(3.6 * len(picks), 3.6), squeeze=False)
+    fig, axes = plots.new_figure(1, len(picks), figsize=(3.6 * len(picks), 3.6), squeeze=False)
     for k, (ax, m) in enumerate(zip(axes.flat, picks)):
         u1 = analysis.spatial_modes(m.P)[1][:, 0]
         plots.cell_map(m.grid, u1, ax=ax, legend=(k == len(picks) - 1),
                        title=f"{m.rpm:g} rpm ({m.regime or 'unknown'}; paper: "
                              f"{paper_regime(m.rpm)})")
-    fig.tight_layout()
-    save_figure(fig, path, dpi=100)
-    plt.close(fig)
+    plots.save(fig, path, dpi=100)
 
 
 def _regime_table(rows) -> str:

@@ -1,7 +1,10 @@
-"""Small scenes for the DEM tests (a few hundred particles, so the default suite stays quick)."""
+"""Fixtures every test folder shares: small DEM scenes (a few hundred particles, so the default
+suite stays quick) and the paper's cell grid. This folder is also put on the path, so that test
+modules import the shared factories (``tests/factories.py``)."""
 
 import pytest
 
+from drumctl.cells import CellGrid
 from drumctl.scene import Scene
 
 
@@ -30,3 +33,9 @@ def tiny_bed(tiny):
     from drumctl.dem import settle
 
     return settle(tiny, progress=False)
+
+
+@pytest.fixture
+def grid88():
+    """The paper's 88-cell grid on its 100 mm drum."""
+    return CellGrid.paper(0.1)

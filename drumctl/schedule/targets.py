@@ -1,0 +1,215 @@
+"""What a schedule steers to: a flow regime, a distribution, or a mixed tagged subset."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from drumctl.analysis import cdi
+from drumctl.errors import ValidationError, is_number
+from drumctl.regimes import REGIMES
+from drumctl.stochastic import check_distribution
+from drumctl.surrogate import SpeedScheduledModel
+
+TARGET_KINDS = ("regime", "distribution", "mixing")
+"""The kinds of :class:`Target`."""
+
+
+@dataclass(frozen=True, eq=False)
+class Target:
+    """What a schedule steers to.
+
+    Attributes
+    ----------
+    kind : {"regime", "distribution", "mixing"}
+    state : ndarray, shape (n,)
+        ``S*`` (zero for mixing: the target of ``S_tag - S_bed``).
+    tolerance : float
+        Total-variation distance at which the target counts as reached.
+    regime : str or None
+        The regime name (regime targets).
+    rpm : float or None
+        Representative identified speed (regime targets).
+    rpm_band : (float, float) or None
+        Identified speeds labelled with the regime (lowest, highest).
+    cdi_band : (float, float) or None
+        CDI range of P at those identified speeds.
+    labels : tuple of (float, str)
+        The regime label of every identified speed (regime targets).
+    bed : ndarray or None
+        Whole-bed distribution at the start (mixing); default: stationary at the current speed.
+    classifier : object or None
+        A :class:`~drumctl.regimes.RegimeClassifier` used for the labels, or None for the
+        regimes observed at the identified speeds (:meth:`SpeedScheduledModel.regime`).
+    """
+
+    kind: str
+    state: np.ndarray
+    tolerance: float
+    regime: str | None = None
+    rpm: float | None = None
+    rpm_band: tuple | None = None
+    cdi_band: tuple | None = None
+    labels: tuple = ()
+    bed: np.ndarray | None = None
+    classifier: object = None
+
+    @property
+    def description(self) -> str:
+        """One line saying what the target is."""
+        if self.kind == "regime":
+            return (f"regime {self.regime} (stationary bed at {self.rpm:g} rpm; identified at "
+                    f"{self.rpm_band[0]:g}-{self.rpm_band[1]:g} rpm, CDI "
+                    f"{self.cdi_band[0]:.3g}-{self.cdi_band[1]:.3g})")
+        if self.kind == "mixing":
+            return "mixed tagged subset (tagged fraction uniform over the occupied cells)"
+        return "given distribution"
+
+
+def _check_tolerance(tolerance) -> float:
+    if not is_number(tolerance):
+        raise ValidationError(f"tolerance = {tolerance!r} is not allowed: a number in (0, 1)")
+    t = float(tolerance)
+    if not (0.0 < t < 1.0):
+        raise ValidationError(f"tolerance = {tolerance!r} is not allowed: a total-variation "
+                              "distance in (0, 1) is required")
+    return t
+
+
+def regime_label(model: SpeedScheduledModel, rpm: float, classifier=None, method=None) -> str:
+    """The regime at ``rpm``: observed in the bed at the nearest identified speed
+    (:meth:`SpeedScheduledModel.regime`), or from a calibrated classifier when given.
+
+    Parameters
+    ----------
+    model : SpeedScheduledModel
+        The surrogate.
+    rpm : float
+        Drum speed, rpm.
+    classifier : RegimeClassifier, optional
+        Labels from the speed and the CDI of ``P(rpm)`` instead of the observed regimes.
+    method : str, optional
+        Interpolation rule for the CDI (default: the model's).
+    """
+    if classifier is None:
+        return model.regime(rpm)
+    c = cdi(model.P(float(rpm), method=method, clamp=True))
+    return classifier.classify(rpm, c, scene=model.scene).label
+
+
+def speed_labels(model: SpeedScheduledModel, *, classifier=None) -> list[tuple[float, str, float]]:
+    """``(rpm, regime, CDI)`` of every identified speed of ``model``.
+
+    Parameters
+    ----------
+    model : SpeedScheduledModel
+        The surrogate.
+    classifier : RegimeClassifier, optional
+        See :func:`regime_label`.
+    """
+    return [(float(r), regime_label(model, float(r), classifier), float(cdi(P)))
+            for r, P in zip(model.rpms, model.P_stack)]
+
+
+def regime_target(model: SpeedScheduledModel, regime: str, *, classifier=None,
+                  tolerance: float = 0.05) -> Target:
+    """Target a flow regime as identified in ``model``.
+
+    The identified speeds are labelled by the regime observed in the bed there
+    (``model.regimes``; ``classifier.classify(rpm, cdi)`` instead when a calibrated
+    :class:`~drumctl.regimes.RegimeClassifier` is given); the representative speed is the
+    labelled speed nearest the middle of the labelled ones (the lower on a tie), and the target
+    state is its stationary distribution.
+
+    Parameters
+    ----------
+    model : SpeedScheduledModel
+        The surrogate.
+    regime : str
+        One of :data:`drumctl.regimes.REGIMES`.
+    classifier : RegimeClassifier, optional
+        See :func:`regime_label`.
+    tolerance : float
+        Total-variation distance that counts as reached, in (0, 1).
+
+    Raises
+    ------
+    ValidationError
+        If ``regime`` is not a regime name, or no identified speed carries that label.
+    """
+    check_model(model)
+    if regime not in REGIMES:
+        raise ValidationError(f"regime = {regime!r} is not allowed: one of {', '.join(REGIMES)}")
+    tol = _check_tolerance(tolerance)
+    labels = speed_labels(model, classifier=classifier)
+    mine = [(r, c) for r, lab, c in labels if lab == regime]
+    if not mine:
+        seen = ", ".join(f"{r:g} rpm: {lab}" for r, lab, _ in labels)
+        hint = ("the surrogate's speeds carry no observed regime: build it from models "
+                "identified with velocities (drumctl sweep records them by default)"
+                if classifier is None and all(lab == "unknown" for _, lab, _ in labels)
+                else "identify speeds in that regime")
+        raise ValidationError(f"regime = {regime!r}: no identified speed of the surrogate is "
+                              f"labelled {regime} ({seen}); {hint}")
+    rs = np.array([r for r, _ in mine])
+    cs = np.array([c for _, c in mine])
+    mid = 0.5 * (rs.min() + rs.max())
+    rep = float(rs[np.argmin(np.abs(rs - mid))])
+    return Target("regime", model.stationary(rep), tol, regime=regime, rpm=rep,
+                  rpm_band=(float(rs.min()), float(rs.max())),
+                  cdi_band=(float(cs.min()), float(cs.max())),
+                  labels=tuple((r, lab) for r, lab, _ in labels), classifier=classifier)
+
+
+def distribution_target(model: SpeedScheduledModel, S, *, tolerance: float = 0.05) -> Target:
+    """Target a given distribution ``S`` (n,) of the bed over the cells.
+
+    Parameters
+    ----------
+    model : SpeedScheduledModel
+        The surrogate.
+    S : array_like, shape (n,)
+        The distribution.
+    tolerance : float
+        Total-variation distance that counts as reached, in (0, 1).
+    """
+    check_model(model)
+    S = check_distribution(S, model.n_cells, "target")
+    if S.ndim != 1:
+        raise ValidationError(f"target has shape {S.shape}; one distribution ({model.n_cells},) "
+                              "is required")
+    return Target("distribution", S.copy(), _check_tolerance(tolerance))
+
+
+def mixing_target(model: SpeedScheduledModel, *, bed=None, tolerance: float = 0.05) -> Target:
+    """Target a well-mixed tagged subset (the problem's ``S0`` is the tagged distribution).
+
+    Parameters
+    ----------
+    model : SpeedScheduledModel
+        The surrogate.
+    bed : array_like, shape (n,), optional
+        The whole bed's distribution at the start; default: stationary at the current speed.
+    tolerance : float
+        Total-variation distance that counts as reached, in (0, 1).
+    """
+    check_model(model)
+    if bed is not None:
+        bed = check_distribution(bed, model.n_cells, "bed")
+        if bed.ndim != 1:
+            raise ValidationError(f"bed has shape {bed.shape}; ({model.n_cells},) is required")
+    return Target("mixing", np.zeros(model.n_cells), _check_tolerance(tolerance), bed=bed)
+
+
+def check_model(model) -> None:
+    """Raise a ValidationError unless ``model`` is a SpeedScheduledModel.
+
+    Parameters
+    ----------
+    model : object
+        What the caller gave.
+    """
+    if not isinstance(model, SpeedScheduledModel):
+        raise ValidationError(f"model is a {type(model).__name__}; a SpeedScheduledModel is "
+                              "required")

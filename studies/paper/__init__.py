@@ -1,0 +1,1 @@
+"""The paper reproduction (``python -m studies.paper.reproduce``)."""

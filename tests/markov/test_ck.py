@@ -1,0 +1,22 @@
+"""The Chapman-Kolmogorov test (drumctl.markov.ck)."""
+
+import numpy as np
+
+from drumctl import markov as mk
+
+from factories import random_P, simulate_chain
+
+
+def test_chapman_kolmogorov_passes_a_markov_chain_and_fails_a_hidden_cycle():
+    rng = np.random.default_rng(11)
+    P = random_P(4, rng, power=2)
+    good = mk.chapman_kolmogorov(simulate_chain(P, 300, 60, rng), 1, 4, rng=0)
+    assert good.passed, good.table()
+    assert good.k.tolist() == [1, 2, 3, 4] and good.predicted.shape == (4, 4, 4)
+    # hidden 4-cycle 0 -> 1 -> 2 -> 3 seen through two cells {0, 1} -> 0 and {2, 3} -> 1
+    phase = rng.integers(0, 4, 300)
+    hidden = (phase[None, :] + np.arange(60)[:, None]) % 4
+    bad = mk.chapman_kolmogorov(hidden // 2, 1, 3, rng=0)
+    assert not bad.passed
+    assert bad.error[1] > 0.4  # predicts a 50/50 split where P(2) is a sure flip
+    assert "mean TV" in bad.table()

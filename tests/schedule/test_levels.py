@@ -1,0 +1,102 @@
+"""The exact level search (drumctl.schedule.levels)."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from drumctl import schedule as sch
+from drumctl.errors import ValidationError
+
+
+def brute_force(problem, levels):
+    best = (np.inf, None)
+    for s in itertools.product(levels, repeat=problem.horizon):
+        s = np.array(s, dtype=float)
+        if problem.violations(s):
+            continue
+        band = problem.final_band
+        if band is not None and not band[0] <= s[-1] <= band[1]:
+            continue
+        c = problem.cost(s)
+        if c < best[0]:
+            best = (c, s)
+    return best
+
+
+@pytest.mark.parametrize("norm, dwell", [("l1", 1), ("sq", 1), ("sq", 2)])
+def test_level_search_is_the_global_optimum(model, cataract, norm, dwell):
+    levels = [80.0, 160.0, 200.0]
+    p = sch.make_problem(model, cataract, from_rpm=80.0, horizon=5, max_ramp=80.0,
+                         bounds=(80.0, 200.0), norm=norm, dwell=dwell)
+    r = sch.solve_milp(p, levels=levels)
+    cost, best = brute_force(p, levels)
+    assert r.converged
+    assert r.cost == pytest.approx(cost, rel=1e-12)
+    assert np.array_equal(r.rpm, best)
+    assert p.violations(r.rpm) == []
+
+
+@pytest.mark.parametrize("kind, dwell", [("distribution", 1), ("regime", 2)])
+def test_cvxpy_milp_agrees_with_tree_search(small_model, kind, dwell):
+    if kind == "regime":
+        tgt = sch.regime_target(small_model, "cascading")
+    else:
+        tgt = sch.distribution_target(small_model, small_model.stationary(200.0))
+    p = sch.make_problem(small_model, tgt, from_rpm=40.0, horizon=3, max_ramp=80.0,
+                         norm="l1", lam=1e-3, dwell=dwell)
+    a = sch.solve_milp(p)
+    b = sch.solve_milp(p, engine="cvxpy", time_limit=60)
+    assert b.converged
+    assert b.cost == pytest.approx(a.cost, rel=1e-6, abs=1e-6)
+    assert brute_force(p, small_model.rpms)[0] == pytest.approx(a.cost, rel=1e-12)
+
+
+def test_milp_sq_via_cvxpy_needs_miqp_solver(small_model):
+    import cvxpy as cp
+
+    if any(s in cp.installed_solvers() for s in sch.MIQP_SOLVERS):
+        pytest.skip("an MIQP solver is installed")
+    tgt = sch.distribution_target(small_model, small_model.stationary(200.0))
+    p = sch.make_problem(small_model, tgt, from_rpm=40.0, horizon=3, max_ramp=80.0)
+    with pytest.raises(ValidationError, match="mixed-integer QP"):
+        sch.solve_milp(p, engine="cvxpy")
+
+
+def test_scp_and_level_program_agree(model, cataract):
+    """SCP (continuous speeds) within 10 % of the level optimum; the level optimum never worse
+    than the SCP schedule rounded onto the levels when that is feasible."""
+    p = sch.make_problem(model, cataract, from_rpm=40.0, horizon=12, max_ramp=40.0)
+    scp = sch.solve_scp(p, start="ramp")  # not from the level optimum: an independent result
+    lvl = sch.solve_milp(p)
+    assert lvl.converged and scp.reached and lvl.reached
+    assert scp.cost <= 1.10 * lvl.cost
+    # Started from the level optimum (the default when it is cheaper), SCP cannot end worse.
+    assert sch.solve_scp(p).cost <= lvl.cost * (1 + 1e-12)
+    levels = model.rpms
+    rounded = levels[np.argmin(np.abs(scp.rpm[:, None] - levels[None, :]), axis=1)]
+    if not p.violations(rounded):
+        assert lvl.cost <= p.cost(rounded) + 1e-12
+
+
+def test_levels_must_be_identified(model, cataract):
+    p = sch.make_problem(model, cataract, from_rpm=40.0, horizon=5, max_ramp=40.0)
+    with pytest.raises(ValidationError, match="not an identified speed"):
+        sch.solve_milp(p, levels=[40.0, 100.0])
+    with pytest.raises(ValidationError, match="engine"):
+        sch.solve_milp(p, engine="gurobi")
+
+
+def test_unreachable_band_is_dropped_alike_by_both_engines(small_model):
+    # Levels 40, 120, 200 rpm: in one revolution from 40 rpm the cataracting band (200) is out
+    # of reach; both engines design without the final-band constraint and agree.
+    tgt = sch.regime_target(small_model, "cataracting")
+    p = sch.make_problem(small_model, tgt, from_rpm=40.0, horizon=1, max_ramp=80.0,
+                         norm="l1")
+    a = sch.solve_milp(p)
+    b = sch.solve_milp(p, engine="cvxpy")
+    assert not a.reached and not b.reached
+    assert a.cost == pytest.approx(b.cost, rel=1e-6)
+    assert a.cost == pytest.approx(min(p.cost([40.0]), p.cost([120.0])), rel=1e-12)

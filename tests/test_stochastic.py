@@ -1,0 +1,101 @@
+"""The ground floor of the Markov code: checks, TV distance, counts -> P, simplex projection."""
+
+import numpy as np
+import pytest
+
+from drumctl.errors import ValidationError
+from drumctl.stochastic import (
+    check_distribution,
+    check_stochastic,
+    counts_to_P,
+    project_columns_to_simplex,
+    simplex_projection_tangent,
+    tv_distance,
+)
+
+from factories import random_counts, ref_counts_to_P
+
+
+def test_tv_distance_closed_forms_and_axes():
+    e0, e1 = np.eye(3)[0], np.eye(3)[1]
+    assert tv_distance(e0, e1) == 1.0  # disjoint supports
+    assert tv_distance(e0, e0) == 0.0
+    assert tv_distance([0.5, 0.5, 0.0], [0.0, 0.5, 0.5]) == pytest.approx(0.5)
+    rows = np.array([[0.5, 0.5, 0.0], [1.0, 0.0, 0.0]])
+    np.testing.assert_allclose(tv_distance(rows, np.tile(e0, (2, 1))), [0.5, 0.0])
+    # columns of P[to, from]: axis 0
+    P = np.array([[1.0, 0.5], [0.0, 0.5]])
+    np.testing.assert_allclose(tv_distance(P, np.eye(2), axis=0), [0.0, 0.5])
+    # states (K, n, m) of a simulation: the cells are axis -2
+    S = np.zeros((2, 3, 2))
+    S[:, 0, :] = 1.0
+    T = S.copy()
+    T[1, :, 1] = [0.0, 0.0, 1.0]
+    np.testing.assert_allclose(tv_distance(S, T), [[0.0, 0.0], [0.0, 1.0]])
+    with pytest.raises(ValidationError, match="equal shapes"):
+        tv_distance(e0, np.ones(2) / 2)
+
+
+def test_check_stochastic_names_the_bad_column():
+    P = np.array([[0.5, 0.2], [0.5, 0.7]])
+    with pytest.raises(ValidationError, match="column 1 of P sums to 0.9"):
+        check_stochastic(P)
+    with pytest.raises(ValidationError, match="< 0"):
+        check_stochastic(np.array([[1.1, 0.0], [-0.1, 1.0]]))
+    stack = np.stack([np.eye(2), np.eye(2)])
+    assert check_stochastic(stack, "Ps").shape == (2, 2, 2)
+
+
+def test_check_distribution():
+    assert check_distribution([0.25, 0.75], 2).dtype == float
+    with pytest.raises(ValidationError, match="sums to 0.9"):
+        check_distribution([0.2, 0.7], 2)
+    assert check_distribution([2.0, 3.0], 2, normalised=False).sum() == 5.0
+    with pytest.raises(ValidationError, match=r"\(3,\)"):
+        check_distribution([0.5, 0.5], 3)
+
+
+def test_counts_to_P_by_hand_for_a_matrix_and_a_stack():
+    C = np.array([[2.0, 0.0, 0.0], [2.0, 0.0, 3.0], [0.0, 0.0, 1.0]])
+    P = counts_to_P(C)
+    np.testing.assert_allclose(P[:, 0], [0.5, 0.5, 0.0])
+    np.testing.assert_array_equal(P[:, 1], [0.0, 1.0, 0.0])  # no exit seen: self-loop
+    np.testing.assert_allclose(P[:, 2], [0.0, 0.75, 0.25])
+    stack = counts_to_P(np.stack([C, np.zeros((3, 3))]))
+    np.testing.assert_array_equal(stack[1], np.eye(3))
+    with pytest.raises(ValidationError, match="negative"):
+        counts_to_P(-C)
+
+
+def test_simplex_projection_tangent_matches_finite_differences():
+    rng = np.random.default_rng(2)
+    X = rng.normal(size=(5, 7))
+    G = rng.normal(size=(5, 7))
+    h = 1e-7
+    fd = (project_columns_to_simplex(X + h * G) - project_columns_to_simplex(X - h * G)) / (2 * h)
+    d = simplex_projection_tangent(project_columns_to_simplex(X), G)
+    np.testing.assert_allclose(d, fd, atol=1e-6)
+    np.testing.assert_allclose(d.sum(axis=0), 0.0, atol=1e-12)
+
+
+def test_project_columns_to_simplex_is_nearest_point():
+    rng = np.random.default_rng(3)
+    V = rng.normal(size=(6, 50)) * 0.7
+    X = project_columns_to_simplex(V)
+    assert X.min() >= 0
+    np.testing.assert_allclose(X.sum(axis=0), 1.0, atol=1e-12)
+    # no other point of the simplex is closer
+    Y = rng.dirichlet(np.ones(6) * 0.3, size=(50, 200)).transpose(2, 0, 1)  # (6, 50, 200)
+    dX = np.linalg.norm(X - V, axis=0)
+    dY = np.linalg.norm(Y - V[:, :, None], axis=0)
+    assert np.all(dY >= dX[:, None] - 1e-12)
+    # a point already on the simplex stays
+    Z = rng.dirichlet(np.ones(6), size=5).T
+    np.testing.assert_allclose(project_columns_to_simplex(Z), Z, atol=1e-15)
+
+
+def test_counts_to_P_self_loops_empty_columns():
+    C = np.array([[2.0, 0.0], [2.0, 0.0]])
+    np.testing.assert_array_equal(counts_to_P(C), [[0.5, 0.0], [0.5, 1.0]])
+    stack = random_counts(np.random.default_rng(0), unvisited=[(0, 1), (2, 4)])
+    np.testing.assert_array_equal(counts_to_P(stack), ref_counts_to_P(stack))
