@@ -66,18 +66,10 @@ def reduced(model, rpm, r: int, outputs=None, *, method: str | None = None, S0=N
 
     Parameters
     ----------
-    model : SpeedScheduledModel
-        The surrogate.
-    rpm : float
-        The operating point, rpm.
+    model, rpm, outputs, method, S0
+        As in :func:`statespace`.
     r : int
         States kept from the stable part.
-    outputs : array_like, shape (p, n), optional
-        Output matrix C; default: every cell.
-    method : str, optional
-        Interpolation rule (default: the model's).
-    S0 : array_like, shape (n,), optional
-        See :func:`statespace`.
 
     Returns
     -------

@@ -181,10 +181,8 @@ class TransitionModel:
 
         Parameters
         ----------
-        n : int
-            Number of samples.
-        rng : numpy.random.Generator or int, optional
-            Random source (or seed); a seed reproduces the samples.
+        n, rng
+            As in :meth:`Posterior.sample`.
         """
         return self.posterior.sample(n, rng)
 
@@ -194,16 +192,8 @@ class TransitionModel:
 
         Parameters
         ----------
-        func : callable
-            ``func(P)``, or ``func(stack)`` with ``batched=True``.
-        level : float
-            Credible level in (0, 1).
-        n : int
-            Number of samples.
-        rng : numpy.random.Generator or int, optional
-            Random source (or seed).
-        batched : bool
-            ``func`` takes a stack of samples.
+        func, level, n, rng, batched
+            As in :meth:`Posterior.credible_interval`.
         """
         return self.posterior.credible_interval(func, level, n, rng, batched)
 
@@ -212,12 +202,8 @@ class TransitionModel:
 
         Parameters
         ----------
-        n : int
-            Number of samples.
-        rng : numpy.random.Generator or int, optional
-            Random source (or seed).
-        r_min : float
-            Noise threshold on the mode magnitudes.
+        n, rng, r_min
+            As in :meth:`Posterior.cdi_samples`.
         """
         return self.posterior.cdi_samples(n, rng, r_min)
 
@@ -226,10 +212,8 @@ class TransitionModel:
 
         Parameters
         ----------
-        n : int
-            Number of samples.
-        rng : numpy.random.Generator or int, optional
-            Random source (or seed).
+        n, rng
+            As in :meth:`Posterior.noise_radius`.
         """
         return self.posterior.noise_radius(n, rng)
 
@@ -238,12 +222,8 @@ class TransitionModel:
 
         Parameters
         ----------
-        level : float
-            Credible level in (0, 1).
-        n : int
-            Number of samples.
-        rng : numpy.random.Generator or int, optional
-            Random source (or seed).
+        level, n, rng
+            As in :meth:`Posterior.cdi_interval`.
         """
         return self.posterior.cdi_interval(level, n, rng)
 
@@ -252,12 +232,8 @@ class TransitionModel:
 
         Parameters
         ----------
-        level : float
-            Credible level in (0, 1).
-        n : int
-            Number of samples.
-        rng : numpy.random.Generator or int, optional
-            Random source (or seed).
+        level, n, rng
+            As in :meth:`Posterior.cdi_summary`.
         """
         return self.posterior.cdi_summary(level, n, rng)
 
