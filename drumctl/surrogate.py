@@ -545,8 +545,26 @@ class SpeedScheduledModel:
 
     # -- simulation -------------------------------------------------------------------------
 
-    def _matrices(self, rpm_schedule, method: str | None, clamp: bool):
-        """Distinct matrices (u, n, n) used by a schedule and, per step, which one (K,)."""
+    def schedule_matrices(self, rpm_schedule, *, method: str | None = None, clamp: bool = False,
+                          from_rest: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """The operator of every step of a schedule: the distinct matrices and which one each
+        step uses.
+
+        This is where a step's kind of operator is chosen: the start-up operator for the first
+        step out of a bed at rest, the steady operator of the step's speed otherwise.
+
+        Parameters
+        ----------
+        rpm_schedule : array_like, shape (K,)
+            Drum speed during each step, rpm.
+        method, clamp, from_rest
+            As in :meth:`simulate`.
+
+        Returns
+        -------
+        mats : ndarray, shape (u, n, n)
+        index : ndarray of int, shape (K,)
+        """
         sched = check_schedule(rpm_schedule)
         method = self.resolve_method(method)
         speeds, index = np.unique(sched, return_inverse=True)
@@ -554,7 +572,14 @@ class SpeedScheduledModel:
         for q, w in enumerate(speeds):
             ww, _ = self._check_rpm(float(w), clamp)
             mats[q] = self._P_at(ww, method)
-        return mats, index.reshape(-1)
+        index = index.reshape(-1)
+        if from_rest:
+            startup = self._require_startup()
+            if index.size:
+                mats = np.concatenate([startup.P(float(sched[0]), clamp=True)[None], mats])
+                index = index + 1
+                index[0] = 0
+        return mats, index
 
     def simulate(self, S0, rpm_schedule, *, method: str | None = None, clamp: bool = False,
                  outputs=None, from_rest: bool = False) -> np.ndarray:
@@ -586,14 +611,8 @@ class SpeedScheduledModel:
         """
         n = self.n_cells
         S0 = check_distribution(S0, n, "S0")
-        mats, index = self._matrices(rpm_schedule, method, clamp)
-        if from_rest:
-            startup = self._require_startup()
-            if index.size:
-                w0 = float(check_schedule(rpm_schedule)[0])
-                mats = np.concatenate([startup.P(w0, clamp=True)[None], mats])
-                index = index + 1
-                index[0] = 0
+        mats, index = self.schedule_matrices(rpm_schedule, method=method, clamp=clamp,
+                                             from_rest=from_rest)
         C = None if outputs is None else check_outputs(outputs, n)
         return propagate_schedule(mats, index, S0, C)
 
