@@ -138,6 +138,29 @@ def observed_bands(rpm, labels) -> list[tuple[str, float, float]]:
     return [b for b in bands if b[0] != "unknown"]
 
 
+def check_labels(labels, k: int) -> tuple:
+    """Regime labels, one per speed, each a name of :data:`REGIMES` or ``"unknown"``.
+
+    Parameters
+    ----------
+    labels : sequence of str or None
+        The labels (None: all ``"unknown"``).
+    k : int
+        The number of speeds.
+    """
+    if labels is None:
+        return ("unknown",) * k
+    labels = tuple(str(x) for x in labels)
+    if len(labels) != k:
+        raise ValidationError(f"regimes has {len(labels)} labels; one per speed ({k}) is "
+                              "required")
+    bad = [x for x in labels if x not in REGIMES + ("unknown",)]
+    if bad:
+        raise ValidationError(f"regimes: {bad[0]!r} is not allowed: one of "
+                              f"{', '.join(REGIMES)} or 'unknown'")
+    return labels
+
+
 def froude(rpm, radius: float) -> np.ndarray:
     """Froude number ``w^2 R / g`` of drum speed(s) ``rpm`` for a drum of ``radius`` m.
 

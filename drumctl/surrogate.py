@@ -57,7 +57,7 @@ from drumctl.analysis import (
 )
 from drumctl.cells import CellGrid
 from drumctl.errors import StoreError, ValidationError, is_number
-from drumctl.regimes import REGIMES
+from drumctl.regimes import check_labels
 from drumctl.regions import check_outputs
 from drumctl.scene import read_scene
 from drumctl.stochastic import (
@@ -68,6 +68,7 @@ from drumctl.stochastic import (
     simplex_projection_tangent,
 )
 from drumctl.store import atomic_h5, attr_text, open_h5
+from drumctl.units import check_schedule
 
 KIND = "surrogate"
 """The ``drumctl_kind`` of a surrogate file."""
@@ -169,7 +170,7 @@ class SpeedScheduledModel:
                                   "must be a finite number > 0")
         if self.grid is not None and getattr(self.grid, "n_cells", n) != n:
             raise ValidationError(f"grid has {self.grid.n_cells} cells but P_stack is {n} x {n}")
-        labels = _check_regimes(self.regimes, r.size)
+        labels = check_labels(self.regimes, r.size)
         if self.startup is not None and (not isinstance(self.startup, SpeedScheduledModel)
                                          or self.startup.n_cells != n):
             raise ValidationError(f"startup is {self.startup!r}; a SpeedScheduledModel on the "
@@ -779,77 +780,5 @@ def along_speed(model: SpeedScheduledModel, rpms=None, *,
     if rpms is None:
         lo, hi = model.rpm_range
         rpms = np.linspace(lo, hi, 50) if hi > lo else np.array([lo])
-    w = check_schedule(rpms)
+    w = check_schedule(rpms, "rpms")
     return speed_analysis(w, np.stack([model.P(float(x), method=method) for x in w]), method)
-
-
-# ----------------------------------------------------------------------------------------------
-# helpers
-# ----------------------------------------------------------------------------------------------
-
-def _check_regimes(regimes, k: int) -> tuple:
-    if regimes is None:
-        return ("unknown",) * k
-    labels = tuple(str(x) for x in regimes)
-    if len(labels) != k:
-        raise ValidationError(f"regimes has {len(labels)} labels; one per speed ({k}) is "
-                              "required")
-    bad = [x for x in labels if x not in REGIMES + ("unknown",)]
-    if bad:
-        raise ValidationError(f"regimes: {bad[0]!r} is not allowed: one of "
-                              f"{', '.join(REGIMES)} or 'unknown'")
-    return labels
-
-
-def check_schedule(rpm_schedule) -> np.ndarray:
-    """A speed schedule (one rpm per step) as a 1-D float array, or a ValidationError.
-
-    Parameters
-    ----------
-    rpm_schedule : array_like, shape (K,) or a number
-        Speeds, rpm.
-    """
-    try:
-        s = np.asarray(rpm_schedule, dtype=float)
-    except (TypeError, ValueError):
-        raise ValidationError(f"rpm_schedule = {rpm_schedule!r} is not allowed: a 1-D sequence "
-                              "of speeds (rpm per revolution) is required") from None
-    if s.ndim == 0:
-        s = s[None]
-    if s.ndim != 1 or not np.all(np.isfinite(s)):
-        raise ValidationError(f"rpm_schedule has shape {s.shape} or non-finite entries; a 1-D "
-                              "sequence of finite speeds is required")
-    return s
-
-
-def parse_schedule(text: str) -> np.ndarray:
-    """Parse ``"40x5,150x10,210"`` into one rpm per revolution (``RPMxCOUNT``, count 1 if absent).
-
-    Parameters
-    ----------
-    text : str
-        Items ``RPMxCOUNT`` separated by commas.
-
-    Raises
-    ------
-    ValidationError
-        On an empty or malformed item, a non-finite speed or a count < 1.
-    """
-    if not isinstance(text, str) or not text.strip():
-        raise ValidationError(f"schedule = {text!r} is not allowed: e.g. '40x5,150x10,210x5' "
-                              "(rpm x revolutions, comma separated)")
-    out: list[float] = []
-    for item in text.split(","):
-        item = item.strip()
-        rpm_s, _, count_s = item.partition("x")
-        try:
-            rpm = float(rpm_s)
-            count = int(count_s) if count_s else 1
-        except ValueError:
-            raise ValidationError(f"schedule item {item!r} is not allowed: 'RPMxREVOLUTIONS' "
-                                  "like '150x10' is required") from None
-        if not np.isfinite(rpm) or count < 1:
-            raise ValidationError(f"schedule item {item!r} is not allowed: a finite rpm and a "
-                                  "revolution count >= 1 are required")
-        out.extend([rpm] * count)
-    return np.asarray(out)

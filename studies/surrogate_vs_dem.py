@@ -53,8 +53,9 @@ from drumctl.markov import (
 from drumctl.runcache import RunCache
 from drumctl.stochastic import tv_distance
 from drumctl.store import atomic_write_text
-from drumctl.surrogate import SpeedScheduledModel, parse_schedule
+from drumctl.surrogate import SpeedScheduledModel
 from drumctl.testing import small_scene
+from drumctl.units import parse_schedule
 
 SPEEDS = (30.0, 60.0, 90.0, 120.0, 150.0, 180.0)
 HELD_OUT = (90.0, 150.0)

@@ -8,7 +8,14 @@ import pytest
 
 from drumctl import schedule as sch
 from drumctl.errors import ValidationError
-from drumctl.regimes import RegimeClassifier, froude, observed_bands, regime_bands
+from drumctl.regimes import (
+    REGIMES,
+    RegimeClassifier,
+    check_labels,
+    froude,
+    observed_bands,
+    regime_bands,
+)
 from drumctl.scene import Scene
 from drumctl.testing import synthetic_surrogate
 
@@ -89,3 +96,12 @@ def test_observed_bands_split_midway_between_speeds():
                      ("centrifuging", 180.0, 240.0)]
     assert observed_bands([40.0, 100.0], ["unknown", "rolling"]) == [
         ("rolling", 70.0, 130.0)]
+
+
+def test_check_labels():
+    assert check_labels(None, 3) == ("unknown",) * 3
+    assert check_labels([REGIMES[0], "unknown"], 2) == (REGIMES[0], "unknown")
+    with pytest.raises(ValidationError, match="has 1 labels; one per speed \\(2\\)"):
+        check_labels([REGIMES[0]], 2)
+    with pytest.raises(ValidationError, match="'spinning' is not allowed"):
+        check_labels(["spinning", "unknown"], 2)

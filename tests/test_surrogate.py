@@ -13,7 +13,7 @@ from drumctl import markov
 from drumctl.analysis import stationary_distribution
 from drumctl.errors import StoreError, ValidationError
 from drumctl.stochastic import project_columns_to_simplex
-from drumctl.surrogate import METHODS, SpeedScheduledModel, along_speed, parse_schedule
+from drumctl.surrogate import METHODS, SpeedScheduledModel, along_speed
 
 from factories import RPMS, N, random_counts, random_surrogate, ref_counts_to_P
 
@@ -247,14 +247,6 @@ def test_stationary_ignores_cells_entered_but_never_left():
     # the stationary distribution of the chain without the move into the dead end
     C[:, 5, 2] = 0.0
     np.testing.assert_allclose(s, stationary_distribution(ref_counts_to_P(C)[1]), atol=1e-12)
-
-
-def test_parse_schedule():
-    np.testing.assert_array_equal(parse_schedule("40x2, 150x3,210"),
-                                  [40, 40, 150, 150, 150, 210])
-    for bad in ("", "40x0", "fastx3", "40x2.5", "nanx2"):
-        with pytest.raises(ValidationError, match="schedule"):
-            parse_schedule(bad)
 
 
 # -- files -----------------------------------------------------------------------------------

@@ -113,7 +113,8 @@ def _simulate(args) -> int:
     from drumctl import regions
     from drumctl.stochastic import tv_distance
     from drumctl.store import atomic_write_text
-    from drumctl.surrogate import SpeedScheduledModel, parse_schedule
+    from drumctl.surrogate import SpeedScheduledModel
+    from drumctl.units import parse_schedule
 
     model = SpeedScheduledModel.read(args.model)
     sched = parse_schedule(args.schedule)

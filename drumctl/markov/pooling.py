@@ -27,6 +27,7 @@ import numpy as np
 from drumctl.errors import ValidationError
 from drumctl.markov.counting import count_transitions, start_samples
 from drumctl.stochastic import counts_to_P
+from drumctl.units import check_schedule
 
 
 def lag_in_samples(lag_revolutions: float, samples_per_revolution: int) -> int:
@@ -115,9 +116,7 @@ def pool_counts_by_speed(cell_traj, rpm_per_sample, rpms, lag: int, *, mode: str
         raise ValidationError(f"cell_traj has shape {traj.shape} and rpm_per_sample "
                               f"{speed.shape}; (n_samples, n_particles) and (n_samples,) are "
                               "required")
-    r = np.asarray(rpms, dtype=float).reshape(-1)
-    if not np.all(np.isfinite(r)):
-        raise ValidationError(f"rpms = {rpms!r} is not allowed: finite speeds are required")
+    r = check_schedule(rpms, "rpms")
     if n_cells is None:
         n_cells = int(traj.max()) + 1
     out = np.zeros((r.size, n_cells, n_cells))
@@ -235,7 +234,7 @@ def pool_transients(trajectories, grid, rpms, lag_revolutions: float = 1.0, *,
     n_unmatched : int
         Transitions left out (they started at a speed that is not identified).
     """
-    r = np.asarray(rpms, dtype=float).reshape(-1)
+    r = check_schedule(rpms, "rpms")
     total = np.zeros((r.size, grid.n_cells, grid.n_cells))
     unmatched = 0
     for traj in trajectories:
