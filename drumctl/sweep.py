@@ -10,9 +10,14 @@ Layout of a sweep folder::
       model_<rpm>rpm.h5          the identified TransitionModel of one speed (the result)
       startup_<rpm>rpm.h5        the first warm-up revolution out of the settled bed, recorded:
                                  start-up data for ``drumctl surrogate build --startup``
+      step_<a>to<b>rpm.h5        a step change of the drum speed: the steady bed at ``a`` rpm
+                                 (the end of its job) followed for a few revolutions at ``b``,
+                                 for every neighbour ``b`` of ``a`` among the sweep's speeds:
+                                 the transitions a surrogate needs to cross regimes
       index.json                 every job: rpm, key, status, summary numbers, error
 
-A job's key is a hash of the scene (with the job's rpm), the grid and the segmenting; a re-run
+A job's key is a hash of the scene (with the job's rpm), the grid and the segmenting (the step
+runs after it do not enter it: adding or changing them reuses the steady model); a re-run
 skips jobs whose result file reads back, and restarts unfinished ones from their latest complete
 segment. Every file is written to a temporary file and renamed into place, so a sweep killed at any
 moment (SIGKILL included) loses no finished speed and leaves no file that reads as complete but is
@@ -43,6 +48,9 @@ from drumctl.store import atomic_write_text
 
 INDEX_NAME = "index.json"
 INDEX_VERSION = 1
+STEP_REVOLUTIONS = 4
+"""Revolutions each step change is followed for (the bed locks into centrifuging, or the ring
+collapses, within a few revolutions)."""
 
 
 # ---------------------------------------------------------------------- speeds
@@ -100,6 +108,9 @@ class JobSpec:
     segment_revolutions: int
     velocities: bool = True
     startup_path: str = ""
+    steps: tuple = ()
+    """``(to_rpm, path)`` of the step changes to run from the job's final bed."""
+    step_revolutions: int = 0
 
 
 @dataclass
@@ -185,7 +196,39 @@ def _run_job(spec: JobSpec) -> dict:
                          progress=False, return_bed=True)
         bed.write(seg_bed)
     pieces = [Trajectory.read(job_dir / f"seg_{i:03d}.h5") for i in range(len(sizes))]
-    return _identify(_concatenate(pieces, scene), spec)
+    summary = _identify(_concatenate(pieces, scene), spec)
+    _step_runs(scene, spec, bed)
+    return summary
+
+
+def _step_runs(scene, spec: JobSpec, bed) -> None:
+    """Run the job's step changes from its final steady bed (each file is skipped when a
+    finished one of the same scene is there)."""
+    from drumctl import dem
+
+    for to_rpm, path in spec.steps:
+        if step_run_finished(path, scene, to_rpm, spec.step_revolutions):
+            continue
+        dem.run(scene, bed=bed, rpm=to_rpm, warmup_revolutions=0,
+                revolutions=spec.step_revolutions, output=path, velocities=spec.velocities,
+                progress=False)
+
+
+def step_run_finished(path, scene, to_rpm: float, revolutions: int) -> bool:
+    """Whether ``path`` holds the finished step run from ``scene``'s steady bed to ``to_rpm``."""
+    from drumctl.trajectory import Trajectory
+
+    if not Path(path).exists():
+        return False
+    try:
+        tr = Trajectory.read(path)
+    except StoreError:
+        return False
+    s = tr.scene
+    return (s is not None and s.drum == scene.drum and s.particles == scene.particles
+            and s.material == scene.material and s.run.seed == scene.run.seed
+            and s.time_step == scene.time_step and float(tr.rpm[0]) == float(to_rpm)
+            and tr.n_samples == revolutions * tr.samples_per_revolution + 1)
 
 
 def _startup_revolution(scene, spec: JobSpec, bed, job_dir: Path):
@@ -282,6 +325,10 @@ class SweepResult:
     def finished(self) -> list[JobOutcome]:
         return [j for j in self.jobs if j.status in ("done", "skipped")]
 
+    def step_runs(self) -> list[Path]:
+        """The recorded step changes of the sweep (``step_<a>to<b>rpm.h5``), by file name."""
+        return sorted(self.directory.glob("step_*to*rpm.h5"))
+
     def models(self):
         """The identified TransitionModels of the finished speeds, in rpm order."""
         from drumctl.markov import TransitionModel
@@ -353,12 +400,22 @@ def _write_index(directory: Path, scene: Scene, outcomes: dict[float, JobOutcome
 
 
 def plan(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
-         segment_revolutions: int = 5, velocities: bool = True) -> list[JobSpec]:
-    """The jobs of a sweep (one per speed), without running anything."""
+         segment_revolutions: int = 5, velocities: bool = True,
+         step_revolutions: int = STEP_REVOLUTIONS) -> list[JobSpec]:
+    """The jobs of a sweep (one per speed), without running anything.
+
+    ``step_revolutions`` > 0 adds, to every job, step changes to its neighbouring speeds (up and
+    down) run from its final steady bed for that many revolutions (0: none). The jobs come in
+    the order they should start: the longest first.
+    """
     if isinstance(segment_revolutions, bool) or int(segment_revolutions) != segment_revolutions \
             or segment_revolutions < 1:
         raise ValidationError(f"segment_revolutions = {segment_revolutions!r}; a positive "
                               "integer is required")
+    if isinstance(step_revolutions, bool) or int(step_revolutions) != step_revolutions \
+            or step_revolutions < 0:
+        raise ValidationError(f"step_revolutions = {step_revolutions!r}; an integer >= 0 is "
+                              "required (0: no step changes)")
     directory = Path(directory)
     bed_path = directory / f"bed_{_bed_key(scene)}.h5"
     specs = []
@@ -369,13 +426,29 @@ def plan(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
         raise ValidationError(f"rpm = {clash!r} is too close to another speed of the sweep: "
                               "their result files would share a name; use speeds that differ "
                               "in the first 6 significant digits")
-    for rpm in speeds:
+    for k, rpm in enumerate(speeds):
         s = scene.updated(run={"rpm": rpm})
         key = scene_key(s, grid, segment_revolutions, velocities)
+        neighbours = [speeds[j] for j in (k - 1, k + 1) if 0 <= j < len(speeds)]
+        steps = tuple((b, str(directory / step_name(rpm, b))) for b in neighbours) \
+            if step_revolutions else ()
         specs.append(JobSpec(rpm, key, s.to_toml(), str(bed_path), str(directory / "jobs" / key),
                              str(directory / _result_name(rpm)), grid, int(segment_revolutions),
-                             velocities, str(directory / f"startup_{rpm:g}rpm.h5")))
-    return specs
+                             velocities, str(directory / f"startup_{rpm:g}rpm.h5"), steps,
+                             int(step_revolutions)))
+    return sorted(specs, key=lambda sp: -_cost(sp, scene))
+
+
+def step_name(from_rpm: float, to_rpm: float) -> str:
+    """File name of the step run from the steady bed at ``from_rpm`` to ``to_rpm``."""
+    return f"step_{from_rpm:g}to{to_rpm:g}rpm.h5"
+
+
+def _cost(spec: JobSpec, scene: Scene) -> float:
+    """Simulated time of a job in DEM steps (its steady revolutions and its step runs)."""
+    revs = scene.run.warmup_revolutions + scene.run.revolutions
+    return (revs * 60.0 / spec.rpm + sum(spec.step_revolutions * 60.0 / b
+                                         for b, _ in spec.steps)) / scene.time_step
 
 
 def _finished(spec: JobSpec) -> bool:
@@ -388,11 +461,15 @@ def _finished(spec: JobSpec) -> bool:
     except StoreError:
         return False
     # A result file of another job (other scene or settings at this rpm) is not ours.
-    return model.scene is not None and model.scene.to_toml() == spec.scene_toml
+    if model.scene is None or model.scene.to_toml() != spec.scene_toml:
+        return False
+    return all(step_run_finished(path, model.scene, b, spec.step_revolutions)
+               for b, path in spec.steps)
 
 
 def run_sweep(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
-              segment_revolutions: int = 5, velocities: bool = True, workers: int | None = None,
+              segment_revolutions: int = 5, velocities: bool = True,
+              step_revolutions: int = STEP_REVOLUTIONS, workers: int | None = None,
               dask: str | None = None, progress: bool = True, log=print) -> SweepResult:
     """Settle once, run the DEM and identify P at every speed; resumable.
 
@@ -412,6 +489,10 @@ def run_sweep(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
     velocities : bool
         Store particle velocities in the trajectories: each model then carries the regime
         observed in its bed (:mod:`drumctl.kinematics`). Without them regimes are unknown.
+    step_revolutions : int
+        Revolutions of the step changes recorded after every speed's job: from its final
+        steady bed to each neighbouring speed of the sweep, up and down
+        (``step_<a>to<b>rpm.h5``; what the surrogate needs to cross regimes). 0: none.
     workers : int, optional
         Parallel jobs (default: the number of cores).
     dask : str, optional
@@ -431,7 +512,7 @@ def run_sweep(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     specs = plan(scene, rpms, directory, grid=grid, segment_revolutions=segment_revolutions,
-                 velocities=velocities)
+                 velocities=velocities, step_revolutions=step_revolutions)
     CellGrid.from_spec(grid, scene.drum.diameter)  # a bad grid fails now, not in every job
     atomic_write_text(directory / "scene.toml", scene.to_toml())
     outcomes: dict[float, JobOutcome] = {}
@@ -463,7 +544,7 @@ def run_sweep(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
             else:
                 log(f"{outcome.rpm:g} rpm FAILED after {outcome.wall_time:.1f} s: "
                     f"{outcome.error.splitlines()[0]}")
-    return SweepResult(directory, [outcomes[s.rpm] for s in specs])
+    return SweepResult(directory, [outcomes[r] for r in sorted(outcomes)])
 
 
 def _execute(specs: list[JobSpec], *, workers, dask, progress):

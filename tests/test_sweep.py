@@ -96,6 +96,38 @@ def test_sweep_records_the_startup_revolution_without_changing_the_physics(refer
     assert main(["surrogate", "simulate", str(sur), "--schedule", "100x3", "--from-rest"]) == 0
 
 
+def test_sweep_records_step_changes_from_each_steady_bed(reference_sweep, tmp_path):
+    from drumctl import dem
+    from drumctl.sweep import STEP_REVOLUTIONS
+    from drumctl.trajectory import Trajectory
+
+    out, result = reference_sweep
+    scene = tiny_scene()
+    spr = scene.run.samples_per_revolution
+    # one step each way between the two speeds, from the bed each job ended on
+    assert [p.name for p in result.step_runs()] == ["step_200to60rpm.h5", "step_60to200rpm.h5"]
+    for a, b in ((60.0, 200.0), (200.0, 60.0)):
+        step = Trajectory.read(out / f"step_{a:g}to{b:g}rpm.h5")
+        assert step.n_samples == STEP_REVOLUTIONS * spr + 1
+        np.testing.assert_array_equal(step.rpm, b)
+        job = next(j for j in result.jobs if j.rpm == a)
+        last = sorted((out / "jobs" / job.key).glob("seg_*.bed.h5"))[-1]
+        end = dem.Bed.read(last)
+        np.testing.assert_array_equal(step.positions[0], end.positions)
+        # the step is the DEM continued from that bed at the new speed
+        again = dem.run(scene, bed=end, rpm=b, warmup_revolutions=0, revolutions=1,
+                        progress=False)
+        np.testing.assert_array_equal(again.positions[-1], step.positions[spr])
+    # a sweep without step changes plans none; the longest job is planned first
+    specs = plan(scene, [60.0, 200.0, 120.0], tmp_path, step_revolutions=0)
+    assert [sp.rpm for sp in specs] == [60.0, 120.0, 200.0] and all(not sp.steps for sp in specs)
+    specs = plan(scene, [200.0, 120.0, 60.0], tmp_path)
+    assert {sp.rpm: [b for b, _ in sp.steps] for sp in specs} == {
+        60.0: [120.0], 120.0: [60.0, 200.0], 200.0: [120.0]}
+    with pytest.raises(ValidationError, match="step_revolutions"):
+        plan(scene, SPEEDS, tmp_path, step_revolutions=-1)
+
+
 def test_rerun_skips_finished_jobs(reference_sweep):
     out, _ = reference_sweep
     before = {p.name: p.stat().st_mtime_ns for p in out.glob("model_*.h5")}

@@ -14,7 +14,9 @@ def register(sub) -> None:
         description="Settle the bed once, run the DEM at every speed, identify the Markov "
                     "operator P per speed and write one model file per speed "
                     "(model_<rpm>rpm.h5), the first warm-up revolution of each speed out of "
-                    "the settled bed (startup_<rpm>rpm.h5, for 'surrogate build --startup') "
+                    "the settled bed (startup_<rpm>rpm.h5, for 'surrogate build --startup'), "
+                    "step changes from every speed's steady bed to its neighbouring speeds "
+                    "(step_<a>to<b>rpm.h5) "
                     "and index.json. "
                     "Re-running the same command resumes: finished speeds are skipped, "
                     "unfinished ones restart from their latest checkpoint.",
@@ -36,6 +38,12 @@ def register(sub) -> None:
                    "polar:RINGSxSECTORS (default: paper)")
     p.add_argument("--segment", type=int, default=5, metavar="REVS",
                    help="learning revolutions per checkpointed segment (default: 5)")
+    p.add_argument("--step-revolutions", type=int, default=None, metavar="REVS",
+                   help="revolutions of the step change recorded from every speed's steady "
+                        "bed to each neighbouring speed (step_<a>to<b>rpm.h5, for the "
+                        "surrogate across regimes; default: 4)")
+    p.add_argument("--no-steps", action="store_true",
+                   help="record no step changes (a sweep for P and the CDI only)")
     p.add_argument("--no-velocities", dest="velocities", action="store_false",
                    help="do not store particle velocities (smaller files, but the regime of "
                         "each speed is then unknown: it is read from the bed's motion)")
@@ -72,8 +80,19 @@ def _sweep(args) -> int:
         run["warmup_revolutions"] = args.warmup
     if run:
         scene = scene.updated(run=run)
+    from drumctl.sweep import STEP_REVOLUTIONS
+
+    if args.no_steps and args.step_revolutions:
+        raise ValidationError("--no-steps and --step-revolutions contradict each other; give "
+                              "one")
+    steps = 0 if args.no_steps else (STEP_REVOLUTIONS if args.step_revolutions is None
+                                     else args.step_revolutions)
+    if steps < 0:
+        raise ValidationError(f"--step-revolutions {steps}: an integer >= 1 is required "
+                              "(--no-steps for none)")
     result = run_sweep(scene, _speeds(args), args.output, grid=args.grid,
                        segment_revolutions=args.segment, velocities=args.velocities,
+                       step_revolutions=steps,
                        workers=args.workers, dask=args.dask or args.scheduler,
                        progress=not args.no_progress)
     print()

@@ -56,7 +56,8 @@ def main(argv=None) -> int:
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    sweep = run_sweep(scene, speeds, out / "sweep", workers=args.workers)
+    # no step changes: the study needs P and the CDI per speed, not the surrogate
+    sweep = run_sweep(scene, speeds, out / "sweep", workers=args.workers, step_revolutions=0)
     t_sweep = time.perf_counter() - t0
     print(sweep.table())
     sweep_cdi(sweep, out / "cdi_vs_rpm.png")

@@ -1,0 +1,355 @@
+"""How the CDI converges: long runs of the paper drum, several seeds, every candidate estimator.
+
+    python studies/cdi_convergence.py --out studies/out/cdi [--speeds 40,150,260]
+        [--seeds 3] [--revolutions 100] [--warmup 2] [--workers 2]
+
+Each (speed, seed) is one long DEM run of the paper drum (``Scene.paper()``, its own settled
+bed per seed), ``--warmup`` revolutions then ``--revolutions`` learning revolutions, recorded
+with positions only, cached in ``--out/runs`` under a name that holds every setting and the DEM
+source hash.
+
+From each run the one-revolution transitions (sliding starts) are counted once per (particle
+group, revolution block): ``G`` groups of randomly drawn particles and one block per learning
+revolution (the revolution a transition starts in). Every estimator below works on sums of those
+counts, so a window of N revolutions and any resample of particle groups cost a sum, not a DEM run.
+
+Estimators of the CDI from a window of N revolutions (``N`` in ``--windows``; all disjoint
+windows of that length in the run are used, so short windows give many cases):
+
+* ``raw``: eq. 19 on P of the window's counts;
+* ``posterior``: the Dirichlet-posterior bias correction and 95 % interval of
+  :meth:`drumctl.markov.TransitionModel.cdi_summary` (the former headline);
+* ``resolved``: eq. 19 over the modes above the posterior noise radius;
+* ``bootstrap``: raw, with a 95 % interval raw +- 1.96 sd over resamples of particle groups;
+* ``extrapolated``: the finite-data bias removed by extrapolation in the amount of data. The
+  CDI of a random half of the particle groups and of all of them, with a bias that falls as
+  ``data^-a`` (``a`` from ``--exponent``, or fitted from the long runs as printed), give the
+  limit ``raw - (cdi_half - raw) / (2^a - 1)``; its interval is +- 1.96 sd over resamples of
+  particle groups (each resample does the same extrapolation).
+
+Calibration: the long-run CDI of a seed is its ``raw`` CDI over all ``--revolutions``
+(and, separately, its extrapolated one). For every window of every seed, an estimator's interval
+*covers* when it holds the long-run CDI of each *other* seed; the coverage is the share of
+(window, other seed) cases that do. The report gives it for every window length, speed and
+estimator, with the share of intervals that hold their own estimate, and the mean estimate
+against the long-run values (the bias). The figure: CDI against learning revolutions and against
+particles, per speed, every seed, with the estimators' means.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_v, "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import math  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from concurrent.futures import ProcessPoolExecutor  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+from numba import njit  # noqa: E402
+
+ESTIMATORS = ("raw", "posterior", "resolved", "bootstrap", "extrapolated")
+
+
+def int_list(text: str) -> list[int]:
+    return sorted({int(v) for v in text.split(",") if v.strip()})
+
+
+def float_list(text: str) -> list[float]:
+    return sorted({float(v) for v in text.split(",") if v.strip()})
+
+
+def _scene(seed: int, rpm: float, args):
+    from drumctl.scene import Scene
+
+    run = {"seed": seed, "rpm": rpm}
+    if args.time_step_fraction is not None:
+        run["time_step_fraction"] = args.time_step_fraction
+    return Scene.paper().updated(run=run)
+
+
+def _run_path(out: Path, rpm: float, seed: int, args) -> Path:
+    from drumctl.dem.contact import _SOURCE_HASH
+
+    dt = "" if args.time_step_fraction is None else f"_f{args.time_step_fraction:g}"
+    return out / "runs" / (f"run_{rpm:g}rpm_seed{seed}_w{args.warmup}_r{args.revolutions}{dt}_"
+                           f"{_SOURCE_HASH}.h5")
+
+
+def _run(task):
+    """One long DEM run (cached); returns its path and wall seconds."""
+    out, rpm, seed, args = task
+    import numba
+
+    from drumctl import dem
+    from drumctl.errors import StoreError
+    from drumctl.trajectory import Trajectory
+
+    numba.set_num_threads(1)
+    path = _run_path(out, rpm, seed, args)
+    if path.exists():
+        try:
+            Trajectory.read(path)
+            return str(path), 0.0
+        except StoreError:
+            pass
+    scene = _scene(seed, rpm, args)
+    t0 = time.perf_counter()
+    bed = dem.settle(scene, progress=False)
+    dem.run(scene, bed=bed, warmup_revolutions=args.warmup, revolutions=args.revolutions,
+            output=path, progress=False)
+    return str(path), time.perf_counter() - t0
+
+
+@njit(cache=True)
+def _group_block_counts(cells, group, lag, spr, out):
+    # out[g, b, to, from] += 1 for every particle p (group g = group[p]) and start sample s
+    # (block b = s // spr) with both ends in a cell
+    S, N = cells.shape
+    for s in range(S - lag):
+        b = s // spr
+        for p in range(N):
+            a = cells[s, p]
+            c = cells[s + lag, p]
+            if a >= 0 and c >= 0:
+                out[group[p], b, c, a] += 1
+
+
+def group_block_counts(path: str, groups: int, rng) -> tuple[np.ndarray, object]:
+    """Counts (G, B, n, n) of one run's learning window, and its grid."""
+    from drumctl.cells import CellGrid
+    from drumctl.trajectory import Trajectory
+
+    tr = Trajectory.read(path)
+    spr = tr.samples_per_revolution
+    grid = CellGrid.paper(tr.scene.drum.diameter)
+    cells = grid.assign(tr.cross_section, drop_outside=True).astype(np.int32)
+    n_p = cells.shape[1]
+    group = rng.permutation(np.arange(n_p) % groups).astype(np.int32)
+    blocks = (cells.shape[0] - 1 - spr) // spr + 1
+    out = np.zeros((groups, blocks, grid.n_cells, grid.n_cells), dtype=np.int32)
+    _group_block_counts(cells, group, spr, spr, out)
+    return out, grid
+
+
+def _P(C: np.ndarray) -> np.ndarray:
+    from drumctl.surrogate import counts_to_P
+
+    return counts_to_P(np.asarray(C, dtype=float)[None])[0]
+
+
+def _cdi(C) -> float:
+    from drumctl.analysis import cdi
+
+    return cdi(_P(C))
+
+
+def estimates(Cg: np.ndarray, spr: int, grid, args, rng) -> dict:
+    """Every estimator on one window: ``Cg`` (G, n, n) counts per particle group."""
+    from drumctl.markov import estimate_from_counts
+
+    G = Cg.shape[0]
+    C = Cg.sum(axis=0)
+    raw = _cdi(C)
+    model = estimate_from_counts(C, lag=spr, samples_per_revolution=spr, grid=grid)
+    post = model.cdi_summary(n=args.posterior, rng=rng)
+    half = G // 2
+
+    def extrapolate(Cs):
+        full = _cdi(Cs.sum(axis=0))
+        halves = [_cdi(Cs[rng.permutation(G)[:half]].sum(axis=0)) for _ in range(args.halves)]
+        return full - (np.mean(halves) - full) / (2.0 ** args.exponent - 1.0)
+
+    ext = extrapolate(Cg)
+    boot_raw, boot_ext = [], []
+    for _ in range(args.bootstrap):
+        pick = Cg[rng.integers(0, G, size=G)]
+        boot_raw.append(_cdi(pick.sum(axis=0)))
+        boot_ext.append(extrapolate(pick))
+    sd_raw, sd_ext = float(np.std(boot_raw, ddof=1)), float(np.std(boot_ext, ddof=1))
+    return {
+        "raw": (raw, math.nan, math.nan),
+        "posterior": (post.corrected, post.corrected_low, post.corrected_high),
+        "resolved": (post.resolved, post.resolved_low, post.resolved_high),
+        "bootstrap": (raw, raw - 1.96 * sd_raw, raw + 1.96 * sd_raw),
+        "extrapolated": (ext, ext - 1.96 * sd_ext, ext + 1.96 * sd_ext),
+    }
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", type=Path, default=Path("studies/out/cdi"))
+    ap.add_argument("--speeds", type=float_list, default=[40.0, 150.0, 260.0])
+    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--revolutions", type=int, default=100)
+    ap.add_argument("--warmup", type=int, default=2)
+    ap.add_argument("--time-step-fraction", type=float, default=None,
+                    help="of the Rayleigh step (default: the scene's own time step)")
+    ap.add_argument("--windows", type=int_list, default=[1, 2, 5, 10, 20, 50],
+                    help="window lengths N in learning revolutions")
+    ap.add_argument("--particles", type=int_list, default=[250, 500, 1000, 2000],
+                    help="particles kept for the CDI against particles (20 revolutions)")
+    ap.add_argument("--groups", type=int, default=40, help="particle groups for resampling")
+    ap.add_argument("--bootstrap", type=int, default=100, help="resamples per interval")
+    ap.add_argument("--halves", type=int, default=8, help="random halves per extrapolation")
+    ap.add_argument("--exponent", type=float, default=0.5,
+                    help="the bias falls as data^-exponent (extrapolated estimator)")
+    ap.add_argument("--posterior", type=int, default=100, help="posterior samples per CDI")
+    ap.add_argument("--max-windows", type=int, default=10, help="windows per length and run")
+    ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--seed", type=int, default=0, help="seed of the resampling")
+    args = ap.parse_args(argv)
+    out = args.out
+    (out / "runs").mkdir(parents=True, exist_ok=True)
+    seeds = [201 + k for k in range(args.seeds)]
+    tasks = sorted([(out, r, s, args) for r in args.speeds for s in seeds], key=lambda t: t[1])
+    import multiprocessing
+
+    t0 = time.perf_counter()
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=args.workers, mp_context=ctx) as pool:
+        runs = dict(zip([(t[1], t[2]) for t in tasks], pool.map(_run, tasks)))
+    t_dem = time.perf_counter() - t0
+    rng = np.random.default_rng(args.seed)
+    report = {"speeds": {}, "args": {k: v for k, v in vars(args).items() if k != "out"},
+              "dem_wall_time": t_dem}
+    for rpm in args.speeds:
+        per_seed = {}
+        for s in seeds:
+            Cgb, grid = group_block_counts(runs[(rpm, s)][0], args.groups, rng)
+            spr = 10
+            B = Cgb.shape[1]
+            long_raw = _cdi(Cgb.sum(axis=(0, 1)))
+            long_est = estimates(Cgb.sum(axis=1), spr, grid, args, rng)
+            windows = {}
+            for N in args.windows:
+                if N > B:
+                    continue
+                starts = list(range(0, B - N + 1, N))[:args.max_windows]
+                windows[N] = [estimates(Cgb[:, b:b + N].sum(axis=1), spr, grid, args, rng)
+                              for b in starts]
+            against_particles = {}
+            for n_keep in args.particles:
+                g_keep = max(1, round(args.groups * n_keep / 2000))
+                N = min(20, B)
+                against_particles[n_keep] = [
+                    _cdi(Cgb[rng.permutation(args.groups)[:g_keep], :N].sum(axis=(0, 1)))
+                    for _ in range(5)]
+            per_seed[s] = {"long_raw": long_raw, "long_extrapolated": long_est["extrapolated"][0],
+                           "long": long_est, "windows": windows,
+                           "against_particles": against_particles,
+                           "per_revolution_revs": _grid_revs(B),
+                           "per_revolution_raw": [_cdi(Cgb[:, :k].sum(axis=(0, 1)))
+                                                  for k in _grid_revs(B)]}
+            print(f"{rpm:g} rpm seed {s}: long-run raw CDI {long_raw:.3f}, extrapolated "
+                  f"{long_est['extrapolated'][0]:.3f}", flush=True)
+        report["speeds"][rpm] = {"seeds": per_seed, "coverage": _coverage(per_seed, args)}
+        _print_coverage(rpm, report["speeds"][rpm]["coverage"])
+    from drumctl.store import atomic_write_text
+
+    atomic_write_text(out / "cdi_convergence.json", json.dumps(report, indent=1,
+                                                               default=_plain))
+    _plot(report, args, out / "cdi_convergence.png")
+    print(f"DEM wall time {t_dem:.0f} s; total {time.perf_counter() - t0:.0f} s")
+    return 0
+
+
+def _grid_revs(B: int) -> list[int]:
+    revs = sorted({1, 2, 3, 5, 7, 10, 15, 20, 30, 50, 70, 100, B})
+    return [k for k in revs if k <= B]
+
+
+def _coverage(per_seed: dict, args) -> dict:
+    """Coverage of every estimator's interval, per window length, against two references."""
+    cov = {}
+    for N in args.windows:
+        for ref in ("long_raw", "long_extrapolated"):
+            for est in ESTIMATORS:
+                hit = tot = own = n_own = 0
+                err = []
+                for s, d in per_seed.items():
+                    for w in d["windows"].get(N, []):
+                        value, lo, hi = w[est]
+                        if math.isfinite(lo):
+                            n_own += 1
+                            own += lo <= value <= hi
+                        for s2, d2 in per_seed.items():
+                            if s2 == s:
+                                continue
+                            target = d2[ref]
+                            err.append(value - target)
+                            if math.isfinite(lo):
+                                tot += 1
+                                hit += lo <= target <= hi
+                if err:
+                    cov[f"{N}|{ref}|{est}"] = {
+                        "coverage": hit / tot if tot else math.nan, "cases": tot,
+                        "holds_own_estimate": own / n_own if n_own else math.nan,
+                        "mean_error": float(np.mean(err)),
+                        "rms_error": float(np.sqrt(np.mean(np.square(err))))}
+    return cov
+
+
+def _print_coverage(rpm: float, cov: dict) -> None:
+    print(f"\n{rpm:g} rpm: coverage of the other seeds' long-run CDI (raw | extrapolated), "
+          "mean error against it, share of intervals holding their own estimate")
+    print(f"{'N':>4} {'estimator':>13} {'cover raw':>9} {'cover ext':>9} {'err raw':>8} "
+          f"{'err ext':>8} {'own':>5} {'cases':>5}")
+    keys = sorted({(int(k.split('|')[0]), k.split('|')[2]) for k in cov})
+    for N, est in keys:
+        a, b = cov[f"{N}|long_raw|{est}"], cov[f"{N}|long_extrapolated|{est}"]
+        print(f"{N:4d} {est:>13} {a['coverage']:9.2f} {b['coverage']:9.2f} "
+              f"{a['mean_error']:8.3f} {b['mean_error']:8.3f} {a['holds_own_estimate']:5.2f} "
+              f"{a['cases']:5d}")
+
+
+def _plain(x):
+    if isinstance(x, np.generic):
+        return x.item()
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    raise TypeError(type(x).__name__)
+
+
+def _plot(report, args, path: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    from drumctl.store import save_figure
+
+    speeds = list(report["speeds"])
+    fig, axes = plt.subplots(2, len(speeds), figsize=(4.2 * len(speeds), 7.0), squeeze=False)
+    for c, rpm in enumerate(speeds):
+        ax, bx = axes[0, c], axes[1, c]
+        seeds = report["speeds"][rpm]["seeds"]
+        for k, (s, d) in enumerate(seeds.items()):
+            ax.plot(d["per_revolution_revs"], d["per_revolution_raw"], "o-", ms=3, color=f"C{k}",
+                    label=f"seed {s}: raw, first N revolutions")
+            ax.axhline(d["long_extrapolated"], color=f"C{k}", ls=":", lw=1)
+            for N, ws in d["windows"].items():
+                ext = [w["extrapolated"][0] for w in ws]
+                ax.plot([N] * len(ext), ext, "x", color=f"C{k}", ms=4)
+            ns = sorted(d["against_particles"], key=int)
+            bx.plot([int(n) for n in ns], [np.mean(d["against_particles"][n]) for n in ns],
+                    "o-", color=f"C{k}", ms=3, label=f"seed {s}")
+        ax.set_xscale("log")
+        ax.set_xlabel("learning revolutions N")
+        ax.set_ylabel("CDI")
+        ax.set_title(f"{rpm:g} rpm (x: extrapolated, per window; dotted: long-run "
+                     "extrapolated)", fontsize=7)
+        bx.set_xscale("log")
+        bx.set_xlabel("particles sampled (20 revolutions)")
+        bx.set_ylabel("raw CDI")
+    axes[0, 0].legend(fontsize=6)
+    fig.tight_layout()
+    save_figure(fig, path, dpi=110)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
