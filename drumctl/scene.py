@@ -30,7 +30,7 @@ TOML schema (every key optional; shown with the paper defaults)::
 
     [run]
     rpm = 40.0
-    time_step = 2e-5          # s; or time_step_fraction = 0.15 (of the Rayleigh step), not both
+    time_step_fraction = 0.4  # of the Rayleigh step; or time_step = 2e-5 (s), not both
     settle_time = 0.5         # s, upper bound on settling under gravity
     warmup_revolutions = 2
     revolutions = 20          # learning revolutions
@@ -60,8 +60,17 @@ GRAVITY = 9.81
 BED_PACKING_FRACTION = 0.6
 """Solid fraction of a settled random bed, used for the fill fraction (the paper's 35 %)."""
 
-RAYLEIGH_WARN_FRACTION = 0.3
-"""Time steps above this fraction of the Rayleigh step warn; above 1 they are an error."""
+RAYLEIGH_WARN_FRACTION = 0.5
+"""Time steps above this fraction of the Rayleigh step warn (beyond the largest one the
+time-step study, ``studies/timestep.py``, found indistinguishable); above 1 they are an error."""
+
+DEFAULT_TIME_STEP_FRACTION = 0.4
+"""The default time step over the Rayleigh step. In ``studies/timestep.py`` the paper drum's P,
+CDI, cell occupancy, angle of repose and centrifuging lock-in at 0.4 were indistinguishable from
+0.1 within the spread between seeds (rolling, cataracting and centrifuging speeds); a binary
+collision is then resolved in 5-7 steps and rebounds somewhat more elastically than its
+restitution coefficient says. The paper does not state its time step; 2e-5 s (0.15) is one key
+away (``time_step = 2e-5``)."""
 
 AXIAL_MODES = ("periodic", "walls")
 
@@ -207,8 +216,8 @@ class Run:
     """Run control: drum speed, time step, settling, revolutions and sampling."""
 
     rpm: float = 40.0
-    time_step: float | None = 2e-5
-    time_step_fraction: float | None = None
+    time_step: float | None = None
+    time_step_fraction: float | None = DEFAULT_TIME_STEP_FRACTION
     settle_time: float = 0.5
     warmup_revolutions: int = 2
     revolutions: int = 20
@@ -221,7 +230,8 @@ class Run:
             raise SceneError(
                 "[run] time_step / time_step_fraction: give exactly one of them "
                 f"(got time_step={self.time_step!r}, time_step_fraction="
-                f"{self.time_step_fraction!r})")
+                f"{self.time_step_fraction!r}; time_step_fraction defaults to "
+                f"{DEFAULT_TIME_STEP_FRACTION}: with time_step, set time_step_fraction=None)")
         if self.time_step is not None:
             _positive("run", "time_step", self.time_step)
         if self.time_step_fraction is not None:
@@ -307,8 +317,9 @@ class Scene:
         if frac > RAYLEIGH_WARN_FRACTION:
             warnings.warn(
                 f"[run] time_step = {self.time_step:.3g} s is {frac:.2f} of the Rayleigh time "
-                f"step ({self.rayleigh_time_step:.3g} s); above {RAYLEIGH_WARN_FRACTION} dense "
-                "beds can lose energy conservation or blow up", SceneWarning, stacklevel=3)
+                f"step ({self.rayleigh_time_step:.3g} s); above {RAYLEIGH_WARN_FRACTION} "
+                "(the largest step drumctl's time-step study found indistinguishable) dense beds "
+                "can lose energy conservation or blow up", SceneWarning, stacklevel=3)
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -359,6 +370,8 @@ class Scene:
             values = dict(values)
             if name == "run" and "time_step_fraction" in values and "time_step" not in values:
                 values["time_step"] = None
+            if name == "run" and "time_step" in values and "time_step_fraction" not in values:
+                values["time_step_fraction"] = None
             parts[name] = section_cls(**values)
         return cls(**parts)
 

@@ -16,15 +16,20 @@ rest and is recorded from the start with velocities, ``--warmup`` revolutions th
 * the lock-in revolution: the first revolution (from the start, warm-up included) whose mean
   co-rotating share is at least the centrifuging threshold (none if the bed never locks in).
 
-Each fraction is compared with the reference fraction of the same seed (column TV of P over the
-reference's columns with exits, |delta CDI|, occupancy TV, |delta angle|, |delta lock-in|). The
-runs of one bed at two time steps follow different chaotic trajectories after a few revolutions,
-so this is a comparison of statistics, and its yardstick is the **seed spread**: the same
-measures between the reference runs of two different seeds (every pair). A fraction is
-*indistinguishable* at a speed when, for every measure, its largest difference over the seeds is
-no larger than the largest seed-to-seed difference (for the lock-in: within one revolution of
-it). Cost: CPU seconds per simulated revolution, as a ratio to the reference's, from the same
-invocation.
+Runs at two time steps follow different chaotic trajectories after a few revolutions, so a
+fraction is compared with the reference by statistics, against the **seed spread** (the
+differences between runs of different beds), as two samples of ``--seeds`` runs each:
+
+* the CDI, the angle of repose and the lock-in revolution: the difference of the means over the
+  seeds, against twice its standard error from the pooled seed-to-seed variance (for the lock-in
+  at least one revolution; a bed that locks in at one time step and not at the other differs);
+* P (column TV over the reference's columns with exits) and the occupancy (TV): the mean distance
+  of the fraction's runs to the reference runs of the *other* seeds, against the mean distance
+  between reference runs of different seeds; the excess must stay within twice its standard
+  error.
+
+A fraction is *indistinguishable* at a speed when every measure passes. Cost: CPU seconds per
+simulated revolution, as a ratio to the reference's, from the same invocation.
 
 Runs are cached in ``--out/runs`` under names that hold every setting, so a re-run resumes.
 """
@@ -49,6 +54,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 MEASURES = ("col_tv", "cdi", "occupancy_tv", "angle", "lock_in")
+DISTANCES = ("col_tv", "occupancy_tv")  # compared as distances between runs; the rest as means
 
 
 def float_list(text: str) -> list[float]:
@@ -152,19 +158,36 @@ def statistics(path: Path, warm: int) -> dict:
             "co_rotating_per_revolution": co}
 
 
-def differences(a: dict, b: dict) -> dict:
-    """The study's measures between two runs' statistics (``b`` is the reference)."""
+def distances(a: dict, b: dict) -> dict:
+    """Column TV of P (over ``b``'s columns with exits) and occupancy TV between two runs."""
     cols = np.flatnonzero(b["exits"])
     col_tv = float(np.mean(0.5 * np.abs(a["P"][:, cols] - b["P"][:, cols]).sum(axis=0)))
-    if a["lock_in"] is None and b["lock_in"] is None:
-        lock = 0.0
-    elif a["lock_in"] is None or b["lock_in"] is None:
-        lock = math.inf
-    else:
-        lock = float(abs(a["lock_in"] - b["lock_in"]))
-    return {"col_tv": col_tv, "cdi": abs(a["cdi"] - b["cdi"]),
-            "occupancy_tv": float(0.5 * np.abs(a["occupancy"] - b["occupancy"]).sum()),
-            "angle": abs(a["angle"] - b["angle"]), "lock_in": lock}
+    return {"col_tv": col_tv,
+            "occupancy_tv": float(0.5 * np.abs(a["occupancy"] - b["occupancy"]).sum())}
+
+
+def compare(runs: list, refs: list) -> dict:
+    """``{measure: (difference, allowed)}`` of a fraction's runs against the reference runs
+    (one per seed, in the same seed order); see the module docstring for the tests."""
+    out = {}
+    others = [distances(a, b) for i, a in enumerate(runs) for j, b in enumerate(refs) if i != j]
+    spread = [distances(a, b) for a, b in itertools.combinations(refs, 2)]
+    for k in DISTANCES:
+        x, y = np.array([d[k] for d in others]), np.array([d[k] for d in spread])
+        se = math.sqrt(np.var(x, ddof=1) / x.size + np.var(y, ddof=1) / y.size)
+        out[k] = (float(x.mean() - y.mean()), 2.0 * se)
+    n = len(runs)
+    for k in ("cdi", "angle", "lock_in"):
+        a, b = [r[k] for r in runs], [r[k] for r in refs]
+        if k == "lock_in" and (None in a or None in b):
+            same = all(v is None for v in a + b)
+            out[k] = (0.0 if same else math.inf, 0.0)
+            continue
+        a, b = np.asarray(a, float), np.asarray(b, float)
+        sp = math.sqrt(0.5 * (np.var(a, ddof=1) + np.var(b, ddof=1)))
+        allow = 2.0 * sp * math.sqrt(2.0 / n)
+        out[k] = (float(abs(a.mean() - b.mean())), max(allow, 1.0) if k == "lock_in" else allow)
+    return out
 
 
 def main(argv=None) -> int:
@@ -206,8 +229,6 @@ def main(argv=None) -> int:
     rows, verdicts = [], {}
     for rpm in args.speeds:
         refs = [stats[(s, rpm, ref, args.warmup, args.revolutions)] for s in seeds]
-        spread = [differences(a, b) for a, b in itertools.combinations(refs, 2)]
-        yard = {k: max(d[k] for d in spread) for k in MEASURES}
         ref_cost = np.mean([costs[(s, rpm, ref, args.warmup, args.revolutions)]["cpu_per_rev"]
                             for s in seeds])
         for f in args.fractions:
@@ -219,15 +240,13 @@ def main(argv=None) -> int:
                    "angle_mean": float(np.mean([stats[j]["angle"] for j in runs])),
                    "lock_in": [stats[j]["lock_in"] for j in runs]}
             if f != ref:
-                diffs = [differences(stats[j], refs[k]) for k, j in enumerate(runs)]
-                worst = {k: max(d[k] for d in diffs) for k in MEASURES}
-                ok = {k: worst[k] <= yard[k] + (1.0 if k == "lock_in" else 0.0)
-                      for k in MEASURES}
-                row.update({f"{k}_worst": worst[k] for k in MEASURES})
+                test = compare([stats[j] for j in runs], refs)
+                ok = {k: test[k][0] <= test[k][1] for k in MEASURES}
+                row.update({f"{k}_difference": test[k][0] for k in MEASURES})
+                row.update({f"{k}_allowed": test[k][1] for k in MEASURES})
                 row["indistinguishable"] = all(ok.values())
                 row["failing"] = [k for k in MEASURES if not ok[k]]
                 verdicts.setdefault(f, []).append(row["indistinguishable"])
-            row.update({f"{k}_seed_spread": yard[k] for k in MEASURES})
             rows.append(row)
     largest = max([f for f, v in verdicts.items() if all(v)] + [ref])
     _print(rows)
@@ -255,13 +274,13 @@ def _plain(x):
 
 def _print(rows) -> None:
     head = (f"{'rpm':>5} {'frac':>5} {'dt s':>9} {'cost':>5} {'CDI':>6} {'angle':>6} "
-            f"{'colTV':>13} {'dCDI':>11} {'occTV':>13} {'dangle':>11} {'lock-in':>12}  verdict")
+            f"{'colTV':>13} {'dCDI':>11} {'occTV':>13} {'dangle':>11} {'lock-in':>14}  verdict")
     print(head)
     print("-" * len(head))
     def pair(r, k, fmt):
-        if f"{k}_worst" not in r:
-            return f"({format(r[f'{k}_seed_spread'], fmt)})"
-        return f"{format(r[f'{k}_worst'], fmt)}/{format(r[f'{k}_seed_spread'], fmt)}"
+        if f"{k}_difference" not in r:
+            return "-"
+        return f"{format(r[f'{k}_difference'], fmt)}/{format(r[f'{k}_allowed'], fmt)}"
 
     for r in rows:
         verdict = ("reference" if "indistinguishable" not in r else
@@ -269,8 +288,9 @@ def _print(rows) -> None:
         print(f"{r['rpm']:5g} {r['fraction']:5g} {r['time_step']:9.3g} {r['cost_ratio']:5.2f} "
               f"{r['cdi_mean']:6.2f} {r['angle_mean']:6.1f} {pair(r, 'col_tv', '.3f'):>13} "
               f"{pair(r, 'cdi', '.2f'):>11} {pair(r, 'occupancy_tv', '.3f'):>13} "
-              f"{pair(r, 'angle', '.1f'):>11} {str(r['lock_in']):>12}  {verdict}")
-    print("(worst over seeds against the same seed's reference / largest seed-to-seed spread)")
+              f"{pair(r, 'angle', '.1f'):>11} {str(r['lock_in']):>14}  {verdict}")
+    print("(difference to the reference / allowed by the seed spread; TV columns: the excess of "
+          "the distance to other seeds' reference runs over the reference runs' own)")
 
 
 def _plot(rows, args, path: Path) -> None:
@@ -278,19 +298,19 @@ def _plot(rows, args, path: Path) -> None:
 
     from drumctl.store import save_figure
 
-    keys = [("col_tv", "column TV of P"), ("cdi", "|delta CDI|"),
-            ("occupancy_tv", "occupancy TV"), ("angle", "|delta angle| (deg)")]
+    keys = [("col_tv", "column TV of P: excess"), ("cdi", "|delta mean CDI|"),
+            ("occupancy_tv", "occupancy TV: excess"), ("angle", "|delta mean angle| (deg)")]
     fig, axes = plt.subplots(1, len(keys), figsize=(4.0 * len(keys), 3.4))
     for ax, (k, label) in zip(axes, keys):
         for c, rpm in enumerate(args.speeds):
-            sel = [r for r in rows if r["rpm"] == rpm and f"{k}_worst" in r]
-            ax.plot([r["fraction"] for r in sel], [r[f"{k}_worst"] for r in sel], "o-",
-                    color=f"C{c}", label=f"{rpm:g} rpm")
-            ax.axhline(sel[0][f"{k}_seed_spread"], color=f"C{c}", ls=":", lw=1)
+            sel = [r for r in rows if r["rpm"] == rpm and f"{k}_difference" in r]
+            x = [r["fraction"] for r in sel]
+            ax.plot(x, [r[f"{k}_difference"] for r in sel], "o-", color=f"C{c}",
+                    label=f"{rpm:g} rpm")
+            ax.plot(x, [r[f"{k}_allowed"] for r in sel], ":", color=f"C{c}", lw=1)
         ax.set_xlabel("time step / Rayleigh step")
         ax.set_ylabel(label)
-        ax.set_ylim(bottom=0)
-    axes[0].legend(fontsize=7, title="dotted: seed spread", title_fontsize=7)
+    axes[0].legend(fontsize=7, title="dotted: allowed by the seed spread", title_fontsize=7)
     fig.suptitle(f"paper drum, {args.revolutions} learning revolutions, {len(rows) and args.seeds}"
                  f" seeds: difference to the {args.fractions[0]:g} reference", fontsize=9)
     fig.tight_layout()

@@ -24,7 +24,7 @@ def test_scene_new_and_show(tmp_path, capsys):
     assert "--force" in capsys.readouterr().err
     assert main(["scene", "show", str(path)]) == 0
     out = capsys.readouterr().out
-    assert "derived.rayleigh_time_step" in out and "75000" in out
+    assert "derived.rayleigh_time_step" in out and "28888" in out
 
 
 def test_scene_show_bad_file_is_a_clear_error(tmp_path, capsys):

@@ -8,7 +8,8 @@ from drumctl.scene import Scene
 
 
 def test_deck_carries_the_scene():
-    s = Scene.paper().updated(run={"rpm": 150.0}, material={"rolling_friction": 0.004})
+    s = Scene.paper().updated(run={"rpm": 150.0, "time_step": 2e-5},
+                              material={"rolling_friction": 0.004})
     deck = liggghts_deck(s)
     assert "period 0.4" in deck  # 60 / 150 s per revolution
     assert "timestep 2e-05" in deck
@@ -61,7 +62,7 @@ def test_cli_writes_case(tmp_path, capsys):
 
 def test_dumps_fall_on_the_revolution_grid():
     for rpm in (40.0, 210.0, 230.0):
-        s = Scene.paper().updated(run={"rpm": rpm})
+        s = Scene.paper().updated(run={"rpm": rpm})  # the default time step: 0.4 of Rayleigh
         deck = liggghts_deck(s)
         dt = float(deck.split("\ntimestep ")[1].split()[0])
         every = int(deck.split("dump dmp all custom ")[1].split()[0])

@@ -17,7 +17,8 @@ def test_paper_defaults_match_the_issue():
     m = s.material
     assert (m.youngs_modulus, m.poisson_ratio, m.restitution) == (1e7, 0.3, 0.8)
     assert (m.friction, s.drum.wall_friction, m.rolling_friction) == (0.3, 0.3, 0.002)
-    assert (s.run.time_step, s.run.samples_per_revolution) == (2e-5, 10)
+    assert (s.run.time_step, s.run.time_step_fraction) == (None, 0.4)
+    assert s.run.samples_per_revolution == 10
     assert (s.run.warmup_revolutions, s.run.revolutions) == (2, 20)
 
 
@@ -73,9 +74,13 @@ def test_derived_numbers_by_hand():
     G = 1e7 / 2.6
     dt_r = math.pi * 0.0015 * math.sqrt(2500 / G) / (0.1631 * 0.3 + 0.8766)
     assert math.isclose(s.rayleigh_time_step, dt_r)
-    assert math.isclose(s.time_step_fraction, 2e-5 / dt_r)
-    # 40 rpm -> 1.5 s per revolution -> 75 000 steps of 20 us.
-    assert s.steps_per_revolution == 75000
+    assert math.isclose(s.time_step, 0.4 * dt_r) and math.isclose(s.time_step_fraction, 0.4)
+    # 40 rpm -> 1.5 s per revolution -> 28 888 steps of 0.4 dt_r = 51.9 us.
+    assert s.steps_per_revolution == round(1.5 / (0.4 * dt_r)) == 28888
+    # the paper's 2e-5 s, one key away: 75 000 steps of 20 us
+    p = s.updated(run={"time_step": 2e-5})
+    assert math.isclose(p.time_step_fraction, 2e-5 / dt_r) and p.steps_per_revolution == 75000
+    assert Scene.from_toml_string("[run]\ntime_step = 2e-5\n").run.time_step_fraction is None
 
 
 @pytest.mark.parametrize(
@@ -154,11 +159,12 @@ def test_time_step_above_rayleigh_is_an_error():
 def test_time_step_above_warn_fraction_warns_only():
     dt_r = Scene.paper().rayleigh_time_step
     with pytest.warns(SceneWarning, match="Rayleigh"):
-        s = Scene.paper().updated(run={"time_step": 0.5 * dt_r})
-    assert math.isclose(s.time_step_fraction, 0.5)
+        s = Scene.paper().updated(run={"time_step": 0.51 * dt_r})
+    assert math.isclose(s.time_step_fraction, 0.51)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        Scene.paper().updated(run={"time_step": 0.29 * dt_r})
+        Scene.paper().updated(run={"time_step": 0.49 * dt_r})
+        Scene.paper()  # the default warns nothing
 
 
 def test_time_step_and_fraction_together_is_an_error():
@@ -201,5 +207,5 @@ def test_scene_is_frozen():
 
 def test_table_lists_values_and_derived_numbers():
     text = Scene.paper().table()
-    for needle in ("drum.diameter", "run.rpm", "derived.critical_rpm", "75000", "35.3 %"):
+    for needle in ("drum.diameter", "run.rpm", "derived.critical_rpm", "28888", "35.3 %"):
         assert needle in text

@@ -541,7 +541,7 @@ def _simulation_error(scene, exc: _Blowup, checkpoint: Bed, when: str) -> Simula
     return SimulationError(
         f"DEM blew up {when}: {exc} ({exc.cause}). The time step is {scene.time_step:.3g} s = "
         f"{frac:.2f} of the Rayleigh time step ({scene.rayleigh_time_step:.3g} s); the likely fix "
-        f"is a smaller time step (run.time_step_fraction <= 0.15, i.e. time_step <= "
+        f"is a smaller time step (e.g. run.time_step_fraction = 0.15, i.e. time_step = "
         f"{0.15 * scene.rayleigh_time_step:.3g} s), or stiffer particles / a slower drum if the "
         "overlaps come from violent impacts. The last good state is in .checkpoint.",
         checkpoint=checkpoint)

@@ -138,7 +138,7 @@ def impact(radius, density, youngs_modulus, poisson_ratio, speed, *, restitution
         material=Material(youngs_modulus=float(youngs_modulus),
                           poisson_ratio=float(poisson_ratio), restitution=float(restitution),
                           friction=float(friction), rolling_friction=0.0),
-        run=Run(rpm=1.0, time_step=dt))
+        run=Run(rpm=1.0, time_step=dt, time_step_fraction=None))
     gap = 1e-4 * radius
     a = math.radians(angle)
     v_n, v_t = speed * math.cos(a), speed * math.sin(a)

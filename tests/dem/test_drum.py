@@ -73,23 +73,27 @@ def test_paper_drum_40_rpm_rolling(axial):
 
 
 @pytest.mark.slow
-def test_paper_drum_corotates_at_three_times_critical():
-    # Started from rest, the paper drum's bed slips on the wall at 2x the critical speed (median
-    # co-rotation ~0.1 after 10 revolutions: the wall, mu_w = 0.3, drags it but cannot lift it
-    # into co-rotation); at 3x it centrifuges. It locks in gradually: in some trajectories a
-    # third of the bed still slips at revolution 10 and all of it co-rotates by revolution 13
-    # (the fraction rises sample by sample), so the last revolution is the one judged.
-    scene = Scene.paper()
+@pytest.mark.parametrize("drum, locks_in", [
+    ({}, True),                                   # the paper drum: its end walls lift the bed
+    ({"axial": "periodic"}, False),               # an infinitely long drum slips on its wall
+    ({"end_wall_friction": 0.0}, False),          # frictionless end walls: slips again
+])
+def test_paper_drum_centrifuges_at_twice_critical_by_its_end_walls(drum, locks_in):
+    # Started from rest at about twice the critical speed, the 17 mm drum (5.7 particle
+    # diameters long) centrifuges within a few revolutions: the two end plates touch more of
+    # the bed than the cylinder does. Without them (periodic) or with frictionless ones the
+    # cylinder (mu_w = 0.3) drags the bed round but cannot lift it into co-rotation.
+    scene = Scene.paper().updated(drum=drum)
     bed = settle(scene, progress=False)
     spr = 4
-    traj = run(scene, bed=bed, rpm=3.0 * scene.critical_rpm, warmup_revolutions=10,
-               revolutions=3, samples_per_revolution=spr, velocities=True, progress=False)
-    ratio = corotation(traj)
-    last = ratio[-spr:]
-    print(f"paper drum, 3x critical: median co-rotation {np.median(ratio):.3f}; share of "
-          f"particles above 0.95 per sample {np.round(np.mean(ratio > 0.95, axis=1), 3)}")
-    assert np.median(ratio) > 0.95
-    assert np.mean(last > 0.95) > 0.9
+    traj = run(scene, bed=bed, rpm=2.0 * scene.critical_rpm, warmup_revolutions=3,
+               revolutions=2, samples_per_revolution=spr, velocities=True, progress=False)
+    share = np.mean(corotation(traj) > 0.9, axis=1)
+    print(f"paper drum {drum}, 2x critical: share co-rotating per sample {np.round(share, 3)}")
+    if locks_in:
+        assert share[-spr:].min() > 0.9
+    else:
+        assert share.max() < 0.1
 
 
 def test_periodic_then_walls_in_one_process_keeps_the_end_walls():

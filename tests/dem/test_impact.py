@@ -150,7 +150,7 @@ def _unequal_impact(r1, r2, rho, E, nu, v, restitution, steps_per_contact=2000):
                   particles=Particles(count=2, diameter=2.0 * min(r1, r2), density=rho),
                   material=Material(youngs_modulus=E, poisson_ratio=nu,
                                     restitution=restitution, friction=0.0, rolling_friction=0.0),
-                  run=Run(rpm=1.0, time_step=dt))
+                  run=Run(rpm=1.0, time_step=dt, time_step_fraction=None))
     zc, gap = 0.5 * box, 1e-4 * r2
     pos = np.array([[0.0, 0.0, zc - r1 - gap], [0.0, 0.0, zc + r2 + gap]])
     vel = np.array([[0.0, 0.0, v], [0.0, 0.0, -v]])
