@@ -31,6 +31,11 @@ differences between runs of different beds), as two samples of ``--seeds`` runs 
 A fraction is *indistinguishable* at a speed when every measure passes. Cost: CPU seconds per
 simulated revolution, as a ratio to the reference's, from the same invocation.
 
+Beside the bed, one closed-form check: a binary collision of two of the scene's particles
+(:func:`drumctl.dem.impact.impact`, the drum's own kernels) at 0.3, 1 and 2 m/s each, at every
+fraction; its normal restitution against the material's (the contact is resolved in fewer steps
+as the time step grows, and the rebound becomes too elastic).
+
 Runs are cached in ``--out/runs`` under names that hold every setting, so a re-run resumes.
 """
 
@@ -190,6 +195,27 @@ def compare(runs: list, refs: list) -> dict:
     return out
 
 
+def collision_restitution(fractions, speeds=(0.3, 1.0, 2.0)) -> list[dict]:
+    """Normal restitution of a binary collision of the scene's particles at each fraction."""
+    from drumctl.dem.contact import effective_moduli
+    from drumctl.dem.impact import hertz_contact_time, impact
+
+    scene = _scene(0, fractions[0])
+    p, m = scene.particles, scene.material
+    estar, _ = effective_moduli(m.youngs_modulus, m.poisson_ratio)
+    out = []
+    for v in speeds:
+        # two spheres approaching each other at v each: m* = m/2, R* = R/2, closing speed 2v
+        tc = hertz_contact_time(0.5 * p.mass, 0.5 * p.radius, estar, 2.0 * v)
+        steps = [max(3, round(tc / (f * scene.rayleigh_time_step))) for f in fractions]
+        e = [impact(p.radius, p.density, m.youngs_modulus, m.poisson_ratio, v,
+                    restitution=m.restitution, steps_per_contact=n).normal_restitution
+             for n in steps]
+        out.append({"speed": v, "contact_time": tc, "steps_per_contact": steps,
+                    "restitution": e})
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", type=Path, default=Path("studies/out/timestep"))
@@ -249,12 +275,20 @@ def main(argv=None) -> int:
                 verdicts.setdefault(f, []).append(row["indistinguishable"])
             rows.append(row)
     largest = max([f for f, v in verdicts.items() if all(v)] + [ref])
+    collisions = collision_restitution(args.fractions)
     _print(rows)
+    print("\nbinary collision, normal restitution (material: "
+          f"{_scene(seeds[0], ref).material.restitution:g}):")
+    for c in collisions:
+        print(f"  {c['speed']:g} m/s: " + ", ".join(
+            f"{f:g}: {e:.3f} ({n} steps)" for f, e, n in zip(
+                args.fractions, c["restitution"], c["steps_per_contact"])))
     print(f"\nlargest fraction indistinguishable from {ref:g} at every speed: {largest:g}")
     print(f"wall time of this invocation: {wall:.0f} s on {args.workers} workers")
     payload = {"speeds": args.speeds, "fractions": args.fractions, "seeds": seeds,
                "revolutions": args.revolutions, "warmup": args.warmup, "reference": ref,
-               "rows": rows, "largest_indistinguishable": largest, "wall_time": wall}
+               "rows": rows, "largest_indistinguishable": largest, "wall_time": wall,
+               "collisions": collisions}
     from drumctl.store import atomic_write_text
 
     atomic_write_text(out / "timestep.json", json.dumps(payload, indent=1, default=_plain))

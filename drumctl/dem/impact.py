@@ -93,7 +93,9 @@ def impact(radius, density, youngs_modulus, poisson_ratio, speed, *, restitution
     target : {"sphere", "wall"}
         Two equal spheres, or one sphere on a rigid flat wall.
     steps_per_contact : int
-        Time steps per (estimated elastic) contact duration.
+        Time steps per (estimated elastic) contact duration, at least 3. Below about 20 the
+        integration error shows in the result (the rebound is too elastic): that is what a
+        time-step study measures, not an accurate impact.
 
     Returns
     -------
@@ -116,8 +118,8 @@ def impact(radius, density, youngs_modulus, poisson_ratio, speed, *, restitution
     if target not in TARGETS:
         raise ValidationError(f"target = {target!r} is not allowed: use 'sphere' or 'wall'")
     if isinstance(steps_per_contact, bool) or not isinstance(steps_per_contact, int) \
-            or steps_per_contact < 20:
-        raise ValidationError(f"steps_per_contact = {steps_per_contact!r}: an integer >= 20 "
+            or steps_per_contact < 3:
+        raise ValidationError(f"steps_per_contact = {steps_per_contact!r}: an integer >= 3 "
                               "is required")
 
     mass = density * 4.0 / 3.0 * math.pi * radius**3
