@@ -116,3 +116,122 @@ def test_block_and_scalar_contact_law_agree(rolling):
         limit = MU * abs(np.dot([fx, fy, fz], c["n"][q]))
         slipped += abs(np.linalg.norm(ft) - limit) < 1e-9 * limit
     assert 5 < slipped < BLOCK - 5  # both branches of the Coulomb limit were compared
+
+
+# ---------------------------------------------------------------------- constants and walls
+# The references below are the textbook formulas written out here, independently of the
+# package: Hertz E* and Mindlin G* (Johnson, Contact Mechanics, ch. 4 and 7) and the damping of
+# LIGGGHTS' hertz model, gamma = 2 sqrt(5/6) beta sqrt(S m*), beta = -ln e / sqrt(ln^2 e + pi^2).
+
+def textbook_estar(E1, nu1, E2, nu2):
+    # 1/E* = (1 - nu1^2)/E1 + (1 - nu2^2)/E2; a rigid body (E = inf) adds nothing
+    return 1.0 / ((1.0 - nu1**2) / E1 + (0.0 if math.isinf(E2) else (1.0 - nu2**2) / E2))
+
+
+def textbook_gstar(E1, nu1, E2, nu2):
+    # 1/G* = (2 - nu1)/G1 + (2 - nu2)/G2 with G = E / (2 (1 + nu))
+    G1 = E1 / (2.0 * (1.0 + nu1))
+    G2 = E2 / (2.0 * (1.0 + nu2))
+    return 1.0 / ((2.0 - nu1) / G1 + (0.0 if math.isinf(E2) else (2.0 - nu2) / G2))
+
+
+def textbook_beta(e):
+    return -math.log(e) / math.sqrt(math.log(e) ** 2 + math.pi**2)
+
+
+@pytest.mark.parametrize("E1, nu1, E2, nu2", [(1e7, 0.3, 1e7, 0.3), (2e9, 0.3, 7e10, 0.25),
+                                              (4.8e10, 0.2, math.inf, 0.3)])
+def test_effective_moduli_are_the_textbook_hertz_and_mindlin_moduli(E1, nu1, E2, nu2):
+    e, g = effective_moduli(E1, nu1, E2, nu2)
+    assert e == pytest.approx(textbook_estar(E1, nu1, E2, nu2), rel=1e-14)
+    assert g == pytest.approx(textbook_gstar(E1, nu1, E2, nu2), rel=1e-14)
+    if E2 == E1 and nu2 == nu1:
+        assert effective_moduli(E1, nu1) == (e, g)
+    # two equal bodies of steel-like nu = 0.3: E* = E / (2 (1 - 0.09)) exactly
+    assert effective_moduli(1.82, 0.3)[0] == pytest.approx(1.0, rel=1e-14)
+
+
+@pytest.mark.parametrize("e", [0.1, 0.5, 0.8, 0.99])
+def test_damping_coefficient_is_the_liggghts_hertz_damping(e):
+    assert damping_coefficient(e) == pytest.approx(2.0 * math.sqrt(5.0 / 6.0) * textbook_beta(e),
+                                                   rel=1e-14)
+    assert damping_coefficient(1.0) == 0.0
+
+
+def _one_particle(pos, r=1.5e-3, density=2500.0):
+    m = density * 4.0 / 3.0 * math.pi * r**3
+    arrays = dict(pos=np.array(pos, dtype=float).reshape(3, 1), vel=np.zeros((3, 1)),
+                  omg=np.zeros((3, 1)), radius=np.array([r]), mass=np.array([m]),
+                  hist_c=np.zeros((1, 3)), hist_lo=np.zeros((1, 3)), hist_hi=np.zeros((1, 3)),
+                  frc=np.zeros((3, 1)), trq=np.zeros((3, 1)))
+    return arrays, r, m
+
+
+def _wall_call(k, a, prm, wall_w, dt):
+    return k.wall_forces(a["pos"], a["vel"], a["omg"], a["radius"], a["mass"], a["hist_c"],
+                         a["hist_lo"], a["hist_hi"], a["frc"], a["trq"], prm, wall_w, dt)
+
+
+def _hand_sticking_contact(E, G, e, r, m, delta, slide, dt):
+    """Normal and tangential force (magnitudes) on a particle at rest pressed by ``delta`` into
+    a wall whose surface slides by at ``slide`` m/s, first step of the contact (no spring yet):
+    Fn = 4/3 E* sqrt(R*) delta^1.5; F_t = S_t slide dt + gamma_t slide, along the wall."""
+    st = 8.0 * G * math.sqrt(r * delta)
+    gamma_t = 2.0 * math.sqrt(5.0 / 6.0) * textbook_beta(e) * math.sqrt(st * m)
+    return 4.0 / 3.0 * E * math.sqrt(r) * delta**1.5, st * slide * dt + gamma_t * slide
+
+
+@pytest.mark.parametrize("wall_w", [2.0, -3.0])
+def test_drum_wall_drags_a_particle_along_its_motion(wall_w):
+    """One particle at rest touching the cylinder at +x; the wall there moves along +y for
+    Omega > 0 (Omega z x R x): the friction force points along the wall's motion, the normal
+    force towards the axis, and the torque turns the particle with the drum."""
+    from drumctl.dem.contact import P_DRUM_R, make_params
+    from drumctl.scene import Scene
+
+    scene = Scene()
+    mat = scene.material
+    prm = make_params(scene, skin=3e-4)
+    R = prm[P_DRUM_R]
+    delta, dt = 2e-5, 1e-6
+    k = make_force_kernels(False, True)
+    a, r, m = _one_particle([R - 1.5e-3 + delta, 0.0, 0.006])
+    worst = _wall_call(k, a, prm, wall_w, dt)
+    E = textbook_estar(mat.youngs_modulus, mat.poisson_ratio, mat.youngs_modulus,
+                       mat.poisson_ratio)
+    G = textbook_gstar(mat.youngs_modulus, mat.poisson_ratio, mat.youngs_modulus,
+                       mat.poisson_ratio)
+    fn, ft = _hand_sticking_contact(E, G, mat.restitution, r, m, delta, abs(wall_w) * R, dt)
+    assert ft < scene.drum.wall_friction * fn  # sticking: the formulas above hold
+    np.testing.assert_allclose(a["frc"][:, 0], [-fn, math.copysign(ft, wall_w), 0.0],
+                               rtol=1e-9, atol=1e-12 * fn)
+    # torque r n x F_t about the particle's centre: +z for a wall moving along +y at +x
+    np.testing.assert_allclose(a["trq"][:, 0], [0.0, 0.0, r * math.copysign(ft, wall_w)],
+                               rtol=1e-9, atol=1e-15)
+    assert worst == pytest.approx(delta / r, rel=1e-6)
+
+
+@pytest.mark.parametrize("side", [0, 1])
+def test_end_wall_drags_a_particle_along_its_motion(side):
+    """One particle at rest at (x0, 0) touching an end wall: the wall point under it moves at
+    Omega x0 along +y. Friction along +y, normal force back into the drum."""
+    from drumctl.dem.contact import P_LENGTH, make_params
+    from drumctl.scene import Scene
+
+    scene = Scene()
+    mat = scene.material
+    prm = make_params(scene, skin=3e-4)
+    L = prm[P_LENGTH]
+    x0, wall_w, delta, dt = 0.02, 1.0, 2e-5, 1e-6
+    z = 1.5e-3 - delta if side == 0 else L - 1.5e-3 + delta
+    k = make_force_kernels(False, False)
+    a, r, m = _one_particle([x0, 0.0, z])
+    _wall_call(k, a, prm, wall_w, dt)
+    E = textbook_estar(mat.youngs_modulus, mat.poisson_ratio, mat.youngs_modulus,
+                       mat.poisson_ratio)
+    G = textbook_gstar(mat.youngs_modulus, mat.poisson_ratio, mat.youngs_modulus,
+                       mat.poisson_ratio)
+    fn, ft = _hand_sticking_contact(E, G, mat.restitution, r, m, delta, wall_w * x0, dt)
+    assert ft < scene.drum.wall_friction * fn
+    np.testing.assert_allclose(a["frc"][:, 0], [0.0, ft, fn if side == 0 else -fn],
+                               rtol=1e-9, atol=1e-12 * fn)

@@ -10,7 +10,6 @@ import math
 import pytest
 
 from drumctl.dem import impact
-from drumctl.dem.contact import effective_moduli
 from drumctl.dem.impact import hertz_contact_time, hertz_max_overlap
 from drumctl.errors import ValidationError
 
@@ -19,6 +18,13 @@ TOL = 0.02
 
 def sphere_mass(radius, density):
     return density * 4.0 / 3.0 * math.pi * radius**3
+
+
+def hertz_estar(E, nu, rigid_target=False):
+    """Hertz modulus of two equal bodies, or of one on a rigid target, from the textbook
+    ``1/E* = (1 - nu1^2)/E1 + (1 - nu2^2)/E2`` (the rigid body adds nothing); written out here
+    so that the expected values do not depend on the package's own ``effective_moduli``."""
+    return 1.0 / ((1.0 - nu * nu) / E * (1.0 if rigid_target else 2.0))
 
 
 def hertz_max_force(mstar, rstar, estar, v):
@@ -37,7 +43,7 @@ def test_1_elastic_normal_impact_of_two_spheres(E, nu, rho):
     R, v = 0.010, 10.0
     res = impact(R, rho, E, nu, v, target="sphere")
     m = sphere_mass(R, rho)
-    estar, _ = effective_moduli(E, nu)
+    estar = hertz_estar(E, nu)
     mstar, rstar, vrel = m / 2.0, R / 2.0, 2.0 * v
     assert res.contact_time == pytest.approx(hertz_contact_time(mstar, rstar, estar, vrel),
                                              rel=TOL)
@@ -54,7 +60,7 @@ def test_2_elastic_sphere_wall_impact(E, nu, rho):
     R, v = 0.10, 0.2
     res = impact(R, rho, E, nu, v, target="wall")
     m = sphere_mass(R, rho)
-    estar, _ = effective_moduli(E, nu, math.inf, nu)  # rigid wall
+    estar = hertz_estar(E, nu, rigid_target=True)
     assert res.contact_time == pytest.approx(hertz_contact_time(m, R, estar, v), rel=TOL)
     assert res.max_overlap == pytest.approx(hertz_max_overlap(m, R, estar, v), rel=TOL)
     assert res.max_force == pytest.approx(hertz_max_force(m, R, estar, v), rel=TOL)
@@ -129,7 +135,7 @@ def _unequal_impact(r1, r2, rho, E, nu, v, restitution, steps_per_contact=2000):
 
     m1, m2 = sphere_mass(r1, rho), sphere_mass(r2, rho)
     mstar, rstar = m1 * m2 / (m1 + m2), r1 * r2 / (r1 + r2)
-    estar, _ = effective_moduli(E, nu)
+    estar = hertz_estar(E, nu)
     tc = hertz_contact_time(mstar, rstar, estar, 2.0 * v)
     dt = tc / steps_per_contact
     box = 40.0 * r1
