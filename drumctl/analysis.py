@@ -389,9 +389,9 @@ def mixing_time(P, tol: float = 0.01, method: str = "spectral", k_max: int = 100
         Target in (0, 1).
     method : {"spectral", "tv"}
         ``"spectral"``: ``ln(1/tol) / -ln(slem)``, the steps for the slowest mode to decay by
-        ``tol`` (asymptotic; ``inf`` when slem = 1). ``"tv"``: the smallest k with
-        ``max_j TV(P^k e_j, pi) <= tol`` over non-isolated start cells, by direct powers (``inf``
-        if not reached by ``k_max``).
+        ``tol`` (asymptotic; ``inf`` when slem = 1; never below one step). ``"tv"``: the
+        smallest k with ``max_j TV(P^k e_j, pi) <= tol`` over non-isolated start cells, by
+        direct powers (``inf`` if not reached by ``k_max``).
     """
     if not 0.0 < tol < 1.0:
         raise ValidationError(f"tol = {tol!r}; it must lie in (0, 1)")
@@ -402,7 +402,7 @@ def mixing_time(P, tol: float = 0.01, method: str = "spectral", k_max: int = 100
         lam = slem(A)
         if lam >= 1.0 - 1e-15:
             return math.inf
-        if lam == 0.0:
+        if lam <= tol:  # decayed within one step (a rank-one P has slem at rounding level)
             return 1.0
         return math.log(1.0 / tol) / -math.log(lam)
     keep = ~isolated_states(A)

@@ -296,3 +296,88 @@ def test_regime_bands_and_guess():
     assert regime == "rolling" and "band" in why
     with pytest.raises(ValidationError):
         an.regime_guess(-1.0, 40)
+
+
+# ---------------------------------------------------------------------- closed forms, |lambda| < 1
+@pytest.mark.parametrize("n, p", [(3, 0.4), (6, 0.25), (11, 0.7)])
+def test_cdi_of_a_damped_cycle(n, p):
+    """P = (1 - p) C + p J/n (C the n-cycle, J all ones) is circulant: its eigenvalues are 1
+    and (1 - p) exp(2 pi i k / n), k = 1 .. n-1, so CDI = (1 - p) * CDI(cycle)."""
+    P = (1 - p) * cycle(n) + p / n
+    r, om = an.modes(P)
+    assert r[0] == pytest.approx(1.0) and np.allclose(r[1:], 1 - p)
+    assert an.cdi(P) == pytest.approx((1 - p) * cycle_cdi(n), rel=1e-10)
+    # r_min keeps the modes with r > r_min only: all of them below 1 - p, none above
+    assert an.cdi(P, r_min=0.5 * (1 - p)) == pytest.approx((1 - p) * cycle_cdi(n), rel=1e-10)
+    assert an.cdi(P, r_min=0.5 * (2 - p)) == pytest.approx(0.0, abs=1e-12)
+    assert an.cdi_many(np.stack([P, cycle(n)])) == pytest.approx(
+        [(1 - p) * cycle_cdi(n), cycle_cdi(n)], rel=1e-10)
+
+
+def test_cdi_of_a_three_cell_circulant_by_hand():
+    """P = a I + b C + c C^2 on 3 cells: lambda_1 = a + b w + c w^2, w = exp(2 pi i / 3), i.e.
+    Re = a - (b + c)/2, Im = (b - c) sqrt(3)/2; lambda_2 is its conjugate."""
+    a, b, c = 0.2, 0.5, 0.3
+    P = a * np.eye(3) + b * cycle(3) + c * cycle(3) @ cycle(3)
+    re, im = a - (b + c) / 2, (b - c) * math.sqrt(3) / 2
+    r1, om1 = math.hypot(re, im), math.atan2(im, re)
+    r, om = an.modes(P)
+    assert r == pytest.approx([1.0, r1, r1]) and om == pytest.approx([0.0, om1, -om1])
+    assert an.cdi(P) == pytest.approx(2 * r1 * abs(om1), rel=1e-12)
+
+
+# ---------------------------------------------------------------------- absorption, mixing
+def test_long_run_limit_with_several_transient_states_by_hand():
+    """Transient 0 and 1, absorbing 2 and 3. With h_i the probability of ending in 2 from i:
+    h0 = 0.4 + 0.1 h0 + 0.5 h1 and h1 = 0.3 h0 + 0.2 h1, so h1 = 3/8 h0, h0 = 32/57,
+    h1 = 12/57."""
+    P = np.array([[0.1, 0.3, 0.0, 0.0],
+                  [0.5, 0.2, 0.0, 0.0],
+                  [0.4, 0.0, 1.0, 0.0],
+                  [0.0, 0.5, 0.0, 1.0]])
+    assert an.stationary_distribution(P, S0=[1, 0, 0, 0]) == pytest.approx(
+        [0, 0, 32 / 57, 25 / 57], abs=1e-14)
+    assert an.stationary_distribution(P, S0=[0, 1, 0, 0]) == pytest.approx(
+        [0, 0, 12 / 57, 45 / 57], abs=1e-14)
+    mix = an.stationary_distribution(P, S0=[0.5, 0.5, 0, 0])
+    assert mix == pytest.approx([0, 0, 22 / 57, 35 / 57], abs=1e-14)
+
+
+def test_long_run_limit_agrees_with_simulated_walkers():
+    """Three transient states feeding a closed pair {3, 4} and an absorbing 5: the long-run
+    distribution from S0 against 40000 simulated walkers. A share q estimated from N walkers
+    has standard error sqrt(q (1 - q) / N) <= 0.0025; 5 standard errors leave a false alarm
+    of about 1e-6."""
+    P = np.array([[0.2, 0.1, 0.4, 0.0, 0.0, 0.0],
+                  [0.5, 0.1, 0.0, 0.0, 0.0, 0.0],
+                  [0.0, 0.6, 0.1, 0.0, 0.0, 0.0],
+                  [0.3, 0.0, 0.2, 0.5, 0.7, 0.0],
+                  [0.0, 0.0, 0.0, 0.5, 0.3, 0.0],
+                  [0.0, 0.2, 0.3, 0.0, 0.0, 1.0]])
+    S0 = np.array([0.2, 0.5, 0.3, 0.0, 0.0, 0.0])
+    pi = an.stationary_distribution(P, S0=S0)
+    rng = np.random.default_rng(21)
+    N = 40_000
+    x = rng.choice(6, size=N, p=S0)
+    cum = np.cumsum(P, axis=0)
+    moving = np.flatnonzero(x < 3)
+    while moving.size:  # walk until every walker has left the transient states
+        u = rng.random(moving.size)
+        x[moving] = np.minimum((u[None, :] > cum[:, x[moving]]).sum(axis=0), 5)
+        moving = moving[x[moving] < 3]
+    into_pair = np.mean(x < 5)
+    se = math.sqrt(into_pair * (1 - into_pair) / N)
+    assert pi[3] + pi[4] == pytest.approx(into_pair, abs=5 * se)
+    # inside the pair {3, 4} the chain settles to its own stationary split 7/12, 5/12
+    assert pi[3:5] == pytest.approx(into_pair * np.array([7 / 12, 5 / 12]), abs=5 * se)
+    assert pi[:3] == pytest.approx(0.0, abs=1e-15)
+
+
+@pytest.mark.parametrize("q", [[1 / 3, 1 / 3, 1 / 3], [0.5, 0.3, 0.2]])
+def test_a_chain_that_forgets_its_start_in_one_step(q):
+    """P = q 1^T sends every cell to q in one step: slem = 0 and P^1 e_j = q exactly, while
+    P^0 e_j = e_j is not q, so both mixing times are exactly one step."""
+    P = np.tile(np.array(q)[:, None], (1, 3))
+    assert an.slem(P) == pytest.approx(0.0, abs=1e-12)
+    assert an.mixing_time(P, 0.01) == 1.0
+    assert an.mixing_time(P, 0.01, method="tv") == 1.0
