@@ -356,6 +356,8 @@ class ScheduleProblem:
             out.append(f"ramp: a step of {np.abs(d).max():g} rpm > {self.max_ramp:g}")
         if self.dwell > 1:
             runs = _run_lengths(rpm, atol)
+            if abs(rpm[0] - self.from_rpm) <= atol:
+                runs = runs[1:]  # holding the current speed is no change (as in _level_bnb)
             if len(runs) > 1 and min(runs[:-1]) < self.dwell:
                 out.append(f"dwell: a speed held {min(runs[:-1])} revolution(s) < {self.dwell}")
         return out

@@ -341,6 +341,11 @@ def test_cdi_summary_exposes_the_upward_bias_of_the_cdi():
     s = m.cdi_summary(0.95, 300, rng=0)
     assert s.value == pytest.approx(m.cdi)
     assert s.low <= s.median <= s.high
+    # the basic bootstrap reflects the interval about the estimate: 2 CDI - (high, low)
+    assert s.corrected == pytest.approx(2 * s.value - s.median)
+    assert s.corrected_low == pytest.approx(2 * s.value - s.high)
+    assert s.corrected_high == pytest.approx(2 * s.value - s.low)
+    assert s.corrected_low <= s.corrected <= s.corrected_high
     assert s.value > true and s.bias > 0
     assert abs(s.corrected - true) < abs(s.value - true)
     assert s.resolved < true < s.value
@@ -361,3 +366,36 @@ def test_paper_eq8_averages_per_step_fractions():
     rng = np.random.default_rng(14)
     perm = np.array([rng.permutation(6) for _ in range(30)])
     assert np.allclose(mk.paper_eq8(perm, 1), mk.estimate(perm, 1, mode="strided").P)
+
+
+def test_paper_eq8_skips_steps_in_which_a_cell_is_empty():
+    """Cell 0 is occupied at the start of steps 1 and 3 only: eq. 8 averages over those two.
+    Step 1: its particle moves to 1; step 2: cell 0 empty; step 3: its particle stays."""
+    traj = np.array([[0, 1],
+                     [1, 1],
+                     [1, 0],
+                     [2, 0]])
+    P8 = mk.paper_eq8(traj, 1)
+    assert P8[:, 0] == pytest.approx([1 / 2, 1 / 2, 0.0])
+    # cell 1 is occupied at every start: the mean of its three per-step fractions
+    per_step = [np.array([0.0, 1.0, 0.0]),   # step 1: the particle in 1 stays
+                np.array([0.5, 0.5, 0.0]),   # step 2: of two in 1, one goes to 0
+                np.array([0.0, 0.0, 1.0])]   # step 3: the one in 1 goes to 2
+    assert P8[:, 1] == pytest.approx(np.mean(per_step, axis=0))
+    assert P8[:, 2] == pytest.approx([0.0, 0.0, 1.0])  # never occupied at a start: self-loop
+    assert np.allclose(P8.sum(axis=0), 1.0)
+
+
+def _ck(error, noise):
+    k = np.arange(1, len(error) + 1)
+    z = np.zeros((len(error), 2, 2))
+    return mk.CKResult(k, z, z, np.asarray(error, float), np.asarray(error, float),
+                       np.asarray(noise, float), 1)
+
+
+def test_chapman_kolmogorov_decision_on_both_sides_of_twice_the_noise():
+    noise = [0.010, 0.020, 0.040]
+    assert _ck([0.019, 0.039, 0.079], noise).passed
+    assert _ck(2.0 * np.array(noise), noise).passed  # the threshold itself passes
+    assert not _ck([0.019, 0.041, 0.079], noise).passed  # one k above twice the noise
+    assert not _ck([0.021, 0.0, 0.0], noise).passed

@@ -472,3 +472,52 @@ def test_scp_between_identified_speeds(model):
     p = sch.make_problem(model, tgt, from_rpm=40.0, horizon=8, max_ramp=5.0, bounds=(41.0, 61.0))
     r = sch.solve_scp(p, raise_infeasible=False, max_iter=15)
     assert p.violations(r.rpm) == []
+
+
+def test_band_distance_counts_speeds_below_and_above_the_band(model, cataract):
+    p = sch.make_problem(model, cataract, from_rpm=80.0, horizon=3)
+    lo, hi = p.final_band
+    assert p.band_weight > 0
+    got = p.band_distance([lo - 5.0, 0.5 * (lo + hi), lo, hi, hi + 7.0])
+    assert got == pytest.approx([5.0, 0.0, 0.0, 0.0, 7.0])
+    assert np.all(p.relaxed(band_weight=0.0).band_distance([lo - 5.0, hi + 7.0]) == 0.0)
+    other = sch.make_problem(model, sch.distribution_target(model, model.stationary(200.0)),
+                             from_rpm=80.0, horizon=3)
+    assert np.all(other.band_distance([0.0, 500.0]) == 0.0)
+
+
+@st.composite
+def level_problems(draw):
+    """Small random level problems: 4-6 cells, 3 speeds, slowly mixing rotation-like P (a
+    permutation mixed with noise: states keep their differences for several revolutions, which
+    is what the dominance pruning has to bound), random start and target. Brute force over
+    3^5 schedules at most."""
+    seed = draw(st.integers(0, 2**32 - 1))
+    rng = np.random.default_rng(seed)
+    n = draw(st.integers(4, 6))
+    keep = draw(st.sampled_from([0.95, 1.0]))
+    Ps = []
+    for _ in range(3):
+        noise = rng.random((n, n)) ** 3
+        P = keep * np.eye(n)[rng.permutation(n)] + (1 - keep) * noise / noise.sum(axis=0)
+        Ps.append(P / P.sum(axis=0))
+    m = SpeedScheduledModel.from_matrices(np.array([40.0, 120.0, 200.0]), np.stack(Ps))
+    # concentrated targets and starts (small Dirichlet parameter) give errors of order 1, where
+    # the future costs of two nodes differ most (a loose dominance constant shows only there)
+    alpha = draw(st.sampled_from([0.1, 0.3]))
+    target = sch.distribution_target(m, rng.dirichlet(np.full(n, alpha)))
+    kw = dict(norm=draw(st.sampled_from(["l1", "sq"])), dwell=draw(st.sampled_from([1, 2])),
+              lam=draw(st.sampled_from([0.0, 1e-5, 1e-4])),
+              max_ramp=draw(st.sampled_from([None, 80.0])))
+    return sch.make_problem(m, target, from_rpm=float(draw(st.sampled_from([40.0, 200.0]))),
+                            horizon=draw(st.integers(4, 5)), S0=rng.dirichlet(np.full(n, alpha)),
+                            **kw)
+
+
+@settings(max_examples=100, deadline=None, derandomize=True)
+@given(level_problems())
+def test_level_search_matches_brute_force_on_random_problems(p):
+    r = sch.solve_milp(p, raise_infeasible=False)
+    cost, _ = brute_force(p, p.model.rpms)
+    assert r.converged
+    assert r.cost == pytest.approx(cost, rel=1e-9, abs=1e-15)

@@ -736,3 +736,19 @@ def test_build_with_startup_runs_and_simulate_from_rest(tmp_path, grid88, capsys
     capsys.readouterr()
     assert main(["surrogate", "simulate", str(plain), "--schedule", "80", "--from-rest"]) == 1
     assert "--startup" in capsys.readouterr().err
+
+
+def test_tv_distance_on_hand_made_distributions():
+    # disjoint supports: 1; half the mass moved: 0.5; identical: 0
+    assert tv_distance([1.0, 0.0, 0.0], [0.0, 0.5, 0.5]) == pytest.approx(1.0)
+    assert tv_distance([0.5, 0.5, 0.0, 0.0], [0.5, 0.0, 0.5, 0.0]) == pytest.approx(0.5)
+    assert tv_distance([0.25, 0.75], [0.25, 0.75]) == 0.0
+    # (K, n): one distance per row; (K, n, m): per row and column, over the cells (axis -2)
+    a = np.array([[0.6, 0.4], [1.0, 0.0]])
+    b = np.array([[0.4, 0.6], [0.0, 1.0]])
+    assert tv_distance(a, b) == pytest.approx([0.2, 1.0])
+    A = np.stack([a.T, b.T])  # (2, n=2, m=2)
+    B = np.stack([b.T, b.T])
+    assert tv_distance(A, B) == pytest.approx(np.array([[0.2, 1.0], [0.0, 0.0]]))
+    with pytest.raises(ValidationError, match="equal shapes"):
+        tv_distance([1.0, 0.0], [1.0, 0.0, 0.0])
