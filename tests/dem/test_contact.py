@@ -37,6 +37,10 @@ BETA = damping_coefficient(0.5)
 MU, MUR, DT = 0.3, 0.05, 2e-5
 
 
+def _py(kernel):
+    return getattr(kernel, "py_func", kernel)
+
+
 def _field(blk, f, values):
     blk[f * BLOCK:f * BLOCK + values.shape[0]] = values
 
@@ -68,8 +72,9 @@ def random_contacts(rng, n=BLOCK):
 @pytest.mark.parametrize("rolling", [True, False])
 def test_block_and_scalar_contact_law_agree(rolling):
     k = make_force_kernels(rolling, True)
-    closure = inspect.getclosurevars(k.pair_forces.py_func).nonlocals
-    block = inspect.getclosurevars(closure["_contacts"].py_func).nonlocals["_block_contacts"]
+    # the Python functions behind the kernels (the kernels themselves under NUMBA_DISABLE_JIT)
+    closure = inspect.getclosurevars(_py(k.pair_forces)).nonlocals
+    block = inspect.getclosurevars(_py(closure["_contacts"])).nonlocals["_block_contacts"]
     rng = np.random.default_rng(11)
     c = random_contacts(rng)
     rstar = c["ri"] * c["rj"] / (c["ri"] + c["rj"])
