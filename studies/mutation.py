@@ -323,19 +323,21 @@ def _op_symbol(op) -> str:
 
 
 def mutants_of(path: Path, root: Path = ROOT) -> list[Mutant]:
-    """Every mutant of one file, in source order."""
+    """Every mutation site of one file, in source order (see :func:`valid`)."""
     source = path.read_text()
     rel = path.resolve().relative_to(root).as_posix()
     c = _Collector(source, rel)
     c.visit(ast.parse(source))
-    out = []
-    for m in c.out:
-        try:  # a replacement must leave valid Python (e.g. not break a decorator's syntax)
-            ast.parse(m.apply(source))
-        except SyntaxError:
-            continue
-        out.append(m)
-    return sorted(out, key=lambda m: (m.start, m.operator, m.mutated))
+    return sorted(c.out, key=lambda m: (m.start, m.operator, m.mutated))
+
+
+def valid(m: Mutant, source: str) -> bool:
+    """Whether the mutant is still Python (a text replacement can break the syntax)."""
+    try:
+        ast.parse(m.apply(source))
+    except SyntaxError:
+        return False
+    return True
 
 
 def module_files(spec: str, root: Path = ROOT) -> list[Path]:
@@ -593,12 +595,18 @@ def main(argv=None) -> int:
         tests = (["tests"] if args.suite == "default"
                  else overrides.get(spec) or default_tests(spec))
         muts = [m for f in files for m in mutants_of(f) if m.operator in args.operators]
-        chosen = muts
-        if args.sample is not None and args.sample < len(muts):
-            # a shuffle cut at N: the sample of N is part of the sample of any larger N
-            order = list(muts)
+        texts = {f.relative_to(ROOT).as_posix(): f.read_text() for f in files}
+        # a shuffle cut at N: the sample of N is part of the sample of any larger N
+        order = list(muts)
+        if args.sample is not None:
             random.Random(f"{args.seed}:{spec}").shuffle(order)
-            chosen = sorted(order[:args.sample], key=lambda m: (m.path, m.start))
+        chosen = []
+        for m in order:
+            if args.sample is not None and len(chosen) == args.sample:
+                break
+            if valid(m, texts[m.path]):
+                chosen.append(m)
+        chosen.sort(key=lambda m: (m.path, m.start))
         plans.append((spec, rel_files, tests, muts, chosen))
     if args.list:
         for spec, _, tests, muts, chosen in plans:

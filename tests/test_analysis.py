@@ -381,3 +381,43 @@ def test_a_chain_that_forgets_its_start_in_one_step(q):
     assert an.slem(P) == pytest.approx(0.0, abs=1e-12)
     assert an.mixing_time(P, 0.01) == 1.0
     assert an.mixing_time(P, 0.01, method="tv") == 1.0
+
+
+def test_mixing_time_is_infinite_without_a_unique_limit_or_within_k_max():
+    two = np.kron(np.eye(2), np.full((2, 2), 0.5))  # two closed classes of two cells
+    assert an.mixing_time(two) == math.inf
+    assert an.mixing_time(two, method="tv") == math.inf
+    # TV from the worse start of a two-state chain p = q = 0.01: 0.5 * 0.98^k > 1e-3 for k = 5
+    slow = np.array([[0.99, 0.01], [0.01, 0.99]])
+    assert an.mixing_time(slow, 1e-3, method="tv", k_max=5) == math.inf
+    assert an.mixing_time(slow, 0.4, method="tv") == 12  # 0.5 * 0.98^k <= 0.4 from k = 12
+
+
+def test_identity_has_no_unique_stationary_distribution():
+    assert an.stationary_distribution(np.eye(1)) == pytest.approx([1.0])
+    with pytest.raises(ValidationError, match="3 isolated states"):
+        an.stationary_distribution(np.eye(3))
+    assert an.slem(np.eye(3)) == 0.0  # no visited cell: nothing to forget
+
+
+def test_singular_values_of_the_flip():
+    flip = np.array([[0.0, 1.0], [1.0, 0.0]])
+    assert an.singular_values(flip) == pytest.approx([2.0, 0.0], abs=1e-14)
+
+
+@pytest.mark.parametrize("call, match", [
+    (lambda: an.cdi(np.array([[1.0 + 0j]])), "real matrix"),
+    (lambda: an.cdi_many(np.eye(2)), r"\(m, n, n\)"),
+    (lambda: an.cdi_many(np.full((1, 2, 2), np.nan)), "NaN"),
+    (lambda: an.mixing_time(np.eye(2), 1.5), "tol = 1.5"),
+    (lambda: an.mixing_time(np.eye(2), method="fast"), "method = 'fast'"),
+    (lambda: an.check_distribution([0.0, 0.0], 2), "sums to 0"),
+    (lambda: an.check_distribution([0.5, 0.6], 2), "sums to 1.1"),
+    (lambda: an.matrix_power(np.eye(2), -1), "k = -1"),
+    (lambda: an.matrix_power(np.eye(2), True), "k = True"),
+    (lambda: an.regime_guess("fast"), "cdi = 'fast'"),
+    (lambda: an.regime_guess(1.0, -5.0), "rpm = -5.0"),
+])
+def test_bad_arguments_are_named(call, match):
+    with pytest.raises(ValidationError, match=match):
+        call()

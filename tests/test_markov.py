@@ -399,3 +399,75 @@ def test_chapman_kolmogorov_decision_on_both_sides_of_twice_the_noise():
     assert _ck(2.0 * np.array(noise), noise).passed  # the threshold itself passes
     assert not _ck([0.019, 0.041, 0.079], noise).passed  # one k above twice the noise
     assert not _ck([0.021, 0.0, 0.0], noise).passed
+
+
+def test_model_properties_of_a_two_cell_chain_by_hand():
+    # counts C[to, from]: from 0: 3 stay, 1 to cell 1; from 1: 2 to cell 0, 2 stay; cell 2 idle
+    C = np.array([[3, 2, 0], [1, 2, 0], [0, 0, 0]])
+    m = mk.estimate_from_counts(C, lag=1, samples_per_revolution=2, rpm=90.0)
+    P = np.array([[0.75, 0.5, 0.0], [0.25, 0.5, 0.0], [0.0, 0.0, 1.0]])
+    assert m.P == pytest.approx(P)
+    assert m.to_row_stochastic() == pytest.approx(P.T)
+    assert m.active.tolist() == [0, 1] and m.visited.tolist() == [True, True, False]
+    assert m.lag_revolutions == 0.5 and m.n_transitions == 8
+    # stationary of the pair: pi0 * 0.25 = pi1 * 0.5, so (2/3, 1/3); the idle cell is left out
+    assert m.stationary == pytest.approx([2 / 3, 1 / 3, 0.0])
+    # eigenvalues 1, 1 (idle cell), 0.25 (trace 1.25 of the pair); P - I singular values
+    assert m.eigen.r == pytest.approx([1.0, 1.0, 0.25])
+    sigma, _ = m.spatial
+    assert sigma == pytest.approx(np.linalg.svd(P - np.eye(3), compute_uv=False))
+    assert "3 cells (2 visited)" in m.summary() and "rpm 90" in m.summary()
+    # posterior one matrix at a time equals the batched form for the same seed
+    one = m.posterior(lambda S: S[0, 0], n=5, rng=3)
+    many = m.posterior(lambda S: S[:, 0, 0], n=5, rng=3, batched=True)
+    assert one == pytest.approx(many)
+    lo, hi = m.credible_interval(lambda S: S[0, 0], 0.9, n=400, rng=4)
+    assert lo < 0.75 < hi
+    empty = mk.estimate_from_counts(np.zeros((2, 2)), lag=1, samples_per_revolution=1)
+    assert empty.noise_radius() == 0.0 and empty.cdi_samples(3).tolist() == [0.0, 0.0, 0.0]
+    assert np.array_equal(empty.sample_P(2)[1], np.eye(2))
+
+
+@pytest.mark.parametrize("call, match", [
+    (lambda: mk.estimate([[-1, -1]], 1, n_cells=None), "no cell index"),
+    (lambda: mk.estimate([[0], [1]], 1, n_cells=0), "n_cells = 0"),
+    (lambda: mk.estimate([[0]], 1), "at least lag"),
+    (lambda: mk.estimate([[0], [1]], 1, n_cells=2, grid=CellGrid.paper(0.1)), "disagrees"),
+    (lambda: mk.estimate_from_counts(np.ones((2, 3)), lag=1, samples_per_revolution=1),
+     "square"),
+    (lambda: mk.TransitionModel(np.eye(2), np.eye(3), [True] * 2, 1, 1), "counts has shape"),
+    (lambda: mk.TransitionModel(np.eye(2), np.eye(2), [True] * 3, 1, 1), "visited"),
+    (lambda: mk.TransitionModel(np.eye(2), np.eye(2), [True] * 2, 1, 0),
+     "samples_per_revolution = 0"),
+    (lambda: mk.TransitionModel(np.eye(2), np.eye(2), [True] * 2, 1, 1, mode="x"), "mode"),
+    (lambda: mk.TransitionModel(np.eye(2), np.eye(2), [True] * 2, 1, 1,
+                                count_correction="x"), "count_correction"),
+    (lambda: mk.TransitionModel(np.eye(2), np.eye(2), [True] * 2, 1, 1, prior=-1.0), "prior"),
+    (lambda: mk.TransitionModel(np.eye(2), np.eye(2), [True] * 2, 1, 1,
+                                effective_counts=np.eye(3)), "effective_counts"),
+    (lambda: mk.TransitionModel(np.ones(2), np.eye(2), [True] * 2, 1, 1), "square"),
+    (lambda: mk.check_stochastic(np.ones(3)), "square"),
+    (lambda: mk.estimate_from_counts(np.eye(2), lag=1, samples_per_revolution=1).sample_P(0),
+     "n = 0"),
+    (lambda: mk.estimate_from_counts(np.eye(2), lag=1, samples_per_revolution=1).posterior(
+        np.sum, 0), "n = 0"),
+    (lambda: mk.estimate_from_counts(np.eye(2), lag=1, samples_per_revolution=1)
+     .credible_interval(np.sum, 1.0), "level"),
+    (lambda: mk.estimate_from_counts(np.eye(2), lag=1, samples_per_revolution=1)
+     .cdi_interval(0.0), "level"),
+    (lambda: mk.estimate_from_counts(np.eye(2), lag=1, samples_per_revolution=1)
+     .cdi_summary(2.0), "level"),
+    (lambda: mk.chapman_kolmogorov([[0], [1]], 1, 0), "k_max = 0"),
+    (lambda: mk.chapman_kolmogorov([[0], [1], [0]], 1, 3), "k_max \\* lag"),
+])
+def test_bad_arguments_are_named(call, match):
+    with pytest.raises(ValidationError, match=match):
+        call()
+
+
+def test_float_and_one_dimensional_cell_trajectories_are_accepted():
+    one_particle = [0, 1, 1, 0]
+    as_float = np.array([[0.0], [1.0], [1.0], [0.0]])
+    a = mk.count_transitions(one_particle, 1)
+    assert np.array_equal(a, mk.count_transitions(as_float, 1))
+    assert a.tolist() == [[0, 1], [1, 1]]  # 0->1, 1->1, 1->0
