@@ -240,3 +240,60 @@ def test_end_wall_drags_a_particle_along_its_motion(side):
     assert ft < scene.drum.wall_friction * fn
     np.testing.assert_allclose(a["frc"][:, 0], [0.0, ft, fn if side == 0 else -fn],
                                rtol=1e-9, atol=1e-12 * fn)
+
+
+def test_pair_contact_with_the_scene_parameters_by_hand():
+    """Two equal particles touching along x, i sliding past j along +y: the pair kernel with
+    the scene's parameter vector gives Hertz repulsion and a tangential force against the
+    sliding, of the textbook E*, G* and damping (R* = r/2, m* = m/2)."""
+    from drumctl.dem.contact import make_params
+    from drumctl.scene import Scene
+
+    scene = Scene()
+    mat = scene.material
+    prm = make_params(scene, skin=3e-4)
+    r, delta, u, dt = 1.5e-3, 2e-5, 1e-3, 1e-6
+    m = 2500.0 * 4.0 / 3.0 * math.pi * r**3
+    pos = np.array([[0.0, 2 * r - delta], [0.0, 0.0], [0.006, 0.006]])
+    vel = np.array([[0.0, 0.0], [u, 0.0], [0.0, 0.0]])
+    z2 = np.zeros((3, 2))
+    frc, trq = z2.copy(), z2.copy()
+    k = make_force_kernels(False, True)
+    worst = k.pair_forces(pos, vel, z2.copy(), np.full(2, r), np.full(2, m),
+                          np.array([0, 1, 1]), np.array([1]), np.zeros((1, 3)),
+                          np.zeros(1, np.int64), np.zeros(1, np.int64), new_block(), frc, trq,
+                          prm, dt)
+    args = (mat.youngs_modulus, mat.poisson_ratio, mat.youngs_modulus, mat.poisson_ratio)
+    E, G = textbook_estar(*args), textbook_gstar(*args)
+    rstar, mstar = r / 2, m / 2
+    fn = 4.0 / 3.0 * E * math.sqrt(rstar) * delta**1.5
+    st = 8.0 * G * math.sqrt(rstar * delta)
+    ft = (st * dt + 2.0 * math.sqrt(5.0 / 6.0) * textbook_beta(mat.restitution)
+          * math.sqrt(st * mstar)) * u
+    assert ft < mat.friction * fn  # sticking
+    np.testing.assert_allclose(frc[:, 0], [-fn, -ft, 0.0], rtol=1e-9, atol=1e-12 * fn)
+    np.testing.assert_allclose(frc[:, 1], [fn, ft, 0.0], rtol=1e-9, atol=1e-12 * fn)
+    # both particles are turned alike by the friction pair: r n x F_t on i, (-r n) x (-F_t)
+    np.testing.assert_allclose(trq[2], [-r * ft, -r * ft], rtol=1e-9)
+    assert worst == pytest.approx(delta / r, rel=1e-6)
+
+
+def test_rolling_resistance_at_the_drum_wall_by_hand():
+    """A particle pressed into the cylinder at +x spinning about the normal (x): its contact
+    point does not slide, so the only torque is the rolling resistance
+    -mu_r R* Fn_elastic w / |w|, with R* = r and the wall's mu_r."""
+    from drumctl.dem.contact import P_DRUM_R, make_params
+    from drumctl.scene import Scene
+
+    scene = Scene().updated(material={"rolling_friction": 0.02})
+    mat = scene.material
+    prm = make_params(scene, skin=3e-4)
+    delta, spin = 2e-5, 30.0
+    a, r, _ = _one_particle([prm[P_DRUM_R] - 1.5e-3 + delta, 0.0, 0.006])
+    a["omg"][0, 0] = spin
+    _wall_call(make_force_kernels(True, True), a, prm, 0.0, 1e-6)
+    args = (mat.youngs_modulus, mat.poisson_ratio, mat.youngs_modulus, mat.poisson_ratio)
+    fel = 4.0 / 3.0 * textbook_estar(*args) * math.sqrt(r) * delta**1.5
+    np.testing.assert_allclose(a["trq"][:, 0], [-0.02 * r * fel, 0.0, 0.0], rtol=1e-9,
+                               atol=1e-15)
+    np.testing.assert_allclose(a["frc"][:, 0], [-fel, 0.0, 0.0], rtol=1e-9, atol=1e-12 * fel)
