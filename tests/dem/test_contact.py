@@ -214,6 +214,25 @@ def test_drum_wall_drags_a_particle_along_its_motion(wall_w):
     np.testing.assert_allclose(a["trq"][:, 0], [0.0, 0.0, r * math.copysign(ft, wall_w)],
                                rtol=1e-9, atol=1e-15)
     assert worst == pytest.approx(delta / r, rel=1e-6)
+    # the threaded wall kernel: same force, same overlap
+    b = _one_particle([R - 1.5e-3 + delta, 0.0, 0.006])[0]
+    w_t = k.wall_forces_parallel(b["pos"], b["vel"], b["omg"], b["radius"], b["mass"],
+                                 b["hist_c"], b["hist_lo"], b["hist_hi"], b["frc"], b["trq"],
+                                 prm, wall_w, dt, np.zeros(2))
+    assert w_t == worst and np.array_equal(b["frc"], a["frc"])
+
+
+def test_end_wall_without_contact_clears_the_spring():
+    from drumctl.dem.contact import make_params
+    from drumctl.scene import Scene
+
+    prm = make_params(Scene(), skin=3e-4)
+    a, _, _ = _one_particle([0.0, 0.0, 0.005])
+    a["hist_lo"][:] = 1e-6
+    got = make_force_kernels(False, False).plane_forces(
+        0, 0, a["pos"], a["vel"], a["omg"], a["radius"], a["mass"], a["hist_lo"], a["frc"],
+        a["trq"], prm, 1.0, 1e-6)
+    assert got == 0.0 and not a["hist_lo"].any() and not a["frc"].any()
 
 
 @pytest.mark.parametrize("side", [0, 1])
@@ -297,3 +316,81 @@ def test_rolling_resistance_at_the_drum_wall_by_hand():
     np.testing.assert_allclose(a["trq"][:, 0], [-0.02 * r * fel, 0.0, 0.0], rtol=1e-9,
                                atol=1e-15)
     np.testing.assert_allclose(a["frc"][:, 0], [-fel, 0.0, 0.0], rtol=1e-9, atol=1e-12 * fel)
+
+
+def _hand_pair_law(n, delta, vc, w_rel, ri, rj, mi, mj, E, G, e, mur, dt):
+    """The contact law written out for the first step of a sticking contact (no spring yet):
+    F_i = -(4/3 E* sqrt(R*) d^1.5 + gamma_n v_n) n - (S_t dt + gamma_t) v_t, and the torques
+    r n x F_t +- M_r with M_r = -mu_r R* Fn_el w / |w|."""
+    rstar, mstar = ri * rj / (ri + rj), mi * mj / (mi + mj)
+    b = 2.0 * math.sqrt(5.0 / 6.0) * textbook_beta(e)
+    vn = vc @ n
+    vt = vc - vn * n
+    fel = 4.0 / 3.0 * E * math.sqrt(rstar) * delta**1.5
+    sn, st = 2.0 * E * math.sqrt(rstar * delta), 8.0 * G * math.sqrt(rstar * delta)
+    fn = fel + b * math.sqrt(sn * mstar) * vn
+    ft = -(st * dt + b * math.sqrt(st * mstar)) * vt
+    mr = -mur * rstar * fel * w_rel / np.linalg.norm(w_rel)
+    return -fn * n + ft, ri * np.cross(n, ft) + mr, rj * np.cross(n, ft) - mr, fn, ft
+
+
+def test_several_pair_contacts_in_one_block_by_hand():
+    """Five pairs of unequal particles, each in contact along its own direction, with sliding,
+    approach, spins and rolling resistance, evaluated in one call of the pair kernel (so that
+    every lane of the block is used, not only the first) with the scene's parameter vector."""
+    from drumctl.dem.contact import make_params
+    from drumctl.scene import Scene
+
+    scene = Scene().updated(material={"rolling_friction": 0.02})
+    mat = scene.material
+    prm = make_params(scene, skin=3e-4)
+    rng = np.random.default_rng(5)
+    P = 5
+    n_all, pos, vel, omg, radius = [], np.zeros((3, 2 * P)), np.zeros((3, 2 * P)), \
+        np.zeros((3, 2 * P)), np.zeros(2 * P)
+    for p in range(P):
+        ri, rj = rng.uniform(1e-3, 2e-3, 2)
+        n = rng.normal(size=3)
+        n /= np.linalg.norm(n)
+        delta = rng.uniform(1e-5, 3e-5)
+        ci = np.array([0.02 * (p - 2), 0.01 * (p % 2), 0.008])
+        pos[:, 2 * p], pos[:, 2 * p + 1] = ci, ci + (ri + rj - delta) * n
+        vel[:, 2 * p] = rng.normal(scale=1e-4, size=3)
+        omg[:, 2 * p], omg[:, 2 * p + 1] = rng.normal(scale=0.1, size=(2, 3))
+        radius[2 * p], radius[2 * p + 1] = ri, rj
+        n_all.append((n, delta))
+    mass = 2500.0 * 4.0 / 3.0 * math.pi * radius**3
+    start = np.repeat(np.arange(P + 1), 2)[1:2 * P + 2]  # row 2p holds j = 2p + 1
+    nbr = 2 * np.arange(P) + 1
+    frc, trq = np.zeros((3, 2 * P)), np.zeros((3, 2 * P))
+    dt = 1e-6
+    k = make_force_kernels(True, True)
+    worst = k.pair_forces(pos, vel, omg, radius, mass, start, nbr, np.zeros((P, 3)),
+                          np.zeros(P, np.int64), np.zeros(P, np.int64), new_block(), frc, trq,
+                          prm, dt)
+    # the largest overlap over the bed's smallest radius (the scene's, in prm)
+    assert worst == pytest.approx(max(d for _, d in n_all) / scene.particles.radius, rel=1e-9)
+    for T in (2, 3):  # the threaded kernel splits the list and adds the same forces
+        f_t, t_t = np.zeros((3, 2 * P)), np.zeros((3, 2 * P))
+        w_t = k.pair_forces_parallel(
+            pos, vel, omg, radius, mass, start, nbr, np.zeros((P, 3)), np.zeros(P, np.int64),
+            np.zeros(P, np.int64), np.stack([new_block()] * T), np.zeros((T - 1, 3, 2 * P)),
+            np.zeros((T - 1, 3, 2 * P)), np.zeros(T), f_t, t_t, prm, dt)
+        assert w_t == pytest.approx(worst, rel=1e-12)
+        np.testing.assert_allclose(f_t, frc, rtol=1e-12, atol=1e-12 * np.abs(frc).max())
+        np.testing.assert_allclose(t_t, trq, rtol=1e-12, atol=1e-12 * np.abs(trq).max())
+    args = (mat.youngs_modulus, mat.poisson_ratio, mat.youngs_modulus, mat.poisson_ratio)
+    E, G = textbook_estar(*args), textbook_gstar(*args)
+    for p, (n, delta) in enumerate(n_all):
+        i, j = 2 * p, 2 * p + 1
+        vc = vel[:, i] - vel[:, j] + np.cross(radius[i] * omg[:, i] + radius[j] * omg[:, j], n)
+        f, ti, tj, fn, ft = _hand_pair_law(n, delta, vc, omg[:, i] - omg[:, j], radius[i],
+                                           radius[j], mass[i], mass[j], E, G, mat.restitution,
+                                           0.02, dt)
+        assert np.linalg.norm(ft) < mat.friction * abs(fn)  # sticking
+        scale = np.abs(f).max()
+        np.testing.assert_allclose(frc[:, i], f, rtol=0, atol=1e-9 * scale, err_msg=f"pair {p}")
+        np.testing.assert_allclose(frc[:, j], -f, rtol=0, atol=1e-9 * scale)
+        tscale = np.abs(ti).max() + np.abs(tj).max()
+        np.testing.assert_allclose(trq[:, i], ti, rtol=0, atol=1e-9 * tscale)
+        np.testing.assert_allclose(trq[:, j], tj, rtol=0, atol=1e-9 * tscale)
