@@ -58,11 +58,19 @@ DEFAULT_MODULES = ("drumctl/dem/contact.py", "drumctl/dem/integrate.py", "drumct
                    "drumctl/analysis.py", "drumctl/surrogate.py", "drumctl/schedule.py",
                    "drumctl/cells.py")
 
-# Tests beyond the mirrored test file (tests/<sub>/test_<name>.py). DEM tests listed here are
-# the ones that stay short with the kernels run as Python (NUMBA_DISABLE_JIT=1).
+# Tests beyond the mirrored test file (tests/<sub>/test_<name>.py). The DEM modules run their
+# kernels as Python (NUMBA_DISABLE_JIT=1), where a drum run takes minutes: they get the
+# impact tests that stay short that way (one impact each, about a second). Left out: the
+# restitution sweep (20 impacts; the damping constant has its own test in test_contact) and
+# the unequal spheres (2000 steps per contact; R* and m* per pair are checked in test_contact).
+_IMPACT = "tests/dem/test_impact.py::"
+_SHORT_IMPACTS = tuple(_IMPACT + name for name in (
+    "test_1_elastic_normal_impact_of_two_spheres", "test_2_elastic_sphere_wall_impact",
+    "test_3_restitution_does_not_depend_on_speed", "test_4_oblique_impact_gross_sliding",
+    "test_sticking_impact_rolls_less_than_the_sliding_formula"))
 EXTRA_TESTS = {
-    "drumctl/dem/contact.py": ("tests/dem/test_impact.py",),
-    "drumctl/dem/integrate.py": ("tests/dem/test_impact.py", "tests/dem/test_contact.py"),
+    "drumctl/dem/contact.py": _SHORT_IMPACTS,
+    "drumctl/dem/integrate.py": _SHORT_IMPACTS,
 }
 
 OPERATORS = ("binop", "drop-term", "compare", "number", "bool", "negate-condition", "unary",
@@ -361,7 +369,7 @@ def default_tests(spec: str, root: Path = ROOT) -> list[str]:
     cands = [Path("tests", *parts[:-1], f"test_{parts[-1]}.py"), Path("tests", *parts)]
     found = [c.as_posix() for c in cands if (root / c).exists()]
     for extra in EXTRA_TESTS.get(rel.as_posix(), ()):
-        if (root / extra).exists() and extra not in found:
+        if (root / extra.split("::")[0]).exists() and extra not in found:
             found.append(extra)
     return found or ["tests"]
 
@@ -570,6 +578,9 @@ def parse_args(argv=None):
                     help="auto: NUMBA_DISABLE_JIT=1 for modules under dem/, compiled elsewhere")
     ap.add_argument("--json", type=Path, default=None, help="write every outcome here")
     ap.add_argument("--list", action="store_true", help="only count and list the mutants")
+    ap.add_argument("--rerun", type=Path, default=None, metavar="JSON",
+                    help="run only the mutants that survived in this earlier --json output "
+                         "(after adding tests; the others stay as they were there)")
     args = ap.parse_args(argv)
     if args.sample is not None and args.sample < 1:
         ap.error(f"--sample {args.sample}: a positive number of mutants is required")
@@ -588,6 +599,11 @@ def main(argv=None) -> int:
         if not paths:
             raise SystemExit(f"--tests {item!r}: MODULE=PATH[,PATH] is required")
         overrides[mod] = paths.split(",")
+    alive = set()
+    if args.rerun is not None:
+        earlier = json.loads(args.rerun.read_text())
+        alive = {o["ident"] for mod in earlier["modules"] for o in mod["outcomes"]
+                 if o["status"] in ("survived", "uncovered")}
     plans = []
     for spec in args.modules:
         files = module_files(spec)
@@ -607,6 +623,8 @@ def main(argv=None) -> int:
             if valid(m, texts[m.path]):
                 chosen.append(m)
         chosen.sort(key=lambda m: (m.path, m.start))
+        if args.rerun is not None:
+            chosen = [m for m in chosen if m.ident in alive]
         plans.append((spec, rel_files, tests, muts, chosen))
     if args.list:
         for spec, _, tests, muts, chosen in plans:

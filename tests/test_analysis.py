@@ -290,6 +290,7 @@ def test_regime_bands_and_guess():
     assert an.regime_guess(1.0, 200) == "cataracting"
     assert an.regime_guess(0.01, 200) == "centrifuging"
     assert an.regime_guess(0.01, 260) == "centrifuging"
+    assert an.regime_guess(0.0, 200) == "centrifuging"  # CDI 0: a bed turning as a solid
     assert an.regime_guess(1.0, 260) == "cataracting"
     assert an.regime_guess(1.0, 70, big) == "cascading"
     regime, why = an.regime_guess(1.0, 40, explain=True)

@@ -222,6 +222,20 @@ def test_drum_wall_drags_a_particle_along_its_motion(wall_w):
     assert w_t == worst and np.array_equal(b["frc"], a["frc"])
 
 
+def test_walls_clear_the_springs_of_contacts_that_ended():
+    from drumctl.dem.contact import make_params
+    from drumctl.scene import Scene
+
+    prm = make_params(Scene(), skin=3e-4)
+    a, _, _ = _one_particle([0.01, 0.0, 0.008])  # inside the drum, touching nothing
+    for h in ("hist_c", "hist_lo", "hist_hi"):
+        a[h][:] = 1e-6
+    assert _wall_call(make_force_kernels(False, False), a, prm, 1.0, 1e-6) == 0.0
+    for h in ("hist_c", "hist_lo", "hist_hi"):
+        assert not a[h].any(), h
+    assert not a["frc"].any() and not a["trq"].any()
+
+
 def test_end_wall_without_contact_clears_the_spring():
     from drumctl.dem.contact import make_params
     from drumctl.scene import Scene
