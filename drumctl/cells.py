@@ -76,6 +76,8 @@ class CellGrid:
         object.__setattr__(self, "shape", shape)
         if self.kind in ("square", "polar") and len(shape) != 2:
             raise ValidationError(f"shape = {self.shape!r}; a {self.kind} grid needs two counts")
+        for i, count in enumerate(shape):
+            _check_count(f"shape[{i}]", count)  # a zero count would divide by zero below
         if self.kind == "polygons" and not self.polygons:
             raise ValidationError("polygons is empty; a polygon grid needs at least one cell")
         if self.n_cells < 1:

@@ -171,3 +171,41 @@ def test_grid_from_spec():
     assert CellGrid.from_spec("square:6x4", 0.1) == CellGrid.square(0.1, 6, 4)
     with pytest.raises(ValidationError, match="grid = 'hex'"):
         CellGrid.from_spec("hex", 0.1)
+
+
+def test_descriptions_name_the_grid():
+    assert str(CellGrid.paper(D)) == "paper: 10x10 square grid, 88 cells, drum diameter 0.1 m"
+    assert CellGrid.polar(D, 3, 8).description == (
+        "polar3x8: 3 rings x 8 sectors polar grid, 24 cells, drum diameter 0.1 m")
+    one = CellGrid.from_polygons(D, [[(-R, -R), (R, -R), (R, R), (-R, R)]], name="box")
+    assert one.description == "box: polygon grid, 1 cells, drum diameter 0.1 m"
+
+
+def test_polygon_cells_keep_their_outline_area_and_centroid():
+    # a 2 cm x 1 cm rectangle off centre, and a triangle: areas and centroids by hand
+    rect = [(0.0, 0.0), (0.02, 0.0), (0.02, 0.01), (0.0, 0.01)]
+    tri = [(-0.03, 0.0), (0.0, 0.0), (0.0, -0.03)]
+    g = CellGrid.from_polygons(D, [rect, tri])
+    assert g.areas == pytest.approx([2e-4, 4.5e-4])
+    assert g.centres == pytest.approx(np.array([[0.01, 0.005], [-0.01, -0.01]]))
+
+
+@pytest.mark.parametrize("bad, match", [
+    (lambda: CellGrid("square", D, (10,)), "two counts"),
+    (lambda: CellGrid("polygons", D), "polygons is empty"),
+    (lambda: CellGrid.from_polygons(D, [[(0, 0), (np.nan, 0), (0, 1)]]), "non-finite"),
+    (lambda: CellGrid("square", D, (0, 5)), r"shape\[0\] = 0"),
+])
+def test_bad_grids_are_named(bad, match):
+    with pytest.raises(ValidationError, match=match):
+        bad()
+
+
+def test_damaged_grid_in_a_file_is_reported(tmp_path):
+    from drumctl.errors import StoreError
+
+    with h5py.File(tmp_path / "g.h5", "w") as fh:
+        CellGrid.paper(D).to_h5(fh.create_group("g"))
+        del fh["g"].attrs["cell_grid_shape"]
+    with h5py.File(tmp_path / "g.h5", "r") as fh, pytest.raises(StoreError, match="damaged"):
+        CellGrid.from_h5(fh["g"])
