@@ -42,7 +42,7 @@ import os
 import random
 import re
 import shutil
-import subprocess
+import signal
 import sys
 import tempfile
 import threading
@@ -85,6 +85,7 @@ _CMP_SWAP = {ast.Lt: (ast.LtE, ast.Gt), ast.LtE: (ast.Lt, ast.GtE), ast.Gt: (ast
              ast.Is: (ast.IsNot,), ast.IsNot: (ast.Is,), ast.In: (ast.NotIn,),
              ast.NotIn: (ast.In,)}
 _AUG_SWAP = {ast.Add: ast.Sub, ast.Sub: ast.Add, ast.Mult: ast.Div, ast.Div: ast.Mult}
+_FORK_LOCK = threading.Lock()
 _JIT_NAMES = ("njit", "jit", "kernel", "factory_njit", "vectorize", "stencil")
 
 
@@ -412,6 +413,60 @@ class ModuleReport:
         return (c["killed"] + c["error"] + c["timeout"]) / run if run else float("nan")
 
 
+# Imported once by the study and inherited by every forked test run (the third-party imports
+# take longer than most mutants' tests); drumctl itself is never imported here.
+PRELOAD = ("numpy", "scipy.linalg", "scipy.sparse.csgraph", "scipy.special", "numba", "h5py",
+           "matplotlib", "hypothesis", "pytest", "pytest_cov", "coverage", "cvxpy", "control",
+           "tqdm")
+
+
+def preload() -> None:
+    import importlib
+
+    # one thread per test run, and a backend that opens no window, before numpy and matplotlib
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
+    os.environ["MPLBACKEND"] = "Agg"
+    for name in PRELOAD:
+        try:
+            importlib.import_module(name)
+        except ImportError:
+            pass
+    assert not any(m == "drumctl" or m.startswith("drumctl.") for m in sys.modules)
+
+
+def _forked_pytest(cwd: Path, args: list[str], nojit: bool, log: Path) -> int:
+    """In the child: run pytest on the copy and return its exit code (never returns)."""
+    code = 3
+    try:
+        fd = os.open(log, os.O_WRONLY | os.O_CREAT | os.O_TRUNC)
+        os.dup2(fd, 1)
+        os.dup2(fd, 2)
+        # fresh stream objects: a parent thread may have held the old ones' locks at the fork
+        sys.stdout = open(1, "w", buffering=1, closefd=False)
+        sys.stderr = open(2, "w", buffering=1, closefd=False)
+        sys.dont_write_bytecode = True  # see Workspace.write
+        os.chdir(cwd)
+        sys.path.insert(0, str(cwd))
+        os.environ["PYTHONPATH"] = str(cwd)
+        import numba
+
+        # read when a function is decorated, so setting it before drumctl is imported works
+        numba.config.DISABLE_JIT = bool(nojit)
+        numba.config.CACHE_DIR = str(cwd / ".numba_cache")
+        import pytest
+
+        code = int(pytest.main(args))
+    except BaseException:  # noqa: BLE001 - anything the child raises ends it with an error code
+        import traceback
+
+        traceback.print_exc()
+    finally:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+
+
 class Workspace:
     """A private copy of the package and tests in which mutants are written and run."""
 
@@ -422,30 +477,45 @@ class Workspace:
             shutil.copytree(root / name, self.dir / name, ignore=ignore)
         shutil.copy2(root / "pyproject.toml", self.dir / "pyproject.toml")
 
-    def env(self, nojit: bool) -> dict:
-        env = dict(os.environ, PYTHONPATH=str(self.dir), MPLBACKEND="Agg",
-                   NUMBA_CACHE_DIR=str(self.dir / ".numba_cache"), PYTHONDONTWRITEBYTECODE="1")
-        env.pop("NUMBA_DISABLE_JIT", None)
-        if nojit:
-            env["NUMBA_DISABLE_JIT"] = "1"
-        return env
+    def write(self, rel: str, text: str) -> None:
+        """Write a file of the copy with a modification time never used before.
+
+        Python's bytecode cache and numba's kernel cache tell a changed source by its size and
+        modification time; a mutant of the same size written and undone within one clock tick
+        would otherwise run stale code.
+        """
+        path = self.dir / rel
+        path.write_text(text)
+        self.stamp = max(getattr(self, "stamp", 0), time.time_ns()) + 1_000_000_000
+        os.utime(path, ns=(self.stamp, self.stamp))
 
     def pytest(self, args, nojit: bool, timeout: float, full: bool = False):
-        cmd = [sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider",
-               "--no-header", *args]
+        """Run pytest on the copy in a forked child; returns (exit code or None on timeout,
+        seconds, output: all of it with ``full``, else its last line)."""
+        args = ["-q", "-x", "-p", "no:cacheprovider", "--no-header", *args]
+        log = self.dir / ".pytest.log"
         t0 = time.perf_counter()
-        try:
-            r = subprocess.run(cmd, cwd=self.dir, env=self.env(nojit), capture_output=True,
-                               text=True, timeout=timeout)
-        except subprocess.TimeoutExpired:
-            return None, time.perf_counter() - t0, ""
-        finally:
-            shutil.rmtree(self.dir / ".hypothesis", ignore_errors=True)
-        out = r.stdout + r.stderr
+        with _FORK_LOCK:  # fork from one thread at a time
+            pid = os.fork()
+        if pid == 0:
+            _forked_pytest(self.dir, args, nojit, log)
+        code = None
+        while time.perf_counter() - t0 < timeout:
+            done, status = os.waitpid(pid, os.WNOHANG)
+            if done:
+                code = os.waitstatus_to_exitcode(status)
+                break
+            time.sleep(0.05)
+        else:
+            os.kill(pid, signal.SIGKILL)
+            os.waitpid(pid, 0)
+        secs = time.perf_counter() - t0
+        shutil.rmtree(self.dir / ".hypothesis", ignore_errors=True)
+        out = log.read_text(errors="replace") if log.exists() else ""
         if full:
-            return r.returncode, time.perf_counter() - t0, out
+            return code, secs, out
         lines = out.strip().splitlines()
-        return r.returncode, time.perf_counter() - t0, lines[-1] if lines else ""
+        return code, secs, lines[-1] if lines else ""
 
     def close(self):
         shutil.rmtree(self.dir, ignore_errors=True)
@@ -508,16 +578,15 @@ def select_tests(m: Mutant, lines: dict, tests: list[str], durations: dict, trac
 
 def run_mutant(ws: Workspace, m: Mutant, source: str, tests: list[str], nojit: bool,
                timeout: float) -> Outcome:
-    target = ws.dir / m.path
     base = dict(ident=m.ident, path=m.path, line=m.line, operator=m.operator,
                 original=m.original, mutated=m.mutated, function=m.function)
     if not tests:
         return Outcome(**base, status="uncovered", seconds=0.0, n_tests=0)
-    target.write_text(m.apply(source))
+    ws.write(m.path, m.apply(source))
     try:
         code, secs, tail = ws.pytest(tests, nojit=nojit, timeout=timeout)
     finally:
-        target.write_text(source)
+        ws.write(m.path, source)
     if code is None:
         status = "timeout"
     elif code == 0:
@@ -578,9 +647,10 @@ def parse_args(argv=None):
                     help="auto: NUMBA_DISABLE_JIT=1 for modules under dem/, compiled elsewhere")
     ap.add_argument("--json", type=Path, default=None, help="write every outcome here")
     ap.add_argument("--list", action="store_true", help="only count and list the mutants")
-    ap.add_argument("--rerun", type=Path, default=None, metavar="JSON",
-                    help="run only the mutants that survived in this earlier --json output "
-                         "(after adding tests; the others stay as they were there)")
+    ap.add_argument("--resume", type=Path, default=None, metavar="JSON",
+                    help="take over the mutants killed in this earlier --json output and run "
+                         "the others (survivors, timeouts, not yet run): to go on after a stop, "
+                         "or to rerun the survivors after adding tests")
     args = ap.parse_args(argv)
     if args.sample is not None and args.sample < 1:
         ap.error(f"--sample {args.sample}: a positive number of mutants is required")
@@ -599,11 +669,11 @@ def main(argv=None) -> int:
         if not paths:
             raise SystemExit(f"--tests {item!r}: MODULE=PATH[,PATH] is required")
         overrides[mod] = paths.split(",")
-    alive = set()
-    if args.rerun is not None:
-        earlier = json.loads(args.rerun.read_text())
-        alive = {o["ident"] for mod in earlier["modules"] for o in mod["outcomes"]
-                 if o["status"] in ("survived", "uncovered")}
+    done = {}
+    if args.resume is not None:
+        earlier = json.loads(args.resume.read_text())
+        done = {o["ident"]: Outcome(**o) for mod in earlier["modules"] for o in mod["outcomes"]
+                if o["status"] in ("killed", "error")}
     plans = []
     for spec in args.modules:
         files = module_files(spec)
@@ -623,8 +693,7 @@ def main(argv=None) -> int:
             if valid(m, texts[m.path]):
                 chosen.append(m)
         chosen.sort(key=lambda m: (m.path, m.start))
-        if args.rerun is not None:
-            chosen = [m for m in chosen if m.ident in alive]
+
         plans.append((spec, rel_files, tests, muts, chosen))
     if args.list:
         for spec, _, tests, muts, chosen in plans:
@@ -634,6 +703,7 @@ def main(argv=None) -> int:
                       f"{m.mutated}")
         return 0
 
+    preload()
     spaces = [Workspace(ROOT) for _ in range(args.workers)]
     free = list(spaces)
     lock = threading.Lock()
@@ -659,7 +729,7 @@ def main(argv=None) -> int:
             nojit = args.numba == "nojit" or (args.numba == "auto" and "/dem/" in f"/{spec}")
             lines, durations, secs = baseline(spaces[0], rel_files, tests, nojit, timeout=3600)
             report.baseline_seconds = round(secs, 1)
-            timeout = args.timeout or 3.0 * secs + 30.0
+            timeout = args.timeout or 5.0 * secs + 60.0
             sources = {f: (ROOT / f).read_text() for f in rel_files}
             print(f"{spec}: {len(chosen)} of {len(muts)} mutants, tests {' '.join(tests)}, "
                   f"baseline {secs:.0f} s, timeout {timeout:.0f} s", flush=True)
@@ -675,10 +745,15 @@ def main(argv=None) -> int:
                     with lock:
                         free.append(ws)
 
+            report.outcomes.extend(done[m.ident] for m in chosen if m.ident in done)
+            todo = [m for m in chosen if m.ident not in done]
+            if todo:
+                print(f"  {len(chosen) - len(todo)} killed before (--resume), {len(todo)} to run",
+                      flush=True)
             with concurrent.futures.ThreadPoolExecutor(args.workers) as pool:
-                for i, out in enumerate(pool.map(job, chosen), 1):
+                for i, out in enumerate(pool.map(job, todo), 1):
                     report.outcomes.append(out)
-                    print(f"  [{i}/{len(chosen)}] {out.status:9} {out.path}:{out.line} "
+                    print(f"  [{i}/{len(todo)}] {out.status:9} {out.path}:{out.line} "
                           f"{out.original[:40]} -> {out.mutated[:40]} ({out.seconds:.0f} s)",
                           flush=True)
                     with lock:

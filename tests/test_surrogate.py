@@ -752,3 +752,43 @@ def test_tv_distance_on_hand_made_distributions():
     assert tv_distance(A, B) == pytest.approx(np.array([[0.2, 1.0], [0.0, 0.0]]))
     with pytest.raises(ValidationError, match="equal shapes"):
         tv_distance([1.0, 0.0], [1.0, 0.0, 0.0])
+
+
+def test_a_model_of_one_speed_is_that_matrix_everywhere_it_is_defined():
+    P = np.array([[0.9, 0.2], [0.1, 0.8]])
+    m = SpeedScheduledModel.from_matrices([100.0], P[None])
+    assert np.array_equal(m.P(100.0), P)
+    # stationary of the pair: pi0 * 0.1 = pi1 * 0.2
+    assert m.stationary(100.0) == pytest.approx([2 / 3, 1 / 3])
+    with pytest.raises(ValidationError, match="at least 2 identified speeds"):
+        m.dP(100.0)
+
+
+@pytest.mark.parametrize("call, match", [
+    (lambda m: project_columns_to_simplex(np.full((2, 2), np.nan)), "X has shape"),
+    (lambda m: SpeedScheduledModel.from_matrices(RPMS, m.P_stack, -np.ones(m.P_stack.shape)),
+     "negative"),
+    (lambda m: SpeedScheduledModel.from_matrices(RPMS, m.P_stack, visited=np.ones((2, 2))),
+     "visited has shape"),
+    (lambda m: SpeedScheduledModel.from_matrices(RPMS, m.P_stack, method="count-weighted"),
+     "needs counts"),
+    (lambda m: SpeedScheduledModel.from_matrices(RPMS, m.P_stack, lag_revolutions=0.0),
+     "lag_revolutions"),
+    (lambda m: SpeedScheduledModel.from_matrices(RPMS, m.P_stack, grid=CellGrid.paper(0.1)),
+     "grid has 88 cells"),
+    (lambda m: SpeedScheduledModel.from_models([]), "models is empty"),
+    (lambda m: m.P(100.0, method="cubic-ish"), "method = 'cubic-ish'"),
+    (lambda m: m.tag([0, 1], rpm=100.0, weights="heavy"), "weights = 'heavy'"),
+    (lambda m: m.tag([0, 1], weights="stationary"), "needs rpm"),
+    (lambda m: m.tag("left-half"), "needs a model with a cell grid"),
+    (lambda m: m.tag(np.ones(3, bool)), "cells mask has shape"),
+    (lambda m: m.tag(2.5), "cells = 2.5"),
+    (lambda m: m.with_counts(-np.ones(m.P_stack.shape)), "negative"),
+    (lambda m: counts_to_P(np.ones(3)), "counts has shape"),
+    (lambda m: counts_to_P(-np.ones((2, 2))), "negative"),
+    (lambda m: pool_counts_by_speed(np.zeros((5, 2), int), np.ones(4), RPMS, 1), "shape"),
+    (lambda m: m.simulate(np.full(N, 1 / N), [[100.0]]), "rpm_schedule"),
+])
+def test_bad_arguments_are_named(model, call, match):
+    with pytest.raises(ValidationError, match=match):
+        call(model)
