@@ -401,6 +401,13 @@ def test_identity_has_no_unique_stationary_distribution():
     assert an.slem(np.eye(3)) == 0.0  # no visited cell: nothing to forget
 
 
+def test_a_zero_eigenvalue_has_frequency_zero():
+    # every cell empties into cell 0: eigenvalues exactly 1 and 0; only a negative real
+    # eigenvalue is reported at omega = pi
+    r, om = an.modes(np.array([[1.0, 1.0], [0.0, 0.0]]))
+    assert r.tolist() == [1.0, 0.0] and om.tolist() == [0.0, 0.0]
+
+
 def test_singular_values_of_the_flip():
     flip = np.array([[0.0, 1.0], [1.0, 0.0]])
     assert an.singular_values(flip) == pytest.approx([2.0, 0.0], abs=1e-14)
@@ -408,6 +415,7 @@ def test_singular_values_of_the_flip():
 
 @pytest.mark.parametrize("call, match", [
     (lambda: an.cdi(np.array([[1.0 + 0j]])), "real matrix"),
+    (lambda: an.cdi(np.full(3, 1 / 3)), "square"),
     (lambda: an.cdi_many(np.eye(2)), r"\(m, n, n\)"),
     (lambda: an.cdi_many(np.full((1, 2, 2), np.nan)), "NaN"),
     (lambda: an.mixing_time(np.eye(2), 1.5), "tol = 1.5"),
