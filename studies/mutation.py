@@ -8,18 +8,21 @@ behaviour nothing checks, or an equivalent mutant (no behaviour changed); the su
 listed with ``file:line original -> mutated`` so that a person can tell which.
 
 Nothing in the working tree is touched: each worker copies ``drumctl/``, ``tests/`` and
-``pyproject.toml`` to a temporary folder, writes the mutant there and runs pytest in it with
-``PYTHONPATH`` on the copy and numba's cache inside the copy. Each mutant runs only the tests
-that execute its lines: a baseline run under coverage (``pytest-cov``, one context per test,
-with ``NUMBA_DISABLE_JIT=1`` so that kernel lines are traced too) maps every line of the module
-to the tests that reach it; a mutant on a line no test reaches survives without a run
-("uncovered"). Lines run at import time (module constants, defaults) select all mapped tests.
+``pyproject.toml`` to a temporary folder, writes the mutant there and runs pytest on it, with
+the copy first on ``sys.path`` and numba's cache inside the copy. The test runs are forked from
+the study process, which has imported numpy, scipy, numba, cvxpy, pytest and the rest once
+(never drumctl): those imports cost more than most mutants' tests. Each mutant runs only the
+tests that execute its lines, quickest first, stopping at the first failure: a baseline run
+under coverage (``pytest-cov``, one context per test) maps every line of the module to the
+tests that reach it; a mutant on a line no test reaches survives without a run
+("uncovered"). Lines run at import time (module constants, defaults) select all mapped tests,
+and so do lines inside compiled kernels, which coverage cannot see.
 
 Numba: a mutant of a module under ``dem/`` would make every DEM kernel compile afresh (the
-kernels' cache keys hash the DEM sources), so those mutants run their tests with
-``NUMBA_DISABLE_JIT=1`` (``--numba auto``, the default): the kernels run as Python, and only DEM
-tests small enough for that are mapped to them (:data:`EXTRA_TESTS`). Other modules' kernels are
-small and compile per mutant. ``--numba jit`` / ``nojit`` force one or the other.
+kernels' cache keys hash the DEM sources), so those modules run with ``NUMBA_DISABLE_JIT=1``
+(``--numba auto``, the default), baseline included: the kernels run as Python, and only the DEM
+tests short enough for that are mapped to them (:data:`EXTRA_TESTS`). Other modules' kernels
+are small and compile per mutant. ``--numba jit`` / ``nojit`` force one or the other.
 
 Outcomes: ``killed`` (a test failed), ``error`` (the mutant does not import or collect: killed
 too), ``timeout`` (it ran past ``--timeout``: counted as killed, reported apart), ``survived``,
@@ -30,6 +33,9 @@ Examples::
     python studies/mutation.py --list                       # count the mutants per module
     python studies/mutation.py --sample 30 --seed 1 --json studies/out/mutation.json
     python studies/mutation.py --modules drumctl/analysis.py --tests drumctl/analysis.py=tests/
+    python studies/mutation.py --sample 100 --seed 20 --resume studies/out/mutation.json \
+        --json studies/out/mutation.json                   # go on after a stop, or rerun the
+                                                           # survivors after adding tests
 """
 
 from __future__ import annotations
