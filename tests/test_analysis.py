@@ -430,3 +430,14 @@ def test_singular_values_of_the_flip():
 def test_bad_arguments_are_named(call, match):
     with pytest.raises(ValidationError, match=match):
         call()
+
+
+def test_right_singular_vectors_follow_the_sign_fix_of_the_left_ones():
+    # LAPACK returns each singular pair with an arbitrary sign; the sign fix of U flips some
+    # columns, and X must be flipped with them: P - I = U diag(sigma) X^T for every matrix
+    rng = np.random.default_rng(7)
+    for _ in range(10):
+        A = rng.random((6, 6)) ** 2
+        P = A / A.sum(axis=0)
+        s, U, X = an.spatial_modes(P, right=True)
+        assert np.allclose(U @ np.diag(s) @ X.T, P - np.eye(6), atol=1e-12)
