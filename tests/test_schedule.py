@@ -521,3 +521,39 @@ def test_level_search_matches_brute_force_on_random_problems(p):
     cost, _ = brute_force(p, p.model.rpms)
     assert r.converged
     assert r.cost == pytest.approx(cost, rel=1e-9, abs=1e-15)
+
+
+@pytest.mark.parametrize("call, match", [
+    (lambda m, c: sch.mixing_target(m, bed=np.full((m.n_cells, 2), 1 / m.n_cells)),
+     "bed has shape"),
+    (lambda m, c: sch.mixing_target("model"), "model is a str"),
+    (lambda m, c: sch.distribution_target(m, np.ones(m.n_cells) / m.n_cells, tolerance=0.0),
+     "tolerance = 0.0"),
+    (lambda m, c: sch.make_problem(m, "target", from_rpm=40.0, horizon=3), "target is a str"),
+    (lambda m, c: sch.make_problem(m, c, from_rpm=-1.0, horizon=3), "from_rpm = -1.0"),
+    (lambda m, c: sch.make_problem(m, c, from_rpm=40.0, horizon=3, band_weight=-1.0),
+     "band_weight"),
+    (lambda m, c: sch.make_problem(m, c, from_rpm=40.0, horizon=3, lam=float("nan")),
+     "finite number"),
+    (lambda m, c: sch.make_problem(m, c, from_rpm=40.0, horizon=3,
+                                   S0=np.full((m.n_cells, 2), 1 / m.n_cells)), "S0 has shape"),
+    (lambda m, c: sch.make_problem(m, c, from_rpm=40.0, horizon=3, bounds="fast"), "bounds"),
+    (lambda m, c: sch.evaluate(sch.make_problem(m, c, from_rpm=40.0, horizon=3), [40.0]),
+     "rpm has shape"),
+    (lambda m, c: sch.solve_scp(sch.make_problem(m, c, from_rpm=40.0, horizon=3), tol=0.0),
+     "tol = 0.0"),
+    (lambda m, c: sch.solve_scp(sch.make_problem(m, c, from_rpm=40.0, horizon=3), max_iter=0),
+     "max_iter = 0"),
+])
+def test_bad_arguments_are_named(model, cataract, call, match):
+    with pytest.raises(ValidationError, match=match):
+        call(model, cataract)
+
+
+def test_violations_name_each_broken_constraint(model, cataract):
+    p = sch.make_problem(model, cataract, from_rpm=80.0, horizon=3, max_ramp=40.0,
+                         bounds=(80.0, 200.0), dwell=2)
+    assert p.violations([80.0, 120.0]) == ["schedule has shape (2,); (3,) required"]
+    got = p.violations([40.0, 120.0, 160.0])
+    assert [v.split(":")[0] for v in got] == ["bounds", "ramp", "dwell"]
+    assert p.violations([120.0, 120.0, 160.0]) == []
