@@ -441,3 +441,32 @@ def test_right_singular_vectors_follow_the_sign_fix_of_the_left_ones():
         P = A / A.sum(axis=0)
         s, U, X = an.spatial_modes(P, right=True)
         assert np.allclose(U @ np.diag(s) @ X.T, P - np.eye(6), atol=1e-12)
+
+
+def test_stationary_of_a_deterministic_cycle_and_starts_inside_closed_classes():
+    # a 3-cycle moves every particle deterministically: the uniform distribution is stationary
+    assert an.stationary_distribution(cycle(3)) == pytest.approx([1 / 3] * 3, abs=1e-15)
+    # the chain of test_long_run_limit_with_several_transient_states_by_hand: half the start
+    # already in the absorbing cell 2 stays there; S0 need not be normalised (counts)
+    P = np.array([[0.1, 0.3, 0.0, 0.0],
+                  [0.5, 0.2, 0.0, 0.0],
+                  [0.4, 0.0, 1.0, 0.0],
+                  [0.0, 0.5, 0.0, 1.0]])
+    expect = [0.0, 0.0, (32 / 57 + 1) / 2, 25 / 114]
+    assert an.stationary_distribution(P, S0=[1, 0, 1, 0]) == pytest.approx(expect, abs=1e-14)
+    assert an.stationary_distribution(P, S0=[2, 0, 0, 0]) == pytest.approx(
+        [0, 0, 32 / 57, 25 / 57], abs=1e-14)
+
+
+def test_tv_mixing_time_at_its_exact_threshold_and_at_k_max():
+    # p = q = 1/4: lambda = 1/2 and TV from either start is 0.5 * 0.5^k, exact in binary
+    P = np.array([[0.75, 0.25], [0.25, 0.75]])
+    assert an.mixing_time(P, 0.5**4, method="tv") == 3  # TV(3) = 2^-4 = tol: reached
+    assert an.mixing_time(P, 0.5**4, method="tv", k_max=3) == 3  # reached at k_max itself
+    assert an.mixing_time(P, 0.5**4, method="tv", k_max=2) == math.inf
+
+
+def test_sign_fix_of_unit_columns():
+    # singular vectors of isolated cells are unit vectors; the largest entry is made positive
+    U = np.array([[-1.0, 0.0], [0.0, -0.6]])
+    assert an._fix_signs(U).tolist() == [[1.0, 0.0], [0.0, 0.6]]
