@@ -422,6 +422,8 @@ def test_singular_values_of_the_flip():
     (lambda: an.mixing_time(np.eye(2), method="fast"), "method = 'fast'"),
     (lambda: an.check_distribution([0.0, 0.0], 2), "sums to 0"),
     (lambda: an.check_distribution([0.5, 0.6], 2), "sums to 1.1"),
+    # several columns: the message quotes the column furthest from 1
+    (lambda: an.check_distribution([[0.5, 0.2], [0.5, 0.3]], 2), "sums to 0.5;"),
     (lambda: an.matrix_power(np.eye(2), -1), "k = -1"),
     (lambda: an.matrix_power(np.eye(2), True), "k = True"),
     (lambda: an.regime_guess("fast"), "cdi = 'fast'"),
