@@ -7,41 +7,101 @@ in the root attribute ``scene_toml``.
 
 Files are always written to a temporary file in the target folder and moved into place with
 :func:`os.replace`, so a crash at any moment leaves either the old file or the complete new one,
-never a half-written file that reads as complete.
+never a half-written file that reads as complete. Temporaries are named
+``.NAME.<random>.drumctl.tmp`` (one ``.gitignore`` pattern: ``*.drumctl.tmp``); they are created
+with the process umask applied, so finished files get the permissions any other program's
+files get (``0644`` under umask ``022``).
+
+HDF5 files begin with a 512-byte user block (ignored by HDF5 and h5py) holding a CRC-32 of the
+rest of the file. Readers check it before HDF5 parses anything: HDF5 itself can crash or loop
+on a damaged file, and cannot tell a flipped byte of data from a real value.
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
-import tempfile
+import re
+import secrets
+import zlib
 from pathlib import Path
 
 import numpy as np
 
-from drumctl.errors import StoreError
+from drumctl.errors import DrumctlError, StoreError
 
 SCHEMA_VERSION = 1
 """The HDF5 layout version this drumctl writes; it reads this version and older ones."""
 
+TEMPORARY_SUFFIX = ".drumctl.tmp"
+"""Every temporary file drumctl writes ends so (``.gitignore``: ``*.drumctl.tmp``)."""
+
+USERBLOCK_SIZE = 512
+_HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
+_CHECK = re.compile(rb"drumctl file check: crc32 ([0-9a-f]{8}) over ([0-9]+) bytes\n")
+
+
+def ensure_folder(folder: str | Path) -> bool:
+    """Make sure ``folder`` exists, creating it only below a folder that exists.
+
+    Returns
+    -------
+    bool
+        True when the folder was created (callers on the command line say so).
+
+    Raises
+    ------
+    StoreError
+        If the folder is missing and so is its parent (a typo should not make a tree of
+        folders), if it is a file, or if it cannot be created.
+    """
+    folder = Path(folder)
+    if folder.is_dir():
+        return False
+    if folder.exists():
+        raise StoreError(f"{folder} is a file, not a folder")
+    parent = folder.parent
+    if not parent.is_dir():
+        raise StoreError(f"folder {folder} does not exist, nor does its parent {parent}; "
+                         "create it first")
+    try:
+        folder.mkdir()
+    except FileExistsError:
+        return False  # made by someone else meanwhile
+    except OSError as exc:
+        raise StoreError(f"cannot create folder {folder}: {exc.strerror}") from None
+    return True
+
 
 def _temporary_sibling(path: Path) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    return Path(tmp)
+    ensure_folder(path.parent)
+    while True:
+        tmp = path.with_name(f".{path.name}.{secrets.token_hex(4)}{TEMPORARY_SUFFIX}")
+        try:
+            # mode 0o666: the kernel applies the umask, which no thread can change under us
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+        except FileExistsError:
+            continue
+        except OSError as exc:
+            raise StoreError(f"{path}: cannot write in folder {path.parent}: "
+                             f"{exc.strerror}") from None
+        os.close(fd)
+        return tmp
 
 
 @contextlib.contextmanager
 def _atomic_path(path: Path):
     """Yield a temporary sibling of ``path``; on success flush it to disk and move it into
-    place, on any failure remove it."""
+    place, on any failure (an interrupt included) remove it."""
     tmp = _temporary_sibling(path)
     try:
         yield tmp
         with open(tmp, "rb+") as raw:
             os.fsync(raw.fileno())
-        os.replace(tmp, path)
+        try:
+            os.replace(tmp, path)
+        except OSError as exc:
+            raise StoreError(f"{path}: cannot be replaced: {exc.strerror}") from None
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
@@ -77,30 +137,90 @@ def atomic_h5(path: str | Path, kind: str, *, scene=None):
 
     path = Path(path)
     with _atomic_path(path) as tmp:
-        with h5py.File(tmp, "w") as fh:
+        with h5py.File(tmp, "w", userblock_size=USERBLOCK_SIZE) as fh:
             fh.attrs["drumctl_kind"] = kind
             fh.attrs["drumctl_schema"] = SCHEMA_VERSION
             if scene is not None:
                 fh.attrs["scene_toml"] = scene.to_toml()
             yield fh
+        _write_check(tmp)
+
+
+def _crc_after_userblock(raw) -> tuple[int, int]:
+    """CRC-32 and length of what follows the user block of an open binary file."""
+    raw.seek(USERBLOCK_SIZE)
+    crc, size = 0, 0
+    while chunk := raw.read(1 << 20):
+        crc = zlib.crc32(chunk, crc)
+        size += len(chunk)
+    return crc, size
+
+
+def _check_block(crc: int, size: int) -> bytes:
+    line = f"drumctl file check: crc32 {crc:08x} over {size} bytes\n".encode()
+    return line.ljust(USERBLOCK_SIZE, b"\0")
+
+
+def _write_check(path: Path) -> None:
+    with open(path, "rb+") as raw:
+        block = _check_block(*_crc_after_userblock(raw))
+        raw.seek(0)
+        raw.write(block)
+
+
+def _verify_check(path: Path, what: str) -> None:
+    """Raise StoreError unless the file's check block matches its content.
+
+    Files written before drumctl kept a check (HDF5 signature at byte 0) pass unchecked.
+    """
+    try:
+        with open(path, "rb") as raw:
+            block = raw.read(USERBLOCK_SIZE)
+            if block.startswith(_HDF5_SIGNATURE):
+                return
+            match = _CHECK.match(block)
+            if match is None or block != _check_block(int(match[1], 16), int(match[2])):
+                raise StoreError(f"{path}: not a readable drumctl {what} file "
+                                 f"({path.stat().st_size} bytes; truncated or corrupt: it does "
+                                 "not start with a drumctl file check or HDF5's signature)")
+            crc, size = _crc_after_userblock(raw)
+    except OSError as exc:
+        if isinstance(exc, StoreError):
+            raise
+        raise StoreError(f"{path}: cannot be read: {exc.strerror}") from None
+    want = int(match[2])
+    if size != want:
+        state = "truncated" if size < want else "longer than written"
+        raise StoreError(f"{path}: damaged drumctl {what} file: {state} ({size + USERBLOCK_SIZE}"
+                         f" bytes; {want + USERBLOCK_SIZE} were written)")
+    if crc != int(match[1], 16):
+        raise StoreError(f"{path}: damaged drumctl {what} file: its content does not match "
+                         "the check written with it (corrupted on disk or in transfer)")
 
 
 @contextlib.contextmanager
 def open_h5(path: str | Path, kind: str | tuple[str, ...]):
     """Open a drumctl HDF5 file for reading after checking what it is.
 
+    Every error that reading the file raises inside the block (h5py's ``OSError``, a missing
+    dataset's ``KeyError``, a ``ValueError`` from malformed content) becomes a
+    :class:`StoreError` naming the file and the kind being read.
+
     Raises
     ------
     StoreError
-        If the file is missing, is not HDF5 (corrupt or truncated), is not a drumctl file, holds
-        another kind of data, or was written by a newer schema than this drumctl reads.
+        If the file is missing or unreadable, damaged (its check fails: truncated or
+        corrupted), not HDF5, not a drumctl file, holds another kind of data, or was written by
+        a newer schema than this drumctl reads.
     """
     import h5py
 
     path = Path(path)
     kinds = (kind,) if isinstance(kind, str) else tuple(kind)
+    what = " or ".join(kinds)
     if not path.exists():
         raise StoreError(f"{path}: no such file")
+    _verify_check(path, what)
     try:
         fh = h5py.File(path, "r")
     except OSError as exc:
@@ -122,8 +242,11 @@ def open_h5(path: str | Path, kind: str | tuple[str, ...]):
         if schema < 1:
             raise StoreError(f"{path}: invalid drumctl_schema attribute {schema}")
         yield fh
-    except (KeyError, ValueError) as exc:
-        raise StoreError(f"{path}: damaged drumctl {kinds[0]} file: {exc}") from None
+    except DrumctlError:
+        raise  # the reader's own message (or a bad argument of the caller) stands
+    except (OSError, KeyError, ValueError) as exc:
+        raise StoreError(f"{path}: damaged drumctl {what} file (while reading it: "
+                         f"{type(exc).__name__}: {exc})") from None
     finally:
         fh.close()
 

@@ -26,12 +26,14 @@ the same results whichever executor runs them.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
 import time
 import traceback
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -39,6 +41,7 @@ import numpy as np
 
 from drumctl.errors import DrumctlError, StoreError, ValidationError
 from drumctl.scene import Scene
+from drumctl.signals import call_in_worker, stop_worker_on_signals
 from drumctl.store import atomic_write_text
 
 INDEX_NAME = "index.json"
@@ -443,21 +446,28 @@ def run_sweep(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
         bed.write(specs[0].bed_path)
     _write_index(directory, scene, outcomes)
     if todo:
-        for outcome in _execute(todo, workers=workers, dask=dask, progress=progress):
-            outcomes[outcome.rpm] = outcome
-            _write_index(directory, scene, outcomes)
-            if outcome.status == "done":
-                s = outcome.summary
-                log(f"{outcome.rpm:g} rpm done in {outcome.wall_time:.1f} s: CDI {s['cdi']:.3f} "
-                    f"(bias-corrected {s['cdi_corrected']:.3f} [{s['cdi_low']:.3f}, "
-                    f"{s['cdi_high']:.3f}]), regime {s['regime']}")
-            else:
-                log(f"{outcome.rpm:g} rpm FAILED after {outcome.wall_time:.1f} s: "
-                    f"{outcome.error.splitlines()[0]}")
+        # closing(): an interrupt here stops the workers now, not when the generator is collected
+        with contextlib.closing(_execute(todo, workers=workers, dask=dask, progress=progress,
+                                         log=log)) as finishing:
+            for outcome in finishing:
+                _record(outcome, outcomes, directory, scene, log)
     return SweepResult(directory, [outcomes[s.rpm] for s in specs])
 
 
-def _execute(specs: list[JobSpec], *, workers, dask, progress):
+def _record(outcome: JobOutcome, outcomes: dict, directory: Path, scene: Scene, log) -> None:
+    outcomes[outcome.rpm] = outcome
+    _write_index(directory, scene, outcomes)
+    if outcome.status == "done":
+        s = outcome.summary
+        log(f"{outcome.rpm:g} rpm done in {outcome.wall_time:.1f} s: CDI {s['cdi']:.3f} "
+            f"(bias-corrected {s['cdi_corrected']:.3f} [{s['cdi_low']:.3f}, "
+            f"{s['cdi_high']:.3f}]), regime {s['regime']}")
+    else:
+        log(f"{outcome.rpm:g} rpm FAILED after {outcome.wall_time:.1f} s: "
+            f"{outcome.error.splitlines()[0]}")
+
+
+def _execute(specs: list[JobSpec], *, workers, dask, progress, log=print):
     """Yield outcomes as jobs finish, on local processes or Dask."""
     from tqdm.auto import tqdm
 
@@ -475,13 +485,43 @@ def _execute(specs: list[JobSpec], *, workers, dask, progress):
         import multiprocessing
 
         ctx = multiprocessing.get_context("spawn")  # no forked numba/thread state
-        with ProcessPoolExecutor(max_workers=min(workers, len(specs)), mp_context=ctx) as pool:
-            futures = [pool.submit(run_job, spec) for spec in specs]
+        pool = ProcessPoolExecutor(max_workers=min(workers, len(specs)), mp_context=ctx,
+                                   initializer=stop_worker_on_signals)
+        try:
+            futures = [pool.submit(call_in_worker, run_job, spec) for spec in specs]
             for fut in as_completed(futures):
-                yield fut.result()
+                try:
+                    outcome = fut.result()
+                except BrokenProcessPool:
+                    raise DrumctlError("a sweep worker process died (killed, out of memory or "
+                                       "crashed); finished speeds and segments are kept: run "
+                                       "the same sweep again to resume") from None
+                yield outcome
                 bar.update()
+        except BaseException:  # an interrupt (or the consumer stopping): do not wait for jobs
+            _stop_workers(pool, log)
+            raise
+        pool.shutdown()
     finally:
         bar.close()
+
+
+def _stop_workers(pool: ProcessPoolExecutor, log, grace: float = 10.0) -> None:
+    """Cancel the pending jobs and end the running ones (SIGTERM: their temporaries are removed
+    and their checkpointed segments resume next time); SIGKILL after ``grace`` seconds."""
+    processes = [p for p in getattr(pool, "_processes", {}).values() if p.is_alive()]
+    log(f"sweep stopping: {len(processes)} worker processes told to stop (not waited for); "
+        "finished speeds and segments are kept and resume on the next run")
+    pool.shutdown(wait=False, cancel_futures=True)
+    for p in processes:
+        p.terminate()
+    deadline = time.monotonic() + grace
+    for p in processes:
+        p.join(max(0.0, deadline - time.monotonic()))
+        if p.is_alive():
+            p.kill()
+            p.join()
+    pool.shutdown(wait=True)  # its workers are gone: this only releases the pool's queues
 
 
 def _execute_dask(specs, address, workers, bar):

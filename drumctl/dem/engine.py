@@ -39,6 +39,7 @@ from drumctl.dem.integrate import (
 )
 from drumctl.dem.neighbours import cell_grid
 from drumctl.errors import SimulationError, StoreError, ValidationError
+from drumctl.signals import raise_if_stopped
 
 BED_KIND = "bed"
 
@@ -621,6 +622,7 @@ def settle(scene, *, progress: bool = True, skin: float | None = None,
                 state.check(worst)
             except _Blowup as exc:
                 raise _simulation_error(scene, exc, last_good, "while settling") from None
+            raise_if_stopped()
             bar.update(n * dt)
             ke = state.kinetic_energy()
             bar.set_postfix_str(f"KE {ke:.2e} J")
@@ -823,6 +825,7 @@ def run(scene, *, bed: Bed | None = None, rpm: float | None = None, schedule=Non
                                             f"in revolution {k + 1} of {n_total}") from None
                 if k >= warmup:
                     record()
+                raise_if_stopped()
                 last_good = state.to_bed()
                 bar.update(1.0 / spr)
                 elapsed = _time.perf_counter() - wall_clock
