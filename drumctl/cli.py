@@ -67,8 +67,8 @@ def main(argv: list[str] | None = None) -> int:
               "temporary files removed", file=sys.stderr)
         return exc.exit_status
     except KeyboardInterrupt:
-        print(f"drumctl {args.command}: interrupted; finished files are kept, temporary files removed",
-              file=sys.stderr)
+        print(f"drumctl {args.command}: interrupted; finished files are kept, temporary files "
+              "removed", file=sys.stderr)
         return 130
 
 

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from drumctl.scene import GRAVITY, Scene
-from drumctl.store import atomic_write_text
+from drumctl.store import atomic_write_text, ensure_folder
 
 
 def drum_mesh(radius: float, length: float, segments: int = 96, *, end_walls: bool = True):
@@ -164,6 +164,10 @@ run {rotate_steps}
 """
 
 
+CASE_FILES = ("in.drum", "drum.stl")
+"""The files :func:`export_liggghts` writes."""
+
+
 def export_liggghts(scene: Scene, directory: str | Path, *, segments: int = 96) -> dict:
     """Write ``in.drum`` and ``drum.stl`` for a scene into ``directory``.
 
@@ -174,10 +178,11 @@ def export_liggghts(scene: Scene, directory: str | Path, *, segments: int = 96) 
         (``time_step``, ``dump_every``, ``samples_per_revolution``, ``rpm``).
     """
     directory = Path(directory)
-    directory.mkdir(parents=True, exist_ok=True)
-    mesh = write_stl(directory / "drum.stl", drum_mesh(scene.drum.radius, scene.drum.length,
-                                                        segments))
-    deck = atomic_write_text(directory / "in.drum", liggghts_deck(scene))
+    ensure_folder(directory)
+    deck_name, mesh_name = CASE_FILES
+    mesh = write_stl(directory / mesh_name, drum_mesh(scene.drum.radius, scene.drum.length,
+                                                       segments))
+    deck = atomic_write_text(directory / deck_name, liggghts_deck(scene))
     spr = scene.run.samples_per_revolution
     return {"deck": deck, "mesh": mesh, "time_step": _sampling_step(scene)[0],
             "rpm": scene.run.rpm,

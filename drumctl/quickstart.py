@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from drumctl.scene import Scene
-from drumctl.store import atomic_write_text, save_figure
+from drumctl.store import atomic_write_text, ensure_folder, save_figure
 
 QUICK_SPEEDS = (40.0, 100.0, 150.0, 190.0, 210.0, 250.0)
 """Speeds of the quickstart sweep, rpm: rolling to centrifuging on the paper's drum."""
@@ -57,7 +57,7 @@ def quickstart(out_dir: str | Path = "drumctl-quickstart", *, full: bool = False
     from drumctl.sweep import run_sweep
 
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    ensure_folder(out)
     timings: dict[str, float] = {}
     if scene is None:
         scene = Scene.paper() if full else Scene.paper().updated(run=QUICK_RUN)

@@ -63,6 +63,12 @@ RAYLEIGH_WARN_FRACTION = 0.3
 
 AXIAL_MODES = ("periodic", "walls")
 
+MAX_DRUM_DIAMETER = 15.0
+"""Largest drum diameter accepted, m (the largest mills are about 12 m across)."""
+
+MIN_STEPS_PER_SAMPLE = 10
+"""The time between two samples must span at least this many DEM time steps."""
+
 
 class SceneWarning(UserWarning):
     """A scene is valid but risky (e.g. a time step close to the stability limit)."""
@@ -95,6 +101,14 @@ def _positive(section: str, key: str, value, *, allow_zero=False) -> float:
     return check_positive(f"[{section}] {key}", value, allow_zero=allow_zero)
 
 
+def _millimetre_hint(value: float, fits) -> str:
+    """A hint for a length that was given in millimetres, if read so it would be allowed."""
+    if fits(value / 1000.0):
+        return (f"; did you mean millimetres? values are in metres ({value:g} mm = "
+                f"{value / 1000.0:g} m)")
+    return ""
+
+
 def _positive_int(section: str, key: str, value, *, minimum: int = 1) -> int:
     v = _integer(section, key, value)
     if v < minimum:
@@ -114,6 +128,11 @@ class Drum:
 
     def __post_init__(self):
         _positive("drum", "diameter", self.diameter)
+        if self.diameter > MAX_DRUM_DIAMETER:
+            hint = _millimetre_hint(self.diameter, lambda v: v <= MAX_DRUM_DIAMETER)
+            raise SceneError(_section_error(
+                "drum", "diameter", f"{self.diameter!r} m is not allowed: at most "
+                f"{MAX_DRUM_DIAMETER:g} m (the largest mills are about 12 m){hint}"))
         _positive("drum", "length", self.length)
         if not isinstance(self.axial, str) or self.axial not in AXIAL_MODES:
             raise SceneError(_section_error("drum", "axial", f"{self.axial!r} is not allowed: "
@@ -262,9 +281,11 @@ class Scene:
                                      f"got {type(getattr(self, name)).__name__}")
         d_p, D = self.particles.diameter, self.drum.diameter
         if D < 4.0 * d_p:
+            # a particle of a metre or more is a length in millimetres by mistake
+            hint = _millimetre_hint(d_p, lambda v: d_p >= 1.0 and D >= 4.0 * v)
             raise SceneError(
                 f"[drum] diameter = {D!r} is too small for [particles] diameter = {d_p!r}: "
-                "the drum must be at least 4 particle diameters across")
+                f"the drum must be at least 4 particle diameters across{hint}")
         if self.drum.axial == "periodic" and self.drum.length < 2.0 * d_p:
             raise SceneError(
                 f"[drum] length = {self.drum.length!r} is too short for a periodic axis with "
@@ -286,6 +307,7 @@ class Scene:
                 f"time step ({self.rayleigh_time_step:.3g} s): the DEM would be unstable; use "
                 f"at most {RAYLEIGH_WARN_FRACTION} of it "
                 f"(time_step <= {RAYLEIGH_WARN_FRACTION * self.rayleigh_time_step:.3g} s)")
+        self.check_sampling(self.run.rpm)
         if frac > RAYLEIGH_WARN_FRACTION:
             warnings.warn(
                 f"[run] time_step = {self.time_step:.3g} s is {frac:.2f} of the Rayleigh time "
@@ -354,6 +376,9 @@ class Scene:
             raise SceneError(f"scene file {str(path)!r} does not exist") from None
         except OSError as exc:
             raise SceneError(f"scene file {str(path)!r} cannot be read: {exc}") from None
+        except UnicodeDecodeError as exc:
+            raise SceneError(f"scene file {str(path)!r} is not UTF-8 text (damaged or not a "
+                             f"scene): {exc}") from None
         return cls.from_toml_string(text, source=str(path))
 
     @classmethod
@@ -442,6 +467,43 @@ class Scene:
     def steps_per_revolution(self) -> int:
         """DEM steps per revolution (rounded; the engine uses exactly this many)."""
         return max(1, round(self.revolution_period / self.time_step))
+
+    def max_sampled_rpm(self, samples_per_revolution: int | None = None) -> float:
+        """Largest drum speed (rpm) whose samples lie :data:`MIN_STEPS_PER_SAMPLE` time steps
+        apart, at ``samples_per_revolution`` (default ``run.samples_per_revolution``)."""
+        spr = self.run.samples_per_revolution if samples_per_revolution is None \
+            else samples_per_revolution
+        return 60.0 / (MIN_STEPS_PER_SAMPLE * self.time_step * spr)
+
+    def check_sampling(self, rpm: float, samples_per_revolution: int | None = None, *,
+                       rpm_name: str = "[run] rpm",
+                       spr_name: str = "[run] samples_per_revolution", exc=SceneError) -> None:
+        """Refuse a speed whose samples would lie fewer than :data:`MIN_STEPS_PER_SAMPLE` time
+        steps apart (the samples would not resolve the motion the steps compute).
+
+        Parameters
+        ----------
+        rpm : float
+            Drum speed, rpm.
+        samples_per_revolution : int, optional
+            Default ``run.samples_per_revolution``.
+        rpm_name, spr_name : str
+            How the message names the two values (a command names its flags).
+        exc : type
+            The exception to raise.
+        """
+        spr = self.run.samples_per_revolution if samples_per_revolution is None \
+            else samples_per_revolution
+        steps = 60.0 / (rpm * spr) / self.time_step
+        if steps < MIN_STEPS_PER_SAMPLE:
+            top = self.max_sampled_rpm(spr)
+            shown = math.floor(top / 10 ** (math.floor(math.log10(top)) - 3)) * 10 ** (
+                math.floor(math.log10(top)) - 3)  # four digits, rounded down
+            raise exc(
+                f"{rpm_name} = {rpm:g} with {spr_name} = {spr} puts {steps:.3g} time steps "
+                f"between samples (time step {self.time_step:.3g} s); at least "
+                f"{MIN_STEPS_PER_SAMPLE} are needed: use {rpm_name} <= {shown:g}, fewer "
+                "samples per revolution or a smaller time step")
 
     def derived(self) -> dict[str, float]:
         """The derived numbers by name, for tables and files."""

@@ -42,7 +42,7 @@ import numpy as np
 from drumctl.errors import DrumctlError, StoreError, ValidationError
 from drumctl.scene import Scene
 from drumctl.signals import call_in_worker, stop_worker_on_signals
-from drumctl.store import atomic_write_text
+from drumctl.store import atomic_write_text, ensure_folder
 
 INDEX_NAME = "index.json"
 INDEX_VERSION = 1
@@ -320,16 +320,27 @@ def read_index(directory: str | Path) -> dict:
     """Read a sweep's ``index.json`` (error if it is missing, damaged or from a newer drumctl)."""
     path = Path(directory) / INDEX_NAME
     try:
-        data = json.loads(path.read_text())
+        data = json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise StoreError(f"{path}: no sweep index here") from None
-    except json.JSONDecodeError as exc:
+    except OSError as exc:
+        raise StoreError(f"{path}: cannot be read: {exc.strerror}") from None
+    except ValueError as exc:  # not JSON, or not UTF-8
         raise StoreError(f"{path}: damaged sweep index: {exc}") from None
     if not isinstance(data, dict) or data.get("kind") != "sweep":
         raise StoreError(f"{path}: not a drumctl sweep index")
-    if int(data.get("version", 0)) > INDEX_VERSION:
-        raise StoreError(f"{path}: sweep index version {data['version']} is newer than this "
+    version = data.get("version", 0)
+    if not isinstance(version, int):
+        raise StoreError(f"{path}: damaged sweep index: version {version!r} is not an integer")
+    if version > INDEX_VERSION:
+        raise StoreError(f"{path}: sweep index version {version} is newer than this "
                          f"drumctl reads ({INDEX_VERSION}); upgrade drumctl")
+    jobs = data.get("jobs")
+    if not isinstance(jobs, list) or not all(
+            isinstance(j, dict) and isinstance(j.get("key"), str)
+            and isinstance(j.get("wall_time", 0.0), (int, float)) for j in jobs):
+        raise StoreError(f"{path}: damaged sweep index: 'jobs' is not a list of jobs with a "
+                         "key and a wall time")
     return data
 
 
@@ -358,6 +369,8 @@ def plan(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
     bed_path = directory / f"bed_{_bed_key(scene)}.h5"
     specs = []
     speeds = _check_speeds(rpms)
+    for rpm in speeds:
+        scene.check_sampling(rpm, rpm_name="rpm", exc=ValidationError)
     names = [_result_name(r) for r in speeds]
     if len(set(names)) < len(names):
         clash = next(r for r, nm in zip(speeds, names) if names.count(nm) > 1)
@@ -423,7 +436,7 @@ def run_sweep(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
     from drumctl.cells import CellGrid
 
     directory = Path(directory)
-    directory.mkdir(parents=True, exist_ok=True)
+    ensure_folder(directory)
     specs = plan(scene, rpms, directory, grid=grid, segment_revolutions=segment_revolutions,
                  velocities=velocities)
     CellGrid.from_spec(grid, scene.drum.diameter)  # a bad grid fails now, not in every job

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from drumctl.commands import add_force, check_speeds, prepare_outputs
 from drumctl.scene import Scene
 
 
@@ -25,18 +26,21 @@ def register(sub) -> None:
     lig.add_argument("--rpm", type=float, help="drum speed (default: the scene's run.rpm)")
     lig.add_argument("--segments", type=int, default=96,
                      help="facets around the drum circumference (default: 96)")
+    add_force(lig)
     lig.set_defaults(func=_liggghts)
 
 
 def _liggghts(args) -> int:
     from drumctl.errors import ValidationError
-    from drumctl.export import export_liggghts
+    from drumctl.export import CASE_FILES, export_liggghts
 
     scene = Scene.paper() if args.scene is None else Scene.from_toml(args.scene)
     if args.rpm is not None:
+        check_speeds(scene, [args.rpm], "--rpm")
         scene = scene.updated(run={"rpm": args.rpm})
     if args.segments < 12:
         raise ValidationError(f"--segments {args.segments}: use at least 12 facets")
+    prepare_outputs([("-o", args.output / name) for name in CASE_FILES], args.force)
     if scene.drum.axial == "periodic":
         print("note: the scene has a periodic axis; the LIGGGHTS case has end walls turning "
               "with the drum (compare with axial = \"walls\" in drumctl)")

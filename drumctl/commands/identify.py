@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+from drumctl.commands import add_force, flag_names, prepare_outputs
 from drumctl.errors import ValidationError
 
 
@@ -42,6 +43,7 @@ def register(sub) -> None:
                    help="ignore positions outside the drum instead of stopping")
     p.add_argument("--ck", type=int, default=0, metavar="K",
                    help="also print a Chapman-Kolmogorov test up to K lags")
+    add_force(p)
     p.set_defaults(func=_identify)
 
     a = sub.add_parser(
@@ -57,10 +59,24 @@ def register(sub) -> None:
     a.add_argument("--seed", type=int, default=0, help="seed of the posterior samples")
     a.add_argument("--plots", metavar="DIR", type=Path, default=None,
                    help="write u1 map, eigenvalues and P heat map as PNG files here")
+    add_force(a)
     a.set_defaults(func=_analyze)
 
 
+_IDENTIFY_FLAGS = {"grid": "--grid", "lag": "--lag", "diameter": "--diameter", "k_max": "--ck",
+                   "drop_outside": "--drop-outside", "samples_per_revolution":
+                   "--samples-per-revolution", "axis": "--axis", "mode": "--mode"}
+
+
 def _identify(args) -> int:
+    if args.ck < 0:
+        raise ValidationError(f"--ck {args.ck} is not allowed: it must be >= 0 (0: no test)")
+    prepare_outputs([("-o", args.output)], args.force)
+    with flag_names(**_IDENTIFY_FLAGS):
+        return _estimate(args)
+
+
+def _estimate(args) -> int:
     import numpy as np
 
     from drumctl.cells import CellGrid
@@ -124,7 +140,11 @@ def _analyze(args) -> int:
         raise ValidationError(f"--samples {args.samples}: at least 10 are needed")
     if not 0 < args.level < 1:
         raise ValidationError(f"--level {args.level}: it must lie in (0, 1)")
+    if args.seed < 0:
+        raise ValidationError(f"--seed {args.seed}: it must be >= 0")
     model = TransitionModel.read(args.model)
+    if args.plots is not None:
+        prepare_outputs([("--plots", args.plots / name) for name in _PLOT_NAMES], args.force)
     print(model.summary())
     active = model.active
     left_out = model.n_cells - active.size
@@ -163,6 +183,9 @@ def _analyze(args) -> int:
     return 0
 
 
+_PLOT_NAMES = ("u1.png", "eigenvalues.png", "transition_matrix.png")
+
+
 def _plots(model, folder: Path, u1) -> list[Path]:
     import matplotlib
 
@@ -172,14 +195,13 @@ def _plots(model, folder: Path, u1) -> list[Path]:
     from drumctl import plots
     from drumctl.store import save_figure
 
-    folder.mkdir(parents=True, exist_ok=True)
     rpm = "" if model.rpm is None else f" at {model.rpm:g} rpm"
     axes = []
     if model.grid is not None:
-        axes.append(("u1.png", plots.cell_map(model.grid, u1, title=f"u1{rpm}")))
-    axes.append(("eigenvalues.png",
+        axes.append((_PLOT_NAMES[0], plots.cell_map(model.grid, u1, title=f"u1{rpm}")))
+    axes.append((_PLOT_NAMES[1],
                  plots.eigenvalues(model.P, annotate=3, title=f"eigenvalues of P{rpm}")))
-    axes.append(("transition_matrix.png",
+    axes.append((_PLOT_NAMES[2],
                  plots.transition_matrix(model.P, title=f"P[to, from]{rpm}")))
     out = []
     for name, ax in axes:

@@ -4,6 +4,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from drumctl.commands import check_speeds, prepare_folder
+from drumctl.errors import ValidationError
+
 
 def register(sub) -> None:
     p = sub.add_parser(
@@ -11,7 +14,8 @@ def register(sub) -> None:
         description="Settle the paper's drum, run a short DEM sweep at six speeds (rolling to "
                     "centrifuging), identify P per speed, analyse it (modes, CDI with credible "
                     "intervals, u1), build the speed-scheduled surrogate, design one speed "
-                    "schedule, and write report.md with its figures. Re-running resumes.")
+                    "schedule, and write report.md with its figures. Re-running resumes "
+                    "(finished speeds are kept; the report and figures are written again).")
     p.add_argument("-o", "--output", type=Path, default=Path("drumctl-quickstart"),
                    metavar="DIR", help="output folder (default: ./drumctl-quickstart/)")
     p.add_argument("--full", action="store_true",
@@ -26,9 +30,14 @@ def register(sub) -> None:
 
 def _quickstart(args) -> int:
     from drumctl.quickstart import QUICK_SPEEDS, quickstart
+    from drumctl.scene import Scene
     from drumctl.sweep import parse_rpm_list
 
+    if args.workers is not None and args.workers < 1:
+        raise ValidationError(f"--workers = {args.workers} is not allowed: it must be >= 1")
     speeds = parse_rpm_list(args.rpm_list) if args.rpm_list else QUICK_SPEEDS
+    check_speeds(Scene.paper(), speeds, "--rpm-list")
+    prepare_folder(args.output, "-o")
     report = quickstart(args.output, full=args.full, speeds=speeds, workers=args.workers,
                         progress=not args.no_progress)
     print(f"\nopen {report}")

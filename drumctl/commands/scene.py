@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from drumctl.errors import SceneError
+from drumctl.commands import add_force, prepare_outputs
 from drumctl.scene import Scene
 
 
@@ -16,7 +16,7 @@ def register(sub) -> None:
 
     new = scene_sub.add_parser("new", help="write the full default scene to FILE.toml")
     new.add_argument("file", metavar="FILE.toml", type=Path)
-    new.add_argument("--force", action="store_true", help="overwrite an existing file")
+    add_force(new)
     new.set_defaults(func=_new)
 
     show = scene_sub.add_parser("show", help="print a scene and its derived numbers")
@@ -26,8 +26,7 @@ def register(sub) -> None:
 
 
 def _new(args) -> int:
-    if args.file.exists() and not args.force:
-        raise SceneError(f"{args.file} exists; pass --force to overwrite it")
+    prepare_outputs([("FILE.toml", args.file)], args.force)
     Scene.paper().write_toml(args.file)
     print(f"wrote the default scene (the paper's drum) to {args.file}")
     return 0

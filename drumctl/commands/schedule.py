@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from drumctl.commands import add_force, flag_names, prepare_outputs
 from drumctl.errors import ScheduleInfeasibleError, ValidationError
 
 
@@ -40,9 +41,17 @@ def register(sub) -> None:
     p.add_argument("--lam", type=float, default=None, help="speed-change penalty")
     p.add_argument("--tolerance", type=float, default=0.05,
                    help="total-variation distance that counts as reached (default 0.05)")
-    p.add_argument("-o", "--out", type=Path, default=Path("."), help="output folder")
+    p.add_argument("-o", "--out", type=Path, default=Path("."),
+                   help="output folder (default: the current one)")
     p.add_argument("--no-plot", action="store_true")
+    add_force(p)
     p.set_defaults(func=_run)
+
+
+_FLAGS = {"from_rpm": "--from-rpm", "horizon": "--horizon", "max_ramp": "--max-ramp",
+          "dwell": "--dwell", "lam": "--lam", "tolerance": "--tolerance", "norm": "--norm",
+          "target": "--to-distribution", "cells": "--mix", "regime": "--to-regime",
+          "name": "--to-regime", "bounds": "--rpm-min/--rpm-max"}
 
 
 def _run(args) -> int:
@@ -52,31 +61,39 @@ def _run(args) -> int:
     from drumctl.surrogate import read_model
 
     model = read_model(args.surrogate)
+    lo, hi = model.rpm_range
+    if not lo <= args.from_rpm <= hi:
+        raise ValidationError(f"--from-rpm {args.from_rpm:g} lies outside the speeds the "
+                              f"surrogate was identified at, [{lo:g}, {hi:g}] rpm: its steady "
+                              "bed there is unknown")
     S0 = None
-    if args.to_regime is not None:
-        clf = None if args.calibration is None else _classifier(args.calibration, model)
-        target = sch.regime_target(model, args.to_regime, tolerance=args.tolerance,
-                                   classifier=clf)
-    elif args.to_distribution is not None:
-        try:
-            S = np.loadtxt(args.to_distribution, delimiter=None, ndmin=1)
-        except (OSError, ValueError) as exc:
-            raise ValidationError(f"--to-distribution {args.to_distribution}: cannot read one "
-                                  f"number per cell ({exc})") from None
-        target = sch.distribution_target(model, S.ravel(), tolerance=args.tolerance)
-    else:
-        target = sch.mixing_target(model, tolerance=args.tolerance)
-        S0 = model.tag(args.mix, rpm=args.from_rpm)
-    bounds = None
-    if args.rpm_min is not None or args.rpm_max is not None:
-        lo, hi = model.rpm_range
-        bounds = (lo if args.rpm_min is None else args.rpm_min,
-                  hi if args.rpm_max is None else args.rpm_max)
-    problem = sch.make_problem(model, target, from_rpm=args.from_rpm, horizon=args.horizon,
-                               max_ramp=args.max_ramp, S0=S0, bounds=bounds, dwell=args.dwell,
-                               lam=args.lam, norm=args.norm)
+    with flag_names(**_FLAGS):
+        if args.to_regime is not None:
+            clf = None if args.calibration is None else _classifier(args.calibration, model)
+            target = sch.regime_target(model, args.to_regime, tolerance=args.tolerance,
+                                       classifier=clf)
+        elif args.to_distribution is not None:
+            try:
+                S = np.loadtxt(args.to_distribution, delimiter=None, ndmin=1)
+            except (OSError, ValueError) as exc:
+                raise ValidationError(f"--to-distribution {args.to_distribution}: cannot read "
+                                      f"one number per cell ({exc})") from None
+            target = sch.distribution_target(model, S.ravel(), tolerance=args.tolerance)
+        else:
+            target = sch.mixing_target(model, tolerance=args.tolerance)
+            S0 = model.tag(args.mix, rpm=args.from_rpm)
+        bounds = None
+        if args.rpm_min is not None or args.rpm_max is not None:
+            bounds = (lo if args.rpm_min is None else args.rpm_min,
+                      hi if args.rpm_max is None else args.rpm_max)
+        problem = sch.make_problem(model, target, from_rpm=args.from_rpm,
+                                   horizon=args.horizon, max_ramp=args.max_ramp, S0=S0,
+                                   bounds=bounds, dwell=args.dwell, lam=args.lam,
+                                   norm=args.norm)
+    names = ("schedule.csv", "predicted.h5") + (() if args.no_plot else ("schedule.png",))
+    prepare_outputs([("-o", args.out / f"{prefix}{name}") for prefix in ("", "closest_")
+                     for name in names], args.force)
     solve = sch.solve_scp if args.method == "scp" else sch.solve_milp
-    args.out.mkdir(parents=True, exist_ok=True)
     try:
         result = solve(problem)
     except ScheduleInfeasibleError as exc:

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
+from drumctl.commands import add_force, prepare_outputs
 from drumctl.errors import ValidationError
 
 
@@ -37,6 +39,7 @@ def register(sub) -> None:
                         "off for large beds, about 1.8x on 2 cores at 200 000 particles, and "
                         "is reproducible for the same thread count)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_force(p)
     p.set_defaults(func=_simulate)
 
 
@@ -54,6 +57,15 @@ def _simulate(args) -> int:
             raise ValidationError(f"--{name.replace('spr', 'samples-per-revolution')} = "
                                   f"{value} is not allowed: it must be >= "
                                   f"{0 if name == 'warmup' else 1}")
+    if args.rpm is not None and not (math.isfinite(args.rpm) and args.rpm > 0):
+        raise ValidationError(f"--rpm = {args.rpm:g} is not allowed: it must be > 0")
+    scene.check_sampling(scene.run.rpm if args.rpm is None else args.rpm, args.spr,
+                         rpm_name="--rpm" if args.rpm is not None else "[run] rpm",
+                         spr_name="--samples-per-revolution" if args.spr is not None
+                         else "[run] samples_per_revolution", exc=ValidationError)
+    prepare_outputs([("-o", args.output),
+                     ("--save-bed", args.save_bed if args.bed is None else None),
+                     ("--final-bed", args.final_bed)], args.force)
     if args.bed is not None:
         bed = Bed.read(args.bed)
     else:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from drumctl.commands import add_force, flag_names, prepare_outputs
+
 
 def register(sub) -> None:
     p = sub.add_parser("surrogate", help="build and run the speed-scheduled surrogate "
@@ -15,7 +17,8 @@ def register(sub) -> None:
 
     b = ss.add_parser("build", help="build surrogate.h5 from transition-model files")
     b.add_argument("models", metavar="MODEL.h5", type=Path, nargs="+",
-                   help="transition models (drumctl markov), one per speed, same grid and lag")
+                   help="transition models (from drumctl identify or drumctl sweep), one per "
+                        "speed, same grid and lag")
     b.add_argument("-o", "--output", metavar="SURROGATE.h5", type=Path, required=True)
     b.add_argument("--method", default="linear",
                    help="default interpolation: linear, count-weighted, nearest, pchip, cubic")
@@ -26,6 +29,7 @@ def register(sub) -> None:
                    help="DEM runs started from a settled bed (drumctl simulate --warmup 0): "
                         "their first revolution, pooled by speed, is the start-up operator "
                         "that 'simulate --from-rest' uses")
+    add_force(b)
     b.set_defaults(func=_build)
 
     s = ss.add_parser("simulate", help="predict the distribution over a speed schedule")
@@ -45,6 +49,7 @@ def register(sub) -> None:
     s.add_argument("-o", "--output", metavar="OUT.csv", type=Path,
                    help="write revolution, rpm, tagged fraction, TV distance and every cell")
     s.add_argument("--plot", metavar="OUT.png", type=Path, help="plot the prediction")
+    add_force(s)
     s.set_defaults(func=_simulate)
 
     i = ss.add_parser("info", help="show the identified speeds and CDI per speed")
@@ -59,8 +64,10 @@ def _build(args) -> int:
     from drumctl.surrogate import SpeedScheduledModel, pool_counts_by_speed
     from drumctl.trajectory import Trajectory
 
-    model = SpeedScheduledModel.from_models([TransitionModel.read(p) for p in args.models],
-                                            method=args.method)
+    prepare_outputs([("-o", args.output)], args.force)
+    with flag_names(method="--method"):
+        model = SpeedScheduledModel.from_models([TransitionModel.read(p) for p in args.models],
+                                                method=args.method)
     print(model)
     if args.transient:
         from drumctl.errors import ValidationError
@@ -111,13 +118,28 @@ def _parse_tag(text: str):
 
 
 def _simulate(args) -> int:
-    import numpy as np
-
-    from drumctl.store import atomic_write_text
-    from drumctl.surrogate import SpeedScheduledModel, parse_schedule, tv_distance
+    from drumctl.errors import ValidationError
+    from drumctl.surrogate import SpeedScheduledModel, parse_schedule
 
     model = SpeedScheduledModel.read(args.model)
-    sched = parse_schedule(args.schedule)
+    with flag_names(schedule="--schedule"):
+        sched = parse_schedule(args.schedule)
+    if args.from_rest and model.startup is None:
+        raise ValidationError(f"--from-rest: {args.model} has no start-up operator; build the "
+                              "surrogate with --startup RUN.h5 (DEM runs started from a settled "
+                              "bed, e.g. a sweep's startup_*rpm.h5)")
+    prepare_outputs([("-o", args.output), ("--plot", args.plot)], args.force)
+    with flag_names(rpm="--schedule speed", clamp="--clamp", method="--method", cells="--tag"):
+        return _predict(args, model, sched)
+
+
+def _predict(args, model, sched) -> int:
+    import numpy as np
+
+    from drumctl.errors import ValidationError
+    from drumctl.store import atomic_write_text
+    from drumctl.surrogate import tv_distance
+
     w0 = float(sched[0])
     if args.from_rest:
         rest = model.rest_occupancy()
@@ -126,8 +148,6 @@ def _simulate(args) -> int:
             region = model.region(_parse_tag(args.tag), rpm=w0, _sbar=rest)
         S0 = rest * region
         if S0.sum() <= 0:
-            from drumctl.errors import ValidationError
-
             raise ValidationError(f"--tag {args.tag!r} selects no particles of the bed at rest")
         S0 = S0 / S0.sum()
     elif args.tag is None:

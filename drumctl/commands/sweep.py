@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from drumctl.commands import check_speeds, flag_names, prepare_folder
 from drumctl.errors import ValidationError
 from drumctl.scene import Scene
 from drumctl.store import save_figure
@@ -61,9 +62,17 @@ def _speeds(args) -> list[float]:
 
 
 def _sweep(args) -> int:
+    from drumctl.cells import CellGrid
     from drumctl.sweep import run_sweep
 
     scene = Scene.paper() if args.scene is None else Scene.from_toml(args.scene)
+    for flag, value, low in (("--revolutions", args.revolutions, 1), ("--warmup", args.warmup, 0),
+                             ("--segment", args.segment, 1), ("--workers", args.workers, 1)):
+        if value is not None and value < low:
+            raise ValidationError(f"{flag} = {value} is not allowed: it must be >= {low}")
+    if args.scheduler is not None and not args.scheduler.startswith(("tcp://", "tls://")):
+        raise ValidationError(f"--scheduler {args.scheduler!r} is not allowed: give the "
+                              "scheduler's address, e.g. tcp://HOST:8786")
     run = {}
     if args.revolutions is not None:
         run["revolutions"] = args.revolutions
@@ -71,7 +80,12 @@ def _sweep(args) -> int:
         run["warmup_revolutions"] = args.warmup
     if run:
         scene = scene.updated(run=run)
-    result = run_sweep(scene, _speeds(args), args.output, grid=args.grid,
+    speeds = _speeds(args)
+    check_speeds(scene, speeds, "--rpm/--rpm-list")
+    with flag_names(grid="--grid"):
+        CellGrid.from_spec(args.grid, scene.drum.diameter)
+    prepare_folder(args.output, "-o")
+    result = run_sweep(scene, speeds, args.output, grid=args.grid,
                        segment_revolutions=args.segment, velocities=args.velocities,
                        workers=args.workers, dask=args.dask or args.scheduler,
                        progress=not args.no_progress)

@@ -692,6 +692,9 @@ def _validate_run_args(scene, rpm, schedule, ramp_time, warmup, revolutions, spr
                               "integer >= 1")
     if schedule is None:
         sched = np.full(warmup + int(revolutions), float(rpm))
+    scene.check_sampling(float(sched.max()), spr,
+                         rpm_name="rpm" if schedule is None else "the fastest schedule speed",
+                         spr_name="samples_per_revolution", exc=ValidationError)
     # a ramp must finish within its revolution
     w = sched * 2.0 * math.pi / 60.0
     if ramp_time > 0.0 and sched.size > 1:

@@ -92,9 +92,14 @@ def test_bed_file_round_trip(tmp_path, tiny, tiny_bed):
     # a bed file from before the sample grid was kept: the grid starts at its drum angle
     import h5py
 
+    from drumctl.store import _write_check
+
     with h5py.File(path, "r+") as fh:
         fh.attrs["drum_angle"] = 3.0
         del fh.attrs["angle_origin"], fh.attrs["turns"]
+    with pytest.raises(StoreError, match="does not match the check"):
+        Bed.read(path)  # an edited file is a damaged file to drumctl ...
+    _write_check(path)  # ... unless its check is written again
     old = Bed.read(path)
     assert (old.angle_origin, old.turns) == (3.0, 0)
     traj_path = tmp_path / "t.h5"
