@@ -379,7 +379,12 @@ class Scene:
         except UnicodeDecodeError as exc:
             raise SceneError(f"scene file {str(path)!r} is not UTF-8 text (damaged or not a "
                              f"scene): {exc}") from None
-        return cls.from_toml_string(text, source=str(path))
+        try:
+            return cls.from_toml_string(text, source=str(path))
+        except (SceneError, SceneTypeError) as exc:
+            if str(path) in str(exc):
+                raise
+            raise type(exc)(f"{path}: {exc}") from None  # name the file a bad value is in
 
     @classmethod
     def from_toml_string(cls, text: str, *, source: str = "scene") -> Scene:

@@ -13,7 +13,10 @@ signal ends the running job the same way (its temporaries removed).
 from __future__ import annotations
 
 import contextlib
+import ctypes
+import os
 import signal
+import sys
 import threading
 
 STOP_SIGNALS = tuple(getattr(signal, name) for name in ("SIGTERM", "SIGHUP")
@@ -88,6 +91,8 @@ def stop_on_signals(signals=STOP_SIGNALS):
 
 
 _job_running = False
+_parent_pid: int | None = None
+_PR_SET_PDEATHSIG = 1  # prctl option: the signal this process gets when its parent dies
 
 
 def stop_worker_on_signals() -> None:
@@ -97,13 +102,31 @@ def stop_worker_on_signals() -> None:
     or :class:`Terminated` inside it, so the job's temporaries are removed as for Ctrl-C and
     the interrupt is the job's result. An idle worker ignores the signal: the pool's shutdown
     ends it normally (its parent, which stops the pool, kills what is left after a grace time).
+    On Linux the worker also gets SIGTERM when its parent dies (even by SIGKILL), so it never
+    computes on as an orphan; without a parent to report to, it exits once the job unwound.
     """
+    global _parent_pid
+    _parent_pid = os.getppid()
+    if sys.platform.startswith("linux"):
+        try:
+            ctypes.CDLL(None).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+        except (OSError, AttributeError):  # no prctl: orphans finish their job, then exit
+            pass
+
     def handler(signum, frame):
         if _job_running:
             _stop(signum)
+        elif _orphaned():
+            os._exit(128 + signum)
 
     for s in (signal.SIGINT, *STOP_SIGNALS):
         signal.signal(s, handler)
+    if _orphaned():  # the parent died before the death signal was set up
+        os._exit(128 + signal.SIGTERM)
+
+
+def _orphaned() -> bool:
+    return _parent_pid is not None and os.getppid() != _parent_pid
 
 
 def call_in_worker(fn, *args):
@@ -112,5 +135,9 @@ def call_in_worker(fn, *args):
     _job_running = True
     try:
         return fn(*args)
+    except KeyboardInterrupt as exc:
+        if _orphaned():  # nobody to report to: end here, the job's files cleaned up
+            os._exit(getattr(exc, "exit_status", 128 + signal.SIGINT))
+        raise
     finally:
         _job_running = False

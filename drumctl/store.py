@@ -180,9 +180,10 @@ def _verify_check(path: Path, what: str) -> None:
                 return
             match = _CHECK.match(block)
             if match is None or block != _check_block(int(match[1], 16), int(match[2])):
-                raise StoreError(f"{path}: not a readable drumctl {what} file "
-                                 f"({path.stat().st_size} bytes; truncated or corrupt: it does "
-                                 "not start with a drumctl file check or HDF5's signature)")
+                raise StoreError(f"{path}: not a readable HDF5 file ({path.stat().st_size} "
+                                 "bytes; truncated or corrupt): it starts with neither a "
+                                 f"drumctl file check nor HDF5's signature (a {what} was "
+                                 "expected)")
             crc, size = _crc_after_userblock(raw)
     except OSError as exc:
         if isinstance(exc, StoreError):

@@ -41,6 +41,12 @@ def test_cli_writes_case(tmp_path, capsys):
     assert main(["export", "liggghts", "-o", str(tmp_path), "--rpm", "60"]) == 0
     assert (tmp_path / "in.drum").exists() and (tmp_path / "drum.stl").exists()
     assert "liggghts -in in.drum" in capsys.readouterr().out
+    assert main(["export", "liggghts", "-o", str(tmp_path), "--rpm", "60"]) == 1
+    assert f"{tmp_path / 'in.drum'} exists; pass --force" in capsys.readouterr().err
+    assert main(["export", "liggghts", "-o", str(tmp_path), "--rpm", "60", "--force"]) == 0
+    assert main(["export", "liggghts", "-o", str(tmp_path / "x"), "--rpm", "1e7"]) == 1
+    err = capsys.readouterr().err
+    assert "--rpm = 1e+07" in err and "use --rpm <= 30000" in err and not (tmp_path / "x").exists()
 
 
 def test_dumps_fall_on_the_revolution_grid():

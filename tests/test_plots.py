@@ -121,13 +121,24 @@ def test_identify_and_analyze_commands(tmp_path, capsys):
 def test_commands_report_errors(tmp_path, capsys):
     run = _solid_body_run(tmp_path / "run.h5")
     assert main(["identify", str(run), "-o", str(tmp_path / "m.h5"), "--grid", "hex"]) == 1
-    assert "grid = 'hex'" in capsys.readouterr().err
+    assert "--grid 'hex' is not understood" in capsys.readouterr().err
     assert main(["identify", str(run), "-o", str(tmp_path / "m.h5"), "--lag", "0.3rev"]) == 1
     assert "whole number" in capsys.readouterr().err
     assert main(["identify", str(run), "-o", str(tmp_path / "m.h5"), "--at-rpm", "99"]) == 1
     assert "never turns" in capsys.readouterr().err
     assert main(["analyze", str(run)]) == 1
     assert "transition_model" in capsys.readouterr().err
+    # outputs are replaced only with --force
+    assert main(["identify", str(run), "-o", str(tmp_path / "m.h5")]) == 0
+    assert main(["identify", str(run), "-o", str(tmp_path / "m.h5")]) == 1
+    assert f"{tmp_path / 'm.h5'} exists; pass --force" in capsys.readouterr().err
+    assert main(["identify", str(run), "-o", str(tmp_path / "m.h5"), "--force"]) == 0
+    figs = ["analyze", str(tmp_path / "m.h5"), "--samples", "20", "--plots", str(tmp_path / "f")]
+    assert main(figs) == 0 and main(figs) == 1
+    assert f"{tmp_path / 'f' / 'u1.png'} exists; pass --force" in capsys.readouterr().err
+    assert main(figs + ["--force"]) == 0
+    assert main(["analyze", str(tmp_path / "m.h5"), "--seed", "-1"]) == 1
+    assert "--seed -1" in capsys.readouterr().err
 
 
 def test_analyze_prints_a_nonzero_cdi_with_bias(tmp_path, capsys):

@@ -1,8 +1,17 @@
-"""The main job end to end on a tiny drum: every stage runs and the report links its figures."""
+"""The main job end to end on a tiny drum: every stage runs and the report links its figures;
+killed or stopped half-way, it resumes to the same results."""
 
+import os
 import re
+import signal
+import subprocess
 import sys
+import textwrap
+import time
 from pathlib import Path
+
+import numpy as np
+import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
 
@@ -10,10 +19,19 @@ from test_sweep import tiny_scene  # noqa: E402
 
 from drumctl.quickstart import quickstart  # noqa: E402
 
+SPEEDS = (60.0, 150.0, 250.0)
 
-def test_quickstart_pipeline_on_a_tiny_drum(tmp_path):
-    report = quickstart(tmp_path, scene=tiny_scene(), speeds=(60.0, 150.0, 250.0), workers=1,
-                        progress=False, log=lambda line: None)
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    out = tmp_path_factory.mktemp("quickstart")
+    report = quickstart(out, scene=tiny_scene(), speeds=SPEEDS, workers=1, progress=False,
+                        log=lambda line: None)
+    return out, report
+
+
+def test_quickstart_pipeline_on_a_tiny_drum(reference):
+    tmp_path, report = reference
     text = report.read_text()
     for section in ("Identified operators", "Surrogate", "designed speed schedule", "Run time"):
         assert section in text
@@ -27,3 +45,85 @@ def test_quickstart_pipeline_on_a_tiny_drum(tmp_path):
     assert model.startup is not None and model.startup.rpms.tolist() == [60.0, 150.0, 250.0]
     assert "start-up operator" in text and "--from-rest" in text
     assert "SHORT RUNS" in text or "full quality" in text
+
+
+def _quickstart_process(out: Path):
+    script = textwrap.dedent(f"""
+        import sys
+        sys.path.insert(0, {str(Path(__file__).parent)!r})
+        from test_sweep import tiny_scene
+        from drumctl.quickstart import quickstart
+        from drumctl.signals import Terminated, stop_on_signals
+        try:
+            with stop_on_signals():  # as the drumctl command does
+                quickstart({str(out)!r}, scene=tiny_scene(), speeds={SPEEDS!r}, workers=1,
+                           progress=False)
+        except Terminated as exc:
+            sys.exit(exc.exit_status)
+    """)
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).parents[1]), MPLBACKEND="Agg")
+    return subprocess.Popen([sys.executable, "-c", script], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+
+
+def _when(proc, ready, timeout=300.0) -> bool:
+    deadline = time.time() + timeout
+    while time.time() < deadline and proc.poll() is None:
+        if ready():
+            return True
+        time.sleep(0.05)
+    return False
+
+
+def _every_finished_file_reads(out: Path):
+    import h5py
+
+    from drumctl.dem import Bed
+    from drumctl.markov import TransitionModel
+    from drumctl.store import attr_text
+    from drumctl.surrogate import SpeedScheduledModel
+    from drumctl.trajectory import Trajectory
+
+    readers = {"trajectory": Trajectory.read, "transition_model": TransitionModel.read,
+               "surrogate": SpeedScheduledModel.read, "bed": Bed.read}
+    for path in out.rglob("*.h5"):
+        with h5py.File(path, "r") as fh:
+            kind = attr_text(fh.attrs["drumctl_kind"])
+        readers[kind](path)
+
+
+def test_quickstart_killed_then_stopped_then_resumed_gives_the_same_results(reference,
+                                                                            tmp_path):
+    from drumctl.markov import TransitionModel
+    from drumctl.surrogate import SpeedScheduledModel
+
+    ref, _ = reference
+    out = tmp_path / "qs"
+    # SIGKILL once the first segment of the first speed is checkpointed
+    proc = _quickstart_process(out)
+    assert _when(proc, lambda: list(out.glob("sweep/jobs/*/seg_000.bed.h5"))), \
+        proc.communicate()
+    proc.kill()
+    proc.communicate(timeout=60)
+    _every_finished_file_reads(out)
+    # SIGTERM of the resumed run once its first speed is finished
+    proc = _quickstart_process(out)
+    assert _when(proc, lambda: list(out.glob("sweep/model_*.h5"))), proc.communicate()
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 143, err
+    assert not list(out.rglob("*.drumctl.tmp"))
+    assert not (out / "report.md").exists()
+    _every_finished_file_reads(out)
+
+    report = quickstart(out, scene=tiny_scene(), speeds=SPEEDS, workers=1, progress=False,
+                        log=lambda line: None)
+    assert report.exists()
+    for rpm in SPEEDS:
+        a = TransitionModel.read(ref / "sweep" / f"model_{rpm:g}rpm.h5")
+        b = TransitionModel.read(out / "sweep" / f"model_{rpm:g}rpm.h5")
+        np.testing.assert_array_equal(a.counts, b.counts)
+    a, b = (SpeedScheduledModel.read(d / "surrogate.h5") for d in (ref, out))
+    np.testing.assert_array_equal(a.P_stack, b.P_stack)
+    np.testing.assert_array_equal(a.startup.counts, b.startup.counts)
+    assert (ref / "schedule.csv").read_text() == (out / "schedule.csv").read_text()

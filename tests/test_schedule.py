@@ -423,6 +423,33 @@ def test_cli_unreachable_target_exits_1_and_keeps_closest(tmp_path, model, capsy
     rc = main(["schedule", str(path), "--from-rpm", "40", "--to-regime", "sideways",
                "--horizon", "3", "-o", str(out)])
     assert rc == 1
+    assert "--to-regime 'sideways' is not allowed" in capsys.readouterr().err
+
+
+def test_cli_names_flags_and_replaces_outputs_only_with_force(tmp_path, model, capsys):
+    from drumctl.cli import main
+
+    path = tmp_path / "sur.h5"
+    model.write(path)
+    base = ["schedule", str(path), "--from-rpm", "40", "--to-regime", "cataracting",
+            "--no-plot", "-o", str(tmp_path / "out")]
+    for extra, message in ((["--horizon", "0"], "--horizon 0 is not allowed"),
+                           (["--horizon", "5", "--dwell", "9"], "[1, --horizon 5]"),
+                           (["--horizon", "5", "--max-ramp", "-1"], "--max-ramp -1.0"),
+                           (["--horizon", "5", "--tolerance", "2"], "--tolerance 2.0")):
+        assert main(base + extra) == 1
+        err = capsys.readouterr().err
+        assert message in err and "_" not in err.split("error: ")[1].split(" ")[0], err
+    assert not (tmp_path / "out").exists()
+    assert main(["schedule", str(path), "--from-rpm", "5", "--to-regime", "rolling",
+                 "--horizon", "5", "-o", str(tmp_path / "out")]) == 1
+    assert "--from-rpm 5 lies outside" in capsys.readouterr().err
+    assert main(base + ["--horizon", "20", "--max-ramp", "20"]) == 0
+    assert capsys.readouterr().out.startswith(f"drumctl: created folder {tmp_path / 'out'}\n")
+    assert main(base + ["--horizon", "20", "--max-ramp", "20"]) == 1
+    assert f"{tmp_path / 'out' / 'schedule.csv'} exists; pass --force" in \
+        capsys.readouterr().err
+    assert main(base + ["--horizon", "20", "--max-ramp", "20", "--force"]) == 0
 
 
 def test_unreachable_band_is_dropped_alike_by_both_engines(small_model):

@@ -1,5 +1,9 @@
 """Atomic writes and the checks every drumctl file gets on reading."""
 
+import os
+import stat
+from pathlib import Path
+
 import h5py
 import numpy as np
 import pytest
@@ -65,3 +69,152 @@ def test_missing_corrupt_truncated_foreign_future(tmp_path):
     with pytest.raises(StoreError, match="newer"):
         with open_h5(tmp_path / "future.h5", "thing"):
             pass
+
+
+# -- temporaries, permissions, folders -------------------------------------------------------
+
+def _gitignore_patterns():
+    lines = (Path(__file__).parents[1] / ".gitignore").read_text().splitlines()
+    return [ln.strip() for ln in lines if ln.strip() and not ln.startswith("#")]
+
+
+def test_temporaries_match_a_gitignore_pattern_and_never_outlive_an_interrupt(tmp_path):
+    from fnmatch import fnmatch
+
+    from drumctl.signals import Terminated
+    from drumctl.store import save_figure
+
+    seen = []
+
+    class InterruptedFigure:
+        """A figure whose saving is interrupted half-way (after noting the folder's files)."""
+
+        def __init__(self, exc):
+            self.exc = exc
+
+        def savefig(self, path, **kwargs):
+            Path(path).write_bytes(b"half a png")
+            seen.extend(p.name for p in tmp_path.iterdir())
+            raise self.exc
+
+    for interrupt in (KeyboardInterrupt(), Terminated(15)):
+        with pytest.raises(KeyboardInterrupt):
+            with atomic_h5(tmp_path / "run.h5", "thing") as fh:
+                fh["x"] = np.zeros(100)
+                seen.extend(p.name for p in tmp_path.iterdir())
+                raise interrupt
+        with pytest.raises(KeyboardInterrupt):
+            save_figure(InterruptedFigure(interrupt), tmp_path / "fig.png")
+    assert len(seen) == 4 and all(name.startswith((".run.h5.", ".fig.png.")) for name in seen)
+    # git matches a pattern without a slash against the base name, as fnmatch does
+    patterns = [p for p in _gitignore_patterns() if "/" not in p.rstrip("/")]
+    for name in seen:
+        assert any(fnmatch(name, p) for p in patterns), (name, patterns)
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("umask, mode", [(0o022, 0o644), (0o027, 0o640), (0o077, 0o600)])
+def test_files_get_the_umask_like_any_other_program_s_files(tmp_path, umask, mode):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from drumctl.store import save_figure
+
+    old = os.umask(umask)
+    try:
+        with open(tmp_path / "reference", "w"):  # what open() makes under this umask
+            pass
+        atomic_write_text(tmp_path / "a.txt", "x")
+        with atomic_h5(tmp_path / "a.h5", "thing") as fh:
+            fh["x"] = 1
+        fig = plt.figure()
+        save_figure(fig, tmp_path / "a.png")
+        plt.close(fig)
+        Scene.paper().write_toml(tmp_path / "a.toml")
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE((tmp_path / "reference").stat().st_mode) == mode
+    for name in ("a.txt", "a.h5", "a.png", "a.toml"):
+        assert stat.S_IMODE((tmp_path / name).stat().st_mode) == mode, name
+
+
+def test_a_missing_folder_is_made_only_below_one_that_exists(tmp_path):
+    from drumctl.store import ensure_folder
+
+    assert ensure_folder(tmp_path / "new") is True
+    assert ensure_folder(tmp_path / "new") is False
+    with pytest.raises(StoreError, match="nor does its parent"):
+        atomic_write_text(tmp_path / "a" / "b" / "t.txt", "x")
+    assert not (tmp_path / "a").exists()
+    (tmp_path / "file").write_text("")
+    with pytest.raises(StoreError, match="is a file, not a folder"):
+        atomic_write_text(tmp_path / "file" / "t.txt", "x")
+    (tmp_path / "dir.h5").mkdir()
+    with pytest.raises(StoreError, match="cannot be replaced"):
+        atomic_write_text(tmp_path / "dir.h5", "x")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["dir.h5", "file", "new"]
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root reads and writes regardless of permissions")
+def test_unwritable_folder_and_unreadable_file_are_named(tmp_path):
+    good = tmp_path / "good.h5"
+    with atomic_h5(good, "thing") as fh:
+        fh["x"] = 1
+    good.chmod(0)
+    with pytest.raises(StoreError, match="cannot be read: Permission denied"):
+        with open_h5(good, "thing"):
+            pass
+    tmp_path.chmod(0o500)
+    try:
+        with pytest.raises(StoreError, match="cannot write in folder"):
+            atomic_write_text(tmp_path / "t.txt", "x")
+    finally:
+        tmp_path.chmod(0o700)
+
+
+# -- the file check ---------------------------------------------------------------------------
+
+def test_every_h5_file_carries_a_check_of_its_content(tmp_path):
+    import zlib
+
+    path = tmp_path / "a.h5"
+    with atomic_h5(path, "thing") as fh:
+        fh["x"] = np.arange(1000)
+    data = path.read_bytes()
+    head = data[:512].rstrip(b"\0")
+    assert head == f"drumctl file check: crc32 {zlib.crc32(data[512:]):08x} over " \
+                   f"{len(data) - 512} bytes\n".encode()
+    assert h5py.File(path, "r")["x"][-1] == 999  # HDF5 itself skips the user block
+    for cut, damage in ((len(data) - 1, "truncated"), (600, "truncated")):
+        (tmp_path / "cut.h5").write_bytes(data[:cut])
+        with pytest.raises(StoreError, match=f"cut.h5: damaged drumctl thing file: {damage}"):
+            with open_h5(tmp_path / "cut.h5", "thing"):
+                pass
+    (tmp_path / "long.h5").write_bytes(data + b"\0")
+    with pytest.raises(StoreError, match="longer than written"):
+        with open_h5(tmp_path / "long.h5", "thing"):
+            pass
+
+
+def test_files_without_a_check_still_read_and_their_deep_damage_is_a_store_error(tmp_path):
+    # drumctl before the check: a plain HDF5 file with drumctl's attributes
+    legacy = tmp_path / "legacy.h5"
+    with h5py.File(legacy, "w") as fh:
+        fh.attrs["drumctl_kind"] = "thing"
+        fh.attrs["drumctl_schema"] = 1
+        g = fh.create_group("g")
+        for i in range(40):  # enough links for the group to keep a B-tree
+            g[f"x{i}"] = np.arange(i + 1)
+    with open_h5(legacy, "thing") as fh:
+        assert fh["g/x39"][-1] == 39
+    data = bytearray(legacy.read_bytes())
+    at = data.find(b"TREE", 100)  # a B-tree node in the middle of the file
+    assert at > 0
+    data[at:at + 4] = b"XXXX"
+    legacy.write_bytes(data)
+    with pytest.raises(StoreError, match=r"legacy.h5: damaged drumctl thing file \(while "
+                                         r"reading it: .*B-tree"):
+        with open_h5(legacy, "thing") as fh:
+            fh["g/x39"][()]

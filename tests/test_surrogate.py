@@ -507,9 +507,27 @@ def test_build_reports_what_differs(tmp_path, grid88, capsys):
     assert main(["surrogate", "build", *map(str, paths), "-o", str(out)]) == 0
     capsys.readouterr()
     assert main(["surrogate", "simulate", str(out), "--schedule", "40x2,300x2"]) == 1
-    assert "outside the identified range" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "--schedule speed 300.0 lies outside the identified range" in err
+    assert "pass --clamp" in err and "clamp=True" not in err
     assert main(["surrogate", "simulate", str(out), "--schedule", "40x2,300x2", "--clamp"]) == 0
     assert main(["surrogate", "simulate", str(out), "--schedule", "40", "--tag", "x,y"]) == 1
+    assert main(["surrogate", "simulate", str(out), "--schedule", "40", "--tag", "99"]) == 1
+    err = capsys.readouterr().err
+    assert "--tag [99]: indices must lie in [0, 87]" in err and "cells =" not in err
+    assert main(["surrogate", "simulate", str(out), "--schedule", "40", "--method", "x"]) == 1
+    assert "--method 'x' is not allowed" in capsys.readouterr().err
+    assert main(["surrogate", "simulate", str(out), "--schedule", "40", "--from-rest"]) == 1
+    assert "--from-rest: " in capsys.readouterr().err
+    # outputs: replaced only with --force
+    csv = tmp_path / "p.csv"
+    assert main(["surrogate", "simulate", str(out), "--schedule", "40", "-o", str(csv)]) == 0
+    assert main(["surrogate", "simulate", str(out), "--schedule", "40", "-o", str(csv)]) == 1
+    assert f"{csv} exists; pass --force" in capsys.readouterr().err
+    assert main(["surrogate", "simulate", str(out), "--schedule", "40", "-o", str(csv),
+                 "--force"]) == 0
+    assert main(["surrogate", "build", *map(str, paths), "-o", str(out)]) == 1
+    assert main(["surrogate", "build", *map(str, paths), "-o", str(out), "--force"]) == 0
 
 
 def test_build_with_transient_runs(tmp_path, grid88, capsys):

@@ -207,3 +207,104 @@ def test_index_of_another_shape_and_clashing_speeds(tmp_path):
         read_index(tmp_path)
     with pytest.raises(ValidationError, match="too close"):
         plan(tiny_scene(), [100.0001, 100.0002], tmp_path)
+
+
+def _children(pid: int) -> list[int]:
+    try:
+        return [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+    except OSError:  # not Linux
+        return []
+
+
+def _gone(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return True
+    return state in ("Z", "X")  # a zombie computes nothing
+
+
+def _sweep_process(out: Path, scene_file: Path):
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).parents[1]), MPLBACKEND="Agg")
+    return subprocess.Popen(
+        [sys.executable, "-m", "drumctl.cli", "sweep", str(scene_file), "--rpm-list",
+         ",".join(f"{r:g}" for r in SPEEDS), "--segment", "2", "--workers", "2", "-o", str(out),
+         "--no-progress"], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _wait_for(proc, pattern: str, out: Path, timeout=240.0) -> bool:
+    deadline = time.time() + timeout
+    while time.time() < deadline and proc.poll() is None:
+        if list(out.glob(pattern)):
+            return True
+        time.sleep(0.05)
+    return False
+
+
+def test_two_worker_sweep_killed_then_stopped_then_resumed_gives_identical_results(
+        reference_sweep, tmp_path):
+    ref_dir, _ = reference_sweep
+    out = tmp_path / "sweep"
+    scene_file = tiny_scene().write_toml(tmp_path / "tiny.toml")
+
+    # SIGKILL of the command once a first segment is checkpointed: its workers die with it
+    proc = _sweep_process(out, scene_file)
+    assert _wait_for(proc, "jobs/*/seg_000.bed.h5", out), proc.communicate()
+    workers = [c for c in _children(proc.pid) if not _gone(c)]
+    proc.kill()
+    proc.communicate(timeout=60)
+    deadline = time.time() + 60
+    while time.time() < deadline and not all(_gone(w) for w in workers):
+        time.sleep(0.1)
+    assert all(_gone(w) for w in workers), "sweep workers outlived their killed parent"
+    for path in out.glob("model_*.h5"):
+        TransitionModel.read(path)  # nothing half-written reads as complete
+
+    # SIGTERM of a resumed run at its next checkpoint: the running jobs are told to stop
+    # rather than waited for (had they been waited for, both speeds would have finished)
+    done = set(out.glob("jobs/*/seg_*.bed.h5"))
+    proc = _sweep_process(out, scene_file)
+    deadline = time.time() + 240
+    while time.time() < deadline and proc.poll() is None and \
+            set(out.glob("jobs/*/seg_*.bed.h5")) <= done:
+        time.sleep(0.05)
+    assert proc.poll() is None, proc.communicate()
+    proc.send_signal(signal.SIGTERM)
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 143, (stdout, stderr)
+    assert "told to stop (not waited for)" in stdout
+    assert stderr.strip().splitlines()[-1] == ("drumctl sweep: stopped by SIGTERM; finished "
+                                               "files are kept, temporary files removed")
+    assert "Traceback" not in stderr
+    assert len(list(out.glob("model_*.h5"))) < len(SPEEDS)
+    assert not list(out.rglob("*.drumctl.tmp"))
+    for path in out.glob("model_*.h5"):
+        TransitionModel.read(path)
+
+    result = run_sweep(tiny_scene(), SPEEDS, out, segment_revolutions=2, workers=1,
+                       progress=False, log=lambda line: None)
+    assert not result.failed, result.table()
+    _same_models(ref_dir, out)
+
+
+def test_sweep_command_checks_its_flags_before_it_starts(tmp_path, capsys):
+    from drumctl.cli import main
+
+    scene_file = tiny_scene().write_toml(tmp_path / "tiny.toml")
+    base = ["sweep", str(scene_file), "-o", str(tmp_path / "out")]
+    top = tiny_scene().max_sampled_rpm()
+    for extra, message in (
+        (["--rpm-list", "1e7"], "--rpm/--rpm-list = 1e+07 with [run] samples_per_revolution = 4 "
+                                "puts"),
+        (["--rpm-list", "60", "--segment", "0"], "--segment = 0 is not allowed"),
+        (["--rpm-list", "60", "--workers", "0"], "--workers = 0 is not allowed"),
+        (["--rpm-list", "60", "--revolutions", "0"], "--revolutions = 0 is not allowed"),
+        (["--rpm-list", "60", "--grid", "hex:3"], "--grid 'hex:3' is not understood"),
+        (["--rpm-list", "-5"], "--rpm/--rpm-list: -5 rpm is not allowed"),
+    ):
+        assert main(base + extra) == 1
+        err = capsys.readouterr().err
+        assert message in err, err
+    assert main(base + ["--rpm-list", "1e7"]) == 1
+    assert f"<= {top:.4g}" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == [scene_file]  # nothing made, not even the folder

@@ -23,6 +23,7 @@ from drumctl.analysis import PAPER_REGIME_RPM, regime_guess
 from drumctl.commands.sweep import plot_sweep
 from drumctl.kinematics import label_trajectory
 from drumctl.scene import Scene
+from drumctl.signals import stop_on_signals
 from drumctl.store import atomic_write_text, save_figure
 from drumctl.sweep import parse_rpm_list, run_sweep
 
@@ -40,16 +41,20 @@ def main(argv=None) -> int:
     ap.add_argument("--warmup", type=int, default=1, help="warm-up revolutions per speed")
     ap.add_argument("--rpm-list", help="speeds (default: 12 speeds from 10 to 320 rpm)")
     ap.add_argument("--workers", type=int)
+    ap.add_argument("--scene", type=Path, help="another drum (default: the paper's)")
+    ap.add_argument("--no-progress", action="store_true", help="no progress bars")
     args = ap.parse_args(argv)
 
     speeds = parse_rpm_list(args.rpm_list) if args.rpm_list else list(SPEEDS)
     speeds = sorted(set(speeds) | set(FIG4_SPEEDS))
-    scene = Scene.paper().updated(run={"revolutions": args.revolutions,
-                                       "warmup_revolutions": args.warmup})
+    base = Scene.paper() if args.scene is None else Scene.from_toml(args.scene)
+    scene = base.updated(run={"revolutions": args.revolutions,
+                              "warmup_revolutions": args.warmup})
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    sweep = run_sweep(scene, speeds, out / "sweep", velocities=True, workers=args.workers)
+    sweep = run_sweep(scene, speeds, out / "sweep", velocities=True, workers=args.workers,
+                      progress=not args.no_progress)
     t_sweep = time.perf_counter() - t0
     print(sweep.table())
     plot_sweep(sweep, out / "cdi_vs_rpm.png")
@@ -128,4 +133,11 @@ def _num(v) -> str:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    try:
+        with stop_on_signals():  # SIGTERM/SIGHUP stop as Ctrl-C does; re-running resumes
+            status = main()
+    except KeyboardInterrupt as exc:
+        print(f"reproduce.py: stopped ({getattr(exc, 'name', 'SIGINT')}); finished speeds are "
+              "kept and resume on the next run", file=sys.stderr)
+        status = getattr(exc, "exit_status", 130)
+    sys.exit(status)

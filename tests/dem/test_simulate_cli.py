@@ -1,9 +1,16 @@
-"""``drumctl simulate`` in-process."""
+"""``drumctl simulate`` in-process, and stopped or killed in a process of its own."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import numpy as np
 
 from drumctl.cli import main
-from drumctl.dem import Bed
+from drumctl.dem import Bed, run
 from drumctl.trajectory import Trajectory
 
 
@@ -58,3 +65,87 @@ def test_simulate_on_two_threads_and_bad_thread_count(tmp_path, tiny, tiny_bed, 
     assert main(["simulate", str(scene_file), "--threads", "0", "-o", str(tmp_path / "x.h5"),
                  "--quiet"]) == 1
     assert "--threads = 0" in capsys.readouterr().err
+
+
+# -- stopped and killed runs ------------------------------------------------------------------
+
+REPO = Path(__file__).parents[2]
+
+
+def _simulate_process(args, cwd):
+    env = dict(os.environ, PYTHONPATH=str(REPO), MPLBACKEND="Agg")
+    return subprocess.Popen([sys.executable, "-m", "drumctl.cli", "simulate", *args], cwd=cwd,
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _when(proc, ready, timeout=240.0):
+    """Wait until ``ready()`` holds (True) or the process ends (False)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and proc.poll() is None:
+        if ready():
+            return True
+        time.sleep(0.02)
+    return False
+
+
+def test_simulate_stopped_by_sigterm_or_killed_then_run_again(tmp_path, tiny, tiny_bed):
+    scene = tiny.write_toml(tmp_path / "tiny.toml")
+    args = [str(scene), "--rpm", "90", "--revolutions", "3", "--samples-per-revolution", "4",
+            "-o", "run.h5", "--quiet"]
+    rng = np.random.default_rng(19)
+
+    def writing():
+        return any(p.name.startswith(".run.h5.") for p in tmp_path.iterdir())
+
+    # SIGTERM once the trajectory is being written: the settled bed (finished) is kept, the
+    # trajectory's temporary is removed, one line says so, exit status 128 + 15
+    proc = _simulate_process(args + ["--save-bed", "bed.h5"], tmp_path)
+    assert _when(proc, writing), proc.communicate()
+    time.sleep(rng.uniform(0.0, 0.2))
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 143, (out, err)
+    assert err.splitlines() == ["drumctl simulate: stopped by SIGTERM; finished files are kept, "
+                                "temporary files removed"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bed.h5", "tiny.toml"]
+    np.testing.assert_array_equal(Bed.read(tmp_path / "bed.h5").positions, tiny_bed.positions)
+
+    # SIGKILL: nothing can be cleaned up, but nothing reads as a finished trajectory either
+    proc = _simulate_process(args + ["--bed", "bed.h5"], tmp_path)
+    assert _when(proc, writing), proc.communicate()
+    time.sleep(rng.uniform(0.0, 0.2))
+    proc.kill()
+    proc.communicate(timeout=60)
+    assert not (tmp_path / "run.h5").exists()
+    left = [p.name for p in tmp_path.iterdir() if p.name not in ("bed.h5", "tiny.toml")]
+    assert all(n.startswith(".run.h5.") and n.endswith(".drumctl.tmp") for n in left), left
+
+    # run again: the same trajectory as a run never interrupted
+    assert main(["simulate", *args[:-3], "-o", str(tmp_path / "run.h5"), "--bed",
+                 str(tmp_path / "bed.h5"), "--quiet"]) == 0
+    whole = run(tiny, bed=tiny_bed, rpm=90.0, revolutions=3, samples_per_revolution=4,
+                progress=False)
+    np.testing.assert_array_equal(Trajectory.read(tmp_path / "run.h5").positions,
+                                  whole.positions)
+
+
+def test_simulate_refuses_to_replace_outputs_and_absurd_speeds(tmp_path, tiny, capsys):
+    scene_file = tiny.write_toml(tmp_path / "tiny.toml")
+    (tmp_path / "run.h5").write_bytes(b"an earlier result")
+    assert main(["simulate", str(scene_file), "-o", str(tmp_path / "run.h5"), "--quiet"]) == 1
+    assert capsys.readouterr().err.strip() == (f"drumctl simulate: error: {tmp_path / 'run.h5'} "
+                                               "exists; pass --force to overwrite it")
+    top = 60.0 / (10 * tiny.time_step * 4)  # 10 steps between samples at 4 per revolution
+    assert main(["simulate", str(scene_file), "--rpm", "1e6", "-o", str(tmp_path / "x.h5"),
+                 "--quiet"]) == 1
+    err = capsys.readouterr().err
+    assert "--rpm = 1e+06" in err and "[run] samples_per_revolution = 4" in err
+    named = float(err.split("use --rpm <= ")[1].split(",")[0])
+    assert 0.999 * top <= named <= top  # the largest allowed speed, rounded down
+    assert main(["simulate", str(scene_file), "--samples-per-revolution", "400000", "-o",
+                 str(tmp_path / "x.h5"), "--quiet"]) == 1
+    assert "--samples-per-revolution = 400000" in capsys.readouterr().err
+    assert main(["simulate", str(scene_file), "-o", str(tmp_path / "no" / "such" / "x.h5"),
+                 "--quiet"]) == 1
+    assert "nor does its parent" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.h5", "tiny.toml"]
