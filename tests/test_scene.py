@@ -186,3 +186,54 @@ def test_table_lists_values_and_derived_numbers():
     text = Scene.paper().table()
     for needle in ("drum.diameter", "run.rpm", "derived.critical_rpm", "75000", "35.3 %"):
         assert needle in text
+
+
+# -- plausibility --------------------------------------------------------------------------
+
+def test_samples_must_span_ten_time_steps_and_the_message_names_the_fastest_speed():
+    paper = Scene.paper()  # time step 2e-5 s, 10 samples per revolution
+    top = 60.0 / (10 * 2e-5 * 10)  # rpm at which a sample interval is exactly 10 steps
+    assert paper.max_sampled_rpm() == pytest.approx(top, rel=1e-12)
+    paper.updated(run={"rpm": 0.999 * top})
+    with pytest.raises(SceneError) as info:
+        paper.updated(run={"rpm": 1e6})
+    text = str(info.value)
+    assert text.startswith("[run] rpm = 1e+06 with [run] samples_per_revolution = 10 puts 0.3 ")
+    assert float(text.split("use [run] rpm <= ")[1].split(",")[0]) == 30000.0
+    # fewer samples per revolution allow faster drums
+    paper.updated(run={"rpm": 2 * top, "samples_per_revolution": 5})
+    with pytest.raises(SceneError, match="samples_per_revolution = 20"):
+        paper.updated(run={"samples_per_revolution": 20, "rpm": 0.6 * top})
+
+
+def test_drums_above_fifteen_metres_are_refused_and_millimetres_are_recognised():
+    Scene.paper().updated(drum={"diameter": 12.0, "length": 1.0},
+                          particles={"diameter": 0.1})  # the largest mills
+    with pytest.raises(SceneError) as info:
+        Scene.paper().updated(drum={"diameter": 100})
+    assert str(info.value) == (
+        "[drum] diameter: 100 m is not allowed: at most 15 m (the largest mills are about 12 m); "
+        "did you mean millimetres? values are in metres (100 mm = 0.1 m)")
+    with pytest.raises(SceneError) as info:
+        Scene.paper().updated(drum={"diameter": 20000.0})
+    assert "millimetres" not in str(info.value)  # 20 m is no drum either
+    with pytest.raises(SceneError) as info:
+        Scene.paper().updated(particles={"diameter": 3})
+    assert "at least 4 particle diameters" in str(info.value)
+    assert str(info.value).endswith("did you mean millimetres? values are in metres "
+                                    "(3 mm = 0.003 m)")
+    with pytest.raises(SceneError) as info:  # a quarter of the drum and more, in metres
+        Scene.paper().updated(particles={"diameter": 0.026})
+    assert "millimetres" not in str(info.value)
+    Scene.paper().updated(drum={"length": 0.06},
+                          particles={"diameter": 0.025, "count": 10})  # exactly a quarter
+
+
+def test_a_bad_value_in_a_scene_file_names_the_file(tmp_path):
+    path = tmp_path / "drum.toml"
+    path.write_text("[drum]\ndiameter = 100\n")
+    with pytest.raises(SceneError, match=r"drum.toml: \[drum\] diameter: 100 m"):
+        Scene.from_toml(path)
+    path.write_bytes(b"[drum]\ndiameter = 0.1 \xff\n")
+    with pytest.raises(SceneError, match="drum.toml.*not UTF-8"):
+        Scene.from_toml(path)

@@ -199,22 +199,22 @@ def test_every_h5_file_carries_a_check_of_its_content(tmp_path):
 
 
 def test_files_without_a_check_still_read_and_their_deep_damage_is_a_store_error(tmp_path):
+    import re
+
     # drumctl before the check: a plain HDF5 file with drumctl's attributes
     legacy = tmp_path / "legacy.h5"
     with h5py.File(legacy, "w") as fh:
         fh.attrs["drumctl_kind"] = "thing"
         fh.attrs["drumctl_schema"] = 1
-        g = fh.create_group("g")
-        for i in range(40):  # enough links for the group to keep a B-tree
-            g[f"x{i}"] = np.arange(i + 1)
+        fh.create_dataset("x", data=np.arange(1000.0), chunks=(10,))  # a B-tree of chunks
     with open_h5(legacy, "thing") as fh:
-        assert fh["g/x39"][-1] == 39
-    data = bytearray(legacy.read_bytes())
-    at = data.find(b"TREE", 100)  # a B-tree node in the middle of the file
-    assert at > 0
-    data[at:at + 4] = b"XXXX"
-    legacy.write_bytes(data)
-    with pytest.raises(StoreError, match=r"legacy.h5: damaged drumctl thing file \(while "
-                                         r"reading it: .*B-tree"):
-        with open_h5(legacy, "thing") as fh:
-            fh["g/x39"][()]
+        assert fh["x"][-1] == 999.0
+    data = legacy.read_bytes()
+    trees = [m.start() for m in re.finditer(b"TREE", data)]
+    assert len(trees) >= 2  # the root group's, then the chunk index's nodes
+    for at, raised in ((trees[0], "KeyError"), (trees[-1], "OSError")):
+        legacy.write_bytes(data[:at] + b"XXXX" + data[at + 4:])
+        with pytest.raises(StoreError, match=rf"legacy.h5: damaged drumctl thing file \(while "
+                                             rf"reading it: {raised}: .*B-tree signature"):
+            with open_h5(legacy, "thing") as fh:
+                fh["x"][()]

@@ -197,6 +197,8 @@ def test_rpm_parsing_and_plan_errors(tmp_path):
         plan(tiny_scene(), [-5.0], tmp_path)
     with pytest.raises(ValidationError, match="segment_revolutions"):
         plan(tiny_scene(), [10.0], tmp_path, segment_revolutions=0)
+    with pytest.raises(ValidationError, match=r"rpm = 1e\+07 with \[run\] samples_per_rev"):
+        plan(tiny_scene(), [10.0, 1e7], tmp_path)
     keys = {s.key for s in plan(tiny_scene(), [10.0, 20.0], tmp_path)}
     assert len(keys) == 2
 
@@ -292,7 +294,7 @@ def test_sweep_command_checks_its_flags_before_it_starts(tmp_path, capsys):
 
     scene_file = tiny_scene().write_toml(tmp_path / "tiny.toml")
     base = ["sweep", str(scene_file), "-o", str(tmp_path / "out")]
-    top = tiny_scene().max_sampled_rpm()
+    top = 60.0 / (10 * tiny_scene().time_step * 4)  # 10 steps between samples, 4 per rev
     for extra, message in (
         (["--rpm-list", "1e7"], "--rpm/--rpm-list = 1e+07 with [run] samples_per_revolution = 4 "
                                 "puts"),
@@ -306,5 +308,6 @@ def test_sweep_command_checks_its_flags_before_it_starts(tmp_path, capsys):
         err = capsys.readouterr().err
         assert message in err, err
     assert main(base + ["--rpm-list", "1e7"]) == 1
-    assert f"<= {top:.4g}" in capsys.readouterr().err
+    named = float(capsys.readouterr().err.split("use --rpm/--rpm-list <= ")[1].split(",")[0])
+    assert 0.999 * top <= named <= top  # the largest allowed speed, rounded down
     assert list(tmp_path.iterdir()) == [scene_file]  # nothing made, not even the folder

@@ -186,6 +186,9 @@ def test_particle_outside_the_drum_is_caught(tiny, tiny_bed):
     ({"schedule": [40.0], "rpm": 40.0}, "rpm or schedule"),
     ({"schedule": [10.0, 200.0], "ramp_time": 5.0, "warmup_revolutions": 0}, "ramp_time"),
     ({"ramp_time": -1.0}, "ramp_time"),
+    ({"rpm": 1e6}, r"rpm = 1e\+06 with samples_per_revolution = 4 puts .* use rpm <= "),
+    ({"samples_per_revolution": 10**6}, "samples_per_revolution = 1000000 puts"),
+    ({"schedule": [60.0, 1e6]}, "the fastest schedule speed = 1e"),
 ])
 def test_bad_run_arguments(tiny, tiny_bed, kwargs, word):
     with pytest.raises(ValidationError, match=word):
