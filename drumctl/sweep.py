@@ -31,12 +31,14 @@ the same results whichever executor runs them.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
 import time
 import traceback
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -44,7 +46,8 @@ import numpy as np
 
 from drumctl.errors import DrumctlError, StoreError, ValidationError
 from drumctl.scene import Scene
-from drumctl.store import atomic_write_text
+from drumctl.signals import call_in_worker, stop_worker_on_signals
+from drumctl.store import atomic_write_text, ensure_folder
 
 INDEX_NAME = "index.json"
 INDEX_VERSION = 1
@@ -372,16 +375,27 @@ def read_index(directory: str | Path) -> dict:
     """Read a sweep's ``index.json`` (error if it is missing, damaged or from a newer drumctl)."""
     path = Path(directory) / INDEX_NAME
     try:
-        data = json.loads(path.read_text())
+        data = json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise StoreError(f"{path}: no sweep index here") from None
-    except json.JSONDecodeError as exc:
+    except OSError as exc:
+        raise StoreError(f"{path}: cannot be read: {exc.strerror}") from None
+    except ValueError as exc:  # not JSON, or not UTF-8
         raise StoreError(f"{path}: damaged sweep index: {exc}") from None
     if not isinstance(data, dict) or data.get("kind") != "sweep":
         raise StoreError(f"{path}: not a drumctl sweep index")
-    if int(data.get("version", 0)) > INDEX_VERSION:
-        raise StoreError(f"{path}: sweep index version {data['version']} is newer than this "
+    version = data.get("version", 0)
+    if not isinstance(version, int):
+        raise StoreError(f"{path}: damaged sweep index: version {version!r} is not an integer")
+    if version > INDEX_VERSION:
+        raise StoreError(f"{path}: sweep index version {version} is newer than this "
                          f"drumctl reads ({INDEX_VERSION}); upgrade drumctl")
+    jobs = data.get("jobs")
+    if not isinstance(jobs, list) or not all(
+            isinstance(j, dict) and isinstance(j.get("key"), str)
+            and isinstance(j.get("wall_time", 0.0), (int, float)) for j in jobs):
+        raise StoreError(f"{path}: damaged sweep index: 'jobs' is not a list of jobs with a "
+                         "key and a wall time")
     return data
 
 
@@ -420,6 +434,8 @@ def plan(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
     bed_path = directory / f"bed_{_bed_key(scene)}.h5"
     specs = []
     speeds = _check_speeds(rpms)
+    for rpm in speeds:
+        scene.check_sampling(rpm, rpm_name="rpm", exc=ValidationError)
     names = [_result_name(r) for r in speeds]
     if len(set(names)) < len(names):
         clash = next(r for r, nm in zip(speeds, names) if names.count(nm) > 1)
@@ -510,7 +526,7 @@ def run_sweep(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
     from drumctl.cells import CellGrid
 
     directory = Path(directory)
-    directory.mkdir(parents=True, exist_ok=True)
+    ensure_folder(directory)
     specs = plan(scene, rpms, directory, grid=grid, segment_revolutions=segment_revolutions,
                  velocities=velocities, step_revolutions=step_revolutions)
     CellGrid.from_spec(grid, scene.drum.diameter)  # a bad grid fails now, not in every job
@@ -533,21 +549,28 @@ def run_sweep(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
         bed.write(specs[0].bed_path)
     _write_index(directory, scene, outcomes)
     if todo:
-        for outcome in _execute(todo, workers=workers, dask=dask, progress=progress):
-            outcomes[outcome.rpm] = outcome
-            _write_index(directory, scene, outcomes)
-            if outcome.status == "done":
-                s = outcome.summary
-                log(f"{outcome.rpm:g} rpm done in {outcome.wall_time:.1f} s: CDI {s['cdi']:.3f} "
-                    f"(bias-corrected {s['cdi_corrected']:.3f} [{s['cdi_low']:.3f}, "
-                    f"{s['cdi_high']:.3f}]), regime {s['regime']}")
-            else:
-                log(f"{outcome.rpm:g} rpm FAILED after {outcome.wall_time:.1f} s: "
-                    f"{outcome.error.splitlines()[0]}")
+        # closing(): an interrupt here stops the workers now, not when the generator is collected
+        with contextlib.closing(_execute(todo, workers=workers, dask=dask, progress=progress,
+                                         log=log)) as finishing:
+            for outcome in finishing:
+                _record(outcome, outcomes, directory, scene, log)
     return SweepResult(directory, [outcomes[r] for r in sorted(outcomes)])
 
 
-def _execute(specs: list[JobSpec], *, workers, dask, progress):
+def _record(outcome: JobOutcome, outcomes: dict, directory: Path, scene: Scene, log) -> None:
+    outcomes[outcome.rpm] = outcome
+    _write_index(directory, scene, outcomes)
+    if outcome.status == "done":
+        s = outcome.summary
+        log(f"{outcome.rpm:g} rpm done in {outcome.wall_time:.1f} s: CDI {s['cdi']:.3f} "
+            f"(bias-corrected {s['cdi_corrected']:.3f} [{s['cdi_low']:.3f}, "
+            f"{s['cdi_high']:.3f}]), regime {s['regime']}")
+    else:
+        log(f"{outcome.rpm:g} rpm FAILED after {outcome.wall_time:.1f} s: "
+            f"{outcome.error.splitlines()[0]}")
+
+
+def _execute(specs: list[JobSpec], *, workers, dask, progress, log=print):
     """Yield outcomes as jobs finish, on local processes or Dask."""
     from tqdm.auto import tqdm
 
@@ -565,13 +588,43 @@ def _execute(specs: list[JobSpec], *, workers, dask, progress):
         import multiprocessing
 
         ctx = multiprocessing.get_context("spawn")  # no forked numba/thread state
-        with ProcessPoolExecutor(max_workers=min(workers, len(specs)), mp_context=ctx) as pool:
-            futures = [pool.submit(run_job, spec) for spec in specs]
+        pool = ProcessPoolExecutor(max_workers=min(workers, len(specs)), mp_context=ctx,
+                                   initializer=stop_worker_on_signals)
+        try:
+            futures = [pool.submit(call_in_worker, run_job, spec) for spec in specs]
             for fut in as_completed(futures):
-                yield fut.result()
+                try:
+                    outcome = fut.result()
+                except BrokenProcessPool:
+                    raise DrumctlError("a sweep worker process died (killed, out of memory or "
+                                       "crashed); finished speeds and segments are kept: run "
+                                       "the same sweep again to resume") from None
+                yield outcome
                 bar.update()
+        except BaseException:  # an interrupt (or the consumer stopping): do not wait for jobs
+            _stop_workers(pool, log)
+            raise
+        pool.shutdown()
     finally:
         bar.close()
+
+
+def _stop_workers(pool: ProcessPoolExecutor, log, grace: float = 10.0) -> None:
+    """Cancel the pending jobs and end the running ones (SIGTERM: their temporaries are removed
+    and their checkpointed segments resume next time); SIGKILL after ``grace`` seconds."""
+    processes = [p for p in getattr(pool, "_processes", {}).values() if p.is_alive()]
+    log(f"sweep stopping: {len(processes)} worker processes told to stop (not waited for); "
+        "finished speeds and segments are kept and resume on the next run")
+    pool.shutdown(wait=False, cancel_futures=True)
+    for p in processes:
+        p.terminate()
+    deadline = time.monotonic() + grace
+    for p in processes:
+        p.join(max(0.0, deadline - time.monotonic()))
+        if p.is_alive():
+            p.kill()
+            p.join()
+    pool.shutdown(wait=True)  # its workers are gone: this only releases the pool's queues
 
 
 def _execute_dask(specs, address, workers, bar):

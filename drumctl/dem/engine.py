@@ -39,6 +39,7 @@ from drumctl.dem.integrate import (
 )
 from drumctl.dem.neighbours import cell_grid
 from drumctl.errors import SimulationError, StoreError, ValidationError
+from drumctl.signals import raise_if_stopped
 
 BED_KIND = "bed"
 
@@ -621,6 +622,7 @@ def settle(scene, *, progress: bool = True, skin: float | None = None,
                 state.check(worst)
             except _Blowup as exc:
                 raise _simulation_error(scene, exc, last_good, "while settling") from None
+            raise_if_stopped()
             bar.update(n * dt)
             ke = state.kinetic_energy()
             bar.set_postfix_str(f"KE {ke:.2e} J")
@@ -690,6 +692,9 @@ def _validate_run_args(scene, rpm, schedule, ramp_time, warmup, revolutions, spr
                               "integer >= 1")
     if schedule is None:
         sched = np.full(warmup + int(revolutions), float(rpm))
+    scene.check_sampling(float(sched.max()), spr,
+                         rpm_name="rpm" if schedule is None else "the fastest schedule speed",
+                         spr_name="samples_per_revolution", exc=ValidationError)
     # a ramp must finish within its revolution
     w = sched * 2.0 * math.pi / 60.0
     if ramp_time > 0.0 and sched.size > 1:
@@ -823,6 +828,7 @@ def run(scene, *, bed: Bed | None = None, rpm: float | None = None, schedule=Non
                                             f"in revolution {k + 1} of {n_total}") from None
                 if k >= warmup:
                     record()
+                raise_if_stopped()
                 last_good = state.to_bed()
                 bar.update(1.0 / spr)
                 elapsed = _time.perf_counter() - wall_clock
