@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from drumctl.scene import GRAVITY, Scene
-from drumctl.store import atomic_write_text
+from drumctl.store import atomic_write_text, ensure_folder
 
 
 def drum_mesh(radius: float, length: float, segments: int = 96, *, cylinder: bool = True,
@@ -211,6 +211,10 @@ run {rotate_steps}
 """
 
 
+CASE_FILES = ("in.drum", "drum.stl", "caps.stl")
+"""The files :func:`export_liggghts` writes."""
+
+
 def export_liggghts(scene: Scene, directory: str | Path, *, segments: int = 96) -> dict:
     """Write ``in.drum``, ``drum.stl`` (the cylinder) and ``caps.stl`` (the end walls).
 
@@ -230,12 +234,13 @@ def export_liggghts(scene: Scene, directory: str | Path, *, segments: int = 96) 
         (``time_step``, ``dump_every``, ``samples_per_revolution``, ``rpm``).
     """
     directory = Path(directory)
-    directory.mkdir(parents=True, exist_ok=True)
+    ensure_folder(directory)
+    deck_name, mesh_name, caps_name = CASE_FILES
     R, L = scene.drum.radius, scene.drum.length
-    mesh = write_stl(directory / "drum.stl", drum_mesh(R, L, segments, end_walls=False))
-    caps = write_stl(directory / "caps.stl", drum_mesh(R, L, segments, cylinder=False),
+    mesh = write_stl(directory / mesh_name, drum_mesh(R, L, segments, end_walls=False))
+    caps = write_stl(directory / caps_name, drum_mesh(R, L, segments, cylinder=False),
                      name="caps")
-    deck = atomic_write_text(directory / "in.drum", liggghts_deck(scene))
+    deck = atomic_write_text(directory / deck_name, liggghts_deck(scene))
     spr = scene.run.samples_per_revolution
     return {"deck": deck, "mesh": mesh, "caps": caps, "time_step": _sampling_step(scene)[0],
             "rpm": scene.run.rpm,

@@ -96,7 +96,7 @@ def save(fig, path, *, dpi: int = 120, tight: bool = True, **savefig_kw):
     fig : Figure
         The figure.
     path : path-like
-        Where it goes (the folder is created).
+        Where it goes (a missing folder is created below one that exists).
     dpi : int
         Resolution.
     tight : bool

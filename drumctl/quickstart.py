@@ -21,7 +21,7 @@ from drumctl.errors import DrumctlError
 from drumctl.markov import with_startup_runs
 from drumctl.scene import Scene
 from drumctl.stochastic import tv_distance
-from drumctl.store import atomic_write_text
+from drumctl.store import atomic_write_text, ensure_folder
 from drumctl.surrogate import SpeedScheduledModel
 from drumctl.sweep import run_sweep
 from drumctl.trajectory import Trajectory
@@ -62,7 +62,7 @@ def quickstart(out_dir: str | Path = "drumctl-quickstart", *, full: bool = False
         The report.
     """
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    ensure_folder(out)
     timings: dict[str, float] = {}
     if scene is None:
         scene = Scene.paper() if full else Scene.paper().updated(run=QUICK_RUN)

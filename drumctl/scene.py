@@ -30,7 +30,7 @@ TOML schema (every key optional; shown with the paper defaults)::
 
     [run]
     rpm = 40.0
-    time_step = 2e-5          # s; or time_step_fraction = 0.15 (of the Rayleigh step), not both
+    time_step_fraction = 0.4  # of the Rayleigh step; or time_step = 2e-5 (s), not both
     settle_time = 0.5         # s, upper bound on settling under gravity
     warmup_revolutions = 2
     revolutions = 20          # learning revolutions
@@ -64,10 +64,25 @@ GRAVITY = 9.81
 BED_PACKING_FRACTION = 0.6
 """Solid fraction of a settled random bed, used for the fill fraction (the paper's 35 %)."""
 
-RAYLEIGH_WARN_FRACTION = 0.3
-"""Time steps above this fraction of the Rayleigh step warn; above 1 they are an error."""
+RAYLEIGH_WARN_FRACTION = 0.5
+"""Time steps above this fraction of the Rayleigh step warn (beyond the largest one the
+time-step study, ``studies/timestep.py``, found indistinguishable); above 1 they are an error."""
+
+DEFAULT_TIME_STEP_FRACTION = 0.4
+"""The default time step over the Rayleigh step. In ``studies/timestep.py`` the paper drum's P,
+CDI, cell occupancy, angle of repose and centrifuging lock-in at 0.4 were indistinguishable from
+0.1 within the spread between seeds (rolling, cataracting and centrifuging speeds); a binary
+collision is then resolved in 5-7 steps and rebounds somewhat more elastically than its
+restitution coefficient says. The paper does not state its time step; 2e-5 s (0.15) is one key
+away (``time_step = 2e-5``)."""
 
 AXIAL_MODES = ("periodic", "walls")
+
+MAX_DRUM_DIAMETER = 15.0
+"""Largest drum diameter accepted, m (the largest mills are about 12 m across)."""
+
+MIN_STEPS_PER_SAMPLE = 10
+"""The time between two samples must span at least this many DEM time steps."""
 
 
 class SceneWarning(UserWarning):
@@ -99,6 +114,14 @@ def _integer(section: str, key: str, value) -> int:
 def _positive(section: str, key: str, value, *, allow_zero=False) -> float:
     _number(section, key, value)
     return check_positive(f"[{section}] {key}", value, allow_zero=allow_zero)
+
+
+def _millimetre_hint(value: float, fits) -> str:
+    """A hint for a length that was given in millimetres, if read so it would be allowed."""
+    if fits(value / 1000.0):
+        return (f"; did you mean millimetres? values are in metres ({value:g} mm = "
+                f"{value / 1000.0:g} m)")
+    return ""
 
 
 def _positive_int(section: str, key: str, value, *, minimum: int = 1) -> int:
@@ -142,6 +165,11 @@ class Drum:
 
     def __post_init__(self):
         _positive("drum", "diameter", self.diameter)
+        if self.diameter > MAX_DRUM_DIAMETER:
+            hint = _millimetre_hint(self.diameter, lambda v: v <= MAX_DRUM_DIAMETER)
+            raise SceneError(_section_error(
+                "drum", "diameter", f"{self.diameter!r} m is not allowed: at most "
+                f"{MAX_DRUM_DIAMETER:g} m (the largest mills are about 12 m){hint}"))
         _positive("drum", "length", self.length)
         if not isinstance(self.axial, str) or self.axial not in AXIAL_MODES:
             raise SceneError(_section_error("drum", "axial", f"{self.axial!r} is not allowed: "
@@ -267,8 +295,8 @@ class Run:
     """
 
     rpm: float = 40.0
-    time_step: float | None = 2e-5
-    time_step_fraction: float | None = None
+    time_step: float | None = None
+    time_step_fraction: float | None = DEFAULT_TIME_STEP_FRACTION
     settle_time: float = 0.5
     warmup_revolutions: int = 2
     revolutions: int = 20
@@ -281,7 +309,8 @@ class Run:
             raise SceneError(
                 "[run] time_step / time_step_fraction: give exactly one of them "
                 f"(got time_step={self.time_step!r}, time_step_fraction="
-                f"{self.time_step_fraction!r})")
+                f"{self.time_step_fraction!r}; time_step_fraction defaults to "
+                f"{DEFAULT_TIME_STEP_FRACTION}: with time_step, set time_step_fraction=None)")
         if self.time_step is not None:
             _positive("run", "time_step", self.time_step)
         if self.time_step_fraction is not None:
@@ -340,9 +369,11 @@ class Scene:
                                      f"got {type(getattr(self, name)).__name__}")
         d_p, D = self.particles.diameter, self.drum.diameter
         if D < 4.0 * d_p:
+            # a particle of a metre or more is a length in millimetres by mistake
+            hint = _millimetre_hint(d_p, lambda v: d_p >= 1.0 and D >= 4.0 * v)
             raise SceneError(
                 f"[drum] diameter = {D!r} is too small for [particles] diameter = {d_p!r}: "
-                "the drum must be at least 4 particle diameters across")
+                f"the drum must be at least 4 particle diameters across{hint}")
         if self.drum.axial == "periodic" and self.drum.length < 2.0 * d_p:
             raise SceneError(
                 f"[drum] length = {self.drum.length!r} is too short for a periodic axis with "
@@ -364,11 +395,13 @@ class Scene:
                 f"time step ({self.rayleigh_time_step:.3g} s): the DEM would be unstable; use "
                 f"at most {RAYLEIGH_WARN_FRACTION} of it "
                 f"(time_step <= {RAYLEIGH_WARN_FRACTION * self.rayleigh_time_step:.3g} s)")
+        self.check_sampling(self.run.rpm)
         if frac > RAYLEIGH_WARN_FRACTION:
             warnings.warn(
                 f"[run] time_step = {self.time_step:.3g} s is {frac:.2f} of the Rayleigh time "
-                f"step ({self.rayleigh_time_step:.3g} s); above {RAYLEIGH_WARN_FRACTION} dense "
-                "beds can lose energy conservation or blow up", SceneWarning, stacklevel=3)
+                f"step ({self.rayleigh_time_step:.3g} s); above {RAYLEIGH_WARN_FRACTION} "
+                "(the largest step drumctl's time-step study found indistinguishable) dense beds "
+                "can lose energy conservation or blow up", SceneWarning, stacklevel=3)
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -427,6 +460,8 @@ class Scene:
             values = dict(values)
             if name == "run" and "time_step_fraction" in values and "time_step" not in values:
                 values["time_step"] = None
+            if name == "run" and "time_step" in values and "time_step_fraction" not in values:
+                values["time_step_fraction"] = None
             parts[name] = section_cls(**values)
         return cls(**parts)
 
@@ -446,7 +481,15 @@ class Scene:
             raise SceneError(f"scene file {str(path)!r} does not exist") from None
         except OSError as exc:
             raise SceneError(f"scene file {str(path)!r} cannot be read: {exc}") from None
-        return cls.from_toml_string(text, source=str(path))
+        except UnicodeDecodeError as exc:
+            raise SceneError(f"scene file {str(path)!r} is not UTF-8 text (damaged or not a "
+                             f"scene): {exc}") from None
+        try:
+            return cls.from_toml_string(text, source=str(path))
+        except (SceneError, SceneTypeError) as exc:
+            if str(path) in str(exc):
+                raise
+            raise type(exc)(f"{path}: {exc}") from None  # name the file a bad value is in
 
     @classmethod
     def from_toml_string(cls, text: str, *, source: str = "scene") -> Scene:
@@ -549,6 +592,49 @@ class Scene:
     def steps_per_revolution(self) -> int:
         """DEM steps per revolution (rounded; the engine uses exactly this many)."""
         return max(1, round(self.revolution_period / self.time_step))
+
+    def max_sampled_rpm(self, samples_per_revolution: int | None = None) -> float:
+        """Largest drum speed (rpm) whose samples lie :data:`MIN_STEPS_PER_SAMPLE` time steps
+        apart.
+
+        Parameters
+        ----------
+        samples_per_revolution : int, optional
+            Samples per revolution (default ``run.samples_per_revolution``).
+        """
+        spr = self.run.samples_per_revolution if samples_per_revolution is None \
+            else samples_per_revolution
+        return 60.0 / (MIN_STEPS_PER_SAMPLE * self.time_step * spr)
+
+    def check_sampling(self, rpm: float, samples_per_revolution: int | None = None, *,
+                       rpm_name: str = "[run] rpm",
+                       spr_name: str = "[run] samples_per_revolution", exc=SceneError) -> None:
+        """Refuse a speed whose samples would lie fewer than :data:`MIN_STEPS_PER_SAMPLE` time
+        steps apart (the samples would not resolve the motion the steps compute).
+
+        Parameters
+        ----------
+        rpm : float
+            Drum speed, rpm.
+        samples_per_revolution : int, optional
+            Default ``run.samples_per_revolution``.
+        rpm_name, spr_name : str
+            How the message names the two values (a command names its flags).
+        exc : type
+            The exception to raise.
+        """
+        spr = self.run.samples_per_revolution if samples_per_revolution is None \
+            else samples_per_revolution
+        steps = 60.0 / (rpm * spr) / self.time_step
+        if steps < MIN_STEPS_PER_SAMPLE:
+            top = self.max_sampled_rpm(spr)
+            shown = math.floor(top / 10 ** (math.floor(math.log10(top)) - 3)) * 10 ** (
+                math.floor(math.log10(top)) - 3)  # four digits, rounded down
+            raise exc(
+                f"{rpm_name} = {rpm:g} with {spr_name} = {spr} puts {steps:.3g} time steps "
+                f"between samples (time step {self.time_step:.3g} s); at least "
+                f"{MIN_STEPS_PER_SAMPLE} are needed: use {rpm_name} <= {shown:g}, fewer "
+                "samples per revolution or a smaller time step")
 
     def derived(self) -> dict[str, float]:
         """The derived numbers by name, for tables and files."""

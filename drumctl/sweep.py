@@ -10,9 +10,14 @@ Layout of a sweep folder::
       model_<rpm>rpm.h5          the identified TransitionModel of one speed (the result)
       startup_<rpm>rpm.h5        the first warm-up revolution out of the settled bed, recorded:
                                  start-up data for ``drumctl surrogate build --startup``
+      step_<a>to<b>rpm.h5        a step change of the drum speed: the steady bed at ``a`` rpm
+                                 (the end of its job) followed for a few revolutions at ``b``,
+                                 for every neighbour ``b`` of ``a`` among the sweep's speeds:
+                                 the transitions a surrogate needs to cross regimes
       index.json                 every job: rpm, key, status, summary numbers, error
 
-A job's key is a hash of the scene (with the job's rpm), the grid and the segmenting; a re-run
+A job's key is a hash of the scene (with the job's rpm), the grid and the segmenting (the step
+runs after it do not enter it: adding or changing them reuses the steady model); a re-run
 skips jobs whose result file reads back, and restarts unfinished ones from their latest complete
 segment. Every file is written to a temporary file and renamed into place, so a sweep killed at any
 moment (SIGKILL included) loses no finished speed and leaves no file that reads as complete but is
@@ -26,23 +31,29 @@ the same results whichever executor runs them.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
 import time
 import traceback
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from drumctl.errors import DrumctlError, StoreError, ValidationError
+from drumctl.errors import DrumctlError, StoreError, ValidationError, check_integer
 from drumctl.scene import Scene
-from drumctl.store import atomic_write_text
+from drumctl.signals import call_in_worker, stop_worker_on_signals
+from drumctl.store import atomic_write_text, ensure_folder
 
 INDEX_NAME = "index.json"
 INDEX_VERSION = 1
+STEP_REVOLUTIONS = 4
+"""Revolutions each step change is followed for (the bed locks into centrifuging, or the ring
+collapses, within a few revolutions)."""
 
 
 # ---------------------------------------------------------------------- speeds
@@ -124,6 +135,10 @@ class JobSpec:
         Store velocities (for the regime labels).
     startup_path : str
         Where the first warm-up revolution is recorded (empty: not recorded).
+    steps : tuple of (float, str)
+        ``(to_rpm, path)`` of the step changes to run from the job's final bed.
+    step_revolutions : int
+        Revolutions of each step change.
     """
 
     rpm: float
@@ -136,6 +151,8 @@ class JobSpec:
     segment_revolutions: int
     velocities: bool = True
     startup_path: str = ""
+    steps: tuple = ()
+    step_revolutions: int = 0
 
 
 @dataclass
@@ -252,7 +269,51 @@ def _run_job(spec: JobSpec) -> dict:
                          progress=False, return_bed=True)
         bed.write(seg_bed)
     pieces = [Trajectory.read(job_dir / f"seg_{i:03d}.h5") for i in range(len(sizes))]
-    return _identify(_concatenate(pieces, scene), spec)
+    summary = _identify(_concatenate(pieces, scene), spec)
+    _step_runs(scene, spec, bed)
+    return summary
+
+
+def _step_runs(scene, spec: JobSpec, bed) -> None:
+    """Run the job's step changes from its final steady bed (each file is skipped when a
+    finished one of the same scene is there)."""
+    from drumctl import dem
+
+    for to_rpm, path in spec.steps:
+        if step_run_finished(path, scene, to_rpm, spec.step_revolutions):
+            continue
+        dem.run(scene, bed=bed, rpm=to_rpm, warmup_revolutions=0,
+                revolutions=spec.step_revolutions, output=path, velocities=spec.velocities,
+                progress=False)
+
+
+def step_run_finished(path, scene, to_rpm: float, revolutions: int) -> bool:
+    """Whether ``path`` holds the finished step run from ``scene``'s steady bed to ``to_rpm``.
+
+    Parameters
+    ----------
+    path : path-like
+        The step run's trajectory file.
+    scene : Scene
+        The sweep's scene.
+    to_rpm : float
+        The speed stepped to.
+    revolutions : int
+        Revolutions of the step run.
+    """
+    from drumctl.trajectory import Trajectory
+
+    if not Path(path).exists():
+        return False
+    try:
+        tr = Trajectory.read(path)
+    except StoreError:
+        return False
+    s = tr.scene
+    return (s is not None and s.drum == scene.drum and s.particles == scene.particles
+            and s.material == scene.material and s.run.seed == scene.run.seed
+            and s.time_step == scene.time_step and float(tr.rpm[0]) == float(to_rpm)
+            and tr.n_samples == revolutions * tr.samples_per_revolution + 1)
 
 
 def _startup_revolution(scene, spec: JobSpec, bed, job_dir: Path):
@@ -364,6 +425,10 @@ class SweepResult:
     def finished(self) -> list[JobOutcome]:
         return [j for j in self.jobs if j.status in ("done", "skipped")]
 
+    def step_runs(self) -> list[Path]:
+        """The recorded step changes of the sweep (``step_<a>to<b>rpm.h5``), by file name."""
+        return sorted(self.directory.glob("step_*to*rpm.h5"))
+
     def models(self):
         """The identified TransitionModels of the finished speeds, in rpm order."""
         from drumctl.markov import TransitionModel
@@ -419,16 +484,27 @@ def read_index(directory: str | Path) -> dict:
     """
     path = Path(directory) / INDEX_NAME
     try:
-        data = json.loads(path.read_text())
+        data = json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise StoreError(f"{path}: no sweep index here") from None
-    except json.JSONDecodeError as exc:
+    except OSError as exc:
+        raise StoreError(f"{path}: cannot be read: {exc.strerror}") from None
+    except ValueError as exc:  # not JSON, or not UTF-8
         raise StoreError(f"{path}: damaged sweep index: {exc}") from None
     if not isinstance(data, dict) or data.get("kind") != "sweep":
         raise StoreError(f"{path}: not a drumctl sweep index")
-    if int(data.get("version", 0)) > INDEX_VERSION:
-        raise StoreError(f"{path}: sweep index version {data['version']} is newer than this "
+    version = data.get("version", 0)
+    if not isinstance(version, int):
+        raise StoreError(f"{path}: damaged sweep index: version {version!r} is not an integer")
+    if version > INDEX_VERSION:
+        raise StoreError(f"{path}: sweep index version {version} is newer than this "
                          f"drumctl reads ({INDEX_VERSION}); upgrade drumctl")
+    jobs = data.get("jobs")
+    if not isinstance(jobs, list) or not all(
+            isinstance(j, dict) and isinstance(j.get("key"), str)
+            and isinstance(j.get("wall_time", 0.0), (int, float)) for j in jobs):
+        raise StoreError(f"{path}: damaged sweep index: 'jobs' is not a list of jobs with a "
+                         "key and a wall time")
     return data
 
 
@@ -447,8 +523,13 @@ def _write_index(directory: Path, scene: Scene, outcomes: dict[float, JobOutcome
 
 
 def plan(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
-         segment_revolutions: int = 5, velocities: bool = True) -> list[JobSpec]:
+         segment_revolutions: int = 5, velocities: bool = True,
+         step_revolutions: int = STEP_REVOLUTIONS) -> list[JobSpec]:
     """The jobs of a sweep (one per speed), without running anything.
+
+    ``step_revolutions`` > 0 adds, to every job, step changes to its neighbouring speeds (up and
+    down) run from its final steady bed for that many revolutions (0: none). The jobs come in
+    the order they should start: the longest first.
 
     Parameters
     ----------
@@ -464,28 +545,53 @@ def plan(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
         As in :func:`run_sweep`.
     velocities : bool
         As in :func:`run_sweep`.
+    step_revolutions : int
+        As in :func:`run_sweep`.
     """
-    if isinstance(segment_revolutions, bool) or int(segment_revolutions) != segment_revolutions \
-            or segment_revolutions < 1:
-        raise ValidationError(f"segment_revolutions = {segment_revolutions!r}; a positive "
-                              "integer is required")
+    segment_revolutions = check_integer("segment_revolutions", segment_revolutions, 1)
+    step_revolutions = check_integer("step_revolutions", step_revolutions, 0,
+                                     what="an integer (0: no step changes)")
     directory = Path(directory)
     bed_path = directory / f"bed_{_bed_key(scene)}.h5"
     specs = []
     speeds = _check_speeds(rpms)
+    for rpm in speeds:
+        scene.check_sampling(rpm, rpm_name="rpm", exc=ValidationError)
     names = [_result_name(r) for r in speeds]
     if len(set(names)) < len(names):
         clash = next(r for r, nm in zip(speeds, names) if names.count(nm) > 1)
         raise ValidationError(f"rpm = {clash!r} is too close to another speed of the sweep: "
                               "their result files would share a name; use speeds that differ "
                               "in the first 6 significant digits")
-    for rpm in speeds:
+    for k, rpm in enumerate(speeds):
         s = scene.updated(run={"rpm": rpm})
         key = scene_key(s, grid, segment_revolutions, velocities)
+        neighbours = [speeds[j] for j in (k - 1, k + 1) if 0 <= j < len(speeds)]
+        steps = tuple((b, str(directory / step_name(rpm, b))) for b in neighbours) \
+            if step_revolutions else ()
         specs.append(JobSpec(rpm, key, s.to_toml(), str(bed_path), str(directory / "jobs" / key),
                              str(directory / _result_name(rpm)), grid, int(segment_revolutions),
-                             velocities, str(directory / f"startup_{rpm:g}rpm.h5")))
-    return specs
+                             velocities, str(directory / f"startup_{rpm:g}rpm.h5"), steps,
+                             int(step_revolutions)))
+    return sorted(specs, key=lambda sp: -_cost(sp, scene))
+
+
+def step_name(from_rpm: float, to_rpm: float) -> str:
+    """File name of the step run from the steady bed at ``from_rpm`` to ``to_rpm``.
+
+    Parameters
+    ----------
+    from_rpm, to_rpm : float
+        The speeds, rpm.
+    """
+    return f"step_{from_rpm:g}to{to_rpm:g}rpm.h5"
+
+
+def _cost(spec: JobSpec, scene: Scene) -> float:
+    """Simulated time of a job in DEM steps (its steady revolutions and its step runs)."""
+    revs = scene.run.warmup_revolutions + scene.run.revolutions
+    return (revs * 60.0 / spec.rpm + sum(spec.step_revolutions * 60.0 / b
+                                         for b, _ in spec.steps)) / scene.time_step
 
 
 def _finished(spec: JobSpec) -> bool:
@@ -498,11 +604,15 @@ def _finished(spec: JobSpec) -> bool:
     except StoreError:
         return False
     # A result file of another job (other scene or settings at this rpm) is not ours.
-    return model.scene is not None and model.scene.to_toml() == spec.scene_toml
+    if model.scene is None or model.scene.to_toml() != spec.scene_toml:
+        return False
+    return all(step_run_finished(path, model.scene, b, spec.step_revolutions)
+               for b, path in spec.steps)
 
 
 def run_sweep(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
-              segment_revolutions: int = 5, velocities: bool = True, workers: int | None = None,
+              segment_revolutions: int = 5, velocities: bool = True,
+              step_revolutions: int = STEP_REVOLUTIONS, workers: int | None = None,
               dask: str | None = None, progress: bool = True, log=print) -> SweepResult:
     """Settle once, run the DEM and identify P at every speed; resumable.
 
@@ -522,6 +632,10 @@ def run_sweep(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
     velocities : bool
         Store particle velocities in the trajectories: each model then carries the regime
         observed in its bed (:mod:`drumctl.kinematics`). Without them regimes are unknown.
+    step_revolutions : int
+        Revolutions of the step changes recorded after every speed's job: from its final
+        steady bed to each neighbouring speed of the sweep, up and down
+        (``step_<a>to<b>rpm.h5``; what the surrogate needs to cross regimes). 0: none.
     workers : int, optional
         Parallel jobs (default: the number of cores).
     dask : str, optional
@@ -539,9 +653,9 @@ def run_sweep(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
     from drumctl.cells import CellGrid
 
     directory = Path(directory)
-    directory.mkdir(parents=True, exist_ok=True)
+    ensure_folder(directory)
     specs = plan(scene, rpms, directory, grid=grid, segment_revolutions=segment_revolutions,
-                 velocities=velocities)
+                 velocities=velocities, step_revolutions=step_revolutions)
     CellGrid.from_spec(grid, scene.drum.diameter)  # a bad grid fails now, not in every job
     atomic_write_text(directory / "scene.toml", scene.to_toml())
     outcomes: dict[float, JobOutcome] = {}
@@ -562,21 +676,28 @@ def run_sweep(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
         bed.write(specs[0].bed_path)
     _write_index(directory, scene, outcomes)
     if todo:
-        for outcome in _execute(todo, workers=workers, dask=dask, progress=progress):
-            outcomes[outcome.rpm] = outcome
-            _write_index(directory, scene, outcomes)
-            if outcome.status == "done":
-                s = outcome.summary
-                log(f"{outcome.rpm:g} rpm done in {outcome.wall_time:.1f} s: CDI {s['cdi']:.3f} "
-                    f"(bias-corrected {s['cdi_corrected']:.3f} [{s['cdi_low']:.3f}, "
-                    f"{s['cdi_high']:.3f}]), regime {s['regime']}")
-            else:
-                log(f"{outcome.rpm:g} rpm FAILED after {outcome.wall_time:.1f} s: "
-                    f"{outcome.error.splitlines()[0]}")
-    return SweepResult(directory, [outcomes[s.rpm] for s in specs])
+        # closing(): an interrupt here stops the workers now, not when the generator is collected
+        with contextlib.closing(_execute(todo, workers=workers, dask=dask, progress=progress,
+                                         log=log)) as finishing:
+            for outcome in finishing:
+                _record(outcome, outcomes, directory, scene, log)
+    return SweepResult(directory, [outcomes[r] for r in sorted(outcomes)])
 
 
-def _execute(specs: list[JobSpec], *, workers, dask, progress):
+def _record(outcome: JobOutcome, outcomes: dict, directory: Path, scene: Scene, log) -> None:
+    outcomes[outcome.rpm] = outcome
+    _write_index(directory, scene, outcomes)
+    if outcome.status == "done":
+        s = outcome.summary
+        log(f"{outcome.rpm:g} rpm done in {outcome.wall_time:.1f} s: CDI {s['cdi']:.3f} "
+            f"(bias-corrected {s['cdi_corrected']:.3f} [{s['cdi_low']:.3f}, "
+            f"{s['cdi_high']:.3f}]), regime {s['regime']}")
+    else:
+        log(f"{outcome.rpm:g} rpm FAILED after {outcome.wall_time:.1f} s: "
+            f"{outcome.error.splitlines()[0]}")
+
+
+def _execute(specs: list[JobSpec], *, workers, dask, progress, log=print):
     """Yield outcomes as jobs finish, on local processes or Dask."""
     from tqdm.auto import tqdm
 
@@ -594,13 +715,43 @@ def _execute(specs: list[JobSpec], *, workers, dask, progress):
         import multiprocessing
 
         ctx = multiprocessing.get_context("spawn")  # no forked numba/thread state
-        with ProcessPoolExecutor(max_workers=min(workers, len(specs)), mp_context=ctx) as pool:
-            futures = [pool.submit(run_job, spec) for spec in specs]
+        pool = ProcessPoolExecutor(max_workers=min(workers, len(specs)), mp_context=ctx,
+                                   initializer=stop_worker_on_signals)
+        try:
+            futures = [pool.submit(call_in_worker, run_job, spec) for spec in specs]
             for fut in as_completed(futures):
-                yield fut.result()
+                try:
+                    outcome = fut.result()
+                except BrokenProcessPool:
+                    raise DrumctlError("a sweep worker process died (killed, out of memory or "
+                                       "crashed); finished speeds and segments are kept: run "
+                                       "the same sweep again to resume") from None
+                yield outcome
                 bar.update()
+        except BaseException:  # an interrupt (or the consumer stopping): do not wait for jobs
+            _stop_workers(pool, log)
+            raise
+        pool.shutdown()
     finally:
         bar.close()
+
+
+def _stop_workers(pool: ProcessPoolExecutor, log, grace: float = 10.0) -> None:
+    """Cancel the pending jobs and end the running ones (SIGTERM: their temporaries are removed
+    and their checkpointed segments resume next time); SIGKILL after ``grace`` seconds."""
+    processes = [p for p in getattr(pool, "_processes", {}).values() if p.is_alive()]
+    log(f"sweep stopping: {len(processes)} worker processes told to stop (not waited for); "
+        "finished speeds and segments are kept and resume on the next run")
+    pool.shutdown(wait=False, cancel_futures=True)
+    for p in processes:
+        p.terminate()
+    deadline = time.monotonic() + grace
+    for p in processes:
+        p.join(max(0.0, deadline - time.monotonic()))
+        if p.is_alive():
+            p.kill()
+            p.join()
+    pool.shutdown(wait=True)  # its workers are gone: this only releases the pool's queues
 
 
 def _execute_dask(specs, address, workers, bar):

@@ -277,9 +277,7 @@ def test_bad_matrices_are_refused():
         an.spatial_modes(np.array([[np.nan, 0], [1, 1]]))
 
 
-# ---------------------------------------------------------------------- regimes
-
-
+# ---------------------------------------------------------------------- connected sets
 def test_connected_stationary_leaves_out_a_trap_and_picks_the_heaviest_set():
     # 0 -> 1 -> 2 -> 0 is the bed; particles seen entering cell 3 never left it (a trap), and
     # cells 4 and 5 swap with each other, a second closed set.
@@ -295,3 +293,176 @@ def test_connected_stationary_leaves_out_a_trap_and_picks_the_heaviest_set():
     np.testing.assert_allclose(an.connected_stationary(P, C, heavy_pair),
                                [0.0] * 4 + [0.5, 0.5])
     np.testing.assert_array_equal(an.largest_connected_set(C), [0, 1, 2])
+
+
+# ---------------------------------------------------------------------- closed forms, |lambda| < 1
+@pytest.mark.parametrize("n, p", [(3, 0.4), (6, 0.25), (11, 0.7)])
+def test_cdi_of_a_damped_cycle(n, p):
+    """P = (1 - p) C + p J/n (C the n-cycle, J all ones) is circulant: its eigenvalues are 1
+    and (1 - p) exp(2 pi i k / n), k = 1 .. n-1, so CDI = (1 - p) * CDI(cycle)."""
+    P = (1 - p) * cycle(n) + p / n
+    r, om = an.modes(P)
+    assert r[0] == pytest.approx(1.0) and np.allclose(r[1:], 1 - p)
+    assert an.cdi(P) == pytest.approx((1 - p) * cycle_cdi(n), rel=1e-10)
+    # r_min keeps the modes with r > r_min only: all of them below 1 - p, none above
+    assert an.cdi(P, r_min=0.5 * (1 - p)) == pytest.approx((1 - p) * cycle_cdi(n), rel=1e-10)
+    assert an.cdi(P, r_min=0.5 * (2 - p)) == pytest.approx(0.0, abs=1e-12)
+    assert an.cdi_many(np.stack([P, cycle(n)])) == pytest.approx(
+        [(1 - p) * cycle_cdi(n), cycle_cdi(n)], rel=1e-10)
+
+
+def test_cdi_of_a_three_cell_circulant_by_hand():
+    """P = a I + b C + c C^2 on 3 cells: lambda_1 = a + b w + c w^2, w = exp(2 pi i / 3), i.e.
+    Re = a - (b + c)/2, Im = (b - c) sqrt(3)/2; lambda_2 is its conjugate."""
+    a, b, c = 0.2, 0.5, 0.3
+    P = a * np.eye(3) + b * cycle(3) + c * cycle(3) @ cycle(3)
+    re, im = a - (b + c) / 2, (b - c) * math.sqrt(3) / 2
+    r1, om1 = math.hypot(re, im), math.atan2(im, re)
+    r, om = an.modes(P)
+    assert r == pytest.approx([1.0, r1, r1]) and om == pytest.approx([0.0, om1, -om1])
+    assert an.cdi(P) == pytest.approx(2 * r1 * abs(om1), rel=1e-12)
+
+
+# ---------------------------------------------------------------------- absorption, mixing
+def test_long_run_limit_with_several_transient_states_by_hand():
+    """Transient 0 and 1, absorbing 2 and 3. With h_i the probability of ending in 2 from i:
+    h0 = 0.4 + 0.1 h0 + 0.5 h1 and h1 = 0.3 h0 + 0.2 h1, so h1 = 3/8 h0, h0 = 32/57,
+    h1 = 12/57."""
+    P = np.array([[0.1, 0.3, 0.0, 0.0],
+                  [0.5, 0.2, 0.0, 0.0],
+                  [0.4, 0.0, 1.0, 0.0],
+                  [0.0, 0.5, 0.0, 1.0]])
+    assert an.stationary_distribution(P, S0=[1, 0, 0, 0]) == pytest.approx(
+        [0, 0, 32 / 57, 25 / 57], abs=1e-14)
+    assert an.stationary_distribution(P, S0=[0, 1, 0, 0]) == pytest.approx(
+        [0, 0, 12 / 57, 45 / 57], abs=1e-14)
+    mix = an.stationary_distribution(P, S0=[0.5, 0.5, 0, 0])
+    assert mix == pytest.approx([0, 0, 22 / 57, 35 / 57], abs=1e-14)
+
+
+def test_long_run_limit_agrees_with_simulated_walkers():
+    """Three transient states feeding a closed pair {3, 4} and an absorbing 5: the long-run
+    distribution from S0 against 40000 simulated walkers. A share q estimated from N walkers
+    has standard error sqrt(q (1 - q) / N) <= 0.0025; 5 standard errors leave a false alarm
+    of about 1e-6."""
+    P = np.array([[0.2, 0.1, 0.4, 0.0, 0.0, 0.0],
+                  [0.5, 0.1, 0.0, 0.0, 0.0, 0.0],
+                  [0.0, 0.6, 0.1, 0.0, 0.0, 0.0],
+                  [0.3, 0.0, 0.2, 0.5, 0.7, 0.0],
+                  [0.0, 0.0, 0.0, 0.5, 0.3, 0.0],
+                  [0.0, 0.2, 0.3, 0.0, 0.0, 1.0]])
+    S0 = np.array([0.2, 0.5, 0.3, 0.0, 0.0, 0.0])
+    pi = an.stationary_distribution(P, S0=S0)
+    rng = np.random.default_rng(21)
+    N = 40_000
+    x = rng.choice(6, size=N, p=S0)
+    cum = np.cumsum(P, axis=0)
+    moving = np.flatnonzero(x < 3)
+    while moving.size:  # walk until every walker has left the transient states
+        u = rng.random(moving.size)
+        x[moving] = np.minimum((u[None, :] > cum[:, x[moving]]).sum(axis=0), 5)
+        moving = moving[x[moving] < 3]
+    into_pair = np.mean(x < 5)
+    se = math.sqrt(into_pair * (1 - into_pair) / N)
+    assert pi[3] + pi[4] == pytest.approx(into_pair, abs=5 * se)
+    # inside the pair {3, 4} the chain settles to its own stationary split 7/12, 5/12
+    assert pi[3:5] == pytest.approx(into_pair * np.array([7 / 12, 5 / 12]), abs=5 * se)
+    assert pi[:3] == pytest.approx(0.0, abs=1e-15)
+
+
+@pytest.mark.parametrize("q", [[1 / 3, 1 / 3, 1 / 3], [0.5, 0.3, 0.2]])
+def test_a_chain_that_forgets_its_start_in_one_step(q):
+    """P = q 1^T sends every cell to q in one step: slem = 0 and P^1 e_j = q exactly, while
+    P^0 e_j = e_j is not q, so both mixing times are exactly one step."""
+    P = np.tile(np.array(q)[:, None], (1, 3))
+    assert an.slem(P) == pytest.approx(0.0, abs=1e-12)
+    assert an.mixing_time(P, 0.01) == 1.0
+    assert an.mixing_time(P, 0.01, method="tv") == 1.0
+
+
+def test_mixing_time_is_infinite_without_a_unique_limit_or_within_k_max():
+    two = np.kron(np.eye(2), np.full((2, 2), 0.5))  # two closed classes of two cells
+    assert an.mixing_time(two) == math.inf
+    assert an.mixing_time(two, method="tv") == math.inf
+    # TV from the worse start of a two-state chain p = q = 0.01: 0.5 * 0.98^k > 1e-3 for k = 5
+    slow = np.array([[0.99, 0.01], [0.01, 0.99]])
+    assert an.mixing_time(slow, 1e-3, method="tv", k_max=5) == math.inf
+    assert an.mixing_time(slow, 0.4, method="tv") == 12  # 0.5 * 0.98^k <= 0.4 from k = 12
+
+
+def test_identity_has_no_unique_stationary_distribution():
+    assert an.stationary_distribution(np.eye(1)) == pytest.approx([1.0])
+    with pytest.raises(ValidationError, match="3 isolated states"):
+        an.stationary_distribution(np.eye(3))
+    assert an.slem(np.eye(3)) == 0.0  # no visited cell: nothing to forget
+
+
+def test_a_zero_eigenvalue_has_frequency_zero():
+    # every cell empties into cell 0: eigenvalues exactly 1 and 0; only a negative real
+    # eigenvalue is reported at omega = pi
+    r, om = an.modes(np.array([[1.0, 1.0], [0.0, 0.0]]))
+    assert r.tolist() == [1.0, 0.0] and om.tolist() == [0.0, 0.0]
+
+
+def test_singular_values_of_the_flip():
+    flip = np.array([[0.0, 1.0], [1.0, 0.0]])
+    assert an.singular_values(flip) == pytest.approx([2.0, 0.0], abs=1e-14)
+
+
+@pytest.mark.parametrize("call, match", [
+    (lambda: an.cdi(np.array([[1.0 + 0j]])), "real matrix"),
+    (lambda: an.cdi(np.full(3, 1 / 3)), "square"),
+    (lambda: an.cdi_many(np.eye(2)), r"\(m, n, n\)"),
+    (lambda: an.cdi_many(np.full((1, 2, 2), np.nan)), "NaN"),
+    (lambda: an.mixing_time(np.eye(2), 1.5), "tol = 1.5"),
+    (lambda: an.mixing_time(np.eye(2), method="fast"), "method = 'fast'"),
+    (lambda: an.check_distribution([0.0, 0.0], 2), "sums to 0"),
+    (lambda: an.check_distribution([0.5, 0.6], 2), "sums to 1.1"),
+    # several columns: the message quotes the column furthest from 1
+    (lambda: an.check_distribution([[0.5, 0.2], [0.5, 0.3]], 2), "sums to 0.5;"),
+    (lambda: an.matrix_power(np.eye(2), -1), "k = -1"),
+    (lambda: an.matrix_power(np.eye(2), True), "k = True"),
+])
+def test_bad_arguments_are_named(call, match):
+    with pytest.raises(ValidationError, match=match):
+        call()
+
+
+def test_right_singular_vectors_follow_the_sign_fix_of_the_left_ones():
+    # LAPACK returns each singular pair with an arbitrary sign; the sign fix of U flips some
+    # columns, and X must be flipped with them: P - I = U diag(sigma) X^T for every matrix
+    rng = np.random.default_rng(7)
+    for _ in range(10):
+        A = rng.random((6, 6)) ** 2
+        P = A / A.sum(axis=0)
+        s, U, X = an.spatial_modes(P, right=True)
+        assert np.allclose(U @ np.diag(s) @ X.T, P - np.eye(6), atol=1e-12)
+
+
+def test_stationary_of_a_deterministic_cycle_and_starts_inside_closed_classes():
+    # a 3-cycle moves every particle deterministically: the uniform distribution is stationary
+    assert an.stationary_distribution(cycle(3)) == pytest.approx([1 / 3] * 3, abs=1e-15)
+    # the chain of test_long_run_limit_with_several_transient_states_by_hand: half the start
+    # already in the absorbing cell 2 stays there; S0 need not be normalised (counts)
+    P = np.array([[0.1, 0.3, 0.0, 0.0],
+                  [0.5, 0.2, 0.0, 0.0],
+                  [0.4, 0.0, 1.0, 0.0],
+                  [0.0, 0.5, 0.0, 1.0]])
+    expect = [0.0, 0.0, (32 / 57 + 1) / 2, 25 / 114]
+    assert an.stationary_distribution(P, S0=[1, 0, 1, 0]) == pytest.approx(expect, abs=1e-14)
+    assert an.stationary_distribution(P, S0=[2, 0, 0, 0]) == pytest.approx(
+        [0, 0, 32 / 57, 25 / 57], abs=1e-14)
+
+
+def test_tv_mixing_time_at_its_exact_threshold_and_at_k_max():
+    # p = q = 1/4: lambda = 1/2 and TV from either start is 0.5 * 0.5^k, exact in binary
+    P = np.array([[0.75, 0.25], [0.25, 0.75]])
+    assert an.mixing_time(P, 0.5**4, method="tv") == 3  # TV(3) = 2^-4 = tol: reached
+    assert an.mixing_time(P, 0.5**4, method="tv", k_max=3) == 3  # reached at k_max itself
+    assert an.mixing_time(P, 0.5**4, method="tv", k_max=2) == math.inf
+
+
+def test_sign_fix_of_unit_columns():
+    # singular vectors of isolated cells are unit vectors; the largest entry is made positive
+    U = np.array([[-1.0, 0.0], [0.0, -0.6]])
+    assert an._fix_signs(U).tolist() == [[1.0, 0.0], [0.0, 0.6]]

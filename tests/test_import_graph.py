@@ -127,7 +127,29 @@ def test_studies_import_library_code_only():
         other -= shared | {"studies", name}
         if other:
             bad[name] = sorted(other)
-        text = path.read_text()
-        if "sys.path" in text and "drumctl_base" not in text:
-            bad.setdefault(name, []).append("sys.path")
+        for where in path_changes(path):
+            bad.setdefault(name, []).append(f"sys.path gets {where}")
     assert not bad, f"studies reaching into other studies: {bad}"
+
+
+def path_changes(path: Path) -> list[str]:
+    """The arguments of ``sys.path.insert/append`` calls in the file that point into the
+    checkout (``__file__`` or a ``studies`` folder): the way one study imports another. A path
+    made at run time (a copy of the package in a temporary folder) is no such import."""
+    out = []
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute)
+                and node.func.attr in ("insert", "append")
+                and ast.unparse(node.func.value) == "sys.path"):
+            arg = ast.unparse(node.args[-1]) if node.args else ""
+            if "__file__" in arg or "studies" in arg:
+                out.append(arg)
+    return out
+
+
+def test_the_studies_check_sees_a_path_into_the_checkout(tmp_path):
+    study = tmp_path / "study.py"
+    study.write_text("import sys\nfrom pathlib import Path\n\n"
+                     "def main(tmp):\n    sys.path.insert(0, str(tmp))\n\n"
+                     "sys.path.insert(0, str(Path(__file__).parent))\n")
+    assert path_changes(study) == ["str(Path(__file__).parent)"]

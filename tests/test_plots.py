@@ -88,9 +88,6 @@ def test_chapman_kolmogorov_plot():
     assert np.allclose(ax.lines[0].get_ydata(), res.error)
 
 
-# ---------------------------------------------------------------------- CLI
-
-
 def test_eigenvalue_plot_of_a_model_leaves_out_cells_without_transitions():
     traj = np.array([[0, 1], [1, 0], [0, 1], [1, 0]])
     m = estimate(traj, 1, n_cells=10)  # a two-cell flip inside ten cells

@@ -96,6 +96,38 @@ def test_sweep_records_the_startup_revolution_without_changing_the_physics(refer
     assert main(["surrogate", "simulate", str(sur), "--schedule", "100x3", "--from-rest"]) == 0
 
 
+def test_sweep_records_step_changes_from_each_steady_bed(reference_sweep, tmp_path):
+    from drumctl import dem
+    from drumctl.sweep import STEP_REVOLUTIONS
+    from drumctl.trajectory import Trajectory
+
+    out, result = reference_sweep
+    scene = tiny_scene()
+    spr = scene.run.samples_per_revolution
+    # one step each way between the two speeds, from the bed each job ended on
+    assert [p.name for p in result.step_runs()] == ["step_200to60rpm.h5", "step_60to200rpm.h5"]
+    for a, b in ((60.0, 200.0), (200.0, 60.0)):
+        step = Trajectory.read(out / f"step_{a:g}to{b:g}rpm.h5")
+        assert step.n_samples == STEP_REVOLUTIONS * spr + 1
+        np.testing.assert_array_equal(step.rpm, b)
+        job = next(j for j in result.jobs if j.rpm == a)
+        last = sorted((out / "jobs" / job.key).glob("seg_*.bed.h5"))[-1]
+        end = dem.Bed.read(last)
+        np.testing.assert_array_equal(step.positions[0], end.positions)
+        # the step is the DEM continued from that bed at the new speed
+        again = dem.run(scene, bed=end, rpm=b, warmup_revolutions=0, revolutions=1,
+                        progress=False)
+        np.testing.assert_array_equal(again.positions[-1], step.positions[spr])
+    # a sweep without step changes plans none; the longest job is planned first
+    specs = plan(scene, [60.0, 200.0, 120.0], tmp_path, step_revolutions=0)
+    assert [sp.rpm for sp in specs] == [60.0, 120.0, 200.0] and all(not sp.steps for sp in specs)
+    specs = plan(scene, [200.0, 120.0, 60.0], tmp_path)
+    assert {sp.rpm: [b for b, _ in sp.steps] for sp in specs} == {
+        60.0: [120.0], 120.0: [60.0, 200.0], 200.0: [120.0]}
+    with pytest.raises(ValidationError, match="step_revolutions"):
+        plan(scene, SPEEDS, tmp_path, step_revolutions=-1)
+
+
 def test_rerun_skips_finished_jobs(reference_sweep):
     out, _ = reference_sweep
     before = {p.name: p.stat().st_mtime_ns for p in out.glob("model_*.h5")}
@@ -197,6 +229,8 @@ def test_rpm_parsing_and_plan_errors(tmp_path):
         plan(tiny_scene(), [-5.0], tmp_path)
     with pytest.raises(ValidationError, match="segment_revolutions"):
         plan(tiny_scene(), [10.0], tmp_path, segment_revolutions=0)
+    with pytest.raises(ValidationError, match=r"rpm = 1e\+07 with \[run\] samples_per_rev"):
+        plan(tiny_scene(), [10.0, 1e7], tmp_path)
     keys = {s.key for s in plan(tiny_scene(), [10.0, 20.0], tmp_path)}
     assert len(keys) == 2
 
@@ -207,3 +241,105 @@ def test_index_of_another_shape_and_clashing_speeds(tmp_path):
         read_index(tmp_path)
     with pytest.raises(ValidationError, match="too close"):
         plan(tiny_scene(), [100.0001, 100.0002], tmp_path)
+
+
+def _children(pid: int) -> list[int]:
+    try:
+        return [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+    except OSError:  # not Linux
+        return []
+
+
+def _gone(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return True
+    return state in ("Z", "X")  # a zombie computes nothing
+
+
+def _sweep_process(out: Path, scene_file: Path):
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).parents[1]), MPLBACKEND="Agg")
+    return subprocess.Popen(
+        [sys.executable, "-m", "drumctl.cli", "sweep", str(scene_file), "--rpm-list",
+         ",".join(f"{r:g}" for r in SPEEDS), "--segment", "2", "--workers", "2", "-o", str(out),
+         "--no-progress"], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _wait_for(proc, pattern: str, out: Path, timeout=240.0) -> bool:
+    deadline = time.time() + timeout
+    while time.time() < deadline and proc.poll() is None:
+        if list(out.glob(pattern)):
+            return True
+        time.sleep(0.05)
+    return False
+
+
+def test_two_worker_sweep_killed_then_stopped_then_resumed_gives_identical_results(
+        reference_sweep, tmp_path):
+    ref_dir, _ = reference_sweep
+    out = tmp_path / "sweep"
+    scene_file = tiny_scene().write_toml(tmp_path / "tiny.toml")
+
+    # SIGKILL of the command once a first segment is checkpointed: its workers die with it
+    proc = _sweep_process(out, scene_file)
+    assert _wait_for(proc, "jobs/*/seg_000.bed.h5", out), proc.communicate()
+    workers = [c for c in _children(proc.pid) if not _gone(c)]
+    proc.kill()
+    proc.communicate(timeout=60)
+    deadline = time.time() + 60
+    while time.time() < deadline and not all(_gone(w) for w in workers):
+        time.sleep(0.1)
+    assert all(_gone(w) for w in workers), "sweep workers outlived their killed parent"
+    for path in out.glob("model_*.h5"):
+        TransitionModel.read(path)  # nothing half-written reads as complete
+
+    # SIGTERM of a resumed run at its next checkpoint: the running jobs are told to stop
+    # rather than waited for (had they been waited for, both speeds would have finished)
+    done = set(out.glob("jobs/*/seg_*.bed.h5"))
+    proc = _sweep_process(out, scene_file)
+    deadline = time.time() + 240
+    while time.time() < deadline and proc.poll() is None and \
+            set(out.glob("jobs/*/seg_*.bed.h5")) <= done:
+        time.sleep(0.05)
+    assert proc.poll() is None, proc.communicate()
+    proc.send_signal(signal.SIGTERM)
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 143, (stdout, stderr)
+    assert "told to stop (not waited for)" in stdout
+    assert stderr.strip().splitlines()[-1] == ("drumctl sweep: stopped by SIGTERM; finished "
+                                               "files are kept, temporary files removed")
+    assert "Traceback" not in stderr
+    assert len(list(out.glob("model_*.h5"))) < len(SPEEDS)
+    assert not list(out.rglob("*.drumctl.tmp"))
+    for path in out.glob("model_*.h5"):
+        TransitionModel.read(path)
+
+    result = run_sweep(tiny_scene(), SPEEDS, out, segment_revolutions=2, workers=1,
+                       progress=False, log=lambda line: None)
+    assert not result.failed, result.table()
+    _same_models(ref_dir, out)
+
+
+def test_sweep_command_checks_its_flags_before_it_starts(tmp_path, capsys):
+    from drumctl.cli import main
+
+    scene_file = tiny_scene().write_toml(tmp_path / "tiny.toml")
+    base = ["sweep", str(scene_file), "-o", str(tmp_path / "out")]
+    top = 60.0 / (10 * tiny_scene().time_step * 4)  # 10 steps between samples, 4 per rev
+    for extra, message in (
+        (["--rpm-list", "1e7"], "--rpm/--rpm-list = 1e+07 with [run] samples_per_revolution = 4 "
+                                "puts"),
+        (["--rpm-list", "60", "--segment", "0"], "--segment = 0 is not allowed"),
+        (["--rpm-list", "60", "--workers", "0"], "--workers = 0 is not allowed"),
+        (["--rpm-list", "60", "--revolutions", "0"], "--revolutions = 0 is not allowed"),
+        (["--rpm-list", "60", "--grid", "hex:3"], "--grid 'hex:3' is not understood"),
+        (["--rpm-list", "-5"], "--rpm/--rpm-list: -5 rpm is not allowed"),
+    ):
+        assert main(base + extra) == 1
+        err = capsys.readouterr().err
+        assert message in err, err
+    assert main(base + ["--rpm-list", "1e7"]) == 1
+    named = float(capsys.readouterr().err.split("use --rpm/--rpm-list <= ")[1].split(",")[0])
+    assert 0.999 * top <= named <= top  # the largest allowed speed, rounded down
+    assert list(tmp_path.iterdir()) == [scene_file]  # nothing made, not even the folder

@@ -46,6 +46,7 @@ from drumctl.errors import (
     is_integer,
 )
 from drumctl.scene import GRAVITY, Scene
+from drumctl.signals import raise_if_stopped
 from drumctl.trajectory import Trajectory, TrajectoryWriter
 from drumctl.units import rpm_to_rad_s
 
@@ -409,7 +410,7 @@ def _simulation_error(scene, exc: _Blowup, checkpoint: Bed, when: str) -> Simula
     return SimulationError(
         f"DEM blew up {when}: {exc} ({exc.cause}). The time step is {scene.time_step:.3g} s = "
         f"{frac:.2f} of the Rayleigh time step ({scene.rayleigh_time_step:.3g} s); the likely fix "
-        f"is a smaller time step (run.time_step_fraction <= 0.15, i.e. time_step <= "
+        f"is a smaller time step (e.g. run.time_step_fraction = 0.15, i.e. time_step = "
         f"{0.15 * scene.rayleigh_time_step:.3g} s), or stiffer particles / a slower drum if the "
         "overlaps come from violent impacts. The last good state is in .checkpoint.",
         checkpoint=checkpoint)
@@ -493,6 +494,7 @@ def settle(scene, *, progress: bool = True, skin: float | None = None,
                 state.check(worst)
             except _Blowup as exc:
                 raise _simulation_error(scene, exc, last_good, "while settling") from None
+            raise_if_stopped()
             bar.update(n * dt)
             ke = state.kinetic_energy()
             bar.set_postfix_str(f"KE {ke:.2e} J")
@@ -552,6 +554,9 @@ def _validate_run_args(scene, rpm, schedule, ramp_time, warmup, revolutions, spr
     check_integer("revolutions", revolutions, 1)
     if schedule is None:
         sched = np.full(warmup + int(revolutions), float(rpm))
+    scene.check_sampling(float(sched.max()), spr,
+                         rpm_name="rpm" if schedule is None else "the fastest schedule speed",
+                         spr_name="samples_per_revolution", exc=ValidationError)
     # a ramp must finish within its revolution
     w = rpm_to_rad_s(sched)
     if ramp_time > 0.0 and sched.size > 1:
@@ -682,6 +687,7 @@ def run(scene, *, bed: Bed | None = None, rpm: float | None = None, schedule=Non
                                             f"in revolution {k + 1} of {n_total}") from None
                 if k >= warmup:
                     record()
+                raise_if_stopped()
                 last_good = state.to_bed()
                 bar.update(1.0 / spr)
                 elapsed = _time.perf_counter() - wall_clock

@@ -119,7 +119,9 @@ def impact(radius, density, youngs_modulus, poisson_ratio, speed, *, restitution
     target : {"sphere", "wall"}
         Two equal spheres, or one sphere on a rigid flat wall.
     steps_per_contact : int
-        Time steps per (estimated elastic) contact duration.
+        Time steps per (estimated elastic) contact duration, at least 3. Below about 20 the
+        integration error shows in the result (the rebound is too elastic): that is what a
+        time-step study measures, not an accurate impact.
 
     Returns
     -------
@@ -137,8 +139,8 @@ def impact(radius, density, youngs_modulus, poisson_ratio, speed, *, restitution
     check_range("angle", angle, 0.0, 90.0, high_open=True, exc=ValidationError)
     if target not in TARGETS:
         raise ValidationError(f"target = {target!r} is not allowed: use 'sphere' or 'wall'")
-    if not is_integer(steps_per_contact) or steps_per_contact < 20:
-        raise ValidationError(f"steps_per_contact = {steps_per_contact!r}: an integer >= 20 "
+    if not is_integer(steps_per_contact) or steps_per_contact < 3:
+        raise ValidationError(f"steps_per_contact = {steps_per_contact!r}: an integer >= 3 "
                               "is required")
 
     mass = density * 4.0 / 3.0 * math.pi * radius**3
@@ -159,7 +161,7 @@ def impact(radius, density, youngs_modulus, poisson_ratio, speed, *, restitution
         material=Material(youngs_modulus=float(youngs_modulus),
                           poisson_ratio=float(poisson_ratio), restitution=float(restitution),
                           friction=float(friction), rolling_friction=0.0),
-        run=Run(rpm=1.0, time_step=dt))
+        run=Run(rpm=1.0, time_step=dt, time_step_fraction=None))
     gap = 1e-4 * radius
     a = math.radians(angle)
     v_n, v_t = speed * math.cos(a), speed * math.sin(a)

@@ -3,8 +3,8 @@
 Modules: :mod:`~drumctl.schedule.targets` (what to steer to), :mod:`~drumctl.schedule.problem`
 (:class:`ScheduleProblem`, :class:`ScheduleResult`), :mod:`~drumctl.schedule.scp` (sequential
 convex programming), :mod:`~drumctl.schedule.levels` (the exact level search),
-:mod:`~drumctl.schedule.design` (:func:`design_schedule`, :func:`diagnose`). Everything public is
-importable from ``drumctl.schedule``.
+:mod:`~drumctl.schedule.design` (:func:`design_schedule`, :func:`solve_problem`,
+:func:`diagnose`). Everything public is importable from ``drumctl.schedule``.
 
 The bed's cell distribution evolves by ``S(k+1) = P(w_k) S(k)`` (one step per revolution) under
 a :class:`~drumctl.surrogate.SpeedScheduledModel`. A :class:`ScheduleProblem` asks for speeds
@@ -67,15 +67,16 @@ Methods
         the tree search on short horizons.
 
 The solvers return a :class:`ScheduleResult` whether or not it reaches the target
-(``result.reached``). :func:`design_schedule` alone turns an unreached target into an error: it
-raises :class:`~drumctl.errors.ScheduleInfeasibleError` with the closest schedule found
-(``closest``) and the constraint that binds (``binding``: ``"ramp"``, ``"bounds"``, ``"dwell"``
-or ``"horizon"``; a comma-separated list when relaxing any one of them alone reaches the
-target, a ``+``-joined one when only relaxing them together does, and ``"target"`` when no
-relaxation within the identified range reaches it; see :func:`diagnose`).
+(``result.reached``). :func:`design_schedule` alone (or :func:`solve_problem`, its second half,
+for a problem already made) turns an unreached target into an error: it raises
+:class:`~drumctl.errors.ScheduleInfeasibleError` with the closest schedule found (``closest``)
+and the constraint that binds (``binding``: ``"ramp"``, ``"bounds"``, ``"dwell"`` or
+``"horizon"``; a comma-separated list when relaxing any one of them alone reaches the target, a
+``+``-joined one when only relaxing them together does, and ``"target"`` when no relaxation
+within the identified range reaches it; see :func:`diagnose`).
 """
 
-from drumctl.schedule.design import METHODS, design_schedule, diagnose
+from drumctl.schedule.design import METHODS, design_schedule, diagnose, solve_problem
 from drumctl.schedule.levels import MIQP_SOLVERS, solve_milp
 from drumctl.schedule.problem import (
     DEFAULT_BAND_WEIGHT,
@@ -102,5 +103,6 @@ __all__ = [
     "DEFAULT_BAND_WEIGHT", "DEFAULT_LAM", "KIND", "METHODS", "MIQP_SOLVERS", "NORMS",
     "TARGET_KINDS", "ScheduleProblem", "ScheduleResult", "Target", "design_schedule",
     "diagnose", "distribution_target", "evaluate", "initial_schedule", "make_problem",
-    "mixing_target", "regime_label", "regime_target", "solve_milp", "solve_scp", "speed_labels",
+    "mixing_target", "regime_label", "regime_target", "solve_milp", "solve_problem", "solve_scp",
+    "speed_labels",
 ]

@@ -57,11 +57,44 @@ def design_schedule(model: SpeedScheduledModel, target: Target, *, from_rpm, hor
     ValidationError
         On bad arguments.
     """
+    pk = {k: kwargs.pop(k) for k in _PROBLEM_KEYS if k in kwargs}
     if method not in METHODS:
         raise ValidationError(f"method = {method!r} is not allowed: one of {METHODS}")
-    pk = {k: kwargs.pop(k) for k in _PROBLEM_KEYS if k in kwargs}
     p = make_problem(model, target, from_rpm=from_rpm, horizon=horizon, max_ramp=max_ramp,
                      **pk)
+    return solve_problem(p, method, **kwargs)
+
+
+def solve_problem(problem: ScheduleProblem, method: str = "scp", **kwargs) -> ScheduleResult:
+    """Solve a prepared problem, and raise with a diagnosis when the target is not reached.
+
+    :func:`design_schedule` for a problem built by :func:`make_problem` (the command line
+    builds it first, so that its errors name the flags).
+
+    Parameters
+    ----------
+    problem : ScheduleProblem
+        From :func:`make_problem`.
+    method : {"scp", "milp"}
+        As in :func:`design_schedule`.
+    **kwargs
+        To the solver.
+
+    Returns
+    -------
+    ScheduleResult
+        A schedule that reaches the target within the horizon.
+
+    Raises
+    ------
+    ScheduleInfeasibleError
+        As in :func:`design_schedule`.
+    ValidationError
+        On bad arguments.
+    """
+    if method not in METHODS:
+        raise ValidationError(f"method = {method!r} is not allowed: one of {METHODS}")
+    p = problem
     res = solve_scp(p, **kwargs) if method == "scp" else solve_milp(p, **kwargs)
     if res.reached:
         return res

@@ -183,6 +183,8 @@ class ScheduleProblem:
             out.append(f"ramp: a step of {np.abs(d).max():g} rpm > {self.max_ramp:g}")
         if self.dwell > 1:
             runs = _run_lengths(rpm, atol)
+            if abs(rpm[0] - self.from_rpm) <= atol:
+                runs = runs[1:]  # holding the current speed is no change (as in _level_bnb)
             if len(runs) > 1 and min(runs[:-1]) < self.dwell:
                 out.append(f"dwell: a speed held {min(runs[:-1])} revolution(s) < {self.dwell}")
         return out
@@ -337,7 +339,8 @@ def make_problem(model: SpeedScheduledModel, target: Target, *, from_rpm, horizo
     if S0 is None:
         if target.kind == "mixing":
             raise ValidationError("S0 is required for a mixing target: the tagged subset's "
-                                  "distribution (e.g. model.tag('left-half', rpm=...))")
+                                  "distribution (e.g. drumctl.regions.tag(model, 'left-half', "
+                                  "rpm=...))")
         if not rlo <= w0 <= rhi:
             raise ValidationError(f"from_rpm = {w0:g} lies outside the identified range "
                                   f"[{rlo:g}, {rhi:g}]; pass S0 (the bed's distribution)")

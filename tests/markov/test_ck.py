@@ -20,3 +20,18 @@ def test_chapman_kolmogorov_passes_a_markov_chain_and_fails_a_hidden_cycle():
     assert not bad.passed
     assert bad.error[1] > 0.4  # predicts a 50/50 split where P(2) is a sure flip
     assert "mean TV" in bad.table()
+
+
+def _ck(error, noise):
+    k = np.arange(1, len(error) + 1)
+    z = np.zeros((len(error), 2, 2))
+    return mk.CKResult(k, z, z, np.asarray(error, float), np.asarray(error, float),
+                       np.asarray(noise, float), 1)
+
+
+def test_chapman_kolmogorov_decision_on_both_sides_of_twice_the_noise():
+    noise = [0.010, 0.020, 0.040]
+    assert _ck([0.019, 0.039, 0.079], noise).passed
+    assert _ck(2.0 * np.array(noise), noise).passed  # the threshold itself passes
+    assert not _ck([0.019, 0.041, 0.079], noise).passed  # one k above twice the noise
+    assert not _ck([0.021, 0.0, 0.0], noise).passed

@@ -81,6 +81,23 @@ def test_paper_eq8_averages_per_step_fractions():
     assert np.allclose(mk.paper_eq8(perm, 1), mk.estimate(perm, 1, mode="strided").P)
 
 
+def test_paper_eq8_skips_steps_in_which_a_cell_is_empty():
+    """Cell 0 is occupied at the start of steps 1 and 3 only: eq. 8 averages over those two.
+    Step 1: its particle moves to 1; step 2: cell 0 empty; step 3: its particle stays."""
+    traj = np.array([[0, 1],
+                     [1, 1],
+                     [1, 0],
+                     [2, 0]])
+    P8 = mk.paper_eq8(traj, 1)
+    assert P8[:, 0] == pytest.approx([1 / 2, 1 / 2, 0.0])
+    # cell 1 is occupied at every start: the mean of its three per-step fractions
+    per_step = [np.array([0.0, 1.0, 0.0]),   # step 1: the particle in 1 stays
+                np.array([0.5, 0.5, 0.0]),   # step 2: of two in 1, one goes to 0
+                np.array([0.0, 0.0, 1.0])]   # step 3: the one in 1 goes to 2
+    assert P8[:, 1] == pytest.approx(np.mean(per_step, axis=0))
+    assert P8[:, 2] == pytest.approx([0.0, 0.0, 1.0])  # never occupied at a start: self-loop
+    assert np.allclose(P8.sum(axis=0), 1.0)
+
 def test_occupancy_and_distributions_per_revolution_by_hand():
     cells = np.array([[0, 1, 1, -1], [2, 2, 0, 1], [1, 1, 1, 1]])
     np.testing.assert_allclose(mk.occupancy(cells, 4), [2 / 11, 7 / 11, 2 / 11, 0.0])
@@ -91,3 +108,11 @@ def test_occupancy_and_distributions_per_revolution_by_hand():
     np.testing.assert_allclose(D[1], [0, 0.5, 0.5, 0])
     with pytest.raises(ValidationError, match="every"):
         mk.cell_distributions(cells, 4, every=0)
+
+
+def test_float_and_one_dimensional_cell_trajectories_are_accepted():
+    one_particle = [0, 1, 1, 0]
+    as_float = np.array([[0.0], [1.0], [1.0], [0.0]])
+    a = mk.count_transitions(one_particle, 1)
+    assert np.array_equal(a, mk.count_transitions(as_float, 1))
+    assert a.tolist() == [[0, 1], [1, 1]]  # 0->1, 1->1, 1->0

@@ -93,6 +93,11 @@ def test_cdi_summary_exposes_the_upward_bias_of_the_cdi():
     s = m.cdi_summary(0.95, 300, rng=0)
     assert s.value == pytest.approx(m.cdi)
     assert s.low <= s.median <= s.high
+    # the basic bootstrap reflects the interval about the estimate: 2 CDI - (high, low)
+    assert s.corrected == pytest.approx(2 * s.value - s.median)
+    assert s.corrected_low == pytest.approx(2 * s.value - s.high)
+    assert s.corrected_high == pytest.approx(2 * s.value - s.low)
+    assert s.corrected_low <= s.corrected <= s.corrected_high
     assert s.value > true and s.bias > 0
     assert abs(s.corrected - true) < abs(s.value - true)
     assert s.resolved < true < s.value

@@ -6,9 +6,12 @@ import itertools
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from drumctl import schedule as sch
 from drumctl.errors import ValidationError
+from drumctl.surrogate import SpeedScheduledModel
 
 
 def brute_force(problem, levels):
@@ -100,3 +103,40 @@ def test_unreachable_band_is_dropped_alike_by_both_engines(small_model):
     assert not a.reached and not b.reached
     assert a.cost == pytest.approx(b.cost, rel=1e-6)
     assert a.cost == pytest.approx(min(p.cost([40.0]), p.cost([120.0])), rel=1e-12)
+
+
+@st.composite
+def level_problems(draw):
+    """Small random level problems: 4-6 cells, 3 speeds, slowly mixing rotation-like P (a
+    permutation mixed with noise: states keep their differences for several revolutions, which
+    is what the dominance pruning has to bound), random start and target. Brute force over
+    3^5 schedules at most."""
+    seed = draw(st.integers(0, 2**32 - 1))
+    rng = np.random.default_rng(seed)
+    n = draw(st.integers(4, 6))
+    keep = draw(st.sampled_from([0.95, 1.0]))
+    Ps = []
+    for _ in range(3):
+        noise = rng.random((n, n)) ** 3
+        P = keep * np.eye(n)[rng.permutation(n)] + (1 - keep) * noise / noise.sum(axis=0)
+        Ps.append(P / P.sum(axis=0))
+    m = SpeedScheduledModel.from_matrices(np.array([40.0, 120.0, 200.0]), np.stack(Ps))
+    # concentrated targets and starts (small Dirichlet parameter) give errors of order 1, where
+    # the future costs of two nodes differ most (a loose dominance constant shows only there)
+    alpha = draw(st.sampled_from([0.1, 0.3]))
+    target = sch.distribution_target(m, rng.dirichlet(np.full(n, alpha)))
+    kw = dict(norm=draw(st.sampled_from(["l1", "sq"])), dwell=draw(st.sampled_from([1, 2])),
+              lam=draw(st.sampled_from([0.0, 1e-5, 1e-4])),
+              max_ramp=draw(st.sampled_from([None, 80.0])))
+    return sch.make_problem(m, target, from_rpm=float(draw(st.sampled_from([40.0, 200.0]))),
+                            horizon=draw(st.integers(4, 5)), S0=rng.dirichlet(np.full(n, alpha)),
+                            **kw)
+
+
+@settings(max_examples=100, deadline=None, derandomize=True)
+@given(level_problems())
+def test_level_search_matches_brute_force_on_random_problems(p):
+    r = sch.solve_milp(p)
+    cost, _ = brute_force(p, p.model.rpms)
+    assert r.converged
+    assert r.cost == pytest.approx(cost, rel=1e-9, abs=1e-15)
