@@ -104,6 +104,26 @@ class CellGrid:
                               "square:NXxNY or polar:RINGSxSECTORS")
 
     @classmethod
+    def for_trajectory(cls, traj, spec: str = "paper", diameter: float | None = None,
+                       ) -> CellGrid:
+        """The grid ``spec`` (see :meth:`from_spec`) over the drum of a trajectory.
+
+        The diameter is ``diameter`` when given, else that of the trajectory's scene.
+
+        Raises
+        ------
+        ValidationError
+            If neither is known.
+        """
+        if diameter is None:
+            if traj.scene is None:
+                raise ValidationError("the trajectory carries no scene, so the drum diameter "
+                                      "of its cell grid is unknown: pass diameter (CLI: "
+                                      "--diameter)")
+            diameter = traj.scene.drum.diameter
+        return cls.from_spec(spec, diameter)
+
+    @classmethod
     def paper(cls, diameter: float) -> CellGrid:
         """The paper's 88 cells: a 10 x 10 square grid keeping cells that meet the drum disc."""
         return cls.square(diameter, 10, 10, name="paper")

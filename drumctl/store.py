@@ -25,18 +25,19 @@ SCHEMA_VERSION = 1
 """The HDF5 layout version this drumctl writes; it reads this version and older ones."""
 
 
-def _temporary_sibling(path: Path) -> Path:
+def _temporary_sibling(path: Path, keep_suffix: bool = False) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    suffix = ".tmp" + (path.suffix if keep_suffix else "")
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
     os.close(fd)
     return Path(tmp)
 
 
 @contextlib.contextmanager
-def _atomic_path(path: Path):
+def _atomic_path(path: Path, keep_suffix: bool = False):
     """Yield a temporary sibling of ``path``; on success flush it to disk and move it into
     place, on any failure remove it."""
-    tmp = _temporary_sibling(path)
+    tmp = _temporary_sibling(path, keep_suffix)
     try:
         yield tmp
         with open(tmp, "rb+") as raw:
@@ -45,6 +46,16 @@ def _atomic_path(path: Path):
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+
+
+def atomic_path(path: str | Path):
+    """A context manager yielding a temporary file name beside ``path`` that ends like ``path``.
+
+    For writers that take a file name and choose the format by its suffix (Pillow, ffmpeg):
+    what they write there moves to ``path`` when the block succeeds and is removed when it
+    fails, like every other drumctl file.
+    """
+    return _atomic_path(Path(path), keep_suffix=True)
 
 
 def atomic_write_text(path: str | Path, text: str) -> Path:

@@ -21,6 +21,9 @@ from drumctl.store import atomic_h5, open_h5, read_meta, read_scene
 
 KIND = "trajectory"
 
+# the option of ``drumctl simulate`` that records each optional per-particle field
+_RECORD_FLAGS = {"velocities": "--velocities", "spins": "--spins"}
+
 
 @dataclass(frozen=True, eq=False)
 class Trajectory:
@@ -104,6 +107,32 @@ class Trajectory:
         """The (x, y) coordinates the cells cut, shape (n_samples, n_particles, 2) (a view)."""
         return self.positions[:, :, :2]
 
+    def require(self, name: str, purpose: str) -> np.ndarray:
+        """The stored ``velocities`` or ``spins``, or a clear error saying how to record them.
+
+        Parameters
+        ----------
+        name : {"velocities", "spins"}
+        purpose : str
+            What needs them, for the message (e.g. ``"colouring by speed"``).
+
+        Raises
+        ------
+        ValidationError
+            If the run did not store them.
+        """
+        if name not in _RECORD_FLAGS:
+            raise ValidationError(f"name = {name!r}; use one of {', '.join(_RECORD_FLAGS)}")
+        values = getattr(self, name)
+        if values is None:
+            flag = _RECORD_FLAGS[name]
+            raise ValidationError(
+                f"this trajectory holds no {name}, which {purpose} needs: record them with "
+                f"'drumctl simulate {flag}' (in Python: drumctl.dem.run(..., {name}=True))"
+                + ("; sweeps record velocities unless --no-velocities is given"
+                   if name == "velocities" else ""))
+        return values
+
     def select(self, samples: slice = slice(None)) -> Trajectory:
         """A trajectory holding a slice of the samples.
 
@@ -183,6 +212,31 @@ class Trajectory:
         if not complete:
             raise StoreError(f"{path}: trajectory was not closed properly (run interrupted)")
         return cls(positions, times, angle, rpm, spr, radii, vel, spin, scene, meta)
+
+
+def parse_sample_slice(text: str, flag: str = "--samples") -> slice:
+    """A slice of samples from ``START:STOP[:STEP]`` text (Python slice rules; any part may be
+    empty, ``-1`` is the last sample), as the command line takes it.
+
+    Raises
+    ------
+    ValidationError
+        Naming ``flag`` when the text is not such a slice or the step is not positive.
+    """
+    parts = str(text).strip().split(":")
+    try:
+        if len(parts) not in (2, 3):
+            raise ValueError
+        start, stop, *step = (int(p) if p.strip() else None for p in parts)
+    except ValueError:
+        raise ValidationError(f"{flag} {text!r} is not understood: use START:STOP or "
+                              "START:STOP:STEP with integers, any part may be empty (e.g. "
+                              "'-20:' for the last 20 samples, '::2' for every other one)"
+                              ) from None
+    step = step[0] if step else None
+    if step is not None and step < 1:
+        raise ValidationError(f"{flag} {text!r}: the step must be a positive integer")
+    return slice(start, stop, step)
 
 
 def _check_meta(key, value) -> None:
