@@ -21,6 +21,7 @@ COMMAND_MODULES = (
     "drumctl.commands.simulate",
     "drumctl.commands.sweep",
     "drumctl.commands.export",
+    "drumctl.commands.movie",
     "drumctl.commands.surrogate",
     "drumctl.commands.identify",
     "drumctl.commands.schedule",

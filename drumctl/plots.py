@@ -309,3 +309,40 @@ def chapman_kolmogorov(result, ax=None, *, title: str | None = None):
     ax.legend(fontsize=7)
     ax.set_title(title or f"Chapman-Kolmogorov test (lag {result.lag} samples)")
     return ax
+
+
+def bed(traj, sample: int = -1, ax=None, *, colour: str | None = None, grid=None,
+        tag="left-half", tag_sample: int = 0, vmax: float | None = None,
+        colorbar: bool = True, title: str | None = None):
+    """The particle bed of one sample on the drum cross-section, particles to scale.
+
+    Parameters
+    ----------
+    traj : Trajectory
+    sample : int
+        Which sample (default: the last).
+    colour : {"speed", "tag", "cell"}, optional
+        Particle colours (default: speed when the trajectory stores velocities, else cell);
+        see :mod:`drumctl.movie`.
+    grid : CellGrid, optional
+        The faint cell grid (default: the paper's 88 cells over the trajectory's drum).
+    tag, tag_sample
+        The tagged set for ``colour="tag"`` (:func:`drumctl.movie.tagged_particles`).
+    vmax : float, optional
+        Top of the speed scale, m/s (default: the drum wall speed).
+    colorbar : bool
+        Draw the speed colour bar or the tag legend.
+    title : str, optional
+        Default: time, drum angle and rpm of the sample.
+    """
+    from drumctl.movie import BedView
+
+    ax = _axes(ax)
+    if not -traj.n_samples <= sample < traj.n_samples:
+        raise ValidationError(f"sample = {sample} is not allowed: the trajectory has "
+                              f"{traj.n_samples} samples")
+    view = BedView(traj, ax, colour=colour, grid=grid, tag=tag, tag_sample=tag_sample,
+                   vmax=vmax)
+    view.decorate(colorbar=colorbar, legend=colorbar)
+    view.show(sample % traj.n_samples, title)
+    return ax
