@@ -25,9 +25,16 @@ QUICK_RUN = {"warmup_revolutions": 1, "revolutions": 6}
 """Run settings of the short version (the full version keeps the scene's own)."""
 
 
+def quick_speeds(scene: Scene) -> tuple[float, ...]:
+    """:data:`QUICK_SPEEDS` carried to another drum at equal Froude number (scaled by the
+    ratio of critical speeds, rounded to whole rpm), so they span its regimes the same way."""
+    ratio = scene.critical_rpm / Scene.paper().critical_rpm
+    return tuple(float(max(1, round(r * ratio))) for r in QUICK_SPEEDS)
+
+
 def quickstart(out_dir: str | Path = "drumctl-quickstart", *, full: bool = False,
                speeds=QUICK_SPEEDS, scene: Scene | None = None, workers: int | None = None,
-               progress: bool = True, log=print) -> Path:
+               progress: bool = True, log=print, command: str | None = None) -> Path:
     """Run the pipeline on the paper drum and write ``report.md`` into ``out_dir``.
 
     Parameters
@@ -40,13 +47,17 @@ def quickstart(out_dir: str | Path = "drumctl-quickstart", *, full: bool = False
     speeds : sequence of float
         Drum speeds, rpm.
     scene : Scene, optional
-        Another drum instead of the paper's (its run settings are used as given).
+        Another drum instead of the paper's (its run settings are used as given; pass
+        ``speeds``, e.g. :func:`quick_speeds`).
     workers : int, optional
         Parallel DEM jobs (default: one per core).
     progress : bool
         Progress bars.
     log : callable
         Receives progress lines.
+    command : str, optional
+        The command line that reproduces the report, quoted at its end (default: the
+        ``drumctl quickstart`` of the paper drum).
 
     Returns
     -------
@@ -59,6 +70,7 @@ def quickstart(out_dir: str | Path = "drumctl-quickstart", *, full: bool = False
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     timings: dict[str, float] = {}
+    own_scene = scene is not None
     if scene is None:
         scene = Scene.paper() if full else Scene.paper().updated(run=QUICK_RUN)
     t0 = time.perf_counter()
@@ -78,6 +90,7 @@ def quickstart(out_dir: str | Path = "drumctl-quickstart", *, full: bool = False
     models = sweep.models()
     _plot_u1(models, out / "u1_maps.png")
     _plot_eigen(models, out / "eigenvalues.png")
+    beds = _plot_beds(sweep, out / "beds.png")
     timings["analysis figures"] = time.perf_counter() - t
 
     t = time.perf_counter()
@@ -89,7 +102,10 @@ def quickstart(out_dir: str | Path = "drumctl-quickstart", *, full: bool = False
     timings["schedule design"] = time.perf_counter() - t
     timings["total"] = time.perf_counter() - t0
 
-    report = _report(scene, sweep, surrogate, demo, design, timings, full)
+    if command is None:
+        command = "drumctl quickstart" + (" --full" if full else "")
+    report = _report(scene, sweep, surrogate, demo, design, timings, full, beds, own_scene,
+                     command)
     path = atomic_write_text(out / "report.md", report)
     log(f"report: {path}")
     return path
@@ -142,6 +158,42 @@ def _plot_eigen(models, path):
     for ax, m in zip(axes.flat, picks):
         plots.eigenvalues(m.P, ax=ax, title=f"{m.rpm:g} rpm")
     _close(fig, path)
+
+
+def _plot_beds(sweep, path):
+    """One snapshot of the bed per regime observed in the sweep (the last sample at the middle
+    one of the speeds showing it), in rpm order; returns the ``(regime, rpm)`` shown."""
+    import matplotlib.pyplot as plt
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.colors import Normalize
+
+    from drumctl import plots
+    from drumctl.cells import CellGrid
+    from drumctl.movie import wall_speed
+
+    by_regime: dict[str, list[float]] = {}
+    for j in sorted(sweep.finished, key=lambda j: j.rpm):
+        if j.summary["regime"] != "unknown":
+            by_regime.setdefault(j.summary["regime"], []).append(j.rpm)
+    shown = sorted(((lab, rpms[len(rpms) // 2]) for lab, rpms in by_regime.items()),
+                   key=lambda pick: pick[1])
+    if not shown:
+        return shown
+    snaps = [sweep.trajectory(rpm).select(slice(-1, None)) for _, rpm in shown]
+    colour = "speed" if all(t.velocities is not None for t in snaps) else "cell"
+    # one speed scale for the whole strip: the wall speed of the fastest drum shown
+    vmax = wall_speed(snaps[-1], CellGrid.for_trajectory(snaps[-1]))
+    fig, axes = _figure(1, len(shown), figsize=(2.4 * len(shown) + 0.9, 2.6), squeeze=False,
+                        layout="constrained")
+    for ax, (lab, rpm), t in zip(axes.flat, shown, snaps):
+        plots.bed(t, ax=ax, colour=colour, vmax=vmax, colorbar=False,
+                  title=f"{lab}, {rpm:g} rpm")
+    if colour == "speed":
+        fig.colorbar(ScalarMappable(Normalize(0.0, vmax), "viridis"), ax=list(axes.flat),
+                     extend="max", shrink=0.85, label="speed (m/s)")
+    save_figure(fig, path, dpi=90)
+    plt.close(fig)
+    return shown
 
 
 def _surrogate_demo(models, out: Path):
@@ -225,7 +277,8 @@ def _schedule_demo(model, out: Path):
             "ramp": ramp}
 
 
-def _report(scene, sweep, surrogate, demo, design, timings, full) -> str:
+def _report(scene, sweep, surrogate, demo, design, timings, full, beds, own_scene,
+            command) -> str:
     quality = "full quality" if full else "SHORT RUNS"
     name = "Paper drum" if scene.drum == Scene.paper().drum else "Drum"
     lines = [
@@ -239,7 +292,13 @@ def _report(scene, sweep, surrogate, demo, design, timings, full) -> str:
         f"dt = {scene.time_step:.3g} s ({scene.time_step_fraction:.2f} of the Rayleigh step).",
         "",
     ]
-    if not full:
+    if own_scene:
+        lines += [
+            f"Run settings: the scene's own ({scene.run.revolutions} learning revolutions per "
+            "speed; the paper uses 20, and fewer make P, the CDI and its interval noisier).",
+            "",
+        ]
+    elif not full:
         lines += [
             f"**{quality}**: {scene.run.revolutions} learning revolutions per speed instead of "
             "the paper's 20, so P, the CDI and its interval are noisier than a full run. "
@@ -256,6 +315,17 @@ def _report(scene, sweep, surrogate, demo, design, timings, full) -> str:
               "![CDI against rpm](cdi_vs_rpm.png)", "",
               "![u1: dominant spatial pattern of net particle movement](u1_maps.png)", "",
               "![eigenvalues of P in the unit circle](eigenvalues.png)", ""]
+    lines += ["## The bed in each regime", ""]
+    if beds:
+        lines += ["The last sample of the speed observed in each regime (the middle one where "
+                  "several speeds show it): "
+                  + ", ".join(f"{lab} at {rpm:g} rpm" for lab, rpm in beds)
+                  + ". Particles to scale, seen along the drum axis; the tick on the wall turns "
+                  "with the drum. Animate a run: `drumctl movie RUN.h5 -o bed.gif`.", "",
+                  "![the bed in each observed regime](beds.png)", ""]
+    else:
+        lines += ["No speed has an observed regime: the labels are read from the particle "
+                  "velocities, which this sweep's trajectories do not hold.", ""]
     lines += ["## Surrogate S(k+1) = P(w_k) S(k)", "",
               f"Built from {surrogate.n_speeds} identified speeds "
               f"({surrogate.rpm_range[0]:g}-{surrogate.rpm_range[1]:g} rpm, element-wise "
@@ -292,7 +362,7 @@ def _report(scene, sweep, surrogate, demo, design, timings, full) -> str:
             "", "![schedule](schedule.png)", ""]
     lines += ["## Run time", "", "| step | seconds |", "|---|---|"]
     lines += [f"| {k} | {v:.1f} |" for k, v in timings.items()]
-    lines += ["", "Reproduce: `drumctl quickstart" + (" --full" if full else "") + "`.", ""]
+    lines += ["", f"Reproduce: `{command}`.", ""]
     return "\n".join(lines)
 
 

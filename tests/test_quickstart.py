@@ -1,24 +1,41 @@
-"""The main job end to end on a tiny drum: every stage runs and the report links its figures."""
+"""The main job end to end on a tiny drum: every stage runs and the report links its figures,
+including the bed in every observed regime; the command takes the user's own scene."""
 
 import re
 import sys
 from pathlib import Path
 
+import pytest
+
 sys.path.insert(0, str(Path(__file__).parent))
 
 from test_sweep import tiny_scene  # noqa: E402
 
-from drumctl.quickstart import quickstart  # noqa: E402
+from drumctl import quickstart as qs  # noqa: E402
+from drumctl.cli import main  # noqa: E402
+from drumctl.quickstart import quick_speeds, quickstart  # noqa: E402
+from drumctl.scene import Scene  # noqa: E402
 
 
 def test_quickstart_pipeline_on_a_tiny_drum(tmp_path):
     report = quickstart(tmp_path, scene=tiny_scene(), speeds=(60.0, 150.0, 250.0), workers=1,
-                        progress=False, log=lambda line: None)
+                        progress=False, log=lambda line: None, command="drumctl quickstart x")
     text = report.read_text()
-    for section in ("Identified operators", "Surrogate", "designed speed schedule", "Run time"):
+    for section in ("Identified operators", "The bed in each regime", "Surrogate",
+                    "designed speed schedule", "Run time"):
         assert section in text
     for image in re.findall(r"!\[[^\]]*\]\(([^)]+)\)", text):
         assert (tmp_path / image).stat().st_size > 1000, image
+    assert "(beds.png)" in text
+    # one snapshot per regime the sweep observed, each at a speed that showed it
+    from drumctl.sweep import read_index
+
+    observed = {j["rpm"]: j["summary"]["regime"] for j in read_index(tmp_path / "sweep")["jobs"]}
+    shown = re.findall(r"(\w+) at (\d+) rpm", text.split("## The bed in each regime")[1]
+                       .split("\n\n")[1])
+    assert sorted(lab for lab, _ in shown) == sorted(set(observed.values()) - {"unknown"})
+    for lab, rpm in shown:
+        assert observed[float(rpm)] == lab
     assert (tmp_path / "surrogate.h5").exists()
     # the sweep's start-up revolutions give the surrogate its start-up operator
     from drumctl.surrogate import SpeedScheduledModel
@@ -26,4 +43,35 @@ def test_quickstart_pipeline_on_a_tiny_drum(tmp_path):
     model = SpeedScheduledModel.read(tmp_path / "surrogate.h5")
     assert model.startup is not None and model.startup.rpms.tolist() == [60.0, 150.0, 250.0]
     assert "start-up operator" in text and "--from-rest" in text
-    assert "SHORT RUNS" in text or "full quality" in text
+    assert "the scene's own (4 learning revolutions" in text and "SHORT RUNS" not in text
+    assert "Reproduce: `drumctl quickstart x`" in text
+
+
+def test_quick_speeds_keep_the_froude_number():
+    # critical speed ~ 1/sqrt(diameter): a drum 4x as wide turns half as fast
+    wide = Scene.paper().updated(drum={"diameter": 0.4})
+    assert quick_speeds(wide) == tuple(r / 2 for r in qs.QUICK_SPEEDS)
+    assert quick_speeds(Scene.paper()) == qs.QUICK_SPEEDS
+
+
+def test_cli_quickstart_takes_a_scene(tmp_path, monkeypatch, capsys):
+    with pytest.raises(SystemExit):
+        main(["quickstart", "--help"])
+    assert "SCENE.toml" in capsys.readouterr().out
+    calls = []
+    monkeypatch.setattr(qs, "quickstart", lambda out, **kw: calls.append((out, kw)) or
+                        Path(out) / "report.md")
+    scene = Scene.paper().updated(drum={"diameter": 0.4})
+    path = tmp_path / "wide.toml"
+    path.write_text(scene.to_toml())
+    assert main(["quickstart", str(path), "-o", str(tmp_path / "q")]) == 0
+    out, kw = calls[-1]
+    assert kw["scene"] == Scene.from_toml(path) and kw["speeds"] == quick_speeds(scene)
+    assert kw["command"] == f"drumctl quickstart {path}"
+    assert main(["quickstart", "-o", str(tmp_path / "q"), "--rpm-list", "40,90"]) == 0
+    assert calls[-1][1]["scene"] is None and calls[-1][1]["speeds"] == [40.0, 90.0]
+    capsys.readouterr()
+    assert main(["quickstart", str(path), "--full"]) == 1
+    assert "--full" in capsys.readouterr().err
+    assert main(["quickstart", str(tmp_path / "missing.toml")]) == 1
+    assert "missing.toml" in capsys.readouterr().err
