@@ -851,7 +851,7 @@ class CKResult:
 
 def chapman_kolmogorov(cell_traj, lag: int, k_max: int = 5, *, mode: str = "sliding",
                        n_cells: int | None = None, n_noise: int = 50, rng=None) -> CKResult:
-    """Compare ``P(lag)^k`` with ``P(k lag)`` for ``k = 1 .. k_max``.
+    """Compare ``P(lag)^k`` with ``P(k lag)`` for ``k = 1, ..., k_max``.
 
     Parameters
     ----------

@@ -4,7 +4,7 @@ Particles are drawn as circles to scale (their radius in the drum's metres), see
 axis from +z, nearer particles on top, over the faint cell grid and the drum wall; a tick on the
 wall turns with the drum. Three colourings:
 
-* ``"speed"``: the particle speed |v| (needs a run that stored velocities), on a scale up to the
+* ``"speed"``: the particle speed ``|v|`` (needs a run that stored velocities), on a scale up to the
   drum wall speed;
 * ``"tag"``: a set of particles tagged at the first frame (a half of the bed about its centre of
   mass, or the particles in given cells) against the rest, to watch them mix;

@@ -2,7 +2,7 @@
 
 The bed's cell distribution evolves by ``S(k+1) = P(w_k) S(k)`` (one step per revolution) under
 a :class:`~drumctl.surrogate.SpeedScheduledModel`. A :class:`ScheduleProblem` asks for speeds
-``w_0 .. w_{K-1}`` (rpm, one per revolution) that
+``w_0 .. w_{K-1}`` (rpm, one per revolution) that::
 
     minimise   sum_k a_k (||e_k||^2 + mu b_k)    +  lam sum_k (r_k - r_{k-1})^2     (norm="sq")
     or         sum_k a_k (||e_k||_1 + mu b_k)    +  lam sum_k |r_k - r_{k-1}|        (norm="l1")
