@@ -490,8 +490,39 @@ class Scene:
             "particle_mass": self.particles.mass,
         }
 
+    def __repr__(self) -> str:
+        d, p, r = self.drum, self.particles, self.run
+        ends = "end walls" if d.axial == "walls" else "periodic axis"
+        return (f"Scene(drum {_mm(d.diameter)} x {_mm(d.length)} mm, {ends}; {p.count} "
+                f"particles of {_mm(p.diameter)} mm, fill {100 * self.fill_fraction:.0f} %; "
+                f"{r.rpm:g} rpm, Froude {self.froude:.3g}, critical {self.critical_rpm:.0f} rpm; "
+                f"{r.warmup_revolutions} + {r.revolutions} revolutions, "
+                f"{r.samples_per_revolution} samples/rev, dt {self.time_step_fraction:.2g} of "
+                "the Rayleigh step)")
+
+    def _repr_html_(self) -> str:
+        """The rows of :meth:`table` as an HTML table (shown by Jupyter)."""
+        import html
+
+        body = "".join(
+            "<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in row) + "</tr>" if row[0]
+            else '<tr><td colspan="3"></td></tr>' for row in self._rows())
+        return ("<table><thead><tr><th>parameter</th><th>value</th><th>unit</th></tr></thead>"
+                f"<tbody>{body}</tbody></table>")
+
     def table(self) -> str:
         """The scene and its derived numbers as an aligned plain-text table."""
+        rows = self._rows()
+        width = max(len(r[0]) for r in rows)
+        vwidth = max(len(r[1]) for r in rows)
+        out = [f"{'parameter':<{width}}  {'value':<{vwidth}}  unit",
+               f"{'-' * width}  {'-' * vwidth}  ----"]
+        for key, value, unit in rows:
+            out.append(f"{key:<{width}}  {value:<{vwidth}}  {unit}".rstrip() if key else "")
+        return "\n".join(out)
+
+    def _rows(self) -> list[tuple[str, str, str]]:
+        """``(parameter, value, unit)`` of every key and derived number; an empty row between."""
         rows: list[tuple[str, str, str]] = []
         units = _UNITS
         for name, values in self.to_dict().items():
@@ -512,13 +543,11 @@ class Scene:
             else:
                 shown = _fmt(value)
             rows.append((f"derived.{key}", shown, derived_units[key]))
-        width = max(len(r[0]) for r in rows)
-        vwidth = max(len(r[1]) for r in rows)
-        out = [f"{'parameter':<{width}}  {'value':<{vwidth}}  unit",
-               f"{'-' * width}  {'-' * vwidth}  ----"]
-        for key, value, unit in rows:
-            out.append(f"{key:<{width}}  {value:<{vwidth}}  {unit}".rstrip() if key else "")
-        return "\n".join(out)
+        return rows
+
+
+def _mm(metres: float) -> str:
+    return f"{1000 * metres:.4g}"
 
 
 _UNITS = {"diameter": "m", "length": "m", "density": "kg/m^3", "youngs_modulus": "Pa",

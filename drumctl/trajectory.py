@@ -88,6 +88,23 @@ class Trajectory:
         object.__setattr__(self, "samples_per_revolution",
                            _check_samples_per_revolution(self.samples_per_revolution))
 
+    def __repr__(self) -> str:
+        rpm = self.rpm[np.isfinite(self.rpm)]
+        if rpm.size == 0:
+            speed = "rpm unknown"
+        elif rpm.min() == rpm.max():
+            speed = f"{rpm[0]:g} rpm"
+        else:
+            speed = f"{rpm.min():g}-{rpm.max():g} rpm"
+        # without a speed, from_arrays counts time in revolutions, not seconds
+        span = (f", t = {self.times[0]:.4g}-{self.times[-1]:.4g} s" if rpm.size else "")
+        fields = [n for n in ("velocities", "spins") if getattr(self, n) is not None]
+        drum = ("" if self.scene is None
+                else f"; drum {1000 * self.scene.drum.diameter:.4g} mm")
+        return (f"Trajectory({self.n_samples} samples x {self.n_particles} particles over "
+                f"{self.n_revolutions:g} rev at {speed} ({self.samples_per_revolution} "
+                f"samples/rev){span}; {', '.join(fields) or 'positions only'}{drum})")
+
     # ------------------------------------------------------------------ shape
     @property
     def n_samples(self) -> int:

@@ -209,3 +209,26 @@ def test_table_lists_values_and_derived_numbers():
     text = Scene.paper().table()
     for needle in ("drum.diameter", "run.rpm", "derived.critical_rpm", "28888", "35.3 %"):
         assert needle in text
+
+
+def test_repr_is_one_short_line_of_key_numbers():
+    text = repr(Scene.paper())
+    assert "\n" not in text and len(text) < 250
+    # critical speed sqrt(g / R) * 60 / (2 pi) with R = 0.05 m: 133.8 rpm
+    for part in ("100 x 17 mm", "end walls", "2000 particles of 3 mm", "40 rpm",
+                 "critical 134 rpm", "2 + 20 revolutions"):
+        assert part in text, part
+    periodic = Scene.paper().updated(drum={"axial": "periodic"})
+    assert "periodic axis" in repr(periodic)
+
+
+def test_html_repr_is_the_table():
+    import xml.etree.ElementTree as ET
+
+    scene = Scene.paper()
+    table = ET.fromstring(scene._repr_html_())
+    rows = [[td.text or "" for td in tr] for tr in table.iter("tr")][1:]  # after the header
+    text_rows = scene.table().splitlines()[2:]
+    assert len(rows) == len(text_rows)
+    assert rows[0] == ["drum.diameter", "0.1", "m"]
+    assert ["run.rpm", "40", "rpm"] in rows

@@ -154,3 +154,15 @@ def test_writer_refuses_meta_hdf5_cannot_store_and_leaves_no_file(tmp_path):
     with pytest.raises(ValidationError, match=r"meta\['bad'\]"):
         TrajectoryWriter(tmp_path / "t.h5", np.ones(2), 2, meta={"bad": None})
     assert list(tmp_path.iterdir()) == []
+
+
+def test_repr_is_short():
+    n_s, n_p = 9, 1000
+    traj = Trajectory(np.zeros((n_s, n_p, 3)), 0.375 * np.arange(n_s), np.zeros(n_s),
+                      np.full(n_s, 40.0), 4, np.ones(n_p), np.zeros((n_s, n_p, 3)), None,
+                      Scene.paper())
+    assert repr(traj) == ("Trajectory(9 samples x 1000 particles over 2 rev at 40 rpm (4 "
+                          "samples/rev), t = 0-3 s; velocities; drum 100 mm)")
+    bare = Trajectory.from_arrays(np.zeros((5, 2, 3)), 4)
+    assert repr(bare) == ("Trajectory(5 samples x 2 particles over 1 rev at rpm unknown (4 "
+                          "samples/rev); positions only)")
