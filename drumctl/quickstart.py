@@ -33,7 +33,7 @@ def quick_speeds(scene: Scene) -> tuple[float, ...]:
 
 
 def quickstart(out_dir: str | Path = "drumctl-quickstart", *, full: bool = False,
-               speeds=QUICK_SPEEDS, scene: Scene | None = None, workers: int | None = None,
+               speeds=None, scene: Scene | None = None, workers: int | None = None,
                progress: bool = True, log=print, command: str | None = None) -> Path:
     """Run the pipeline on the paper drum and write ``report.md`` into ``out_dir``.
 
@@ -44,11 +44,11 @@ def quickstart(out_dir: str | Path = "drumctl-quickstart", *, full: bool = False
     full : bool
         Use the scene's full run length (2 warm-up + 20 learning revolutions) instead of the
         short version (1 + 6).
-    speeds : sequence of float
-        Drum speeds, rpm.
+    speeds : sequence of float, optional
+        Drum speeds, rpm (default: :func:`quick_speeds` of the scene, :data:`QUICK_SPEEDS` on
+        the paper drum).
     scene : Scene, optional
-        Another drum instead of the paper's (its run settings are used as given; pass
-        ``speeds``, e.g. :func:`quick_speeds`).
+        Another drum instead of the paper's (its run settings are used as given).
     workers : int, optional
         Parallel DEM jobs (default: one per core).
     progress : bool
@@ -73,6 +73,8 @@ def quickstart(out_dir: str | Path = "drumctl-quickstart", *, full: bool = False
     own_scene = scene is not None
     if scene is None:
         scene = Scene.paper() if full else Scene.paper().updated(run=QUICK_RUN)
+    if speeds is None:
+        speeds = quick_speeds(scene)
     t0 = time.perf_counter()
     sweep = run_sweep(scene, speeds, out / "sweep", progress=progress, workers=workers,
                       log=log)

@@ -54,6 +54,26 @@ def test_quick_speeds_keep_the_froude_number():
     assert quick_speeds(Scene.paper()) == qs.QUICK_SPEEDS
 
 
+def test_default_speeds_follow_the_scene(tmp_path, monkeypatch):
+    """Without speeds, the sweep runs the quick speeds of the scene it is given."""
+    import drumctl.sweep
+
+    class StopSweepError(Exception):
+        pass
+
+    def fake_sweep(scene, speeds, *args, **kwargs):
+        raise StopSweepError(scene, speeds)
+
+    monkeypatch.setattr(drumctl.sweep, "run_sweep", fake_sweep)
+    wide = Scene.paper().updated(drum={"diameter": 0.4})
+    with pytest.raises(StopSweepError) as info:
+        quickstart(tmp_path, scene=wide, progress=False, log=lambda line: None)
+    assert info.value.args == (wide, quick_speeds(wide))
+    with pytest.raises(StopSweepError) as info:
+        quickstart(tmp_path, progress=False, log=lambda line: None)
+    assert info.value.args[1] == qs.QUICK_SPEEDS
+
+
 def test_cli_quickstart_takes_a_scene(tmp_path, monkeypatch, capsys):
     with pytest.raises(SystemExit):
         main(["quickstart", "--help"])
@@ -66,7 +86,7 @@ def test_cli_quickstart_takes_a_scene(tmp_path, monkeypatch, capsys):
     path.write_text(scene.to_toml())
     assert main(["quickstart", str(path), "-o", str(tmp_path / "q")]) == 0
     out, kw = calls[-1]
-    assert kw["scene"] == Scene.from_toml(path) and kw["speeds"] == quick_speeds(scene)
+    assert kw["scene"] == Scene.from_toml(path) and kw["speeds"] is None
     assert kw["command"] == f"drumctl quickstart {path}"
     assert main(["quickstart", "-o", str(tmp_path / "q"), "--rpm-list", "40,90"]) == 0
     assert calls[-1][1]["scene"] is None and calls[-1][1]["speeds"] == [40.0, 90.0]

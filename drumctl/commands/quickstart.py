@@ -38,7 +38,7 @@ def register(sub) -> None:
 
 def _quickstart(args) -> int:
     from drumctl.errors import ValidationError
-    from drumctl.quickstart import QUICK_SPEEDS, quick_speeds, quickstart
+    from drumctl.quickstart import quickstart
     from drumctl.scene import Scene
     from drumctl.sweep import parse_rpm_list
 
@@ -49,10 +49,7 @@ def _quickstart(args) -> int:
                                   "with its own [run] settings (raise run.revolutions there "
                                   "for longer runs)")
         scene = Scene.from_toml(args.scene)
-    if args.rpm_list:
-        speeds = parse_rpm_list(args.rpm_list)
-    else:
-        speeds = QUICK_SPEEDS if scene is None else quick_speeds(scene)
+    speeds = parse_rpm_list(args.rpm_list) if args.rpm_list else None
     command = ["drumctl", "quickstart"] + ([str(args.scene)] if scene is not None else [])
     command += ["--full"] if args.full else []
     command += ["--rpm-list", ",".join(f"{r:g}" for r in speeds)] if args.rpm_list else []
