@@ -8,7 +8,8 @@ in the root attribute ``scene_toml``.
 Files are always written to a temporary file in the target folder and moved into place with
 :func:`os.replace`, so a crash at any moment leaves either the old file or the complete new one,
 never a half-written file that reads as complete. Temporaries are named
-``.NAME.<random>.drumctl.tmp`` (one ``.gitignore`` pattern: ``*.drumctl.tmp``); they are created
+``.NAME.<random>.drumctl.tmp``, or ``.NAME.<random>.drumctl.tmp.EXT`` for writers that choose
+the format by the suffix (one ``.gitignore`` pattern: ``*.drumctl.tmp*``); they are created
 with the process umask applied, so finished files get the permissions any other program's
 files get (``0644`` under umask ``022``).
 
@@ -34,7 +35,8 @@ SCHEMA_VERSION = 1
 """The HDF5 layout version this drumctl writes; it reads this version and older ones."""
 
 TEMPORARY_SUFFIX = ".drumctl.tmp"
-"""Every temporary file drumctl writes ends so (``.gitignore``: ``*.drumctl.tmp``)."""
+"""Every temporary file drumctl writes ends so, or so plus the final file's suffix
+(``.gitignore``: ``*.drumctl.tmp*``)."""
 
 USERBLOCK_SIZE = 512
 _HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
@@ -73,10 +75,11 @@ def ensure_folder(folder: str | Path) -> bool:
     return True
 
 
-def _temporary_sibling(path: Path) -> Path:
+def _temporary_sibling(path: Path, keep_suffix: bool = False) -> Path:
     ensure_folder(path.parent)
+    ending = TEMPORARY_SUFFIX + (path.suffix if keep_suffix else "")
     while True:
-        tmp = path.with_name(f".{path.name}.{secrets.token_hex(4)}{TEMPORARY_SUFFIX}")
+        tmp = path.with_name(f".{path.name}.{secrets.token_hex(4)}{ending}")
         try:
             # mode 0o666: the kernel applies the umask, which no thread can change under us
             fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
@@ -90,10 +93,10 @@ def _temporary_sibling(path: Path) -> Path:
 
 
 @contextlib.contextmanager
-def _atomic_path(path: Path):
+def _atomic_path(path: Path, keep_suffix: bool = False):
     """Yield a temporary sibling of ``path``; on success flush it to disk and move it into
     place, on any failure (an interrupt included) remove it."""
-    tmp = _temporary_sibling(path)
+    tmp = _temporary_sibling(path, keep_suffix)
     try:
         yield tmp
         with open(tmp, "rb+") as raw:
@@ -105,6 +108,16 @@ def _atomic_path(path: Path):
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+
+
+def atomic_path(path: str | Path):
+    """A context manager yielding a temporary file name beside ``path`` that ends like ``path``.
+
+    For writers that take a file name and choose the format by its suffix (Pillow, ffmpeg):
+    what they write there moves to ``path`` when the block succeeds and is removed when it
+    fails, like every other drumctl file.
+    """
+    return _atomic_path(Path(path), keep_suffix=True)
 
 
 def atomic_write_text(path: str | Path, text: str) -> Path:
