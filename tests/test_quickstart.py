@@ -142,7 +142,11 @@ def test_quickstart_killed_then_stopped_then_resumed_gives_the_same_results(refe
     a, b = (SpeedScheduledModel.read(d / "surrogate.h5") for d in (ref, out))
     np.testing.assert_array_equal(a.P_stack, b.P_stack)
     np.testing.assert_array_equal(a.startup.counts, b.startup.counts)
-    assert (ref / "schedule.csv").read_text() == (out / "schedule.csv").read_text()
+    # the tiny drum's schedule design may fail (then both runs say so and write no CSV)
+    csv = [d / "schedule.csv" for d in (ref, out)]
+    assert csv[0].exists() == csv[1].exists()
+    if csv[0].exists():
+        assert csv[0].read_text() == csv[1].read_text()
 
 
 def test_quick_speeds_keep_the_froude_number():
