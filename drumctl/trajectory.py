@@ -23,6 +23,9 @@ from drumctl.units import rpm_to_rad_s
 
 KIND = "trajectory"
 
+# the option of ``drumctl simulate`` that records each optional per-particle field
+_RECORD_FLAGS = {"velocities": "--velocities", "spins": "--spins"}
+
 
 @dataclass(frozen=True, eq=False)
 class Trajectory:
@@ -89,6 +92,23 @@ class Trajectory:
         object.__setattr__(self, "samples_per_revolution",
                            _check_samples_per_revolution(self.samples_per_revolution))
 
+    def __repr__(self) -> str:
+        rpm = self.rpm[np.isfinite(self.rpm)]
+        if rpm.size == 0:
+            speed = "rpm unknown"
+        elif rpm.min() == rpm.max():
+            speed = f"{rpm[0]:g} rpm"
+        else:
+            speed = f"{rpm.min():g}-{rpm.max():g} rpm"
+        # without a speed, from_arrays counts time in revolutions, not seconds
+        span = (f", t = {self.times[0]:.4g}-{self.times[-1]:.4g} s" if rpm.size else "")
+        fields = [n for n in ("velocities", "spins") if getattr(self, n) is not None]
+        drum = ("" if self.scene is None
+                else f"; drum {1000 * self.scene.drum.diameter:.4g} mm")
+        return (f"Trajectory({self.n_samples} samples x {self.n_particles} particles over "
+                f"{self.n_revolutions:g} rev at {speed} ({self.samples_per_revolution} "
+                f"samples/rev){span}; {', '.join(fields) or 'positions only'}{drum})")
+
     # ------------------------------------------------------------------ shape
     @property
     def n_samples(self) -> int:
@@ -107,6 +127,32 @@ class Trajectory:
     def cross_section(self) -> np.ndarray:
         """The (x, y) coordinates the cells cut, shape (n_samples, n_particles, 2) (a view)."""
         return self.positions[:, :, :2]
+
+    def require(self, name: str, purpose: str) -> np.ndarray:
+        """The stored ``velocities`` or ``spins``, or a clear error saying how to record them.
+
+        Parameters
+        ----------
+        name : {"velocities", "spins"}
+        purpose : str
+            What needs them, for the message (e.g. ``"colouring by speed"``).
+
+        Raises
+        ------
+        ValidationError
+            If the run did not store them.
+        """
+        if name not in _RECORD_FLAGS:
+            raise ValidationError(f"name = {name!r}; use one of {', '.join(_RECORD_FLAGS)}")
+        values = getattr(self, name)
+        if values is None:
+            flag = _RECORD_FLAGS[name]
+            raise ValidationError(
+                f"this trajectory holds no {name}, which {purpose} needs: record them with "
+                f"'drumctl simulate {flag}' (in Python: drumctl.dem.run(..., {name}=True))"
+                + ("; sweeps record velocities unless --no-velocities is given"
+                   if name == "velocities" else ""))
+        return values
 
     def select(self, samples: slice = slice(None)) -> Trajectory:
         """A trajectory holding a slice of the samples.
@@ -223,6 +269,38 @@ class Trajectory:
         if not complete:
             raise StoreError(f"{path}: trajectory was not closed properly (run interrupted)")
         return cls(positions, times, angle, rpm, spr, radii, vel, spin, scene, meta)
+
+
+def parse_sample_slice(text: str, flag: str = "--samples") -> slice:
+    """A slice of samples from ``START:STOP[:STEP]`` text (Python slice rules; any part may be
+    empty, ``-1`` is the last sample), as the command line takes it.
+
+    Parameters
+    ----------
+    text : str
+        The slice.
+    flag : str
+        The command line's flag, for the error message.
+
+    Raises
+    ------
+    ValidationError
+        Naming ``flag`` when the text is not such a slice or the step is not positive.
+    """
+    parts = str(text).strip().split(":")
+    try:
+        if len(parts) not in (2, 3):
+            raise ValueError
+        start, stop, *step = (int(p) if p.strip() else None for p in parts)
+    except ValueError:
+        raise ValidationError(f"{flag} {text!r} is not understood: use START:STOP or "
+                              "START:STOP:STEP with integers, any part may be empty (e.g. "
+                              "'-20:' for the last 20 samples, '::2' for every other one)"
+                              ) from None
+    step = step[0] if step else None
+    if step is not None and step < 1:
+        raise ValidationError(f"{flag} {text!r}: the step must be a positive integer")
+    return slice(start, stop, step)
 
 
 def _check_meta(key, value) -> None:
