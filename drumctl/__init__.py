@@ -44,9 +44,8 @@ _LAZY = {
     "distribution_target": "drumctl.schedule",
     "mixing_target": "drumctl.schedule",
     "RegimeClassifier": "drumctl.regimes",
-    # many runs, and the main job
+    # many runs (the main job, drumctl.quickstart.quickstart, keeps its module's name free)
     "run_sweep": "drumctl.sweep",
-    "quickstart": "drumctl.quickstart",
 }
 
 

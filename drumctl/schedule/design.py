@@ -58,8 +58,6 @@ def design_schedule(model: SpeedScheduledModel, target: Target, *, from_rpm, hor
         On bad arguments.
     """
     pk = {k: kwargs.pop(k) for k in _PROBLEM_KEYS if k in kwargs}
-    if method not in METHODS:
-        raise ValidationError(f"method = {method!r} is not allowed: one of {METHODS}")
     p = make_problem(model, target, from_rpm=from_rpm, horizon=horizon, max_ramp=max_ramp,
                      **pk)
     return solve_problem(p, method, **kwargs)

@@ -6,21 +6,22 @@ import numpy as np
 import pytest
 
 from drumctl import schedule as sch
-from drumctl.errors import ScheduleInfeasibleError
-
-# ------------------------------------------------------------------------------ targets / input
+from drumctl.errors import ScheduleInfeasibleError, ValidationError
 
 
-# ------------------------------------------------------------------------------ linearisation
+def test_solve_problem_is_design_schedule_on_a_prepared_problem(model, cataract):
+    kw = dict(from_rpm=40.0, horizon=10)
+    p = sch.make_problem(model, cataract, **kw)
+    a = sch.solve_problem(p, "milp")
+    b = sch.design_schedule(model, cataract, method="milp", **kw)
+    assert a.reached and np.array_equal(a.rpm, b.rpm) and a.cost == b.cost
+    with pytest.raises(ScheduleInfeasibleError):
+        sch.solve_problem(p.relaxed(max_ramp=20.0), "milp")  # the levels are 40 rpm apart
+    for call in (lambda: sch.solve_problem(p, "newton"),
+                 lambda: sch.design_schedule(model, cataract, method="newton", **kw)):
+        with pytest.raises(ValidationError, match="method = 'newton' is not allowed"):
+            call()
 
-
-# ------------------------------------------------------------------------------ SCP
-
-
-# ------------------------------------------------------------------------------ level program
-
-
-# ------------------------------------------------------------------------------ infeasible
 
 def test_short_horizon_raises_with_closest_and_binding(model, cataract):
     p = sch.make_problem(model, cataract, from_rpm=40.0, horizon=4, max_ramp=20.0)
