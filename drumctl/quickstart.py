@@ -17,13 +17,13 @@ import numpy as np
 
 from drumctl import analysis, plots, regions
 from drumctl import schedule as sch
+from drumctl import sweep as sweeps
 from drumctl.errors import DrumctlError
 from drumctl.markov import with_startup_runs
 from drumctl.scene import Scene
 from drumctl.stochastic import tv_distance
 from drumctl.store import atomic_write_text, ensure_folder
 from drumctl.surrogate import SpeedScheduledModel
-from drumctl.sweep import run_sweep
 from drumctl.trajectory import Trajectory
 
 QUICK_SPEEDS = (40.0, 70.0, 100.0, 150.0, 210.0, 260.0)
@@ -87,7 +87,7 @@ def quickstart(out_dir: str | Path = "drumctl-quickstart", *, full: bool = False
     if speeds is None:
         speeds = quick_speeds(scene)
     t0 = time.perf_counter()
-    sweep = run_sweep(scene, speeds, out / "sweep", progress=progress, workers=workers,
+    sweep = sweeps.run_sweep(scene, speeds, out / "sweep", progress=progress, workers=workers,
                       log=log)
     timings["DEM sweep + identification"] = time.perf_counter() - t0
     resumed = sum(j.status == "skipped" for j in sweep.jobs)
