@@ -283,3 +283,14 @@ def test_html_repr_is_the_table():
     assert len(rows) == len(text_rows)
     assert rows[0] == ["drum.diameter", "0.1", "m"]
     assert ["run.rpm", "40", "rpm"] in rows
+
+
+def test_negative_end_wall_friction_names_the_key_the_value_and_the_range(tmp_path):
+    with pytest.raises(SceneError) as info:
+        Scene.paper().updated(drum={"end_wall_friction": -1})
+    assert str(info.value) == ("[drum] end_wall_friction = -1 is not allowed: it must be a "
+                               "finite number >= 0")
+    path = tmp_path / "drum.toml"
+    path.write_text("[drum]\nend_wall_friction = -0.5\n")
+    with pytest.raises(SceneError, match=r"drum.toml.*end_wall_friction = -0.5"):
+        Scene.from_toml(path)
