@@ -319,12 +319,7 @@ def movie(traj, path, *, samples: slice = slice(None), colour: str | None = None
     for name, value in (("fps", fps), ("dpi", dpi), ("size", size)):
         if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
             raise ValidationError(f"{name} = {value!r}; a positive number is required")
-    if not isinstance(samples, slice):
-        raise ValidationError(f"samples = {samples!r}; a slice is required")
-    index = np.arange(traj.n_samples)[samples]
-    if index.size == 0:
-        raise ValidationError(f"samples = {samples!r} selects none of the trajectory's "
-                              f"{traj.n_samples} samples")
+    index = traj.sample_indices(samples)
     colour = default_colouring(traj) if colour is None else colour
     # a bare Figure (no pyplot): nothing is left open and no GUI backend is touched; a speed
     # colour bar takes width

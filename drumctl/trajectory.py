@@ -154,6 +154,27 @@ class Trajectory:
                    if name == "velocities" else ""))
         return values
 
+    def sample_indices(self, samples: slice) -> np.ndarray:
+        """The indices of the samples ``samples`` picks, at least one.
+
+        Parameters
+        ----------
+        samples : slice
+            Samples of this trajectory.
+
+        Raises
+        ------
+        ValidationError
+            If ``samples`` is not a slice or picks no sample.
+        """
+        if not isinstance(samples, slice):
+            raise ValidationError(f"samples = {samples!r}; a slice is required")
+        index = np.arange(self.n_samples)[samples]
+        if index.size == 0:
+            raise ValidationError(f"samples = {samples!r} selects none of the trajectory's "
+                                  f"{self.n_samples} samples")
+        return index
+
     def select(self, samples: slice = slice(None)) -> Trajectory:
         """A trajectory holding a slice of the samples.
 

@@ -240,12 +240,7 @@ def export_vtk(traj, directory, *, grid=None, samples: slice = slice(None), fiel
 
     if encoding not in ENCODINGS:
         raise ValidationError(f"encoding = {encoding!r}; use one of {', '.join(ENCODINGS)}")
-    if not isinstance(samples, slice):
-        raise ValidationError(f"samples = {samples!r}; a slice is required")
-    index = np.arange(traj.n_samples)[samples]
-    if index.size == 0:
-        raise ValidationError(f"samples = {samples!r} selects none of the trajectory's "
-                              f"{traj.n_samples} samples")
+    index = traj.sample_indices(samples)
     fields = _check_fields(traj, fields)
     if grid is None:
         grid = CellGrid.for_trajectory(traj)
