@@ -101,6 +101,26 @@ def _sampling_step(scene: Scene) -> tuple[float, int]:
     return scene.revolution_period / (spr * per_sample), per_sample
 
 
+def _is_prime(n: int) -> bool:
+    if n < 2 or n % 2 == 0:
+        return n == 2
+    return all(n % k for k in range(3, math.isqrt(n) + 1, 2))
+
+
+def liggghts_seeds(seed: int) -> tuple[int, int, int, int]:
+    """The four random seeds of the LIGGGHTS deck for a scene's ``run.seed``.
+
+    LIGGGHTS wants primes above 10 000; other run seeds give other primes, so runs of the same
+    scene with other seeds fill the drum differently in LIGGGHTS as they do in drumctl.
+    """
+    primes, n = [], 10_007 + (7_919 * int(seed)) % 90_000_000
+    while len(primes) < 4:
+        if _is_prime(n):
+            primes.append(n)
+        n += 1
+    return tuple(primes)
+
+
 def liggghts_deck(scene: Scene, *, mesh_file: str = "drum.stl", caps_file: str = "caps.stl",
                   dump_file: str = "dump.drum", settle_time: float | None = None) -> str:
     """The LIGGGHTS input deck of a scene, as text.
@@ -130,14 +150,16 @@ def liggghts_deck(scene: Scene, *, mesh_file: str = "drum.stl", caps_file: str =
     ins_volume = math.pi * ins_r**2 * (L - 2 * margin)
     first = min(p.count, int(0.22 * ins_volume / p.volume))
     fall_steps = int(math.ceil(0.2 / dt))
+    seed_template, seed_distribution, seed_fill, seed_fill2 = liggghts_seeds(r.seed)
     second_pass = ""
     if first < p.count:
         second_pass = (
             f"region upper block {-R:.9g} {R:.9g} 0.0 {R:.9g} {-margin:.9g} {L + margin:.9g} "
             "units box\n"
             "region insreg2 intersect 2 insreg upper\n"
-            "fix ins2 all insert/pack seed 86028121 distributiontemplate pdd insert_every once "
-            f"overlapcheck yes all_in yes particles_in_region {p.count - first} region insreg2\n"
+            f"fix ins2 all insert/pack seed {seed_fill2} distributiontemplate pdd "
+            "insert_every once overlapcheck yes all_in yes "
+            f"particles_in_region {p.count - first} region insreg2\n"
             f"run {fall_steps}\n"
             "unfix ins2\n")
     e, mu, muw, mue, mur = (m.restitution, m.friction, d.wall_friction, d.end_friction,
@@ -182,9 +204,9 @@ fix walls all wall/gran model hertz tangential history rolling_friction cdt mesh
 meshes cad caps
 
 region insreg cylinder z 0.0 0.0 {ins_r:.9g} {margin:.9g} {L - margin:.9g} units box
-fix pts all particletemplate/sphere 15485863 atom_type 1 density constant {p.density:.9g} \
+fix pts all particletemplate/sphere {seed_template} atom_type 1 density constant {p.density:.9g} \
 radius constant {p.radius:.9g}
-fix pdd all particledistribution/discrete 32452843 1 pts 1.0
+fix pdd all particledistribution/discrete {seed_distribution} 1 pts 1.0
 fix integr all nve/sphere
 thermo 10000
 thermo_style custom step atoms ke cpu
@@ -192,7 +214,7 @@ thermo_modify lost ignore norm no
 
 # fill: random sequential packing stalls near 25 % solid, so insert in two passes, the second
 # into the empty upper half once the first has fallen
-fix ins1 all insert/pack seed 49979687 distributiontemplate pdd insert_every once \
+fix ins1 all insert/pack seed {seed_fill} distributiontemplate pdd insert_every once \
 overlapcheck yes all_in yes particles_in_region {first} region insreg
 run {fall_steps}
 unfix ins1

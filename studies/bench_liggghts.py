@@ -36,22 +36,24 @@ from pathlib import Path
 import numpy as np
 
 
-def _scene(rpm: float, args):
+def _scene(rpm: float, args, seed: int | None = None):
     from drumctl.scene import Scene
 
-    return Scene.paper().updated(particles={"count": args.particles},
-                                 run={"rpm": rpm, "revolutions": args.revolutions,
-                                      "warmup_revolutions": args.warmup})
+    scene = Scene.paper()
+    return scene.updated(particles={"count": args.particles},
+                         run={"rpm": rpm, "revolutions": args.revolutions,
+                              "warmup_revolutions": args.warmup,
+                              "seed": scene.run.seed if seed is None else seed})
 
 
 def _run_liggghts(task):
     """Run LIGGGHTS on one speed; returns the case folder and its speed."""
-    rpm, args, exe = task
+    rpm, seed, args, exe = task
     from drumctl.export import export_liggghts
 
-    scene = _scene(rpm, args)
-    case = (args.keep / f"{rpm:g}rpm") if args.keep else Path(
-        tempfile.mkdtemp(prefix=f"drumctl-liggghts-{rpm:g}-"))
+    scene = _scene(rpm, args, seed)
+    case = (args.keep / f"{rpm:g}rpm_seed{seed}") if args.keep else Path(
+        tempfile.mkdtemp(prefix=f"drumctl-liggghts-{rpm:g}-{seed}-"))
     info = export_liggghts(scene, case)
     t = time.perf_counter()
     proc = subprocess.run([exe, "-in", "in.drum"], cwd=case, capture_output=True, text=True)
@@ -62,28 +64,28 @@ def _run_liggghts(task):
     loops = re.findall(r"Loop time of ([0-9.eE+-]+) on \d+ procs for (\d+) steps with (\d+) "
                        r"atoms", proc.stdout)
     sec, steps, atoms = float(loops[-1][0]), int(loops[-1][1]), int(loops[-1][2])
-    return {"code": "liggghts", "rpm": rpm, "case": str(case), "atoms": atoms,
+    return {"code": "liggghts", "rpm": rpm, "seed": seed, "case": str(case), "atoms": atoms,
             "rate": steps * atoms / sec, "wall": wall, "time_step": info["time_step"]}
 
 
 def _run_drumctl(task):
     """Run drumctl on one speed (one thread); returns the trajectory file and its speed."""
-    rpm, args, out = task
+    rpm, seed, args, out = task
     import numba
 
     from drumctl import dem
 
     numba.set_num_threads(1)
-    scene = _scene(rpm, args)
+    scene = _scene(rpm, args, seed)
     bed = dem.settle(scene, progress=False)  # loads the kernels before the timing
-    path = out / f"drumctl_{rpm:g}rpm.h5"
+    path = out / f"drumctl_{rpm:g}rpm_seed{seed}.h5"
     t = time.perf_counter()
     dem.run(scene, bed=bed, warmup_revolutions=0,
             revolutions=args.warmup + args.revolutions, velocities=True, output=path,
             progress=False)
     sec = time.perf_counter() - t
     steps = (args.warmup + args.revolutions) * scene.steps_per_revolution
-    return {"code": "drumctl", "rpm": rpm, "path": str(path),
+    return {"code": "drumctl", "rpm": rpm, "seed": seed, "path": str(path),
             "rate": steps * scene.particles.count / sec, "wall": sec,
             "time_step": scene.time_step}
 
@@ -125,12 +127,14 @@ def _compare(rpm, lig, dc, args) -> dict:
     cdi = {c: analysis.cdi(r["model"].P) for c, r in res.items()}
     return {
         "rpm": rpm,
+        "seed": lig["seed"],
         "time_step": {"liggghts": lig["time_step"], "drumctl": dc["time_step"]},
         "particle_steps_per_second": {"liggghts": lig["rate"], "drumctl": dc["rate"]},
         "speed_ratio_drumctl_over_liggghts": dc["rate"] / lig["rate"],
         "cdi": cdi,
         "cdi_difference": abs(cdi["liggghts"] - cdi["drumctl"]),
-        "cdi_relative_difference": abs(cdi["liggghts"] - cdi["drumctl"]) / cdi["liggghts"],
+        "cdi_relative_difference": (abs(cdi["liggghts"] - cdi["drumctl"]) / cdi["liggghts"]
+                                    if cdi["liggghts"] > 0 else float("nan")),
         "sigma1": {c: float(analysis.singular_values(r["model"].P)[0]) for c, r in res.items()},
         "angle_of_repose_deg": {c: r["angle"] for c, r in res.items()},
         "occupancy_tv": float(tv_distance(a["occupancy"], b["occupancy"])),
@@ -142,6 +146,21 @@ def _compare(rpm, lig, dc, args) -> dict:
     }
 
 
+def _seed_summary(rows, speeds) -> list[dict]:
+    """Per speed over the seeds: each code's mean CDI and its spread between seeds."""
+    out = []
+    for rpm in speeds:
+        these = [r for r in rows if r["rpm"] == rpm]
+        cdi = {c: np.array([r["cdi"][c] for r in these]) for c in ("liggghts", "drumctl")}
+        out.append({"rpm": rpm, "seeds": len(these),
+                    "cdi_mean": {c: float(v.mean()) for c, v in cdi.items()},
+                    "cdi_sd": {c: float(v.std(ddof=1)) for c, v in cdi.items()},
+                    "cdi_difference_of_means": float(abs(cdi["liggghts"].mean()
+                                                         - cdi["drumctl"].mean())),
+                    "occupancy_tv_mean": float(np.mean([r["occupancy_tv"] for r in these]))})
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--rpm-list", default="40,150,210,260", help="speeds, comma-separated")
@@ -150,6 +169,9 @@ def main(argv=None) -> int:
     ap.add_argument("--particles", type=int, default=2000)
     ap.add_argument("--min-counts", type=int, default=200,
                     help="columns of P compared: at least this many counted exits in both")
+    ap.add_argument("--seeds", default="",
+                    help="run seeds, comma-separated: each speed runs once per seed in both "
+                         "codes (default: the scene's seed)")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--json", type=Path)
     ap.add_argument("--keep", type=Path, help="keep the LIGGGHTS cases in this folder")
@@ -159,9 +181,11 @@ def main(argv=None) -> int:
         print("liggghts not found: apt-get install liggghts", file=sys.stderr)
         return 2
     speeds = [float(v) for v in args.rpm_list.split(",") if v.strip()]
+    seeds = [int(v) for v in args.seeds.split(",") if v.strip()] or [_scene(1.0, args).run.seed]
+    cases = [(r, seed) for r in speeds for seed in seeds]
     work = Path(tempfile.mkdtemp(prefix="drumctl-peer-"))
     # LIGGGHTS first and slowest speed first: the pool then ends evenly
-    tasks = sorted([("liggghts", r) for r in speeds] + [("drumctl", r) for r in speeds],
+    tasks = sorted([("liggghts",) + c for c in cases] + [("drumctl",) + c for c in cases],
                    key=lambda t: (t[0] != "liggghts", t[1]))
     import multiprocessing
 
@@ -169,17 +193,20 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     done = {}
     with ProcessPoolExecutor(max_workers=args.workers, mp_context=ctx) as pool:
-        futures = {t: pool.submit(_run_liggghts, (t[1], args, exe)) if t[0] == "liggghts"
-                   else pool.submit(_run_drumctl, (t[1], args, work)) for t in tasks}
+        futures = {t: pool.submit(_run_liggghts, (t[1], t[2], args, exe))
+                   if t[0] == "liggghts" else pool.submit(_run_drumctl, (t[1], t[2], args, work))
+                   for t in tasks}
         for t, f in futures.items():
             done[t] = f.result()
-    rows = [_compare(r, done[("liggghts", r)], done[("drumctl", r)], args) for r in speeds]
+    rows = [_compare(r, done[("liggghts", r, seed)], done[("drumctl", r, seed)], args)
+            for r, seed in cases]
     wall = time.perf_counter() - t0
-    print(f"{'rpm':>5} {'regime L/D':>27} {'CDI L':>6} {'CDI D':>6} {'sig1 L':>6} "
+    print(f"{'rpm':>5} {'seed':>6} {'regime L/D':>27} {'CDI L':>6} {'CDI D':>6} {'sig1 L':>6} "
           f"{'sig1 D':>6} {'angle L':>7} {'angle D':>7} {'occ TV':>6} {'P col TV':>8} "
           f"{'speed x':>7}")
     for r in rows:
-        print(f"{r['rpm']:5g} {r['regime']['liggghts'] + '/' + r['regime']['drumctl']:>27} "
+        regimes = r['regime']['liggghts'] + '/' + r['regime']['drumctl']
+        print(f"{r['rpm']:5g} {r['seed']:6d} {regimes:>27} "
               f"{r['cdi']['liggghts']:6.2f} {r['cdi']['drumctl']:6.2f} "
               f"{r['sigma1']['liggghts']:6.3f} {r['sigma1']['drumctl']:6.3f} "
               f"{r['angle_of_repose_deg']['liggghts']:7.1f} "
@@ -189,11 +216,18 @@ def main(argv=None) -> int:
             co = r["co_rotating_per_revolution"][code]
             print(f"      co-rotating share per revolution, {code:>8}: "
                   + " ".join(f"{c:.2f}" for c in co))
+    summary = _seed_summary(rows, speeds) if len(seeds) > 1 else []
+    for m in summary:
+        print(f"{m['rpm']:5g} over {m['seeds']} seeds: CDI LIGGGHTS {m['cdi_mean']['liggghts']:.2f}"
+              f" +- {m['cdi_sd']['liggghts']:.2f}, drumctl {m['cdi_mean']['drumctl']:.2f} +- "
+              f"{m['cdi_sd']['drumctl']:.2f} (sd between seeds); mean occupancy TV "
+              f"{m['occupancy_tv_mean']:.3f}")
     print(f"wall time: {wall:.0f} s on {args.workers} workers")
     if args.json:
         from drumctl.store import atomic_write_text
 
         payload = {"scene": _scene(speeds[0], args).to_dict(), "speeds": rows,
+                   "seeds": seeds, "seed_summary": summary,
                    "revolutions": args.revolutions, "warmup": args.warmup, "wall_time": wall}
         atomic_write_text(args.json, json.dumps(payload, indent=1))
     return 0

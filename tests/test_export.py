@@ -62,3 +62,26 @@ def test_dumps_fall_on_the_revolution_grid():
         assert abs(every * dt * 10 - 60.0 / rpm) < 1e-12 * 60.0 / rpm * 1e3
         rotate = int(deck.rstrip().splitlines()[-1].split()[1])
         assert rotate == (s.run.warmup_revolutions + s.run.revolutions) * 10 * every
+
+
+def _deck_seeds(deck):
+    """Every number LIGGGHTS takes as a random seed in the deck."""
+    seeds = []
+    for line in deck.splitlines():
+        words = line.split()
+        if "seed" in words:
+            seeds.append(int(words[words.index("seed") + 1]))
+        elif line.startswith(("fix pts ", "fix pdd ")):
+            seeds.append(int(words[4]))
+    return seeds
+
+
+def test_run_seed_chooses_the_liggghts_seeds():
+    decks = [liggghts_deck(Scene.paper().updated(run={"seed": seed})) for seed in (1, 2, 12345)]
+    seeds = [_deck_seeds(deck) for deck in decks]
+    for these in seeds:
+        assert len(these) == 4 and len(set(these)) == 4
+        # LIGGGHTS refuses seeds that are not primes above 10 000
+        assert all(n > 10_000 and all(n % k for k in range(2, int(n**0.5) + 1)) for n in these)
+    assert not set(seeds[0]) & set(seeds[1]) and not set(seeds[1]) & set(seeds[2])
+    assert _deck_seeds(liggghts_deck(Scene.paper().updated(run={"seed": 2}))) == seeds[1]
