@@ -1,4 +1,6 @@
-"""``drumctl simulate SCENE.toml -o run.h5``: settle a bed and turn the drum (the numba DEM)."""
+"""``drumctl simulate SCENE.toml -o run.h5``: settle a bed and turn the drum (the numba DEM),
+at one speed or along a speed schedule (``--schedule 40x6,150x6`` or the CSV that
+``drumctl schedule`` writes)."""
 
 from __future__ import annotations
 
@@ -13,17 +15,26 @@ def register(sub) -> None:
     p = sub.add_parser(
         "simulate", help="run the DEM of a scene and write the sampled trajectory",
         description="Fill and settle the drum of SCENE.toml (or start from --bed), turn it at "
-                    "--rpm for --warmup + --revolutions revolutions and write the sampled "
-                    "trajectory (HDF5). A progress bar shows revolutions, simulated seconds "
-                    "and particle-steps per second.")
+                    "--rpm for --warmup + --revolutions revolutions (or along --schedule, one "
+                    "speed per revolution) and write the sampled trajectory (HDF5). A progress "
+                    "bar shows revolutions, simulated seconds and particle-steps per second.")
     p.add_argument("scene", metavar="SCENE.toml", type=Path)
     p.add_argument("-o", "--output", type=Path, required=True, metavar="RUN.h5",
                    help="trajectory file to write (appears only when the run completes)")
     p.add_argument("--rpm", type=float, default=None, help="drum speed (default: the scene's)")
+    p.add_argument("--schedule", default=None, metavar="SCHEDULE",
+                   help="speed per revolution instead of --rpm: RPMxREVOLUTIONS items "
+                        "('40x6,150x6,230x6') or a CSV with an 'rpm' column, one row per "
+                        "revolution (what `drumctl schedule` writes); every revolution is "
+                        "sampled unless --warmup says how many of them are warm-up")
+    p.add_argument("--ramp-time", type=float, default=0.0, metavar="SECONDS",
+                   help="with --schedule: change speed linearly over this many seconds at "
+                        "the start of each revolution whose speed differs (default 0: steps)")
     p.add_argument("--revolutions", type=int, default=None,
                    help="learning revolutions (default: the scene's)")
     p.add_argument("--warmup", type=int, default=None,
-                   help="warm-up revolutions before sampling (default: the scene's)")
+                   help="warm-up revolutions before sampling (default: the scene's; 0 with "
+                        "--schedule)")
     p.add_argument("--samples-per-revolution", type=int, default=None, dest="spr",
                    help="samples per revolution (default: the scene's)")
     p.add_argument("--velocities", action="store_true", help="also store velocities")
@@ -59,6 +70,19 @@ def _simulate(args) -> int:
                                   f"{0 if name == 'warmup' else 1}")
     if args.rpm is not None and not (math.isfinite(args.rpm) and args.rpm > 0):
         raise ValidationError(f"--rpm = {args.rpm:g} is not allowed: it must be > 0")
+    schedule = None if args.schedule is None else read_schedule(args.schedule)
+    if schedule is not None:
+        if args.rpm is not None or args.revolutions is not None:
+            raise ValidationError("--schedule gives the speed and the number of every "
+                                  "revolution: leave out --rpm and --revolutions")
+        if args.warmup is None:
+            args.warmup = 0
+        if args.warmup >= schedule.size:
+            raise ValidationError(f"--warmup = {args.warmup} is not allowed: the schedule has "
+                                  f"{schedule.size} revolutions and at least one must be "
+                                  "sampled")
+    if args.ramp_time != 0.0 and schedule is None:
+        raise ValidationError("--ramp-time needs --schedule")
     scene.check_sampling(scene.run.rpm if args.rpm is None else args.rpm, args.spr,
                          rpm_name="--rpm" if args.rpm is not None else "[run] rpm",
                          spr_name="--samples-per-revolution" if args.spr is not None
@@ -74,7 +98,8 @@ def _simulate(args) -> int:
             bed.write(args.save_bed)
             print(f"settled bed written to {args.save_bed}")
     try:
-        traj, final = run(scene, bed=bed, rpm=args.rpm, revolutions=args.revolutions,
+        traj, final = run(scene, bed=bed, rpm=args.rpm, schedule=schedule,
+                          ramp_time=args.ramp_time, revolutions=args.revolutions,
                           warmup_revolutions=args.warmup, samples_per_revolution=args.spr,
                           output=args.output, velocities=args.velocities, spins=args.spins,
                           progress=not args.quiet, return_bed=True, threads=args.threads)
@@ -88,8 +113,50 @@ def _simulate(args) -> int:
     if args.final_bed is not None:
         final.write(args.final_bed)
     rate = traj.meta.get("particle_steps_per_second", float("nan"))
+    speeds = (f"{traj.rpm[0]:g} rpm" if schedule is None else
+              f"a schedule of {schedule.size} revolutions, {schedule.min():g}-{schedule.max():g}"
+              " rpm")
     print(f"wrote {traj.n_samples} samples of {traj.n_particles} particles "
-          f"({traj.n_revolutions:g} revolutions at {traj.rpm[0]:g} rpm, "
+          f"({traj.n_revolutions:g} revolutions at {speeds}, "
           f"{traj.times[-1]:.3f} s simulated, {rate / 1e6:.2f} M particle-steps/s) to "
           f"{args.output}")
     return 0
+
+
+def read_schedule(text: str):
+    """Speeds per revolution from ``RPMxREVOLUTIONS`` items or a CSV file with an ``rpm`` column.
+
+    Parameters
+    ----------
+    text : str
+        ``"40x6,150x6"`` or the path of a CSV (one row per revolution, as ``drumctl schedule``
+        writes it).
+
+    Raises
+    ------
+    ValidationError
+        If the file has no ``rpm`` column or no rows, or the items are malformed.
+    """
+    import numpy as np
+
+    from drumctl.units import parse_schedule
+
+    path = Path(text)
+    if not path.suffix.lower() == ".csv":
+        return parse_schedule(text)
+    if not path.is_file():
+        raise ValidationError(f"--schedule = {text!r}: no such file")
+    rows = [line.split(",") for line in path.read_text().splitlines() if line.strip()]
+    header = [h.strip() for h in rows[0]] if rows else []
+    if "rpm" not in header or len(rows) < 2:
+        raise ValidationError(f"--schedule = {text!r}: a CSV with an 'rpm' column and one row "
+                              f"per revolution is required (header: {','.join(header)!r})")
+    col = header.index("rpm")
+    try:
+        rpm = np.array([float(r[col]) for r in rows[1:]])
+    except (ValueError, IndexError):
+        raise ValidationError(f"--schedule = {text!r}: the 'rpm' column holds a value that is "
+                              "not a number") from None
+    if not np.all(np.isfinite(rpm) & (rpm > 0)):
+        raise ValidationError(f"--schedule = {text!r}: every rpm must be a finite number > 0")
+    return rpm

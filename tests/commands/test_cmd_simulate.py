@@ -149,3 +149,43 @@ def test_simulate_refuses_to_replace_outputs_and_absurd_speeds(tmp_path, tiny, c
                  "--quiet"]) == 1
     assert "nor does its parent" in capsys.readouterr().err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run.h5", "tiny.toml"]
+
+
+def test_simulate_along_a_schedule_string_or_csv(tmp_path, tiny, tiny_bed, capsys):
+    scene_file = tiny.write_toml(tmp_path / "tiny.toml")
+    bed = tmp_path / "bed.h5"
+    tiny_bed.write(bed)
+    out = tmp_path / "sched.h5"
+    assert main(["simulate", str(scene_file), "--schedule", "90x2,120", "--bed", str(bed),
+                 "--samples-per-revolution", "2", "-o", str(out), "--quiet"]) == 0
+    traj = Trajectory.read(out)
+    # every revolution sampled (no warm-up with a schedule), at its own speed
+    assert traj.n_samples == 7
+    np.testing.assert_allclose(traj.meta["schedule_rpm"], [90.0, 90.0, 120.0])
+    np.testing.assert_allclose(traj.times[-1], 2 * 60 / 90 + 60 / 120, rtol=1e-6)
+    assert "a schedule of 3 revolutions, 90-120 rpm" in capsys.readouterr().out
+    # the CSV that `drumctl schedule` writes gives the same run
+    csv = tmp_path / "schedule.csv"
+    csv.write_text("revolution,rpm,tv_distance_after,regime\n0,90,0.3,rolling\n"
+                   "1,90,0.2,rolling\n2,120,0.1,cascading\n")
+    out_csv = tmp_path / "sched_csv.h5"
+    assert main(["simulate", str(scene_file), "--schedule", str(csv), "--bed", str(bed),
+                 "--samples-per-revolution", "2", "-o", str(out_csv), "--quiet"]) == 0
+    np.testing.assert_array_equal(Trajectory.read(out_csv).positions, traj.positions)
+
+
+def test_simulate_schedule_bad_input_names_the_option(tmp_path, tiny, capsys):
+    scene_file = tiny.write_toml(tmp_path / "tiny.toml")
+    bad_csv = tmp_path / "bad.csv"
+    bad_csv.write_text("revolution,speed\n0,90\n")
+    cases = [(["--schedule", "90x2", "--rpm", "90"], "leave out --rpm"),
+             (["--schedule", "90x2", "--warmup", "2"], "--warmup = 2 is not allowed"),
+             (["--schedule", "fast"], "'fast' is not allowed"),
+             (["--schedule", str(bad_csv)], "'rpm' column"),
+             (["--schedule", str(tmp_path / "none.csv")], "no such file"),
+             (["--ramp-time", "0.1"], "--ramp-time needs --schedule")]
+    for extra, message in cases:
+        out = tmp_path / "never.h5"
+        assert main(["simulate", str(scene_file), "-o", str(out), "--quiet"] + extra) == 1
+        assert message in capsys.readouterr().err
+        assert not out.exists()
