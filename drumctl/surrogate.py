@@ -60,6 +60,7 @@ from drumctl.errors import StoreError, ValidationError, is_number
 from drumctl.regimes import check_labels
 from drumctl.regions import check_outputs
 from drumctl.scene import read_scene
+from drumctl.step_response import StepResponses
 from drumctl.stochastic import (
     check_distribution,
     check_stochastic,
@@ -109,6 +110,9 @@ class SpeedScheduledModel:
     startup : SpeedScheduledModel or None
         The start-up operator: the first revolution out of a bed at rest, per speed (see
         :meth:`with_startup`).
+    steps : StepResponses or None
+        Operators of the revolutions after recorded step changes between identified speeds
+        (see :meth:`with_steps` and :mod:`drumctl.step_response`).
     """
 
     rpms: np.ndarray
@@ -121,6 +125,7 @@ class SpeedScheduledModel:
     method: str = "linear"
     regimes: tuple | None = None
     startup: SpeedScheduledModel | None = None
+    steps: StepResponses | None = None
 
     def __post_init__(self):
         r = np.asarray(self.rpms, dtype=float)
@@ -175,6 +180,15 @@ class SpeedScheduledModel:
                                          or self.startup.n_cells != n):
             raise ValidationError(f"startup is {self.startup!r}; a SpeedScheduledModel on the "
                                   f"same {n} cells is required")
+        if self.steps is not None:
+            if not isinstance(self.steps, StepResponses) or self.steps.n_cells != n:
+                raise ValidationError(f"steps is {self.steps!r}; StepResponses on the same {n} "
+                                      "cells are required")
+            strangers = sorted(set(self.steps.pairs.ravel().tolist()) - set(r.tolist()))
+            if strangers:
+                raise ValidationError(f"steps holds speeds {strangers} that are not identified "
+                                      f"speeds of the model ({r.tolist()} rpm); record steps "
+                                      "between identified speeds")
         for a in (r, P, C, vis):
             if a is not None:
                 a.setflags(write=False)
@@ -327,6 +341,25 @@ class SpeedScheduledModel:
         startup = SpeedScheduledModel.from_counts(rpms, C, grid=self.grid, scene=self.scene,
                                                   lag_revolutions=self.lag_revolutions)
         return dataclasses.replace(self, startup=startup)
+
+    def with_steps(self, pairs, counts) -> SpeedScheduledModel:
+        """A copy of the model that also knows the revolutions after recorded speed steps.
+
+        Parameters
+        ----------
+        pairs : array_like, shape (M, 2)
+            ``(from_rpm, to_rpm)`` of each recorded step, both identified speeds.
+        counts : array_like, shape (M, J, n, n)
+            Transitions starting in each of the first ``J`` revolutions after each step
+            (:func:`drumctl.markov.pool_steps` counts them from DEM runs).
+
+        Returns
+        -------
+        SpeedScheduledModel
+            :meth:`schedule_matrices` (and so :meth:`simulate`) then uses them by the rule of
+            :mod:`drumctl.step_response`.
+        """
+        return dataclasses.replace(self, steps=StepResponses(pairs, counts))
 
     # -- basic properties -------------------------------------------------------------------
 
@@ -547,18 +580,21 @@ class SpeedScheduledModel:
     # -- simulation -------------------------------------------------------------------------
 
     def schedule_matrices(self, rpm_schedule, *, method: str | None = None, clamp: bool = False,
-                          from_rest: bool = False) -> tuple[np.ndarray, np.ndarray]:
+                          from_rest: bool = False,
+                          steps: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """The operator of every step of a schedule: the distinct matrices and which one each
         step uses.
 
         This is where a step's kind of operator is chosen: the start-up operator for the first
-        step out of a bed at rest, the steady operator of the step's speed otherwise.
+        step out of a bed at rest, a recorded step response for the first revolutions after a
+        change of speed (the rule of :mod:`drumctl.step_response`), the steady operator of the
+        step's speed otherwise.
 
         Parameters
         ----------
         rpm_schedule : array_like, shape (K,)
             Drum speed during each step, rpm.
-        method, clamp, from_rest
+        method, clamp, from_rest, steps
             As in :meth:`simulate`.
 
         Returns
@@ -573,17 +609,54 @@ class SpeedScheduledModel:
         for q, w in enumerate(speeds):
             ww, _ = self._check_rpm(float(w), clamp)
             mats[q] = self._P_at(ww, method)
-        index = index.reshape(-1)
-        if from_rest:
-            startup = self._require_startup()
-            if index.size:
-                mats = np.concatenate([startup.P(float(sched[0]), clamp=True)[None], mats])
-                index = index + 1
-                index[0] = 0
+        index = index.reshape(-1).copy()
+        extra = []
+        if steps and self.steps is not None:
+            for k, m, j in self._step_plan(sched)[0]:
+                extra.append(self.steps.operator(m, j, mats[index[k]]))
+                index[k] = speeds.size + len(extra) - 1
+        if from_rest and index.size:
+            extra.append(self._require_startup().P(float(sched[0]), clamp=True))
+            index[0] = speeds.size + len(extra) - 1
+        if extra:
+            mats = np.concatenate([mats, np.stack(extra)])
         return mats, index
 
+    def _step_plan(self, sched: np.ndarray):
+        """Which revolutions of ``sched`` use a recorded step response, and which steps had
+        none: ``([(k, step row, revolutions since the step - 1)], [(k, from, to)])``."""
+        near = self.rpms[np.argmin(np.abs(sched[:, None] - self.rpms[None, :]), axis=1)]
+        uses, missing = [], []
+        row, since = None, 0
+        for k in range(1, sched.size):
+            if near[k] != near[k - 1]:
+                row = None if self.steps is None else self.steps.index(near[k - 1], near[k])
+                since = 0
+                if row is None:
+                    missing.append((k, float(near[k - 1]), float(near[k])))
+            if row is not None and since < self.steps.revolutions:
+                uses.append((k, row, since))
+            since += 1
+        return uses, missing
+
+    def unrecorded_steps(self, rpm_schedule) -> list[tuple[int, float, float]]:
+        """The changes of speed in a schedule that have no recorded step response, and so take
+        the steady operator (the stated fallback of :mod:`drumctl.step_response`).
+
+        Parameters
+        ----------
+        rpm_schedule : array_like, shape (K,)
+            Drum speed during each step, rpm.
+
+        Returns
+        -------
+        list of (int, float, float)
+            ``(step index, from, to)``, the speeds as the nearest identified ones.
+        """
+        return self._step_plan(check_schedule(rpm_schedule))[1]
+
     def simulate(self, S0, rpm_schedule, *, method: str | None = None, clamp: bool = False,
-                 outputs=None, from_rest: bool = False) -> np.ndarray:
+                 outputs=None, from_rest: bool = False, steps: bool = True) -> np.ndarray:
         """Propagate distributions through a speed schedule: S(k+1) = P(w_k) S(k).
 
         Parameters
@@ -604,6 +677,9 @@ class SpeedScheduledModel:
             ``S0`` is (part of) a bed at rest: the first step uses the start-up operator at
             the first speed (see :meth:`with_startup`; speeds outside the start-up runs' range
             take the nearest end), the others the steady operators.
+        steps : bool
+            Use the recorded step responses after changes of speed (:meth:`with_steps`);
+            False: steady operators only (the baseline they are compared with).
 
         Returns
         -------
@@ -613,7 +689,7 @@ class SpeedScheduledModel:
         n = self.n_cells
         S0 = check_distribution(S0, n, "S0")
         mats, index = self.schedule_matrices(rpm_schedule, method=method, clamp=clamp,
-                                             from_rest=from_rest)
+                                             from_rest=from_rest, steps=steps)
         C = None if outputs is None else check_outputs(outputs, n)
         return propagate_schedule(mats, index, S0, C)
 
@@ -691,7 +767,8 @@ class SpeedScheduledModel:
         Layout: datasets ``rpms`` (K,), ``P`` (K, n, n), ``visited`` (K, n), optional ``counts``
         (K, n, n), ``regimes`` (K,); attributes ``lag_revolutions``, ``method``; group ``grid``
         when the model has one; group ``startup`` (``rpms``, ``counts``) when it has a start-up
-        operator; the scene as TOML (root attribute, see :mod:`drumctl.store`).
+        operator; group ``steps`` (``pairs``, ``counts``) when it has step responses; the scene
+        as TOML (root attribute, see :mod:`drumctl.store`).
 
         Parameters
         ----------
@@ -716,6 +793,10 @@ class SpeedScheduledModel:
                 g = fh.create_group("startup")
                 g.create_dataset("rpms", data=self.startup.rpms)
                 g.create_dataset("counts", data=self.startup.counts, compression="gzip")
+            if self.steps is not None:
+                g = fh.create_group("steps")
+                g.create_dataset("pairs", data=self.steps.pairs)
+                g.create_dataset("counts", data=self.steps.counts, compression="gzip")
         return path
 
     @classmethod
@@ -744,15 +825,19 @@ class SpeedScheduledModel:
                            else None)
                 grid = CellGrid.from_h5(fh["grid"]) if "grid" in fh else None
                 scene = read_scene(fh)
-                startup = None
+                startup = steps = None
                 if "startup" in fh:
                     startup = (fh["startup/rpms"][()], fh["startup/counts"][()])
+                if "steps" in fh:
+                    steps = (fh["steps/pairs"][()], fh["steps/counts"][()])
             except KeyError as exc:
                 raise StoreError(f"{path}: damaged surrogate file: missing {exc}") from None
         try:
             model = cls.from_matrices(rpms, P, counts, grid=grid, scene=scene, visited=visited,
                                       lag_revolutions=lag, method=method, regimes=regimes)
-            return model if startup is None else model.with_startup(*startup)
+            if startup is not None:
+                model = model.with_startup(*startup)
+            return model if steps is None else model.with_steps(*steps)
         except ValidationError as exc:
             raise StoreError(f"{path}: damaged surrogate file: {exc}") from None
 

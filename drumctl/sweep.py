@@ -587,6 +587,76 @@ def step_name(from_rpm: float, to_rpm: float) -> str:
     return f"step_{from_rpm:g}to{to_rpm:g}rpm.h5"
 
 
+def parse_step_name(name: str) -> tuple[float, float] | None:
+    """``(from_rpm, to_rpm)`` of a :func:`step_name`, or None for another file name.
+
+    Parameters
+    ----------
+    name : str
+        A file name.
+    """
+    stem = Path(name).name
+    if not (stem.startswith("step_") and stem.endswith("rpm.h5") and "to" in stem):
+        return None
+    a, _, b = stem[len("step_"):-len("rpm.h5")].partition("to")
+    try:
+        return float(a), float(b)
+    except ValueError:
+        return None
+
+
+@dataclass(frozen=True)
+class SweepFiles:
+    """What a sweep folder holds for a surrogate (:func:`sweep_files`).
+
+    Attributes
+    ----------
+    models : list of Path
+        ``model_<rpm>rpm.h5``, one per finished speed, in rpm order.
+    startup : list of Path
+        ``startup_<rpm>rpm.h5`` of those speeds.
+    steps : list of (Path, float)
+        ``step_<a>to<b>rpm.h5`` between those speeds, with the speed ``a`` stepped from.
+    """
+
+    models: list
+    startup: list
+    steps: list
+
+
+def sweep_files(directory: str | Path) -> SweepFiles:
+    """The models, start-up runs and step runs of a sweep folder, by the layout above.
+
+    Parameters
+    ----------
+    directory : path-like
+        A sweep folder (``drumctl sweep --out``).
+
+    Raises
+    ------
+    ValidationError
+        If the folder holds no identified model.
+    """
+    d = Path(directory)
+    by_rpm = {}
+    for path in d.glob("model_*rpm.h5"):
+        try:
+            by_rpm[float(path.name[len("model_"):-len("rpm.h5")])] = path
+        except ValueError:
+            continue
+    if not by_rpm:
+        raise ValidationError(f"{d}: no identified speed (model_<rpm>rpm.h5) in this folder; "
+                              "is it a sweep folder (drumctl sweep --out)?")
+    speeds = sorted(by_rpm)
+    startup = [d / f"startup_{w:g}rpm.h5" for w in speeds]
+    steps = []
+    for path in sorted(d.glob("step_*to*rpm.h5")):
+        pair = parse_step_name(path.name)
+        if pair is not None and pair[0] in by_rpm and pair[1] in by_rpm:
+            steps.append((path, pair[0]))
+    return SweepFiles([by_rpm[w] for w in speeds], [p for p in startup if p.exists()], steps)
+
+
 def _cost(spec: JobSpec, scene: Scene) -> float:
     """Simulated time of a job in DEM steps (its steady revolutions and its step runs)."""
     revs = scene.run.warmup_revolutions + scene.run.revolutions

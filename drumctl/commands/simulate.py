@@ -113,11 +113,10 @@ def _simulate(args) -> int:
     if args.final_bed is not None:
         final.write(args.final_bed)
     rate = traj.meta.get("particle_steps_per_second", float("nan"))
-    speeds = (f"{traj.rpm[0]:g} rpm" if schedule is None else
-              f"a schedule of {schedule.size} revolutions, {schedule.min():g}-{schedule.max():g}"
-              " rpm")
+    speeds = (f"at {traj.rpm[0]:g} rpm" if schedule is None else
+              f"along the schedule, {schedule.min():g}-{schedule.max():g} rpm")
     print(f"wrote {traj.n_samples} samples of {traj.n_particles} particles "
-          f"({traj.n_revolutions:g} revolutions at {speeds}, "
+          f"({traj.n_revolutions:g} revolutions {speeds}, "
           f"{traj.times[-1]:.3f} s simulated, {rate / 1e6:.2f} M particle-steps/s) to "
           f"{args.output}")
     return 0

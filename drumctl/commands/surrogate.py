@@ -15,10 +15,15 @@ def register(sub) -> None:
                                    "tagged subset) under a speed schedule.")
     ss = p.add_subparsers(dest="surrogate_command", metavar="ACTION", required=True)
 
-    b = ss.add_parser("build", help="build surrogate.h5 from transition-model files")
-    b.add_argument("models", metavar="MODEL.h5", type=Path, nargs="+",
-                   help="transition models (from drumctl identify or drumctl sweep), one per "
-                        "speed, same grid and lag")
+    b = ss.add_parser("build", help="build surrogate.h5 from a sweep folder or from "
+                                    "transition-model files",
+                      description="Build the surrogate from a sweep folder (its models, "
+                                  "start-up runs and step runs, found by name) or from "
+                                  "transition-model files and the runs given with --startup, "
+                                  "--steps and --transient.")
+    b.add_argument("models", metavar="SWEEP_DIR | MODEL.h5", type=Path, nargs="+",
+                   help="a sweep folder (drumctl sweep --out), or transition models (from "
+                        "drumctl identify or drumctl sweep), one per speed, same grid and lag")
     b.add_argument("-o", "--output", metavar="SURROGATE.h5", type=Path, required=True)
     b.add_argument("--method", default="linear",
                    help="default interpolation: linear, count-weighted, nearest, pchip, cubic")
@@ -29,6 +34,13 @@ def register(sub) -> None:
                    help="DEM runs started from a settled bed (drumctl simulate --warmup 0): "
                         "their first revolution, pooled by speed, is the start-up operator "
                         "that 'simulate --from-rest' uses")
+    b.add_argument("--steps", metavar="TRAJ.h5", type=Path, nargs="*", default=[],
+                   help="DEM runs of step changes between identified speeds (a sweep's "
+                        "step_<a>to<b>rpm.h5): operators of the revolutions after a change of "
+                        "speed")
+    b.add_argument("--steady-only", action="store_true",
+                   help="with a sweep folder: leave out its step runs (the steady operators "
+                        "alone, e.g. as a baseline)")
     add_force(b)
     b.set_defaults(func=_build)
 
@@ -66,9 +78,26 @@ def _build(args) -> int:
     from drumctl.trajectory import Trajectory
 
     prepare_outputs([("-o", args.output)], args.force)
+    model_paths, steps = list(args.models), list(args.steps)
+    if any(p.is_dir() for p in model_paths):
+        if len(model_paths) != 1:
+            raise ValidationError("give one sweep folder or model files, not both: "
+                                  f"{' '.join(str(p) for p in model_paths)}")
+        from drumctl.sweep import sweep_files
+
+        found = sweep_files(model_paths[0])
+        model_paths = found.models
+        args.startup = list(args.startup) + found.startup
+        if not args.steady_only:
+            steps += [p for p, _ in found.steps]
+        print(f"{args.models[0]}: {len(found.models)} speeds, {len(found.startup)} start-up "
+              f"runs, {len(found.steps)} step runs"
+              + (" (left out: --steady-only)" if args.steady_only and found.steps else ""))
+    elif args.steady_only:
+        raise ValidationError("--steady-only goes with a sweep folder")
     with flag_names(method="--method"):
         model = SpeedScheduledModel.from_models(
-            [markov.TransitionModel.read(p) for p in args.models], method=args.method)
+            [markov.TransitionModel.read(p) for p in model_paths], method=args.method)
     print(model)
     if args.transient:
         if model.grid is None:
@@ -86,6 +115,8 @@ def _build(args) -> int:
         model = markov.with_transients(model, extra)
     if args.startup:
         model = _with_startup(model, args.startup)
+    if steps:
+        model = _with_steps(model, steps)
     model.write(args.output)
     print(f"wrote {args.output}")
     return 0
@@ -98,6 +129,32 @@ def _with_startup(model, paths):
     model = with_startup_runs(model, [Trajectory.read(p) for p in paths])
     for w, C in zip(model.startup.rpms, model.startup.counts):
         print(f"start-up at {w:g} rpm: {int(C.sum())} transitions out of the bed at rest")
+    return model
+
+
+def _with_steps(model, paths):
+    from drumctl.errors import ValidationError
+    from drumctl.markov import with_step_runs
+    from drumctl.sweep import parse_step_name
+    from drumctl.trajectory import Trajectory
+
+    runs, froms = [], []
+    for path in paths:
+        traj = Trajectory.read(path)
+        start = traj.meta.get("start_rpm")
+        if start is None:  # runs recorded before drumctl stored it: the sweep's file name
+            pair = parse_step_name(path.name)
+            if pair is None:
+                raise ValidationError(f"--steps {path}: the run does not record the speed it "
+                                      "stepped from, and its name is not step_<a>to<b>rpm.h5")
+            start = pair[0]
+        runs.append(traj)
+        froms.append(float(start))
+    try:
+        model = with_step_runs(model, runs, from_rpms=froms)
+    except ValidationError as exc:
+        raise ValidationError(f"--steps: {exc}") from None
+    print(model.steps.describe())
     return model
 
 
@@ -172,6 +229,7 @@ def _predict(args, model, sched) -> int:
     rpm_col = np.append(sched, np.nan)
     print(f"{model}\nschedule: {sched.size} revolutions, {args.schedule}"
           + (", from the bed at rest" if args.from_rest else ""))
+    _say_unrecorded_steps(model, sched)
     print(f"{'rev':>5} {'rpm':>8} {'in start cells':>15} {'TV to steady':>13}")
     step = max(1, len(S) // 25)
     for k in list(range(0, len(S), step)) + ([len(S) - 1] if (len(S) - 1) % step else []):
@@ -190,6 +248,17 @@ def _predict(args, model, sched) -> int:
     if args.plot is not None:
         _plot(args, sched, frac, tv)
     return 0
+
+
+def _say_unrecorded_steps(model, sched) -> None:
+    """Print the changes of speed that take steady operators for want of a recorded step."""
+    missing = model.unrecorded_steps(sched)
+    if not missing:
+        return
+    where = ", ".join(f"{a:g} -> {b:g} rpm (revolution {k})" for k, a, b in missing)
+    why = ("this surrogate has no step responses (build it from a sweep folder with step runs)"
+           if model.steps is None else "no step run between these identified speeds")
+    print(f"note: steady operators after {where}: {why}")
 
 
 def _plot(args, sched, frac, tv) -> None:
@@ -213,4 +282,8 @@ def _info(args) -> int:
         n_tr = "-" if model.counts is None else f"{int(model.counts[q].sum())}"
         print(f"{w:>8.1f} {int(model.visited[q].sum()):>14} {n_tr:>12} "
               f"{analysis.cdi(model.P_stack[q]):>8.3f}")
+    if model.startup is not None:
+        print("start-up operator at " + ", ".join(f"{w:g}" for w in model.startup.rpms)
+              + " rpm")
+    print(model.steps.describe() if model.steps is not None else "no step responses")
     return 0

@@ -639,8 +639,11 @@ def run(scene, *, bed: Bed | None = None, rpm: float | None = None, schedule=Non
     profile = _SpeedProfile(sched, ramp_time)
     dt = used.time_step
     n_total = warmup + revolutions
+    # start_rpm: the speed the bed was turning at (0 for a settled bed); a run from a steady
+    # bed at another speed is a step change, which the surrogate's step responses need to know
     meta = {"warmup_revolutions": warmup, "ramp_time": ramp_time, "time_step": dt,
-            "skin": state.skin, "seed": scene.run.seed, "threads": state.threads}
+            "skin": state.skin, "seed": scene.run.seed, "threads": state.threads,
+            "start_rpm": float(bed.rpm)}
     if schedule is not None:
         meta["schedule_rpm"] = np.asarray(sched)
 

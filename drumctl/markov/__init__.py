@@ -68,9 +68,12 @@ from drumctl.markov.pooling import (
     lag_in_samples,
     pool_counts_by_speed,
     pool_startups,
+    pool_steps,
     pool_transients,
     startup_counts,
+    step_counts,
     with_startup_runs,
+    with_step_runs,
     with_transients,
 )
 from drumctl.markov.posterior import CDISummary, Posterior
@@ -81,6 +84,7 @@ __all__ = [
     "TransitionModel", "cell_distributions", "chapman_kolmogorov", "check_stochastic",
     "constant_rpm", "count_transitions", "effective_counts", "estimate", "estimate_from_counts",
     "estimate_from_trajectory", "fill_trap_columns", "lag_in_samples", "occupancy", "paper_eq8",
-    "parse_lag", "pool_counts_by_speed", "pool_startups", "pool_transients", "start_samples",
-    "startup_counts", "visited_cells", "with_startup_runs", "with_transients",
+    "parse_lag", "pool_counts_by_speed", "pool_startups", "pool_steps", "pool_transients",
+    "start_samples", "startup_counts", "step_counts", "visited_cells", "with_startup_runs",
+    "with_step_runs", "with_transients",
 ]

@@ -11,6 +11,10 @@ identified speed, from steady runs. Two more kinds of data feed it, and both are
 * **start-up**: the first step of a run that starts from a settled bed at rest, pooled by the
   run's speed (:func:`startup_counts`), which makes the start-up operator
   (:meth:`~drumctl.surrogate.SpeedScheduledModel.with_startup`).
+* **step changes**: a run from the steady bed at one identified speed at another one; the
+  transitions starting in each of its revolutions (:func:`step_counts`), pooled by the pair of
+  speeds (:func:`pool_steps`), make the step responses
+  (:meth:`~drumctl.surrogate.SpeedScheduledModel.with_steps`).
 
 Each comes at two levels: on cell trajectories (arrays, for callers that already assigned the
 cells) and on :class:`~drumctl.trajectory.Trajectory` objects with a grid
@@ -74,6 +78,45 @@ def startup_counts(cell_traj, lag: int, *, n_cells: int | None = None) -> np.nda
     first = np.zeros(traj.shape[0], bool)
     first[0] = True
     return count_transitions(traj, lag, start_mask=first, n_cells=n_cells)
+
+
+def step_counts(cell_traj, lag: int, samples_per_revolution: int, *,
+                n_cells: int | None = None) -> np.ndarray:
+    """Transitions of each revolution of a run that starts with a change of speed.
+
+    Row ``j`` holds the transitions that start in revolution ``j + 1`` of the run (every sample
+    of that revolution, ``lag`` samples long, as in sliding identification); the run's last
+    revolutions whose transitions would end after its last sample get fewer or none.
+
+    Parameters
+    ----------
+    cell_traj : array_like of int, shape (n_samples, n_particles)
+        Cell of each particle at each sample (-1: none); the first sample is the bed at the
+        moment of the step.
+    lag : int
+        Samples per step of the model.
+    samples_per_revolution : int
+        Samples per revolution of the run.
+    n_cells : int, optional
+        Number of cells (default: largest index + 1).
+
+    Returns
+    -------
+    ndarray, shape (J, n, n)
+        ``C[j, to, from]`` for the revolutions that have at least one whole transition.
+    """
+    traj = np.asarray(cell_traj)
+    if traj.ndim != 2 or traj.shape[0] <= lag:
+        raise ValidationError(f"cell_traj has shape {traj.shape}; (n_samples, n_particles) with "
+                              f"more than lag = {lag} samples is required")
+    spr = int(samples_per_revolution)
+    revolutions = (traj.shape[0] - 1 - lag) // spr + 1
+    out = []
+    for j in range(revolutions):
+        mask = np.zeros(traj.shape[0], bool)
+        mask[j * spr:(j + 1) * spr] = True
+        out.append(count_transitions(traj, lag, start_mask=mask, n_cells=n_cells))
+    return np.stack(out)
 
 
 def pool_counts_by_speed(cell_traj, rpm_per_sample, rpms, lag: int, *, mode: str = "sliding",
@@ -276,6 +319,91 @@ def pool_startups(trajectories, grid, lag_revolutions: float = 1.0):
         raise ValidationError("trajectories is empty; at least one start-up run is required")
     speeds = sorted(by_speed)
     return speeds, np.stack([by_speed[w] for w in speeds])
+
+
+def pool_steps(trajectories, grid, rpms, lag_revolutions: float = 1.0, *, from_rpms=None,
+               atol: float = 1e-6):
+    """Step counts of DEM runs that start from a steady bed, pooled by the pair of speeds.
+
+    Parameters
+    ----------
+    trajectories : sequence of Trajectory
+        Runs at one speed that start from the steady bed of another identified speed (a
+        sweep's ``step_<a>to<b>rpm.h5``). The speed stepped from is ``meta["start_rpm"]``, the
+        speed the starting bed was turning at (``drumctl.dem.run`` records it).
+    grid : CellGrid
+        The surrogate's cell grid.
+    rpms : array_like, shape (K,)
+        Identified speeds: both speeds of every step must be among them.
+    lag_revolutions : float
+        The surrogate's step, revolutions.
+    from_rpms : sequence of float, optional
+        The speed each run stepped from, for runs that do not record it.
+    atol : float
+        Tolerance in rpm for matching the speeds to identified ones.
+
+    Returns
+    -------
+    pairs : ndarray, shape (M, 2)
+        ``(from_rpm, to_rpm)``, sorted; runs of one step are summed.
+    counts : ndarray, shape (M, J, n, n)
+        :func:`step_counts` per step (``J``: the longest run; shorter runs add nothing to the
+        revolutions they lack).
+    """
+    r = check_schedule(rpms, "rpms")
+
+    def identified(w, what, i):
+        hit = np.flatnonzero(np.abs(r - w) <= atol)
+        if not hit.size:
+            raise ValidationError(f"step run {i}: {what} {w:g} rpm is not an identified speed "
+                                  f"({', '.join(f'{x:g}' for x in r)} rpm)")
+        return float(r[hit[0]])
+
+    by_pair: dict[tuple, np.ndarray] = {}
+    for i, traj in enumerate(trajectories):
+        a = traj.meta.get("start_rpm") if from_rpms is None else from_rpms[i]
+        if a is None:
+            raise ValidationError(f"step run {i} does not record the speed it stepped from "
+                                  "(meta start_rpm); pass from_rpms")
+        a, b = identified(float(a), "from", i), identified(float(traj.rpm[0]), "to", i)
+        if a == b:
+            raise ValidationError(f"step run {i} starts and runs at {a:g} rpm: not a step")
+        lag = lag_in_samples(lag_revolutions, traj.samples_per_revolution)
+        C = step_counts(_cells(traj, grid), lag, traj.samples_per_revolution,
+                        n_cells=grid.n_cells)
+        old = by_pair.get((a, b))
+        if old is not None:
+            J = max(old.shape[0], C.shape[0])
+            C = _padded(old, J) + _padded(C, J)
+        by_pair[(a, b)] = C
+    if not by_pair:
+        raise ValidationError("trajectories is empty; at least one step run is required")
+    pairs = sorted(by_pair)
+    J = max(c.shape[0] for c in by_pair.values())
+    return np.array(pairs, dtype=float), np.stack([_padded(by_pair[p], J) for p in pairs])
+
+
+def _padded(C: np.ndarray, J: int) -> np.ndarray:
+    return np.concatenate([C, np.zeros((J - C.shape[0],) + C.shape[1:])]) if C.shape[0] < J \
+        else C
+
+
+def with_step_runs(model, trajectories, *, from_rpms=None):
+    """The surrogate with step responses identified from DEM runs of step changes.
+
+    Parameters
+    ----------
+    model : SpeedScheduledModel
+        A model that carries its cell grid.
+    trajectories : sequence of Trajectory
+        See :func:`pool_steps`.
+    from_rpms : sequence of float, optional
+        See :func:`pool_steps`.
+    """
+    if model.grid is None:
+        raise ValidationError("step runs need a model that carries its cell grid")
+    return model.with_steps(*pool_steps(trajectories, model.grid, model.rpms,
+                                        model.lag_revolutions, from_rpms=from_rpms))
 
 
 def with_startup_runs(model, trajectories):

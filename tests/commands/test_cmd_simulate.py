@@ -163,7 +163,7 @@ def test_simulate_along_a_schedule_string_or_csv(tmp_path, tiny, tiny_bed, capsy
     assert traj.n_samples == 7
     np.testing.assert_allclose(traj.meta["schedule_rpm"], [90.0, 90.0, 120.0])
     np.testing.assert_allclose(traj.times[-1], 2 * 60 / 90 + 60 / 120, rtol=1e-6)
-    assert "a schedule of 3 revolutions, 90-120 rpm" in capsys.readouterr().out
+    assert "(3 revolutions along the schedule, 90-120 rpm" in capsys.readouterr().out
     # the CSV that `drumctl schedule` writes gives the same run
     csv = tmp_path / "schedule.csv"
     csv.write_text("revolution,rpm,tv_distance_after,regime\n0,90,0.3,rolling\n"

@@ -149,3 +149,57 @@ def test_build_with_startup_runs_and_simulate_from_rest(tmp_path, grid88, capsys
     capsys.readouterr()
     assert main(["surrogate", "simulate", str(plain), "--schedule", "80", "--from-rest"]) == 1
     assert "--startup" in capsys.readouterr().err
+
+
+def test_build_from_a_sweep_folder_finds_models_startups_and_steps(tmp_path, grid88, capsys):
+    from drumctl.trajectory import Trajectory
+
+    sweep = tmp_path / "sweep"
+    sweep.mkdir()
+    for path, w in zip(_model_files(tmp_path, grid88), CLI_RPMS):
+        path.rename(sweep / f"model_{w:g}rpm.h5")
+    rng = np.random.default_rng(6)
+    centres = np.asarray(grid88.centres)
+    bed = np.flatnonzero(centres[:, 1] < 0)
+
+    def run(name, w, samples):
+        cells = bed[rng.integers(0, bed.size, size=(samples, 40))]  # one sample per revolution
+        Trajectory.from_arrays(centres[cells], 1, rpm=np.full(samples, w)).write(sweep / name)
+        return cells
+
+    run("startup_40rpm.h5", 40.0, 2)
+    step = run("step_40to120rpm.h5", 120.0, 4)  # recorded before runs stored start_rpm
+    run("step_40to999rpm.h5", 999.0, 4)  # not between identified speeds: not used
+    out = tmp_path / "s.h5"
+    assert main(["surrogate", "build", str(sweep), "-o", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "3 speeds, 1 start-up runs, 1 step runs" in text
+    assert "step 40 -> 120 rpm: 3 revolutions, 120 transitions" in text
+    model = SpeedScheduledModel.read(out)
+    assert model.startup is not None
+    np.testing.assert_array_equal(model.steps.pairs, [[40.0, 120.0]])
+    np.testing.assert_array_equal(model.steps.counts[0],
+                                  markov.step_counts(step, 1, 1, n_cells=grid88.n_cells))
+    # the fallback is stated where a schedule needs a step nobody recorded
+    assert main(["surrogate", "simulate", str(out), "--schedule", "40x2,120x2,40x2"]) == 0
+    text = capsys.readouterr().out
+    assert "note: steady operators after 120 -> 40 rpm (revolution 4)" in text
+    assert "40 -> 120" not in text.split("note:")[1].splitlines()[0]
+
+    plain = tmp_path / "plain.h5"
+    assert main(["surrogate", "build", str(sweep), "-o", str(plain), "--steady-only"]) == 0
+    assert "(left out: --steady-only)" in capsys.readouterr().out
+    assert SpeedScheduledModel.read(plain).steps is None
+    assert main(["surrogate", "info", str(out)]) == 0
+    assert "step 40 -> 120 rpm" in capsys.readouterr().out
+    # bad input
+    assert main(["surrogate", "build", str(sweep), str(sweep / "model_40rpm.h5"), "-o",
+                 str(tmp_path / "x.h5")]) == 1
+    assert "give one sweep folder or model files" in capsys.readouterr().err
+    (tmp_path / "empty").mkdir()
+    assert main(["surrogate", "build", str(tmp_path / "empty"), "-o",
+                 str(tmp_path / "x.h5")]) == 1
+    assert "no identified speed (model_<rpm>rpm.h5)" in capsys.readouterr().err
+    assert main(["surrogate", "build", str(sweep / "model_40rpm.h5"), "--steady-only", "-o",
+                 str(tmp_path / "x.h5")]) == 1
+    assert "--steady-only goes with a sweep folder" in capsys.readouterr().err

@@ -1,0 +1,109 @@
+"""The revolutions that follow a change of drum speed, identified from recorded step changes.
+
+A steady operator ``P(w)`` describes a bed that has turned at ``w`` long enough to forget how it
+got there. Right after a change of speed the bed is not that bed yet: stepped up into a
+centrifuging speed it locks onto the wall over a few revolutions, stepped down out of one the
+ring collapses. Neither is in any steady ``P``: at a centrifuging speed ``P`` is close to the
+identity on the ring and knows nothing of how particles get into it.
+
+:class:`StepResponses` holds, for step changes ``a -> b`` between identified speeds that were
+recorded in the DEM (a sweep's ``step_<a>to<b>rpm.h5``: the steady bed at ``a``, then ``b``), the
+transition counts of each of the first ``J`` revolutions after the step. The surrogate
+(:meth:`drumctl.surrogate.SpeedScheduledModel.schedule_matrices`) uses them by this rule:
+
+* every revolution's speed stands for its nearest identified speed;
+* a revolution whose nearest identified speed differs from the previous revolution's starts a
+  step ``a -> b`` between those identified speeds;
+* revolution ``j`` (1 ... J) after a recorded step uses that step's ``j``-th operator, whose
+  columns without counts (cells the bed did not occupy then) take the steady operator's column;
+  a step that was not recorded, and every revolution after the first ``J``, uses the steady
+  operator, and :meth:`~drumctl.surrogate.SpeedScheduledModel.unrecorded_steps` lists the steps
+  that fell back, so that the fallback is stated, never silent.
+
+For a given schedule this is still one matrix per revolution: the surrogate stays a linear map of
+the distribution.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from drumctl.errors import ValidationError
+
+
+@dataclass(frozen=True, eq=False)
+class StepResponses:
+    """Transition counts of the revolutions after recorded step changes of the drum speed.
+
+    Attributes
+    ----------
+    pairs : ndarray, shape (M, 2)
+        ``(from_rpm, to_rpm)`` of every recorded step, between identified speeds.
+    counts : ndarray, shape (M, J, n, n)
+        ``C[m, j, to, from]``: transitions that start in revolution ``j + 1`` after step ``m``.
+    """
+
+    pairs: np.ndarray
+    counts: np.ndarray
+
+    def __post_init__(self):
+        pairs = np.asarray(self.pairs, dtype=float)
+        C = np.asarray(self.counts, dtype=float)
+        if pairs.ndim != 2 or pairs.shape[1] != 2 or pairs.shape[0] == 0:
+            raise ValidationError(f"pairs has shape {pairs.shape}; (M, 2) with M >= 1 "
+                                  "(from_rpm, to_rpm) is required")
+        if not np.all(np.isfinite(pairs)) or np.any(pairs[:, 0] == pairs[:, 1]):
+            raise ValidationError("pairs must be finite steps between two different speeds")
+        if len({(float(a), float(b)) for a, b in pairs}) != pairs.shape[0]:
+            raise ValidationError("pairs must be distinct (sum the counts of runs of one step)")
+        if C.ndim != 4 or C.shape[0] != pairs.shape[0] or C.shape[2] != C.shape[3] \
+                or C.shape[1] == 0:
+            raise ValidationError(f"counts has shape {C.shape}; ({pairs.shape[0]}, J, n, n) "
+                                  "with J >= 1 is required (one block per step)")
+        if not np.all(np.isfinite(C)) or C.min(initial=0.0) < 0:
+            raise ValidationError("counts has negative or non-finite entries")
+        pairs.setflags(write=False)
+        C.setflags(write=False)
+        object.__setattr__(self, "pairs", pairs)
+        object.__setattr__(self, "counts", C)
+
+    @property
+    def revolutions(self) -> int:
+        """Revolutions ``J`` after a step that have their own operator."""
+        return self.counts.shape[1]
+
+    @property
+    def n_cells(self) -> int:
+        """Number of cells."""
+        return self.counts.shape[2]
+
+    def index(self, from_rpm: float, to_rpm: float) -> int | None:
+        """Row of the recorded step ``from_rpm -> to_rpm`` (exact identified speeds), or None."""
+        hit = np.flatnonzero((self.pairs[:, 0] == from_rpm) & (self.pairs[:, 1] == to_rpm))
+        return int(hit[0]) if hit.size else None
+
+    def operator(self, m: int, j: int, steady: np.ndarray) -> np.ndarray:
+        """The operator of revolution ``j + 1`` after step ``m``; columns without counts take
+        the column of ``steady`` (the steady operator at the step's speed).
+
+        Parameters
+        ----------
+        m : int
+            Row of the step (:meth:`index`).
+        j : int
+            Revolutions since the step, minus one (0 ... J - 1).
+        steady : ndarray, shape (n, n)
+            The steady operator that fills the columns without counts.
+        """
+        C = self.counts[m, j]
+        total = C.sum(axis=0)
+        seen = total > 0
+        return np.where(seen[None, :], C / np.where(seen, total, 1.0)[None, :], steady)
+
+    def describe(self) -> str:
+        """One line per recorded step: the speeds and the transitions counted."""
+        return "\n".join(f"step {a:g} -> {b:g} rpm: {self.revolutions} revolutions, "
+                         f"{int(self.counts[m].sum())} transitions"
+                         for m, (a, b) in enumerate(self.pairs))

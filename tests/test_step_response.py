@@ -1,0 +1,162 @@
+"""Step responses: counted per revolution after a change of speed, used by the surrogate's rule
+(nearest identified speeds, recorded revolutions, steady fallback that is stated)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from drumctl import markov
+from drumctl.errors import StoreError, ValidationError
+from drumctl.markov import pool_steps, step_counts
+from drumctl.step_response import StepResponses
+from drumctl.surrogate import SpeedScheduledModel
+from drumctl.trajectory import Trajectory
+
+# three cells; the steady operators leave the bed where it is, so every change a prediction
+# shows comes from a step response
+EYE = np.eye(3)
+CYCLE = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])  # 0 -> 1 -> 2 -> 0
+SWAP = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # 0 <-> 1
+
+
+def _steady():
+    return SpeedScheduledModel.from_matrices([50.0, 100.0, 200.0], np.stack([EYE] * 3))
+
+
+def test_step_counts_split_the_run_by_revolution():
+    # 2 particles, 2 samples per revolution, lag 2 samples, 3 revolutions (7 samples)
+    cells = np.array([[0, 1], [1, 1], [2, 0], [2, 1], [0, 2], [1, 2], [1, 0]])
+    C = step_counts(cells, 2, 2, n_cells=3)
+    # revolution 1 starts at samples 0 and 1, revolution 2 at 2 and 3, revolution 3 at 4 only
+    # (a transition from 5 would end after the last sample)
+    assert C.shape == (3, 3, 3)
+    want = np.zeros((3, 3, 3))
+    for j, starts in enumerate(([0, 1], [2, 3], [4])):
+        for t in starts:
+            for p in range(2):
+                want[j, cells[t + 2, p], cells[t, p]] += 1
+    np.testing.assert_array_equal(C, want)
+    assert C[2].sum() == 2 and C[0].sum() == 4
+
+
+def test_recorded_step_drives_the_revolutions_after_it_then_steady_takes_over():
+    counts = np.stack([CYCLE, SWAP])[None] * 10.0  # one step, 2 revolutions recorded
+    model = _steady().with_steps([(50.0, 200.0)], counts)
+    S0 = np.array([1.0, 0.0, 0.0])
+    sched = [50.0, 50.0, 200.0, 200.0, 200.0, 200.0]
+    X = model.simulate(S0, sched)
+    # by hand: two steady revolutions, CYCLE then SWAP after the step, steady again
+    want = [S0, S0, S0, CYCLE @ S0, SWAP @ CYCLE @ S0, SWAP @ CYCLE @ S0, SWAP @ CYCLE @ S0]
+    np.testing.assert_allclose(X, np.array(want), atol=1e-15)
+    np.testing.assert_allclose(X[3:5], [[0.0, 1.0, 0.0], [1.0, 0.0, 0.0]], atol=1e-15)
+    # steady operators only: the bed never moves
+    np.testing.assert_allclose(model.simulate(S0, sched, steps=False), np.tile(S0, (7, 1)))
+    assert model.unrecorded_steps(sched) == []
+
+
+def test_speeds_stand_for_their_nearest_identified_speed():
+    model = _steady().with_steps([(50.0, 200.0)], CYCLE[None, None] * 5.0)
+    S0 = np.array([1.0, 0.0, 0.0])
+    # 60 -> 180 rpm is the recorded 50 -> 200 step; 60 -> 55 is no step at all
+    X = model.simulate(S0, [60.0, 55.0, 180.0, 190.0])
+    np.testing.assert_allclose(X[3], CYCLE @ S0)
+    np.testing.assert_allclose(X[4], CYCLE @ S0)  # one recorded revolution, then steady
+
+
+def test_unrecorded_steps_fall_back_to_steady_and_are_listed():
+    model = _steady().with_steps([(50.0, 100.0)], CYCLE[None, None] * 5.0)
+    sched = [50.0, 200.0, 200.0, 100.0, 50.0, 100.0]
+    assert model.unrecorded_steps(sched) == [(1, 50.0, 200.0), (3, 200.0, 100.0),
+                                             (4, 100.0, 50.0)]
+    S0 = np.array([0.0, 1.0, 0.0])
+    X = model.simulate(S0, sched)
+    np.testing.assert_allclose(X[5], S0)  # every unrecorded step kept the bed in place
+    np.testing.assert_allclose(X[6], CYCLE @ S0)  # the one recorded step, 50 -> 100
+    # a model without step responses lists every change of speed
+    assert len(_steady().unrecorded_steps(sched)) == 4
+
+
+def test_columns_without_counts_take_the_steady_column():
+    steady = SpeedScheduledModel.from_matrices([50.0, 100.0], np.stack([EYE, CYCLE]))
+    C = np.zeros((1, 1, 3, 3))
+    C[0, 0, 2, 0] = 4.0  # only cell 0 was occupied after the step: it went to cell 2
+    model = steady.with_steps([(50.0, 100.0)], C)
+    X = model.simulate(np.full(3, 1 / 3), [50.0, 100.0])
+    # cell 0 by the count, cells 1 and 2 by the steady CYCLE at 100 rpm (1 -> 2, 2 -> 0)
+    np.testing.assert_allclose(X[2], [1 / 3, 0.0, 2 / 3])
+
+
+def test_from_rest_then_step():
+    model = _steady().with_startup([50.0], SWAP[None] * 3.0).with_steps(
+        [(50.0, 100.0)], CYCLE[None, None] * 3.0)
+    S0 = np.array([1.0, 0.0, 0.0])
+    X = model.simulate(S0, [50.0, 100.0], from_rest=True)
+    np.testing.assert_allclose(X[1], SWAP @ S0)
+    np.testing.assert_allclose(X[2], CYCLE @ SWAP @ S0)
+
+
+def test_validation_names_what_is_wrong():
+    with pytest.raises(ValidationError, match=r"speeds \[75.0\] that are not identified"):
+        _steady().with_steps([(50.0, 75.0)], np.ones((1, 1, 3, 3)))
+    with pytest.raises(ValidationError, match="between two different speeds"):
+        StepResponses([(50.0, 50.0)], np.ones((1, 1, 3, 3)))
+    with pytest.raises(ValidationError, match="distinct"):
+        StepResponses([(50.0, 100.0), (50.0, 100.0)], np.ones((2, 1, 3, 3)))
+    with pytest.raises(ValidationError, match="negative"):
+        StepResponses([(50.0, 100.0)], -np.ones((1, 1, 3, 3)))
+    with pytest.raises(ValidationError, match="same 3 cells"):
+        _steady().with_steps([(50.0, 100.0)], np.ones((1, 1, 4, 4)))
+
+
+def test_steps_survive_the_file(tmp_path):
+    counts = np.stack([CYCLE, SWAP])[None] * 7.0
+    model = _steady().with_steps([(50.0, 200.0)], counts)
+    back = SpeedScheduledModel.read(model.write(tmp_path / "s.h5"))
+    np.testing.assert_array_equal(back.steps.pairs, [[50.0, 200.0]])
+    np.testing.assert_array_equal(back.steps.counts, counts)
+    sched = [50.0, 200.0, 200.0]
+    np.testing.assert_array_equal(back.simulate(np.ones(3) / 3, sched),
+                                  model.simulate(np.ones(3) / 3, sched))
+    assert SpeedScheduledModel.read(_steady().write(tmp_path / "plain.h5")).steps is None
+    import h5py
+
+    with h5py.File(tmp_path / "s.h5", "a") as fh:
+        del fh["steps/counts"]
+    with pytest.raises(StoreError, match="damaged"):
+        SpeedScheduledModel.read(tmp_path / "s.h5")
+
+
+def test_pool_steps_from_trajectories(grid88):
+    centres = np.asarray(grid88.centres)
+    rng = np.random.default_rng(5)
+    model = SpeedScheduledModel.from_matrices([40.0, 120.0], np.stack([np.eye(88)] * 2),
+                                              grid=grid88)
+    runs, want = [], 0.0
+    for _ in range(2):  # two runs of one step are summed
+        cells = rng.integers(0, 88, size=(7, 20))  # 2 samples per revolution, 3 revolutions
+        traj = Trajectory.from_arrays(centres[cells], 2, rpm=np.full(7, 120.0))
+        runs.append(traj)
+        want = want + step_counts(cells, 2, 2, n_cells=88)
+    pairs, counts = pool_steps(runs, grid88, model.rpms, from_rpms=[40.0, 40.0])
+    np.testing.assert_array_equal(pairs, [[40.0, 120.0]])
+    np.testing.assert_array_equal(counts[0], want)
+    with pytest.raises(ValidationError, match="does not record the speed it stepped from"):
+        pool_steps(runs, grid88, model.rpms)
+    with pytest.raises(ValidationError, match="from 70 rpm is not an identified speed"):
+        pool_steps(runs[:1], grid88, model.rpms, from_rpms=[70.0])
+    with pytest.raises(ValidationError, match="not a step"):
+        pool_steps(runs[:1], grid88, model.rpms, from_rpms=[120.0])
+    stepped = markov.with_step_runs(model, runs, from_rpms=[40.0, 40.0])
+    np.testing.assert_array_equal(stepped.steps.counts, counts)
+
+
+def test_a_dem_run_records_the_speed_its_bed_was_turning_at(tiny, tiny_bed):
+    from drumctl import dem
+
+    first, bed = dem.run(tiny, bed=tiny_bed, rpm=90.0, revolutions=1, warmup_revolutions=0,
+                         samples_per_revolution=2, progress=False, return_bed=True)
+    assert first.meta["start_rpm"] == 0.0  # the settled bed
+    second = dem.run(tiny, bed=bed, rpm=120.0, revolutions=1, warmup_revolutions=0,
+                     samples_per_revolution=2, progress=False)
+    assert second.meta["start_rpm"] == 90.0
