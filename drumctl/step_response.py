@@ -16,9 +16,14 @@ transition counts of each of the first ``J`` revolutions after the step. The sur
   step ``a -> b`` between those identified speeds;
 * revolution ``j`` (1 ... J) after a recorded step uses that step's ``j``-th operator, whose
   columns without counts (cells the bed did not occupy then) take the steady operator's column;
-  a step that was not recorded, and every revolution after the first ``J``, uses the steady
-  operator, and :meth:`~drumctl.surrogate.SpeedScheduledModel.unrecorded_steps` lists the steps
-  that fell back, so that the fallback is stated, never silent.
+* a step that was not recorded takes a stand-in: the recorded step *into the same speed from
+  the same side* (up or down) whose start speed is nearest (:meth:`StepResponses.stand_in`).
+  What a bed does in its first revolutions at ``b`` depends mostly on ``b`` and on whether it
+  arrives from a slower or a faster flow (a bed lifted into the ring, a ring collapsing), less on
+  how far it came. Without such a record, and after the first ``J`` revolutions, the steady
+  operator is used;
+* :meth:`~drumctl.surrogate.SpeedScheduledModel.unrecorded_steps` lists every step that was
+  not recorded and what stood in for it, so that the fallback is stated, never silent.
 
 For a given schedule this is still one matrix per revolution: the surrogate stays a linear map of
 the distribution.
@@ -83,6 +88,15 @@ class StepResponses:
         """Row of the recorded step ``from_rpm -> to_rpm`` (exact identified speeds), or None."""
         hit = np.flatnonzero((self.pairs[:, 0] == from_rpm) & (self.pairs[:, 1] == to_rpm))
         return int(hit[0]) if hit.size else None
+
+    def stand_in(self, from_rpm: float, to_rpm: float) -> int | None:
+        """Row of the recorded step into ``to_rpm`` from the same side as ``from_rpm`` whose
+        start speed is nearest ``from_rpm`` (ties: the lower), or None."""
+        up = to_rpm > from_rpm
+        rows = [m for m, (a, b) in enumerate(self.pairs) if b == to_rpm and (b > a) == up]
+        if not rows:
+            return None
+        return min(rows, key=lambda m: (abs(self.pairs[m, 0] - from_rpm), self.pairs[m, 0]))
 
     def operator(self, m: int, j: int, steady: np.ndarray) -> np.ndarray:
         """The operator of revolution ``j + 1`` after step ``m``; columns without counts take

@@ -623,25 +623,29 @@ class SpeedScheduledModel:
         return mats, index
 
     def _step_plan(self, sched: np.ndarray):
-        """Which revolutions of ``sched`` use a recorded step response, and which steps had
-        none: ``([(k, step row, revolutions since the step - 1)], [(k, from, to)])``."""
+        """Which revolutions of ``sched`` use a step response, and the changes of speed that
+        were not recorded: ``([(k, step row, revolutions since the step - 1)],
+        [(k, from, to, stand-in or None)])``."""
         near = self.rpms[np.argmin(np.abs(sched[:, None] - self.rpms[None, :]), axis=1)]
         uses, missing = [], []
         row, since = None, 0
         for k in range(1, sched.size):
             if near[k] != near[k - 1]:
-                row = None if self.steps is None else self.steps.index(near[k - 1], near[k])
-                since = 0
+                a, b = float(near[k - 1]), float(near[k])
+                row = None if self.steps is None else self.steps.index(a, b)
                 if row is None:
-                    missing.append((k, float(near[k - 1]), float(near[k])))
+                    row = None if self.steps is None else self.steps.stand_in(a, b)
+                    missing.append((k, a, b, None if row is None
+                                    else tuple(float(x) for x in self.steps.pairs[row])))
+                since = 0
             if row is not None and since < self.steps.revolutions:
                 uses.append((k, row, since))
             since += 1
         return uses, missing
 
-    def unrecorded_steps(self, rpm_schedule) -> list[tuple[int, float, float]]:
-        """The changes of speed in a schedule that have no recorded step response, and so take
-        the steady operator (the stated fallback of :mod:`drumctl.step_response`).
+    def unrecorded_steps(self, rpm_schedule) -> list[tuple]:
+        """The changes of speed in a schedule that have no recorded step response of their own
+        (the stated fallback of :mod:`drumctl.step_response`).
 
         Parameters
         ----------
@@ -650,8 +654,9 @@ class SpeedScheduledModel:
 
         Returns
         -------
-        list of (int, float, float)
-            ``(step index, from, to)``, the speeds as the nearest identified ones.
+        list of (int, float, float, tuple or None)
+            ``(step index, from, to, stand-in)``: the speeds as the nearest identified ones, and
+            the recorded step ``(from, to)`` used instead, or None where the steady operator is.
         """
         return self._step_plan(check_schedule(rpm_schedule))[1]
 

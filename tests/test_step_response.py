@@ -67,14 +67,28 @@ def test_speeds_stand_for_their_nearest_identified_speed():
 def test_unrecorded_steps_fall_back_to_steady_and_are_listed():
     model = _steady().with_steps([(50.0, 100.0)], CYCLE[None, None] * 5.0)
     sched = [50.0, 200.0, 200.0, 100.0, 50.0, 100.0]
-    assert model.unrecorded_steps(sched) == [(1, 50.0, 200.0), (3, 200.0, 100.0),
-                                             (4, 100.0, 50.0)]
+    assert model.unrecorded_steps(sched) == [(1, 50.0, 200.0, None), (3, 200.0, 100.0, None),
+                                             (4, 100.0, 50.0, None)]
     S0 = np.array([0.0, 1.0, 0.0])
     X = model.simulate(S0, sched)
     np.testing.assert_allclose(X[5], S0)  # every unrecorded step kept the bed in place
     np.testing.assert_allclose(X[6], CYCLE @ S0)  # the one recorded step, 50 -> 100
     # a model without step responses lists every change of speed
     assert len(_steady().unrecorded_steps(sched)) == 4
+
+
+def test_a_step_into_the_same_speed_from_the_same_side_stands_in():
+    model = _steady().with_steps([(50.0, 200.0), (200.0, 50.0)],
+                                 np.stack([CYCLE, SWAP])[:, None] * 4.0)
+    S0 = np.array([1.0, 0.0, 0.0])
+    # 100 -> 200 was not recorded: 50 -> 200 (into 200, from below) stands in
+    assert model.unrecorded_steps([100.0, 200.0]) == [(1, 100.0, 200.0, (50.0, 200.0))]
+    np.testing.assert_allclose(model.simulate(S0, [100.0, 200.0])[2], CYCLE @ S0)
+    # 200 -> 100 and 100 -> 50: nothing recorded into 100; 200 -> 50 comes from the other side
+    # of 100 -> 50's start speed but from above too, so it stands in for the step down
+    assert model.unrecorded_steps([200.0, 100.0, 50.0]) == [(1, 200.0, 100.0, None),
+                                                            (2, 100.0, 50.0, (200.0, 50.0))]
+    np.testing.assert_allclose(model.simulate(S0, [200.0, 100.0, 50.0])[3], SWAP @ S0)
 
 
 def test_columns_without_counts_take_the_steady_column():

@@ -253,12 +253,14 @@ def _predict(args, model, sched) -> int:
 def _say_unrecorded_steps(model, sched) -> None:
     """Print the changes of speed that take steady operators for want of a recorded step."""
     missing = model.unrecorded_steps(sched)
-    if not missing:
+    if model.steps is None and missing:
+        print("note: this surrogate has no step responses (build it from a sweep folder with "
+              "step runs): steady operators after every change of speed")
         return
-    where = ", ".join(f"{a:g} -> {b:g} rpm (revolution {k})" for k, a, b in missing)
-    why = ("this surrogate has no step responses (build it from a sweep folder with step runs)"
-           if model.steps is None else "no step run between these identified speeds")
-    print(f"note: steady operators after {where}: {why}")
+    for k, a, b, stand_in in missing:
+        what = ("steady operators" if stand_in is None else
+                f"the recorded step {stand_in[0]:g} -> {stand_in[1]:g} rpm stands in")
+        print(f"note: no step run {a:g} -> {b:g} rpm (revolution {k}): {what}")
 
 
 def _plot(args, sched, frac, tv) -> None:

@@ -183,8 +183,8 @@ def test_build_from_a_sweep_folder_finds_models_startups_and_steps(tmp_path, gri
     # the fallback is stated where a schedule needs a step nobody recorded
     assert main(["surrogate", "simulate", str(out), "--schedule", "40x2,120x2,40x2"]) == 0
     text = capsys.readouterr().out
-    assert "note: steady operators after 120 -> 40 rpm (revolution 4)" in text
-    assert "40 -> 120" not in text.split("note:")[1].splitlines()[0]
+    assert "note: no step run 120 -> 40 rpm (revolution 4): steady operators" in text
+    assert text.count("note:") == 1
 
     plain = tmp_path / "plain.h5"
     assert main(["surrogate", "build", str(sweep), "-o", str(plain), "--steady-only"]) == 0
