@@ -580,8 +580,8 @@ class SpeedScheduledModel:
     # -- simulation -------------------------------------------------------------------------
 
     def schedule_matrices(self, rpm_schedule, *, method: str | None = None, clamp: bool = False,
-                          from_rest: bool = False,
-                          steps: bool = True) -> tuple[np.ndarray, np.ndarray]:
+                          from_rest: bool = False, steps: bool = True,
+                          previous_rpm: float | None = None) -> tuple[np.ndarray, np.ndarray]:
         """The operator of every step of a schedule: the distinct matrices and which one each
         step uses.
 
@@ -594,7 +594,7 @@ class SpeedScheduledModel:
         ----------
         rpm_schedule : array_like, shape (K,)
             Drum speed during each step, rpm.
-        method, clamp, from_rest, steps
+        method, clamp, from_rest, steps, previous_rpm
             As in :meth:`simulate`.
 
         Returns
@@ -612,7 +612,7 @@ class SpeedScheduledModel:
         index = index.reshape(-1).copy()
         extra = []
         if steps and self.steps is not None:
-            for k, m, j in self._step_plan(sched)[0]:
+            for k, m, j in self._step_plan(sched, previous_rpm)[0]:
                 extra.append(self.steps.operator(m, j, mats[index[k]]))
                 index[k] = speeds.size + len(extra) - 1
         if from_rest and index.size:
@@ -622,16 +622,22 @@ class SpeedScheduledModel:
             mats = np.concatenate([mats, np.stack(extra)])
         return mats, index
 
-    def _step_plan(self, sched: np.ndarray):
+    def _step_plan(self, sched: np.ndarray, previous_rpm: float | None = None):
         """Which revolutions of ``sched`` use a step response, and the changes of speed that
         were not recorded: ``([(k, step row, revolutions since the step - 1)],
         [(k, from, to, stand-in or None)])``."""
+        first = 1
+        if previous_rpm is not None:
+            sched = np.concatenate([[float(self._check_rpm(previous_rpm, clamp=True)[0])],
+                                    sched])
+            first = 0
         near = self.rpms[np.argmin(np.abs(sched[:, None] - self.rpms[None, :]), axis=1)]
         uses, missing = [], []
         row, since = None, 0
-        for k in range(1, sched.size):
-            if near[k] != near[k - 1]:
-                a, b = float(near[k - 1]), float(near[k])
+        for i in range(1, sched.size):
+            k = i - 1 + first
+            if near[i] != near[i - 1]:
+                a, b = float(near[i - 1]), float(near[i])
                 row = None if self.steps is None else self.steps.index(a, b)
                 if row is None:
                     row = None if self.steps is None else self.steps.stand_in(a, b)
@@ -643,7 +649,7 @@ class SpeedScheduledModel:
             since += 1
         return uses, missing
 
-    def unrecorded_steps(self, rpm_schedule) -> list[tuple]:
+    def unrecorded_steps(self, rpm_schedule, *, previous_rpm: float | None = None) -> list[tuple]:
         """The changes of speed in a schedule that have no recorded step response of their own
         (the stated fallback of :mod:`drumctl.step_response`).
 
@@ -651,6 +657,8 @@ class SpeedScheduledModel:
         ----------
         rpm_schedule : array_like, shape (K,)
             Drum speed during each step, rpm.
+        previous_rpm : float, optional
+            As in :meth:`simulate`.
 
         Returns
         -------
@@ -658,10 +666,11 @@ class SpeedScheduledModel:
             ``(step index, from, to, stand-in)``: the speeds as the nearest identified ones, and
             the recorded step ``(from, to)`` used instead, or None where the steady operator is.
         """
-        return self._step_plan(check_schedule(rpm_schedule))[1]
+        return self._step_plan(check_schedule(rpm_schedule), previous_rpm)[1]
 
     def simulate(self, S0, rpm_schedule, *, method: str | None = None, clamp: bool = False,
-                 outputs=None, from_rest: bool = False, steps: bool = True) -> np.ndarray:
+                 outputs=None, from_rest: bool = False, steps: bool = True,
+                 previous_rpm: float | None = None) -> np.ndarray:
         """Propagate distributions through a speed schedule: S(k+1) = P(w_k) S(k).
 
         Parameters
@@ -685,6 +694,10 @@ class SpeedScheduledModel:
         steps : bool
             Use the recorded step responses after changes of speed (:meth:`with_steps`);
             False: steady operators only (the baseline they are compared with).
+        previous_rpm : float, optional
+            The speed the bed turned at before the schedule (``S0`` its steady bed): a first
+            revolution at another speed is then a step change. Default: the first step is
+            not a change of speed.
 
         Returns
         -------
@@ -694,7 +707,8 @@ class SpeedScheduledModel:
         n = self.n_cells
         S0 = check_distribution(S0, n, "S0")
         mats, index = self.schedule_matrices(rpm_schedule, method=method, clamp=clamp,
-                                             from_rest=from_rest, steps=steps)
+                                             from_rest=from_rest, steps=steps,
+                                             previous_rpm=previous_rpm)
         C = None if outputs is None else check_outputs(outputs, n)
         return propagate_schedule(mats, index, S0, C)
 

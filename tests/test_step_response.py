@@ -91,6 +91,17 @@ def test_a_step_into_the_same_speed_from_the_same_side_stands_in():
     np.testing.assert_allclose(model.simulate(S0, [200.0, 100.0, 50.0])[3], SWAP @ S0)
 
 
+def test_a_schedule_from_a_running_bed_starts_with_a_step():
+    model = _steady().with_steps([(50.0, 200.0)], CYCLE[None, None] * 4.0)
+    S0 = np.array([1.0, 0.0, 0.0])
+    np.testing.assert_allclose(model.simulate(S0, [200.0, 200.0], previous_rpm=50.0)[1:],
+                               [CYCLE @ S0, CYCLE @ S0])
+    np.testing.assert_allclose(model.simulate(S0, [200.0, 200.0])[1:], [S0, S0])
+    assert model.unrecorded_steps([200.0, 50.0], previous_rpm=100.0) == [
+        (0, 100.0, 200.0, (50.0, 200.0)), (1, 200.0, 50.0, None)]
+    assert model.unrecorded_steps([200.0], previous_rpm=200.0) == []
+
+
 def test_columns_without_counts_take_the_steady_column():
     steady = SpeedScheduledModel.from_matrices([50.0, 100.0], np.stack([EYE, CYCLE]))
     C = np.zeros((1, 1, 3, 3))

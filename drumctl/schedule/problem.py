@@ -96,14 +96,16 @@ class ScheduleProblem:
     # -- evaluation on the true (nonlinear) surrogate ------------------------------------------
 
     def simulate(self, rpm) -> np.ndarray:
-        """States ``X_0 .. X_K`` (K+1, n, m) under a schedule (model.simulate).
+        """States ``X_0 .. X_K`` (K+1, n, m) under a schedule (model.simulate), from the bed
+        turning at ``from_rpm`` (a first revolution at another speed is a step change).
 
         Parameters
         ----------
         rpm : array_like, shape (K,)
             The schedule, rpm per revolution.
         """
-        return self.model.simulate(self.X0, rpm, method=self.interpolation)
+        return self.model.simulate(self.X0, rpm, method=self.interpolation,
+                                   previous_rpm=self.from_rpm)
 
     def errors(self, X: np.ndarray) -> np.ndarray:
         """``e_k`` (K+1, n) from states (K+1, n, m).
