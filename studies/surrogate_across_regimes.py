@@ -1,0 +1,213 @@
+"""Study: the surrogate of the standard pipeline across regime changes, against held-out DEM runs.
+
+    python -m studies.surrogate_across_regimes --out docs/surrogate --sweep SWEEP_DIR
+
+1. **Training, the standard pipeline**: ``drumctl.sweep.run_sweep`` of the paper drum (end walls)
+   at 40, 70, 100, 150, 210 and 260 rpm (rolling, cataracting, centrifuging), 2 warm-up + 20
+   learning revolutions, with its default step runs (the steady bed of every speed stepped to
+   its neighbouring speeds, up and down, 4 revolutions each). A finished sweep folder of the
+   same scene is reused (``--sweep``; the paper study's folder holds the steady jobs).
+2. **Three surrogates from that folder**, all with the start-up operator: *steady* (steady
+   operators only), *pooled* (the step runs pooled by the speed of the revolution each
+   transition starts in and added to the steady counts: ``surrogate build --transient``) and
+   *steps* (the step responses of ``drumctl.step_response``: ``surrogate build SWEEP_DIR``).
+3. **Held-out DEM runs**: other seeds than the sweep's (the bed settled anew), schedules not in
+   training: one that crosses cataracting -> centrifuging -> cataracting (two seeds: their
+   difference is the DEM's own noise), the same with 0.25 s speed ramps (a 210 rpm revolution
+   lasts 0.29 s, and a ramp must end within its revolution), a longer one from rolling through
+   centrifuging and back whose steps were not all recorded (stand-ins), one that never
+   centrifuges, and one from a running bed (150 rpm) into centrifuging and out of it.
+4. **Per revolution**: the total-variation (TV) distance of the surrogate's whole-bed
+   distribution over the 88 cells from the DEM's, and of a tagged subset's (the particles in the
+   left half of the drum at the start); the DEM floor is the TV between the two seeds of the same
+   schedule divided by sqrt(2) (the distance of one run from the mean of runs, for independent
+   noise).
+
+Every DEM run is cached by its content (``--cache``; ``drumctl.runcache``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from drumctl import dem, markov
+from drumctl.cells import CellGrid
+from drumctl.runcache import RunCache
+from drumctl.scene import Scene
+from drumctl.stochastic import tv_distance
+from drumctl.store import atomic_write_text
+from drumctl.surrogate import SpeedScheduledModel
+from drumctl.sweep import run_sweep, sweep_files
+from drumctl.trajectory import Trajectory
+from drumctl.units import parse_schedule
+
+SPEEDS = (40.0, 70.0, 100.0, 150.0, 210.0, 260.0)
+CROSS = "100x3,150x3,210x5,150x3,100x2"
+CASES = (  # name, schedule, seed, ramp time (s), speed of a running bed before it (or None)
+    ("cross", CROSS, 7, 0.0, None),
+    ("cross, other seed", CROSS, 8, 0.0, None),
+    ("cross, 0.25 s ramps", CROSS, 7, 0.25, None),
+    ("rolling to centrifuging and back", "40x2,70x2,150x3,210x4,260x2,150x3,70x2", 9, 0.0, None),
+    ("never centrifuges", "40x2,100x3,150x4,70x3", 7, 0.0, None),
+    ("from a running bed", "210x4,100x3", 9, 0.0, 150.0),
+)
+RUNNING_REVOLUTIONS = 3  # revolutions at the running speed before the schedule starts
+MODELS = ("steady", "pooled", "steps")
+
+
+def _distributions(cells: np.ndarray, spr: int, n: int, members=None) -> np.ndarray:
+    """Share per cell at the start of every revolution (of ``members`` only, when given)."""
+    out = []
+    for k in range(0, cells.shape[0], spr):
+        c = cells[k] if members is None else cells[k, members]
+        c = c[c >= 0]
+        out.append(np.bincount(c, minlength=n) / max(c.size, 1))
+    return np.array(out)
+
+
+def _surrogates(folder: Path) -> dict:
+    found = sweep_files(folder)
+    base = SpeedScheduledModel.from_models([markov.TransitionModel.read(p)
+                                            for p in found.models])
+    base = markov.with_startup_runs(base, [Trajectory.read(p) for p in found.startup])
+    runs = [Trajectory.read(p) for p, _ in found.steps]
+    extra, _ = markov.pool_transients(runs, base.grid, base.rpms, base.lag_revolutions)
+    pooled = markov.with_transients(base, extra)
+    steps = markov.with_step_runs(base, runs, from_rpms=[a for _, a in found.steps])
+    return {"steady": base, "pooled": pooled, "steps": steps}
+
+
+def _case(cache, scene, grid, models, name, schedule, seed, ramp, running) -> dict:
+    spr = scene.run.samples_per_revolution
+    n = grid.n_cells
+    sc = scene.updated(run={"seed": seed})
+    bed = dem.settle(sc, progress=False)
+    if running is not None:
+        _, bed = dem.run(sc, bed=bed, rpm=running, revolutions=RUNNING_REVOLUTIONS,
+                         warmup_revolutions=0, progress=False, return_bed=True)
+    sched = parse_schedule(schedule)
+    t0 = time.perf_counter()
+    traj, cost = cache.run(sc, bed, label=f"xreg_seed{seed}", schedule=sched, ramp_time=ramp)
+    cells = grid.assign(traj.cross_section, drop_outside=True)
+    S_dem = _distributions(cells, spr, n)
+    x0 = traj.cross_section[0, :, 0]
+    tagged = np.flatnonzero(x0 < 0.0)
+    T_dem = _distributions(cells, spr, n, tagged)
+    row = {"name": name, "schedule": schedule, "seed": seed, "ramp_time": ramp,
+           "from_rpm": running, "dem_wall_seconds": cost.wall_seconds,
+           "whole_bed_tv": {}, "tagged_tv": {}, "surrogate_seconds": {}}
+    for key, model in models.items():
+        t = time.perf_counter()
+        X = model.simulate(np.stack([S_dem[0], T_dem[0]], axis=1), sched,
+                           from_rest=running is None, previous_rpm=running,
+                           steps=key == "steps")
+        row["surrogate_seconds"][key] = time.perf_counter() - t
+        row["whole_bed_tv"][key] = tv_distance(X[1:, :, 0], S_dem[1:], axis=1).tolist()
+        row["tagged_tv"][key] = tv_distance(X[1:, :, 1], T_dem[1:], axis=1).tolist()
+    row["unrecorded_steps"] = [list(m) for m in
+                               models["steps"].unrecorded_steps(sched, previous_rpm=running)]
+    row["dem_distributions"] = (S_dem, T_dem)
+    print(f"{name}: DEM {cost.wall_seconds:.0f} s ({time.perf_counter() - t0:.0f} s here); "
+          + ", ".join(f"{k} mean TV {np.mean(row['whole_bed_tv'][k]):.3f} max "
+                      f"{np.max(row['whole_bed_tv'][k]):.3f}" for k in MODELS))
+    return row
+
+
+def _floor(rows) -> dict:
+    a, b = (next(r for r in rows if r["name"] == name) for name in ("cross", "cross, other seed"))
+    (Sa, Ta), (Sb, Tb) = a["dem_distributions"], b["dem_distributions"]
+    s2 = math.sqrt(2.0)
+    return {"whole_bed_tv": (tv_distance(Sa[1:], Sb[1:], axis=1) / s2).tolist(),
+            "tagged_tv": (tv_distance(Ta[1:], Tb[1:], axis=1) / s2).tolist()}
+
+
+def _plot(rows, floor, path: Path) -> None:
+    from drumctl import plots
+
+    fig, axes = plots.new_figure(len(rows), 2, figsize=(11, 2.3 * len(rows)), sharey="col")
+    colours = {"steady": "tab:grey", "pooled": "tab:orange", "steps": "tab:blue"}
+    for i, r in enumerate(rows):
+        for j, what in enumerate(("whole_bed_tv", "tagged_tv")):
+            ax = axes[i, j]
+            for key in MODELS:
+                v = r[what][key]
+                ax.plot(np.arange(1, len(v) + 1), v, "o-", ms=3, color=colours[key],
+                        label=key)
+            if r["schedule"] == CROSS and r["ramp_time"] == 0.0:
+                f = floor[what]
+                ax.plot(np.arange(1, len(f) + 1), f, "k:", label="DEM noise")
+            ax.axhline(0.10, color="tab:red", lw=0.8, ls="--")
+            ax.set_title(f"{r['name']}: {r['schedule']}"
+                         + (f" (from {r['from_rpm']:g} rpm)" if r["from_rpm"] else ""),
+                         fontsize=8)
+            ax.set_ylabel("whole-bed TV" if j == 0 else "tagged TV", fontsize=8)
+    axes[0, 0].legend(fontsize=7)
+    axes[-1, 0].set_xlabel("revolution")
+    axes[-1, 1].set_xlabel("revolution")
+    plots.save(fig, path, dpi=110)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--sweep", type=Path, default=None,
+                   help="sweep folder (reused where it holds finished jobs of this scene; "
+                        "default: OUT/sweep)")
+    ap.add_argument("--cache", type=Path, default=Path("studies/out/dem_runs"))
+    ap.add_argument("--revolutions", type=int, default=20)
+    ap.add_argument("--warmup", type=int, default=2)
+    ap.add_argument("--workers", type=int, default=2)
+    args = ap.parse_args(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
+    folder = args.sweep or args.out / "sweep"
+    scene = Scene.paper().updated(run={"revolutions": args.revolutions,
+                                       "warmup_revolutions": args.warmup})
+    t0 = time.perf_counter()
+    sweep = run_sweep(scene, SPEEDS, folder, workers=args.workers, progress=False)
+    if sweep.failed:
+        raise SystemExit(sweep.table())
+    print(f"sweep ready in {time.perf_counter() - t0:.0f} s")
+    models = _surrogates(folder)
+    print(models["steps"].steps.describe())
+    grid = CellGrid.paper(scene.drum.diameter)
+    cache = RunCache(args.cache, warmup_revolutions=0)
+    rows = [_case(cache, scene, grid, models, *case) for case in CASES]
+    floor = _floor(rows)
+    _plot(rows, floor, args.out / "surrogate_across_regimes.png")
+    for r in rows:
+        del r["dem_distributions"]
+    summary = {k: {"mean": float(np.mean([np.mean(r["whole_bed_tv"][k]) for r in rows])),
+                   "max": float(np.max([np.max(r["whole_bed_tv"][k]) for r in rows])),
+                   "tagged_mean": float(np.mean([np.mean(r["tagged_tv"][k]) for r in rows]))}
+               for k in MODELS}
+    summary["dem_noise"] = {"mean": float(np.mean(floor["whole_bed_tv"])),
+                            "max": float(np.max(floor["whole_bed_tv"])),
+                            "tagged_mean": float(np.mean(floor["tagged_tv"]))}
+    payload = {"speeds": SPEEDS, "revolutions": args.revolutions, "warmup": args.warmup,
+               "cases": rows, "dem_noise": floor, "summary": summary,
+               "wall_seconds": time.perf_counter() - t0}
+    atomic_write_text(args.out / "results.json", json.dumps(payload, indent=1))
+    lines = ["| case | steady mean / max | pooled mean / max | steps mean / max | "
+             "steps tagged mean |", "|---|---|---|---|---|"]
+    for r in rows:
+        cells = [f"{np.mean(r['whole_bed_tv'][k]):.3f} / {np.max(r['whole_bed_tv'][k]):.3f}"
+                 for k in MODELS]
+        lines.append(f"| {r['name']} (`{r['schedule']}`) | " + " | ".join(cells)
+                     + f" | {np.mean(r['tagged_tv']['steps']):.3f} |")
+    d = summary["dem_noise"]
+    lines.append(f"| DEM noise (cross, seeds 7 and 8, /sqrt 2) | mean {d['mean']:.3f}, max "
+                 f"{d['max']:.3f} | | | tagged {d['tagged_mean']:.3f} |")
+    atomic_write_text(args.out / "table.md", "\n".join(lines) + "\n")
+    print("\n".join(lines))
+    print(f"wall time {payload['wall_seconds']:.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
