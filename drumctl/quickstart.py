@@ -19,7 +19,7 @@ from drumctl import analysis, plots, regions
 from drumctl import schedule as sch
 from drumctl import sweep as sweeps
 from drumctl.errors import DrumctlError
-from drumctl.markov import with_startup_runs
+from drumctl.markov import with_startup_runs, with_step_runs
 from drumctl.scene import Scene
 from drumctl.stochastic import tv_distance
 from drumctl.store import atomic_write_text, ensure_folder
@@ -191,8 +191,9 @@ def _plot_beds(sweep, path):
 
 
 def _surrogate_demo(models, out: Path):
-    """Build the surrogate (with the start-up operator from the sweep's first revolutions);
-    follow a tagged left half through a schedule crossing regimes."""
+    """Build the surrogate (with the start-up operator from the sweep's first revolutions and
+    the step responses from its step runs); follow a tagged left half through a schedule
+    crossing regimes."""
     model = SpeedScheduledModel.from_models(models)
     # the start-up runs of this sweep's speeds (jobs finished by older versions have none)
     runs = [path for path in (out / "sweep" / f"startup_{m.rpm:g}rpm.h5" for m in models)
@@ -206,6 +207,10 @@ def _surrogate_demo(models, out: Path):
         # operator alone predicts
         startup_tv = float(tv_distance(model.simulate(rest, [lo], from_rest=True)[1],
                                        model.simulate(rest, [lo])[1]))
+    steps = sweeps.sweep_files(out / "sweep").steps
+    if steps:
+        model = with_step_runs(model, [Trajectory.read(p) for p, _ in steps],
+                               from_rpms=[a for _, a in steps])
     model.write(out / "surrogate.h5")
     lo, hi = model.rpm_range
     mid = float(np.median(model.rpms))
@@ -327,6 +332,12 @@ def _report(scene, sweep, surrogate, demo, design, timings, full, beds, own_scen
                   f"operator alone predicts by TV {demo['startup_tv']:.3f}. Try `drumctl "
                   f"surrogate simulate surrogate.h5 --schedule \"{lo:g}x3,{hi:g}x3\" "
                   "--from-rest`.", ""]
+    if surrogate.steps is not None:
+        pairs = ", ".join(f"{a:g}->{b:g}" for a, b in surrogate.steps.pairs)
+        lines += [f"It also has step responses: the first {surrogate.steps.revolutions} "
+                  f"revolutions after each speed step the sweep recorded ({pairs} rpm), which "
+                  "carry the bed into centrifuging and out of it where steady operators "
+                  "cannot (see the README, \"The surrogate across regimes\").", ""]
     lines += ["## A designed speed schedule", ""]
     if "error" in design:
         lines += [f"Designing a schedule to {design['regime']} failed: {design['error']}", ""]
