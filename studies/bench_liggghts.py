@@ -54,7 +54,7 @@ def _run_liggghts(task):
     scene = _scene(rpm, args, seed)
     case = (args.keep / f"{rpm:g}rpm_seed{seed}") if args.keep else Path(
         tempfile.mkdtemp(prefix=f"drumctl-liggghts-{rpm:g}-{seed}-"))
-    info = export_liggghts(scene, case)
+    info = export_liggghts(scene, case, segments=args.segments)
     t = time.perf_counter()
     proc = subprocess.run([exe, "-in", "in.drum"], cwd=case, capture_output=True, text=True)
     wall = time.perf_counter() - t
@@ -172,6 +172,8 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", default="",
                     help="run seeds, comma-separated: each speed runs once per seed in both "
                          "codes (default: the scene's seed)")
+    ap.add_argument("--segments", type=int, default=96,
+                    help="facets of LIGGGHTS' cylinder mesh (drumctl's wall is exact)")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--json", type=Path)
     ap.add_argument("--keep", type=Path, help="keep the LIGGGHTS cases in this folder")
