@@ -26,7 +26,7 @@ not only the last, makes early arrival cheaper than late arrival.
 Targets
 -------
 :func:`regime_target`
-    The stationary distribution at a representative identified speed of the regime, and the
+    The bed observed at a representative identified speed of the regime, and the
     regime's CDI band as identified; reached when the state is within ``tolerance`` (total
     variation) of it *and* the speed of the last revolution is labelled that regime.
 :func:`distribution_target`
@@ -97,6 +97,7 @@ from drumctl.schedule.targets import (
     regime_label,
     regime_target,
     speed_labels,
+    steady_bed,
 )
 
 __all__ = [
@@ -104,5 +105,5 @@ __all__ = [
     "TARGET_KINDS", "ScheduleProblem", "ScheduleResult", "Target", "design_schedule",
     "diagnose", "distribution_target", "evaluate", "initial_schedule", "make_problem",
     "mixing_target", "regime_label", "regime_target", "solve_milp", "solve_problem", "solve_scp",
-    "speed_labels",
+    "speed_labels", "steady_bed",
 ]

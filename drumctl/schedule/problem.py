@@ -15,7 +15,7 @@ from drumctl.errors import (
     check_integer,
     is_integer,
 )
-from drumctl.schedule.targets import Target, check_model, regime_label
+from drumctl.schedule.targets import Target, check_model, regime_label, steady_bed
 from drumctl.stochastic import check_distribution, tv_distance
 from drumctl.store import atomic_h5, atomic_write_text
 from drumctl.surrogate import SpeedScheduledModel
@@ -250,8 +250,8 @@ def make_problem(model: SpeedScheduledModel, target: Target, *, from_rpm, horizo
     max_ramp : float, optional
         Largest speed change per revolution, rpm (> 0); None: no ramp limit.
     S0 : array_like, shape (n,), optional
-        Initial distribution (tagged subset for mixing); default: stationary at ``from_rpm``
-        (regime and distribution targets; mixing needs it).
+        Initial distribution (tagged subset for mixing); default: the bed observed at
+        ``from_rpm`` (:func:`steady_bed`; regime and distribution targets; mixing needs it).
     bounds : (float, float), optional
         Allowed speeds, rpm; default and largest: the identified range.
     dwell : int
@@ -346,7 +346,7 @@ def make_problem(model: SpeedScheduledModel, target: Target, *, from_rpm, horizo
         if not rlo <= w0 <= rhi:
             raise ValidationError(f"from_rpm = {w0:g} lies outside the identified range "
                                   f"[{rlo:g}, {rhi:g}]; pass S0 (the bed's distribution)")
-        S0 = model.stationary(w0, method=interp)
+        S0 = steady_bed(model, w0, interp)
     S0 = check_distribution(S0, n, "S0")
     if S0.ndim != 1:
         raise ValidationError(f"S0 has shape {S0.shape}; one distribution ({n},) is required")
@@ -356,7 +356,7 @@ def make_problem(model: SpeedScheduledModel, target: Target, *, from_rpm, horizo
             if not rlo <= w0 <= rhi:
                 raise ValidationError(f"from_rpm = {w0:g} lies outside the identified range; "
                                       "give the mixing target a bed distribution")
-            bed = model.stationary(w0, method=interp)
+            bed = steady_bed(model, w0, interp)
         X0 = np.column_stack([S0, bed])
         comb = np.array([1.0, -1.0])
     else:

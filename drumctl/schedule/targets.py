@@ -38,7 +38,8 @@ class Target:
     labels : tuple of (float, str)
         The regime label of every identified speed (regime targets).
     bed : ndarray or None
-        Whole-bed distribution at the start (mixing); default: stationary at the current speed.
+        Whole-bed distribution at the start (mixing); default: the bed observed at the current
+        speed (:func:`steady_bed`).
     classifier : object or None
         A :class:`~drumctl.regimes.RegimeClassifier` used for the labels, or None for the
         regimes observed at the identified speeds (:meth:`SpeedScheduledModel.regime`).
@@ -59,7 +60,7 @@ class Target:
     def description(self) -> str:
         """One line saying what the target is."""
         if self.kind == "regime":
-            return (f"regime {self.regime} (stationary bed at {self.rpm:g} rpm; identified at "
+            return (f"regime {self.regime} (the bed observed at {self.rpm:g} rpm; identified at "
                     f"{self.rpm_band[0]:g}-{self.rpm_band[1]:g} rpm, CDI "
                     f"{self.cdi_band[0]:.3g}-{self.cdi_band[1]:.3g})")
         if self.kind == "mixing":
@@ -120,7 +121,7 @@ def regime_target(model: SpeedScheduledModel, regime: str, *, classifier=None,
     (``model.regimes``; ``classifier.classify(rpm, cdi)`` instead when a calibrated
     :class:`~drumctl.regimes.RegimeClassifier` is given); the representative speed is the
     labelled speed nearest the middle of the labelled ones (the lower on a tie), and the target
-    state is its stationary distribution.
+    state is the bed observed there (:func:`steady_bed`).
 
     Parameters
     ----------
@@ -156,10 +157,32 @@ def regime_target(model: SpeedScheduledModel, regime: str, *, classifier=None,
     cs = np.array([c for _, c in mine])
     mid = 0.5 * (rs.min() + rs.max())
     rep = float(rs[np.argmin(np.abs(rs - mid))])
-    return Target("regime", model.stationary(rep), tol, regime=regime, rpm=rep,
+    return Target("regime", steady_bed(model, rep), tol, regime=regime, rpm=rep,
                   rpm_band=(float(rs.min()), float(rs.max())),
                   cdi_band=(float(cs.min()), float(cs.max())),
                   labels=tuple((r, lab) for r, lab, _ in labels), classifier=classifier)
+
+
+def steady_bed(model: SpeedScheduledModel, rpm: float, method: str | None = None) -> np.ndarray:
+    """The bed turning steadily at ``rpm``: the share of particles per cell observed in the
+    identification runs (:meth:`SpeedScheduledModel.occupancy`), or the stationary
+    distribution of ``P(rpm)`` for a model without counts.
+
+    What the bed did, not the long-run limit of the model: at a centrifuging speed P is nearly
+    the identity on the ring, and its long-run limit drains the ring through the few particles
+    that slip, far from the bed the DEM showed.
+
+    Parameters
+    ----------
+    model : SpeedScheduledModel
+        The surrogate.
+    rpm : float
+        Drum speed, rpm (within the identified range).
+    method : str, optional
+        Interpolation rule of the stationary distribution (models without counts).
+    """
+    occupancy = model.occupancy(rpm)
+    return model.stationary(rpm, method=method) if occupancy is None else occupancy
 
 
 def distribution_target(model: SpeedScheduledModel, S, *, tolerance: float = 0.05) -> Target:
@@ -190,7 +213,8 @@ def mixing_target(model: SpeedScheduledModel, *, bed=None, tolerance: float = 0.
     model : SpeedScheduledModel
         The surrogate.
     bed : array_like, shape (n,), optional
-        The whole bed's distribution at the start; default: stationary at the current speed.
+        The whole bed's distribution at the start; default: the bed observed at the current
+        speed (:func:`steady_bed`).
     tolerance : float
         Total-variation distance that counts as reached, in (0, 1).
     """

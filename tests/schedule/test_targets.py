@@ -11,6 +11,29 @@ from drumctl.regimes import RegimeClassifier
 from drumctl.testing import synthetic_surrogate
 
 
+def test_regime_target_and_start_are_the_beds_observed_not_the_long_run_limit():
+    from drumctl.surrogate import SpeedScheduledModel
+
+    # a centrifuging-like speed: cell 0 (the ring) keeps its particles but for a few that slip
+    # into cells 1 and 2, which hold theirs; the long-run limit empties the ring
+    ring = np.array([[90.0, 0.0, 0.0], [5.0, 50.0, 0.0], [5.0, 0.0, 50.0]])
+    flow = np.array([[10.0, 10.0, 10.0], [10.0, 10.0, 10.0], [10.0, 10.0, 10.0]])
+    model = SpeedScheduledModel.from_counts([100.0, 200.0], np.stack([flow, ring]),
+                                            regimes=["cataracting", "centrifuging"])
+    observed = np.array([100.0, 50.0, 50.0]) / 200.0  # particles counted out of each cell
+    np.testing.assert_allclose(model.stationary(200.0), [0.0, 0.5, 0.5], atol=1e-9)
+    target = sch.regime_target(model, "centrifuging")
+    np.testing.assert_allclose(target.state, observed)
+    assert "the bed observed at 200 rpm" in target.description
+    problem = sch.make_problem(model, sch.regime_target(model, "cataracting"), from_rpm=200.0,
+                               horizon=3)
+    np.testing.assert_allclose(problem.X0[:, 0], observed)
+    # a model without counts has only its stationary distribution to go by
+    mix = np.array([[0.5, 0.25, 0.25], [0.25, 0.5, 0.25], [0.25, 0.25, 0.5]])
+    plain = SpeedScheduledModel.from_matrices([100.0, 200.0], np.stack([mix, mix]))
+    np.testing.assert_allclose(sch.steady_bed(plain, 200.0), [1 / 3, 1 / 3, 1 / 3])
+
+
 def test_regime_target_uses_identified_stationary_bed(model, cataract):
     assert cataract.rpm == 200.0
     assert np.allclose(cataract.state, model.stationary(200.0))
