@@ -43,7 +43,7 @@ from drumctl.scene import Scene
 from drumctl.stochastic import tv_distance
 from drumctl.store import atomic_write_text
 from drumctl.surrogate import SpeedScheduledModel
-from drumctl.sweep import run_sweep, sweep_files
+from drumctl.sweep import parse_step_name, run_sweep, sweep_files
 from drumctl.trajectory import Trajectory
 from drumctl.units import parse_schedule
 
@@ -72,14 +72,22 @@ def _distributions(cells: np.ndarray, spr: int, n: int, members=None) -> np.ndar
 
 
 def _surrogates(folder: Path) -> dict:
+    """The three surrogates, on the study's speeds only (a reused folder may hold more)."""
     found = sweep_files(folder)
+
+    def ours(path, prefix):
+        return float(path.name[len(prefix):-len("rpm.h5")]) in SPEEDS
+
     base = SpeedScheduledModel.from_models([markov.TransitionModel.read(p)
-                                            for p in found.models])
-    base = markov.with_startup_runs(base, [Trajectory.read(p) for p in found.startup])
-    runs = [Trajectory.read(p) for p, _ in found.steps]
+                                            for p in found.models if ours(p, "model_")])
+    base = markov.with_startup_runs(base, [Trajectory.read(p) for p in found.startup
+                                           if ours(p, "startup_")])
+    steps_found = [(p, a) for p, a in found.steps
+                   if all(w in SPEEDS for w in parse_step_name(p.name))]
+    runs = [Trajectory.read(p) for p, _ in steps_found]
     extra, _ = markov.pool_transients(runs, base.grid, base.rpms, base.lag_revolutions)
     pooled = markov.with_transients(base, extra)
-    steps = markov.with_step_runs(base, runs, from_rpms=[a for _, a in found.steps])
+    steps = markov.with_step_runs(base, runs, from_rpms=[a for _, a in steps_found])
     return {"steady": base, "pooled": pooled, "steps": steps}
 
 
@@ -174,6 +182,7 @@ def main(argv=None) -> int:
         raise SystemExit(sweep.table())
     print(f"sweep ready in {time.perf_counter() - t0:.0f} s")
     models = _surrogates(folder)
+    print(models["steps"])
     print(models["steps"].steps.describe())
     grid = CellGrid.paper(scene.drum.diameter)
     cache = RunCache(args.cache, warmup_revolutions=0)

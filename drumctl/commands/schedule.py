@@ -36,6 +36,10 @@ def register(sub) -> None:
     p.add_argument("--rpm-min", type=float, default=None)
     p.add_argument("--rpm-max", type=float, default=None)
     p.add_argument("--dwell", type=int, default=1, help="minimum revolutions per speed")
+    p.add_argument("--avoid-regime", metavar="NAME", action="append", default=[],
+                   help="a regime no revolution may be in, e.g. centrifuging on the way to "
+                        "cataracting (repeatable): the speeds stay where the surrogate's "
+                        "identified speeds are labelled otherwise")
     p.add_argument("--method", choices=("scp", "milp"), default="scp",
                    help="scp: continuous speeds (local); milp: exact over identified speeds")
     p.add_argument("--norm", choices=("sq", "l1"), default="sq")
@@ -52,7 +56,7 @@ def register(sub) -> None:
 _FLAGS = {"from_rpm": "--from-rpm", "horizon": "--horizon", "max_ramp": "--max-ramp",
           "dwell": "--dwell", "lam": "--lam", "tolerance": "--tolerance", "norm": "--norm",
           "target": "--to-distribution", "cells": "--mix", "regime": "--to-regime",
-          "name": "--to-regime", "bounds": "--rpm-min/--rpm-max"}
+          "name": "--to-regime", "bounds": "--rpm-min/--rpm-max", "avoid": "--avoid-regime"}
 
 
 def _run(args) -> int:
@@ -91,7 +95,7 @@ def _run(args) -> int:
         problem = sch.make_problem(model, target, from_rpm=args.from_rpm,
                                    horizon=args.horizon, max_ramp=args.max_ramp, S0=S0,
                                    bounds=bounds, dwell=args.dwell, lam=args.lam,
-                                   norm=args.norm)
+                                   norm=args.norm, avoid=tuple(args.avoid_regime))
     names = ("schedule.csv", "predicted.h5") + (() if args.no_plot else ("schedule.png",))
     prepare_outputs([("-o", args.out / f"{prefix}{name}") for prefix in ("", "closest_")
                      for name in names], args.force)

@@ -97,6 +97,7 @@ from drumctl.schedule.targets import (
     regime_label,
     regime_target,
     speed_labels,
+    speeds_avoiding,
     steady_bed,
 )
 
@@ -105,5 +106,5 @@ __all__ = [
     "TARGET_KINDS", "ScheduleProblem", "ScheduleResult", "Target", "design_schedule",
     "diagnose", "distribution_target", "evaluate", "initial_schedule", "make_problem",
     "mixing_target", "regime_label", "regime_target", "solve_milp", "solve_problem", "solve_scp",
-    "speed_labels", "steady_bed",
+    "speed_labels", "speeds_avoiding", "steady_bed",
 ]

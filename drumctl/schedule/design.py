@@ -18,7 +18,7 @@ METHODS = ("scp", "milp")
 """Solvers of :func:`design_schedule`: :func:`solve_scp` and :func:`solve_milp`."""
 
 _PROBLEM_KEYS = ("S0", "bounds", "dwell", "lam", "weights", "norm", "interpolation",
-                 "band_weight")
+                 "band_weight", "avoid")
 
 
 def design_schedule(model: SpeedScheduledModel, target: Target, *, from_rpm, horizon: int,
@@ -42,7 +42,7 @@ def design_schedule(model: SpeedScheduledModel, target: Target, *, from_rpm, hor
         identified speeds).
     **kwargs
         To :func:`make_problem` (``S0``, ``bounds``, ``dwell``, ``lam``, ``weights``, ``norm``,
-        ``interpolation``, ``band_weight``) or to the solver (everything else).
+        ``interpolation``, ``band_weight``, ``avoid``) or to the solver (everything else).
 
     Returns
     -------

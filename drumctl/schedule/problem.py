@@ -15,7 +15,13 @@ from drumctl.errors import (
     check_integer,
     is_integer,
 )
-from drumctl.schedule.targets import Target, check_model, regime_label, steady_bed
+from drumctl.schedule.targets import (
+    Target,
+    check_model,
+    regime_label,
+    speeds_avoiding,
+    steady_bed,
+)
 from drumctl.stochastic import check_distribution, tv_distance
 from drumctl.store import atomic_h5, atomic_write_text
 from drumctl.surrogate import SpeedScheduledModel
@@ -234,7 +240,7 @@ class ScheduleProblem:
 def make_problem(model: SpeedScheduledModel, target: Target, *, from_rpm, horizon: int,
                  max_ramp=None, S0=None, bounds=None, dwell: int = 1, lam=None, weights=None,
                  norm: str = "sq", interpolation: str | None = None,
-                 band_weight=None) -> ScheduleProblem:
+                 band_weight=None, avoid=()) -> ScheduleProblem:
     """Validate and assemble a :class:`ScheduleProblem`.
 
     Parameters
@@ -266,6 +272,10 @@ def make_problem(model: SpeedScheduledModel, target: Target, *, from_rpm, horizo
     band_weight : float, optional
         Regime targets: weight of the speed's distance from the regime's band (>= 0); default
         :data:`DEFAULT_BAND_WEIGHT` [norm]. See :class:`ScheduleProblem`.
+    avoid : sequence of str, optional
+        Regimes no revolution may be in, e.g. ``("centrifuging",)`` to reach cataracting
+        without passing through centrifuging: the bounds shrink to the speeds around
+        ``from_rpm`` labelled otherwise (:func:`speeds_avoiding`).
 
     Raises
     ------
@@ -307,6 +317,14 @@ def make_problem(model: SpeedScheduledModel, target: Target, *, from_rpm, horizo
             raise ValidationError(f"bounds = {bounds!r} is not allowed: the surrogate is "
                                   f"identified on [{rlo:g}, {rhi:g}] rpm only")
         lo, hi = max(lo, rlo), min(hi, rhi)
+    if avoid:
+        alo, ahi = speeds_avoiding(model, avoid, w0, classifier=target.classifier)
+        if alo > hi or ahi < lo:
+            raise ScheduleInfeasibleError(
+                f"no speed within the bounds [{lo:g}, {hi:g}] rpm avoids "
+                f"{', '.join(avoid)} (allowed around from_rpm: [{alo:g}, {ahi:g}])",
+                closest=None, binding="bounds")
+        lo, hi = max(lo, alo), min(hi, ahi)
     if not is_integer(dwell) or not 1 <= dwell <= K:
         raise ValidationError(f"dwell = {dwell!r} is not allowed: an integer in [1, horizon="
                               f"{K}]")

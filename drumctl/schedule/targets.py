@@ -163,6 +163,53 @@ def regime_target(model: SpeedScheduledModel, regime: str, *, classifier=None,
                   labels=tuple((r, lab) for r, lab, _ in labels), classifier=classifier)
 
 
+def speeds_avoiding(model: SpeedScheduledModel, regimes, from_rpm: float, *,
+                    classifier=None) -> tuple[float, float]:
+    """The widest speed interval around ``from_rpm`` whose every speed is labelled outside
+    ``regimes``: the path constraint of a schedule that must not pass through them.
+
+    A speed carries the label of its nearest identified speed (ties: the lower,
+    :func:`regime_label`), so the interval runs between the midpoints of the identified speeds
+    where the label changes to an avoided one.
+
+    Parameters
+    ----------
+    model : SpeedScheduledModel
+        The surrogate.
+    regimes : sequence of str
+        Regime names to keep out of (:data:`drumctl.regimes.REGIMES`).
+    from_rpm : float
+        The drum's current speed, rpm.
+    classifier : RegimeClassifier, optional
+        See :func:`regime_label`.
+
+    Raises
+    ------
+    ValidationError
+        On an unknown regime name, or when ``from_rpm`` itself is labelled an avoided regime.
+    """
+    avoid = tuple(regimes)
+    for name in avoid:
+        if name not in REGIMES:
+            raise ValidationError(f"avoid = {name!r} is not allowed: one of {', '.join(REGIMES)}")
+    r = model.rpms
+    ok = np.array([regime_label(model, float(w), classifier) not in avoid for w in r])
+    start = int(np.argmin(np.abs(r - float(from_rpm))))
+    if not ok[start]:
+        raise ValidationError(f"from_rpm = {from_rpm:g} is labelled "
+                              f"{regime_label(model, float(r[start]), classifier)}, a regime the "
+                              f"schedule must avoid ({', '.join(avoid)})")
+    i = j = start
+    while i > 0 and ok[i - 1]:
+        i -= 1
+    while j < r.size - 1 and ok[j + 1]:
+        j += 1
+    # the midpoint below belongs to the lower (avoided) speed, the one above to the allowed one
+    lo = float(r[0]) if i == 0 else float(np.nextafter(0.5 * (r[i - 1] + r[i]), np.inf))
+    hi = float(r[-1]) if j == r.size - 1 else float(0.5 * (r[j] + r[j + 1]))
+    return lo, hi
+
+
 def steady_bed(model: SpeedScheduledModel, rpm: float, method: str | None = None) -> np.ndarray:
     """The bed turning steadily at ``rpm``: the share of particles per cell observed in the
     identification runs (:meth:`SpeedScheduledModel.occupancy`), or the stationary

@@ -61,7 +61,11 @@ def test_cli_names_flags_and_replaces_outputs_only_with_force(tmp_path, model, c
     for extra, message in ((["--horizon", "0"], "--horizon 0 is not allowed"),
                            (["--horizon", "5", "--dwell", "9"], "[1, --horizon 5]"),
                            (["--horizon", "5", "--max-ramp", "-1"], "--max-ramp -1.0"),
-                           (["--horizon", "5", "--tolerance", "2"], "--tolerance 2.0")):
+                           (["--horizon", "5", "--tolerance", "2"], "--tolerance 2.0"),
+                           (["--horizon", "5", "--avoid-regime", "spinning"],
+                            "--avoid-regime 'spinning' is not allowed"),
+                           (["--horizon", "5", "--avoid-regime", "rolling"],
+                            "--from-rpm 40 is labelled rolling")):
         assert main(base + extra) == 1
         err = capsys.readouterr().err
         assert message in err and "_" not in err.split("error: ")[1].split(" ")[0], err

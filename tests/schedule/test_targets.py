@@ -66,3 +66,36 @@ def test_regime_target_with_a_classifier(model):
     r = sch.solve_scp(p)
     assert r.reached
     assert clf.classify(r.rpm[r.held_from - 1]).label == "cascading"
+
+
+def _labelled(rpms, labels):
+    from drumctl.surrogate import SpeedScheduledModel
+
+    n = 4
+    P = np.full((len(rpms), n, n), 1.0 / n)
+    return SpeedScheduledModel.from_matrices(rpms, P, regimes=labels)
+
+
+def test_speeds_avoiding_a_regime_stop_where_its_label_starts():
+    from drumctl.errors import ScheduleInfeasibleError
+
+    model = _labelled([40.0, 100.0, 150.0, 210.0, 260.0],
+                      ["rolling", "cataracting", "cataracting", "centrifuging", "centrifuging"])
+    # a speed has the label of its nearest identified speed, the lower one on a tie
+    assert sch.speeds_avoiding(model, ["centrifuging"], 40.0) == (40.0, 180.0)
+    assert sch.regime_label(model, 180.0) == "cataracting"
+    assert sch.regime_label(model, 180.0 + 1e-9) == "centrifuging"
+    lo, hi = sch.speeds_avoiding(model, ["rolling"], 150.0)
+    assert hi == 260.0 and 70.0 < lo < 70.0 + 1e-9
+    assert sch.regime_label(model, 70.0) == "rolling" and sch.regime_label(model, lo) != "rolling"
+    with pytest.raises(ValidationError, match="from_rpm = 230 is labelled centrifuging"):
+        sch.speeds_avoiding(model, ["centrifuging"], 230.0)
+    with pytest.raises(ValidationError, match="avoid = 'spinning' is not allowed"):
+        sch.speeds_avoiding(model, ["spinning"], 40.0)
+    # in a problem the bounds shrink; a target beyond the avoided regime cannot be reached
+    target = sch.regime_target(model, "cataracting")
+    problem = sch.make_problem(model, target, from_rpm=40.0, horizon=4, avoid=["centrifuging"])
+    assert problem.bounds == (40.0, 180.0)
+    with pytest.raises(ScheduleInfeasibleError, match="outside the bounds"):
+        sch.make_problem(model, sch.regime_target(model, "centrifuging"), from_rpm=40.0,
+                         horizon=4, avoid=["cataracting"])
