@@ -29,9 +29,13 @@ from drumctl.errors import ValidationError
 from drumctl.regimes import THRESHOLDS, classify
 from drumctl.units import rpm_to_rad_s
 
-__all__ = ["KinematicRegime", "THRESHOLDS", "classify", "co_rotating_fraction",
+__all__ = ["DRIFT_LIMIT", "KinematicRegime", "THRESHOLDS", "classify", "co_rotating_fraction",
            "free_flight_fraction", "free_surface", "label_trajectory", "regime_meta",
-           "sample_measures", "surface_angle"]
+           "sample_measures", "surface_angle", "warmup_drift"]
+
+DRIFT_LIMIT = 0.05
+"""Largest :func:`warmup_drift` of a learning window that counts as stationary: 5 % of the bed
+changing between moving with the wall and flowing over it."""
 
 
 @dataclass(frozen=True)
@@ -264,6 +268,26 @@ def label_trajectory(traj, *, samples=None) -> KinematicRegime:
         Samples to analyse (default: all). Averages are taken over them.
     """
     return _summarise(sample_measures(traj, samples))
+
+
+def warmup_drift(co_rotating_per_revolution) -> float:
+    """How far the bed still was from its settled state when learning began: the share of the
+    bed turning with the wall in the first learning revolution against its mean over the last
+    half of the window (absolute difference; NaN with fewer than 2 revolutions).
+
+    A bed locking into centrifuging (revolutions 2-5 from rest at twice the critical speed) or
+    still slowing into a new flow puts that transient into P; more warm-up revolutions leave it
+    out.
+
+    Parameters
+    ----------
+    co_rotating_per_revolution : array_like, shape (R,)
+        ``regime_meta(...)["co_rotating_per_revolution"]`` of the learning window.
+    """
+    c = np.asarray(co_rotating_per_revolution, dtype=float).ravel()
+    if c.size < 2:
+        return float("nan")
+    return float(abs(c[0] - c[c.size // 2:].mean()))
 
 
 def regime_meta(traj) -> dict:

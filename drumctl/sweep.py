@@ -386,14 +386,38 @@ def summarize(model, n_posterior: int = 200) -> dict:
         Posterior samples.
     """
     from drumctl import analysis
+    from drumctl.kinematics import warmup_drift
 
     c = model.cdi_summary(n=n_posterior, rng=np.random.default_rng(0))
     sigma = analysis.singular_values(model.P)
+    per_rev = model.meta.get("co_rotating_per_revolution")
     return {"cdi": c.value, "cdi_bias": c.bias, "cdi_corrected": c.corrected,
             "cdi_low": c.corrected_low, "cdi_high": c.corrected_high,
             "cdi_resolved": c.resolved, "sigma1": float(sigma[0]),
             "regime": model.regime or "unknown",
-            "co_rotating": float(model.meta.get("co_rotating", float("nan")))}
+            "co_rotating": float(model.meta.get("co_rotating", float("nan"))),
+            "warmup_drift": float("nan") if per_rev is None else warmup_drift(per_rev)}
+
+
+def drift_warning(rpm: float, summary: dict) -> str | None:
+    """The warning for a speed whose learning window began before the bed settled, or None.
+
+    Parameters
+    ----------
+    rpm : float
+        The speed.
+    summary : dict
+        Its :func:`summarize` entry (``warmup_drift``).
+    """
+    from drumctl.kinematics import DRIFT_LIMIT
+
+    drift = summary.get("warmup_drift", float("nan"))
+    if not drift > DRIFT_LIMIT:
+        return None
+    return (f"warning: at {rpm:g} rpm the bed had not settled when learning began: the share "
+            f"turning with the wall changed by {drift:.2f} between the first learning "
+            f"revolution and the last half of the window (more than {DRIFT_LIMIT:g}); P holds "
+            "that transient. More warm-up revolutions (--warmup) leave it out.")
 
 
 # ---------------------------------------------------------------------- the sweep
@@ -762,6 +786,9 @@ def _record(outcome: JobOutcome, outcomes: dict, directory: Path, scene: Scene, 
         log(f"{outcome.rpm:g} rpm done in {outcome.wall_time:.1f} s: CDI {s['cdi']:.3f} "
             f"(bias-corrected {s['cdi_corrected']:.3f} [{s['cdi_low']:.3f}, "
             f"{s['cdi_high']:.3f}]), regime {s['regime']}")
+        warning = drift_warning(outcome.rpm, s)
+        if warning:
+            log(warning)
     else:
         log(f"{outcome.rpm:g} rpm FAILED after {outcome.wall_time:.1f} s: "
             f"{outcome.error.splitlines()[0]}")

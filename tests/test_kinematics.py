@@ -108,3 +108,14 @@ def test_models_carry_the_regime_observed_in_their_bed(tmp_path):
     assert locked.regime == "centrifuging" and locked.meta["co_rotating"] == 1.0
     still = Trajectory.from_arrays(np.array(pos), spr, rpm=rpm, scene=Scene.paper())
     assert estimate_from_trajectory(still).regime is None
+
+
+def test_warmup_drift_compares_the_first_learning_revolution_with_the_settled_half():
+    from drumctl.kinematics import DRIFT_LIMIT, warmup_drift
+
+    locking = [0.44, 0.83, 0.96, 0.98, 0.98, 0.98]  # a bed locking onto the wall
+    assert warmup_drift(locking) == pytest.approx(0.54)
+    assert warmup_drift([0.33, 0.31, 0.35, 0.33]) == pytest.approx(0.01)  # last half 0.34
+    assert warmup_drift([0.5, 0.2, 0.3]) == pytest.approx(0.25)  # last half: revolutions 2-3
+    assert np.isnan(warmup_drift([0.9]))
+    assert warmup_drift(locking) > DRIFT_LIMIT > warmup_drift([0.33, 0.31, 0.35, 0.33])

@@ -343,3 +343,14 @@ def test_sweep_command_checks_its_flags_before_it_starts(tmp_path, capsys):
     named = float(capsys.readouterr().err.split("use --rpm/--rpm-list <= ")[1].split(",")[0])
     assert 0.999 * top <= named <= top  # the largest allowed speed, rounded down
     assert list(tmp_path.iterdir()) == [scene_file]  # nothing made, not even the folder
+
+
+def test_a_learning_window_that_began_before_the_bed_settled_is_named():
+    from drumctl.sweep import drift_warning
+
+    text = drift_warning(210.0, {"warmup_drift": 0.54})
+    assert "at 210 rpm the bed had not settled" in text and "0.54" in text
+    assert "--warmup" in text
+    assert drift_warning(40.0, {"warmup_drift": 0.01}) is None
+    assert drift_warning(40.0, {"warmup_drift": float("nan")}) is None
+    assert drift_warning(40.0, {}) is None
