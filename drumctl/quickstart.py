@@ -29,8 +29,11 @@ from drumctl.trajectory import Trajectory
 QUICK_SPEEDS = (40.0, 70.0, 100.0, 150.0, 210.0, 260.0)
 """Speeds of the quickstart sweep, rpm: rolling to centrifuging on the paper's drum."""
 
-QUICK_RUN = {"warmup_revolutions": 1, "revolutions": 6}
-"""Run settings of the short version (the full version keeps the scene's own)."""
+QUICK_RUN = {"warmup_revolutions": 2, "revolutions": 5}
+"""Run settings of the short version (the full version keeps the scene's own). Two warm-up
+revolutions: at centrifuging speeds the bed locks onto the wall over the first few revolutions
+out of the settled bed, and a learning window that starts in the second puts most of that
+lock-in into P and into the bed a regime target aims at."""
 
 
 def quick_speeds(scene: Scene) -> tuple[float, ...]:
@@ -57,7 +60,7 @@ def quickstart(out_dir: str | Path = "drumctl-quickstart", *, full: bool = False
         Output folder (created). Re-running resumes the sweep inside it.
     full : bool
         Use the scene's full run length (2 warm-up + 20 learning revolutions) instead of the
-        short version (1 + 6).
+        short version (2 + 5).
     speeds : sequence of float, optional
         Drum speeds, rpm (default: :func:`quick_speeds` of the scene, :data:`QUICK_SPEEDS` on
         the paper drum).
