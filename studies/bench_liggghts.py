@@ -2,6 +2,7 @@
 
     python -m studies.bench_liggghts --rpm-list 40,150,210,260 --revolutions 20 --warmup 2 \\
         --json docs/peer/liggghts.json
+    python -m studies.bench_liggghts --rpm-list 210 --seeds 1,2 --segments 384 --json FILE
 
 Both codes run the paper's drum with end walls turning with the drum (the default scene; a
 LIGGGHTS mesh cannot cross a periodic boundary), the same contact law, time step and sampling.
@@ -172,8 +173,10 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", default="",
                     help="run seeds, comma-separated: each speed runs once per seed in both "
                          "codes (default: the scene's seed)")
-    ap.add_argument("--segments", type=int, default=96,
-                    help="facets of LIGGGHTS' cylinder mesh (drumctl's wall is exact)")
+    ap.add_argument("--segments", type=int, default=384,
+                    help="facets of LIGGGHTS' cylinder mesh (drumctl's wall is an exact "
+                         "cylinder; at 96 facets the few particles that still slip in a "
+                         "centrifuging bed slip differently)")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--json", type=Path)
     ap.add_argument("--keep", type=Path, help="keep the LIGGGHTS cases in this folder")
