@@ -223,7 +223,7 @@ def _surrogate_demo(models, out: Path):
     S = model.simulate(S0, schedule)
     frac_left = S @ left
     # well mixed: the tagged particles spread like the whole bed at the last speed
-    mixed_left = float(model.stationary(float(schedule[-1])) @ left)
+    mixed_left = float(sch.steady_bed(model, float(schedule[-1])) @ left)
     fig, ax = plots.new_figure(figsize=(6, 3.2))
     ax.step(np.arange(len(frac_left)), frac_left, where="post", color="C0")
     ax.axhline(mixed_left, color="C0", ls=":", lw=1)

@@ -193,6 +193,7 @@ def _predict(args, model, sched) -> int:
 
     from drumctl import regions
     from drumctl.errors import ValidationError
+    from drumctl.schedule import steady_bed
     from drumctl.stochastic import tv_distance
     from drumctl.store import atomic_write_text
 
@@ -207,7 +208,7 @@ def _predict(args, model, sched) -> int:
             raise ValidationError(f"--tag {args.tag!r} selects no particles of the bed at rest")
         S0 = S0 / S0.sum()
     elif args.tag is None:
-        S0 = model.stationary(w0, method=args.method, clamp=args.clamp)
+        S0 = steady_bed(model, _clamped(model, w0) if args.clamp else w0, args.method)
         region = np.ones(model.n_cells, bool)
     else:
         tag = _parse_tag(args.tag)
@@ -218,12 +219,12 @@ def _predict(args, model, sched) -> int:
         S0 = regions.tag(model, tag, rpm=w0, method=args.method)
     S = model.simulate(S0, sched, method=args.method, clamp=args.clamp,
                        from_rest=args.from_rest)
-    # Distance to the steady bed at the speed of each revolution: how far the prediction is
-    # from what a steady-state model would assume.
+    # Distance to the steady bed at the speed of each revolution (the bed observed there): how
+    # far the prediction is from what a steady-state model would assume.
     speeds = np.append(sched, sched[-1])
     levels, which = np.unique(speeds, return_inverse=True)
-    steady = np.stack([model.stationary(float(w), method=args.method, clamp=args.clamp)
-                       for w in levels])[which]
+    steady = np.stack([steady_bed(model, _clamped(model, w) if args.clamp else float(w),
+                                  args.method) for w in levels])[which]
     tv = tv_distance(S, steady)
     frac = S[:, region].sum(axis=1)
     rpm_col = np.append(sched, np.nan)
@@ -248,6 +249,11 @@ def _predict(args, model, sched) -> int:
     if args.plot is not None:
         _plot(args, sched, frac, tv)
     return 0
+
+
+def _clamped(model, w: float) -> float:
+    lo, hi = model.rpm_range
+    return min(max(float(w), lo), hi)
 
 
 def _say_unrecorded_steps(model, sched) -> None:

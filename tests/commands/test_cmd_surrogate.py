@@ -181,8 +181,14 @@ def test_build_from_a_sweep_folder_finds_models_startups_and_steps(tmp_path, gri
     np.testing.assert_array_equal(model.steps.counts[0],
                                   markov.step_counts(step, 1, 1, n_cells=grid88.n_cells))
     # the fallback is stated where a schedule needs a step nobody recorded
-    assert main(["surrogate", "simulate", str(out), "--schedule", "40x2,120x2,40x2"]) == 0
+    csv = tmp_path / "whole.csv"
+    assert main(["surrogate", "simulate", str(out), "--schedule", "40x2,120x2,40x2", "-o",
+                 str(csv)]) == 0
     text = capsys.readouterr().out
+    # the whole bed starts as the bed observed at the first speed (counted exits per cell)
+    first = np.array([float(x) for x in csv.read_text().splitlines()[1].split(",")[4:]])
+    C40 = markov.TransitionModel.read(sweep / "model_40rpm.h5").counts
+    np.testing.assert_allclose(first, C40.sum(axis=0) / C40.sum())
     assert "note: no step run 120 -> 40 rpm (revolution 4): steady operators" in text
     assert text.count("note:") == 1
 
