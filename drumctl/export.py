@@ -112,6 +112,11 @@ def liggghts_seeds(seed: int) -> tuple[int, int, int, int]:
 
     LIGGGHTS wants primes above 10 000; other run seeds give other primes, so runs of the same
     scene with other seeds fill the drum differently in LIGGGHTS as they do in drumctl.
+
+    Parameters
+    ----------
+    seed : int
+        The scene's ``run.seed``.
     """
     primes, n = [], 10_007 + (7_919 * int(seed)) % 90_000_000
     while len(primes) < 4:

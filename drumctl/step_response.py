@@ -85,13 +85,25 @@ class StepResponses:
         return self.counts.shape[2]
 
     def index(self, from_rpm: float, to_rpm: float) -> int | None:
-        """Row of the recorded step ``from_rpm -> to_rpm`` (exact identified speeds), or None."""
+        """Row of the recorded step ``from_rpm -> to_rpm`` (exact identified speeds), or None.
+
+        Parameters
+        ----------
+        from_rpm, to_rpm : float
+            The speeds, rpm.
+        """
         hit = np.flatnonzero((self.pairs[:, 0] == from_rpm) & (self.pairs[:, 1] == to_rpm))
         return int(hit[0]) if hit.size else None
 
     def stand_in(self, from_rpm: float, to_rpm: float) -> int | None:
         """Row of the recorded step into ``to_rpm`` from the same side as ``from_rpm`` whose
-        start speed is nearest ``from_rpm`` (ties: the lower), or None."""
+        start speed is nearest ``from_rpm`` (ties: the lower), or None.
+
+        Parameters
+        ----------
+        from_rpm, to_rpm : float
+            The step that was not recorded, rpm.
+        """
         up = to_rpm > from_rpm
         rows = [m for m, (a, b) in enumerate(self.pairs) if b == to_rpm and (b > a) == up]
         if not rows:
