@@ -17,7 +17,10 @@
    lasts 0.29 s, and a ramp must end within its revolution), a longer one from rolling through
    centrifuging and back whose steps were not all recorded (stand-ins), one that never
    centrifuges, and one from a running bed (150 rpm) into centrifuging and out of it.
-4. **Per revolution**: the total-variation (TV) distance of the surrogate's whole-bed
+4. **python-control at and between centrifuging speeds**: the deviation model of the
+   surrogate at 150-260 rpm (``drumctl.linear.statespace``), its spectral radius, and balanced
+   truncation to 5, 10 and 20 states against the H-infinity bound.
+5. **Per revolution**: the total-variation (TV) distance of the surrogate's whole-bed
    distribution over the 88 cells from the DEM's, and of a tagged subset's (the particles in the
    left half of the drum at the start); the DEM floor is the TV between the two seeds of the same
    schedule divided by sqrt(2) (the distance of one run from the mean of runs, for independent
@@ -127,6 +130,30 @@ def _case(cache, scene, grid, models, name, schedule, seed, ramp, running) -> di
     return row
 
 
+def _linear(model) -> list[dict]:
+    from drumctl import linear
+    from drumctl.reduce import frequency_response, hinf_on_grid
+
+    out = []
+    for w in (150.0, 180.0, 210.0, 235.0, 260.0):
+        full = linear.statespace(model, w, deviation=True)
+        row = {"rpm": w, "states": int(full.A.shape[0]),
+               "spectral_radius": float(np.abs(np.linalg.eigvals(full.A)).max()),
+               "truncation": []}
+        G = frequency_response(full.A, full.B, full.C, full.D)
+        for r in (5, 10, 20):
+            red = linear.reduced(model, w, r)
+            ss = red.statespace()
+            err = hinf_on_grid(G - frequency_response(ss.A, ss.B, ss.C, ss.D))
+            row["truncation"].append({"states": r, "hinf_error": float(err),
+                                      "bound": float(red.error_bound)})
+        print(f"{w:g} rpm: spectral radius {row['spectral_radius']:.4f}; "
+              + ", ".join(f"{t['states']} states {t['hinf_error']:.1e} (bound {t['bound']:.1e})"
+                          for t in row["truncation"]))
+        out.append(row)
+    return out
+
+
 def _floor(rows) -> dict:
     a, b = (next(r for r in rows if r["name"] == name) for name in ("cross", "cross, other seed"))
     (Sa, Ta), (Sb, Tb) = a["dem_distributions"], b["dem_distributions"]
@@ -186,6 +213,7 @@ def main(argv=None) -> int:
     print(models["steps"].steps.describe())
     grid = CellGrid.paper(scene.drum.diameter)
     cache = RunCache(args.cache, warmup_revolutions=0)
+    control_rows = _linear(models["steps"])
     rows = [_case(cache, scene, grid, models, *case) for case in CASES]
     floor = _floor(rows)
     _plot(rows, floor, args.out / "surrogate_across_regimes.png")
@@ -200,6 +228,7 @@ def main(argv=None) -> int:
                             "tagged_mean": float(np.mean(floor["tagged_tv"]))}
     payload = {"speeds": SPEEDS, "revolutions": args.revolutions, "warmup": args.warmup,
                "cases": rows, "dem_noise": floor, "summary": summary,
+               "python_control": control_rows,
                "wall_seconds": time.perf_counter() - t0}
     atomic_write_text(args.out / "results.json", json.dumps(payload, indent=1))
     lines = ["| case | steady mean / max | pooled mean / max | steps mean / max | "
