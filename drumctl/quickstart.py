@@ -349,7 +349,7 @@ def _report(scene, sweep, surrogate, demo, design, timings, full, beds, own_scen
         reached = (f"reached after {res.reached_at} revolutions" if res.reached_at is not None
                    else "not reached within the horizon")
         lines += [
-            f"Target: the {design['regime']} regime (stationary distribution at "
+            f"Target: the {design['regime']} regime (the bed observed at "
             f"{design['target'].rpm:g} rpm, tolerance {design['target'].tolerance:g} in "
             f"total variation), from {surrogate.rpm_range[0]:g} rpm, horizon "
             f"{design['horizon']} revolutions, ramp <= {design['ramp']:g} rpm per revolution. "
