@@ -31,7 +31,7 @@ from drumctl.units import rpm_to_rad_s
 
 __all__ = ["DRIFT_LIMIT", "KinematicRegime", "THRESHOLDS", "classify", "co_rotating_fraction",
            "free_flight_fraction", "free_surface", "label_trajectory", "regime_meta",
-           "sample_measures", "surface_angle", "warmup_drift"]
+           "sample_measures", "settled", "surface_angle", "warmup_drift"]
 
 DRIFT_LIMIT = 0.05
 """Largest :func:`warmup_drift` of a learning window that counts as stationary: 5 % of the bed
@@ -288,6 +288,19 @@ def warmup_drift(co_rotating_per_revolution) -> float:
     if c.size < 2:
         return float("nan")
     return float(abs(c[0] - c[c.size // 2:].mean()))
+
+
+def settled(co_rotating_per_revolution) -> bool:
+    """Whether the bed has settled: the share turning with the wall changed by at most
+    ``DRIFT_LIMIT / 2`` between the last two revolutions (False with fewer than two).
+
+    Parameters
+    ----------
+    co_rotating_per_revolution : array_like, shape (R,)
+        The share per revolution so far.
+    """
+    c = np.asarray(co_rotating_per_revolution, dtype=float).ravel()
+    return bool(c.size >= 2 and abs(c[-1] - c[-2]) <= 0.5 * DRIFT_LIMIT)
 
 
 def regime_meta(traj) -> dict:

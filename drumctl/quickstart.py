@@ -26,6 +26,10 @@ from drumctl.store import atomic_write_text, ensure_folder
 from drumctl.surrogate import SpeedScheduledModel
 from drumctl.trajectory import Trajectory
 
+QUICK_SETTLE = 6
+"""Warm-up revolutions the quickstart's sweep may add until the bed has settled
+(:func:`drumctl.sweep.run_sweep`, ``settle_revolutions``)."""
+
 QUICK_SPEEDS = (40.0, 70.0, 100.0, 150.0, 210.0, 260.0)
 """Speeds of the quickstart sweep, rpm: rolling to centrifuging on the paper's drum."""
 
@@ -91,7 +95,7 @@ def quickstart(out_dir: str | Path = "drumctl-quickstart", *, full: bool = False
         speeds = quick_speeds(scene)
     t0 = time.perf_counter()
     sweep = sweeps.run_sweep(scene, speeds, out / "sweep", progress=progress, workers=workers,
-                      log=log)
+                             settle_revolutions=QUICK_SETTLE, log=log)
     timings["DEM sweep + identification"] = time.perf_counter() - t0
     resumed = sum(j.status == "skipped" for j in sweep.jobs)
     if resumed:

@@ -139,6 +139,9 @@ class JobSpec:
         ``(to_rpm, path)`` of the step changes to run from the job's final bed.
     step_revolutions : int
         Revolutions of each step change.
+    settle_revolutions : int
+        Most warm-up revolutions added after the scene's until the bed has settled
+        (:func:`drumctl.kinematics.settled`); 0: none.
     """
 
     rpm: float
@@ -153,6 +156,7 @@ class JobSpec:
     startup_path: str = ""
     steps: tuple = ()
     step_revolutions: int = 0
+    settle_revolutions: int = 0
 
 
 @dataclass
@@ -264,12 +268,18 @@ def _run_job(spec: JobSpec) -> dict:
         if warmup >= 1 and spec.startup_path:
             bed = _startup_revolution(scene, spec, bed, job_dir)
             warmup -= 1
+        if i == 0 and spec.settle_revolutions:
+            bed = _settle_flow(scene, spec, bed, warmup, job_dir)
+            warmup = 0
         _, bed = dem.run(scene, bed=bed, rpm=spec.rpm, warmup_revolutions=warmup,
                          revolutions=revs, output=seg, velocities=spec.velocities,
                          progress=False, return_bed=True)
         bed.write(seg_bed)
     pieces = [Trajectory.read(job_dir / f"seg_{i:03d}.h5") for i in range(len(sizes))]
     summary = _identify(_concatenate(pieces, scene), spec)
+    if spec.settle_revolutions and (job_dir / "settle.json").exists():
+        summary["settle_revolutions"] = json.loads(
+            (job_dir / "settle.json").read_text())["added_revolutions"]
     _step_runs(scene, spec, bed)
     return summary
 
@@ -314,6 +324,30 @@ def step_run_finished(path, scene, to_rpm: float, revolutions: int) -> bool:
             and s.material == scene.material and s.run.seed == scene.run.seed
             and s.time_step == scene.time_step and float(tr.rpm[0]) == float(to_rpm)
             and tr.n_samples == revolutions * tr.samples_per_revolution + 1)
+
+
+def _settle_flow(scene, spec: JobSpec, bed, warmup: int, job_dir: Path):
+    """The rest of the warm-up, then one revolution more at a time until the bed has settled
+    (at most ``spec.settle_revolutions``); writes how many were added to ``settle.json``."""
+    from drumctl import dem
+    from drumctl.kinematics import regime_meta, settled
+
+    shares = []
+    if warmup:
+        traj, bed = dem.run(scene, bed=bed, rpm=spec.rpm, warmup_revolutions=0,
+                            revolutions=warmup, velocities=True, progress=False,
+                            return_bed=True)
+        shares += list(regime_meta(traj)["co_rotating_per_revolution"])
+    added = 0
+    while added < spec.settle_revolutions and not settled(shares):
+        traj, bed = dem.run(scene, bed=bed, rpm=spec.rpm, warmup_revolutions=0, revolutions=1,
+                            velocities=True, progress=False, return_bed=True)
+        shares += list(regime_meta(traj)["co_rotating_per_revolution"])
+        added += 1
+    atomic_write_text(job_dir / "settle.json", json.dumps(
+        {"added_revolutions": added, "settled": settled(shares),
+         "co_rotating_per_revolution": [float(c) for c in shares]}))
+    return bed
 
 
 def _startup_revolution(scene, spec: JobSpec, bed, job_dir: Path):
@@ -548,7 +582,8 @@ def _write_index(directory: Path, scene: Scene, outcomes: dict[float, JobOutcome
 
 def plan(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
          segment_revolutions: int = 5, velocities: bool = True,
-         step_revolutions: int = STEP_REVOLUTIONS) -> list[JobSpec]:
+         step_revolutions: int = STEP_REVOLUTIONS,
+         settle_revolutions: int = 0) -> list[JobSpec]:
     """The jobs of a sweep (one per speed), without running anything.
 
     ``step_revolutions`` > 0 adds, to every job, step changes to its neighbouring speeds (up and
@@ -571,10 +606,17 @@ def plan(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
         As in :func:`run_sweep`.
     step_revolutions : int
         As in :func:`run_sweep`.
+    settle_revolutions : int
+        As in :func:`run_sweep`.
     """
     segment_revolutions = check_integer("segment_revolutions", segment_revolutions, 1)
     step_revolutions = check_integer("step_revolutions", step_revolutions, 0,
                                      what="an integer (0: no step changes)")
+    settle_revolutions = check_integer("settle_revolutions", settle_revolutions, 0,
+                                       what="an integer (0: the scene's warm-up only)")
+    if settle_revolutions and not velocities:
+        raise ValidationError("settle_revolutions needs velocities: the bed's settling is read "
+                              "from the share of particles turning with the wall")
     directory = Path(directory)
     bed_path = directory / f"bed_{_bed_key(scene)}.h5"
     specs = []
@@ -589,14 +631,15 @@ def plan(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
                               "in the first 6 significant digits")
     for k, rpm in enumerate(speeds):
         s = scene.updated(run={"rpm": rpm})
-        key = scene_key(s, grid, segment_revolutions, velocities)
+        key = scene_key(s, grid, segment_revolutions, velocities,
+                        *((("settle", settle_revolutions),) if settle_revolutions else ()))
         neighbours = [speeds[j] for j in (k - 1, k + 1) if 0 <= j < len(speeds)]
         steps = tuple((b, str(directory / step_name(rpm, b))) for b in neighbours) \
             if step_revolutions else ()
         specs.append(JobSpec(rpm, key, s.to_toml(), str(bed_path), str(directory / "jobs" / key),
                              str(directory / _result_name(rpm)), grid, int(segment_revolutions),
                              velocities, str(directory / f"startup_{rpm:g}rpm.h5"), steps,
-                             int(step_revolutions)))
+                             int(step_revolutions), int(settle_revolutions)))
     return sorted(specs, key=lambda sp: -_cost(sp, scene))
 
 
@@ -706,7 +749,8 @@ def _finished(spec: JobSpec) -> bool:
 
 def run_sweep(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
               segment_revolutions: int = 5, velocities: bool = True,
-              step_revolutions: int = STEP_REVOLUTIONS, workers: int | None = None,
+              step_revolutions: int = STEP_REVOLUTIONS, settle_revolutions: int = 0,
+              workers: int | None = None,
               dask: str | None = None, progress: bool = True, log=print) -> SweepResult:
     """Settle once, run the DEM and identify P at every speed; resumable.
 
@@ -730,6 +774,12 @@ def run_sweep(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
         Revolutions of the step changes recorded after every speed's job: from its final
         steady bed to each neighbouring speed of the sweep, up and down
         (``step_<a>to<b>rpm.h5``; what the surrogate needs to cross regimes). 0: none.
+    settle_revolutions : int
+        At most this many warm-up revolutions added, one at a time, after the scene's own
+        until the bed has settled (:func:`drumctl.kinematics.settled`: the share turning with
+        the wall changes by at most half of ``DRIFT_LIMIT`` from one revolution to the next),
+        so that a bed still locking onto the wall stays out of P. 0 (default): the scene's
+        warm-up only. The number added is in each summary (``settle_revolutions``).
     workers : int, optional
         Parallel jobs (default: the number of cores).
     dask : str, optional
@@ -749,7 +799,8 @@ def run_sweep(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
     directory = Path(directory)
     ensure_folder(directory)
     specs = plan(scene, rpms, directory, grid=grid, segment_revolutions=segment_revolutions,
-                 velocities=velocities, step_revolutions=step_revolutions)
+                 velocities=velocities, step_revolutions=step_revolutions,
+                 settle_revolutions=settle_revolutions)
     CellGrid.from_spec(grid, scene.drum.diameter)  # a bad grid fails now, not in every job
     atomic_write_text(directory / "scene.toml", scene.to_toml())
     outcomes: dict[float, JobOutcome] = {}

@@ -332,6 +332,7 @@ def test_sweep_command_checks_its_flags_before_it_starts(tmp_path, capsys):
                                 "puts"),
         (["--rpm-list", "60", "--segment", "0"], "--segment = 0 is not allowed"),
         (["--rpm-list", "60", "--workers", "0"], "--workers = 0 is not allowed"),
+        (["--rpm-list", "60", "--settle", "-1"], "--settle = -1 is not allowed"),
         (["--rpm-list", "60", "--revolutions", "0"], "--revolutions = 0 is not allowed"),
         (["--rpm-list", "60", "--grid", "hex:3"], "--grid 'hex:3' is not understood"),
         (["--rpm-list", "-5"], "--rpm/--rpm-list: -5 rpm is not allowed"),
@@ -354,3 +355,32 @@ def test_a_learning_window_that_began_before_the_bed_settled_is_named():
     assert drift_warning(40.0, {"warmup_drift": 0.01}) is None
     assert drift_warning(40.0, {"warmup_drift": float("nan")}) is None
     assert drift_warning(40.0, {}) is None
+
+
+def test_settling_adds_warm_up_until_the_share_on_the_wall_stops_changing():
+    from drumctl.kinematics import DRIFT_LIMIT, settled
+
+    assert not settled([0.45])  # one revolution says nothing yet
+    assert not settled([0.08, 0.45, 0.82])  # locking onto the wall
+    assert settled([0.82, 0.97, 0.98])
+    assert settled([0.33, 0.33 + 0.4 * DRIFT_LIMIT])
+    assert not settled([0.33, 0.33 + 0.6 * DRIFT_LIMIT])
+
+
+def test_a_sweep_with_settling_records_what_it_added(tmp_path):
+    scene = tiny_scene().updated(run={"warmup_revolutions": 3})
+    out = tmp_path / "s"
+    result = run_sweep(scene, [90.0], out, segment_revolutions=2, step_revolutions=0,
+                       settle_revolutions=2, workers=1, progress=False, log=lambda *_: None)
+    job = result.jobs[0]
+    record = json.loads((out / "jobs" / job.key / "settle.json").read_text())
+    assert 0 <= record["added_revolutions"] <= 2
+    assert job.summary["settle_revolutions"] == record["added_revolutions"]
+    # what was measured: the scene's warm-up after the start-up revolution, then the added ones
+    n = scene.run.warmup_revolutions - 1 + record["added_revolutions"]
+    assert len(record["co_rotating_per_revolution"]) == n
+    # settling is part of the job: another key than the same sweep without it
+    plain = plan(scene, [90.0], out, segment_revolutions=2, step_revolutions=0)
+    assert plain[0].key != job.key
+    with pytest.raises(ValidationError, match="settle_revolutions needs velocities"):
+        plan(scene, [90.0], out, velocities=False, settle_revolutions=2)

@@ -35,6 +35,10 @@ def register(sub) -> None:
                    "(default: the scene's run.revolutions)")
     p.add_argument("--warmup", type=int, help="warm-up revolutions per speed "
                    "(default: the scene's run.warmup_revolutions)")
+    p.add_argument("--settle", type=int, default=0, metavar="N",
+                   help="add up to N warm-up revolutions, one at a time, until the bed has "
+                        "settled (the share turning with the wall stops changing), so that a "
+                        "bed still locking into centrifuging stays out of P (default 0)")
     p.add_argument("--grid", default="paper", help="cell grid: paper (88 cells) or "
                    "polar:RINGSxSECTORS (default: paper)")
     p.add_argument("--segment", type=int, default=5, metavar="REVS",
@@ -76,7 +80,8 @@ def _sweep(args) -> int:
 
     scene = Scene.paper() if args.scene is None else Scene.from_toml(args.scene)
     for flag, value, low in (("--revolutions", args.revolutions, 1), ("--warmup", args.warmup, 0),
-                             ("--segment", args.segment, 1), ("--workers", args.workers, 1)):
+                             ("--segment", args.segment, 1), ("--workers", args.workers, 1),
+                             ("--settle", args.settle, 0)):
         if value is not None and value < low:
             raise ValidationError(f"{flag} = {value} is not allowed: it must be >= {low}")
     if args.scheduler is not None and not args.scheduler.startswith(("tcp://", "tls://")):
@@ -106,7 +111,7 @@ def _sweep(args) -> int:
     prepare_folder(args.output, "-o")
     result = run_sweep(scene, speeds, args.output, grid=args.grid,
                        segment_revolutions=args.segment, velocities=args.velocities,
-                       step_revolutions=steps,
+                       step_revolutions=steps, settle_revolutions=args.settle,
                        workers=args.workers, dask=args.dask or args.scheduler,
                        progress=not args.no_progress)
     print()
