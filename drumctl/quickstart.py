@@ -309,6 +309,13 @@ def _report(scene, sweep, surrogate, demo, design, timings, full, beds, own_scen
               "![CDI against rpm](cdi_vs_rpm.png)", "",
               "![u1: dominant spatial pattern of net particle movement](u1_maps.png)", "",
               "![eigenvalues of P in the unit circle](eigenvalues.png)", ""]
+    added = [(j.rpm, j.summary.get("settle_revolutions", 0)) for j in sweep.finished]
+    if any(n for _, n in added):
+        lines += ["Warm-up revolutions added until the bed had settled (the share turning with "
+                  "the wall stopped changing): " + ", ".join(
+                      f"{w:g} rpm: {n}" for w, n in added if n) + ".", ""]
+    warned = [sweeps.drift_warning(j.rpm, j.summary) for j in sweep.finished]
+    lines += [w for w in warned if w] + ([""] if any(warned) else [])
     lines += ["## The bed in each regime", ""]
     if beds:
         lines += ["The last sample of the speed observed in each regime (the middle one where "
