@@ -70,6 +70,8 @@ def test_paper_study_killed_then_stopped_then_resumed_gives_the_same_results(tmp
     assert _until_new(proc, out, set()), proc.communicate()
     proc.kill()
     proc.communicate(timeout=60)
+    # a killed process cannot remove the temporary it was writing; a stopped one must
+    left_by_kill = set(out.rglob("*.drumctl.tmp"))
 
     proc = _process(_args(out, scene_file))
     assert _until_new(proc, out, set(out.glob("sweep/jobs/*/seg_*.bed.h5"))), \
@@ -79,7 +81,8 @@ def test_paper_study_killed_then_stopped_then_resumed_gives_the_same_results(tmp
     assert proc.returncode == 143, err
     assert err.strip().splitlines()[-1] == ("reproduce.py: stopped (SIGTERM); finished speeds "
                                             "are kept and resume on the next run")
-    assert not list(out.rglob("*.drumctl.tmp")) and not (out / "results.json").exists()
+    assert set(out.rglob("*.drumctl.tmp")) <= left_by_kill
+    assert not (out / "results.json").exists()
 
     assert _main(_args(out, scene_file)) == 0
     assert _rows(out) == _rows(ref)

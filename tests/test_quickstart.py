@@ -122,13 +122,15 @@ def test_quickstart_killed_then_stopped_then_resumed_gives_the_same_results(refe
     proc.kill()
     proc.communicate(timeout=60)
     _every_finished_file_reads(out)
+    # a killed process cannot remove the temporary it was writing; a stopped one must
+    left_by_kill = set(out.rglob("*.drumctl.tmp"))
     # SIGTERM of the resumed run once its first speed is finished
     proc = _quickstart_process(out)
     assert _when(proc, lambda: list(out.glob("sweep/model_*.h5"))), proc.communicate()
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 143, err
-    assert not list(out.rglob("*.drumctl.tmp"))
+    assert set(out.rglob("*.drumctl.tmp")) <= left_by_kill
     assert not (out / "report.md").exists()
     _every_finished_file_reads(out)
 
