@@ -202,22 +202,21 @@ def _surrogate_demo(models, out: Path):
     the step responses from its step runs); follow a tagged left half through a schedule
     crossing regimes."""
     model = SpeedScheduledModel.from_models(models)
-    # the start-up runs of this sweep's speeds (jobs finished by older versions have none)
-    runs = [path for path in (out / "sweep" / f"startup_{m.rpm:g}rpm.h5" for m in models)
-            if path.exists()]
+    # the start-up and step runs of this sweep's speeds (jobs finished by older versions may
+    # have none)
+    found = sweeps.sweep_files(out / "sweep", [m.rpm for m in models])
     startup_tv = None
-    if runs:
-        model = with_startup_runs(model, [Trajectory.read(p) for p in runs])
+    if found.startup:
+        model = with_startup_runs(model, [Trajectory.read(p) for p in found.startup])
         rest = model.rest_occupancy()
         lo = float(model.rpms[0])
         # how much the first revolution out of the bed at rest differs from what the steady
         # operator alone predicts
         startup_tv = float(tv_distance(model.simulate(rest, [lo], from_rest=True)[1],
                                        model.simulate(rest, [lo])[1]))
-    steps = sweeps.sweep_files(out / "sweep").steps
-    if steps:
-        model = with_step_runs(model, [Trajectory.read(p) for p, _ in steps],
-                               from_rpms=[a for _, a in steps])
+    if found.steps:
+        model = with_step_runs(model, [Trajectory.read(p) for p, _ in found.steps],
+                               from_rpms=[a for _, a in found.steps])
     model.write(out / "surrogate.h5")
     lo, hi = model.rpm_range
     mid = float(np.median(model.rpms))

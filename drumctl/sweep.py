@@ -691,13 +691,15 @@ class SweepFiles:
     steps: list
 
 
-def sweep_files(directory: str | Path) -> SweepFiles:
+def sweep_files(directory: str | Path, rpms=None) -> SweepFiles:
     """The models, start-up runs and step runs of a sweep folder, by the layout above.
 
     Parameters
     ----------
     directory : path-like
         A sweep folder (``drumctl sweep --out``).
+    rpms : sequence of float, optional
+        Only these speeds (and the steps between them); default: every identified speed.
 
     Raises
     ------
@@ -711,6 +713,9 @@ def sweep_files(directory: str | Path) -> SweepFiles:
             by_rpm[float(path.name[len("model_"):-len("rpm.h5")])] = path
         except ValueError:
             continue
+    if rpms is not None:
+        wanted = {float(w) for w in rpms}
+        by_rpm = {w: path for w, path in by_rpm.items() if w in wanted}
     if not by_rpm:
         raise ValidationError(f"{d}: no identified speed (model_<rpm>rpm.h5) in this folder; "
                               "is it a sweep folder (drumctl sweep --out)?")

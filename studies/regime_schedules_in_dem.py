@@ -32,6 +32,7 @@ from drumctl import dem
 from drumctl import schedule as sch
 from drumctl.errors import ScheduleInfeasibleError
 from drumctl.kinematics import regime_meta
+from drumctl.markov import cell_distributions
 from drumctl.runcache import RunCache
 from drumctl.stochastic import tv_distance
 from drumctl.store import atomic_write_text
@@ -87,8 +88,7 @@ def main(argv=None) -> int:
         traj, cost = cache.run(scene, bed, label=f"regime_{regime}_from{w0:g}",
                                schedule=result.rpm, velocities=True)
         cells = grid.assign(traj.cross_section, drop_outside=True)
-        S_dem = np.array([np.bincount(c[c >= 0], minlength=grid.n_cells) / max((c >= 0).sum(), 1)
-                          for c in cells[::spr]])
+        S_dem = cell_distributions(cells, grid.n_cells, every=spr)
         observed = [regime_meta(traj.select(slice(k * spr, (k + 1) * spr + 1)))["regime"]
                     for k in range(result.rpm.size)]
         predicted = [sch.regime_label(model, float(w)) for w in result.rpm]

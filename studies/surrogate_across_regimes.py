@@ -46,7 +46,7 @@ from drumctl.scene import Scene
 from drumctl.stochastic import tv_distance
 from drumctl.store import atomic_write_text
 from drumctl.surrogate import SpeedScheduledModel
-from drumctl.sweep import parse_step_name, run_sweep, sweep_files
+from drumctl.sweep import run_sweep, sweep_files
 from drumctl.trajectory import Trajectory
 from drumctl.units import parse_schedule
 
@@ -64,33 +64,16 @@ RUNNING_REVOLUTIONS = 3  # revolutions at the running speed before the schedule 
 MODELS = ("steady", "pooled", "steps")
 
 
-def _distributions(cells: np.ndarray, spr: int, n: int, members=None) -> np.ndarray:
-    """Share per cell at the start of every revolution (of ``members`` only, when given)."""
-    out = []
-    for k in range(0, cells.shape[0], spr):
-        c = cells[k] if members is None else cells[k, members]
-        c = c[c >= 0]
-        out.append(np.bincount(c, minlength=n) / max(c.size, 1))
-    return np.array(out)
-
-
 def _surrogates(folder: Path) -> dict:
     """The three surrogates, on the study's speeds only (a reused folder may hold more)."""
-    found = sweep_files(folder)
-
-    def ours(path, prefix):
-        return float(path.name[len(prefix):-len("rpm.h5")]) in SPEEDS
-
+    found = sweep_files(folder, SPEEDS)
     base = SpeedScheduledModel.from_models([markov.TransitionModel.read(p)
-                                            for p in found.models if ours(p, "model_")])
-    base = markov.with_startup_runs(base, [Trajectory.read(p) for p in found.startup
-                                           if ours(p, "startup_")])
-    steps_found = [(p, a) for p, a in found.steps
-                   if all(w in SPEEDS for w in parse_step_name(p.name))]
-    runs = [Trajectory.read(p) for p, _ in steps_found]
+                                            for p in found.models])
+    base = markov.with_startup_runs(base, [Trajectory.read(p) for p in found.startup])
+    runs = [Trajectory.read(p) for p, _ in found.steps]
     extra, _ = markov.pool_transients(runs, base.grid, base.rpms, base.lag_revolutions)
     pooled = markov.with_transients(base, extra)
-    steps = markov.with_step_runs(base, runs, from_rpms=[a for _, a in steps_found])
+    steps = markov.with_step_runs(base, runs, from_rpms=[a for _, a in found.steps])
     return {"steady": base, "pooled": pooled, "steps": steps}
 
 
@@ -106,10 +89,9 @@ def _case(cache, scene, grid, models, name, schedule, seed, ramp, running) -> di
     t0 = time.perf_counter()
     traj, cost = cache.run(sc, bed, label=f"xreg_seed{seed}", schedule=sched, ramp_time=ramp)
     cells = grid.assign(traj.cross_section, drop_outside=True)
-    S_dem = _distributions(cells, spr, n)
-    x0 = traj.cross_section[0, :, 0]
-    tagged = np.flatnonzero(x0 < 0.0)
-    T_dem = _distributions(cells, spr, n, tagged)
+    S_dem = markov.cell_distributions(cells, n, every=spr)
+    tagged = np.flatnonzero(traj.cross_section[0, :, 0] < 0.0)
+    T_dem = markov.cell_distributions(cells, n, every=spr, particles=tagged)
     row = {"name": name, "schedule": schedule, "seed": seed, "ramp_time": ramp,
            "from_rpm": running, "dem_wall_seconds": cost.wall_seconds,
            "whole_bed_tv": {}, "tagged_tv": {}, "surrogate_seconds": {}}

@@ -208,7 +208,7 @@ def _predict(args, model, sched) -> int:
             raise ValidationError(f"--tag {args.tag!r} selects no particles of the bed at rest")
         S0 = S0 / S0.sum()
     elif args.tag is None:
-        S0 = steady_bed(model, _clamped(model, w0) if args.clamp else w0, args.method)
+        S0 = steady_bed(model, w0, args.method, clamp=args.clamp)
         region = np.ones(model.n_cells, bool)
     else:
         tag = _parse_tag(args.tag)
@@ -223,8 +223,8 @@ def _predict(args, model, sched) -> int:
     # far the prediction is from what a steady-state model would assume.
     speeds = np.append(sched, sched[-1])
     levels, which = np.unique(speeds, return_inverse=True)
-    steady = np.stack([steady_bed(model, _clamped(model, w) if args.clamp else float(w),
-                                  args.method) for w in levels])[which]
+    steady = np.stack([steady_bed(model, float(w), args.method, clamp=args.clamp)
+                       for w in levels])[which]
     tv = tv_distance(S, steady)
     frac = S[:, region].sum(axis=1)
     rpm_col = np.append(sched, np.nan)
@@ -249,11 +249,6 @@ def _predict(args, model, sched) -> int:
     if args.plot is not None:
         _plot(args, sched, frac, tv)
     return 0
-
-
-def _clamped(model, w: float) -> float:
-    lo, hi = model.rpm_range
-    return min(max(float(w), lo), hi)
 
 
 def _say_unrecorded_steps(model, sched) -> None:

@@ -210,7 +210,8 @@ def speeds_avoiding(model: SpeedScheduledModel, regimes, from_rpm: float, *,
     return lo, hi
 
 
-def steady_bed(model: SpeedScheduledModel, rpm: float, method: str | None = None) -> np.ndarray:
+def steady_bed(model: SpeedScheduledModel, rpm: float, method: str | None = None, *,
+               clamp: bool = False) -> np.ndarray:
     """The bed turning steadily at ``rpm``: the share of particles per cell observed in the
     identification runs (:meth:`SpeedScheduledModel.occupancy`), or the stationary
     distribution of ``P(rpm)`` for a model without counts.
@@ -227,9 +228,11 @@ def steady_bed(model: SpeedScheduledModel, rpm: float, method: str | None = None
         Drum speed, rpm (within the identified range).
     method : str, optional
         Interpolation rule of the stationary distribution (models without counts).
+    clamp : bool
+        Outside the identified range use the nearest end instead of raising.
     """
-    occupancy = model.occupancy(rpm)
-    return model.stationary(rpm, method=method) if occupancy is None else occupancy
+    occupancy = model.occupancy(rpm, clamp=clamp)
+    return model.stationary(rpm, method=method, clamp=clamp) if occupancy is None else occupancy
 
 
 def distribution_target(model: SpeedScheduledModel, S, *, tolerance: float = 0.05) -> Target:
