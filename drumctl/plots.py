@@ -367,15 +367,13 @@ def sweep_cdi(result, path):
     done = result.finished
     fig, ax = new_figure(figsize=(6, 4))
     rpm = [j.rpm for j in done]
-    cdi_vs_rpm(rpm, [j.summary["cdi_corrected"] for j in done],
+    cdi_vs_rpm(rpm, [j.summary["cdi"] for j in done],
                low=[j.summary["cdi_low"] for j in done],
                high=[j.summary["cdi_high"] for j in done],
                labels=[j.summary["regime"] for j in done], scene=result.scene, ax=ax)
-    ax.plot(rpm, [j.summary["cdi"] for j in done], "o", mfc="none", color="0.3",
-            label="CDI of the estimated P (eq. 19)")
-    ax.plot(rpm, [j.summary["cdi_resolved"] for j in done], "s", mfc="none", color="C0",
-            ms=4, label="resolved modes only")
-    ax.lines[0].set_label("bias-corrected, 95 % interval")
+    ax.plot(rpm, [j.summary["cdi_raw"] for j in done], "o", mfc="none", color="0.3", ms=4,
+            label="eq. 19 of the estimated P, bias included")
+    ax.lines[0].set_label("CDI, 95 % interval (particles and revolutions resampled)")
     ax.legend(fontsize=7, loc="best")
     return save(fig, path, dpi=120)
 

@@ -51,6 +51,8 @@ from drumctl.store import atomic_write_text, ensure_folder
 
 INDEX_NAME = "index.json"
 INDEX_VERSION = 1
+MAX_REVOLUTIONS = 100
+"""Default cap on learning revolutions when a sweep learns towards a CDI target."""
 STEP_REVOLUTIONS = 4
 """Revolutions each step change is followed for (the bed locks into centrifuging, or the ring
 collapses, within a few revolutions)."""
@@ -142,6 +144,12 @@ class JobSpec:
     settle_revolutions : int
         Most warm-up revolutions added after the scene's until the bed has settled
         (:func:`drumctl.kinematics.settled`); 0: none.
+    cdi_target : str
+        Learning goes on, a segment at a time, until the headline CDI interval is this narrow
+        (:func:`drumctl.markov.resampling.parse_cdi_target`; empty: the scene's revolutions
+        only).
+    max_revolutions : int
+        With a target: most learning revolutions.
     """
 
     rpm: float
@@ -157,6 +165,8 @@ class JobSpec:
     steps: tuple = ()
     step_revolutions: int = 0
     settle_revolutions: int = 0
+    cdi_target: str = ""
+    max_revolutions: int = 0
 
 
 @dataclass
@@ -248,7 +258,6 @@ def _run_job(spec: JobSpec) -> dict:
     import numba
 
     from drumctl import dem
-    from drumctl.trajectory import Trajectory
 
     numba.set_num_threads(1)  # one thread: bit-identical results whichever executor runs us
     scene = Scene.from_toml_string(spec.scene_toml, source=f"job {spec.key}")
@@ -256,32 +265,69 @@ def _run_job(spec: JobSpec) -> dict:
     job_dir.mkdir(parents=True, exist_ok=True)
     sizes = _segments(scene.run.revolutions, spec.segment_revolutions)
     bed = dem.Bed.read(spec.bed_path)
-    for i, revs in enumerate(sizes):
+    i = 0
+    while i < len(sizes) or _more_learning(spec, scene, job_dir, i, sizes):
+        revs = sizes[i]
         seg, seg_bed = job_dir / f"seg_{i:03d}.h5", job_dir / f"seg_{i:03d}.bed.h5"
+        i += 1
         if seg.exists() and seg_bed.exists():
             try:
                 bed = dem.Bed.read(seg_bed)
                 continue
             except StoreError:
                 pass  # a damaged checkpoint: run the segment again
-        warmup = scene.run.warmup_revolutions if i == 0 else 0
+        warmup = scene.run.warmup_revolutions if i == 1 else 0
         if warmup >= 1 and spec.startup_path:
             bed = _startup_revolution(scene, spec, bed, job_dir)
             warmup -= 1
-        if i == 0 and spec.settle_revolutions:
+        if i == 1 and spec.settle_revolutions:
             bed = _settle_flow(scene, spec, bed, warmup, job_dir)
             warmup = 0
         _, bed = dem.run(scene, bed=bed, rpm=spec.rpm, warmup_revolutions=warmup,
                          revolutions=revs, output=seg, velocities=spec.velocities,
                          progress=False, return_bed=True)
         bed.write(seg_bed)
-    pieces = [Trajectory.read(job_dir / f"seg_{i:03d}.h5") for i in range(len(sizes))]
-    summary = _identify(_concatenate(pieces, scene), spec)
+    summary = _identify(_learned(job_dir, len(sizes), scene), spec)
     if spec.settle_revolutions and (job_dir / "settle.json").exists():
         summary["settle_revolutions"] = json.loads(
             (job_dir / "settle.json").read_text())["added_revolutions"]
+    if spec.cdi_target:
+        from drumctl.markov.resampling import cdi_target_met
+
+        summary["cdi_target"] = spec.cdi_target
+        summary["cdi_target_met"] = cdi_target_met(summary["cdi_halfwidth"], summary["cdi"],
+                                                   spec.cdi_target)
     _step_runs(scene, spec, bed)
     return summary
+
+
+def _learned(job_dir: Path, n: int, scene):
+    """The first ``n`` segments of a job as one trajectory."""
+    from drumctl.trajectory import Trajectory, join
+
+    return join([Trajectory.read(job_dir / f"seg_{i:03d}.h5") for i in range(n)], scene)
+
+
+def _more_learning(spec: JobSpec, scene, job_dir: Path, done: int, sizes: list) -> bool:
+    """Whether a job with a CDI target needs another segment after its first ``done``; if so,
+    its size is appended to ``sizes``."""
+    if not spec.cdi_target or done < len(sizes):
+        return False
+    used = sum(sizes)
+    if used >= spec.max_revolutions:
+        return False
+    from drumctl import markov
+    from drumctl.cells import CellGrid
+    from drumctl.markov.resampling import cdi_target_met
+
+    traj = _learned(job_dir, done, scene)
+    model = markov.estimate_from_trajectory(traj, grid=CellGrid.from_spec(
+        spec.grid, traj.scene.drum.diameter))
+    est = model.cdi_estimate()
+    if cdi_target_met(est.halfwidth, est.value, spec.cdi_target):
+        return False
+    sizes.append(min(spec.segment_revolutions, spec.max_revolutions - used))
+    return True
 
 
 def _step_runs(scene, spec: JobSpec, bed) -> None:
@@ -371,25 +417,6 @@ def _startup_revolution(scene, spec: JobSpec, bed, job_dir: Path):
     return after
 
 
-def _concatenate(pieces, scene):
-    """Join consecutive segments (each starts where the previous ended: drop the repeat).
-
-    The result carries the job's scene, not the per-segment revolution counts.
-    """
-    from drumctl.trajectory import Trajectory
-
-    first = pieces[0]
-    parts = [first] + [p.select(slice(1, None)) for p in pieces[1:]]
-
-    def cat(name):
-        arrays = [getattr(p, name) for p in parts]
-        return None if arrays[0] is None else np.concatenate(arrays)
-
-    return Trajectory(cat("positions"), cat("times"), cat("drum_angle"), cat("rpm"),
-                      first.samples_per_revolution, first.radii, cat("velocities"),
-                      cat("spins"), scene, dict(first.meta))
-
-
 def _identify(traj, spec: JobSpec) -> dict:
     from drumctl import markov
     from drumctl.cells import CellGrid
@@ -400,37 +427,55 @@ def _identify(traj, spec: JobSpec) -> dict:
     return summarize(model)
 
 
-def summarize(model, n_posterior: int = 200) -> dict:
-    """CDI with uncertainty, sigma1 and the observed regime of one model.
+def summarize(model) -> dict:
+    """CDI with its interval, sigma1 and the observed regime of one model.
 
-    ``cdi`` is the paper's eq. 19 on the estimated P. Finite data bias it upwards (noise
-    scatters small eigenvalues over the disc), so the summary also carries the posterior
-    estimate of that ``cdi_bias``, the bias-corrected ``cdi_corrected`` with its reflected 95 %
-    interval ``[cdi_low, cdi_high]``, and ``cdi_resolved`` (modes above the noise radius only);
-    see :meth:`drumctl.markov.TransitionModel.cdi_summary`. The posterior draws use a fixed
-    seed, so a summary is the same every time it is made. ``regime`` is what the bed did
-    (:attr:`~drumctl.markov.TransitionModel.regime`), ``"unknown"`` for a run without
-    velocities.
+    ``cdi`` is the headline CDI with its 95 % interval ``[cdi_low, cdi_high]`` and
+    ``cdi_halfwidth`` (:meth:`drumctl.markov.TransitionModel.cdi_estimate`: finite-data bias
+    removed, particles and revolutions resampled); ``cdi_raw`` is the paper's eq. 19 on the
+    estimated P, bias included. A fixed seed makes a summary the same every time it is made.
+    ``learning_revolutions`` is how many revolutions P was identified from; ``regime`` is what
+    the bed did (:attr:`~drumctl.markov.TransitionModel.regime`), ``"unknown"`` for a run
+    without velocities.
 
     Parameters
     ----------
     model : TransitionModel
-        One speed's model.
-    n_posterior : int
-        Posterior samples.
+        One speed's model, with unit counts (identified from a trajectory).
     """
     from drumctl import analysis
     from drumctl.kinematics import warmup_drift
 
-    c = model.cdi_summary(n=n_posterior, rng=np.random.default_rng(0))
+    est = model.cdi_estimate()
     sigma = analysis.singular_values(model.P)
     per_rev = model.meta.get("co_rotating_per_revolution")
-    return {"cdi": c.value, "cdi_bias": c.bias, "cdi_corrected": c.corrected,
-            "cdi_low": c.corrected_low, "cdi_high": c.corrected_high,
-            "cdi_resolved": c.resolved, "sigma1": float(sigma[0]),
-            "regime": model.regime or "unknown",
+    n_samples = model.meta.get("n_samples")
+    return {"cdi": est.value, "cdi_low": est.low, "cdi_high": est.high,
+            "cdi_halfwidth": est.halfwidth, "cdi_raw": est.raw,
+            "sigma1": float(sigma[0]), "regime": model.regime or "unknown",
+            "learning_revolutions": (float("nan") if n_samples is None else
+                                     (int(n_samples) - 1) / model.samples_per_revolution),
             "co_rotating": float(model.meta.get("co_rotating", float("nan"))),
             "warmup_drift": float("nan") if per_rev is None else warmup_drift(per_rev)}
+
+
+def cdi_target_warning(rpm: float, summary: dict) -> str | None:
+    """The warning for a speed whose CDI target was not met within the cap, or None.
+
+    Parameters
+    ----------
+    rpm : float
+        The speed.
+    summary : dict
+        Its :func:`summarize` (with ``cdi_target``).
+    """
+    if not summary.get("cdi_target") or summary.get("cdi_target_met", True):
+        return None
+    target = summary["cdi_target"]
+    want = (f"{target} of the CDI" if target.endswith("%") else f"+- {target}")
+    return (f"warning: at {rpm:g} rpm the CDI is {summary['cdi']:.3f} +- "
+            f"{summary['cdi_halfwidth']:.3f} after the cap of "
+            f"{summary['learning_revolutions']:g} learning revolutions; the target was {want}")
 
 
 def drift_warning(rpm: float, summary: dict) -> str | None:
@@ -502,7 +547,7 @@ class SweepResult:
             A finished speed.
         """
         from drumctl.markov import TransitionModel
-        from drumctl.trajectory import Trajectory
+        from drumctl.trajectory import Trajectory, join
 
         job = next((j for j in self.finished if j.rpm == float(rpm)), None)
         if job is None:
@@ -510,22 +555,22 @@ class SweepResult:
                                   f"{', '.join(f'{j.rpm:g}' for j in self.finished)}")
         scene = TransitionModel.read(job.result_path).scene
         segments = sorted((self.directory / "jobs" / job.key).glob("seg_[0-9][0-9][0-9].h5"))
-        return _concatenate([Trajectory.read(p) for p in segments], scene)
+        return join([Trajectory.read(p) for p in segments], scene)
 
     def table(self) -> str:
         """Summary table: rpm, CDI with interval, sigma1, regime, wall time, status."""
-        head = (f"{'rpm':>7}  {'CDI':>7}  {'corrected [95 %]':>25}  {'resolved':>8}  "
+        head = (f"{'rpm':>7}  {'CDI [95 %]':>25}  {'eq. 19':>7}  {'revs':>5}  "
                 f"{'sigma1':>7}  {'regime':<13}  {'wall s':>7}  status")
         lines = [head, "-" * len(head)]
         for j in self.jobs:
             s = j.summary
             if s:
-                lines.append(f"{j.rpm:7g}  {s['cdi']:7.3f}  {s['cdi_corrected']:7.3f} "
-                             f"[{s['cdi_low']:7.3f}, {s['cdi_high']:7.3f}]  "
-                             f"{s['cdi_resolved']:8.3f}  {s['sigma1']:7.4f}  "
+                lines.append(f"{j.rpm:7g}  {s['cdi']:7.3f} [{s['cdi_low']:7.3f}, "
+                             f"{s['cdi_high']:7.3f}]  {s['cdi_raw']:7.3f}  "
+                             f"{s['learning_revolutions']:5g}  {s['sigma1']:7.4f}  "
                              f"{s['regime']:<13}  {j.wall_time:7.1f}  {j.status}")
             else:
-                lines.append(f"{j.rpm:7g}  {'-':>7}  {'-':>25}  {'-':>8}  {'-':>7}  "
+                lines.append(f"{j.rpm:7g}  {'-':>25}  {'-':>7}  {'-':>5}  {'-':>7}  "
                              f"{'-':<13}  {j.wall_time:7.1f}  {j.status}")
         for j in self.failed:
             lines.append(f"failed at {j.rpm:g} rpm: {j.error.splitlines()[0]}")
@@ -583,7 +628,8 @@ def _write_index(directory: Path, scene: Scene, outcomes: dict[float, JobOutcome
 def plan(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
          segment_revolutions: int = 5, velocities: bool = True,
          step_revolutions: int = STEP_REVOLUTIONS,
-         settle_revolutions: int = 0) -> list[JobSpec]:
+         settle_revolutions: int = 0, cdi_target=None,
+         max_revolutions: int | None = None) -> list[JobSpec]:
     """The jobs of a sweep (one per speed), without running anything.
 
     ``step_revolutions`` > 0 adds, to every job, step changes to its neighbouring speeds (up and
@@ -608,8 +654,22 @@ def plan(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
         As in :func:`run_sweep`.
     settle_revolutions : int
         As in :func:`run_sweep`.
+    cdi_target, max_revolutions
+        As in :func:`run_sweep`.
     """
     segment_revolutions = check_integer("segment_revolutions", segment_revolutions, 1)
+    from drumctl.markov.resampling import parse_cdi_target
+
+    target = "" if cdi_target is None else parse_cdi_target(cdi_target)
+    if max_revolutions is not None and not target:
+        raise ValidationError("max_revolutions caps learning towards a CDI target: give "
+                              "cdi_target too")
+    cap = 0
+    if target:
+        cap = check_integer("max_revolutions", MAX_REVOLUTIONS if max_revolutions is None
+                            else max_revolutions, scene.run.revolutions,
+                            what=f"an integer >= the scene's {scene.run.revolutions} learning "
+                                 "revolutions")
     step_revolutions = check_integer("step_revolutions", step_revolutions, 0,
                                      what="an integer (0: no step changes)")
     settle_revolutions = check_integer("settle_revolutions", settle_revolutions, 0,
@@ -632,14 +692,15 @@ def plan(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
     for k, rpm in enumerate(speeds):
         s = scene.updated(run={"rpm": rpm})
         key = scene_key(s, grid, segment_revolutions, velocities,
-                        *((("settle", settle_revolutions),) if settle_revolutions else ()))
+                        *((("settle", settle_revolutions),) if settle_revolutions else ()),
+                        *((("cdi", target, cap),) if target else ()))
         neighbours = [speeds[j] for j in (k - 1, k + 1) if 0 <= j < len(speeds)]
         steps = tuple((b, str(directory / step_name(rpm, b))) for b in neighbours) \
             if step_revolutions else ()
         specs.append(JobSpec(rpm, key, s.to_toml(), str(bed_path), str(directory / "jobs" / key),
                              str(directory / _result_name(rpm)), grid, int(segment_revolutions),
                              velocities, str(directory / f"startup_{rpm:g}rpm.h5"), steps,
-                             int(step_revolutions), int(settle_revolutions)))
+                             int(step_revolutions), int(settle_revolutions), target, cap))
     return sorted(specs, key=lambda sp: -_cost(sp, scene))
 
 
@@ -745,8 +806,10 @@ def _finished(spec: JobSpec) -> bool:
         model = TransitionModel.read(spec.result_path)
     except StoreError:
         return False
-    # A result file of another job (other scene or settings at this rpm) is not ours.
-    if model.scene is None or model.scene.to_toml() != spec.scene_toml:
+    # A result file of another job (other scene or settings at this rpm) is not ours; one
+    # without unit counts (an older drumctl) is identified again from its segments.
+    if (model.scene is None or model.scene.to_toml() != spec.scene_toml
+            or model.unit_counts is None):
         return False
     return all(step_run_finished(path, model.scene, b, spec.step_revolutions)
                for b, path in spec.steps)
@@ -755,6 +818,7 @@ def _finished(spec: JobSpec) -> bool:
 def run_sweep(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
               segment_revolutions: int = 5, velocities: bool = True,
               step_revolutions: int = STEP_REVOLUTIONS, settle_revolutions: int = 0,
+              cdi_target=None, max_revolutions: int | None = None,
               workers: int | None = None,
               dask: str | None = None, progress: bool = True, log=print) -> SweepResult:
     """Settle once, run the DEM and identify P at every speed; resumable.
@@ -785,6 +849,14 @@ def run_sweep(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
         the wall changes by at most half of ``DRIFT_LIMIT`` from one revolution to the next),
         so that a bed still locking onto the wall stays out of P. 0 (default): the scene's
         warm-up only. The number added is in each summary (``settle_revolutions``).
+    cdi_target : str or float, optional
+        Learn until the headline CDI is known this well: the half-width of its 95 % interval
+        (``0.3``) or that half-width as a share of the CDI (``"5%"``). Learning goes on a
+        segment at a time after the scene's revolutions until the target is met or
+        ``max_revolutions`` are used (then the summary says ``cdi_target_met: False`` and the
+        log warns with the width reached). Each summary holds ``learning_revolutions``.
+    max_revolutions : int, optional
+        The cap on learning revolutions with a target (default :data:`MAX_REVOLUTIONS`).
     workers : int, optional
         Parallel jobs (default: the number of cores).
     dask : str, optional
@@ -805,7 +877,8 @@ def run_sweep(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
     ensure_folder(directory)
     specs = plan(scene, rpms, directory, grid=grid, segment_revolutions=segment_revolutions,
                  velocities=velocities, step_revolutions=step_revolutions,
-                 settle_revolutions=settle_revolutions)
+                 settle_revolutions=settle_revolutions, cdi_target=cdi_target,
+                 max_revolutions=max_revolutions)
     CellGrid.from_spec(grid, scene.drum.diameter)  # a bad grid fails now, not in every job
     atomic_write_text(directory / "scene.toml", scene.to_toml())
     outcomes: dict[float, JobOutcome] = {}
@@ -840,11 +913,11 @@ def _record(outcome: JobOutcome, outcomes: dict, directory: Path, scene: Scene, 
     if outcome.status == "done":
         s = outcome.summary
         log(f"{outcome.rpm:g} rpm done in {outcome.wall_time:.1f} s: CDI {s['cdi']:.3f} "
-            f"(bias-corrected {s['cdi_corrected']:.3f} [{s['cdi_low']:.3f}, "
-            f"{s['cdi_high']:.3f}]), regime {s['regime']}")
-        warning = drift_warning(outcome.rpm, s)
-        if warning:
-            log(warning)
+            f"[{s['cdi_low']:.3f}, {s['cdi_high']:.3f}] from {s['learning_revolutions']:g} "
+            f"learning revolutions, regime {s['regime']}")
+        for warning in (drift_warning(outcome.rpm, s), cdi_target_warning(outcome.rpm, s)):
+            if warning:
+                log(warning)
     else:
         log(f"{outcome.rpm:g} rpm FAILED after {outcome.wall_time:.1f} s: "
             f"{outcome.error.splitlines()[0]}")

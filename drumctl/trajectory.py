@@ -292,6 +292,29 @@ class Trajectory:
         return cls(positions, times, angle, rpm, spr, radii, vel, spin, scene, meta)
 
 
+def join(pieces, scene=None) -> Trajectory:
+    """Consecutive runs as one trajectory: each starts where the one before ended, so the
+    repeated first sample of every later piece is dropped.
+
+    Parameters
+    ----------
+    pieces : sequence of Trajectory
+        In order; the first one's metadata is kept.
+    scene : Scene, optional
+        The scene the result carries (default: the first piece's).
+    """
+    first = pieces[0]
+    parts = [first] + [p.select(slice(1, None)) for p in pieces[1:]]
+
+    def cat(name):
+        arrays = [getattr(p, name) for p in parts]
+        return None if arrays[0] is None else np.concatenate(arrays)
+
+    return Trajectory(cat("positions"), cat("times"), cat("drum_angle"), cat("rpm"),
+                      first.samples_per_revolution, first.radii, cat("velocities"),
+                      cat("spins"), first.scene if scene is None else scene, dict(first.meta))
+
+
 def parse_sample_slice(text: str, flag: str = "--samples") -> slice:
     """A slice of samples from ``START:STOP[:STEP]`` text (Python slice rules; any part may be
     empty, ``-1`` is the last sample), as the command line takes it.

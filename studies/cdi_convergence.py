@@ -25,7 +25,20 @@ windows of that length in the run are used, so short windows give many cases):
   CDI of a random half of the particle groups and of all of them, with a bias that falls as
   ``data^-a`` (``a`` from ``--exponent``, or fitted from the long runs as printed), give the
   limit ``raw - (cdi_half - raw) / (2^a - 1)``; its interval is +- 1.96 sd over resamples of
-  particle groups (each resample does the same extrapolation).
+  particle groups (each resample does the same extrapolation);
+* ``blocks``: raw, with the window's revolutions resampled instead (particle groups kept): the
+  spread of the bed's own history;
+* ``sum``: raw, with the variances of ``bootstrap`` and ``blocks`` added (both sources);
+* ``twoway`` and ``twoway_extrapolated``: raw and extrapolated, with particle groups *and*
+  revolutions resampled together (the pigeonhole bootstrap, known to overstate the variance);
+* ``extrapolated_sum``: extrapolated, with the variances over groups and over revolutions
+  added;
+* ``components`` and ``extrapolated_components``: the variance over groups plus that over
+  revolutions minus that over (group, revolution) cells resampled one by one, which counts
+  the cells' own noise once instead of twice (at least the larger one-way variance).
+
+The exponent of the finite-data bias is fitted per run from the CDI of all revolutions with
+1/8 .. all of the particle groups (``CDI(f) = c + b f^-a``) and printed.
 
 Calibration: the long-run CDI of a seed is its ``raw`` CDI over all ``--revolutions``
 (and, separately, its extrapolated one). For every window of every seed, an estimator's interval
@@ -54,7 +67,9 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 from numba import njit  # noqa: E402
 
-ESTIMATORS = ("raw", "posterior", "resolved", "bootstrap", "extrapolated")
+ESTIMATORS = ("raw", "posterior", "resolved", "bootstrap", "blocks", "sum", "twoway",
+              "components", "extrapolated", "extrapolated_sum", "twoway_extrapolated",
+              "extrapolated_components")
 
 
 def int_list(text: str) -> list[int]:
@@ -150,35 +165,71 @@ def _cdi(C) -> float:
     return cdi(_P(C))
 
 
-def estimates(Cg: np.ndarray, spr: int, grid, args, rng) -> dict:
-    """Every estimator on one window: ``Cg`` (G, n, n) counts per particle group."""
+def _batch_cdi(stack: np.ndarray) -> np.ndarray:
+    from drumctl.markov.resampling import _cdis
+
+    return _cdis(np.asarray(stack, dtype=float))
+
+
+def _extrapolate(Cs: np.ndarray, args, rng) -> float:
+    """The extrapolated CDI of counts per particle group ``Cs`` (G, n, n)."""
+    G = Cs.shape[0]
+    picks = np.stack([rng.permutation(G)[:G // 2] for _ in range(args.halves)])
+    full = _batch_cdi(Cs.sum(axis=0)[None])[0]
+    half = _batch_cdi(Cs[picks].sum(axis=1)).mean()
+    return full - (half - full) / ((G / (G // 2)) ** args.exponent - 1.0)
+
+
+def estimates(Cgb: np.ndarray, spr: int, grid, args, rng) -> dict:
+    """Every estimator on one window: ``Cgb`` (G, N, n, n) counts per particle group and
+    revolution of the window."""
     from drumctl.markov import estimate_from_counts
 
-    G = Cg.shape[0]
-    C = Cg.sum(axis=0)
-    raw = _cdi(C)
-    model = estimate_from_counts(C, lag=spr, samples_per_revolution=spr, grid=grid)
+    G, N = Cgb.shape[:2]
+    Cg = Cgb.sum(axis=1)
+    raw = _batch_cdi(Cg.sum(axis=0)[None])[0]
+    model = estimate_from_counts(Cg.sum(axis=0), lag=spr, samples_per_revolution=spr,
+                                 grid=grid)
     post = model.cdi_summary(n=args.posterior, rng=rng)
-    half = G // 2
-
-    def extrapolate(Cs):
-        full = _cdi(Cs.sum(axis=0))
-        halves = [_cdi(Cs[rng.permutation(G)[:half]].sum(axis=0)) for _ in range(args.halves)]
-        return full - (np.mean(halves) - full) / (2.0 ** args.exponent - 1.0)
-
-    ext = extrapolate(Cg)
-    boot_raw, boot_ext = [], []
+    ext = _extrapolate(Cg, args, rng)
+    draws = {f"{k}_{e}": [] for k in "gbtc" for e in ("raw", "ext")}
     for _ in range(args.bootstrap):
-        pick = Cg[rng.integers(0, G, size=G)]
-        boot_raw.append(_cdi(pick.sum(axis=0)))
-        boot_ext.append(extrapolate(pick))
-    sd_raw, sd_ext = float(np.std(boot_raw, ddof=1)), float(np.std(boot_ext, ddof=1))
+        by_group = Cg[rng.integers(0, G, size=G)]
+        # revolutions resampled, particle groups kept (the spread of the bed's history)
+        by_block = Cgb[:, rng.integers(0, N, size=N)].sum(axis=1)
+        # both at once (the pigeonhole bootstrap)
+        both = by_block[rng.integers(0, G, size=G)]
+        # (group, revolution) cells resampled one by one, as if all were independent
+        flat = Cgb.reshape(G * N, *Cgb.shape[2:])
+        cells = flat[rng.integers(0, G * N, size=G * N)].reshape(Cgb.shape).sum(axis=1)
+        for key, Cs in (("g", by_group), ("b", by_block), ("t", both), ("c", cells)):
+            draws[f"{key}_raw"].append(_batch_cdi(Cs.sum(axis=0)[None])[0])
+            draws[f"{key}_ext"].append(_extrapolate(Cs, args, rng))
+    sd = {k: float(np.std(v, ddof=1)) for k, v in draws.items()}
+
+    def components(kind):
+        # var over groups + var over revolutions - var over independent cells: each source
+        # once (the cells' own noise is in both one-way variances)
+        v_g, v_b = sd[f"g_{kind}"] ** 2, sd[f"b_{kind}"] ** 2
+        return max(v_g + v_b - sd[f"c_{kind}"] ** 2, v_g, v_b)
+
+    def band(value, var):
+        h = 1.96 * math.sqrt(var)
+        return (value, value - h, value + h)
+
     return {
         "raw": (raw, math.nan, math.nan),
         "posterior": (post.corrected, post.corrected_low, post.corrected_high),
         "resolved": (post.resolved, post.resolved_low, post.resolved_high),
-        "bootstrap": (raw, raw - 1.96 * sd_raw, raw + 1.96 * sd_raw),
-        "extrapolated": (ext, ext - 1.96 * sd_ext, ext + 1.96 * sd_ext),
+        "bootstrap": band(raw, sd["g_raw"] ** 2),
+        "blocks": band(raw, sd["b_raw"] ** 2),
+        "sum": band(raw, sd["g_raw"] ** 2 + sd["b_raw"] ** 2),
+        "twoway": band(raw, sd["t_raw"] ** 2),
+        "components": band(raw, components("raw")),
+        "extrapolated": band(ext, sd["g_ext"] ** 2),
+        "extrapolated_sum": band(ext, sd["g_ext"] ** 2 + sd["b_ext"] ** 2),
+        "twoway_extrapolated": band(ext, sd["t_ext"] ** 2),
+        "extrapolated_components": band(ext, components("ext")),
     }
 
 
@@ -191,19 +242,21 @@ def main(argv=None) -> int:
     ap.add_argument("--warmup", type=int, default=2)
     ap.add_argument("--time-step-fraction", type=float, default=None,
                     help="of the Rayleigh step (default: the scene's own time step)")
-    ap.add_argument("--windows", type=int_list, default=[1, 2, 5, 10, 20, 50],
+    ap.add_argument("--windows", type=int_list, default=[5, 10, 20, 50],
                     help="window lengths N in learning revolutions")
     ap.add_argument("--particles", type=int_list, default=[250, 500, 1000, 2000],
                     help="particles kept for the CDI against particles (20 revolutions)")
     ap.add_argument("--groups", type=int, default=40, help="particle groups for resampling")
-    ap.add_argument("--bootstrap", type=int, default=100, help="resamples per interval")
-    ap.add_argument("--halves", type=int, default=8, help="random halves per extrapolation")
+    ap.add_argument("--bootstrap", type=int, default=40, help="resamples per interval")
+    ap.add_argument("--halves", type=int, default=2, help="random halves per extrapolation")
     ap.add_argument("--exponent", type=float, default=0.5,
                     help="the bias falls as data^-exponent (extrapolated estimator)")
     ap.add_argument("--posterior", type=int, default=100, help="posterior samples per CDI")
     ap.add_argument("--max-windows", type=int, default=10, help="windows per length and run")
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     ap.add_argument("--seed", type=int, default=0, help="seed of the resampling")
+    ap.add_argument("--analyse-only", action="store_true",
+                    help="no DEM: analyse the runs already in --out/runs")
     args = ap.parse_args(argv)
     out = args.out
     (out / "runs").mkdir(parents=True, exist_ok=True)
@@ -214,41 +267,20 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     ctx = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(max_workers=args.workers, mp_context=ctx) as pool:
-        runs = dict(zip([(t[1], t[2]) for t in tasks], pool.map(_run, tasks)))
-    t_dem = time.perf_counter() - t0
-    rng = np.random.default_rng(args.seed)
+        if args.analyse_only:
+            tasks = [t for t in tasks if _run_path(out, t[1], t[2], args).exists()]
+            runs = {(t[1], t[2]): (str(_run_path(out, t[1], t[2], args)), 0.0) for t in tasks}
+        else:
+            runs = dict(zip([(t[1], t[2]) for t in tasks], pool.map(_run, tasks)))
+        t_dem = time.perf_counter() - t0
+        done = list(pool.map(_analyse, [(runs[(t[1], t[2])][0], t[1], t[2], args)
+                                        for t in tasks]))
     report = {"speeds": {}, "args": {k: v for k, v in vars(args).items() if k != "out"},
               "dem_wall_time": t_dem}
     for rpm in args.speeds:
-        per_seed = {}
-        for s in seeds:
-            Cgb, grid = group_block_counts(runs[(rpm, s)][0], args.groups, rng)
-            spr = 10
-            B = Cgb.shape[1]
-            long_raw = _cdi(Cgb.sum(axis=(0, 1)))
-            long_est = estimates(Cgb.sum(axis=1), spr, grid, args, rng)
-            windows = {}
-            for N in args.windows:
-                if N > B:
-                    continue
-                starts = list(range(0, B - N + 1, N))[:args.max_windows]
-                windows[N] = [estimates(Cgb[:, b:b + N].sum(axis=1), spr, grid, args, rng)
-                              for b in starts]
-            against_particles = {}
-            for n_keep in args.particles:
-                g_keep = max(1, round(args.groups * n_keep / 2000))
-                N = min(20, B)
-                against_particles[n_keep] = [
-                    _cdi(Cgb[rng.permutation(args.groups)[:g_keep], :N].sum(axis=(0, 1)))
-                    for _ in range(5)]
-            per_seed[s] = {"long_raw": long_raw, "long_extrapolated": long_est["extrapolated"][0],
-                           "long": long_est, "windows": windows,
-                           "against_particles": against_particles,
-                           "per_revolution_revs": _grid_revs(B),
-                           "per_revolution_raw": [_cdi(Cgb[:, :k].sum(axis=(0, 1)))
-                                                  for k in _grid_revs(B)]}
-            print(f"{rpm:g} rpm seed {s}: long-run raw CDI {long_raw:.3f}, extrapolated "
-                  f"{long_est['extrapolated'][0]:.3f}", flush=True)
+        per_seed = {s: d for r, s, d in done if r == rpm}
+        if len(per_seed) < 2:
+            continue
         report["speeds"][rpm] = {"seeds": per_seed, "coverage": _coverage(per_seed, args)}
         _print_coverage(rpm, report["speeds"][rpm]["coverage"])
     from drumctl.store import atomic_write_text
@@ -258,6 +290,56 @@ def main(argv=None) -> int:
     _plot(report, args, out / "cdi_convergence.png")
     print(f"DEM wall time {t_dem:.0f} s; total {time.perf_counter() - t0:.0f} s")
     return 0
+
+
+def _analyse(task):
+    """Every estimate of one run: (rpm, seed, results)."""
+    path, rpm, seed, args = task
+    rng = np.random.default_rng([args.seed, seed, int(rpm)])
+    Cgb, grid = group_block_counts(path, args.groups, rng)
+    spr = 10
+    B = Cgb.shape[1]
+    long_raw = _cdi(Cgb.sum(axis=(0, 1)))
+    long_est = estimates(Cgb, spr, grid, args, rng)
+    windows = {}
+    for N in args.windows:
+        if N > B:
+            continue
+        starts = list(range(0, B - N + 1, N))[:args.max_windows]
+        windows[N] = [estimates(Cgb[:, b:b + N], spr, grid, args, rng) for b in starts]
+    against_particles = {}
+    for n_keep in args.particles:
+        g_keep = max(1, round(args.groups * n_keep / 2000))
+        N = min(20, B)
+        against_particles[n_keep] = [
+            _cdi(Cgb[rng.permutation(args.groups)[:g_keep], :N].sum(axis=(0, 1)))
+            for _ in range(5)]
+    fracs, curve, a_fit = _data_curve(Cgb, rng)
+    print(f"{rpm:g} rpm seed {seed}: long-run raw CDI {long_raw:.3f}, extrapolated "
+          f"{long_est['extrapolated'][0]:.3f}; bias exponent fitted {a_fit:.2f}", flush=True)
+    return rpm, seed, {
+        "data_fractions": fracs, "data_curve": curve, "bias_exponent": a_fit,
+        "long_raw": long_raw, "long_extrapolated": long_est["extrapolated"][0],
+        "long": long_est, "windows": windows, "against_particles": against_particles,
+        "per_revolution_revs": _grid_revs(B),
+        "per_revolution_raw": [_cdi(Cgb[:, :k].sum(axis=(0, 1))) for k in _grid_revs(B)]}
+
+
+def _data_curve(Cgb: np.ndarray, rng, picks: int = 4):
+    """CDI of all revolutions with a fraction f of the particle groups, and the exponent ``a``
+    of ``CDI(f) = c + b f^-a`` fitted to it (least squares in c, b for each a of a grid)."""
+    G = Cgb.shape[0]
+    Cg = Cgb.sum(axis=1)
+    fracs = [1 / 8, 1 / 4, 1 / 2, 1.0]
+    curve = [float(np.mean([_cdi(Cg[rng.permutation(G)[:max(1, round(f * G))]].sum(axis=0))
+                            for _ in range(picks if f < 1 else 1)])) for f in fracs]
+    f, y = np.array(fracs), np.array(curve)
+    best = (math.inf, math.nan)
+    for a in np.linspace(0.1, 2.0, 39):
+        X = np.column_stack([np.ones_like(f), f ** -a])
+        res = y - X @ np.linalg.lstsq(X, y, rcond=None)[0]
+        best = min(best, (float(res @ res), float(a)))
+    return fracs, curve, best[1]
 
 
 def _grid_revs(B: int) -> list[int]:

@@ -336,6 +336,10 @@ def test_sweep_command_checks_its_flags_before_it_starts(tmp_path, capsys):
         (["--rpm-list", "60", "--revolutions", "0"], "--revolutions = 0 is not allowed"),
         (["--rpm-list", "60", "--grid", "hex:3"], "--grid 'hex:3' is not understood"),
         (["--rpm-list", "-5"], "--rpm/--rpm-list: -5 rpm is not allowed"),
+        (["--rpm-list", "60", "--cdi-halfwidth=-2%"], "--cdi-halfwidth '-2%' is not allowed"),
+        (["--rpm-list", "60", "--max-revolutions", "9"], "give --cdi-halfwidth too"),
+        (["--rpm-list", "60", "--cdi-halfwidth", "0.2", "--max-revolutions", "2"],
+         "--max-revolutions = 2 is not allowed: it must be >= the 4 learning"),
     ):
         assert main(base + extra) == 1
         err = capsys.readouterr().err
@@ -384,3 +388,44 @@ def test_a_sweep_with_settling_records_what_it_added(tmp_path):
     assert plain[0].key != job.key
     with pytest.raises(ValidationError, match="settle_revolutions needs velocities"):
         plan(scene, [90.0], out, velocities=False, settle_revolutions=2)
+
+
+def test_a_sweep_learns_until_the_cdi_is_known_or_stops_at_the_cap_and_says_so(tmp_path):
+    from drumctl.markov.resampling import cdi_target_met, parse_cdi_target
+
+    scene = tiny_scene().updated(run={"revolutions": 2})
+    lines = []
+    # a target no run of this size meets: learning goes on to the cap, a segment at a time
+    out = tmp_path / "cap"
+    result = run_sweep(scene, [90.0], out, segment_revolutions=2, step_revolutions=0,
+                       cdi_target="1e-6", max_revolutions=5, workers=1, progress=False,
+                       log=lines.append)
+    job = result.jobs[0]
+    assert job.summary["learning_revolutions"] == 5
+    assert sorted(p.name for p in (out / "jobs" / job.key).glob("seg_*[0-9].h5")) == [
+        "seg_000.h5", "seg_001.h5", "seg_002.h5"]  # 2 + 2 + the last 1 up to the cap
+    assert job.summary["cdi_target_met"] is False
+    model = TransitionModel.read(job.result_path)
+    assert model.meta["n_samples"] == 5 * scene.run.samples_per_revolution + 1
+    warning = next(line for line in lines if line.startswith("warning: at 90 rpm the CDI"))
+    assert f"+- {job.summary['cdi_halfwidth']:.3f} after the cap of 5" in warning
+    assert "target was +- 1e-06" in warning
+    # a target any run meets: the scene's revolutions only, no warning
+    lines.clear()
+    easy = run_sweep(scene, [90.0], tmp_path / "easy", segment_revolutions=2,
+                     step_revolutions=0, cdi_target="1000%", workers=1, progress=False,
+                     log=lines.append).jobs[0]
+    assert easy.summary["learning_revolutions"] == 2 and easy.summary["cdi_target_met"]
+    assert not any(line.startswith("warning") for line in lines)
+    # the target is part of the job: another key than the same sweep without it
+    assert plan(scene, [90.0], out, step_revolutions=0)[0].key != job.key
+    assert cdi_target_met(0.5, 10.0, "5%") and not cdi_target_met(0.51, 10.0, "5%")
+    assert cdi_target_met(0.3, 1.0, "0.3") and not cdi_target_met(0.31, 1.0, "0.3")
+    assert parse_cdi_target(" 5% ") == "5%" and parse_cdi_target(0.25) == "0.25"
+    for bad in ("0", "-1%", "wide", "nan"):
+        with pytest.raises(ValidationError, match=f"cdi target = '{bad}' is not allowed"):
+            parse_cdi_target(bad)
+    with pytest.raises(ValidationError, match="max_revolutions = 1 is not allowed"):
+        plan(scene, [90.0], out, cdi_target="0.1", max_revolutions=1)
+    with pytest.raises(ValidationError, match="give cdi_target too"):
+        plan(scene, [90.0], out, max_revolutions=10)

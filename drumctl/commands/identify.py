@@ -56,7 +56,8 @@ def register(sub) -> None:
     a.add_argument("--level", type=float, default=0.95, help="credible level (default 0.95)")
     a.add_argument("--samples", type=int, default=1000,
                    help="posterior samples for the intervals (default 1000)")
-    a.add_argument("--seed", type=int, default=0, help="seed of the posterior samples")
+    a.add_argument("--seed", type=int, default=0,
+                   help="seed of the resamples and posterior samples")
     a.add_argument("--plots", metavar="DIR", type=Path, default=None,
                    help="write u1 map, eigenvalues and P heat map as PNG files here")
     add_force(a)
@@ -122,12 +123,9 @@ def _estimate(args) -> int:
 
 
 def _with_rpm(model, rpm):
-    from drumctl.markov import TransitionModel
+    from dataclasses import replace
 
-    return TransitionModel(model.P, model.counts, model.visited, model.lag,
-                           model.samples_per_revolution, rpm, model.grid, model.scene,
-                           model.mode, model.effective_counts, model.count_correction,
-                           model.prior, dict(model.meta))
+    return replace(model, rpm=rpm, meta=dict(model.meta))
 
 
 def _analyze(args) -> int:
@@ -156,16 +154,20 @@ def _analyze(args) -> int:
     print(f"{'#':>3} {'r':>9} {'omega':>9} {'condition':>10}")
     for i in range(k):
         print(f"{i + 1:>3} {m.r[i]:9.5f} {m.omega[i]:9.5f} {m.condition[i]:10.3g}")
-    summary = model.cdi_summary(args.level, args.samples, args.seed)
     pct = f"{100 * args.level:g}%"
-    print(f"\nCDI = {summary.value:.4f}  (posterior {pct} credible interval {summary.low:.4f} "
-          f".. {summary.high:.4f}, median {summary.median:.4f}, {args.samples} samples)")
-    print(f"  finite-data bias ~ {summary.bias:+.4f}: bias-corrected CDI = "
-          f"{summary.corrected:.4f} ({pct} {summary.corrected_low:.4f} .. "
-          f"{summary.corrected_high:.4f}); sampling noise inflates the CDI, see the docs")
-    print(f"  resolved CDI (modes with r > noise radius {summary.noise_radius:.3g}) = "
-          f"{summary.resolved:.4f} ({pct} {summary.resolved_low:.4f} .. "
-          f"{summary.resolved_high:.4f})")
+    if model.unit_counts is not None:
+        est = model.cdi_estimate(args.level, rng=args.seed)
+        print(f"\nCDI = {est.value:.4f} +- {est.halfwidth:.4f}  ({pct} interval {est.low:.4f} "
+              f".. {est.high:.4f}: finite-data bias removed, particles and revolutions "
+              f"resampled {est.n_resamples} times)")
+    else:
+        print(f"\nCDI (eq. 19 of the estimated P) = {model.cdi:.4f}: this model carries no "
+              "unit counts, so there is no headline interval (identify it again from its "
+              "trajectory)")
+    summary = model.cdi_summary(args.level, args.samples, args.seed)
+    print(f"  other estimators: eq. 19 of the estimated P {summary.value:.4f} (bias included); "
+          f"posterior {pct} {summary.low:.4f} .. {summary.high:.4f}; resolved modes "
+          f"(r > {summary.noise_radius:.3g}) {summary.resolved:.4f}")
     sigma, U = model.spatial
     s_lo, s_hi = model.credible_interval(lambda p: an.singular_values(p)[0], args.level,
                                          min(args.samples, 300), args.seed)

@@ -37,6 +37,15 @@ def register(sub) -> None:
                         "--schedule)")
     p.add_argument("--samples-per-revolution", type=int, default=None, dest="spr",
                    help="samples per revolution (default: the scene's)")
+    p.add_argument("--cdi-halfwidth", default=None, metavar="WIDTH",
+                   help="go on learning until the CDI (88-cell grid) is known this well: the "
+                        "half-width of its 95 %% interval (0.3) or a share of the CDI (5%%); "
+                        "--revolutions first, then --segment more at a time up to "
+                        "--max-revolutions")
+    p.add_argument("--max-revolutions", type=int, default=None, metavar="REVS",
+                   help="with --cdi-halfwidth: most learning revolutions (default 100)")
+    p.add_argument("--segment", type=int, default=5, metavar="REVS",
+                   help="with --cdi-halfwidth: revolutions added at a time (default 5)")
     p.add_argument("--velocities", action="store_true", help="also store velocities")
     p.add_argument("--spins", action="store_true", help="also store angular velocities")
     p.add_argument("--bed", type=Path, default=None,
@@ -83,6 +92,7 @@ def _simulate(args) -> int:
                                   "sampled")
     if args.ramp_time != 0.0 and schedule is None:
         raise ValidationError("--ramp-time needs --schedule")
+    cap = _check_cdi_target(args, scene, schedule)
     scene.check_sampling(scene.run.rpm if args.rpm is None else args.rpm, args.spr,
                          rpm_name="--rpm" if args.rpm is not None else "[run] rpm",
                          spr_name="--samples-per-revolution" if args.spr is not None
@@ -101,8 +111,11 @@ def _simulate(args) -> int:
         traj, final = run(scene, bed=bed, rpm=args.rpm, schedule=schedule,
                           ramp_time=args.ramp_time, revolutions=args.revolutions,
                           warmup_revolutions=args.warmup, samples_per_revolution=args.spr,
-                          output=args.output, velocities=args.velocities, spins=args.spins,
-                          progress=not args.quiet, return_bed=True, threads=args.threads)
+                          output=None if cap else args.output, velocities=args.velocities,
+                          spins=args.spins, progress=not args.quiet, return_bed=True,
+                          threads=args.threads)
+        if cap:
+            traj, final = _learn_until_known(args, scene, traj, final, cap)
     except SimulationError as exc:
         if exc.checkpoint is not None:
             ckpt = args.output.with_suffix(".checkpoint.h5")
@@ -120,6 +133,69 @@ def _simulate(args) -> int:
           f"{traj.times[-1]:.3f} s simulated, {rate / 1e6:.2f} M particle-steps/s) to "
           f"{args.output}")
     return 0
+
+
+def _check_cdi_target(args, scene, schedule) -> int:
+    """The cap on learning revolutions with --cdi-halfwidth (0 without it)."""
+    from drumctl.markov.resampling import parse_cdi_target
+
+    if args.cdi_halfwidth is None:
+        if args.max_revolutions is not None:
+            raise ValidationError("--max-revolutions caps learning towards --cdi-halfwidth: "
+                                  "give --cdi-halfwidth too")
+        return 0
+    if schedule is not None:
+        raise ValidationError("--cdi-halfwidth learns at one speed: leave out --schedule")
+    try:
+        parse_cdi_target(args.cdi_halfwidth)
+    except ValidationError as exc:
+        raise ValidationError(str(exc).replace("cdi target =", "--cdi-halfwidth")) from None
+    if args.segment < 1:
+        raise ValidationError(f"--segment = {args.segment} is not allowed: it must be >= 1")
+    first = scene.run.revolutions if args.revolutions is None else args.revolutions
+    cap = 100 if args.max_revolutions is None else args.max_revolutions
+    if cap < first:
+        raise ValidationError(f"--max-revolutions = {cap} is not allowed: it must be >= the "
+                              f"{first} learning revolutions (--revolutions) run first")
+    return cap
+
+
+def _learn_until_known(args, scene, traj, bed, cap: int):
+    """More learning revolutions, ``--segment`` at a time, until the headline CDI meets the
+    target or ``cap`` revolutions are learnt; writes the joined trajectory to ``--output``."""
+    from drumctl.cells import CellGrid
+    from drumctl.dem import run
+    from drumctl.markov import estimate_from_trajectory
+    from drumctl.markov.resampling import cdi_target_met, parse_cdi_target
+    from drumctl.trajectory import join
+
+    target = parse_cdi_target(args.cdi_halfwidth)
+    grid = CellGrid.paper(scene.drum.diameter)
+    pieces = [traj]
+    while True:
+        whole = join(pieces)
+        est = estimate_from_trajectory(whole, grid, drop_outside=True).cdi_estimate()
+        learnt = round(whole.n_revolutions)
+        met = cdi_target_met(est.halfwidth, est.value, target)
+        if met or learnt >= cap:
+            break
+        more = min(args.segment, cap - learnt)
+        print(f"CDI {est.value:.3f} +- {est.halfwidth:.3f} after {learnt} revolutions: "
+              f"{more} more")
+        piece, bed = run(scene, bed=bed, rpm=args.rpm, warmup_revolutions=0, revolutions=more,
+                         samples_per_revolution=args.spr, velocities=args.velocities,
+                         spins=args.spins, progress=not args.quiet, return_bed=True,
+                         threads=args.threads)
+        pieces.append(piece)
+    whole.write(args.output)
+    want = f"{target} of the CDI" if target.endswith("%") else f"+- {target}"
+    if met:
+        print(f"CDI {est.value:.3f} +- {est.halfwidth:.3f} after {learnt} learning revolutions "
+              f"(target {want} met)")
+    else:
+        print(f"warning: the CDI is {est.value:.3f} +- {est.halfwidth:.3f} after the cap of "
+              f"{learnt} learning revolutions; the target was {want}")
+    return whole, bed
 
 
 def read_schedule(text: str):

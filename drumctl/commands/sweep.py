@@ -39,6 +39,14 @@ def register(sub) -> None:
                    help="add up to N warm-up revolutions, one at a time, until the bed has "
                         "settled (the share turning with the wall stops changing), so that a "
                         "bed still locking into centrifuging stays out of P (default 0)")
+    p.add_argument("--cdi-halfwidth", default=None, metavar="WIDTH",
+                   help="learn until the CDI is known this well: the half-width of its 95 %% "
+                        "interval (0.3) or a share of the CDI (5%%); learning goes on a "
+                        "segment at a time after --revolutions, up to --max-revolutions")
+    p.add_argument("--max-revolutions", type=int, default=None, metavar="REVS",
+                   help="with --cdi-halfwidth: most learning revolutions per speed "
+                        "(default: 100); a speed that reaches it warns how wide its interval "
+                        "still is")
     p.add_argument("--grid", default="paper", help="cell grid: paper (88 cells) or "
                    "polar:RINGSxSECTORS (default: paper)")
     p.add_argument("--segment", type=int, default=5, metavar="REVS",
@@ -104,6 +112,20 @@ def _sweep(args) -> int:
     if steps < 0:
         raise ValidationError(f"--step-revolutions {steps}: an integer >= 1 is required "
                               "(--no-steps for none)")
+    from drumctl.markov.resampling import parse_cdi_target
+    from drumctl.sweep import MAX_REVOLUTIONS
+
+    if args.max_revolutions is not None and args.cdi_halfwidth is None:
+        raise ValidationError("--max-revolutions caps learning towards --cdi-halfwidth: give "
+                              "--cdi-halfwidth too")
+    if args.cdi_halfwidth is not None:
+        with flag_names(**{"cdi target": "--cdi-halfwidth"}):
+            parse_cdi_target(args.cdi_halfwidth)
+        cap = MAX_REVOLUTIONS if args.max_revolutions is None else args.max_revolutions
+        if cap < scene.run.revolutions:
+            raise ValidationError(f"--max-revolutions = {cap} is not allowed: it must be >= "
+                                  f"the {scene.run.revolutions} learning revolutions "
+                                  "(--revolutions) every speed runs first")
     speeds = _speeds(args)
     check_speeds(scene, speeds, "--rpm/--rpm-list")
     with flag_names(grid="--grid"):
@@ -112,6 +134,7 @@ def _sweep(args) -> int:
     result = run_sweep(scene, speeds, args.output, grid=args.grid,
                        segment_revolutions=args.segment, velocities=args.velocities,
                        step_revolutions=steps, settle_revolutions=args.settle,
+                       cdi_target=args.cdi_halfwidth, max_revolutions=args.max_revolutions,
                        workers=args.workers, dask=args.dask or args.scheduler,
                        progress=not args.no_progress)
     print()

@@ -77,14 +77,15 @@ from drumctl.markov.pooling import (
     with_transients,
 )
 from drumctl.markov.posterior import CDISummary, Posterior
+from drumctl.markov.resampling import CDIEstimate, cdi_estimate, unit_counts
 from drumctl.stochastic import check_stochastic
 
 __all__ = [
-    "CDISummary", "CKResult", "COUNT_CORRECTIONS", "KIND", "MODES", "Posterior",
-    "TransitionModel", "cell_distributions", "chapman_kolmogorov", "check_stochastic",
-    "constant_rpm", "count_transitions", "effective_counts", "estimate", "estimate_from_counts",
-    "estimate_from_trajectory", "fill_trap_columns", "lag_in_samples", "occupancy", "paper_eq8",
-    "parse_lag", "pool_counts_by_speed", "pool_startups", "pool_steps", "pool_transients",
-    "start_samples", "startup_counts", "step_counts", "visited_cells", "with_startup_runs",
-    "with_step_runs", "with_transients",
+    "CDIEstimate", "CDISummary", "CKResult", "COUNT_CORRECTIONS", "KIND", "MODES", "Posterior",
+    "TransitionModel", "cdi_estimate", "cell_distributions", "chapman_kolmogorov",
+    "check_stochastic", "constant_rpm", "count_transitions", "effective_counts", "estimate",
+    "estimate_from_counts", "estimate_from_trajectory", "fill_trap_columns", "lag_in_samples",
+    "occupancy", "paper_eq8", "parse_lag", "pool_counts_by_speed", "pool_startups", "pool_steps",
+    "pool_transients", "start_samples", "startup_counts", "step_counts", "unit_counts",
+    "visited_cells", "with_startup_runs", "with_step_runs", "with_transients",
 ]

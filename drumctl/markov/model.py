@@ -30,6 +30,8 @@ from drumctl.markov.counting import (
     visited_cells,
 )
 from drumctl.markov.posterior import CDISummary, Posterior
+from drumctl.markov.resampling import RESAMPLES, CDIEstimate, cdi_estimate, check_unit_counts
+from drumctl.markov.resampling import unit_counts as split_counts
 from drumctl.scene import read_scene
 from drumctl.stochastic import check_stochastic, counts_to_P
 from drumctl.store import atomic_h5, attr_text, open_h5, read_meta
@@ -73,6 +75,10 @@ class TransitionModel:
         Dirichlet pseudo-count added to every entry of the observed support.
     meta : dict
         Free-form scalars (stored as attributes).
+    unit_counts : ndarray, shape (groups, blocks, n, n), or None
+        The counts split by particle group and revolution block
+        (:func:`drumctl.markov.unit_counts`; they sum to ``counts``), behind the headline CDI
+        (:meth:`cdi_estimate`). None for a model built from bare counts.
     """
 
     P: np.ndarray
@@ -88,6 +94,7 @@ class TransitionModel:
     count_correction: str = "lag"
     prior: float = 0.0
     meta: dict = field(default_factory=dict)
+    unit_counts: np.ndarray | None = None
 
     def __post_init__(self):
         P = np.array(self.P, dtype=float)
@@ -133,6 +140,14 @@ class TransitionModel:
         object.__setattr__(self, "prior", prior)
         if self.grid is not None and getattr(self.grid, "n_cells", n) != n:
             raise ValidationError(f"grid has {self.grid.n_cells} cells but P has {n} states")
+        if self.unit_counts is not None:
+            U = check_unit_counts(self.unit_counts, n)
+            U = np.array(U, dtype=np.int32 if U.max(initial=0) < 2**31 else np.int64)
+            if not np.array_equal(U.sum(axis=(0, 1)), C):
+                raise ValidationError("unit_counts do not sum to counts: they must split the "
+                                      "same transitions by particle group and revolution block")
+            U.setflags(write=False)
+            object.__setattr__(self, "unit_counts", U)
 
     # ------------------------------------------------------------------ shape and units
     @property
@@ -237,6 +252,30 @@ class TransitionModel:
         """
         return self.posterior.cdi_summary(level, n, rng)
 
+    def cdi_estimate(self, level: float = 0.95, n: int = RESAMPLES, rng=0) -> CDIEstimate:
+        """The headline CDI with its interval (:func:`drumctl.markov.cdi_estimate`).
+
+        Parameters
+        ----------
+        level, n, rng
+            As in :func:`drumctl.markov.cdi_estimate` (the same arguments give the same
+            figures; they are computed once).
+
+        Raises
+        ------
+        ValidationError
+            If the model has no :attr:`unit_counts` (it was built from bare counts).
+        """
+        if self.unit_counts is None:
+            raise ValidationError("this model carries no unit counts (it was built from bare "
+                                  "counts, or by a drumctl before 0.9): identify it from a "
+                                  "trajectory (drumctl identify) for the headline CDI")
+        key = (float(level), int(n), rng if isinstance(rng, int) else id(rng))
+        cache = self.__dict__.setdefault("_cdi_estimates", {})
+        if key not in cache:
+            cache[key] = cdi_estimate(self.unit_counts, level=level, n=n, rng=rng)
+        return cache[key]
+
     @property
     def active(self) -> np.ndarray:
         """Indices of cells with a counted transition in or out (:attr:`Posterior.active`)."""
@@ -291,6 +330,9 @@ class TransitionModel:
                 fh.attrs[f"meta_{key}"] = value
             if self.grid is not None:
                 self.grid.to_h5(fh.create_group("grid"))
+            if self.unit_counts is not None:
+                fh.create_dataset("unit_counts", data=self.unit_counts, compression="gzip",
+                                  shuffle=True)
         return Path(path)
 
     @classmethod
@@ -320,8 +362,9 @@ class TransitionModel:
             grid = CellGrid.from_h5(fh["grid"]) if "grid" in fh else None
             meta = read_meta(fh)
             scene = read_scene(fh)
+            units = fh["unit_counts"][()] if "unit_counts" in fh else None
         return cls(P, counts, visited, lag, spr, None if math.isnan(rpm) else rpm, grid, scene,
-                   mode, eff, corr, prior, meta)
+                   mode, eff, corr, prior, meta, units)
 
 
 def effective_counts(counts, lag: int, mode: str, correction: str = "lag") -> np.ndarray:
@@ -349,7 +392,7 @@ def effective_counts(counts, lag: int, mode: str, correction: str = "lag") -> np
 def estimate_from_counts(counts, *, lag: int, samples_per_revolution: int, rpm=None, grid=None,
                          scene=None, mode: str = "sliding", visited=None,
                          effective_counts=None, count_correction: str = "lag",
-                         prior: float = 0.0, meta=None) -> TransitionModel:
+                         prior: float = 0.0, meta=None, unit_counts=None) -> TransitionModel:
     """Build a :class:`TransitionModel` from counts ``C[to, from]`` (paper eq. 8).
 
     ``visited`` defaults to cells with any counted transition in or out.
@@ -376,6 +419,9 @@ def estimate_from_counts(counts, *, lag: int, samples_per_revolution: int, rpm=N
         Dirichlet pseudo-count on the observed support.
     meta : dict, optional
         Scalars stored with the model.
+    unit_counts : array_like, shape (groups, blocks, n, n), optional
+        The same counts split by particle group and revolution block (see
+        :class:`TransitionModel`).
     """
     C = np.asarray(counts)
     if C.ndim != 2 or C.shape[0] != C.shape[1] or C.shape[0] < 1:
@@ -387,7 +433,7 @@ def estimate_from_counts(counts, *, lag: int, samples_per_revolution: int, rpm=N
         visited = (C.sum(axis=0) > 0) | (C.sum(axis=1) > 0)
     return TransitionModel(counts_to_P(C), C, visited, lag, samples_per_revolution,
                            rpm, grid, scene, mode, effective_counts, count_correction, prior,
-                           dict(meta or {}))
+                           dict(meta or {}), unit_counts)
 
 
 def estimate(cell_traj, lag: int, *, rpm=None, scene=None, grid=None, mode: str = "sliding",
@@ -431,10 +477,13 @@ def estimate(cell_traj, lag: int, *, rpm=None, scene=None, grid=None, mode: str 
     if samples_per_revolution is None:
         samples_per_revolution = scene.run.samples_per_revolution if scene is not None else lag
     C = count_transitions(traj, lag, mode, start_mask, n)
+    units = split_counts(traj, lag, samples_per_revolution=samples_per_revolution, mode=mode,
+                         start_mask=start_mask, n_cells=n)
     return estimate_from_counts(C, lag=lag, samples_per_revolution=samples_per_revolution,
                                 rpm=rpm, grid=grid, scene=scene, mode=mode,
                                 visited=visited_cells(traj, n),
-                                count_correction=count_correction, prior=prior, meta=meta)
+                                count_correction=count_correction, prior=prior, meta=meta,
+                                unit_counts=units)
 
 
 def constant_rpm(rpm_per_sample) -> float | None:

@@ -125,14 +125,14 @@ def _fig4(models, path):
 
 
 def _regime_table(rows) -> str:
-    head = ("| rpm | Froude | paper | observed | CDI (eq. 19) | bias-corrected [95 %] | "
-            "resolved | sigma1 | max abs u1 | co-rotating | free flight | angle of repose (deg) |")
-    lines = [head, "|" + "---|" * 12]
+    head = ("| rpm | Froude | paper | observed | CDI [95 %] | eq. 19 | "
+            "sigma1 | max abs u1 | co-rotating | free flight | angle of repose (deg) |")
+    lines = [head, "|" + "---|" * 11]
     for r in rows:
         lines.append(
             f"| {r['rpm']:g} | {r['froude']:.2f} | {r['paper']} | {r['observed']} | "
-            f"{r['cdi']:.2f} | {r['cdi_corrected']:.2f} [{r['cdi_low']:.2f}, "
-            f"{r['cdi_high']:.2f}] | {r['cdi_resolved']:.2f} | {r['sigma1']:.3f} | "
+            f"{r['cdi']:.2f} [{r['cdi_low']:.2f}, {r['cdi_high']:.2f}] | {r['cdi_raw']:.2f} | "
+            f"{r['sigma1']:.3f} | "
             f"{r['u1_max_abs']:.3f} | {r['co_rotating']:.2f} | {r['free_flight']:.3f} | "
             f"{_num(r['angle_of_repose'])} |")
     return "\n".join(lines)

@@ -189,3 +189,35 @@ def test_simulate_schedule_bad_input_names_the_option(tmp_path, tiny, capsys):
         assert main(["simulate", str(scene_file), "-o", str(out), "--quiet"] + extra) == 1
         assert message in capsys.readouterr().err
         assert not out.exists()
+
+
+def test_simulate_learns_until_the_cdi_is_known_or_warns_at_the_cap(tmp_path, tiny, tiny_bed,
+                                                                    capsys):
+    scene_file = tiny.write_toml(tmp_path / "tiny.toml")
+    bed = str(tiny_bed.write(tmp_path / "bed.h5"))
+    base = ["simulate", str(scene_file), "--rpm", "90", "--warmup", "0",
+            "--samples-per-revolution", "3", "--bed", bed, "--quiet"]
+    out = tmp_path / "cap.h5"
+    assert main(base + ["--revolutions", "1", "--cdi-halfwidth", "1e-6", "--max-revolutions",
+                        "3", "--segment", "1", "-o", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "1 more" in text and "after the cap of 3 learning revolutions" in text
+    traj = Trajectory.read(out)
+    assert traj.n_samples == 3 * 3 + 1
+    # the same bed, three revolutions in one go: the same trajectory (the pieces join exactly)
+    whole = tmp_path / "whole.h5"
+    assert main(base + ["--revolutions", "3", "-o", str(whole)]) == 0
+    np.testing.assert_allclose(Trajectory.read(whole).positions, traj.positions, atol=1e-12)
+    # a target the first revolutions meet: nothing added
+    easy = tmp_path / "easy.h5"
+    assert main(base + ["--revolutions", "1", "--cdi-halfwidth", "1000%", "-o",
+                        str(easy)]) == 0
+    assert "target 1000% of the CDI met" in capsys.readouterr().out
+    assert Trajectory.read(easy).n_samples == 4
+    for extra, message in ((["--cdi-halfwidth", "0"], "--cdi-halfwidth '0' is not allowed"),
+                           (["--max-revolutions", "4"], "give --cdi-halfwidth too"),
+                           (["--cdi-halfwidth", "0.1", "--max-revolutions", "0"],
+                            "--max-revolutions = 0 is not allowed")):
+        assert main(base + ["--revolutions", "1", "-o", str(tmp_path / "x.h5")] + extra) == 1
+        assert message in capsys.readouterr().err
+    assert not (tmp_path / "x.h5").exists()

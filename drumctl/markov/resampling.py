@@ -1,0 +1,274 @@
+"""The headline CDI: one estimate and one interval, from resampling particles and revolutions.
+
+The transitions of a run are not independent: a particle's successive transitions overlap
+(sliding windows), and all particles of one revolution share the bed's motion in it (an
+avalanche, a surge of the shoulder). The natural independent units are therefore *particles*
+and *revolutions*. :func:`unit_counts` keeps the run's counts split by ``(particle group,
+revolution block)``; :func:`cdi_estimate` resamples groups and blocks together (a two-way
+bootstrap), so the interval holds the spread of the bed's own history as well as that of its
+particles.
+
+The estimate removes the CDI's finite-data bias by extrapolation in the amount of data: with
+half the particle groups the bias grows by ``2**a`` (it falls as ``data**-a``), so
+
+    CDI = CDI_all - (CDI_half - CDI_all) / (2**a - 1).
+
+Every resample repeats that extrapolation, and the interval is the estimate plus or minus
+``z`` standard deviations of the resampled estimates, so it always holds the estimate. Its
+calibration against independent runs is measured by ``studies/cdi_convergence.py``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+from scipy.stats import norm
+
+from drumctl.analysis import cdi_from_eigenvalues
+from drumctl.errors import ValidationError, check_integer
+from drumctl.markov.counting import check_cell_traj, check_lag, start_samples
+from drumctl.stochastic import counts_to_P
+
+GROUPS = 20
+"""Particle groups of :func:`unit_counts` (each a random share of the particles)."""
+
+BLOCKS = 10
+"""Most revolution blocks of :func:`unit_counts` (consecutive revolutions are merged)."""
+
+BIAS_EXPONENT = 0.5
+"""The CDI's finite-data bias falls as ``data**-BIAS_EXPONENT`` (see the module docstring)."""
+
+RESAMPLES = 200
+"""Resamples behind one :class:`CDIEstimate`."""
+
+
+@dataclass(frozen=True)
+class CDIEstimate:
+    """The headline CDI of a model with its interval (:func:`cdi_estimate`).
+
+    Attributes
+    ----------
+    value : float
+        The CDI, finite-data bias removed.
+    low, high : float
+        ``value -+ z sd`` over resamples of particle groups and revolution blocks (``low`` no
+        lower than 0).
+    level : float
+        Nominal level of the interval.
+    raw : float
+        Eq. 19 of the estimated P, bias included.
+    n_resamples, groups, blocks : int
+        Resamples, particle groups and revolution blocks behind the interval.
+    """
+
+    value: float
+    low: float
+    high: float
+    level: float
+    raw: float
+    n_resamples: int
+    groups: int
+    blocks: int
+
+    @property
+    def halfwidth(self) -> float:
+        """Half the width of the interval."""
+        return 0.5 * (self.high - self.low)
+
+    @property
+    def relative_halfwidth(self) -> float:
+        """:attr:`halfwidth` over :attr:`value` (inf for a CDI of 0)."""
+        return self.halfwidth / abs(self.value) if self.value else math.inf
+
+    def __str__(self) -> str:
+        return (f"CDI = {self.value:.3f} +- {self.halfwidth:.3f} ({100 * self.level:g} % "
+                f"interval {self.low:.3f} .. {self.high:.3f}; eq. 19 of the estimated P "
+                f"{self.raw:.3f} before the finite-data correction)")
+
+
+@njit(cache=True)
+def _unit_kernel(traj, starts, lag, group, block, out):
+    n_p = traj.shape[1]
+    for s in range(starts.shape[0]):
+        t = starts[s]
+        b = block[s]
+        for p in range(n_p):
+            a = traj[t, p]
+            c = traj[t + lag, p]
+            if a >= 0 and c >= 0:
+                out[group[p], b, c, a] += 1
+
+
+def unit_counts(cell_traj, lag: int, *, samples_per_revolution: int, mode: str = "sliding",
+                start_mask=None, n_cells: int | None = None, groups: int = GROUPS,
+                blocks: int = BLOCKS, seed: int = 0) -> np.ndarray:
+    """Transition counts split by particle group and revolution block.
+
+    Summed over the first two axes they are :func:`drumctl.markov.count_transitions` of the
+    same arguments.
+
+    Parameters
+    ----------
+    cell_traj : array_like of int, shape (n_samples, n_particles)
+        Cell indices (-1: in no cell, not counted).
+    lag : int
+        Step in samples.
+    samples_per_revolution : int
+        A transition belongs to the revolution its start sample lies in.
+    mode, start_mask, n_cells
+        As in :func:`drumctl.markov.count_transitions`.
+    groups : int
+        Particle groups (at most the number of particles); particle ``p`` joins a group by a
+        random permutation drawn from ``seed``.
+    blocks : int
+        Most revolution blocks; with more revolutions than blocks, consecutive revolutions
+        share a block.
+    seed : int
+        Seed of the particles' groups.
+
+    Returns
+    -------
+    ndarray of int64, shape (groups, n_blocks, n_cells, n_cells)
+        ``U[g, b, to, from]``.
+    """
+    lag = check_lag(lag)
+    spr = check_integer("samples_per_revolution", samples_per_revolution, 1)
+    traj, n = check_cell_traj(cell_traj, n_cells)
+    n_s, n_p = traj.shape
+    groups = min(check_integer("groups", groups, 1), max(n_p, 1))
+    blocks = check_integer("blocks", blocks, 1)
+    starts = start_samples(n_s, lag, mode, start_mask)
+    if starts.size == 0:
+        return np.zeros((groups, 1, n, n), dtype=np.int64)
+    rev = starts // spr
+    first, revs = int(rev[0]), int(rev[-1] - rev[0]) + 1
+    n_blocks = min(blocks, revs)
+    block = ((rev - first) * n_blocks // revs).astype(np.int64)
+    group = np.random.default_rng(seed).permutation(np.arange(n_p) % groups).astype(np.int64)
+    out = np.zeros((groups, n_blocks, n, n), dtype=np.int64)
+    _unit_kernel(traj, starts, lag, group, block, out)
+    return out
+
+
+def check_unit_counts(units, n_cells: int | None = None) -> np.ndarray:
+    """``units`` as an int64 array of shape (groups, blocks, n, n), or a ValidationError.
+
+    Parameters
+    ----------
+    units : array_like
+    n_cells : int, optional
+        The number of cells ``n`` it must have.
+    """
+    U = np.asarray(units)
+    if (U.ndim != 4 or U.shape[2] != U.shape[3] or 0 in U.shape
+            or (n_cells is not None and U.shape[2] != n_cells)):
+        want = "n" if n_cells is None else str(n_cells)
+        raise ValidationError(f"unit counts have shape {U.shape}; (groups, blocks, {want}, "
+                              f"{want}) is required")
+    if U.dtype.kind not in "iu" or U.min() < 0:
+        raise ValidationError("unit counts must be integers >= 0")
+    return U.astype(np.int64, copy=False)
+
+
+def _cdis(stack: np.ndarray) -> np.ndarray:
+    """CDI of P of each count matrix in a stack (k, n, n)."""
+    return np.asarray(cdi_from_eigenvalues(np.linalg.eigvals(counts_to_P(stack)), 0.0),
+                      dtype=float).reshape(len(stack))
+
+
+def _extrapolated(Cg: np.ndarray, rng, halves: int, exponent: float) -> float:
+    # Cg: (G, n, n) counts per particle group of one (re)sample
+    G = Cg.shape[0]
+    full = _cdis(Cg.sum(axis=0)[None])[0]
+    if G < 2:
+        return full
+    picks = np.stack([rng.permutation(G)[:G // 2] for _ in range(halves)])
+    half = _cdis(Cg[picks].sum(axis=1)).mean() * 1.0
+    # the halves hold G // 2 of G groups: their bias is (G / (G // 2))**a times the full one
+    grow = (G / (G // 2)) ** exponent
+    return full - (half - full) / (grow - 1.0)
+
+
+def cdi_estimate(units, *, level: float = 0.95, n: int = RESAMPLES, rng=0, halves: int = 4,
+                 exponent: float = BIAS_EXPONENT) -> CDIEstimate:
+    """The headline CDI and its interval from a model's unit counts.
+
+    Parameters
+    ----------
+    units : array_like, shape (groups, blocks, n, n)
+        :func:`unit_counts` of the run(s).
+    level : float
+        Nominal level of the interval, in (0, 1).
+    n : int
+        Resamples of particle groups and revolution blocks (drawn together, with replacement).
+    rng : numpy.random.Generator or int
+        Random source (or seed); the default makes the figure reproducible.
+    halves : int
+        Random halves of the particle groups averaged in each extrapolation.
+    exponent : float
+        How fast the finite-data bias falls (``data**-exponent``), > 0.
+    """
+    U = check_unit_counts(units)
+    level = float(level)
+    if not 0.0 < level < 1.0:
+        raise ValidationError(f"level = {level!r}; a number in (0, 1) is required")
+    n = check_integer("n", n, 2)
+    halves = check_integer("halves", halves, 1)
+    exponent = float(exponent)
+    if not exponent > 0.0 or not math.isfinite(exponent):
+        raise ValidationError(f"exponent = {exponent!r}; a finite number > 0 is required")
+    rng = np.random.default_rng(rng)
+    G, B = U.shape[:2]
+    Cg = U.sum(axis=1)
+    raw = float(_cdis(Cg.sum(axis=0)[None])[0])
+    value = float(_extrapolated(Cg, rng, halves, exponent))
+    draws = np.empty(n)
+    for k in range(n):
+        blocks = U[:, rng.integers(0, B, size=B)].sum(axis=1)
+        draws[k] = _extrapolated(blocks[rng.integers(0, G, size=G)], rng, halves, exponent)
+    sd = float(np.std(draws, ddof=1))
+    z = float(norm.ppf(0.5 + level / 2.0))
+    # a CDI is >= 0: the extrapolation may not take it, or its interval, below
+    value = max(value, 0.0)
+    return CDIEstimate(value, max(value - z * sd, 0.0), value + z * sd, level, raw, n, G, B)
+
+
+def parse_cdi_target(text) -> str:
+    """A CDI stopping target as text: a half-width (``"0.3"``) or one relative to the CDI
+    (``"5%"``); a ValidationError names the value otherwise.
+
+    Parameters
+    ----------
+    text : str or float
+        The target.
+    """
+    raw = str(text).strip()
+    number = raw[:-1] if raw.endswith("%") else raw
+    try:
+        value = float(number)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise ValidationError(f"cdi target = {text!r} is not allowed: give the half-width of "
+                              "the 95 % interval, a number > 0 ('0.3'), or a share of the CDI "
+                              "('5%')")
+    return f"{value:g}%" if raw.endswith("%") else f"{value:g}"
+
+
+def cdi_target_met(halfwidth: float, value: float, target: str) -> bool:
+    """Whether an interval of this half-width around ``value`` meets ``target``
+    (:func:`parse_cdi_target`).
+
+    Parameters
+    ----------
+    halfwidth, value : float
+        Of the headline CDI.
+    target : str
+        ``"0.3"`` (absolute) or ``"5%"`` (relative to ``value``).
+    """
+    if target.endswith("%"):
+        return halfwidth <= float(target[:-1]) / 100.0 * abs(value)
+    return halfwidth <= float(target)

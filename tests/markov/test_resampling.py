@@ -1,0 +1,131 @@
+"""The headline CDI: unit counts and the resampled estimate (drumctl.markov.resampling)."""
+
+import numpy as np
+import pytest
+
+from drumctl import markov as mk
+from drumctl.errors import ValidationError
+
+from factories import simulate_chain
+
+
+def test_unit_counts_put_each_transition_in_its_particles_group_and_its_revolutions_block():
+    # 2 particles, 2 samples per revolution, lag 2, 7 samples: starts 0..4 lie in revolutions
+    # 0, 0, 1, 1, 2. Particle 0 sits in cell 0, particle 1 in cell 2; particle 1 is nowhere at
+    # sample 3, so its transitions from start 1 and start 3 are not counted.
+    traj = np.array([[0, 2]] * 7)
+    traj[3, 1] = -1
+    U = mk.unit_counts(traj, 2, samples_per_revolution=2, n_cells=3, groups=2, blocks=10)
+    assert U.shape == (2, 3, 3, 3)
+    g0 = next(g for g in range(2) if U[g, :, 0, 0].sum())
+    g1 = 1 - g0
+    assert U[g0, :, 0, 0].tolist() == [2, 2, 1]
+    assert U[g1, :, 2, 2].tolist() == [1, 1, 1]
+    assert U.sum() == 8
+    # three revolutions in two blocks: revolutions 0 and 1 share block 0 (r * 2 // 3)
+    V = mk.unit_counts(traj, 2, samples_per_revolution=2, n_cells=3, groups=2, blocks=2)
+    assert V.shape == (2, 2, 3, 3)
+    assert V[g0, :, 0, 0].tolist() == [4, 1]
+    assert V[g1, :, 2, 2].tolist() == [2, 1]
+
+
+def test_unit_counts_sum_to_the_transition_counts_with_masks_and_gaps():
+    rng = np.random.default_rng(4)
+    traj = rng.integers(-1, 6, size=(61, 37))
+    mask = rng.random(61) < 0.7
+    for mode in ("sliding", "strided"):
+        U = mk.unit_counts(traj, 5, samples_per_revolution=5, n_cells=6, mode=mode,
+                           start_mask=mask, groups=8, blocks=4)
+        C = mk.count_transitions(traj, 5, mode, mask, 6)
+        assert U.shape[:2] == (8, 4)
+        assert np.array_equal(U.sum(axis=(0, 1)), C)
+
+
+def test_a_model_keeps_its_unit_counts_through_its_file(tmp_path):
+    rng = np.random.default_rng(1)
+    P = np.roll(np.eye(5), 1, axis=0) * 0.6 + 0.4 / 5
+    traj = simulate_chain(P, 60, 41, rng)
+    m = mk.estimate(traj, 2, samples_per_revolution=2)
+    assert np.array_equal(m.unit_counts.sum(axis=(0, 1)), m.counts)
+    back = mk.TransitionModel.read(m.write(tmp_path / "m.h5"))
+    assert np.array_equal(back.unit_counts, m.unit_counts)
+    assert back.cdi_estimate() == m.cdi_estimate()
+    bare = mk.estimate_from_counts(m.counts, lag=2, samples_per_revolution=2)
+    with pytest.raises(ValidationError, match="no unit counts"):
+        bare.cdi_estimate()
+    with pytest.raises(ValidationError, match="do not sum to counts"):
+        mk.estimate_from_counts(m.counts + 1, lag=2, samples_per_revolution=2,
+                                unit_counts=m.unit_counts)
+
+
+def _mixing_cycle(a: float, n: int = 8):
+    """P = a * (shift by one cell) + (1 - a) * (uniform): eigenvalues 1 and a e^(2 pi i k / n),
+    so CDI = a * sum_k |2 pi k / n| over k = 1 .. n - 1 with angles in (-pi, pi]."""
+    P = a * np.roll(np.eye(n), 1, axis=0) + (1.0 - a) / n
+    k = np.arange(1, n)
+    true = a * np.abs(np.angle(np.exp(2j * np.pi * k / n))).sum()
+    return P, float(true)
+
+
+def test_the_estimate_removes_the_finite_data_bias_of_a_chain_that_forgets_at_once():
+    # a = 0: every column is uniform, the true CDI is 0 and all of the estimated P's CDI is
+    # sampling noise; with walkers that are independent its bias falls as data^-1/2
+    P, true = _mixing_cycle(0.0)
+    assert true == 0.0
+    rng = np.random.default_rng(3)
+    raw, est, cover = [], [], []
+    for rep in range(12):
+        U = mk.unit_counts(simulate_chain(P, 40, 21, rng), 1, samples_per_revolution=1,
+                           n_cells=8)
+        e = mk.cdi_estimate(U, n=60, rng=rep)
+        raw.append(e.raw)
+        est.append(e.value)
+        cover.append(e.low <= true <= e.high)
+        assert e.low <= e.value <= e.high
+    assert np.mean(raw) > 0.4
+    assert np.mean(est) < 0.3 * np.mean(raw)
+    assert np.mean(cover) >= 0.8
+
+
+def test_the_interval_covers_the_closed_form_cdi_of_a_rotating_chain():
+    P, true = _mixing_cycle(0.4)
+    assert true == pytest.approx(0.4 * 4 * np.pi)  # angles pi/4, pi/2, 3pi/4, pi and back
+    rng = np.random.default_rng(5)
+    hits = 0
+    for rep in range(10):
+        U = mk.unit_counts(simulate_chain(P, 40, 21, rng), 1, samples_per_revolution=1,
+                           n_cells=8)
+        e = mk.cdi_estimate(U, n=60, rng=rep)
+        hits += e.low <= true <= e.high
+    assert hits >= 8
+
+
+def test_revolutions_that_differ_widen_the_interval():
+    # the same particles in every group; the revolutions alternate between a bed that turns
+    # (a cycle) and one that stays: only resampling revolutions sees that spread
+    n = 6
+    cycle = np.roll(np.eye(n, dtype=np.int64), 1, axis=0) * 50
+    stay = np.eye(n, dtype=np.int64) * 50
+    alike = np.stack([np.stack([cycle + stay] * 6)] * 10)  # (10 groups, 6 blocks, n, n)
+    differ = np.stack([np.stack([cycle * 2, stay * 2] * 3)] * 10)
+    assert np.array_equal(alike.sum(axis=(0, 1)), differ.sum(axis=(0, 1)))
+    e_alike = mk.cdi_estimate(alike, n=60, rng=0)
+    e_differ = mk.cdi_estimate(differ, n=60, rng=0)
+    assert e_alike.raw == pytest.approx(e_differ.raw)
+    assert e_alike.halfwidth < 1e-9
+    assert e_differ.halfwidth > 0.1
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"level": 1.0}, "level = 1.0"),
+    ({"n": 1}, "n = 1"),
+    ({"exponent": 0.0}, "exponent = 0.0"),
+])
+def test_bad_arguments_name_themselves(kwargs, match):
+    U = np.ones((2, 2, 3, 3), dtype=np.int64)
+    with pytest.raises(ValidationError, match=match):
+        mk.cdi_estimate(U, **kwargs)
+    with pytest.raises(ValidationError, match="shape"):
+        mk.cdi_estimate(np.ones((2, 3, 3)))
+    with pytest.raises(ValidationError, match="integers >= 0"):
+        mk.cdi_estimate(-U)
