@@ -34,9 +34,8 @@ ax.figure.savefig(out / "bed.png", dpi=90)
 plt.close(ax.figure)
 
 model = markov.estimate_from_trajectory(traj)  # P[to, from] over the paper's 88 cells
-summary = model.cdi_summary(n=200)
-print(f"CDI {summary.value:.2f}, bias-corrected {summary.corrected:.2f} "
-      f"[{summary.corrected_low:.2f}, {summary.corrected_high:.2f}], regime {model.regime}")
+cdi = model.cdi_estimate()  # finite-data bias removed, particles and revolutions resampled
+print(f"CDI {cdi.value:.2f} [{cdi.low:.2f}, {cdi.high:.2f}] (95 %), regime {model.regime}")
 
 ax = plots.cell_map(model.grid, analysis.u1(model.P), title=f"u1 at {scene.run.rpm:g} rpm")
 ax.figure.savefig(out / "u1.png", dpi=90, bbox_inches="tight")

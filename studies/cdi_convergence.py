@@ -13,7 +13,9 @@ group, revolution block): ``G`` groups of randomly drawn particles and one block
 revolution (the revolution a transition starts in). Every estimator below works on sums of those
 counts, so a window of N revolutions and any resample of particle groups cost a sum, not a DEM run.
 
-Estimators of the CDI from a window of N revolutions (``N`` in ``--windows``; all disjoint
+Estimators of the CDI from a window of N revolutions (``headline`` is drumctl's own,
+:func:`drumctl.markov.cdi_estimate` on the window's counts merged into its blocks; the others are
+the candidates it was chosen from) (``N`` in ``--windows``; all disjoint
 windows of that length in the run are used, so short windows give many cases):
 
 * ``raw``: eq. 19 on P of the window's counts;
@@ -67,7 +69,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 from numba import njit  # noqa: E402
 
-ESTIMATORS = ("raw", "posterior", "resolved", "bootstrap", "blocks", "sum", "twoway",
+ESTIMATORS = ("headline", "raw", "posterior", "resolved", "bootstrap", "blocks", "sum", "twoway",
               "components", "extrapolated", "extrapolated_sum", "twoway_extrapolated",
               "extrapolated_components")
 
@@ -173,17 +175,25 @@ def _batch_cdi(stack: np.ndarray) -> np.ndarray:
 
 def _extrapolate(Cs: np.ndarray, args, rng) -> float:
     """The extrapolated CDI of counts per particle group ``Cs`` (G, n, n)."""
-    G = Cs.shape[0]
-    picks = np.stack([rng.permutation(G)[:G // 2] for _ in range(args.halves)])
-    full = _batch_cdi(Cs.sum(axis=0)[None])[0]
-    half = _batch_cdi(Cs[picks].sum(axis=1)).mean()
-    return full - (half - full) / ((G / (G // 2)) ** args.exponent - 1.0)
+    from drumctl.markov.resampling import _extrapolated
+
+    return _extrapolated(Cs, rng, args.halves, args.exponent)
+
+
+def _merge_blocks(Cgb: np.ndarray, blocks: int) -> np.ndarray:
+    """Consecutive revolutions merged into at most ``blocks`` blocks, as
+    :func:`drumctl.markov.unit_counts` does."""
+    N = Cgb.shape[1]
+    k = min(blocks, N)
+    which = np.arange(N) * k // N
+    return np.stack([Cgb[:, which == b].sum(axis=1) for b in range(k)], axis=1)
 
 
 def estimates(Cgb: np.ndarray, spr: int, grid, args, rng) -> dict:
     """Every estimator on one window: ``Cgb`` (G, N, n, n) counts per particle group and
     revolution of the window."""
-    from drumctl.markov import estimate_from_counts
+    from drumctl.markov import cdi_estimate, estimate_from_counts
+    from drumctl.markov.resampling import BLOCKS
 
     G, N = Cgb.shape[:2]
     Cg = Cgb.sum(axis=1)
@@ -217,7 +227,10 @@ def estimates(Cgb: np.ndarray, spr: int, grid, args, rng) -> dict:
         h = 1.96 * math.sqrt(var)
         return (value, value - h, value + h)
 
+    head = cdi_estimate(_merge_blocks(Cgb, BLOCKS), n=args.bootstrap, rng=rng,
+                        halves=args.halves, exponent=args.exponent)
     return {
+        "headline": (head.value, head.low, head.high),
         "raw": (raw, math.nan, math.nan),
         "posterior": (post.corrected, post.corrected_low, post.corrected_high),
         "resolved": (post.resolved, post.resolved_low, post.resolved_high),
@@ -246,10 +259,11 @@ def main(argv=None) -> int:
                     help="window lengths N in learning revolutions")
     ap.add_argument("--particles", type=int_list, default=[250, 500, 1000, 2000],
                     help="particles kept for the CDI against particles (20 revolutions)")
-    ap.add_argument("--groups", type=int, default=40, help="particle groups for resampling")
+    ap.add_argument("--groups", type=int, default=20, help="particle groups for resampling")
     ap.add_argument("--bootstrap", type=int, default=40, help="resamples per interval")
-    ap.add_argument("--halves", type=int, default=2, help="random halves per extrapolation")
-    ap.add_argument("--exponent", type=float, default=0.5,
+    ap.add_argument("--halves", type=int, default=1,
+                    help="random splits into two halves per extrapolation")
+    ap.add_argument("--exponent", type=float, default=1.0,
                     help="the bias falls as data^-exponent (extrapolated estimator)")
     ap.add_argument("--posterior", type=int, default=100, help="posterior samples per CDI")
     ap.add_argument("--max-windows", type=int, default=10, help="windows per length and run")
@@ -354,13 +368,14 @@ def _coverage(per_seed: dict, args) -> dict:
         for ref in ("long_raw", "long_extrapolated"):
             for est in ESTIMATORS:
                 hit = tot = own = n_own = 0
-                err = []
+                err, half = [], []
                 for s, d in per_seed.items():
                     for w in d["windows"].get(N, []):
                         value, lo, hi = w[est]
                         if math.isfinite(lo):
                             n_own += 1
                             own += lo <= value <= hi
+                            half.append(0.5 * (hi - lo))
                         for s2, d2 in per_seed.items():
                             if s2 == s:
                                 continue
@@ -374,21 +389,22 @@ def _coverage(per_seed: dict, args) -> dict:
                         "coverage": hit / tot if tot else math.nan, "cases": tot,
                         "holds_own_estimate": own / n_own if n_own else math.nan,
                         "mean_error": float(np.mean(err)),
-                        "rms_error": float(np.sqrt(np.mean(np.square(err))))}
+                        "rms_error": float(np.sqrt(np.mean(np.square(err)))),
+                        "mean_halfwidth": float(np.mean(half)) if half else math.nan}
     return cov
 
 
 def _print_coverage(rpm: float, cov: dict) -> None:
     print(f"\n{rpm:g} rpm: coverage of the other seeds' long-run CDI (raw | extrapolated), "
           "mean error against it, share of intervals holding their own estimate")
-    print(f"{'N':>4} {'estimator':>13} {'cover raw':>9} {'cover ext':>9} {'err raw':>8} "
-          f"{'err ext':>8} {'own':>5} {'cases':>5}")
+    print(f"{'N':>4} {'estimator':>23} {'cover raw':>9} {'cover ext':>9} {'err raw':>8} "
+          f"{'err ext':>8} {'rms raw':>8} {'halfw':>7} {'own':>5} {'cases':>5}")
     keys = sorted({(int(k.split('|')[0]), k.split('|')[2]) for k in cov})
     for N, est in keys:
         a, b = cov[f"{N}|long_raw|{est}"], cov[f"{N}|long_extrapolated|{est}"]
-        print(f"{N:4d} {est:>13} {a['coverage']:9.2f} {b['coverage']:9.2f} "
-              f"{a['mean_error']:8.3f} {b['mean_error']:8.3f} {a['holds_own_estimate']:5.2f} "
-              f"{a['cases']:5d}")
+        print(f"{N:4d} {est:>23} {a['coverage']:9.2f} {b['coverage']:9.2f} "
+              f"{a['mean_error']:8.3f} {b['mean_error']:8.3f} {a['rms_error']:8.3f} "
+              f"{a['mean_halfwidth']:7.3f} {a['holds_own_estimate']:5.2f} {a['cases']:5d}")
 
 
 def _plain(x):

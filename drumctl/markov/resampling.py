@@ -4,18 +4,22 @@ The transitions of a run are not independent: a particle's successive transition
 (sliding windows), and all particles of one revolution share the bed's motion in it (an
 avalanche, a surge of the shoulder). The natural independent units are therefore *particles*
 and *revolutions*. :func:`unit_counts` keeps the run's counts split by ``(particle group,
-revolution block)``; :func:`cdi_estimate` resamples groups and blocks together (a two-way
-bootstrap), so the interval holds the spread of the bed's own history as well as that of its
-particles.
+revolution block)``, and :func:`cdi_estimate` resamples them.
 
 The estimate removes the CDI's finite-data bias by extrapolation in the amount of data: with
-half the particle groups the bias grows by ``2**a`` (it falls as ``data**-a``), so
+half the particle groups the bias grows by ``2**a`` (it falls as ``data**-a``; ``a = 1``, the
+order of the bias of a smooth function of counts, is what the long runs of
+``studies/cdi_convergence.py`` support), so
 
     CDI = CDI_all - (CDI_half - CDI_all) / (2**a - 1).
 
-Every resample repeats that extrapolation, and the interval is the estimate plus or minus
-``z`` standard deviations of the resampled estimates, so it always holds the estimate. Its
-calibration against independent runs is measured by ``studies/cdi_convergence.py``.
+Its variance is that over resampled particle groups plus that over resampled revolution blocks,
+less that over (group, block) cells resampled one by one: each one-way resample also carries
+the noise of single cells, which would otherwise be counted twice (the classical estimate of a
+crossed two-way design; resampling groups and blocks at once would count it three times).
+Every resample repeats the extrapolation. The interval is the estimate plus or minus ``z``
+standard deviations, so it always holds the estimate; its calibration against independent
+runs is measured by ``studies/cdi_convergence.py`` and reported in the README.
 """
 
 from __future__ import annotations
@@ -38,10 +42,10 @@ GROUPS = 20
 BLOCKS = 10
 """Most revolution blocks of :func:`unit_counts` (consecutive revolutions are merged)."""
 
-BIAS_EXPONENT = 0.5
+BIAS_EXPONENT = 1.0
 """The CDI's finite-data bias falls as ``data**-BIAS_EXPONENT`` (see the module docstring)."""
 
-RESAMPLES = 200
+RESAMPLES = 100
 """Resamples behind one :class:`CDIEstimate`."""
 
 
@@ -180,19 +184,22 @@ def _cdis(stack: np.ndarray) -> np.ndarray:
 
 
 def _extrapolated(Cg: np.ndarray, rng, halves: int, exponent: float) -> float:
-    # Cg: (G, n, n) counts per particle group of one (re)sample
+    # Cg: (G, n, n) counts per particle group of one (re)sample; the half-data CDI is the
+    # mean over ``halves`` random splits of the groups into two complementary halves
     G = Cg.shape[0]
     full = _cdis(Cg.sum(axis=0)[None])[0]
     if G < 2:
         return full
-    picks = np.stack([rng.permutation(G)[:G // 2] for _ in range(halves)])
-    half = _cdis(Cg[picks].sum(axis=1)).mean() * 1.0
-    # the halves hold G // 2 of G groups: their bias is (G / (G // 2))**a times the full one
-    grow = (G / (G // 2)) ** exponent
+    order = np.stack([rng.permutation(G) for _ in range(halves)])
+    h = G // 2
+    parts = np.concatenate([Cg[order[:, :h]].sum(axis=1), Cg[order[:, h:2 * h]].sum(axis=1)])
+    half = _cdis(parts).mean()
+    # each half holds h of G groups: its bias is (G / h)**a times the full one
+    grow = (G / h) ** exponent
     return full - (half - full) / (grow - 1.0)
 
 
-def cdi_estimate(units, *, level: float = 0.95, n: int = RESAMPLES, rng=0, halves: int = 4,
+def cdi_estimate(units, *, level: float = 0.95, n: int = RESAMPLES, rng=0, halves: int = 1,
                  exponent: float = BIAS_EXPONENT) -> CDIEstimate:
     """The headline CDI and its interval from a model's unit counts.
 
@@ -203,11 +210,13 @@ def cdi_estimate(units, *, level: float = 0.95, n: int = RESAMPLES, rng=0, halve
     level : float
         Nominal level of the interval, in (0, 1).
     n : int
-        Resamples of particle groups and revolution blocks (drawn together, with replacement).
+        Resamples (with replacement) of each kind: particle groups, revolution blocks, and
+        (group, block) cells.
     rng : numpy.random.Generator or int
         Random source (or seed); the default makes the figure reproducible.
     halves : int
-        Random halves of the particle groups averaged in each extrapolation.
+        Random splits of the particle groups into two halves, averaged in each
+        extrapolation.
     exponent : float
         How fast the finite-data bias falls (``data**-exponent``), > 0.
     """
@@ -225,11 +234,19 @@ def cdi_estimate(units, *, level: float = 0.95, n: int = RESAMPLES, rng=0, halve
     Cg = U.sum(axis=1)
     raw = float(_cdis(Cg.sum(axis=0)[None])[0])
     value = float(_extrapolated(Cg, rng, halves, exponent))
-    draws = np.empty(n)
+    cells = U.reshape(G * B, *U.shape[2:])
+    draws = np.empty((3, n))
     for k in range(n):
-        blocks = U[:, rng.integers(0, B, size=B)].sum(axis=1)
-        draws[k] = _extrapolated(blocks[rng.integers(0, G, size=G)], rng, halves, exponent)
-    sd = float(np.std(draws, ddof=1))
+        by_group = Cg[rng.integers(0, G, size=G)]
+        by_block = U[:, rng.integers(0, B, size=B)].sum(axis=1)
+        by_cell = cells[rng.integers(0, G * B, size=G * B)].reshape(U.shape).sum(axis=1)
+        for j, Cs in enumerate((by_group, by_block, by_cell)):
+            draws[j, k] = _extrapolated(Cs, rng, halves, exponent)
+    v_group, v_block, v_cell = np.var(draws, axis=1, ddof=1)
+    # Resampling groups sees the particles' spread and resampling blocks the bed's history;
+    # each also sees the noise of single (group, block) cells, which resampling the cells one
+    # by one measures: subtract it once so that it is counted once.
+    sd = float(np.sqrt(max(v_group + v_block - v_cell, v_group, v_block)))
     z = float(norm.ppf(0.5 + level / 2.0))
     # a CDI is >= 0: the extrapolation may not take it, or its interval, below
     value = max(value, 0.0)

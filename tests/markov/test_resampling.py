@@ -69,21 +69,25 @@ def _mixing_cycle(a: float, n: int = 8):
 
 def test_the_estimate_removes_the_finite_data_bias_of_a_chain_that_forgets_at_once():
     # a = 0: every column is uniform, the true CDI is 0 and all of the estimated P's CDI is
-    # sampling noise; with walkers that are independent its bias falls as data^-1/2
+    # sampling noise: eigenvalues of size ~ counts^-1/2, so its bias falls as data^-1/2 and
+    # the extrapolation with that exponent removes it; the default exponent (1, the order of
+    # the bias of smooth functions of counts) removes part of it
     P, true = _mixing_cycle(0.0)
     assert true == 0.0
     rng = np.random.default_rng(3)
-    raw, est, cover = [], [], []
+    raw, est, est_default, cover = [], [], [], []
     for rep in range(12):
         U = mk.unit_counts(simulate_chain(P, 40, 21, rng), 1, samples_per_revolution=1,
                            n_cells=8)
-        e = mk.cdi_estimate(U, n=60, rng=rep)
+        e = mk.cdi_estimate(U, n=40, rng=rep, exponent=0.5)
         raw.append(e.raw)
         est.append(e.value)
+        est_default.append(mk.cdi_estimate(U, n=2, rng=rep).value)
         cover.append(e.low <= true <= e.high)
         assert e.low <= e.value <= e.high
     assert np.mean(raw) > 0.4
     assert np.mean(est) < 0.3 * np.mean(raw)
+    assert np.mean(est_default) < 0.75 * np.mean(raw)
     assert np.mean(cover) >= 0.8
 
 
