@@ -69,9 +69,8 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 from numba import njit  # noqa: E402
 
-ESTIMATORS = ("headline", "raw", "posterior", "resolved", "bootstrap", "blocks", "sum", "twoway",
-              "components", "extrapolated", "extrapolated_sum", "twoway_extrapolated",
-              "extrapolated_components")
+ESTIMATORS = ("headline", "particles_only", "components", "raw", "posterior", "resolved",
+              "bootstrap", "twoway")
 
 
 def int_list(text: str) -> list[int]:
@@ -173,13 +172,6 @@ def _batch_cdi(stack: np.ndarray) -> np.ndarray:
     return _cdis(np.asarray(stack, dtype=float))
 
 
-def _extrapolate(Cs: np.ndarray, args, rng) -> float:
-    """The extrapolated CDI of counts per particle group ``Cs`` (G, n, n)."""
-    from drumctl.markov.resampling import _extrapolated
-
-    return _extrapolated(Cs, rng, args.halves, args.exponent)
-
-
 def _merge_blocks(Cgb: np.ndarray, blocks: int) -> np.ndarray:
     """Consecutive revolutions merged into at most ``blocks`` blocks, as
     :func:`drumctl.markov.unit_counts` does."""
@@ -201,48 +193,30 @@ def estimates(Cgb: np.ndarray, spr: int, grid, args, rng) -> dict:
     model = estimate_from_counts(Cg.sum(axis=0), lag=spr, samples_per_revolution=spr,
                                  grid=grid)
     post = model.cdi_summary(n=args.posterior, rng=rng)
-    ext = _extrapolate(Cg, args, rng)
-    draws = {f"{k}_{e}": [] for k in "gbtc" for e in ("raw", "ext")}
+    draws = {"g": [], "t": []}
     for _ in range(args.bootstrap):
         by_group = Cg[rng.integers(0, G, size=G)]
-        # revolutions resampled, particle groups kept (the spread of the bed's history)
-        by_block = Cgb[:, rng.integers(0, N, size=N)].sum(axis=1)
-        # both at once (the pigeonhole bootstrap)
-        both = by_block[rng.integers(0, G, size=G)]
-        # (group, revolution) cells resampled one by one, as if all were independent
-        flat = Cgb.reshape(G * N, *Cgb.shape[2:])
-        cells = flat[rng.integers(0, G * N, size=G * N)].reshape(Cgb.shape).sum(axis=1)
-        for key, Cs in (("g", by_group), ("b", by_block), ("t", both), ("c", cells)):
-            draws[f"{key}_raw"].append(_batch_cdi(Cs.sum(axis=0)[None])[0])
-            draws[f"{key}_ext"].append(_extrapolate(Cs, args, rng))
+        # particle groups and revolutions resampled at once (the pigeonhole bootstrap)
+        both = Cgb[:, rng.integers(0, N, size=N)].sum(axis=1)[rng.integers(0, G, size=G)]
+        draws["g"].append(_batch_cdi(by_group.sum(axis=0)[None])[0])
+        draws["t"].append(_batch_cdi(both.sum(axis=0)[None])[0])
     sd = {k: float(np.std(v, ddof=1)) for k, v in draws.items()}
+    units = _merge_blocks(Cgb, BLOCKS)
 
-    def components(kind):
-        # var over groups + var over revolutions - var over independent cells: each source
-        # once (the cells' own noise is in both one-way variances)
-        v_g, v_b = sd[f"g_{kind}"] ** 2, sd[f"b_{kind}"] ** 2
-        return max(v_g + v_b - sd[f"c_{kind}"] ** 2, v_g, v_b)
+    def headline(over):
+        e = cdi_estimate(units, n=args.bootstrap, rng=rng, halves=args.halves,
+                         exponent=args.exponent, extrapolate=over)
+        return (e.value, e.low, e.high)
 
-    def band(value, var):
-        h = 1.96 * math.sqrt(var)
-        return (value, value - h, value + h)
-
-    head = cdi_estimate(_merge_blocks(Cgb, BLOCKS), n=args.bootstrap, rng=rng,
-                        halves=args.halves, exponent=args.exponent)
     return {
-        "headline": (head.value, head.low, head.high),
+        "headline": headline(("particles", "revolutions")),
+        "particles_only": headline(("particles",)),
+        "components": headline(()),
         "raw": (raw, math.nan, math.nan),
         "posterior": (post.corrected, post.corrected_low, post.corrected_high),
         "resolved": (post.resolved, post.resolved_low, post.resolved_high),
-        "bootstrap": band(raw, sd["g_raw"] ** 2),
-        "blocks": band(raw, sd["b_raw"] ** 2),
-        "sum": band(raw, sd["g_raw"] ** 2 + sd["b_raw"] ** 2),
-        "twoway": band(raw, sd["t_raw"] ** 2),
-        "components": band(raw, components("raw")),
-        "extrapolated": band(ext, sd["g_ext"] ** 2),
-        "extrapolated_sum": band(ext, sd["g_ext"] ** 2 + sd["b_ext"] ** 2),
-        "twoway_extrapolated": band(ext, sd["t_ext"] ** 2),
-        "extrapolated_components": band(ext, components("ext")),
+        "bootstrap": (raw, raw - 1.96 * sd["g"], raw + 1.96 * sd["g"]),
+        "twoway": (raw, raw - 1.96 * sd["t"], raw + 1.96 * sd["t"]),
     }
 
 
@@ -269,10 +243,15 @@ def main(argv=None) -> int:
     ap.add_argument("--max-windows", type=int, default=10, help="windows per length and run")
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     ap.add_argument("--seed", type=int, default=0, help="seed of the resampling")
+    ap.add_argument("--report", type=Path, default=None, metavar="JSON",
+                    help="no DEM, no estimates: coverage, tables and figure again from the "
+                         "estimates in this cdi_convergence.json")
     ap.add_argument("--analyse-only", action="store_true",
                     help="no DEM: analyse the runs already in --out/runs")
     args = ap.parse_args(argv)
     out = args.out
+    if args.report is not None:
+        return _report_again(args)
     (out / "runs").mkdir(parents=True, exist_ok=True)
     seeds = [201 + k for k in range(args.seeds)]
     tasks = sorted([(out, r, s, args) for r in args.speeds for s in seeds], key=lambda t: t[1])
@@ -299,6 +278,8 @@ def main(argv=None) -> int:
         _print_coverage(rpm, report["speeds"][rpm]["coverage"])
     from drumctl.store import atomic_write_text
 
+    report["headline"] = headline_table(report)
+    print(_format_headline(report["headline"]))
     atomic_write_text(out / "cdi_convergence.json", json.dumps(report, indent=1,
                                                                default=_plain))
     _plot(report, args, out / "cdi_convergence.png")
@@ -329,11 +310,11 @@ def _analyse(task):
             _cdi(Cgb[rng.permutation(args.groups)[:g_keep], :N].sum(axis=(0, 1)))
             for _ in range(5)]
     fracs, curve, a_fit = _data_curve(Cgb, rng)
-    print(f"{rpm:g} rpm seed {seed}: long-run raw CDI {long_raw:.3f}, extrapolated "
-          f"{long_est['extrapolated'][0]:.3f}; bias exponent fitted {a_fit:.2f}", flush=True)
+    print(f"{rpm:g} rpm seed {seed}: long-run CDI {long_est['headline'][0]:.3f} (eq. 19 "
+          f"{long_raw:.3f}); bias exponent in particles fitted {a_fit:.2f}", flush=True)
     return rpm, seed, {
         "data_fractions": fracs, "data_curve": curve, "bias_exponent": a_fit,
-        "long_raw": long_raw, "long_extrapolated": long_est["extrapolated"][0],
+        "long_raw": long_raw,
         "long": long_est, "windows": windows, "against_particles": against_particles,
         "per_revolution_revs": _grid_revs(B),
         "per_revolution_raw": [_cdi(Cgb[:, :k].sum(axis=(0, 1))) for k in _grid_revs(B)]}
@@ -365,7 +346,7 @@ def _coverage(per_seed: dict, args) -> dict:
     """Coverage of every estimator's interval, per window length, against two references."""
     cov = {}
     for N in args.windows:
-        for ref in ("long_raw", "long_extrapolated"):
+        for ref in ("long_raw", "long_headline"):
             for est in ESTIMATORS:
                 hit = tot = own = n_own = 0
                 err, half = [], []
@@ -379,7 +360,8 @@ def _coverage(per_seed: dict, args) -> dict:
                         for s2, d2 in per_seed.items():
                             if s2 == s:
                                 continue
-                            target = d2[ref]
+                            target = (d2["long_raw"] if ref == "long_raw"
+                                      else d2["long"]["headline"][0])
                             err.append(value - target)
                             if math.isfinite(lo):
                                 tot += 1
@@ -395,16 +377,78 @@ def _coverage(per_seed: dict, args) -> dict:
 
 
 def _print_coverage(rpm: float, cov: dict) -> None:
-    print(f"\n{rpm:g} rpm: coverage of the other seeds' long-run CDI (raw | extrapolated), "
+    print(f"\n{rpm:g} rpm: coverage of the other seeds' long-run CDI (raw | headline), "
           "mean error against it, share of intervals holding their own estimate")
     print(f"{'N':>4} {'estimator':>23} {'cover raw':>9} {'cover ext':>9} {'err raw':>8} "
           f"{'err ext':>8} {'rms raw':>8} {'halfw':>7} {'own':>5} {'cases':>5}")
     keys = sorted({(int(k.split('|')[0]), k.split('|')[2]) for k in cov})
     for N, est in keys:
-        a, b = cov[f"{N}|long_raw|{est}"], cov[f"{N}|long_extrapolated|{est}"]
+        a, b = cov[f"{N}|long_raw|{est}"], cov[f"{N}|long_headline|{est}"]
         print(f"{N:4d} {est:>23} {a['coverage']:9.2f} {b['coverage']:9.2f} "
               f"{a['mean_error']:8.3f} {b['mean_error']:8.3f} {a['rms_error']:8.3f} "
               f"{a['mean_halfwidth']:7.3f} {a['holds_own_estimate']:5.2f} {a['cases']:5d}")
+
+
+def _report_again(args) -> int:
+    from drumctl.store import atomic_write_text
+
+    report = json.loads(args.report.read_text())
+    for rpm, d in report["speeds"].items():
+        for v in d["seeds"].values():
+            v["windows"] = {int(n): w for n, w in v["windows"].items()}
+        d["coverage"] = _coverage(d["seeds"], args)
+        _print_coverage(float(rpm), d["coverage"])
+    report["headline"] = headline_table(report)
+    print(_format_headline(report["headline"]))
+    atomic_write_text(args.out / "cdi_convergence.json", json.dumps(report, indent=1,
+                                                                    default=_plain))
+    _plot(report, args, args.out / "cdi_convergence.png")
+    return 0
+
+
+def headline_table(report: dict, share: float = 0.05) -> list[dict]:
+    """Per speed and window length: the headline CDI's calibration and the revolutions it needs
+    for an interval of +- ``share`` of the CDI.
+
+    The half-width of an interval falls as ``N^-1/2`` with the learning revolutions N, so
+    ``N * (halfwidth / (share * CDI))**2`` from the windows of length N projects it.
+    """
+    rows = []
+    for rpm, d in report["speeds"].items():
+        seeds = d["seeds"]
+        cdi = float(np.mean([v["long"]["headline"][0] for v in seeds.values()]))
+        spread = float(np.std([v["long"]["headline"][0] for v in seeds.values()], ddof=1))
+        for N in sorted({int(n) for v in seeds.values() for n in v["windows"]}):
+            c = d["coverage"].get(f"{N}|long_raw|headline")
+            h = d["coverage"].get(f"{N}|long_headline|headline")
+            if c is None:
+                continue
+            r = d["coverage"][f"{N}|long_headline|raw"]
+            rows.append({"rpm": float(rpm), "N": N, "long_run_cdi": cdi,
+                         "raw_mean_error": r["mean_error"],
+                         "long_run_spread": spread, "coverage": h["coverage"],
+                         "coverage_raw_reference": c["coverage"], "cases": h["cases"],
+                         "mean_error": h["mean_error"], "rms_error": h["rms_error"],
+                         "mean_halfwidth": h["mean_halfwidth"],
+                         "holds_own_estimate": h["holds_own_estimate"],
+                         "revolutions_for_share": N * (h["mean_halfwidth"] / (share * cdi)) ** 2
+                         if cdi > 0 else math.inf})
+    return rows
+
+
+def _format_headline(rows: list[dict]) -> str:
+    head = (f"\nheadline CDI: coverage of the other seeds' long-run CDI, its error, half-width, "
+            f"and revolutions projected for +-5 %\n{'rpm':>5} {'N':>4} {'long-run':>8} "
+            f"{'cover':>6} {'(raw)':>6} {'error':>7} {'eq.19':>7} {'rms':>6} {'halfw':>6} "
+            f"{'own':>4} {'N(5%)':>7}")
+    lines = [head]
+    for r in rows:
+        lines.append(f"{r['rpm']:5g} {r['N']:4d} {r['long_run_cdi']:8.3f} {r['coverage']:6.2f} "
+                     f"{r['coverage_raw_reference']:6.2f} {r['mean_error']:7.3f} "
+                     f"{r['raw_mean_error']:7.3f} "
+                     f"{r['rms_error']:6.3f} {r['mean_halfwidth']:6.3f} "
+                     f"{r['holds_own_estimate']:4.2f} {r['revolutions_for_share']:7.0f}")
+    return "\n".join(lines)
 
 
 def _plain(x):
@@ -424,20 +468,24 @@ def _plot(report, args, path: Path) -> None:
         ax, bx = axes[0, c], axes[1, c]
         seeds = report["speeds"][rpm]["seeds"]
         for k, (s, d) in enumerate(seeds.items()):
-            ax.plot(d["per_revolution_revs"], d["per_revolution_raw"], "o-", ms=3, color=f"C{k}",
-                    label=f"seed {s}: raw, first N revolutions")
-            ax.axhline(d["long_extrapolated"], color=f"C{k}", ls=":", lw=1)
+            ax.plot(d["per_revolution_revs"], d["per_revolution_raw"], "-", lw=1, color=f"C{k}",
+                    label=f"seed {s}: eq. 19, first N revolutions")
+            ax.axhline(d["long"]["headline"][0], color=f"C{k}", ls=":", lw=1)
             for N, ws in d["windows"].items():
-                ext = [w["extrapolated"][0] for w in ws]
-                ax.plot([N] * len(ext), ext, "x", color=f"C{k}", ms=4)
+                x = float(N) * (1.0 + 0.06 * (k - 1)) * (1.0 + 0.012 * np.arange(len(ws)))
+                v = np.array([w["headline"] for w in ws])
+                ax.errorbar(x, v[:, 0], yerr=[v[:, 0] - v[:, 1], v[:, 2] - v[:, 0]], fmt="o",
+                            ms=2, lw=0.6, color=f"C{k}",
+                            label=f"seed {s}: headline, 95 %, per window" if N == min(
+                                d["windows"], key=int) else None)
             ns = sorted(d["against_particles"], key=int)
             bx.plot([int(n) for n in ns], [np.mean(d["against_particles"][n]) for n in ns],
                     "o-", color=f"C{k}", ms=3, label=f"seed {s}")
         ax.set_xscale("log")
         ax.set_xlabel("learning revolutions N")
         ax.set_ylabel("CDI")
-        ax.set_title(f"{rpm:g} rpm (x: extrapolated, per window; dotted: long-run "
-                     "extrapolated)", fontsize=7)
+        ax.set_title(f"{rpm:g} rpm (dotted: each seed's headline CDI from all "
+                     f"{max(d['per_revolution_revs'])} revolutions)", fontsize=8)
         bx.set_xscale("log")
         bx.set_xlabel("particles sampled (20 revolutions)")
         bx.set_ylabel("raw CDI")

@@ -6,12 +6,16 @@ avalanche, a surge of the shoulder). The natural independent units are therefore
 and *revolutions*. :func:`unit_counts` keeps the run's counts split by ``(particle group,
 revolution block)``, and :func:`cdi_estimate` resamples them.
 
-The estimate removes the CDI's finite-data bias by extrapolation in the amount of data: with
-half the particle groups the bias grows by ``2**a`` (it falls as ``data**-a``; ``a = 1``, the
-order of the bias of a smooth function of counts, is what the long runs of
-``studies/cdi_convergence.py`` support), so
+The estimate removes the CDI's finite-data bias by extrapolation in the amount of data, in
+particles and in revolutions: with half the particle groups (half the revolution blocks) the
+bias grows by ``2**a`` (it falls as ``data**-a``; ``a = 1``, the order of the bias of a smooth
+function of counts, is what the long runs of ``studies/cdi_convergence.py`` support), so
 
-    CDI = CDI_all - (CDI_half - CDI_all) / (2**a - 1).
+    CDI = CDI_all - (CDI_half_particles - CDI_all) - (CDI_half_revolutions - CDI_all)
+
+for ``a = 1``. Halving the particles shows the noise of counting; halving the revolutions shows
+that of the bed's own history: a short window sees a few states of the bed, and the CDI of their
+P lies above that of the long run.
 
 Its variance is that over resampled particle groups plus that over resampled revolution blocks,
 less that over (group, block) cells resampled one by one: each one-way resample also carries
@@ -183,24 +187,33 @@ def _cdis(stack: np.ndarray) -> np.ndarray:
                       dtype=float).reshape(len(stack))
 
 
-def _extrapolated(Cg: np.ndarray, rng, halves: int, exponent: float) -> float:
-    # Cg: (G, n, n) counts per particle group of one (re)sample; the half-data CDI is the
-    # mean over ``halves`` random splits of the groups into two complementary halves
-    G = Cg.shape[0]
-    full = _cdis(Cg.sum(axis=0)[None])[0]
-    if G < 2:
-        return full
-    order = np.stack([rng.permutation(G) for _ in range(halves)])
-    h = G // 2
-    parts = np.concatenate([Cg[order[:, :h]].sum(axis=1), Cg[order[:, h:2 * h]].sum(axis=1)])
-    half = _cdis(parts).mean()
-    # each half holds h of G groups: its bias is (G / h)**a times the full one
-    grow = (G / h) ** exponent
-    return full - (half - full) / (grow - 1.0)
+EXTRAPOLATE = ("particles", "revolutions")
+"""The amounts of data the CDI is extrapolated in (see :func:`cdi_estimate`)."""
+
+
+def _extrapolated(U: np.ndarray, rng, halves: int, exponent: float, over) -> float:
+    # U: (G, B, n, n) unit counts of one (re)sample. The half-data CDIs are means over
+    # ``halves`` random splits of the groups (of the blocks) into two complementary halves.
+    G, B = U.shape[:2]
+    full = _cdis(U.sum(axis=(0, 1))[None])[0]
+    value = full
+    for axis, name in ((0, "particles"), (1, "revolutions")):
+        m = U.shape[axis]
+        if name not in over or m < 2:
+            continue
+        h = m // 2
+        per = U.sum(axis=1 - axis)  # (m, n, n)
+        order = np.stack([rng.permutation(m) for _ in range(halves)])
+        parts = np.concatenate([per[order[:, :h]].sum(axis=1),
+                                per[order[:, h:2 * h]].sum(axis=1)])
+        half = _cdis(parts).mean()
+        # each half holds h of m units: its bias is (m / h)**a times the full one's
+        value -= (half - full) / ((m / h) ** exponent - 1.0)
+    return value
 
 
 def cdi_estimate(units, *, level: float = 0.95, n: int = RESAMPLES, rng=0, halves: int = 1,
-                 exponent: float = BIAS_EXPONENT) -> CDIEstimate:
+                 exponent: float = BIAS_EXPONENT, extrapolate=EXTRAPOLATE) -> CDIEstimate:
     """The headline CDI and its interval from a model's unit counts.
 
     Parameters
@@ -219,6 +232,11 @@ def cdi_estimate(units, *, level: float = 0.95, n: int = RESAMPLES, rng=0, halve
         extrapolation.
     exponent : float
         How fast the finite-data bias falls (``data**-exponent``), > 0.
+    extrapolate : sequence of {"particles", "revolutions"}
+        The amounts of data the bias is removed in: halving the particle groups shows the
+        noise of counting, halving the revolution blocks that of the bed's own history (a
+        short window sees a few states of the bed, and the CDI of their P is biased against
+        that of the long run). Empty: no correction (the estimate is eq. 19).
     """
     U = check_unit_counts(units)
     level = float(level)
@@ -229,19 +247,22 @@ def cdi_estimate(units, *, level: float = 0.95, n: int = RESAMPLES, rng=0, halve
     exponent = float(exponent)
     if not exponent > 0.0 or not math.isfinite(exponent):
         raise ValidationError(f"exponent = {exponent!r}; a finite number > 0 is required")
+    over = tuple(extrapolate)
+    unknown = set(over) - set(EXTRAPOLATE)
+    if unknown:
+        raise ValidationError(f"extrapolate = {over!r}: use some of {EXTRAPOLATE}")
     rng = np.random.default_rng(rng)
     G, B = U.shape[:2]
-    Cg = U.sum(axis=1)
-    raw = float(_cdis(Cg.sum(axis=0)[None])[0])
-    value = float(_extrapolated(Cg, rng, halves, exponent))
+    raw = float(_cdis(U.sum(axis=(0, 1))[None])[0])
+    value = float(_extrapolated(U, rng, halves, exponent, over))
     cells = U.reshape(G * B, *U.shape[2:])
     draws = np.empty((3, n))
     for k in range(n):
-        by_group = Cg[rng.integers(0, G, size=G)]
-        by_block = U[:, rng.integers(0, B, size=B)].sum(axis=1)
-        by_cell = cells[rng.integers(0, G * B, size=G * B)].reshape(U.shape).sum(axis=1)
-        for j, Cs in enumerate((by_group, by_block, by_cell)):
-            draws[j, k] = _extrapolated(Cs, rng, halves, exponent)
+        by_group = U[rng.integers(0, G, size=G)]
+        by_block = U[:, rng.integers(0, B, size=B)]
+        by_cell = cells[rng.integers(0, G * B, size=G * B)].reshape(U.shape)
+        for j, Us in enumerate((by_group, by_block, by_cell)):
+            draws[j, k] = _extrapolated(Us, rng, halves, exponent, over)
     v_group, v_block, v_cell = np.var(draws, axis=1, ddof=1)
     # Resampling groups sees the particles' spread and resampling blocks the bed's history;
     # each also sees the noise of single (group, block) cells, which resampling the cells one

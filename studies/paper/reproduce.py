@@ -98,8 +98,10 @@ def main(argv=None) -> int:
             f"{scene.particles.count} particles, dt = {scene.time_step:.3g} s "
             f"({scene.time_step_fraction:.2f} of the Rayleigh step). {onset_text}\n\n"
             f"Wall time of this invocation: sweep {t_sweep:.0f} s, total {t_total:.0f} s"
-            f" ({resumed} of {len(rows)} speeds resumed from an earlier run). DEM job wall "
-            f"times, summed over speeds: {sum(r['wall_time'] for r in rows):.0f} s (longest "
+            f" ({resumed} of {len(rows)} speeds resumed from an earlier run). Job wall "
+            f"times (the DEM and the identification; a job whose DEM segments were already on "
+            f"disk only identifies), summed over speeds: "
+            f"{sum(r['wall_time'] for r in rows):.0f} s (longest "
             f"{max(r['wall_time'] for r in rows):.0f} s at {_slowest(rows):g} rpm).\n\n"
             f"{table}\n")
     atomic_write_text(out / "regimes.md", text)

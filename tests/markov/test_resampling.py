@@ -133,3 +133,32 @@ def test_bad_arguments_name_themselves(kwargs, match):
         mk.cdi_estimate(np.ones((2, 3, 3)))
     with pytest.raises(ValidationError, match="integers >= 0"):
         mk.cdi_estimate(-U)
+
+
+def test_the_estimate_extrapolates_in_revolutions_as_in_particles():
+    # one particle group, two revolution blocks in which the bed turns at different rates
+    # (P = (1 - s) I + s shift, exact counts): the halves of the revolutions are the two
+    # blocks, the whole is their mean, and with a = 1 the estimate is 2 CDI(whole) - the mean
+    # CDI of the halves. CDIs from the circulant's eigenvalues 1 - s + s e^(2 pi i k / n).
+    n = 6
+
+    def P(s):
+        return (1 - s) * np.eye(n) + s * np.roll(np.eye(n), 1, axis=0)
+
+    def closed(s):
+        lam = 1 - s + s * np.exp(2j * np.pi * np.arange(n) / n)
+        return float(np.sum(np.abs(lam) * np.abs(np.angle(lam))))
+
+    U = np.stack([np.rint(1000 * P(0.2)), np.rint(1000 * P(0.4))]).astype(np.int64)[None]
+    e = mk.cdi_estimate(U, n=4, rng=0)
+    assert e.raw == pytest.approx(closed(0.3), rel=1e-9)
+    assert e.value == pytest.approx(2 * closed(0.3) - (closed(0.2) + closed(0.4)) / 2,
+                                    rel=1e-9)
+    assert mk.cdi_estimate(U, n=4, rng=0, extrapolate=("particles",)).value == \
+        pytest.approx(closed(0.3), rel=1e-9)
+    # a = 1/2: the correction is (half - whole) / (sqrt(2) - 1)
+    half = (closed(0.2) + closed(0.4)) / 2
+    assert mk.cdi_estimate(U, n=4, rng=0, exponent=0.5).value == pytest.approx(
+        closed(0.3) - (half - closed(0.3)) / (np.sqrt(2) - 1), rel=1e-9)
+    with pytest.raises(ValidationError, match="extrapolate"):
+        mk.cdi_estimate(U, extrapolate=("time",))
