@@ -1,7 +1,9 @@
 """How the CDI converges: long runs of the paper drum, several seeds, every candidate estimator.
 
     python studies/cdi_convergence.py --out studies/out/cdi [--speeds 40,150,260]
-        [--seeds 3] [--revolutions 100] [--warmup 2] [--workers 2]
+        [--seeds 3] [--revolutions 100] [--warmup 5] [--workers 2]
+    python studies/cdi_convergence.py --out DIR --analyse-only     # estimates again, no DEM
+    python studies/cdi_convergence.py --out DIR --report DIR/cdi_convergence.json  # tables
 
 Each (speed, seed) is one long DEM run of the paper drum (``Scene.paper()``, its own settled
 bed per seed), ``--warmup`` revolutions then ``--revolutions`` learning revolutions, recorded
@@ -13,42 +15,33 @@ group, revolution block): ``G`` groups of randomly drawn particles and one block
 revolution (the revolution a transition starts in). Every estimator below works on sums of those
 counts, so a window of N revolutions and any resample of particle groups cost a sum, not a DEM run.
 
-Estimators of the CDI from a window of N revolutions (``headline`` is drumctl's own,
-:func:`drumctl.markov.cdi_estimate` on the window's counts merged into its blocks; the others are
-the candidates it was chosen from) (``N`` in ``--windows``; all disjoint
+Estimators of the CDI from a window of N revolutions (``N`` in ``--windows``; all disjoint
 windows of that length in the run are used, so short windows give many cases):
 
+* ``headline``: drumctl's own, :func:`drumctl.markov.cdi_estimate` on the window's counts
+  merged into its revolution blocks (bias extrapolated away in particles and revolutions; the
+  variance over groups plus that over blocks less that over single cells);
+* ``particles_only``: the same, extrapolated in particles only;
+* ``components``: no extrapolation (eq. 19), the headline's interval;
 * ``raw``: eq. 19 on P of the window's counts;
 * ``posterior``: the Dirichlet-posterior bias correction and 95 % interval of
   :meth:`drumctl.markov.TransitionModel.cdi_summary` (the former headline);
 * ``resolved``: eq. 19 over the modes above the posterior noise radius;
-* ``bootstrap``: raw, with a 95 % interval raw +- 1.96 sd over resamples of particle groups;
-* ``extrapolated``: the finite-data bias removed by extrapolation in the amount of data. The
-  CDI of a random half of the particle groups and of all of them, with a bias that falls as
-  ``data^-a`` (``a`` from ``--exponent``, or fitted from the long runs as printed), give the
-  limit ``raw - (cdi_half - raw) / (2^a - 1)``; its interval is +- 1.96 sd over resamples of
-  particle groups (each resample does the same extrapolation);
-* ``blocks``: raw, with the window's revolutions resampled instead (particle groups kept): the
-  spread of the bed's own history;
-* ``sum``: raw, with the variances of ``bootstrap`` and ``blocks`` added (both sources);
-* ``twoway`` and ``twoway_extrapolated``: raw and extrapolated, with particle groups *and*
-  revolutions resampled together (the pigeonhole bootstrap, known to overstate the variance);
-* ``extrapolated_sum``: extrapolated, with the variances over groups and over revolutions
-  added;
-* ``components`` and ``extrapolated_components``: the variance over groups plus that over
-  revolutions minus that over (group, revolution) cells resampled one by one, which counts
-  the cells' own noise once instead of twice (at least the larger one-way variance).
+* ``bootstrap``: raw +- 1.96 sd over resamples of particle groups;
+* ``twoway``: raw +- 1.96 sd over resamples of particle groups and revolutions at once (the
+  pigeonhole bootstrap).
 
-The exponent of the finite-data bias is fitted per run from the CDI of all revolutions with
+The exponent of the bias in particles is fitted per run from the CDI of all revolutions with
 1/8 .. all of the particle groups (``CDI(f) = c + b f^-a``) and printed.
 
-Calibration: the long-run CDI of a seed is its ``raw`` CDI over all ``--revolutions``
-(and, separately, its extrapolated one). For every window of every seed, an estimator's interval
-*covers* when it holds the long-run CDI of each *other* seed; the coverage is the share of
-(window, other seed) cases that do. The report gives it for every window length, speed and
-estimator, with the share of intervals that hold their own estimate, and the mean estimate
-against the long-run values (the bias). The figure: CDI against learning revolutions and against
-particles, per speed, every seed, with the estimators' means.
+Calibration: the long-run CDI of a seed is its headline CDI over all ``--revolutions`` (and,
+separately, its eq. 19). For every window of every seed, an estimator's interval *covers* when
+it holds the long-run CDI of each *other* seed; the coverage is the share of (window, other
+seed) cases that do. The report gives it for every window length, speed and estimator, with the
+share of intervals that hold their own estimate, the mean and rms error against the long-run
+values and the mean half-width, and for the headline the revolutions it needs for +-5 %. The
+figure: CDI against learning revolutions (eq. 19 of the first N, the headline of every window)
+and against particles, per speed and seed.
 """
 
 from __future__ import annotations
@@ -226,7 +219,7 @@ def main(argv=None) -> int:
     ap.add_argument("--speeds", type=float_list, default=[40.0, 150.0, 260.0])
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--revolutions", type=int, default=100)
-    ap.add_argument("--warmup", type=int, default=2)
+    ap.add_argument("--warmup", type=int, default=5)
     ap.add_argument("--time-step-fraction", type=float, default=None,
                     help="of the Rayleigh step (default: the scene's own time step)")
     ap.add_argument("--windows", type=int_list, default=[5, 10, 20, 50],
@@ -408,10 +401,12 @@ def _report_again(args) -> int:
 
 def headline_table(report: dict, share: float = 0.05) -> list[dict]:
     """Per speed and window length: the headline CDI's calibration and the revolutions it needs
-    for an interval of +- ``share`` of the CDI.
+    for +- ``share`` of the CDI.
 
-    The half-width of an interval falls as ``N^-1/2`` with the learning revolutions N, so
-    ``N * (halfwidth / (share * CDI))**2`` from the windows of length N projects it.
+    ``revolutions_for_share`` projects them from the interval: its half-width falls as
+    ``N^-1/2`` with the learning revolutions N, so ``N * (halfwidth / (share * CDI))**2``.
+    ``within_share`` says whether the measured error already is that small: 1.96 times the rms
+    error against the other seeds' long-run CDI at most ``share`` of the CDI.
     """
     rows = []
     for rpm, d in report["speeds"].items():
@@ -432,7 +427,8 @@ def headline_table(report: dict, share: float = 0.05) -> list[dict]:
                          "mean_halfwidth": h["mean_halfwidth"],
                          "holds_own_estimate": h["holds_own_estimate"],
                          "revolutions_for_share": N * (h["mean_halfwidth"] / (share * cdi)) ** 2
-                         if cdi > 0 else math.inf})
+                         if cdi > 0 else math.inf,
+                         "within_share": 1.96 * h["rms_error"] <= share * cdi})
     return rows
 
 
@@ -440,14 +436,15 @@ def _format_headline(rows: list[dict]) -> str:
     head = (f"\nheadline CDI: coverage of the other seeds' long-run CDI, its error, half-width, "
             f"and revolutions projected for +-5 %\n{'rpm':>5} {'N':>4} {'long-run':>8} "
             f"{'cover':>6} {'(raw)':>6} {'error':>7} {'eq.19':>7} {'rms':>6} {'halfw':>6} "
-            f"{'own':>4} {'N(5%)':>7}")
+            f"{'own':>4} {'N(5%)':>7} {'rms ok':>6}")
     lines = [head]
     for r in rows:
         lines.append(f"{r['rpm']:5g} {r['N']:4d} {r['long_run_cdi']:8.3f} {r['coverage']:6.2f} "
                      f"{r['coverage_raw_reference']:6.2f} {r['mean_error']:7.3f} "
                      f"{r['raw_mean_error']:7.3f} "
                      f"{r['rms_error']:6.3f} {r['mean_halfwidth']:6.3f} "
-                     f"{r['holds_own_estimate']:4.2f} {r['revolutions_for_share']:7.0f}")
+                     f"{r['holds_own_estimate']:4.2f} {r['revolutions_for_share']:7.0f} "
+                     f"{'yes' if r['within_share'] else 'no':>6}")
     return "\n".join(lines)
 
 
@@ -484,7 +481,7 @@ def _plot(report, args, path: Path) -> None:
         ax.set_xscale("log")
         ax.set_xlabel("learning revolutions N")
         ax.set_ylabel("CDI")
-        ax.set_title(f"{rpm:g} rpm (dotted: each seed's headline CDI from all "
+        ax.set_title(f"{float(rpm):g} rpm (dotted: each seed's headline CDI from all "
                      f"{max(d['per_revolution_revs'])} revolutions)", fontsize=8)
         bx.set_xscale("log")
         bx.set_xlabel("particles sampled (20 revolutions)")
