@@ -267,7 +267,7 @@ def _run_job(spec: JobSpec) -> dict:
     bed = dem.Bed.read(spec.bed_path)
     i = 0
     while i < len(sizes) or _more_learning(spec, scene, job_dir, i, sizes):
-        revs = sizes[i]
+        revs, first = sizes[i], i == 0
         seg, seg_bed = job_dir / f"seg_{i:03d}.h5", job_dir / f"seg_{i:03d}.bed.h5"
         i += 1
         if seg.exists() and seg_bed.exists():
@@ -276,11 +276,11 @@ def _run_job(spec: JobSpec) -> dict:
                 continue
             except StoreError:
                 pass  # a damaged checkpoint: run the segment again
-        warmup = scene.run.warmup_revolutions if i == 1 else 0
+        warmup = scene.run.warmup_revolutions if first else 0
         if warmup >= 1 and spec.startup_path:
             bed = _startup_revolution(scene, spec, bed, job_dir)
             warmup -= 1
-        if i == 1 and spec.settle_revolutions:
+        if first and spec.settle_revolutions:
             bed = _settle_flow(scene, spec, bed, warmup, job_dir)
             warmup = 0
         _, bed = dem.run(scene, bed=bed, rpm=spec.rpm, warmup_revolutions=warmup,

@@ -26,7 +26,10 @@ def test_every_example_is_tested():
 
 def test_first_drum(tmp_path, monkeypatch, capsys):
     out = _run("first_drum.py", tmp_path, monkeypatch, capsys)
-    assert re.search(r"CDI \d+\.\d\d, bias-corrected", out)
+    m = re.search(r"CDI (\d+\.\d\d) \[(\d+\.\d\d), (\d+\.\d\d)\] \(95 %\)", out)
+    assert m, out
+    value, low, high = map(float, m.groups())
+    assert low <= value <= high
     for png in ("bed.png", "u1.png"):
         assert (tmp_path / png).stat().st_size > 1000
 

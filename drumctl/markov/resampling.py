@@ -49,8 +49,8 @@ BLOCKS = 10
 BIAS_EXPONENT = 1.0
 """The CDI's finite-data bias falls as ``data**-BIAS_EXPONENT`` (see the module docstring)."""
 
-RESAMPLES = 100
-"""Resamples behind one :class:`CDIEstimate`."""
+RESAMPLES = 40
+"""Resamples of each kind behind one :class:`CDIEstimate` (what the calibration study used)."""
 
 
 @dataclass(frozen=True)
