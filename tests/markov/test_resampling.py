@@ -162,3 +162,41 @@ def test_the_estimate_extrapolates_in_revolutions_as_in_particles():
         closed(0.3) - (half - closed(0.3)) / (np.sqrt(2) - 1), rel=1e-9)
     with pytest.raises(ValidationError, match="extrapolate"):
         mk.cdi_estimate(U, extrapolate=("time",))
+
+
+def test_blocks_count_from_the_first_revolution_a_transition_starts_in():
+    traj = np.zeros((7, 2), dtype=np.int64)  # starts 0..4 in revolutions 0, 0, 1, 1, 2
+    later = np.arange(7) >= 2  # starts 2..4: revolutions 1 and 2 only
+    U = mk.unit_counts(traj, 2, samples_per_revolution=2, n_cells=1, groups=1, start_mask=later)
+    assert U.shape == (1, 2, 1, 1) and U[0, :, 0, 0].tolist() == [4, 2]
+
+
+def test_the_interval_scales_with_the_normal_quantile_of_its_level():
+    rng = np.random.default_rng(2)
+    P = 0.5 * np.roll(np.eye(6), 1, axis=0) + 0.5 / 6
+    U = mk.unit_counts(simulate_chain(P, 40, 21, rng), 1, samples_per_revolution=1, n_cells=6)
+    wide, narrow = mk.cdi_estimate(U, level=0.95, rng=3), mk.cdi_estimate(U, level=0.5, rng=3)
+    assert wide.value == narrow.value and narrow.low > 0
+    # z(0.975) / z(0.75) from the normal table: 1.959964 / 0.674490
+    assert (wide.high - wide.value) / (narrow.high - narrow.value) == pytest.approx(
+        1.959964 / 0.674490, rel=1e-5)
+
+
+def test_spread_between_particles_and_between_revolutions_adds_up():
+    # counts = base + a group's share + a block's share, the two independent: both sources
+    # widen the interval, which is wider than with either alone and (the CDI being nonlinear
+    # in the counts) at most as wide as their variances added
+    rng = np.random.default_rng(8)
+    n, G, B = 6, 10, 10
+    base = np.rint(400 * (0.4 * np.eye(n) + 0.6 * np.roll(np.eye(n), 1, axis=0))).astype(int)
+
+    def shares(k):
+        return rng.integers(0, 60, size=(k, n, n)) * np.eye(n, dtype=int)[None]
+
+    dg, db = shares(G)[:, None], shares(B)[None, :]
+    only_g = base + dg + 0 * db
+    only_b = base + 0 * dg + db
+    both = base + dg + db
+    h = {k: mk.cdi_estimate(U, n=200, rng=1, extrapolate=()).halfwidth
+         for k, U in (("g", only_g), ("b", only_b), ("both", both))}
+    assert 1.05 * max(h["g"], h["b"]) < h["both"] <= np.hypot(h["g"], h["b"])
