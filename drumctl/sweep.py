@@ -51,8 +51,6 @@ from drumctl.store import atomic_write_text, ensure_folder
 
 INDEX_NAME = "index.json"
 INDEX_VERSION = 1
-MAX_REVOLUTIONS = 100
-"""Default cap on learning revolutions when a sweep learns towards a CDI target."""
 STEP_REVOLUTIONS = 4
 """Revolutions each step change is followed for (the bed locks into centrifuging, or the ring
 collapses, within a few revolutions)."""
@@ -471,8 +469,9 @@ def cdi_target_warning(rpm: float, summary: dict) -> str | None:
     """
     if not summary.get("cdi_target") or summary.get("cdi_target_met", True):
         return None
-    target = summary["cdi_target"]
-    want = (f"{target} of the CDI" if target.endswith("%") else f"+- {target}")
+    from drumctl.markov.resampling import describe_cdi_target
+
+    want = describe_cdi_target(summary["cdi_target"])
     return (f"warning: at {rpm:g} rpm the CDI is {summary['cdi']:.3f} +- "
             f"{summary['cdi_halfwidth']:.3f} after the cap of "
             f"{summary['learning_revolutions']:g} learning revolutions; the target was {want}")
@@ -658,7 +657,7 @@ def plan(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
         As in :func:`run_sweep`.
     """
     segment_revolutions = check_integer("segment_revolutions", segment_revolutions, 1)
-    from drumctl.markov.resampling import parse_cdi_target
+    from drumctl.markov.resampling import MAX_REVOLUTIONS, parse_cdi_target
 
     target = "" if cdi_target is None else parse_cdi_target(cdi_target)
     if max_revolutions is not None and not target:
@@ -856,7 +855,8 @@ def run_sweep(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
         ``max_revolutions`` are used (then the summary says ``cdi_target_met: False`` and the
         log warns with the width reached). Each summary holds ``learning_revolutions``.
     max_revolutions : int, optional
-        The cap on learning revolutions with a target (default :data:`MAX_REVOLUTIONS`).
+        The cap on learning revolutions with a target (default
+        :data:`drumctl.markov.resampling.MAX_REVOLUTIONS`).
     workers : int, optional
         Parallel jobs (default: the number of cores).
     dask : str, optional

@@ -137,7 +137,7 @@ def _simulate(args) -> int:
 
 def _check_cdi_target(args, scene, schedule) -> int:
     """The cap on learning revolutions with --cdi-halfwidth (0 without it)."""
-    from drumctl.markov.resampling import parse_cdi_target
+    from drumctl.markov.resampling import MAX_REVOLUTIONS, parse_cdi_target
 
     if args.cdi_halfwidth is None:
         if args.max_revolutions is not None:
@@ -153,7 +153,7 @@ def _check_cdi_target(args, scene, schedule) -> int:
     if args.segment < 1:
         raise ValidationError(f"--segment = {args.segment} is not allowed: it must be >= 1")
     first = scene.run.revolutions if args.revolutions is None else args.revolutions
-    cap = 100 if args.max_revolutions is None else args.max_revolutions
+    cap = MAX_REVOLUTIONS if args.max_revolutions is None else args.max_revolutions
     if cap < first:
         raise ValidationError(f"--max-revolutions = {cap} is not allowed: it must be >= the "
                               f"{first} learning revolutions (--revolutions) run first")
@@ -166,7 +166,11 @@ def _learn_until_known(args, scene, traj, bed, cap: int):
     from drumctl.cells import CellGrid
     from drumctl.dem import run
     from drumctl.markov import estimate_from_trajectory
-    from drumctl.markov.resampling import cdi_target_met, parse_cdi_target
+    from drumctl.markov.resampling import (
+        cdi_target_met,
+        describe_cdi_target,
+        parse_cdi_target,
+    )
     from drumctl.trajectory import join
 
     target = parse_cdi_target(args.cdi_halfwidth)
@@ -188,7 +192,7 @@ def _learn_until_known(args, scene, traj, bed, cap: int):
                          threads=args.threads)
         pieces.append(piece)
     whole.write(args.output)
-    want = f"{target} of the CDI" if target.endswith("%") else f"+- {target}"
+    want = describe_cdi_target(target)
     if met:
         print(f"CDI {est.value:.3f} +- {est.halfwidth:.3f} after {learnt} learning revolutions "
               f"(target {want} met)")

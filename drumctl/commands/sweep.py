@@ -112,8 +112,7 @@ def _sweep(args) -> int:
     if steps < 0:
         raise ValidationError(f"--step-revolutions {steps}: an integer >= 1 is required "
                               "(--no-steps for none)")
-    from drumctl.markov.resampling import parse_cdi_target
-    from drumctl.sweep import MAX_REVOLUTIONS
+    from drumctl.markov.resampling import MAX_REVOLUTIONS, parse_cdi_target
 
     if args.max_revolutions is not None and args.cdi_halfwidth is None:
         raise ValidationError("--max-revolutions caps learning towards --cdi-halfwidth: give "

@@ -258,8 +258,8 @@ class TransitionModel:
         Parameters
         ----------
         level, n, rng
-            As in :func:`drumctl.markov.cdi_estimate` (the same arguments give the same
-            figures; they are computed once).
+            As in :func:`drumctl.markov.cdi_estimate` (with an integer seed the same
+            arguments give the same figures, computed once).
 
         Raises
         ------
@@ -270,7 +270,9 @@ class TransitionModel:
             raise ValidationError("this model carries no unit counts (it was built from bare "
                                   "counts, or by a drumctl before 0.9): identify it from a "
                                   "trajectory (drumctl identify) for the headline CDI")
-        key = (float(level), int(n), rng if isinstance(rng, int) else id(rng))
+        if not isinstance(rng, int):  # a Generator's next draws differ: nothing to reuse
+            return cdi_estimate(self.unit_counts, level=level, n=n, rng=rng)
+        key = (float(level), int(n), rng)
         cache = self.__dict__.setdefault("_cdi_estimates", {})
         if key not in cache:
             cache[key] = cdi_estimate(self.unit_counts, level=level, n=n, rng=rng)

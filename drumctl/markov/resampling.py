@@ -30,10 +30,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from statistics import NormalDist
 
 import numpy as np
 from numba import njit
-from scipy.stats import norm
 
 from drumctl.analysis import cdi_from_eigenvalues
 from drumctl.errors import ValidationError, check_integer
@@ -48,6 +48,9 @@ BLOCKS = 10
 
 BIAS_EXPONENT = 1.0
 """The CDI's finite-data bias falls as ``data**-BIAS_EXPONENT`` (see the module docstring)."""
+
+MAX_REVOLUTIONS = 100
+"""Default cap on learning revolutions when a run learns towards a CDI target."""
 
 RESAMPLES = 40
 """Resamples of each kind behind one :class:`CDIEstimate` (what the calibration study used)."""
@@ -268,7 +271,7 @@ def cdi_estimate(units, *, level: float = 0.95, n: int = RESAMPLES, rng=0, halve
     # each also sees the noise of single (group, block) cells, which resampling the cells one
     # by one measures: subtract it once so that it is counted once.
     sd = float(np.sqrt(max(v_group + v_block - v_cell, v_group, v_block)))
-    z = float(norm.ppf(0.5 + level / 2.0))
+    z = NormalDist().inv_cdf(0.5 + level / 2.0)
     # a CDI is >= 0: the extrapolation may not take it, or its interval, below
     value = max(value, 0.0)
     return CDIEstimate(value, max(value - z * sd, 0.0), value + z * sd, level, raw, n, G, B)
@@ -294,6 +297,17 @@ def parse_cdi_target(text) -> str:
                               "the 95 % interval, a number > 0 ('0.3'), or a share of the CDI "
                               "('5%')")
     return f"{value:g}%" if raw.endswith("%") else f"{value:g}"
+
+
+def describe_cdi_target(target: str) -> str:
+    """``"5% of the CDI"`` or ``"+- 0.3"``: a :func:`parse_cdi_target` for messages.
+
+    Parameters
+    ----------
+    target : str
+        From :func:`parse_cdi_target`.
+    """
+    return f"{target} of the CDI" if target.endswith("%") else f"+- {target}"
 
 
 def cdi_target_met(halfwidth: float, value: float, target: str) -> bool:
