@@ -75,7 +75,7 @@ _SHORT_IMPACTS = tuple(_IMPACT + name for name in (
     "test_3_restitution_does_not_depend_on_speed", "test_4_oblique_impact_gross_sliding",
     "test_sticking_impact_rolls_less_than_the_sliding_formula"))
 EXTRA_TESTS = {
-    "drumctl/dem/contact.py": _SHORT_IMPACTS,
+    "drumctl/dem/contact.py": _SHORT_IMPACTS + ("tests/dem/test_integrate.py",),
     "drumctl/dem/integrate.py": _SHORT_IMPACTS,
 }
 

@@ -358,6 +358,7 @@ def test_several_pair_contacts_in_one_block_by_hand():
     scene = Scene().updated(material={"rolling_friction": 0.02})
     mat = scene.material
     prm = make_params(scene, skin=3e-4)
+    length = scene.drum.length
     rng = np.random.default_rng(5)
     P = 5
     n_all, pos, vel, omg, radius = [], np.zeros((3, 2 * P)), np.zeros((3, 2 * P)), \
@@ -368,8 +369,12 @@ def test_several_pair_contacts_in_one_block_by_hand():
         n /= np.linalg.norm(n)
         delta = rng.uniform(1e-5, 3e-5)
         ci = np.array([0.02 * (p - 2), 0.01 * (p % 2), 0.008])
+        if p >= P - 2:  # two pairs across the periodic ends z = 0 and z = L
+            n[2] = -abs(n[2]) if p == P - 1 else abs(n[2])
+            ci[2] = 0.0005 if p == P - 1 else length - 0.0005
         pos[:, 2 * p], pos[:, 2 * p + 1] = ci, ci + (ri + rj - delta) * n
-        vel[:, 2 * p] = rng.normal(scale=1e-4, size=3)
+        pos[2, 2 * p + 1] %= length
+        vel[:, 2 * p], vel[:, 2 * p + 1] = rng.normal(scale=1e-4, size=(2, 3))
         omg[:, 2 * p], omg[:, 2 * p + 1] = rng.normal(scale=0.1, size=(2, 3))
         radius[2 * p], radius[2 * p + 1] = ri, rj
         n_all.append((n, delta))
@@ -379,7 +384,8 @@ def test_several_pair_contacts_in_one_block_by_hand():
     frc, trq = np.zeros((3, 2 * P)), np.zeros((3, 2 * P))
     dt = 1e-6
     k = make_force_kernels(True, True)
-    worst = k.pair_forces(pos, vel, omg, radius, mass, start, nbr, np.zeros((P, 3)),
+    springs = np.zeros((P, 3))
+    worst = k.pair_forces(pos, vel, omg, radius, mass, start, nbr, springs,
                           np.zeros(P, np.int64), np.zeros(P, np.int64), new_block(), frc, trq,
                           prm, dt)
     # the largest overlap over the bed's smallest radius (the scene's, in prm)
@@ -402,6 +408,10 @@ def test_several_pair_contacts_in_one_block_by_hand():
                                            radius[j], mass[i], mass[j], E, G, mat.restitution,
                                            0.02, dt)
         assert np.linalg.norm(ft) < mat.friction * abs(fn)  # sticking
+        # the spring starts from nothing and is stretched by the tangential slip v_t dt
+        vt = vc - (vc @ n) * n
+        np.testing.assert_allclose(springs[p], vt * dt, rtol=1e-9, atol=1e-12 * dt,
+                                   err_msg=f"spring of pair {p}")
         scale = np.abs(f).max()
         np.testing.assert_allclose(frc[:, i], f, rtol=0, atol=1e-9 * scale, err_msg=f"pair {p}")
         np.testing.assert_allclose(frc[:, j], -f, rtol=0, atol=1e-9 * scale)
