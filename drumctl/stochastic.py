@@ -36,13 +36,13 @@ def check_stochastic(P, name: str = "P", atol: float = 1e-8) -> np.ndarray:
     if not np.all(np.isfinite(P)):
         raise ValidationError(f"{name} holds non-finite entries")
     if P.min() < -atol:
-        where = np.unravel_index(np.argmin(P), P.shape)
+        where = tuple(int(i) for i in np.unravel_index(np.argmin(P), P.shape))
         raise ValidationError(f"{name}{list(where)} = {P[where]:.3g} < 0; transition "
                               "probabilities must be >= 0")
     sums = P.sum(axis=-2)
     dev = np.abs(sums - 1.0)
     if dev.max() > atol * P.shape[-1] + atol:
-        where = np.unravel_index(np.argmax(dev), dev.shape)
+        where = tuple(int(i) for i in np.unravel_index(np.argmax(dev), dev.shape))
         raise ValidationError(f"column {where[-1]} of {name}{list(where[:-1]) or ''} sums to "
                               f"{sums[where]:.12g}; {name} must be column-stochastic "
                               "(P[to, from], every column sums to 1; transpose a row-stochastic "

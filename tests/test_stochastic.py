@@ -114,3 +114,75 @@ def test_counts_to_P_self_loops_empty_columns():
     np.testing.assert_array_equal(counts_to_P(C), [[0.5, 0.0], [0.5, 1.0]])
     stack = random_counts(np.random.default_rng(0), unvisited=[(0, 1), (2, 4)])
     np.testing.assert_array_equal(counts_to_P(stack), ref_counts_to_P(stack))
+
+
+def test_check_stochastic_tolerances_are_the_documented_ones():
+    # entries >= -atol, column sums within atol * (n + 1): n = 3, atol = 1e-8 -> 4e-8
+    P = np.eye(3)
+    P[0, 0] = 1.0 + 3.9e-8
+    assert check_stochastic(P) is not None
+    P[0, 0] = 1.0 + 4.1e-8
+    with pytest.raises(ValidationError, match="column 0 of P sums to"):
+        check_stochastic(P)
+    P = np.array([[1.0 + 0.9e-8, 0.0], [-0.9e-8, 1.0]])
+    assert check_stochastic(P) is not None
+    P = np.array([[1.0 + 1.1e-8, 0.0], [-1.1e-8, 1.0]])
+    with pytest.raises(ValidationError, match=r"P\[1, 0\] = -1.1e-08 < 0"):
+        check_stochastic(P)
+    assert check_stochastic([[1.0]]).shape == (1, 1)  # a single cell is a chain
+    for bad in (np.ones((2, 3)) / 2, np.ones(3), np.ones((2, 2, 3)) / 2):
+        with pytest.raises(ValidationError, match="square"):
+            check_stochastic(bad)
+
+
+def test_check_distribution_tolerances_and_bad_entries():
+    assert check_distribution([0.5 + 0.9e-6, 0.5], 2) is not None
+    with pytest.raises(ValidationError, match="sums to 1"):
+        check_distribution([0.5 + 1.1e-6, 0.5], 2)
+    assert check_distribution([1.0 + 0.9e-6, -0.9e-6], 2) is not None
+    with pytest.raises(ValidationError, match="negative or non-finite"):
+        check_distribution([1.0 + 1.1e-6, -1.1e-6], 2)
+    with pytest.raises(ValidationError, match="negative or non-finite"):
+        check_distribution([np.nan, 1.0], 2)
+    with pytest.raises(ValidationError, match="sums to 0"):
+        check_distribution([0.0, 0.0], 2, normalised=False)
+    # of several bad columns the message names the furthest from 1
+    with pytest.raises(ValidationError, match="S sums to 0.1;"):
+        check_distribution(np.array([[0.05, 1.0], [0.05, 0.5]]), 2)
+    with pytest.raises(ValidationError, match=r"\(2, 2, 1\)"):
+        check_distribution(np.ones((2, 2, 1)), 2)
+
+
+def test_counts_to_P_and_projection_refuse_bad_shapes_and_values():
+    for bad in (np.ones((2, 3)), np.ones((2, 2, 3)), np.ones(3)):
+        with pytest.raises(ValidationError, match="counts has shape"):
+            counts_to_P(bad)
+    with pytest.raises(ValidationError, match="non-finite"):
+        counts_to_P([[1.0, np.inf], [0.0, 1.0]])
+    with pytest.raises(ValidationError, match="finite 2-D"):
+        project_columns_to_simplex(np.array([[np.nan, 0.0], [1.0, 1.0]]))
+    with pytest.raises(ValidationError, match="finite 2-D"):
+        project_columns_to_simplex(np.ones(3))
+
+
+def test_projection_onto_a_face_of_the_simplex_by_hand():
+    # column 0: allowed entries 0 and 2 of (0.6, 5.0, 0.6): the face's nearest point (0.5, 0, 0.5)
+    # column 1: only entry 1 allowed: (0, 1, 0) whatever the values
+    X = np.array([[0.6, 3.0], [5.0, -2.0], [0.6, 0.1]])
+    support = np.array([[True, False], [False, True], [True, False]])
+    np.testing.assert_allclose(project_columns_to_simplex(X, support),
+                               [[0.5, 0.0], [0.0, 1.0], [0.5, 0.0]], atol=1e-15)
+    # an allowed entry far below the others still gets what the projection gives it: 0 here
+    X = np.array([[2.0], [-3.0], [1.5]])
+    np.testing.assert_allclose(project_columns_to_simplex(X, np.ones((3, 1), bool)),
+                               [[0.75], [0.0], [0.25]], atol=1e-15)
+    with pytest.raises(ValidationError, match="empty column"):
+        project_columns_to_simplex(X, np.zeros((3, 1), bool))
+    with pytest.raises(ValidationError, match="support has shape"):
+        project_columns_to_simplex(X, np.ones((2, 1), bool))
+
+
+def test_check_stochastic_names_the_bad_matrix_of_a_stack():
+    stack = np.stack([np.eye(2), np.array([[0.5, 0.0], [0.4, 1.0]])])
+    with pytest.raises(ValidationError, match=r"column 0 of Ps\[1\] sums to 0.9;"):
+        check_stochastic(stack, "Ps")

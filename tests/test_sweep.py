@@ -391,8 +391,6 @@ def test_a_sweep_with_settling_records_what_it_added(tmp_path):
 
 
 def test_a_sweep_learns_until_the_cdi_is_known_or_stops_at_the_cap_and_says_so(tmp_path):
-    from drumctl.markov.resampling import cdi_target_met, parse_cdi_target
-
     scene = tiny_scene().updated(run={"revolutions": 2})
     lines = []
     # a target no run of this size meets: learning goes on to the cap, a segment at a time
@@ -419,12 +417,6 @@ def test_a_sweep_learns_until_the_cdi_is_known_or_stops_at_the_cap_and_says_so(t
     assert not any(line.startswith("warning") for line in lines)
     # the target is part of the job: another key than the same sweep without it
     assert plan(scene, [90.0], out, step_revolutions=0)[0].key != job.key
-    assert cdi_target_met(0.5, 10.0, "5%") and not cdi_target_met(0.51, 10.0, "5%")
-    assert cdi_target_met(0.3, 1.0, "0.3") and not cdi_target_met(0.31, 1.0, "0.3")
-    assert parse_cdi_target(" 5% ") == "5%" and parse_cdi_target(0.25) == "0.25"
-    for bad in ("0", "-1%", "wide", "nan"):
-        with pytest.raises(ValidationError, match=f"cdi target = '{bad}' is not allowed"):
-            parse_cdi_target(bad)
     with pytest.raises(ValidationError, match="max_revolutions = 1 is not allowed"):
         plan(scene, [90.0], out, cdi_target="0.1", max_revolutions=1)
     with pytest.raises(ValidationError, match="give cdi_target too"):

@@ -35,3 +35,11 @@ def test_chapman_kolmogorov_decision_on_both_sides_of_twice_the_noise():
     assert _ck(2.0 * np.array(noise), noise).passed  # the threshold itself passes
     assert not _ck([0.019, 0.041, 0.079], noise).passed  # one k above twice the noise
     assert not _ck([0.021, 0.0, 0.0], noise).passed
+
+
+def test_ck_table_lists_each_k_with_the_error_over_the_noise():
+    table = _ck([0.3, 0.05, 0.2], [0.1, 0.1, 0.0]).table().splitlines()
+    assert table[0] == "Chapman-Kolmogorov test, lag 1 samples"
+    rows = [line.split() for line in table[2:]]
+    assert [r[0] for r in rows] == ["1", "2", "3"]
+    assert [r[-1] for r in rows] == ["3.00", "0.50", "inf"]  # no noise: an infinite ratio

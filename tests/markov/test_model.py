@@ -237,3 +237,43 @@ def test_model_properties_of_a_two_cell_chain_by_hand():
 def test_bad_arguments_are_named(call, match):
     with pytest.raises(ValidationError, match=match):
         call()
+
+
+def test_a_model_is_read_only_and_stores_small_unit_counts_as_int32():
+    C = np.array([[3, 1], [2, 4]])
+    U = np.zeros((2, 1, 2, 2), dtype=np.int64)
+    U[0, 0], U[1, 0] = [[1, 1], [2, 2]], [[2, 0], [0, 2]]
+    m = mk.estimate_from_counts(C, lag=1, samples_per_revolution=1, effective_counts=0.5 * C,
+                                 unit_counts=U)
+    for name in ("P", "counts", "effective_counts", "visited", "unit_counts"):
+        with pytest.raises(ValueError, match="read-only"):
+            getattr(m, name)[0, 0] = 7
+    assert m.unit_counts.dtype == np.int32     # 4 bytes a count, as files store them
+    U[0, 0, 0, 0] += 2**31                     # counts beyond int32 keep 64 bits
+    C2 = C.copy().astype(np.int64)
+    C2[0, 0] += 2**31
+    big = mk.estimate_from_counts(C2, lag=1, samples_per_revolution=1, unit_counts=U)
+    assert big.unit_counts.dtype == np.int64
+    with pytest.raises(ValueError, match="read-only"):
+        m.posterior.active[0] = 1
+
+
+def test_a_cell_only_entered_counts_as_visited():
+    # particles moved into cell 2 but the data ended before any left it
+    C = np.array([[4, 0, 0], [1, 3, 0], [2, 1, 0]])
+    m = mk.estimate_from_counts(C, lag=1, samples_per_revolution=1)
+    assert m.visited.tolist() == [True, True, True]
+    assert m.exits.tolist() == [True, True, False]
+
+
+def test_samples_outside_the_drum_are_refused_unless_dropped(grid88):
+    from drumctl.trajectory import Trajectory
+
+    rng = np.random.default_rng(4)
+    pos = rng.uniform(-0.03, 0.03, (9, 20, 2))
+    pos[3, 5] = [0.2, 0.0]  # outside the 100 mm drum
+    traj = Trajectory.from_arrays(pos, 4, rpm=30.0)
+    with pytest.raises(ValidationError, match="outside"):
+        mk.estimate_from_trajectory(traj, grid88)
+    m = mk.estimate_from_trajectory(traj, grid88, drop_outside=True)
+    assert m.counts.sum() == 20 * (9 - 4) - 1  # the one transition that starts there

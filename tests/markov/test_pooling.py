@@ -133,3 +133,15 @@ def test_startup_runs_pool_by_speed_and_transients_by_start_speed():
     assert unmatched == 0
     with pytest.raises(ValidationError, match="no whole lag"):
         markov.pool_startups([a], grid, lag_revolutions=0.25)
+
+
+def test_a_trap_entered_once_borrows_the_column_of_a_speed_that_left_it_once():
+    # single counts are enough on both sides: one entry makes the trap, one exit the donor
+    C = np.zeros((2, 3, 3))
+    C[:, :2, :2] = 4.0
+    C[1, 0, 2] = 1.0                          # at 100 rpm cell 2 was left once, to cell 0
+    m = SpeedScheduledModel.from_matrices([50.0, 100.0], ref_counts_to_P(C), C)
+    extra = np.zeros_like(C)
+    extra[0, 2, 1] = 1.0                      # at 50 rpm cell 2 was entered once
+    filled = markov.with_transients(m, extra)
+    np.testing.assert_array_equal(filled.P_stack[0][:, 2], [1.0, 0.0, 0.0])

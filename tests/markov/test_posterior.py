@@ -94,6 +94,7 @@ def test_cdi_summary_exposes_the_upward_bias_of_the_cdi():
     assert s.value == pytest.approx(m.cdi)
     assert s.low <= s.median <= s.high
     # the basic bootstrap reflects the interval about the estimate: 2 CDI - (high, low)
+    assert s.bias == pytest.approx(s.median - s.value)
     assert s.corrected == pytest.approx(2 * s.value - s.median)
     assert s.corrected_low == pytest.approx(2 * s.value - s.high)
     assert s.corrected_high == pytest.approx(2 * s.value - s.low)
@@ -104,3 +105,29 @@ def test_cdi_summary_exposes_the_upward_bias_of_the_cdi():
     assert 0 < s.noise_radius < 0.5
     assert s.resolved == pytest.approx(cdi(m.P, r_min=s.noise_radius))
     assert "bias-corrected" in str(s)
+
+
+def test_posterior_defaults_no_prior_and_a_95_percent_level():
+    from drumctl.markov.posterior import Posterior
+    from drumctl.stochastic import counts_to_P
+
+    C = np.array([[6.0, 1.0, 0.0], [2.0, 3.0, 0.0], [0.0, 0.0, 0.0]])
+    post = Posterior(counts_to_P(C), C, C)
+    S = post.sample(20000, rng=2)
+    # Dirichlet(C) without pseudo-counts: its mean is the estimate, the empty column fixed
+    np.testing.assert_allclose(S.mean(axis=0), counts_to_P(C), atol=0.01)
+    f = lambda p: p[0, 0]  # noqa: E731
+    assert post.credible_interval(f, rng=3) == post.credible_interval(f, level=0.95, rng=3)
+    lo, hi = post.credible_interval(f, rng=3)
+    assert 0.4 < lo < 0.75 < hi < 0.99   # Beta(6, 2): 95 % interval 0.47 .. 0.97
+    with pytest.raises(ValueError, match="read-only"):
+        post.active[0] = 2
+
+
+def test_a_column_with_one_counted_exit_is_certain_in_every_sample():
+    from drumctl.markov.posterior import Posterior
+    from drumctl.stochastic import counts_to_P
+
+    C = np.array([[0.0, 0.0], [3.0, 0.0]])   # 0 -> 1 three times; cell 1 never left
+    S = Posterior(counts_to_P(C), C, C).sample(5, rng=0)
+    np.testing.assert_array_equal(S, np.broadcast_to([[0.0, 0.0], [1.0, 1.0]], (5, 2, 2)))

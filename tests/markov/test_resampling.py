@@ -200,3 +200,27 @@ def test_spread_between_particles_and_between_revolutions_adds_up():
     h = {k: mk.cdi_estimate(U, n=200, rng=1, extrapolate=()).halfwidth
          for k, U in (("g", only_g), ("b", only_b), ("both", both))}
     assert 1.05 * max(h["g"], h["b"]) < h["both"] <= np.hypot(h["g"], h["b"])
+
+
+def test_the_estimate_reads_as_value_and_halfwidth_and_targets_are_checked_by_hand():
+    from drumctl.markov.resampling import (
+        CDIEstimate,
+        cdi_target_met,
+        describe_cdi_target,
+        parse_cdi_target,
+    )
+
+    e = CDIEstimate(2.0, 1.5, 2.7, 0.95, 2.4, 40, 20, 10)
+    assert e.halfwidth == pytest.approx(0.6)
+    assert e.relative_halfwidth == pytest.approx(0.3)
+    assert str(e).startswith("CDI = 2.000 +- 0.600 (95 % interval 1.500 .. 2.700; eq. 19")
+    assert CDIEstimate(0.0, 0.0, 0.1, 0.95, 0.0, 40, 20, 10).relative_halfwidth == np.inf
+    assert cdi_target_met(0.5, 10.0, "5%") and not cdi_target_met(0.51, 10.0, "5%")
+    assert cdi_target_met(0.5, -10.0, "5%")
+    assert cdi_target_met(0.3, 1.0, "0.3") and not cdi_target_met(0.31, 1.0, "0.3")
+    assert parse_cdi_target(" 5% ") == "5%" and parse_cdi_target(0.25) == "0.25"
+    assert describe_cdi_target("5%") == "5% of the CDI"
+    assert describe_cdi_target("0.3") == "+- 0.3"
+    for bad in ("0", "-1%", "wide", "nan", "inf"):
+        with pytest.raises(ValidationError, match=f"cdi target = '{bad}' is not allowed"):
+            parse_cdi_target(bad)
