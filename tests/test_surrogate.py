@@ -94,6 +94,27 @@ def test_from_models_checks_consistency(model):
     bad[0] = _fake_tm(model.P_stack[0], None)
     with pytest.raises(ValidationError, match="rpm = None"):
         SpeedScheduledModel.from_models(bad)
+    # models on grids: equal grids combine, two different ones do not
+    gridded = [_fake_tm(model.P_stack[i], r, grid=("polar", 3)) for i, r in enumerate(RPMS)]
+    assert SpeedScheduledModel.from_models(gridded).grid == ("polar", 3)
+    gridded[2] = _fake_tm(model.P_stack[2], RPMS[2], grid=("polar", 4))
+    with pytest.raises(ValidationError, match=r"models\[2\].*different cell grid"):
+        SpeedScheduledModel.from_models(gridded)
+
+
+def test_visited_cells_from_matrices_alone_are_those_not_left_as_self_loops():
+    # cell 0 empties into cell 1 at 10 rpm; cell 1 keeps its particles (a self-loop: never
+    # seen to move) while it receives them; at 20 rpm both move
+    P10 = np.array([[0.0, 0.0], [1.0, 1.0]])
+    P20 = np.array([[0.5, 0.3], [0.5, 0.7]])
+    m = SpeedScheduledModel.from_matrices([10.0, 20.0], [P10, P20])
+    assert m.visited.tolist() == [[True, False], [True, True]]
+    for name in ("rpms", "P_stack", "visited"):
+        with pytest.raises(ValueError, match="read-only"):
+            getattr(m, name)[0] = 0
+    with_counts = SpeedScheduledModel.from_matrices([10.0, 20.0], [P10, P20], np.ones((2, 2, 2)))
+    with pytest.raises(ValueError, match="read-only"):
+        with_counts.counts[0] = 0
 
 
 # -- interpolation -----------------------------------------------------------------------------
@@ -178,7 +199,36 @@ def test_dP_at_a_knot_is_mean_of_one_sided_slopes(model):
     right = (model.P_stack[2] - model.P_stack[1]) / 50.0
     np.testing.assert_allclose(model.dP(100.0), 0.5 * (left + right))
     np.testing.assert_allclose(model.dP(40.0), left)
+    last = (model.P_stack[3] - model.P_stack[2]) / 70.0
+    np.testing.assert_allclose(model.dP(220.0), last)   # the upper end: its one side
     assert not model.dP(120.0, method="nearest").any()
+    # count-weighted: the slope changes along an interval, so the mean of the two sides at
+    # the knot is the mean of one-sided finite differences there
+    h = 1e-6
+    P0 = model.P(100.0, method="count-weighted")
+    fd_left = (P0 - model.P(100.0 - h, method="count-weighted")) / h
+    fd_right = (model.P(100.0 + h, method="count-weighted") - P0) / h
+    np.testing.assert_allclose(model.dP(100.0, method="count-weighted"),
+                               0.5 * (fd_left + fd_right), atol=1e-6)
+
+
+def test_two_speeds_are_enough_for_the_smooth_variants(model):
+    two = SpeedScheduledModel.from_matrices(RPMS[:2], model.P_stack[:2], model.counts[:2])
+    for method in ("pchip", "cubic"):
+        P = two.P(70.0, method=method)
+        np.testing.assert_allclose(P.sum(axis=0), 1.0, atol=1e-12)
+        assert P.min() >= 0.0
+
+
+def test_count_weighted_columns_without_counts_at_either_speed_blend_linearly():
+    # column 1 has no counts at 10 or 20 rpm (its P given, say, from elsewhere): the weights
+    # fall back to the linear ones there
+    P10 = np.array([[1.0, 0.2], [0.0, 0.8]])
+    P20 = np.array([[0.5, 0.6], [0.5, 0.4]])
+    C = np.zeros((2, 2, 2))
+    C[0, 0, 0], C[1, :, 0] = 2.0, [1.0, 1.0]
+    m = SpeedScheduledModel.from_matrices([10.0, 20.0], [P10, P20], C, method="count-weighted")
+    np.testing.assert_allclose(m.P(12.5)[:, 1], 0.75 * P10[:, 1] + 0.25 * P20[:, 1])
 
 
 # -- simulation -------------------------------------------------------------------------------
