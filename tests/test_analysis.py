@@ -466,3 +466,26 @@ def test_sign_fix_of_unit_columns():
     # singular vectors of isolated cells are unit vectors; the largest entry is made positive
     U = np.array([[-1.0, 0.0], [0.0, -0.6]])
     assert an._fix_signs(U).tolist() == [[1.0, 0.0], [0.0, 0.6]]
+
+
+def test_non_square_inputs_are_refused_by_name():
+    for call in (lambda A: an.cdi(A), lambda A: an.largest_connected_set(A),
+                 lambda A: an.singular_values(A)):
+        for bad in (np.ones((2, 3)) / 2, np.ones(3)):
+            with pytest.raises(ValidationError, match="shape"):
+                call(bad)
+
+
+def test_the_identity_on_two_cells_has_no_unique_stationary_distribution():
+    with pytest.raises(ValidationError, match="2 isolated states and nothing else"):
+        an.stationary_distribution(np.eye(2))
+    np.testing.assert_array_equal(an.stationary_distribution(np.eye(1)), [1.0])
+
+
+def test_mixing_time_default_tolerance_is_one_percent_and_zero_is_refused():
+    # slem 0.5: ln(100) / ln(2) steps for the default 1 %
+    P = np.array([[0.75, 0.25], [0.25, 0.75]])
+    assert an.mixing_time(P) == pytest.approx(math.log(100.0) / math.log(2.0), rel=1e-12)
+    for bad in (0.0, 1.0, -0.1):
+        with pytest.raises(ValidationError, match=f"tol = {bad!r}"):
+            an.mixing_time(P, tol=bad)
