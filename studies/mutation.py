@@ -77,6 +77,10 @@ _SHORT_IMPACTS = tuple(_IMPACT + name for name in (
 EXTRA_TESTS = {
     "drumctl/dem/contact.py": _SHORT_IMPACTS + ("tests/dem/test_integrate.py",),
     "drumctl/dem/integrate.py": _SHORT_IMPACTS,
+    # the step responses live in markov (counting) and surrogate (operators) and are tested
+    # together in one file
+    "drumctl/markov": ("tests/test_step_response.py",),
+    "drumctl/surrogate.py": ("tests/test_step_response.py",),
 }
 
 OPERATORS = ("binop", "drop-term", "compare", "number", "bool", "negate-condition", "unary",

@@ -140,6 +140,38 @@ def test_one_step_of_sliding_wall_contacts_kicks_by_half_the_force_and_torque():
     assert worst == pytest.approx(d_cyl / RADIUS, rel=1e-9)
 
 
+def test_one_step_of_a_sliding_pair_and_of_axial_sliding_on_the_cylinder():
+    # a pair touching along x, sliding past each other along y and z, spins 0 (so no rolling
+    # torque); a particle pressed into the resting cylinder sliding along the axis. Each slip
+    # stretches the spring past the Coulomb limit within the step (gross slip, no damping)
+    h = 2e-6
+    d_pair, d_cyl = 1e-4 * RADIUS, 2e-4 * RADIUS
+    pos = [[0.0, 0.0, 0.02], [2 * RADIUS - d_pair, 0.0, 0.02],
+           [0.0, -(DRUM_R - RADIUS + d_cyl), 0.04]]
+    vel = [[0.0, 0.03, 0.04], [0.0, 0.0, 0.0], [0.0, 0.0, 0.06]]
+    state = state_of(pos, vel, gravity=0.0)
+    state.advance(1, h)
+    force = (state.velocities() - np.asarray(vel)) / (0.5 * h) * MASS
+    torque = state.spins() / (0.5 * h) * INERTIA
+    # pair: R* = r/2, E* as for the wall (same material), the Coulomb force 0.3 F_n against the
+    # slip (0.6, 0.8) of particle 0 relative to particle 1
+    fn = 4.0 / 3.0 * E_WALL * math.sqrt(0.5 * RADIUS * d_pair) * d_pair
+    ft = -0.3 * fn * np.array([0.0, 0.6, 0.8])
+    # the drift tilts the normal by v h / d, which gives the pair a normal speed whose damping
+    # changes F_n by about 1e-3
+    np.testing.assert_allclose(force[0], [-fn, 0.0, 0.0] + ft, rtol=3e-3, atol=3e-3 * fn)
+    np.testing.assert_allclose(force[1], -force[0], rtol=1e-9, atol=1e-9 * fn)
+    n = np.array([1.0, 0.0, 0.0])   # from 0 to 1
+    np.testing.assert_allclose(torque[0], RADIUS * np.cross(n, ft), rtol=3e-3,
+                               atol=3e-3 * fn * RADIUS)
+    np.testing.assert_allclose(torque[1], torque[0], rtol=1e-9, atol=1e-9 * fn * RADIUS)
+    fn = hertz(d_cyl)
+    ft = -0.25 * fn * np.array([0.0, 0.0, 1.0])
+    np.testing.assert_allclose(force[2], [0.0, fn, 0.0] + ft, rtol=1e-4, atol=1e-4 * fn)
+    np.testing.assert_allclose(torque[2], RADIUS * np.cross([0.0, -1.0, 0.0], ft), rtol=1e-4,
+                               atol=1e-4 * fn * RADIUS)
+
+
 def test_worst_overlap_includes_the_end_walls():
     state = state_of([[0.0, 0.0, RADIUS - 4e-4 * RADIUS],
                       [0.0, -(DRUM_R - RADIUS + 1e-4 * RADIUS), 0.03]],
