@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from drumctl import schedule as sch
-from drumctl.errors import ValidationError
+from drumctl.errors import ScheduleInfeasibleError, ValidationError
 from drumctl.surrogate import SpeedScheduledModel
 
 
@@ -140,3 +140,43 @@ def test_level_search_matches_brute_force_on_random_problems(p):
     cost, _ = brute_force(p, p.model.rpms)
     assert r.converged
     assert r.cost == pytest.approx(cost, rel=1e-9, abs=1e-15)
+
+
+@pytest.fixture(scope="module")
+def tiny_entries_model(small_model):
+    """small_model with a few transitions of 1e-8 (below the MILP's data grid of 1e-6)."""
+    Ps = np.array(small_model.P_stack)
+    Ps[:, 0, 1:4] = 1e-8
+    return SpeedScheduledModel.from_matrices(small_model.rpms, Ps / Ps.sum(axis=1, keepdims=True))
+
+
+@pytest.mark.parametrize("speed, dwell", [(40.0, 1), (120.0, 2), (200.0, 1), (200.0, 2)])
+def test_cvxpy_milp_finds_the_brute_force_optimum_for_each_target(tiny_entries_model, speed,
+                                                                   dwell):
+    import time
+
+    # the bed of each speed as the target: each has its own best schedule
+    model = tiny_entries_model
+    tgt = sch.distribution_target(model, model.stationary(speed))
+    p = sch.make_problem(model, tgt, from_rpm=120.0, horizon=3, max_ramp=80.0,
+                         norm="l1", lam=1e-4, dwell=dwell)
+    t0 = time.perf_counter()
+    r = sch.solve_milp(p, engine="cvxpy", time_limit=60)
+    elapsed = time.perf_counter() - t0
+    cost, best = brute_force(p, model.rpms)
+    assert r.converged
+    assert r.cost == pytest.approx(cost, rel=1e-6, abs=1e-9)
+    assert np.array_equal(r.rpm, best) and p.violations(r.rpm) == []
+    assert 0.0 < r.seconds <= elapsed
+    if r.bound is not None:
+        # the bound is of the program on the rounded data (entries of P below 1e-6 zeroed,
+        # S0 on a 1e-6 grid), which can move an l1 cost by up to K n 1e-6 (3.6e-5 here)
+        assert r.bound <= r.cost + 3 * 12 * 1e-6
+
+
+def test_cvxpy_milp_refuses_a_first_level_out_of_ramp(small_model):
+    tgt = sch.distribution_target(small_model, small_model.stationary(200.0))
+    p = sch.make_problem(small_model, tgt, from_rpm=120.0, horizon=2, max_ramp=30.0,
+                         norm="l1", bounds=(40.0, 200.0))
+    with pytest.raises(ScheduleInfeasibleError, match="within max_ramp = 30"):
+        sch.solve_milp(p, engine="cvxpy", levels=[40.0, 200.0])
