@@ -81,6 +81,8 @@ EXTRA_TESTS = {
     # together in one file
     "drumctl/markov": ("tests/test_step_response.py",),
     "drumctl/surrogate.py": ("tests/test_step_response.py",),
+    # schedule propagation, dead ends and the analysis along speed serve the surrogate
+    "drumctl/analysis.py": ("tests/test_surrogate.py",),
 }
 
 OPERATORS = ("binop", "drop-term", "compare", "number", "bool", "negate-condition", "unary",
