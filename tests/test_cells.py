@@ -209,3 +209,36 @@ def test_damaged_grid_in_a_file_is_reported(tmp_path):
         del fh["g"].attrs["cell_grid_shape"]
     with h5py.File(tmp_path / "g.h5", "r") as fh, pytest.raises(StoreError, match="damaged"):
         CellGrid.from_h5(fh["g"])
+
+
+def _grids():
+    e = 1.1 * R   # four quadrants reaching past the wall
+    quadrants = [[(0.0, 0.0), (e, 0.0), (e, e), (0.0, e)], [(-e, 0.0), (0.0, 0.0), (0.0, e),
+                                                            (-e, e)],
+                 [(-e, -e), (0.0, -e), (0.0, 0.0), (-e, 0.0)], [(0.0, -e), (e, -e), (e, 0.0),
+                                                                (0.0, 0.0)]]
+    return [CellGrid.paper(D), CellGrid.polar(D, 3, 8), CellGrid.from_polygons(D, quadrants)]
+
+
+@pytest.mark.parametrize("grid", _grids(), ids=["square", "polar", "polygons"])
+def test_wall_points_get_the_cell_just_inside_and_outside_points_drop_to_minus_one(grid):
+    t = np.radians([0.0, 37.0, 90.0, 180.0, 233.0, 270.0, 300.0])
+    wall = R * np.column_stack([np.cos(t), np.sin(t)])
+    assert np.array_equal(grid.assign(wall), grid.assign(wall * (1.0 - 1e-9)))
+    far = np.array([[1.5 * R, 0.0], [0.0, -2.0 * R], [0.9 * R, 0.9 * R], [0.0, 0.0]])
+    out = grid.assign(far, drop_outside=True)
+    assert out[:3].tolist() == [-1, -1, -1] and out[3] >= 0
+    assert grid.assign(np.array([0.2 * R, -0.1 * R])).shape == ()   # one point: a scalar
+
+
+def test_grid_for_a_trajectory_takes_the_scenes_diameter_or_needs_one():
+    from types import SimpleNamespace
+
+    from drumctl.scene import Scene
+
+    with_scene = SimpleNamespace(scene=Scene())
+    assert CellGrid.for_trajectory(with_scene) == CellGrid.paper(Scene().drum.diameter)
+    bare = SimpleNamespace(scene=None)
+    with pytest.raises(ValidationError, match="pass diameter"):
+        CellGrid.for_trajectory(bare)
+    assert CellGrid.for_trajectory(bare, "polar:2x6", diameter=0.2) == CellGrid.polar(0.2, 2, 6)
