@@ -88,3 +88,37 @@ def test_violations_name_each_broken_constraint(model, cataract):
     got = p.violations([40.0, 120.0, 160.0])
     assert [v.split(":")[0] for v in got] == ["bounds", "ramp", "dwell"]
     assert p.violations([120.0, 120.0, 160.0]) == []
+
+
+def test_a_longer_horizon_repeats_the_last_weight(model, cataract):
+    p = sch.make_problem(model, cataract, from_rpm=40.0, horizon=3, max_ramp=40.0,
+                         weights=[1.0, 2.0, 5.0])
+    np.testing.assert_array_equal(p.relaxed(horizon=5).weights,
+                                  [1.0, 2.0, 5.0, 5.0, 5.0])
+    np.testing.assert_array_equal(p.relaxed(horizon=2).weights, [1.0, 2.0])
+
+
+def test_small_ramps_and_the_highest_speed_are_valid_starts(model):
+    # a ramp below 1 rpm per revolution from inside the bounds is a (slow) problem, not an
+    # infeasible one; a mixing target's bed at the highest identified speed is the bed there
+    tgt = sch.distribution_target(model, model.stationary(120.0))
+    p = sch.make_problem(model, tgt, from_rpm=100.0, horizon=3, max_ramp=0.5)
+    assert p.max_ramp == 0.5
+    tagged = np.zeros(model.n_cells)
+    tagged[:10] = 0.1
+    p = sch.make_problem(model, sch.mixing_target(model), from_rpm=240.0, horizon=2,
+                         max_ramp=40.0, S0=tagged)
+    np.testing.assert_allclose(p.X0[:, 1], sch.steady_bed(model, 240.0), atol=1e-12)
+
+
+def test_evaluate_counts_no_iterations_and_files_an_unreached_target(model, cataract, tmp_path):
+    import h5py
+
+    p = sch.make_problem(model, cataract, from_rpm=40.0, horizon=2, max_ramp=10.0)
+    r = sch.evaluate(p, [45.0, 50.0])
+    assert r.iterations == 0 and r.method == "given"
+    assert r.reached_at is None   # 50 rpm is far from cataracting
+    r.write_h5(tmp_path / "s.h5")
+    with h5py.File(tmp_path / "s.h5") as fh:
+        assert fh.attrs["reached_at"] == -1
+        np.testing.assert_array_equal(fh["rpm"][()], [45.0, 50.0])

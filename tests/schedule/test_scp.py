@@ -97,3 +97,32 @@ def test_scp_between_identified_speeds(model):
     p = sch.make_problem(model, tgt, from_rpm=40.0, horizon=8, max_ramp=5.0, bounds=(41.0, 61.0))
     r = sch.solve_scp(p, max_iter=15)
     assert p.violations(r.rpm) == []
+
+
+@pytest.mark.parametrize("norm", ["sq", "l1"])
+def test_scp_improves_on_a_start_that_never_moves(model, norm):
+    # staying at 40 rpm is the best level schedule here, but not a stationary point of the
+    # continuous problem: its linearisation points towards 120 rpm, and SCP must follow it
+    tgt = sch.distribution_target(model, model.stationary(120.0))
+    p = sch.make_problem(model, tgt, from_rpm=40.0, horizon=8, max_ramp=20.0, norm=norm,
+                         lam=1e-4)
+    stay = np.full(8, 40.0)
+    r = sch.solve_scp(p, start=stay)
+    assert p.violations(r.rpm) == []
+    assert r.cost < 0.95 * p.cost(stay)
+    assert r.rpm[-1] > 45.0
+    one = sch.solve_scp(p, start=stay, max_iter=1)   # a single iteration is allowed
+    assert one.iterations == 1 and one.cost <= p.cost(stay)
+
+
+def test_scp_with_a_single_allowed_speed_returns_it_at_once(model):
+    import time
+
+    tgt = sch.distribution_target(model, model.stationary(200.0))
+    p = sch.make_problem(model, tgt, from_rpm=120.0, horizon=4, max_ramp=40.0,
+                         bounds=(120.0, 120.0))
+    t0 = time.perf_counter()
+    r = sch.solve_scp(p)
+    elapsed = time.perf_counter() - t0
+    np.testing.assert_array_equal(r.rpm, np.full(4, 120.0))
+    assert 0.0 < r.seconds <= elapsed

@@ -99,3 +99,11 @@ def test_speeds_avoiding_a_regime_stop_where_its_label_starts():
     with pytest.raises(ScheduleInfeasibleError, match="outside the bounds"):
         sch.make_problem(model, sch.regime_target(model, "centrifuging"), from_rpm=40.0,
                          horizon=4, avoid=["cataracting"])
+
+
+def test_each_target_kind_says_what_it_is(model, cataract):
+    assert cataract.description.startswith("regime cataracting (the bed observed at 200 rpm")
+    assert sch.mixing_target(model).description == (
+        "mixed tagged subset (tagged fraction uniform over the occupied cells)")
+    assert sch.distribution_target(model, model.stationary(80.0)).description == \
+        "given distribution"
