@@ -26,7 +26,9 @@ are small and compile per mutant. ``--numba jit`` / ``nojit`` force one or the o
 
 Outcomes: ``killed`` (a test failed), ``error`` (the mutant does not import or collect: killed
 too), ``timeout`` (it ran past ``--timeout``: counted as killed, reported apart), ``survived``,
-``uncovered`` (survived, no test reaches the line). Kill rate = (killed + error + timeout) / run.
+``uncovered`` (survived, no test reaches the line), ``equivalent`` (a survivor listed in
+:data:`EQUIVALENT`, with the reason it changes nothing). Kill rate = (killed + error +
+timeout) / (run - equivalent).
 
 Examples::
 
@@ -84,6 +86,13 @@ EXTRA_TESTS = {
     # schedule propagation, dead ends and the analysis along speed serve the surrogate
     "drumctl/analysis.py": ("tests/test_surrogate.py",),
 }
+
+# Surviving mutants that change no behaviour, each with the reason, keyed by file, function,
+# original and mutated text (a line number moves with every edit). They are reported as
+# "equivalent" and left out of the kill rate; a mutant that only makes the code slower, or
+# moves a rounding tolerance, is listed here only where no input a user can give tells the two
+# apart.
+EQUIVALENT: dict[tuple[str, str, str, str], str] = {}
 
 OPERATORS = ("binop", "drop-term", "compare", "number", "bool", "negate-condition", "unary",
              "augassign", "return")
@@ -414,15 +423,28 @@ class ModuleReport:
     outcomes: list = field(default_factory=list)
 
     def counts(self) -> dict:
-        c = {k: 0 for k in ("killed", "error", "timeout", "survived", "uncovered")}
+        c = {k: 0 for k in ("killed", "error", "timeout", "survived", "uncovered",
+                            "equivalent")}
         for o in self.outcomes:
-            c[o.status] += 1
+            c[status_of(o)] += 1
         return c
 
     def kill_rate(self) -> float:
+        """Killed share of the mutants run, the equivalent ones left out."""
         c = self.counts()
-        run = sum(c.values())
+        run = sum(c.values()) - c["equivalent"]
         return (c["killed"] + c["error"] + c["timeout"]) / run if run else float("nan")
+
+
+def equivalence(o) -> str | None:
+    """Why a surviving mutant changes no behaviour (:data:`EQUIVALENT`), or None."""
+    if o.status not in ("survived", "uncovered"):
+        return None
+    return EQUIVALENT.get((o.path, o.function, o.original, o.mutated))
+
+
+def status_of(o) -> str:
+    return "equivalent" if equivalence(o) else o.status
 
 
 # Imported once by the study and inherited by every forked test run (the third-party imports
@@ -620,14 +642,22 @@ def write_json(path: Path, payload: dict) -> None:
 
 def print_report(reports: list[ModuleReport], stream=sys.stdout) -> None:
     print(f"\n{'module':34} {'made':>5} {'run':>4} {'kill':>5} {'err':>4} {'t/o':>4} "
-          f"{'surv':>5} {'uncov':>5} {'rate':>7}", file=stream)
+          f"{'surv':>5} {'uncov':>5} {'equiv':>5} {'rate':>7}", file=stream)
     for r in reports:
         c = r.counts()
         print(f"{r.module:34} {r.generated:5d} {len(r.outcomes):4d} {c['killed']:5d} "
               f"{c['error']:4d} {c['timeout']:4d} {c['survived']:5d} {c['uncovered']:5d} "
-              f"{100 * r.kill_rate():6.1f}%", file=stream)
+              f"{c['equivalent']:5d} {100 * r.kill_rate():6.1f}%", file=stream)
+    print("rate: (killed + error + timeout) / (run - equivalent)", file=stream)
     for r in reports:
-        alive = [o for o in r.outcomes if o.status in ("survived", "uncovered")]
+        same = [o for o in r.outcomes if equivalence(o)]
+        if same:
+            print(f"\nequivalent in {r.module}:", file=stream)
+            for o in sorted(same, key=lambda o: (o.path, o.line)):
+                print(f"  {o.path}:{o.line} [{o.function}] {o.original!s} -> {o.mutated}: "
+                      f"{equivalence(o)}", file=stream)
+    for r in reports:
+        alive = [o for o in r.outcomes if status_of(o) in ("survived", "uncovered")]
         if not alive:
             continue
         print(f"\nsurvivors in {r.module}:", file=stream)
@@ -659,6 +689,9 @@ def parse_args(argv=None):
                     help="auto: NUMBA_DISABLE_JIT=1 for modules under dem/, compiled elsewhere")
     ap.add_argument("--json", type=Path, default=None, help="write every outcome here")
     ap.add_argument("--list", action="store_true", help="only count and list the mutants")
+    ap.add_argument("--report", type=Path, metavar="JSON",
+                    help="only print the report of an earlier --json output (the equivalent "
+                         "mutants as listed now)")
     ap.add_argument("--resume", type=Path, default=None, metavar="JSON",
                     help="take over the mutants killed in this earlier --json output and run "
                          "the others (survivors, timeouts, not yet run): to go on after a stop, "
@@ -673,8 +706,22 @@ def parse_args(argv=None):
     return args
 
 
+def read_reports(path: Path) -> list[ModuleReport]:
+    """The module reports of a --json output."""
+    fields = set(ModuleReport.__dataclass_fields__) - {"outcomes"}
+    reports = []
+    for mod in json.loads(path.read_text())["modules"]:
+        r = ModuleReport(**{k: v for k, v in mod.items() if k in fields})
+        r.outcomes = [Outcome(**o) for o in mod["outcomes"]]
+        reports.append(r)
+    return reports
+
+
 def main(argv=None) -> int:
     args = parse_args(argv)
+    if args.report is not None:
+        print_report(read_reports(args.report))
+        return 0
     overrides = {}
     for item in args.tests:
         mod, _, paths = item.partition("=")
@@ -731,6 +778,9 @@ def main(argv=None) -> int:
                                                    if k != "outcomes"},
                                                 "counts": r.counts(),
                                                 "kill_rate": r.kill_rate(),
+                                                "equivalent": {o.ident: equivalence(o)
+                                                               for o in r.outcomes
+                                                               if equivalence(o)},
                                                 "outcomes": [asdict(o) for o in r.outcomes]}
                                                for r in reports]})
 
