@@ -174,6 +174,15 @@ def test_pool_steps_from_trajectories(grid88):
         pool_steps(runs[:1], grid88, model.rpms, from_rpms=[120.0])
     stepped = markov.with_step_runs(model, runs, from_rpms=[40.0, 40.0])
     np.testing.assert_array_equal(stepped.steps.counts, counts)
+    # runs of one step of different lengths: the shorter one adds to its first revolutions
+    short_cells = rng.integers(0, 88, size=(5, 20))   # 2 revolutions
+    short = Trajectory.from_arrays(centres[short_cells], 2, rpm=np.full(5, 120.0))
+    _, mixed = pool_steps([runs[0], short], grid88, model.rpms, from_rpms=[40.0, 40.0])
+    first = step_counts(np.asarray(grid88.assign(runs[0].cross_section)), 2, 2, n_cells=88)
+    second = step_counts(short_cells, 2, 2, n_cells=88)
+    assert mixed.shape == (1, 3, 88, 88)
+    np.testing.assert_array_equal(mixed[0, :2], first[:2] + second)
+    np.testing.assert_array_equal(mixed[0, 2], first[2])
 
 
 def test_a_dem_run_records_the_speed_its_bed_was_turning_at(tiny, tiny_bed):

@@ -205,16 +205,16 @@ def test_the_list_is_rebuilt_when_a_particle_moved_half_the_skin(axis):
     assert state.rebuilds == expected
 
 
-def test_the_periodic_axis_wraps_positions_but_not_the_rebuild_displacement():
-    skin, h, steps, speed = 0.4 * RADIUS, 1e-5, 400, -0.61
-    z0 = 0.001
+@pytest.mark.parametrize("z0, speed", [(0.001, -0.61), (LENGTH - 0.001, 0.61)])
+def test_the_periodic_axis_wraps_positions_but_not_the_rebuild_displacement(z0, speed):
+    skin, h, steps = 0.4 * RADIUS, 1e-5, 400
     pos = [[0.0, 0.0, z0], FREE_POS[2]]
     v = np.array([0.0, 0.0, speed])
     state = state_of(pos, [v, np.zeros(3)], gravity=0.0, skin=skin, axial="periodic")
     state.advance(steps, h)
     z = z0 + speed * steps * h
-    assert z < 0.0   # the particle crossed z = 0
-    assert state.positions()[0, 2] == pytest.approx(z + LENGTH, abs=1e-12)
+    assert not 0.0 <= z < LENGTH   # the particle crossed an end
+    assert state.positions()[0, 2] == pytest.approx(z % LENGTH, abs=1e-12)
     assert 0.0 <= state.positions()[0, 2] < LENGTH
     assert state.rebuilds == count_rebuilds(pos[0], v, h, steps, skin)
 

@@ -249,6 +249,9 @@ def test_a_model_is_read_only_and_stores_small_unit_counts_as_int32():
         with pytest.raises(ValueError, match="read-only"):
             getattr(m, name)[0, 0] = 7
     assert m.unit_counts.dtype == np.int32     # 4 bytes a count, as files store them
+    many = mk.estimate_from_counts(100 * C, lag=1, samples_per_revolution=1,
+                                   unit_counts=100 * U)
+    assert many.unit_counts.dtype == np.int32
     U[0, 0, 0, 0] += 2**31                     # counts beyond int32 keep 64 bits
     C2 = C.copy().astype(np.int64)
     C2[0, 0] += 2**31
@@ -264,6 +267,17 @@ def test_a_cell_only_entered_counts_as_visited():
     m = mk.estimate_from_counts(C, lag=1, samples_per_revolution=1)
     assert m.visited.tolist() == [True, True, True]
     assert m.exits.tolist() == [True, True, False]
+    # one transition 0 -> 1 and nothing else: both cells were visited, once each
+    one = mk.estimate_from_counts(np.array([[0, 0], [1, 0]]), lag=1, samples_per_revolution=1)
+    assert one.visited.tolist() == [True, True]
+    assert one.regime is None   # bare counts: no flow regime observed
+
+
+def test_the_cdi_interval_draws_1000_posterior_samples_by_default():
+    rng = np.random.default_rng(8)
+    m = mk.estimate(simulate_chain(random_P(4, rng), 50, 12, rng), 1)
+    assert m.cdi_interval(rng=5) == m.cdi_interval(n=1000, rng=5)
+    assert m.cdi_interval(rng=5) != m.cdi_interval(n=999, rng=5)
 
 
 def test_samples_outside_the_drum_are_refused_unless_dropped(grid88):

@@ -62,6 +62,9 @@ def test_pool_counts_by_speed_recovers_each_speeds_chain():
     assert m2.visited.all() and not m.visited[1].any()
     with pytest.raises(ValidationError, match="extra_counts has shape"):
         markov.with_transients(m, counts[:1])
+    # without n_cells the cells are those the trajectory visits
+    inferred, _ = pool_counts_by_speed(traj, rpm_of_sample, [60.0, 120.0], 1)
+    np.testing.assert_array_equal(inferred, counts)
 
 
 def test_with_counts_fills_traps_from_the_nearest_speed():

@@ -224,3 +224,9 @@ def test_the_estimate_reads_as_value_and_halfwidth_and_targets_are_checked_by_ha
     for bad in ("0", "-1%", "wide", "nan", "inf"):
         with pytest.raises(ValidationError, match=f"cdi target = '{bad}' is not allowed"):
             parse_cdi_target(bad)
+
+
+def test_a_trajectory_without_a_whole_transition_has_empty_unit_counts():
+    cells = np.zeros((3, 5), dtype=np.int64)   # 3 samples, lag 4: no transition
+    U = mk.unit_counts(cells, 4, samples_per_revolution=2, n_cells=3, groups=2, blocks=4)
+    assert U.shape == (2, 1, 3, 3) and not U.any()
