@@ -489,3 +489,23 @@ def test_mixing_time_default_tolerance_is_one_percent_and_zero_is_refused():
     for bad in (0.0, 1.0, -0.1):
         with pytest.raises(ValidationError, match=f"tol = {bad!r}"):
             an.mixing_time(P, tol=bad)
+
+
+@pytest.mark.parametrize("m", [1, 3, 12])
+def test_propagating_many_distributions_through_an_output_matrix_by_hand(m):
+    # with more distributions than states + outputs (m = 12 > 4 + 2) the products of the
+    # schedule's matrices are formed once; every path must give C P(k-1)...P(0) S0
+    rng = np.random.default_rng(m)
+    mats = np.stack([rng.dirichlet(np.ones(4), size=4).T for _ in range(2)])
+    index = np.array([0, 1, 1, 0, 1])
+    S0 = rng.dirichlet(np.ones(4), size=m).T
+    C = rng.normal(size=(2, 4))
+    want = [C @ S0]
+    S = S0.copy()
+    for k in index:
+        S = mats[k] @ S
+        want.append(C @ S)
+    got = an.propagate_schedule(mats, index, S0, C)
+    np.testing.assert_allclose(got, np.stack(want), rtol=1e-12, atol=1e-14)
+    one = an.propagate_schedule(mats, index, S0[:, 0], C)
+    np.testing.assert_allclose(one, np.stack(want)[:, :, 0], rtol=1e-12, atol=1e-14)

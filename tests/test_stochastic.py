@@ -186,3 +186,10 @@ def test_check_stochastic_names_the_bad_matrix_of_a_stack():
     stack = np.stack([np.eye(2), np.array([[0.5, 0.0], [0.4, 1.0]])])
     with pytest.raises(ValidationError, match=r"column 0 of Ps\[1\] sums to 0.9;"):
         check_stochastic(stack, "Ps")
+
+
+def test_a_support_needs_an_allowed_entry_per_column_not_per_row():
+    X = np.array([[0.2, 0.9], [0.7, 0.1], [5.0, 5.0]])
+    support = np.array([[True, False], [True, True], [False, False]])  # row 2 allowed nowhere
+    np.testing.assert_allclose(project_columns_to_simplex(X, support),
+                               [[0.25, 0.0], [0.75, 1.0], [0.0, 0.0]], atol=1e-15)
