@@ -509,3 +509,20 @@ def test_propagating_many_distributions_through_an_output_matrix_by_hand(m):
     np.testing.assert_allclose(got, np.stack(want), rtol=1e-12, atol=1e-14)
     one = an.propagate_schedule(mats, index, S0[:, 0], C)
     np.testing.assert_allclose(one, np.stack(want)[:, :, 0], rtol=1e-12, atol=1e-14)
+
+
+def test_speed_analysis_is_the_analysis_of_each_matrix():
+    rng = np.random.default_rng(21)
+    Ps = np.stack([rng.dirichlet(np.ones(5), size=5).T for _ in range(3)])
+    a = an.speed_analysis([10.0, 20.0, 30.0], Ps, method="linear")
+    for q, P in enumerate(Ps):
+        sig, U = an.spatial_modes(P)
+        assert a.sigma1[q] == pytest.approx(np.linalg.svd(P - np.eye(5), compute_uv=False)[0])
+        np.testing.assert_allclose(a.u1[q], U[:, 0])
+        assert a.cdi[q] == pytest.approx(an.cdi(P))
+        np.testing.assert_allclose(a.r[q], np.sort(np.abs(np.linalg.eigvals(P)))[::-1],
+                                   atol=1e-12)
+    assert a.method == "linear" and a.rpm.tolist() == [10.0, 20.0, 30.0]
+    for bad in (Ps[:2], Ps[0]):
+        with pytest.raises(ValidationError, match=r"\(3, n, n\) is required"):
+            an.speed_analysis([10.0, 20.0, 30.0], bad)
