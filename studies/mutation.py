@@ -87,12 +87,15 @@ EXTRA_TESTS = {
     "drumctl/analysis.py": ("tests/test_surrogate.py",),
 }
 
-# Surviving mutants that change no behaviour, each with the reason, keyed by file, function,
-# original and mutated text (a line number moves with every edit). They are reported as
-# "equivalent" and left out of the kill rate; a mutant that only makes the code slower, or
-# moves a rounding tolerance, is listed here only where no input a user can give tells the two
-# apart.
-EQUIVALENT: dict[tuple[str, str, str, str], str] = {}
+# Surviving mutants that change no behaviour the code promises, each with the reason
+# (studies/mutation_equivalent.json), keyed by file, source line, original and mutated text (a
+# line number moves with every edit). Three kinds: no input tells the two apart; only the split
+# of work changes (threads, a cheaper path); a comparison at a rounding tolerance, or the
+# tolerance doubled, where only "within rounding" is promised. They are reported as
+# "equivalent" and left out of the kill rate (the raw rate is printed beside it).
+EQUIVALENT: dict[tuple[str, str, str, str], str] = {
+    (e["path"], e["code"], e["original"], e["mutated"]): e["reason"]
+    for e in json.loads((Path(__file__).with_name("mutation_equivalent.json")).read_text())}
 
 OPERATORS = ("binop", "drop-term", "compare", "number", "bool", "negate-condition", "unary",
              "augassign", "return")
@@ -410,6 +413,7 @@ class Outcome:
     seconds: float
     n_tests: int
     detail: str = ""
+    code: str = ""     # the mutated source line before the change, stripped
 
 
 @dataclass
@@ -435,12 +439,28 @@ class ModuleReport:
         run = sum(c.values()) - c["equivalent"]
         return (c["killed"] + c["error"] + c["timeout"]) / run if run else float("nan")
 
+    def raw_kill_rate(self) -> float:
+        """Killed share of all mutants run, the equivalent ones included."""
+        c = self.counts()
+        run = sum(c.values())
+        return (c["killed"] + c["error"] + c["timeout"]) / run if run else float("nan")
+
+
+def _code(o) -> str:
+    """The source line of an outcome, stripped (as the mutant's file holds it now)."""
+    if o.code:
+        return o.code
+    try:
+        return (ROOT / o.path).read_text().splitlines()[o.line - 1].strip()
+    except (OSError, IndexError):
+        return ""
+
 
 def equivalence(o) -> str | None:
     """Why a surviving mutant changes no behaviour (:data:`EQUIVALENT`), or None."""
     if o.status not in ("survived", "uncovered"):
         return None
-    return EQUIVALENT.get((o.path, o.function, o.original, o.mutated))
+    return EQUIVALENT.get((o.path, _code(o), o.original, o.mutated))
 
 
 def status_of(o) -> str:
@@ -613,7 +633,8 @@ def select_tests(m: Mutant, lines: dict, tests: list[str], durations: dict, trac
 def run_mutant(ws: Workspace, m: Mutant, source: str, tests: list[str], nojit: bool,
                timeout: float) -> Outcome:
     base = dict(ident=m.ident, path=m.path, line=m.line, operator=m.operator,
-                original=m.original, mutated=m.mutated, function=m.function)
+                original=m.original, mutated=m.mutated, function=m.function,
+                code=source.splitlines()[m.line - 1].strip())
     if not tests:
         return Outcome(**base, status="uncovered", seconds=0.0, n_tests=0)
     ws.write(m.path, m.apply(source))
@@ -648,7 +669,8 @@ def print_report(reports: list[ModuleReport], stream=sys.stdout) -> None:
         print(f"{r.module:34} {r.generated:5d} {len(r.outcomes):4d} {c['killed']:5d} "
               f"{c['error']:4d} {c['timeout']:4d} {c['survived']:5d} {c['uncovered']:5d} "
               f"{c['equivalent']:5d} {100 * r.kill_rate():6.1f}%", file=stream)
-    print("rate: (killed + error + timeout) / (run - equivalent)", file=stream)
+    print("rate: (killed + error + timeout) / (run - equivalent); raw, all run: " + ", ".join(
+        f"{r.module} {100 * r.raw_kill_rate():.1f}%" for r in reports), file=stream)
     for r in reports:
         same = [o for o in r.outcomes if equivalence(o)]
         if same:
@@ -778,6 +800,7 @@ def main(argv=None) -> int:
                                                    if k != "outcomes"},
                                                 "counts": r.counts(),
                                                 "kill_rate": r.kill_rate(),
+                                                "raw_kill_rate": r.raw_kill_rate(),
                                                 "equivalent": {o.ident: equivalence(o)
                                                                for o in r.outcomes
                                                                if equivalence(o)},
