@@ -83,6 +83,7 @@ def test_speeds_avoiding_a_regime_stop_where_its_label_starts():
                       ["rolling", "cataracting", "cataracting", "centrifuging", "centrifuging"])
     # a speed has the label of its nearest identified speed, the lower one on a tie
     assert sch.speeds_avoiding(model, ["centrifuging"], 40.0) == (40.0, 180.0)
+    assert sch.speeds_avoiding(model, ["centrifuging"], 150.0) == (40.0, 180.0)  # down to 40
     assert sch.regime_label(model, 180.0) == "cataracting"
     assert sch.regime_label(model, 180.0 + 1e-9) == "centrifuging"
     lo, hi = sch.speeds_avoiding(model, ["rolling"], 150.0)
