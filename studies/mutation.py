@@ -33,7 +33,8 @@ timeout) / (run - equivalent).
 Examples::
 
     python studies/mutation.py --list                       # count the mutants per module
-    python studies/mutation.py --sample 30 --seed 1 --json studies/out/mutation.json
+    python studies/mutation.py --sample 100 --seed 1 --workers 2 --json docs/quality/mutation.json
+    python studies/mutation.py --report docs/quality/mutation.json   # the table again, no runs
     python studies/mutation.py --modules drumctl/analysis.py --tests drumctl/analysis.py=tests/
     python studies/mutation.py --sample 100 --seed 20 --resume studies/out/mutation.json \
         --json studies/out/mutation.json                   # go on after a stop, or rerun the
@@ -433,16 +434,10 @@ class ModuleReport:
             c[status_of(o)] += 1
         return c
 
-    def kill_rate(self) -> float:
-        """Killed share of the mutants run, the equivalent ones left out."""
+    def kill_rate(self, raw: bool = False) -> float:
+        """Killed share of the mutants run, the equivalent ones left out (``raw``: kept)."""
         c = self.counts()
-        run = sum(c.values()) - c["equivalent"]
-        return (c["killed"] + c["error"] + c["timeout"]) / run if run else float("nan")
-
-    def raw_kill_rate(self) -> float:
-        """Killed share of all mutants run, the equivalent ones included."""
-        c = self.counts()
-        run = sum(c.values())
+        run = sum(c.values()) - (0 if raw else c["equivalent"])
         return (c["killed"] + c["error"] + c["timeout"]) / run if run else float("nan")
 
 
@@ -670,7 +665,7 @@ def print_report(reports: list[ModuleReport], stream=sys.stdout) -> None:
               f"{c['error']:4d} {c['timeout']:4d} {c['survived']:5d} {c['uncovered']:5d} "
               f"{c['equivalent']:5d} {100 * r.kill_rate():6.1f}%", file=stream)
     print("rate: (killed + error + timeout) / (run - equivalent); raw, all run: " + ", ".join(
-        f"{r.module} {100 * r.raw_kill_rate():.1f}%" for r in reports), file=stream)
+        f"{r.module} {100 * r.kill_rate(raw=True):.1f}%" for r in reports), file=stream)
     for r in reports:
         same = [o for o in r.outcomes if equivalence(o)]
         if same:
@@ -800,7 +795,7 @@ def main(argv=None) -> int:
                                                    if k != "outcomes"},
                                                 "counts": r.counts(),
                                                 "kill_rate": r.kill_rate(),
-                                                "raw_kill_rate": r.raw_kill_rate(),
+                                                "raw_kill_rate": r.kill_rate(raw=True),
                                                 "equivalent": {o.ident: equivalence(o)
                                                                for o in r.outcomes
                                                                if equivalence(o)},
