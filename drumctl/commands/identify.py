@@ -169,9 +169,16 @@ def _analyze(args) -> int:
           f"posterior {pct} {summary.low:.4f} .. {summary.high:.4f}; resolved modes "
           f"(r > {summary.noise_radius:.3g}) {summary.resolved:.4f}")
     sigma, U = model.spatial
-    s_lo, s_hi = model.credible_interval(lambda p: an.singular_values(p)[0], args.level,
-                                         min(args.samples, 300), args.seed)
-    print(f"sigma1 = {sigma[0]:.4f}  ({100 * args.level:g}% interval {s_lo:.4f} .. {s_hi:.4f})")
+    # Posterior samples of sigma1 carry the finite-data noise once more (their median lies off
+    # the estimate, as the CDI's does), so their quantiles need not hold it: the spread of the
+    # samples about their median is put about the estimate instead.
+    draws = model.posterior.apply(lambda p: an.singular_values(p)[0], min(args.samples, 300),
+                                  args.seed)
+    lo_q, hi_q = (1.0 - args.level) / 2.0, (1.0 + args.level) / 2.0
+    q_lo, q_med, q_hi = np.quantile(draws, [lo_q, 0.5, hi_q])
+    s_lo, s_hi = sigma[0] - (q_med - q_lo), sigma[0] + (q_hi - q_med)
+    print(f"sigma1 = {sigma[0]:.4f}  ({pct} posterior spread about it {s_lo:.4f} .. "
+          f"{s_hi:.4f})")
     slem = an.slem(model.P)
     mix = an.mixing_time(model.P)
     mix_txt = "inf" if math.isinf(mix) else f"{mix:.1f}"

@@ -1,5 +1,7 @@
 """drumctl identify and drumctl analyze, in-process."""
 
+import re
+
 import matplotlib
 
 matplotlib.use("Agg")
@@ -80,6 +82,13 @@ def test_analyze_prints_a_nonzero_cdi_with_bias(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "finite-data bias" in out and "regime: unknown (no velocities" in out
     assert f"sigma1 = {spatial_modes(m.P)[0][0]:.4f}" in out
+    # every printed interval holds its estimate
+    sigma, lo, hi = map(float, re.search(r"sigma1 = (\S+) .* about it (\S+) \.\. (\S+)\)",
+                                         out).groups())
+    assert lo <= sigma <= hi and lo < hi
+    cdi, lo, hi = map(float, re.search(r"CDI = (\S+) \+- \S+ +\(95% interval (\S+) \.\. "
+                                       r"(\S+):", out).groups())
+    assert lo <= cdi <= hi
 
 
 def test_identify_reads_liggghts_dumps(tmp_path, capsys):
