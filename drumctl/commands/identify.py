@@ -166,8 +166,9 @@ def _analyze(args) -> int:
               "trajectory)")
     summary = model.cdi_summary(args.level, args.samples, args.seed)
     print(f"  other estimators: eq. 19 of the estimated P {summary.value:.4f} (bias included); "
-          f"posterior {pct} {summary.low:.4f} .. {summary.high:.4f}; resolved modes "
-          f"(r > {summary.noise_radius:.3g}) {summary.resolved:.4f}")
+          f"posterior median {summary.median:.4f} ({pct} {summary.low:.4f} .. "
+          f"{summary.high:.4f}); resolved modes (r > {summary.noise_radius:.3g}) "
+          f"{summary.resolved:.4f}")
     sigma, U = model.spatial
     # Posterior samples of sigma1 carry the finite-data noise once more (their median lies off
     # the estimate, as the CDI's does), so their quantiles need not hold it: the spread of the

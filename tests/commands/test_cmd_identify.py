@@ -89,6 +89,9 @@ def test_analyze_prints_a_nonzero_cdi_with_bias(tmp_path, capsys):
     cdi, lo, hi = map(float, re.search(r"CDI = (\S+) \+- \S+ +\(95% interval (\S+) \.\. "
                                        r"(\S+):", out).groups())
     assert lo <= cdi <= hi
+    med, lo, hi = map(float, re.search(r"posterior median (\S+) \(95% (\S+) \.\. (\S+)\)",
+                                       out).groups())
+    assert lo <= med <= hi
 
 
 def test_identify_reads_liggghts_dumps(tmp_path, capsys):
