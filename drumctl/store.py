@@ -115,6 +115,31 @@ def _atomic_path(path: Path, keep_suffix: bool = False):
         raise
 
 
+def remove_temporaries(folder: str | Path) -> int:
+    """Remove the temporaries that killed writers left in ``folder`` (not in its subfolders).
+
+    Only for a folder that one process writes at a time, such as a sweep job's own folder: a
+    temporary there belongs to a run that was killed before it could clean up (SIGKILL, a
+    crash), since a live writer removes its own.
+
+    Parameters
+    ----------
+    folder : path-like
+        The folder.
+
+    Returns
+    -------
+    int
+        How many were removed.
+    """
+    removed = 0
+    for tmp in Path(folder).glob(f".*{TEMPORARY_SUFFIX}*"):
+        if tmp.is_file():
+            tmp.unlink(missing_ok=True)
+            removed += 1
+    return removed
+
+
 def atomic_path(path: str | Path):
     """A context manager yielding a temporary file name beside ``path`` that ends like ``path``.
 

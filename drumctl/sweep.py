@@ -21,8 +21,9 @@ runs after it do not enter it: adding or changing them reuses the steady model);
 skips jobs whose result file reads back, and restarts unfinished ones from their latest complete
 segment. Every file is written to a temporary file and renamed into place, so a sweep killed at any
 moment (SIGKILL included) loses no finished speed and leaves no file that reads as complete but is
-not. Jobs always run segment by segment from a stored checkpoint, so an interrupted and resumed
-sweep computes exactly what an uninterrupted one computes.
+not; the temporaries a killed job leaves are removed when it resumes. Jobs always run segment by
+segment from a stored checkpoint, so an interrupted and resumed sweep computes exactly what an
+uninterrupted one computes.
 
 Executors: local processes (default, one job per core) or Dask (``dask="local"`` for a
 LocalCluster, or a scheduler address). Every job runs the DEM on one thread, so the same seeds give
@@ -47,7 +48,7 @@ import numpy as np
 from drumctl.errors import DrumctlError, StoreError, ValidationError, check_integer
 from drumctl.scene import Scene
 from drumctl.signals import call_in_worker, stop_worker_on_signals
-from drumctl.store import atomic_write_text, ensure_folder
+from drumctl.store import atomic_write_text, ensure_folder, remove_temporaries
 
 INDEX_NAME = "index.json"
 INDEX_VERSION = 1
@@ -261,6 +262,7 @@ def _run_job(spec: JobSpec) -> dict:
     scene = Scene.from_toml_string(spec.scene_toml, source=f"job {spec.key}")
     job_dir = Path(spec.job_dir)
     job_dir.mkdir(parents=True, exist_ok=True)
+    remove_temporaries(job_dir)  # a killed run's: one process runs a job at a time
     sizes = _segments(scene.run.revolutions, spec.segment_revolutions)
     bed = dem.Bed.read(spec.bed_path)
     i = 0

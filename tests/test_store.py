@@ -10,7 +10,13 @@ import pytest
 
 from drumctl.errors import StoreError
 from drumctl.scene import Scene, read_scene
-from drumctl.store import SCHEMA_VERSION, atomic_h5, atomic_write_text, open_h5
+from drumctl.store import (
+    SCHEMA_VERSION,
+    atomic_h5,
+    atomic_write_text,
+    open_h5,
+    remove_temporaries,
+)
 
 
 def test_atomic_h5_round_trip_with_scene(tmp_path):
@@ -218,3 +224,22 @@ def test_files_without_a_check_still_read_and_their_deep_damage_is_a_store_error
                                              rf"reading it: {raised}: .*B-tree signature"):
             with open_h5(legacy, "thing") as fh:
                 fh["x"][()]
+
+
+def test_a_killed_writers_temporaries_are_removed_and_nothing_else(tmp_path):
+    # what a SIGKILL leaves: the temporaries of both naming forms, next to finished files
+    stale = [tmp_path / ".seg_000.h5.1ff97e42.drumctl.tmp",
+             tmp_path / ".plot.png.0a1b2c3d.drumctl.tmp.png"]
+    keep = [tmp_path / "seg_000.h5", tmp_path / ".hidden", tmp_path / "notes.drumctl.tmp.txt"]
+    (tmp_path / "sub").mkdir()
+    keep.append(tmp_path / "sub" / ".x.h5.00000000.drumctl.tmp")  # subfolders are not touched
+    for p in stale + keep:
+        p.write_text("x")
+    assert remove_temporaries(tmp_path) == 2
+    assert not any(p.exists() for p in stale) and all(p.exists() for p in keep)
+    # the names the atomic writers give their temporaries, both forms
+    from drumctl.store import _temporary_sibling
+
+    made = [_temporary_sibling(tmp_path / "a.h5"),
+            _temporary_sibling(tmp_path / "b.png", keep_suffix=True)]
+    assert remove_temporaries(tmp_path) == 2 and not any(p.exists() for p in made)
