@@ -269,13 +269,7 @@ def main(argv=None) -> int:
             continue
         report["speeds"][rpm] = {"seeds": per_seed, "coverage": _coverage(per_seed, args)}
         _print_coverage(rpm, report["speeds"][rpm]["coverage"])
-    from drumctl.store import atomic_write_text
-
-    report["headline"] = headline_table(report)
-    print(_format_headline(report["headline"]))
-    atomic_write_text(out / "cdi_convergence.json", json.dumps(report, indent=1,
-                                                               default=_plain))
-    _plot(report, args, out / "cdi_convergence.png")
+    _finish(report, args)
     print(f"DEM wall time {t_dem:.0f} s; total {time.perf_counter() - t0:.0f} s")
     return 0
 
@@ -383,20 +377,25 @@ def _print_coverage(rpm: float, cov: dict) -> None:
 
 
 def _report_again(args) -> int:
-    from drumctl.store import atomic_write_text
-
     report = json.loads(args.report.read_text())
     for rpm, d in report["speeds"].items():
         for v in d["seeds"].values():
             v["windows"] = {int(n): w for n, w in v["windows"].items()}
         d["coverage"] = _coverage(d["seeds"], args)
         _print_coverage(float(rpm), d["coverage"])
+    _finish(report, args)
+    return 0
+
+
+def _finish(report: dict, args) -> None:
+    """The headline table printed, the report and its figure written to ``--out``."""
+    from drumctl.store import atomic_write_text
+
     report["headline"] = headline_table(report)
     print(_format_headline(report["headline"]))
     atomic_write_text(args.out / "cdi_convergence.json", json.dumps(report, indent=1,
                                                                     default=_plain))
     _plot(report, args, args.out / "cdi_convergence.png")
-    return 0
 
 
 def headline_table(report: dict, share: float = 0.05) -> list[dict]:

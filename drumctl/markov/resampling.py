@@ -197,7 +197,6 @@ EXTRAPOLATE = ("particles", "revolutions")
 def _extrapolated(U: np.ndarray, rng, halves: int, exponent: float, over) -> float:
     # U: (G, B, n, n) unit counts of one (re)sample. The half-data CDIs are means over
     # ``halves`` random splits of the groups (of the blocks) into two complementary halves.
-    G, B = U.shape[:2]
     full = _cdis(U.sum(axis=(0, 1))[None])[0]
     value = full
     for axis, name in ((0, "particles"), (1, "revolutions")):
