@@ -46,6 +46,7 @@ from __future__ import annotations
 import argparse
 import ast
 import concurrent.futures
+import functools
 import json
 import os
 import random
@@ -441,14 +442,20 @@ class ModuleReport:
         return (c["killed"] + c["error"] + c["timeout"]) / run if run else float("nan")
 
 
+@functools.cache
+def _source_lines(path: str) -> tuple[str, ...]:
+    try:
+        return tuple((ROOT / path).read_text().splitlines())
+    except OSError:
+        return ()
+
+
 def _code(o) -> str:
-    """The source line of an outcome, stripped (as the mutant's file holds it now)."""
+    """The source line of an outcome, stripped (outputs without it: as the file holds it now)."""
     if o.code:
         return o.code
-    try:
-        return (ROOT / o.path).read_text().splitlines()[o.line - 1].strip()
-    except (OSError, IndexError):
-        return ""
+    lines = _source_lines(o.path)
+    return lines[o.line - 1].strip() if 0 < o.line <= len(lines) else ""
 
 
 def equivalence(o) -> str | None:
