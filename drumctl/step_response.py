@@ -16,6 +16,12 @@ transition counts of each of the first ``J`` revolutions after the step. The sur
   step ``a -> b`` between those identified speeds;
 * revolution ``j`` (1 ... J) after a recorded step uses that step's ``j``-th operator, whose
   columns without counts (cells the bed did not occupy then) take the steady operator's column;
+* a change of speed within those ``J`` revolutions is a step from the speed the bed left
+  before (``c -> a`` then ``a -> b`` counts as ``c -> b``; a return to ``c`` counts as
+  ``a -> c``): a bed still in the revolutions of a step response is not the steady bed at
+  ``a``. A ring that has not yet collapsed at a cataracting speed falls off the wall at a
+  slower one as a ring does, not as the cataracting bed does. ``step_memory=False`` turns
+  this off;
 * a step that was not recorded takes a stand-in: the recorded step *into the same speed from
   the same side* (up or down) whose start speed is nearest (:meth:`StepResponses.stand_in`).
   What a bed does in its first revolutions at ``b`` depends mostly on ``b`` and on whether it

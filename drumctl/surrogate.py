@@ -581,7 +581,8 @@ class SpeedScheduledModel:
 
     def schedule_matrices(self, rpm_schedule, *, method: str | None = None, clamp: bool = False,
                           from_rest: bool = False, steps: bool = True,
-                          previous_rpm: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+                          previous_rpm: float | None = None,
+                          step_memory: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """The operator of every step of a schedule: the distinct matrices and which one each
         step uses.
 
@@ -594,7 +595,7 @@ class SpeedScheduledModel:
         ----------
         rpm_schedule : array_like, shape (K,)
             Drum speed during each step, rpm.
-        method, clamp, from_rest, steps, previous_rpm
+        method, clamp, from_rest, steps, previous_rpm, step_memory
             As in :meth:`simulate`.
 
         Returns
@@ -612,7 +613,7 @@ class SpeedScheduledModel:
         index = index.reshape(-1).copy()
         extra = []
         if steps and self.steps is not None:
-            for k, m, j in self._step_plan(sched, previous_rpm)[0]:
+            for k, m, j in self._step_plan(sched, previous_rpm, step_memory)[0]:
                 extra.append(self.steps.operator(m, j, mats[index[k]]))
                 index[k] = speeds.size + len(extra) - 1
         if from_rest and index.size:
@@ -622,7 +623,8 @@ class SpeedScheduledModel:
             mats = np.concatenate([mats, np.stack(extra)])
         return mats, index
 
-    def _step_plan(self, sched: np.ndarray, previous_rpm: float | None = None):
+    def _step_plan(self, sched: np.ndarray, previous_rpm: float | None = None,
+                   memory: bool = True):
         """Which revolutions of ``sched`` use a step response, and the changes of speed that
         were not recorded: ``([(k, step row, revolutions since the step - 1)],
         [(k, from, to, stand-in or None)])``."""
@@ -633,23 +635,30 @@ class SpeedScheduledModel:
             first = 0
         near = self.rpms[np.argmin(np.abs(sched[:, None] - self.rpms[None, :]), axis=1)]
         uses, missing = [], []
-        row, since = None, 0
+        row, since, origin = None, 0, None
         for i in range(1, sched.size):
             k = i - 1 + first
             if near[i] != near[i - 1]:
                 a, b = float(near[i - 1]), float(near[i])
+                # a bed still in the revolutions of the last step response is not the steady
+                # bed at a: it left `origin` (e.g. a ring not yet collapsed), and steps on
+                # from there
+                if memory and row is not None and since < self.steps.revolutions \
+                        and origin != b:
+                    a = origin
                 row = None if self.steps is None else self.steps.index(a, b)
                 if row is None:
                     row = None if self.steps is None else self.steps.stand_in(a, b)
                     missing.append((k, a, b, None if row is None
                                     else tuple(float(x) for x in self.steps.pairs[row])))
-                since = 0
+                origin, since = a, 0
             if row is not None and since < self.steps.revolutions:
                 uses.append((k, row, since))
             since += 1
         return uses, missing
 
-    def unrecorded_steps(self, rpm_schedule, *, previous_rpm: float | None = None) -> list[tuple]:
+    def unrecorded_steps(self, rpm_schedule, *, previous_rpm: float | None = None,
+                         step_memory: bool = True) -> list[tuple]:
         """The changes of speed in a schedule that have no recorded step response of their own
         (the stated fallback of :mod:`drumctl.step_response`).
 
@@ -657,20 +666,21 @@ class SpeedScheduledModel:
         ----------
         rpm_schedule : array_like, shape (K,)
             Drum speed during each step, rpm.
-        previous_rpm : float, optional
+        previous_rpm, step_memory : optional
             As in :meth:`simulate`.
 
         Returns
         -------
         list of (int, float, float, tuple or None)
-            ``(step index, from, to, stand-in)``: the speeds as the nearest identified ones, and
-            the recorded step ``(from, to)`` used instead, or None where the steady operator is.
+            ``(step index, from, to, stand-in)``: the speeds as the nearest identified ones
+            (``from``: the speed the bed left, see ``step_memory``), and the recorded step
+            ``(from, to)`` used instead, or None where the steady operator is.
         """
-        return self._step_plan(check_schedule(rpm_schedule), previous_rpm)[1]
+        return self._step_plan(check_schedule(rpm_schedule), previous_rpm, step_memory)[1]
 
     def simulate(self, S0, rpm_schedule, *, method: str | None = None, clamp: bool = False,
                  outputs=None, from_rest: bool = False, steps: bool = True,
-                 previous_rpm: float | None = None) -> np.ndarray:
+                 previous_rpm: float | None = None, step_memory: bool = True) -> np.ndarray:
         """Propagate distributions through a speed schedule: S(k+1) = P(w_k) S(k).
 
         Parameters
@@ -698,6 +708,11 @@ class SpeedScheduledModel:
             The speed the bed turned at before the schedule (``S0`` its steady bed): a first
             revolution at another speed is then a step change. Default: the first step is
             not a change of speed.
+        step_memory : bool
+            A change of speed within the revolutions of the last step response counts as a
+            step from the speed the bed left before that one (the rule of
+            :mod:`drumctl.step_response`); False: every step starts from the steady bed of the
+            speed before it.
 
         Returns
         -------
@@ -708,7 +723,8 @@ class SpeedScheduledModel:
         S0 = check_distribution(S0, n, "S0")
         mats, index = self.schedule_matrices(rpm_schedule, method=method, clamp=clamp,
                                              from_rest=from_rest, steps=steps,
-                                             previous_rpm=previous_rpm)
+                                             previous_rpm=previous_rpm,
+                                             step_memory=step_memory)
         C = None if outputs is None else check_outputs(outputs, n)
         return propagate_schedule(mats, index, S0, C)
 

@@ -12,8 +12,8 @@ Layout of a sweep folder::
                                  start-up data for ``drumctl surrogate build --startup``
       step_<a>to<b>rpm.h5        a step change of the drum speed: the steady bed at ``a`` rpm
                                  (the end of its job) followed for a few revolutions at ``b``,
-                                 for every neighbour ``b`` of ``a`` among the sweep's speeds:
-                                 the transitions a surrogate needs to cross regimes
+                                 for every other speed ``b`` of the sweep (or only its
+                                 neighbours): the transitions a surrogate needs to cross regimes
       index.json                 every job: rpm, key, status, summary numbers, error
 
 A job's key is a hash of the scene (with the job's rpm), the grid and the segmenting (the step
@@ -55,6 +55,10 @@ INDEX_VERSION = 1
 STEP_REVOLUTIONS = 4
 """Revolutions each step change is followed for (the bed locks into centrifuging, or the ring
 collapses, within a few revolutions)."""
+
+STEP_TARGETS = ("all", "neighbours")
+"""Which speeds a sweep steps each speed's steady bed to: every other speed of the sweep, or
+only the next slower and the next faster one."""
 
 
 # ---------------------------------------------------------------------- speeds
@@ -628,14 +632,14 @@ def _write_index(directory: Path, scene: Scene, outcomes: dict[float, JobOutcome
 
 def plan(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
          segment_revolutions: int = 5, velocities: bool = True,
-         step_revolutions: int = STEP_REVOLUTIONS,
+         step_revolutions: int = STEP_REVOLUTIONS, step_to: str = "all",
          settle_revolutions: int = 0, cdi_target=None,
          max_revolutions: int | None = None) -> list[JobSpec]:
     """The jobs of a sweep (one per speed), without running anything.
 
-    ``step_revolutions`` > 0 adds, to every job, step changes to its neighbouring speeds (up and
-    down) run from its final steady bed for that many revolutions (0: none). The jobs come in
-    the order they should start: the longest first.
+    ``step_revolutions`` > 0 adds, to every job, step changes to the other speeds (``step_to``:
+    all of them, or its neighbours), run from its final steady bed for that many revolutions
+    (0: none). The jobs come in the order they should start: the longest first.
 
     Parameters
     ----------
@@ -652,6 +656,8 @@ def plan(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
     velocities : bool
         As in :func:`run_sweep`.
     step_revolutions : int
+        As in :func:`run_sweep`.
+    step_to : str
         As in :func:`run_sweep`.
     settle_revolutions : int
         As in :func:`run_sweep`.
@@ -673,6 +679,9 @@ def plan(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
                                  "revolutions")
     step_revolutions = check_integer("step_revolutions", step_revolutions, 0,
                                      what="an integer (0: no step changes)")
+    if step_to not in STEP_TARGETS:
+        raise ValidationError(f"step_to = {step_to!r} is not a choice: one of "
+                              f"{', '.join(map(repr, STEP_TARGETS))} is allowed")
     settle_revolutions = check_integer("settle_revolutions", settle_revolutions, 0,
                                        what="an integer (0: the scene's warm-up only)")
     if settle_revolutions and not velocities:
@@ -695,8 +704,9 @@ def plan(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
         key = scene_key(s, grid, segment_revolutions, velocities,
                         *((("settle", settle_revolutions),) if settle_revolutions else ()),
                         *((("cdi", target, cap),) if target else ()))
-        neighbours = [speeds[j] for j in (k - 1, k + 1) if 0 <= j < len(speeds)]
-        steps = tuple((b, str(directory / step_name(rpm, b))) for b in neighbours) \
+        targets = [b for j, b in enumerate(speeds)
+                   if j != k and (step_to == "all" or abs(j - k) == 1)]
+        steps = tuple((b, str(directory / step_name(rpm, b))) for b in targets) \
             if step_revolutions else ()
         specs.append(JobSpec(rpm, key, s.to_toml(), str(bed_path), str(directory / "jobs" / key),
                              str(directory / _result_name(rpm)), grid, int(segment_revolutions),
@@ -818,7 +828,8 @@ def _finished(spec: JobSpec) -> bool:
 
 def run_sweep(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
               segment_revolutions: int = 5, velocities: bool = True,
-              step_revolutions: int = STEP_REVOLUTIONS, settle_revolutions: int = 0,
+              step_revolutions: int = STEP_REVOLUTIONS, step_to: str = "all",
+              settle_revolutions: int = 0,
               cdi_target=None, max_revolutions: int | None = None,
               workers: int | None = None,
               dask: str | None = None, progress: bool = True, log=print) -> SweepResult:
@@ -842,8 +853,13 @@ def run_sweep(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
         observed in its bed (:mod:`drumctl.kinematics`). Without them regimes are unknown.
     step_revolutions : int
         Revolutions of the step changes recorded after every speed's job: from its final
-        steady bed to each neighbouring speed of the sweep, up and down
-        (``step_<a>to<b>rpm.h5``; what the surrogate needs to cross regimes). 0: none.
+        steady bed to other speeds of the sweep, up and down (``step_<a>to<b>rpm.h5``; what
+        the surrogate needs to cross regimes, :mod:`drumctl.step_response`). 0: none.
+    step_to : {"all", "neighbours"}
+        Step every speed's bed to every other speed (default: ``n (n - 1)`` step runs for ``n``
+        speeds), or only to the next slower and faster one (``2 (n - 1)`` runs). A ring that
+        collapses into a slow speed, or a bed lifted into the ring from a slow one, moves in
+        its first revolution in a way no step between neighbours shows.
     settle_revolutions : int
         At most this many warm-up revolutions added, one at a time, after the scene's own
         until the bed has settled (:func:`drumctl.kinematics.settled`: the share turning with
@@ -878,7 +894,7 @@ def run_sweep(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
     directory = Path(directory)
     ensure_folder(directory)
     specs = plan(scene, rpms, directory, grid=grid, segment_revolutions=segment_revolutions,
-                 velocities=velocities, step_revolutions=step_revolutions,
+                 velocities=velocities, step_revolutions=step_revolutions, step_to=step_to,
                  settle_revolutions=settle_revolutions, cdi_target=cdi_target,
                  max_revolutions=max_revolutions)
     CellGrid.from_spec(grid, scene.drum.diameter)  # a bad grid fails now, not in every job

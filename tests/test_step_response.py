@@ -102,6 +102,44 @@ def test_a_schedule_from_a_running_bed_starts_with_a_step():
     assert model.unrecorded_steps([200.0], previous_rpm=200.0) == []
 
 
+def test_a_change_of_speed_during_a_step_response_steps_from_the_speed_the_bed_left():
+    # recorded, 2 revolutions each: 200 -> 100 (CYCLE), 100 -> 50 (SWAP), 200 -> 50 (CYCLE^T)
+    model = _steady().with_steps([(200.0, 100.0), (100.0, 50.0), (200.0, 50.0)],
+                                 np.stack([np.stack([M, M]) for M in (CYCLE, SWAP, CYCLE.T)])
+                                 * 3.0)
+    e0, e1, e2 = np.eye(3)
+    # 200 -> 100, then 100 -> 50 one revolution later: the bed has not become the steady bed at
+    # 100 yet, so the step down is 200 -> 50 (by hand: e0, e0, CYCLE e0 = e1, CYCLE^T e1 = e0,
+    # CYCLE^T e0 = e2, steady)
+    sched = [200.0, 100.0, 50.0, 50.0, 50.0]
+    np.testing.assert_allclose(model.simulate(e0, sched), [e0, e0, e1, e0, e2, e2], atol=1e-15)
+    # without the memory, 100 -> 50 from the steady bed at 100: SWAP e1 = e0, SWAP e0 = e1
+    np.testing.assert_allclose(model.simulate(e0, sched, step_memory=False),
+                               [e0, e0, e1, e0, e1, e1], atol=1e-15)
+    # after the step response's 2 revolutions the bed is the steady one at 100 again
+    # (CYCLE twice, then SWAP; 200 -> 50 would have given CYCLE^T e2 = e1)
+    np.testing.assert_allclose(model.simulate(e0, [200.0, 100.0, 100.0, 50.0])[-1],
+                               SWAP @ CYCLE @ CYCLE @ e0, atol=1e-15)
+    assert model.unrecorded_steps(sched) == []
+    # the step the memory asks for was not recorded: the stand-in is named (into 50 from above)
+    partial = _steady().with_steps([(200.0, 100.0), (100.0, 50.0)],
+                                   np.stack([np.stack([M, M]) for M in (CYCLE, SWAP)]) * 3.0)
+    assert partial.unrecorded_steps(sched) == [(2, 200.0, 50.0, (100.0, 50.0))]
+    assert partial.unrecorded_steps(sched, step_memory=False) == []
+
+
+def test_a_return_to_the_speed_the_bed_left_steps_from_where_it_is():
+    # recorded: 50 -> 200 (CYCLE), 200 -> 50 (SWAP), 100 -> 50 (CYCLE^T)
+    model = _steady().with_steps([(50.0, 200.0), (200.0, 50.0), (100.0, 50.0)],
+                                 np.stack([np.stack([M, M]) for M in (CYCLE, SWAP, CYCLE.T)])
+                                 * 3.0)
+    e0 = np.eye(3)[0]
+    # 50 -> 200 -> 50 within the step response: the way back is the recorded 200 -> 50
+    X = model.simulate(e0, [50.0, 200.0, 50.0])
+    np.testing.assert_allclose(X[-1], SWAP @ CYCLE @ e0, atol=1e-15)
+    assert model.unrecorded_steps([50.0, 200.0, 50.0]) == []
+
+
 def test_columns_without_counts_take_the_steady_column():
     steady = SpeedScheduledModel.from_matrices([50.0, 100.0], np.stack([EYE, CYCLE]))
     C = np.zeros((1, 1, 3, 3))

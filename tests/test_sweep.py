@@ -121,11 +121,19 @@ def test_sweep_records_step_changes_from_each_steady_bed(reference_sweep, tmp_pa
     # a sweep without step changes plans none; the longest job is planned first
     specs = plan(scene, [60.0, 200.0, 120.0], tmp_path, step_revolutions=0)
     assert [sp.rpm for sp in specs] == [60.0, 120.0, 200.0] and all(not sp.steps for sp in specs)
+    # by default every speed steps to every other one; "neighbours" to the next ones only
     specs = plan(scene, [200.0, 120.0, 60.0], tmp_path)
+    assert {sp.rpm: [b for b, _ in sp.steps] for sp in specs} == {
+        60.0: [120.0, 200.0], 120.0: [60.0, 200.0], 200.0: [60.0, 120.0]}
+    assert all(path == str(tmp_path / f"step_{sp.rpm:g}to{b:g}rpm.h5")
+               for sp in specs for b, path in sp.steps)
+    specs = plan(scene, [200.0, 120.0, 60.0], tmp_path, step_to="neighbours")
     assert {sp.rpm: [b for b, _ in sp.steps] for sp in specs} == {
         60.0: [120.0], 120.0: [60.0, 200.0], 200.0: [120.0]}
     with pytest.raises(ValidationError, match="step_revolutions"):
         plan(scene, SPEEDS, tmp_path, step_revolutions=-1)
+    with pytest.raises(ValidationError, match=r"step_to = 'next'.*'all', 'neighbours'"):
+        plan(scene, SPEEDS, tmp_path, step_to="next")
 
 
 def test_rerun_skips_finished_jobs(reference_sweep):

@@ -16,8 +16,9 @@ def register(sub) -> None:
                     "operator P per speed and write one model file per speed "
                     "(model_<rpm>rpm.h5), the first warm-up revolution of each speed out of "
                     "the settled bed (startup_<rpm>rpm.h5, for 'surrogate build --startup'), "
-                    "step changes from every speed's steady bed to its neighbouring speeds "
-                    "(step_<a>to<b>rpm.h5) "
+                    "step changes from every speed's steady bed to every other speed "
+                    "(step_<a>to<b>rpm.h5; --steps neighbours for the next slower and faster "
+                    "only) "
                     "and index.json. "
                     "Re-running the same command resumes: finished speeds are skipped, "
                     "unfinished ones restart from their latest checkpoint.",
@@ -53,8 +54,13 @@ def register(sub) -> None:
                    help="learning revolutions per checkpointed segment (default: 5)")
     p.add_argument("--step-revolutions", type=int, default=None, metavar="REVS",
                    help="revolutions of the step change recorded from every speed's steady "
-                        "bed to each neighbouring speed (step_<a>to<b>rpm.h5, for the "
-                        "surrogate across regimes; default: 4)")
+                        "bed to the other speeds (step_<a>to<b>rpm.h5, for the surrogate "
+                        "across regimes; default: 4)")
+    p.add_argument("--steps", choices=("all", "neighbours"), default="all",
+                   help="step every speed's steady bed to every other speed (all, the "
+                        "default: n(n-1) step runs for n speeds) or only to the next slower "
+                        "and faster one (neighbours: 2(n-1) runs, cheaper; a surrogate then "
+                        "borrows the steps it lacks, less accurately)")
     p.add_argument("--no-steps", action="store_true",
                    help="record no step changes (a sweep for P and the CDI only)")
     p.add_argument("--no-velocities", dest="velocities", action="store_false",
@@ -132,7 +138,8 @@ def _sweep(args) -> int:
     prepare_folder(args.output, "-o")
     result = run_sweep(scene, speeds, args.output, grid=args.grid,
                        segment_revolutions=args.segment, velocities=args.velocities,
-                       step_revolutions=steps, settle_revolutions=args.settle,
+                       step_revolutions=steps, step_to=args.steps,
+                       settle_revolutions=args.settle,
                        cdi_target=args.cdi_halfwidth, max_revolutions=args.max_revolutions,
                        workers=args.workers, dask=args.dask or args.scheduler,
                        progress=not args.no_progress)
