@@ -16,12 +16,16 @@ transition counts of each of the first ``J`` revolutions after the step. The sur
   step ``a -> b`` between those identified speeds;
 * revolution ``j`` (1 ... J) after a recorded step uses that step's ``j``-th operator, whose
   columns without counts (cells the bed did not occupy then) take the steady operator's column;
-* a change of speed within those ``J`` revolutions is a step from the speed the bed left
-  before (``c -> a`` then ``a -> b`` counts as ``c -> b``; a return to ``c`` counts as
-  ``a -> c``): a bed still in the revolutions of a step response is not the steady bed at
-  ``a``. A ring that has not yet collapsed at a cataracting speed falls off the wall at a
-  slower one as a ring does, not as the cataracting bed does. ``step_memory=False`` turns
-  this off;
+* a change of speed before the recorded bed of the last step ``c -> a`` had settled at ``a``
+  is a step from ``c`` (``c -> a`` then ``a -> b`` counts as ``c -> b``; a return to ``c``
+  counts as ``a -> c``): that bed is not the steady bed at ``a`` yet. A ring that has not
+  collapsed at a cataracting speed falls off the wall at a slower one as a ring does, not as
+  the cataracting bed does. The recorded bed has settled from the first revolution whose
+  transitions end within :data:`SETTLED_TV` of the bed observed at ``a``
+  (:meth:`StepResponses.settled_after`; never within the record: ``J`` revolutions). In the
+  paper drum most steps settle within one to three revolutions (a bed lifted into the ring, a
+  ring stepped down to a rolling speed, steps between flowing beds); a ring stepped down to a
+  cataracting speed does not within four. ``step_memory=False`` turns this off;
 * a step that was not recorded takes a stand-in: the recorded step *into the same speed from
   the same side* (up or down) whose start speed is nearest (:meth:`StepResponses.stand_in`).
   What a bed does in its first revolutions at ``b`` depends mostly on ``b`` and on whether it
@@ -42,6 +46,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from drumctl.errors import ValidationError
+from drumctl.stochastic import tv_distance
+
+SETTLED_TV = 0.05
+"""Total-variation distance from the bed observed at a speed within which the bed of a recorded
+step counts as settled there (the tolerance at which a schedule's target counts as reached)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -133,6 +142,33 @@ class StepResponses:
         total = C.sum(axis=0)
         seen = total > 0
         return np.where(seen[None, :], C / np.where(seen, total, 1.0)[None, :], steady)
+
+    def settled_after(self, m: int, steady_bed, tol: float = SETTLED_TV) -> int:
+        """Revolutions after step ``m`` until its recorded bed has settled at the new speed.
+
+        Parameters
+        ----------
+        m : int
+            Row of the step (:meth:`index`).
+        steady_bed : array_like, shape (n,)
+            The bed observed turning steadily at the step's new speed.
+        tol : float
+            Total-variation distance that counts as settled.
+
+        Returns
+        -------
+        int
+            The first ``j`` (1 ... J) for which the transitions of revolution ``j`` end within
+            ``tol`` of ``steady_bed`` (they end one revolution later: the bed after ``j``
+            revolutions); ``J`` if none does.
+        """
+        bed = np.asarray(steady_bed, dtype=float)
+        for j in range(self.revolutions):
+            arrivals = self.counts[m, j].sum(axis=1)
+            total = arrivals.sum()
+            if total > 0 and tv_distance(arrivals / total, bed) <= tol:
+                return j + 1
+        return self.revolutions
 
     def describe(self) -> str:
         """One line per recorded step: the speeds and the transitions counted."""

@@ -640,11 +640,11 @@ class SpeedScheduledModel:
             k = i - 1 + first
             if near[i] != near[i - 1]:
                 a, b = float(near[i - 1]), float(near[i])
-                # a bed still in the revolutions of the last step response is not the steady
-                # bed at a: it left `origin` (e.g. a ring not yet collapsed), and steps on
-                # from there
+                # a bed that has not settled since the last step is not the steady bed at a:
+                # it left `origin` (e.g. a ring not yet collapsed), and steps on from there
                 if memory and row is not None and since < self.steps.revolutions \
-                        and origin != b:
+                        and origin != b \
+                        and since < self.steps.settled_after(row, self._steady_bed(a)):
                     a = origin
                 row = None if self.steps is None else self.steps.index(a, b)
                 if row is None:
@@ -656,6 +656,18 @@ class SpeedScheduledModel:
                 uses.append((k, row, since))
             since += 1
         return uses, missing
+
+    def _steady_bed(self, rpm: float) -> np.ndarray:
+        # the bed observed at an identified speed; without counts the stationary distribution,
+        # and where that is not unique a uniform bed (then no recorded step counts as settled
+        # unless it ends uniform)
+        occupancy = self.occupancy(rpm)
+        if occupancy is not None:
+            return occupancy
+        try:
+            return self.stationary(rpm)
+        except ValidationError:
+            return np.full(self.n_cells, 1.0 / self.n_cells)
 
     def unrecorded_steps(self, rpm_schedule, *, previous_rpm: float | None = None,
                          step_memory: bool = True) -> list[tuple]:
@@ -709,7 +721,7 @@ class SpeedScheduledModel:
             revolution at another speed is then a step change. Default: the first step is
             not a change of speed.
         step_memory : bool
-            A change of speed within the revolutions of the last step response counts as a
+            A change of speed before the bed of the last recorded step had settled counts as a
             step from the speed the bed left before that one (the rule of
             :mod:`drumctl.step_response`); False: every step starts from the steady bed of the
             speed before it.

@@ -5,18 +5,30 @@
 1. **Training, the standard pipeline**: ``drumctl.sweep.run_sweep`` of the paper drum (end walls)
    at 40, 70, 100, 150, 210 and 260 rpm (rolling, cataracting, centrifuging), 2 warm-up + 20
    learning revolutions, with its default step runs (the steady bed of every speed stepped to
-   its neighbouring speeds, up and down, 4 revolutions each). A finished sweep folder of the
-   same scene is reused (``--sweep``; the paper study's folder holds the steady jobs).
-2. **Three surrogates from that folder**, all with the start-up operator: *steady* (steady
+   every other speed, 4 revolutions each). A finished sweep folder of the same scene is reused
+   (``--sweep``; the paper study's folder holds the steady jobs).
+2. **Four surrogates from that folder**, all with the start-up operator: *steady* (steady
    operators only), *pooled* (the step runs pooled by the speed of the revolution each
-   transition starts in and added to the steady counts: ``surrogate build --transient``) and
-   *steps* (the step responses of ``drumctl.step_response``: ``surrogate build SWEEP_DIR``).
+   transition starts in and added to the steady counts: ``surrogate build --transient``),
+   *neighbours* (step responses of the steps between neighbouring speeds only, each step from
+   the steady bed of the speed before it: the surrogate of ``sweep --steps neighbours`` with
+   ``step_memory=False``) and *steps* (the step responses of every pair, with the memory of
+   ``drumctl.step_response``: ``surrogate build SWEEP_DIR`` of a default sweep).
 3. **Held-out DEM runs**: other seeds than the sweep's (the bed settled anew), schedules not in
    training: one that crosses cataracting -> centrifuging -> cataracting (two seeds: their
    difference is the DEM's own noise), the same with 0.25 s speed ramps (a 210 rpm revolution
    lasts 0.29 s, and a ramp must end within its revolution), a longer one from rolling through
    centrifuging and back whose steps were not all recorded (stand-ins), one that never
-   centrifuges, and one from a running bed (150 rpm) into centrifuging and out of it.
+   centrifuges, and one from a running bed (150 rpm) into centrifuging and out of it. The
+   rule of ``drumctl.step_response`` was chosen on these and on two more sets of four, each
+   run after the previous choice: set 2 (other seeds and schedules, 0.2 s ramps, a bed running
+   at 40 rpm) showed that a memory of a fixed number of revolutions misleads the surrogate
+   (memory until the recorded bed has settled replaced it); set 3 (speeds between the
+   identified ones, 0.25 s ramps, a bed running at 100 rpm) showed that the first revolution
+   after a step needs the transitions from the moment of the step, not those that start later
+   in it. The last set of four (*held out*: other seeds again, another ramp, speeds not
+   identified, a bed running at 150 rpm) was run after the last choice; its figures are the
+   held-out result.
 4. **python-control at and between centrifuging speeds**: the deviation model of the
    surrogate at 150-260 rpm (``drumctl.linear.statespace``), its spectral radius, and balanced
    truncation to 5, 10 and 20 states against the H-infinity bound.
@@ -59,22 +71,42 @@ CASES = (  # name, schedule, seed, ramp time (s), speed of a running bed before 
     ("rolling to centrifuging and back", "40x2,70x2,150x3,210x4,260x2,150x3,70x2", 9, 0.0, None),
     ("never centrifuges", "40x2,100x3,150x4,70x3", 7, 0.0, None),
     ("from a running bed", "210x4,100x3", 9, 0.0, 150.0),
+    ("set 2: rolling, centrifuging, down, up, down", "40x2,150x2,260x4,100x3,210x3,70x2", 11,
+     0.0, None),
+    ("set 2: 0.2 s ramps", "70x3,210x4,150x2,40x3", 12, 0.2, None),
+    ("set 2: never centrifuges", "100x2,150x3,100x2,150x2,40x2", 13, 0.0, None),
+    ("set 2: from a running bed", "260x3,150x4", 14, 0.0, 40.0),
+    ("set 3: ring to rolling and up again", "70x2,260x3,40x2,210x4,100x3", 15, 0.0, None),
+    ("set 3: speeds between the identified ones", "150x3,230x4,180x3,120x3", 16, 0.0, None),
+    ("set 3: 0.25 s ramps", "40x3,100x2,210x5,40x3", 17, 0.25, None),
+    ("set 3: from a running bed", "260x4,70x3", 18, 0.0, 100.0),
+    ("held out: rolling to the ring and down to cataracting", "40x3,260x3,150x3,70x2", 19,
+     0.0, None),
+    ("held out: up and down through the ring", "100x2,210x3,40x2,260x3,100x2", 20, 0.0, None),
+    ("held out: 0.2 s ramps between speeds not identified", "60x2,140x3,240x3,90x3", 21, 0.2,
+     None),
+    ("held out: from a running bed, down to rolling", "210x3,40x3", 22, 0.0, 150.0),
 )
 RUNNING_REVOLUTIONS = 3  # revolutions at the running speed before the schedule starts
-MODELS = ("steady", "pooled", "steps")
+MODELS = ("steady", "pooled", "neighbours", "steps")
 
 
 def _surrogates(folder: Path) -> dict:
-    """The three surrogates, on the study's speeds only (a reused folder may hold more)."""
+    """The four surrogates, on the study's speeds only (a reused folder may hold more)."""
     found = sweep_files(folder, SPEEDS)
     base = SpeedScheduledModel.from_models([markov.TransitionModel.read(p)
                                             for p in found.models])
     base = markov.with_startup_runs(base, [Trajectory.read(p) for p in found.startup])
     runs = [Trajectory.read(p) for p, _ in found.steps]
+    froms = [a for _, a in found.steps]
     extra, _ = markov.pool_transients(runs, base.grid, base.rpms, base.lag_revolutions)
     pooled = markov.with_transients(base, extra)
-    steps = markov.with_step_runs(base, runs, from_rpms=[a for _, a in found.steps])
-    return {"steady": base, "pooled": pooled, "steps": steps}
+    steps = markov.with_step_runs(base, runs, from_rpms=froms)
+    near = [i for i, r in enumerate(runs)
+            if abs(SPEEDS.index(froms[i]) - SPEEDS.index(float(r.rpm[0]))) == 1]
+    neighbours = markov.with_step_runs(base, [runs[i] for i in near],
+                                       from_rpms=[froms[i] for i in near])
+    return {"steady": base, "pooled": pooled, "neighbours": neighbours, "steps": steps}
 
 
 def _case(cache, scene, grid, models, name, schedule, seed, ramp, running) -> dict:
@@ -99,7 +131,7 @@ def _case(cache, scene, grid, models, name, schedule, seed, ramp, running) -> di
         t = time.perf_counter()
         X = model.simulate(np.stack([S_dem[0], T_dem[0]], axis=1), sched,
                            from_rest=running is None, previous_rpm=running,
-                           steps=key == "steps")
+                           steps=key in ("neighbours", "steps"), step_memory=key == "steps")
         row["surrogate_seconds"][key] = time.perf_counter() - t
         row["whole_bed_tv"][key] = tv_distance(X[1:, :, 0], S_dem[1:], axis=1).tolist()
         row["tagged_tv"][key] = tv_distance(X[1:, :, 1], T_dem[1:], axis=1).tolist()
@@ -148,7 +180,8 @@ def _plot(rows, floor, path: Path) -> None:
     from drumctl import plots
 
     fig, axes = plots.new_figure(len(rows), 2, figsize=(11, 2.3 * len(rows)), sharey="col")
-    colours = {"steady": "tab:grey", "pooled": "tab:orange", "steps": "tab:blue"}
+    colours = {"steady": "tab:grey", "pooled": "tab:orange", "neighbours": "tab:green",
+               "steps": "tab:blue"}
     for i, r in enumerate(rows):
         for j, what in enumerate(("whole_bed_tv", "tagged_tv")):
             ax = axes[i, j]
@@ -201,10 +234,15 @@ def main(argv=None) -> int:
     _plot(rows, floor, args.out / "surrogate_across_regimes.png")
     for r in rows:
         del r["dem_distributions"]
-    summary = {k: {"mean": float(np.mean([np.mean(r["whole_bed_tv"][k]) for r in rows])),
-                   "max": float(np.max([np.max(r["whole_bed_tv"][k]) for r in rows])),
-                   "tagged_mean": float(np.mean([np.mean(r["tagged_tv"][k]) for r in rows]))}
-               for k in MODELS}
+    def _summary(subset):
+        return {k: {"mean": float(np.mean([np.mean(r["whole_bed_tv"][k]) for r in subset])),
+                    "max": float(np.max([np.max(r["whole_bed_tv"][k]) for r in subset])),
+                    "tagged_mean": float(np.mean([np.mean(r["tagged_tv"][k])
+                                                  for r in subset]))}
+                for k in MODELS}
+
+    summary = _summary(rows)
+    summary["held_out"] = _summary([r for r in rows if r["name"].startswith("held out")])
     summary["dem_noise"] = {"mean": float(np.mean(floor["whole_bed_tv"])),
                             "max": float(np.max(floor["whole_bed_tv"])),
                             "tagged_mean": float(np.mean(floor["tagged_tv"]))}
@@ -213,8 +251,8 @@ def main(argv=None) -> int:
                "python_control": control_rows,
                "wall_seconds": time.perf_counter() - t0}
     atomic_write_text(args.out / "results.json", json.dumps(payload, indent=1))
-    lines = ["| case | steady mean / max | pooled mean / max | steps mean / max | "
-             "steps tagged mean |", "|---|---|---|---|---|"]
+    lines = ["| case | steady mean / max | pooled mean / max | neighbours mean / max | "
+             "steps mean / max | steps tagged mean |", "|---|---|---|---|---|---|"]
     for r in rows:
         cells = [f"{np.mean(r['whole_bed_tv'][k]):.3f} / {np.max(r['whole_bed_tv'][k]):.3f}"
                  for k in MODELS]
@@ -222,7 +260,11 @@ def main(argv=None) -> int:
                      + f" | {np.mean(r['tagged_tv']['steps']):.3f} |")
     d = summary["dem_noise"]
     lines.append(f"| DEM noise (cross, seeds 7 and 8, /sqrt 2) | mean {d['mean']:.3f}, max "
-                 f"{d['max']:.3f} | | | tagged {d['tagged_mean']:.3f} |")
+                 f"{d['max']:.3f} | | | | tagged {d['tagged_mean']:.3f} |")
+    for label, part in (("every case", summary), ("the held-out cases", summary["held_out"])):
+        lines.append(f"| mean / worst over {label} | "
+                     + " | ".join(f"{part[k]['mean']:.3f} / {part[k]['max']:.3f}" for k in MODELS)
+                     + f" | {part['steps']['tagged_mean']:.3f} |")
     atomic_write_text(args.out / "table.md", "\n".join(lines) + "\n")
     print("\n".join(lines))
     print(f"wall time {payload['wall_seconds']:.0f} s")

@@ -28,16 +28,16 @@ def test_step_counts_split_the_run_by_revolution():
     # 2 particles, 2 samples per revolution, lag 2 samples, 3 revolutions (7 samples)
     cells = np.array([[0, 1], [1, 1], [2, 0], [2, 1], [0, 2], [1, 2], [1, 0]])
     C = step_counts(cells, 2, 2, n_cells=3)
-    # revolution 1 starts at samples 0 and 1, revolution 2 at 2 and 3, revolution 3 at 4 only
-    # (a transition from 5 would end after the last sample)
+    # revolution 1 starts at the step only (sample 0), revolution 2 at samples 2 and 3,
+    # revolution 3 at 4 only (a transition from 5 would end after the last sample)
     assert C.shape == (3, 3, 3)
     want = np.zeros((3, 3, 3))
-    for j, starts in enumerate(([0, 1], [2, 3], [4])):
+    for j, starts in enumerate(([0], [2, 3], [4])):
         for t in starts:
             for p in range(2):
                 want[j, cells[t + 2, p], cells[t, p]] += 1
     np.testing.assert_array_equal(C, want)
-    assert C[2].sum() == 2 and C[0].sum() == 4
+    assert C[2].sum() == 2 and C[1].sum() == 4 and C[0].sum() == 2
 
 
 def test_recorded_step_drives_the_revolutions_after_it_then_steady_takes_over():
@@ -102,11 +102,25 @@ def test_a_schedule_from_a_running_bed_starts_with_a_step():
     assert model.unrecorded_steps([200.0], previous_rpm=200.0) == []
 
 
-def test_a_change_of_speed_during_a_step_response_steps_from_the_speed_the_bed_left():
-    # recorded, 2 revolutions each: 200 -> 100 (CYCLE), 100 -> 50 (SWAP), 200 -> 50 (CYCLE^T)
-    model = _steady().with_steps([(200.0, 100.0), (100.0, 50.0), (200.0, 50.0)],
-                                 np.stack([np.stack([M, M]) for M in (CYCLE, SWAP, CYCLE.T)])
-                                 * 3.0)
+TO_0 = np.array([[1.0, 1.0, 1.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]])  # everything into cell 0
+
+
+def _observed_in_cell_0():
+    # steady operators that leave the bed where it is, and a bed observed in cell 0 at 50 and
+    # 100 rpm, in cell 2 at 200 rpm (counts out of that cell only)
+    counts = np.zeros((3, 3, 3))
+    counts[:2, 0, 0] = 10.0
+    counts[2, 2, 2] = 10.0
+    return SpeedScheduledModel.from_matrices([50.0, 100.0, 200.0], np.stack([EYE] * 3),
+                                             counts)
+
+
+def test_a_change_of_speed_before_the_bed_settled_steps_from_the_speed_the_bed_left():
+    # recorded, 2 revolutions each: 200 -> 100 (CYCLE), 100 -> 50 (SWAP), 200 -> 50 (CYCLE^T);
+    # their beds end spread over the cells, far from the bed observed (cell 0): never settled
+    model = _observed_in_cell_0().with_steps(
+        [(200.0, 100.0), (100.0, 50.0), (200.0, 50.0)],
+        np.stack([np.stack([M, M]) for M in (CYCLE, SWAP, CYCLE.T)]) * 3.0)
     e0, e1, e2 = np.eye(3)
     # 200 -> 100, then 100 -> 50 one revolution later: the bed has not become the steady bed at
     # 100 yet, so the step down is 200 -> 50 (by hand: e0, e0, CYCLE e0 = e1, CYCLE^T e1 = e0,
@@ -122,17 +136,34 @@ def test_a_change_of_speed_during_a_step_response_steps_from_the_speed_the_bed_l
                                SWAP @ CYCLE @ CYCLE @ e0, atol=1e-15)
     assert model.unrecorded_steps(sched) == []
     # the step the memory asks for was not recorded: the stand-in is named (into 50 from above)
-    partial = _steady().with_steps([(200.0, 100.0), (100.0, 50.0)],
-                                   np.stack([np.stack([M, M]) for M in (CYCLE, SWAP)]) * 3.0)
+    partial = _observed_in_cell_0().with_steps(
+        [(200.0, 100.0), (100.0, 50.0)],
+        np.stack([np.stack([M, M]) for M in (CYCLE, SWAP)]) * 3.0)
     assert partial.unrecorded_steps(sched) == [(2, 200.0, 50.0, (100.0, 50.0))]
     assert partial.unrecorded_steps(sched, step_memory=False) == []
 
 
+def test_a_bed_that_settled_steps_from_where_it_is():
+    e0, e1, e2 = np.eye(3)
+    # 200 -> 100 puts every particle in cell 0 in its first revolution: its transitions end in
+    # the bed observed at 100, so the bed has settled after one revolution
+    steps = np.stack([np.stack([M, M]) for M in (TO_0, SWAP, CYCLE.T)]) * 3.0
+    model = _observed_in_cell_0().with_steps([(200.0, 100.0), (100.0, 50.0), (200.0, 50.0)],
+                                             steps)
+    assert model.steps.settled_after(0, e0) == 1
+    assert model.steps.settled_after(1, e0) == 2  # never within the record: J
+    assert model.steps.settled_after(0, e1) == 2 and model.steps.settled_after(0, e1, 1.0) == 1
+    # 200 -> 100 (TO_0: e1 -> e0), then 100 -> 50 from the settled bed: SWAP e0 = e1
+    X = model.simulate(e1, [200.0, 100.0, 50.0])
+    np.testing.assert_allclose(X[-1], SWAP @ TO_0 @ e1, atol=1e-15)
+    assert not np.allclose(X[-1], CYCLE.T @ TO_0 @ e1)
+
+
 def test_a_return_to_the_speed_the_bed_left_steps_from_where_it_is():
-    # recorded: 50 -> 200 (CYCLE), 200 -> 50 (SWAP), 100 -> 50 (CYCLE^T)
-    model = _steady().with_steps([(50.0, 200.0), (200.0, 50.0), (100.0, 50.0)],
-                                 np.stack([np.stack([M, M]) for M in (CYCLE, SWAP, CYCLE.T)])
-                                 * 3.0)
+    # recorded: 50 -> 200 (CYCLE), 200 -> 50 (SWAP), 100 -> 50 (CYCLE^T), none settled
+    model = _observed_in_cell_0().with_steps(
+        [(50.0, 200.0), (200.0, 50.0), (100.0, 50.0)],
+        np.stack([np.stack([M, M]) for M in (CYCLE, SWAP, CYCLE.T)]) * 3.0)
     e0 = np.eye(3)[0]
     # 50 -> 200 -> 50 within the step response: the way back is the recorded 200 -> 50
     X = model.simulate(e0, [50.0, 200.0, 50.0])

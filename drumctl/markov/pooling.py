@@ -84,9 +84,13 @@ def step_counts(cell_traj, lag: int, samples_per_revolution: int, *,
                 n_cells: int | None = None) -> np.ndarray:
     """Transitions of each revolution of a run that starts with a change of speed.
 
-    Row ``j`` holds the transitions that start in revolution ``j + 1`` of the run (every sample
-    of that revolution, ``lag`` samples long, as in sliding identification); the run's last
-    revolutions whose transitions would end after its last sample get fewer or none.
+    Row 0 holds the transitions from the moment of the change (the run's first sample), ``lag``
+    samples long: the surrogate applies it to the bed at the moment a schedule changes speed,
+    and a bed that changes within that revolution (a ring collapsing into a slow speed falls in
+    a fraction of it) is not the bed at its later samples. Row ``j`` >= 1 holds the transitions
+    that start in revolution ``j + 1`` of the run (every sample of that revolution, as in
+    sliding identification); the run's last revolutions whose transitions would end after its
+    last sample get fewer or none.
 
     Parameters
     ----------
@@ -114,7 +118,7 @@ def step_counts(cell_traj, lag: int, samples_per_revolution: int, *,
     out = []
     for j in range(revolutions):
         mask = np.zeros(traj.shape[0], bool)
-        mask[j * spr:(j + 1) * spr] = True
+        mask[j * spr:(j + 1) * spr if j else 1] = True
         out.append(count_transitions(traj, lag, start_mask=mask, n_cells=n_cells))
     return np.stack(out)
 
