@@ -253,6 +253,8 @@ def _predict(args, model, sched) -> int:
 
 def _say_unrecorded_steps(model, sched) -> None:
     """Print the changes of speed that take steady operators for want of a recorded step."""
+    import numpy as np
+
     missing = model.unrecorded_steps(sched)
     if model.steps is None and missing:
         print("note: this surrogate has no step responses (build it from a sweep folder with "
@@ -261,7 +263,10 @@ def _say_unrecorded_steps(model, sched) -> None:
     for k, a, b, stand_in in missing:
         what = ("steady operators" if stand_in is None else
                 f"the recorded step {stand_in[0]:g} -> {stand_in[1]:g} rpm stands in")
-        print(f"note: no step run {a:g} -> {b:g} rpm (revolution {k}): {what}")
+        before = model.rpms[np.argmin(np.abs(model.rpms - sched[k - 1]))] if k else None
+        why = ("" if before is None or before == a else
+               f"; the bed had not settled since it left {a:g} rpm")
+        print(f"note: no step run {a:g} -> {b:g} rpm (revolution {k}{why}): {what}")
 
 
 def _plot(args, sched, frac, tv) -> None:

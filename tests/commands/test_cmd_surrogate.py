@@ -191,6 +191,15 @@ def test_build_from_a_sweep_folder_finds_models_startups_and_steps(tmp_path, gri
     np.testing.assert_allclose(first, C40.sum(axis=0) / C40.sum())
     assert "note: no step run 120 -> 40 rpm (revolution 4): steady operators" in text
     assert text.count("note:") == 1
+    # a change of speed one revolution after 40 -> 120, before its recorded bed has settled
+    # (its first revolution ends farther than 0.05 in TV from the bed observed at 120 rpm),
+    # steps from 40 rpm, and no 40 -> 200 run was recorded
+    arrivals = model.steps.counts[0, 0].sum(axis=1)
+    observed = model.occupancy(120.0)
+    assert 0.5 * np.abs(arrivals / arrivals.sum() - observed).sum() > 0.05
+    assert main(["surrogate", "simulate", str(out), "--schedule", "40x2,120,200x2"]) == 0
+    assert ("note: no step run 40 -> 200 rpm (revolution 3; the bed had not settled since it "
+            "left 40 rpm): steady operators") in capsys.readouterr().out
 
     plain = tmp_path / "plain.h5"
     assert main(["surrogate", "build", str(sweep), "-o", str(plain), "--steady-only"]) == 0
