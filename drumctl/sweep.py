@@ -33,6 +33,7 @@ the same results whichever executor runs them.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import hashlib
 import json
 import os
@@ -808,6 +809,18 @@ def _cost(spec: JobSpec, scene: Scene) -> float:
                                          for b, _ in spec.steps)) / scene.time_step
 
 
+def _step_cost_line(specs, scene: Scene, step_to: str) -> str:
+    """What the step runs cost: their number and share of the sweep's simulated time."""
+    runs = sum(len(sp.steps) for sp in specs)
+    steps = sum(_cost(sp, scene) for sp in specs) - sum(
+        _cost(dataclasses.replace(sp, steps=()), scene) for sp in specs)
+    share = steps / sum(_cost(sp, scene) for sp in specs)
+    other = ("(--steps neighbours: steps to the next slower and faster speed only)"
+             if step_to == "all" else "(--steps all: every pair)")
+    return (f"{runs} step runs ({step_to}), {share:.0%} of the sweep's simulated time "
+            f"{other}; --no-steps: none")
+
+
 def _finished(spec: JobSpec) -> bool:
     from drumctl.markov import TransitionModel
 
@@ -911,6 +924,8 @@ def run_sweep(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
                                             earlier.get(spec.key, 0.0), summary)
         else:
             todo.append(spec)
+    if todo and step_revolutions:
+        log(_step_cost_line(specs, scene, step_to))
     if todo and not Path(specs[0].bed_path).exists():
         log(f"settling the bed once for {len(specs)} speeds ...")
         bed = dem.settle(scene, progress=progress)

@@ -136,6 +136,25 @@ def test_sweep_records_step_changes_from_each_steady_bed(reference_sweep, tmp_pa
         plan(scene, SPEEDS, tmp_path, step_to="next")
 
 
+def test_the_sweep_says_what_its_step_runs_cost(tmp_path):
+    from drumctl.sweep import STEP_REVOLUTIONS, _step_cost_line
+
+    scene = tiny_scene()
+    speeds = [60.0, 120.0, 200.0]
+    revs = scene.run.warmup_revolutions + scene.run.revolutions
+    steady = sum(revs / w for w in speeds)  # simulated minutes
+    for step_to, targets in (("all", {60.0: [120.0, 200.0], 120.0: [60.0, 200.0],
+                                      200.0: [60.0, 120.0]}),
+                             ("neighbours", {60.0: [120.0], 120.0: [60.0, 200.0],
+                                             200.0: [120.0]})):
+        steps = sum(STEP_REVOLUTIONS / b for bs in targets.values() for b in bs)
+        line = _step_cost_line(plan(scene, speeds, tmp_path, step_to=step_to), scene, step_to)
+        n = sum(len(bs) for bs in targets.values())
+        assert line.startswith(f"{n} step runs ({step_to}), "
+                               f"{steps / (steady + steps):.0%} of the sweep's simulated time")
+        assert "--no-steps" in line
+
+
 def test_rerun_skips_finished_jobs(reference_sweep):
     out, _ = reference_sweep
     before = {p.name: p.stat().st_mtime_ns for p in out.glob("model_*.h5")}
