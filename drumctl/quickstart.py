@@ -94,7 +94,8 @@ def quickstart(out_dir: str | Path = "drumctl-quickstart", *, full: bool = False
     if speeds is None:
         speeds = quick_speeds(scene)
     t0 = time.perf_counter()
-    # steps between neighbouring speeds only: every pair would triple the quickstart's time
+    # steps between neighbouring speeds only: every pair would cost several times the
+    # quickstart's short steady runs
     sweep = sweeps.run_sweep(scene, speeds, out / "sweep", progress=progress, workers=workers,
                              settle_revolutions=QUICK_SETTLE, step_to="neighbours", log=log)
     timings["DEM sweep + identification"] = time.perf_counter() - t0

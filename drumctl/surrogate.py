@@ -644,7 +644,7 @@ class SpeedScheduledModel:
                 # it left `origin` (e.g. a ring not yet collapsed), and steps on from there
                 if memory and row is not None and since < self.steps.revolutions \
                         and origin != b \
-                        and since < self.steps.settled_after(row, self._steady_bed(a)):
+                        and since < self.steps.settled_after(row, self._settling_bed(a)):
                     a = origin
                 row = None if self.steps is None else self.steps.index(a, b)
                 if row is None:
@@ -657,15 +657,36 @@ class SpeedScheduledModel:
             since += 1
         return uses, missing
 
-    def _steady_bed(self, rpm: float) -> np.ndarray:
-        # the bed observed at an identified speed; without counts the stationary distribution,
-        # and where that is not unique a uniform bed (then no recorded step counts as settled
-        # unless it ends uniform)
-        occupancy = self.occupancy(rpm)
+    def steady_bed(self, rpm: float, *, method: str | None = None,
+                   clamp: bool = False) -> np.ndarray:
+        """The bed turning steadily at ``rpm``: the share of particles per cell observed in the
+        identification runs (:meth:`occupancy`), or the stationary distribution of ``P(rpm)``
+        for a model without counts.
+
+        What the bed did, not the long-run limit of the model: at a centrifuging speed P is
+        nearly the identity on the ring, and its long-run limit drains the ring through the few
+        particles that slip, far from the bed the DEM showed.
+
+        Parameters
+        ----------
+        rpm : float
+            Drum speed, rpm (within the identified range).
+        method : str, optional
+            Interpolation rule of the stationary distribution (models without counts).
+        clamp : bool
+            Outside the identified range use the nearest end instead of raising.
+        """
+        occupancy = self.occupancy(rpm, clamp=clamp)
         if occupancy is not None:
             return occupancy
+        return self.stationary(rpm, method=method, clamp=clamp)
+
+    def _settling_bed(self, rpm: float) -> np.ndarray:
+        # the steady bed a recorded step settles into; a uniform bed where a model without
+        # counts has no unique one (then no recorded step counts as settled unless it ends
+        # uniform)
         try:
-            return self.stationary(rpm)
+            return self.steady_bed(rpm)
         except ValidationError:
             return np.full(self.n_cells, 1.0 / self.n_cells)
 

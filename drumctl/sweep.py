@@ -812,9 +812,9 @@ def _cost(spec: JobSpec, scene: Scene) -> float:
 def _step_cost_line(specs, scene: Scene, step_to: str) -> str:
     """What the step runs cost: their number and share of the sweep's simulated time."""
     runs = sum(len(sp.steps) for sp in specs)
-    steps = sum(_cost(sp, scene) for sp in specs) - sum(
-        _cost(dataclasses.replace(sp, steps=()), scene) for sp in specs)
-    share = steps / sum(_cost(sp, scene) for sp in specs)
+    total = sum(_cost(sp, scene) for sp in specs)
+    steady = sum(_cost(dataclasses.replace(sp, steps=()), scene) for sp in specs)
+    share = (total - steady) / total
     other = ("(--steps neighbours: steps to the next slower and faster speed only)"
              if step_to == "all" else "(--steps all: every pair)")
     return (f"{runs} step runs ({step_to}), {share:.0%} of the sweep's simulated time "

@@ -212,13 +212,9 @@ def speeds_avoiding(model: SpeedScheduledModel, regimes, from_rpm: float, *,
 
 def steady_bed(model: SpeedScheduledModel, rpm: float, method: str | None = None, *,
                clamp: bool = False) -> np.ndarray:
-    """The bed turning steadily at ``rpm``: the share of particles per cell observed in the
-    identification runs (:meth:`SpeedScheduledModel.occupancy`), or the stationary
+    """The bed turning steadily at ``rpm`` (:meth:`SpeedScheduledModel.steady_bed`): the
+    share of particles per cell observed in the identification runs, or the stationary
     distribution of ``P(rpm)`` for a model without counts.
-
-    What the bed did, not the long-run limit of the model: at a centrifuging speed P is nearly
-    the identity on the ring, and its long-run limit drains the ring through the few particles
-    that slip, far from the bed the DEM showed.
 
     Parameters
     ----------
@@ -231,8 +227,7 @@ def steady_bed(model: SpeedScheduledModel, rpm: float, method: str | None = None
     clamp : bool
         Outside the identified range use the nearest end instead of raising.
     """
-    occupancy = model.occupancy(rpm, clamp=clamp)
-    return model.stationary(rpm, method=method, clamp=clamp) if occupancy is None else occupancy
+    return model.steady_bed(rpm, method=method, clamp=clamp)
 
 
 def distribution_target(model: SpeedScheduledModel, S, *, tolerance: float = 0.05) -> Target:
