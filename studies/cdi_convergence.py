@@ -1,12 +1,13 @@
 """How the CDI converges: long runs of the paper drum, several seeds, every candidate estimator.
 
     python studies/cdi_convergence.py --out studies/out/cdi [--speeds 40,150,260]
-        [--seeds 3] [--revolutions 100] [--warmup 5] [--workers 2]
+        [--seeds 3] [--revolutions 100] [--warmup 5] [--warmup-at 260=50] [--workers 2]
     python studies/cdi_convergence.py --out DIR --analyse-only     # estimates again, no DEM
     python studies/cdi_convergence.py --out DIR --report DIR/cdi_convergence.json  # tables
 
 Each (speed, seed) is one long DEM run of the paper drum (``Scene.paper()``, its own settled
-bed per seed), ``--warmup`` revolutions then ``--revolutions`` learning revolutions, recorded
+bed per seed), ``--warmup`` revolutions (``--warmup-at RPM=N`` for one speed) then
+``--revolutions`` learning revolutions, recorded
 with positions only, cached in ``--out/runs`` under a name that holds every setting and the DEM
 source hash.
 
@@ -20,7 +21,8 @@ windows of that length in the run are used, so short windows give many cases):
 
 * ``headline``: drumctl's own, :func:`drumctl.markov.cdi_estimate` on the window's counts
   merged into its revolution blocks (bias extrapolated away in particles and revolutions; the
-  variance over groups plus that over blocks less that over single cells);
+  variance over groups plus that over blocks, at the finer or coarser blocking level, less
+  that over single cells, with Student's t);
 * ``particles_only``: the same, extrapolated in particles only;
 * ``components``: no extrapolation (eq. 19), the headline's interval;
 * ``raw``: eq. 19 on P of the window's counts;
@@ -83,12 +85,29 @@ def _scene(seed: int, rpm: float, args):
     return Scene.paper().updated(run=run)
 
 
+def warmup_at(text: str) -> dict[float, int]:
+    """``"260=50,210=20"`` as {260.0: 50, 210.0: 20}."""
+    out = {}
+    for part in filter(None, text.split(",")):
+        rpm, _, revs = part.partition("=")
+        try:
+            out[float(rpm)] = int(revs)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"--warmup-at {text!r}: give RPM=REVOLUTIONS pairs, e.g. 260=50") from None
+    return out
+
+
+def _warmup(rpm: float, args) -> int:
+    return args.warmup_at.get(float(rpm), args.warmup)
+
+
 def _run_path(out: Path, rpm: float, seed: int, args) -> Path:
     from drumctl.dem import SOURCE_HASH
 
     dt = "" if args.time_step_fraction is None else f"_f{args.time_step_fraction:g}"
-    return out / "runs" / (f"run_{rpm:g}rpm_seed{seed}_w{args.warmup}_r{args.revolutions}{dt}_"
-                           f"{SOURCE_HASH}.h5")
+    return out / "runs" / (f"run_{rpm:g}rpm_seed{seed}_w{_warmup(rpm, args)}_"
+                           f"r{args.revolutions}{dt}_{SOURCE_HASH}.h5")
 
 
 def _run(task):
@@ -111,7 +130,7 @@ def _run(task):
     scene = _scene(seed, rpm, args)
     t0 = time.perf_counter()
     bed = dem.settle(scene, progress=False)
-    dem.run(scene, bed=bed, warmup_revolutions=args.warmup, revolutions=args.revolutions,
+    dem.run(scene, bed=bed, warmup_revolutions=_warmup(rpm, args), revolutions=args.revolutions,
             output=path, progress=False)
     return str(path), time.perf_counter() - t0
 
@@ -131,7 +150,8 @@ def _group_block_counts(cells, group, lag, spr, out):
 
 
 def group_block_counts(path: str, groups: int, rng) -> tuple[np.ndarray, object]:
-    """Counts (G, B, n, n) of one run's learning window, and its grid."""
+    """Counts (G, B, n, n) of one run's learning window, its grid, and the bed's slip per
+    revolution (:func:`slip_per_revolution`)."""
     from drumctl.cells import CellGrid
     from drumctl.trajectory import Trajectory
 
@@ -144,7 +164,17 @@ def group_block_counts(path: str, groups: int, rng) -> tuple[np.ndarray, object]
     blocks = (cells.shape[0] - 1 - spr) // spr + 1
     out = np.zeros((groups, blocks, grid.n_cells, grid.n_cells), dtype=np.int32)
     _group_block_counts(cells, group, spr, spr, out)
-    return out, grid
+    return out, grid, slip_per_revolution(tr.cross_section, spr)
+
+
+def slip_per_revolution(cross_section, spr: int) -> np.ndarray:
+    """How far the bed falls behind the drum in each revolution, degrees: 360 less the mean
+    angle the particles turn through about the axis (a ring turning with the wall: its slip; a
+    flowing bed: about 360)."""
+    xs = np.asarray(cross_section, dtype=float)
+    # unwrapped sample by sample: a whole turn between two samples would not be seen
+    turned = np.unwrap(np.arctan2(xs[:, :, 1], xs[:, :, 0]), axis=0)[::spr]
+    return 360.0 - np.abs(np.degrees(np.diff(turned, axis=0)).mean(axis=1))
 
 
 def _P(C: np.ndarray) -> np.ndarray:
@@ -165,20 +195,11 @@ def _batch_cdi(stack: np.ndarray) -> np.ndarray:
     return _cdis(np.asarray(stack, dtype=float))
 
 
-def _merge_blocks(Cgb: np.ndarray, blocks: int) -> np.ndarray:
-    """Consecutive revolutions merged into at most ``blocks`` blocks, as
-    :func:`drumctl.markov.unit_counts` does."""
-    N = Cgb.shape[1]
-    k = min(blocks, N)
-    which = np.arange(N) * k // N
-    return np.stack([Cgb[:, which == b].sum(axis=1) for b in range(k)], axis=1)
-
-
 def estimates(Cgb: np.ndarray, spr: int, grid, args, rng) -> dict:
     """Every estimator on one window: ``Cgb`` (G, N, n, n) counts per particle group and
     revolution of the window."""
     from drumctl.markov import cdi_estimate, estimate_from_counts
-    from drumctl.markov.resampling import BLOCKS
+    from drumctl.markov.resampling import BLOCKS, _merged
 
     G, N = Cgb.shape[:2]
     Cg = Cgb.sum(axis=1)
@@ -194,7 +215,7 @@ def estimates(Cgb: np.ndarray, spr: int, grid, args, rng) -> dict:
         draws["g"].append(_batch_cdi(by_group.sum(axis=0)[None])[0])
         draws["t"].append(_batch_cdi(both.sum(axis=0)[None])[0])
     sd = {k: float(np.std(v, ddof=1)) for k, v in draws.items()}
-    units = _merge_blocks(Cgb, BLOCKS)
+    units = _merged(Cgb, min(BLOCKS, N))
 
     def headline(over):
         e = cdi_estimate(units, n=args.bootstrap, rng=rng, halves=args.halves,
@@ -220,6 +241,8 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--revolutions", type=int, default=100)
     ap.add_argument("--warmup", type=int, default=5)
+    ap.add_argument("--warmup-at", type=warmup_at, default={}, metavar="RPM=N[,RPM=N]",
+                    help="other warm-up revolutions at these speeds")
     ap.add_argument("--time-step-fraction", type=float, default=None,
                     help="of the Rayleigh step (default: the scene's own time step)")
     ap.add_argument("--windows", type=int_list, default=[5, 10, 20, 50],
@@ -278,7 +301,7 @@ def _analyse(task):
     """Every estimate of one run: (rpm, seed, results)."""
     path, rpm, seed, args = task
     rng = np.random.default_rng([args.seed, seed, int(rpm)])
-    Cgb, grid = group_block_counts(path, args.groups, rng)
+    Cgb, grid, slip = group_block_counts(path, args.groups, rng)
     spr = 10
     B = Cgb.shape[1]
     long_raw = _cdi(Cgb.sum(axis=(0, 1)))
@@ -303,6 +326,7 @@ def _analyse(task):
         "data_fractions": fracs, "data_curve": curve, "bias_exponent": a_fit,
         "long_raw": long_raw,
         "long": long_est, "windows": windows, "against_particles": against_particles,
+        "slip_deg_per_revolution": slip,
         "per_revolution_revs": _grid_revs(B),
         "per_revolution_raw": [_cdi(Cgb[:, :k].sum(axis=(0, 1))) for k in _grid_revs(B)]}
 

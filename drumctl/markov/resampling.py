@@ -21,9 +21,22 @@ Its variance is that over resampled particle groups plus that over resampled rev
 less that over (group, block) cells resampled one by one: each one-way resample also carries
 the noise of single cells, which would otherwise be counted twice (the classical estimate of a
 crossed two-way design; resampling groups and blocks at once would count it three times).
-Every resample repeats the extrapolation. The interval is the estimate plus or minus ``z``
-standard deviations, so it always holds the estimate; its calibration against independent
-runs is measured by ``studies/cdi_convergence.py`` and reported in the README.
+Every resample repeats the extrapolation. Two corrections for the few units a run has:
+
+* the bed's history is correlated over more than one block when blocks are short, and
+  resampling blocks as if they were independent then misses part of its variance. The blocks
+  are therefore also merged in pairs (a coarser blocking level, as long as it keeps
+  :data:`MIN_BLOCKS` blocks) and the larger block variance of the levels is used (the blocking
+  analysis of Flyvbjerg and Petersen, 1989: the variance of a mean grows with the block length
+  until blocks outlast the correlation);
+* the bootstrap variance over ``m`` units is ``(m - 1) / m`` of the statistic's variance, and
+  a variance from ``m`` units is itself uncertain: each component is scaled by ``m / (m - 1)``,
+  and the interval uses Student's t with the Welch-Satterthwaite degrees of freedom of the sum
+  instead of the normal quantile.
+
+The interval is the estimate plus or minus ``t`` standard deviations, so it always holds the
+estimate; its calibration against independent runs is measured by
+``studies/cdi_convergence.py`` and reported in the README.
 """
 
 from __future__ import annotations
@@ -55,6 +68,9 @@ MAX_REVOLUTIONS = 100
 RESAMPLES = 40
 """Resamples of each kind behind one :class:`CDIEstimate` (what the calibration study used)."""
 
+MIN_BLOCKS = 5
+"""Fewest blocks of a coarser blocking level of the interval (:func:`cdi_estimate`)."""
+
 
 @dataclass(frozen=True)
 class CDIEstimate:
@@ -65,7 +81,7 @@ class CDIEstimate:
     value : float
         The CDI, finite-data bias removed.
     low, high : float
-        ``value -+ z sd`` over resamples of particle groups and revolution blocks (``low`` no
+        ``value -+ t sd`` over resamples of particle groups and revolution blocks (``low`` no
         lower than 0).
     level : float
         Nominal level of the interval.
@@ -73,6 +89,8 @@ class CDIEstimate:
         Eq. 19 of the estimated P, bias included.
     n_resamples, groups, blocks : int
         Resamples, particle groups and revolution blocks behind the interval.
+    dof : float
+        Degrees of freedom of the interval's variance (inf: the normal quantile).
     """
 
     value: float
@@ -83,6 +101,7 @@ class CDIEstimate:
     n_resamples: int
     groups: int
     blocks: int
+    dof: float = math.inf
 
     @property
     def halfwidth(self) -> float:
@@ -225,8 +244,8 @@ def cdi_estimate(units, *, level: float = 0.95, n: int = RESAMPLES, rng=0, halve
     level : float
         Nominal level of the interval, in (0, 1).
     n : int
-        Resamples (with replacement) of each kind: particle groups, revolution blocks, and
-        (group, block) cells.
+        Resamples (with replacement) of each kind: particle groups, (group, block) cells, and
+        revolution blocks at each blocking level (:func:`blocking_levels`).
     rng : numpy.random.Generator or int
         Random source (or seed); the default makes the figure reproducible.
     halves : int
@@ -239,6 +258,12 @@ def cdi_estimate(units, *, level: float = 0.95, n: int = RESAMPLES, rng=0, halve
         noise of counting, halving the revolution blocks that of the bed's own history (a
         short window sees a few states of the bed, and the CDI of their P is biased against
         that of the long run). Empty: no correction (the estimate is eq. 19).
+
+    Returns
+    -------
+    CDIEstimate
+        The estimate, and ``value -+ t sd`` with Student's t of the interval's degrees of
+        freedom (:attr:`CDIEstimate.dof`).
     """
     U = check_unit_counts(units)
     level = float(level)
@@ -257,23 +282,87 @@ def cdi_estimate(units, *, level: float = 0.95, n: int = RESAMPLES, rng=0, halve
     G, B = U.shape[:2]
     raw = float(_cdis(U.sum(axis=(0, 1))[None])[0])
     value = float(_extrapolated(U, rng, halves, exponent, over))
+    v_group, v_cell, v_blocks = _resampled_variances(U, rng, n, halves, exponent, over)
+    sd, dof = _interval_sd(G, B, v_group, v_cell, v_blocks)
+    q = _quantile(level, dof)
+    # a CDI is >= 0: the extrapolation may not take it, or its interval, below
+    value = max(value, 0.0)
+    return CDIEstimate(value, max(value - q * sd, 0.0), value + q * sd, level, raw, n, G, B,
+                       dof)
+
+
+def blocking_levels(blocks: int) -> list[int]:
+    """Block counts of the interval's blocking levels: ``blocks``, then merged in pairs while
+    at least :data:`MIN_BLOCKS` remain.
+
+    Parameters
+    ----------
+    blocks : int
+        Revolution blocks of the unit counts.
+    """
+    levels = [blocks]
+    while levels[-1] // 2 >= MIN_BLOCKS:
+        levels.append(levels[-1] // 2)
+    return levels
+
+
+def _merged(U: np.ndarray, m: int) -> np.ndarray:
+    """Consecutive blocks of ``U`` merged into ``m`` blocks, as :func:`unit_counts` merges
+    revolutions."""
+    B = U.shape[1]
+    if m == B:
+        return U
+    which = np.arange(B) * m // B
+    return np.stack([U[:, which == b].sum(axis=1) for b in range(m)], axis=1)
+
+
+def _resampled_variances(U: np.ndarray, rng, n: int, halves: int, exponent: float, over):
+    """Variances of the extrapolated CDI over ``n`` resamples of particle groups, of single
+    (group, block) cells and, at each blocking level, of blocks: ``(v_group, v_cell,
+    [(m, v_block), ...])``."""
+    G, B = U.shape[:2]
     cells = U.reshape(G * B, *U.shape[2:])
-    draws = np.empty((3, n))
+    levels = [(m, _merged(U, m)) for m in blocking_levels(B)]
+    draws = np.empty((2 + len(levels), n))
     for k in range(n):
-        by_group = U[rng.integers(0, G, size=G)]
-        by_block = U[:, rng.integers(0, B, size=B)]
-        by_cell = cells[rng.integers(0, G * B, size=G * B)].reshape(U.shape)
-        for j, Us in enumerate((by_group, by_block, by_cell)):
+        resamples = [U[rng.integers(0, G, size=G)],
+                     cells[rng.integers(0, G * B, size=G * B)].reshape(U.shape)]
+        resamples += [Um[:, rng.integers(0, m, size=m)] for m, Um in levels]
+        for j, Us in enumerate(resamples):
             draws[j, k] = _extrapolated(Us, rng, halves, exponent, over)
-    v_group, v_block, v_cell = np.var(draws, axis=1, ddof=1)
+    v = np.var(draws, axis=1, ddof=1)
+    return float(v[0]), float(v[1]), [(m, float(vm)) for (m, _), vm in zip(levels, v[2:])]
+
+
+def _interval_sd(G: int, B: int, v_group: float, v_cell: float, v_blocks) -> tuple[float, float]:
+    """Standard deviation of the headline CDI and its degrees of freedom from the resampled
+    variances (see the module docstring)."""
+    def unbiased(v, m):
+        # the bootstrap variance over m exchangeable units is (m - 1) / m of the variance
+        return v * m / (m - 1) if m > 1 else 0.0
+
+    vg, vc = unbiased(v_group, G), unbiased(v_cell, G * B)
+    vb, mb = max((unbiased(v, m), m) for m, v in v_blocks)
     # Resampling groups sees the particles' spread and resampling blocks the bed's history;
     # each also sees the noise of single (group, block) cells, which resampling the cells one
     # by one measures: subtract it once so that it is counted once.
-    sd = float(np.sqrt(max(v_group + v_block - v_cell, v_group, v_block)))
-    z = NormalDist().inv_cdf(0.5 + level / 2.0)
-    # a CDI is >= 0: the extrapolation may not take it, or its interval, below
-    value = max(value, 0.0)
-    return CDIEstimate(value, max(value - z * sd, 0.0), value + z * sd, level, raw, n, G, B)
+    total = vg + vb - vc
+    if total < max(vg, vb):
+        total, dof = (vg, G - 1.0) if vg >= vb else (vb, mb - 1.0)
+    else:
+        parts = [(vg, G - 1), (vb, mb - 1), (vc, G * B - 1)]
+        spread = sum(v * v / d for v, d in parts if d > 0)
+        dof = total * total / spread if spread > 0 else math.inf
+    return math.sqrt(max(total, 0.0)), (dof if dof > 0 else math.inf)
+
+
+def _quantile(level: float, dof: float) -> float:
+    """Two-sided quantile of Student's t with ``dof`` degrees of freedom (normal for inf)."""
+    if math.isinf(dof):
+        return NormalDist().inv_cdf(0.5 + level / 2.0)
+    from scipy.stats import t
+
+    return float(t.ppf(0.5 + level / 2.0, dof))
 
 
 def parse_cdi_target(text) -> str:

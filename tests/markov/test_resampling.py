@@ -171,18 +171,67 @@ def test_blocks_count_from_the_first_revolution_a_transition_starts_in():
     assert U.shape == (1, 2, 1, 1) and U[0, :, 0, 0].tolist() == [4, 2]
 
 
-def test_the_interval_scales_with_the_normal_quantile_of_its_level():
+def test_the_interval_scales_with_students_t_of_its_level():
+    from scipy.stats import t
+
     rng = np.random.default_rng(2)
     P = 0.5 * np.roll(np.eye(6), 1, axis=0) + 0.5 / 6
     U = mk.unit_counts(simulate_chain(P, 40, 21, rng), 1, samples_per_revolution=1, n_cells=6)
     wide, narrow = mk.cdi_estimate(U, level=0.95, rng=3), mk.cdi_estimate(U, level=0.5, rng=3)
     assert wide.value == narrow.value and narrow.low > 0
-    # z(0.975) / z(0.75) from the normal table: 1.959964 / 0.674490
+    assert wide.dof == narrow.dof and 1 < wide.dof < np.inf
     assert (wide.high - wide.value) / (narrow.high - narrow.value) == pytest.approx(
-        1.959964 / 0.674490, rel=1e-5)
+        t.ppf(0.975, wide.dof) / t.ppf(0.75, wide.dof), rel=1e-5)
+
+
+def test_the_quantile_is_students_t_from_the_table():
+    from drumctl.markov.resampling import _quantile
+
+    # two-sided 95 % points of t with 4 and 9 degrees of freedom, and the normal one
+    assert _quantile(0.95, 4.0) == pytest.approx(2.776445, abs=1e-6)
+    assert _quantile(0.95, 9.0) == pytest.approx(2.262157, abs=1e-6)
+    assert _quantile(0.95, np.inf) == pytest.approx(1.959964, abs=1e-6)
+
+
+def test_variance_components_are_unbiased_and_their_degrees_of_freedom_pooled():
+    from drumctl.markov.resampling import _interval_sd
+
+    # G = 20 groups, B = 10 blocks; bootstrap variances 1 (groups), 0.5 (cells), 2 over the
+    # 10 blocks and 3 over 5 merged blocks: each times m / (m - 1), the larger block level,
+    # and Welch-Satterthwaite degrees of freedom, worked by hand
+    vg, vc, vb = 1.0 * 20 / 19, 0.5 * 200 / 199, 3.0 * 5 / 4
+    total = vg + vb - vc
+    dof = total ** 2 / (vg ** 2 / 19 + vb ** 2 / 4 + vc ** 2 / 199)
+    sd, got = _interval_sd(20, 10, 1.0, 0.5, [(10, 2.0), (5, 3.0)])
+    assert sd == pytest.approx(np.sqrt(total), rel=1e-12)
+    assert got == pytest.approx(dof, rel=1e-12)
+    # blocks alone when the cells' noise would take the sum below them; none at all
+    assert _interval_sd(20, 10, 0.1, 5.0, [(10, 2.0)]) == pytest.approx(
+        (np.sqrt(2.0 * 10 / 9), 9.0))
+    assert _interval_sd(1, 1, 0.0, 0.0, [(1, 0.0)]) == (0.0, np.inf)
+
+
+def test_revolutions_correlated_in_pairs_widen_the_interval_through_the_coarser_level():
+    from drumctl.markov.resampling import blocking_levels
+
+    assert blocking_levels(10) == [10, 5] and blocking_levels(9) == [9]
+    assert blocking_levels(20) == [20, 10, 5] and blocking_levels(1) == [1]
+    # the same ten blocks, five of a bed that turns and five of one that stays: in pairs
+    # (the bed keeps its state for two blocks) the merged blocks differ, alternating they are
+    # all alike; resampling single blocks cannot tell the two orders apart
+    n = 6
+    cycle = np.roll(np.eye(n, dtype=np.int64), 1, axis=0) * 100
+    stay = np.eye(n, dtype=np.int64) * 100
+    pairs = np.stack([np.stack([cycle, cycle, stay, stay] * 2 + [cycle, stay])] * 10)
+    alternating = np.stack([np.stack([cycle, stay] * 5)] * 10)
+    kw = dict(n=200, rng=0, extrapolate=())
+    assert mk.cdi_estimate(pairs, **kw).halfwidth > 1.2 * mk.cdi_estimate(alternating,
+                                                                         **kw).halfwidth
 
 
 def test_spread_between_particles_and_between_revolutions_adds_up():
+    from drumctl.markov.resampling import _quantile
+
     # counts = base + a group's share + a block's share, the two independent: both sources
     # widen the interval, which is wider than with either alone and (the CDI being nonlinear
     # in the counts) at most as wide as their variances added
@@ -197,9 +246,12 @@ def test_spread_between_particles_and_between_revolutions_adds_up():
     only_g = base + dg + 0 * db
     only_b = base + 0 * dg + db
     both = base + dg + db
-    h = {k: mk.cdi_estimate(U, n=200, rng=1, extrapolate=()).halfwidth
-         for k, U in (("g", only_g), ("b", only_b), ("both", both))}
-    assert 1.05 * max(h["g"], h["b"]) < h["both"] <= np.hypot(h["g"], h["b"])
+    # standard deviations: the three intervals have their own degrees of freedom
+    sd = {}
+    for k, U in (("g", only_g), ("b", only_b), ("both", both)):
+        e = mk.cdi_estimate(U, n=200, rng=1, extrapolate=())
+        sd[k] = e.halfwidth / _quantile(e.level, e.dof)
+    assert 1.05 * max(sd["g"], sd["b"]) < sd["both"] <= np.hypot(sd["g"], sd["b"])
 
 
 def test_the_estimate_reads_as_value_and_halfwidth_and_targets_are_checked_by_hand():
@@ -210,7 +262,7 @@ def test_the_estimate_reads_as_value_and_halfwidth_and_targets_are_checked_by_ha
         parse_cdi_target,
     )
 
-    e = CDIEstimate(2.0, 1.5, 2.7, 0.95, 2.4, 40, 20, 10)
+    e = CDIEstimate(2.0, 1.5, 2.7, 0.95, 2.4, 40, 20, 10, 9.0)
     assert e.halfwidth == pytest.approx(0.6)
     assert e.relative_halfwidth == pytest.approx(0.3)
     assert str(e).startswith("CDI = 2.000 +- 0.600 (95 % interval 1.500 .. 2.700; eq. 19")
