@@ -289,7 +289,7 @@ _BAND_COLOURS = {"rolling": "#e5f5e0", "cascading": "#deebf7", "cataracting": "#
 
 def cdi_vs_rpm(rpm, cdi, low=None, high=None, labels=None, ax=None, *, paper_bands: bool = True,
                scene=None, title: str | None = None):
-    """CDI against drum speed with credible intervals and regime bands (the paper's Fig. 3).
+    """CDI against drum speed with its intervals and regime bands (the paper's Fig. 3).
 
     Parameters
     ----------

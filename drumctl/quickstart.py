@@ -1,7 +1,7 @@
 """The main job: the whole drumctl pipeline on the built-in paper drum, with a report.
 
 ``drumctl quickstart`` settles the paper's drum once, runs a short DEM sweep at six speeds that
-span the four regimes, identifies P per speed, analyses it (modes, CDI with credible intervals,
+span the four regimes, identifies P per speed, analyses it (modes, the CDI with its interval,
 u1), builds the speed-scheduled surrogate, designs one speed schedule with cvxpy, and writes a
 Markdown report with its figures. Short runs are marked as such in the report, with the command
 for the full-quality version (``--full``: the scene's 2 warm-up and 20 learning revolutions).
@@ -302,11 +302,13 @@ def _report(scene, sweep, surrogate, demo, design, timings, full, beds, own_scen
             "",
         ]
     lines += ["## Identified operators", "", "```", sweep.table(), "```", "",
-              "CDI = sum r_i |omega_i| over the eigenvalues of P (95 % credible interval from "
-              "Dirichlet posterior samples of P). Regime: observed in the bed at each speed "
-              "(share of particles turning with the drum, particles in free flight, shape of "
-              "the free surface; `drumctl.kinematics`). The figure shades the observed regimes; "
-              "the strip along its bottom is the paper's speed table, for reference.", "",
+              "CDI = sum r_i |omega_i| over the eigenvalues of P, its finite-data bias removed, "
+              "with its 95 % interval from resampling particle groups and revolution blocks "
+              "(`TransitionModel.cdi_estimate`; eq. 19 of the estimated P beside it). Regime: "
+              "observed in the bed at each speed (share of particles turning with the drum, "
+              "particles in free flight, shape of the free surface; `drumctl.kinematics`). The "
+              "figure shades the observed regimes; the strip along its bottom is the paper's "
+              "speed table, for reference.", "",
               "![CDI against rpm](cdi_vs_rpm.png)", "",
               "![u1: dominant spatial pattern of net particle movement](u1_maps.png)", "",
               "![eigenvalues of P in the unit circle](eigenvalues.png)", ""]

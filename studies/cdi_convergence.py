@@ -290,7 +290,8 @@ def main(argv=None) -> int:
         per_seed = {s: d for r, s, d in done if r == rpm}
         if len(per_seed) < 2:
             continue
-        report["speeds"][rpm] = {"seeds": per_seed, "coverage": _coverage(per_seed, args)}
+        report["speeds"][rpm] = {"seeds": per_seed, "coverage": _coverage(per_seed, args),
+                                 "warmup": _warmup(rpm, args)}
         _print_coverage(rpm, report["speeds"][rpm]["coverage"])
     _finish(report, args)
     print(f"DEM wall time {t_dem:.0f} s; total {time.perf_counter() - t0:.0f} s")
@@ -419,6 +420,7 @@ def _finish(report: dict, args) -> None:
     print(_format_headline(report["headline"]))
     atomic_write_text(args.out / "cdi_convergence.json", json.dumps(report, indent=1,
                                                                     default=_plain))
+    atomic_write_text(args.out / "table.md", markdown_headline(report["headline"]))
     _plot(report, args, args.out / "cdi_convergence.png")
 
 
@@ -442,7 +444,8 @@ def headline_table(report: dict, share: float = 0.05) -> list[dict]:
             if c is None:
                 continue
             r = d["coverage"][f"{N}|long_headline|raw"]
-            rows.append({"rpm": float(rpm), "N": N, "long_run_cdi": cdi,
+            rows.append({"rpm": float(rpm), "warmup": d.get("warmup"), "N": N,
+                         "long_run_cdi": cdi,
                          "raw_mean_error": r["mean_error"],
                          "long_run_spread": spread, "coverage": h["coverage"],
                          "coverage_raw_reference": c["coverage"], "cases": h["cases"],
@@ -469,6 +472,18 @@ def _format_headline(rows: list[dict]) -> str:
                      f"{r['holds_own_estimate']:4.2f} {r['revolutions_for_share']:7.0f} "
                      f"{'yes' if r['within_share'] else 'no':>6}")
     return "\n".join(lines)
+
+
+def markdown_headline(rows: list[dict]) -> str:
+    """The headline table (:func:`headline_table`) as Markdown."""
+    lines = ["| rpm | warm-up | N | long-run CDI (mean of the seeds) | coverage | mean error | "
+             "eq. 19 mean error | rms error | mean half-width |", "|---" * 9 + "|"]
+    for r in rows:
+        lines.append(f"| {r['rpm']:g} | {r['warmup']} | {r['N']} | {r['long_run_cdi']:.3f} | "
+                     f"{r['coverage']:.2f} | {r['mean_error']:+.3f} | "
+                     f"{r['raw_mean_error']:+.3f} | {r['rms_error']:.3f} | "
+                     f"{r['mean_halfwidth']:.3f} |")
+    return "\n".join(lines) + "\n"
 
 
 def _plain(x):
@@ -504,7 +519,9 @@ def _plot(report, args, path: Path) -> None:
         ax.set_xscale("log")
         ax.set_xlabel("learning revolutions N")
         ax.set_ylabel("CDI")
-        ax.set_title(f"{float(rpm):g} rpm (dotted: each seed's headline CDI from all "
+        warm = report["speeds"][rpm].get("warmup")
+        ax.set_title(f"{float(rpm):g} rpm" + (f", {warm} warm-up revolutions" if warm else "")
+                     + f"\n(dotted: each seed's headline CDI from all "
                      f"{max(d['per_revolution_revs'])} revolutions)", fontsize=8)
         bx.set_xscale("log")
         bx.set_xlabel("particles sampled (20 revolutions)")

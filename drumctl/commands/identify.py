@@ -48,12 +48,13 @@ def register(sub) -> None:
 
     a = sub.add_parser(
         "analyze", help="print modes, CDI with interval, sigma1 and regime of a model",
-        description="Eigen modes (r, omega), collective dynamics index with its posterior "
-                    "credible interval, SVD of P - I, stationary distribution and a regime "
-                    "guess for a transition model file.")
+        description="Eigen modes (r, omega), collective dynamics index with its interval "
+                    "(and the posterior summaries beside it), SVD of P - I, stationary "
+                    "distribution and a regime guess for a transition model file.")
     a.add_argument("model", metavar="MODEL.h5", type=Path)
     a.add_argument("--modes", type=int, default=8, help="modes to list (default 8)")
-    a.add_argument("--level", type=float, default=0.95, help="credible level (default 0.95)")
+    a.add_argument("--level", type=float, default=0.95,
+                   help="level of the intervals (default 0.95)")
     a.add_argument("--samples", type=int, default=1000,
                    help="posterior samples for the intervals (default 1000)")
     a.add_argument("--seed", type=int, default=0,
@@ -159,7 +160,8 @@ def _analyze(args) -> int:
         est = model.cdi_estimate(args.level, rng=args.seed)
         print(f"\nCDI = {est.value:.4f} +- {est.halfwidth:.4f}  ({pct} interval {est.low:.4f} "
               f".. {est.high:.4f}: finite-data bias removed, particles and revolutions "
-              f"resampled {est.n_resamples} times)")
+              f"resampled {est.n_resamples} times, Student's t with {est.dof:.1f} degrees of "
+              "freedom)")
     else:
         print(f"\nCDI (eq. 19 of the estimated P) = {model.cdi:.4f}: this model carries no "
               "unit counts, so there is no headline interval (identify it again from its "

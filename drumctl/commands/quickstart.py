@@ -17,8 +17,8 @@ def register(sub) -> None:
         "quickstart", help="run the whole pipeline on the paper drum (or SCENE.toml) and write "
                            "a report",
         description="Settle the drum, run a short DEM sweep at six speeds (rolling to "
-                    "centrifuging), identify P per speed, analyse it (modes, CDI with credible "
-                    "intervals, u1), show the bed in each observed regime, build the "
+                    "centrifuging), identify P per speed, analyse it (modes, the CDI with its "
+                    "interval, u1), show the bed in each observed regime, build the "
                     "speed-scheduled surrogate, design one speed schedule, and write report.md "
                     "with its figures. Re-running resumes.")
     p.add_argument("scene", metavar="SCENE.toml", type=Path, nargs="?",
