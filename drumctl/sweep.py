@@ -292,17 +292,33 @@ def _run_job(spec: JobSpec) -> dict:
                          revolutions=revs, output=seg, velocities=spec.velocities,
                          progress=False, return_bed=True)
         bed.write(seg_bed)
-    summary = _identify(_learned(job_dir, len(sizes), scene), spec)
-    if spec.settle_revolutions and (job_dir / "settle.json").exists():
-        summary["settle_revolutions"] = json.loads(
-            (job_dir / "settle.json").read_text())["added_revolutions"]
+    summary = _job_summary(spec, _identify(_learned(job_dir, len(sizes), scene), spec))
+    _step_runs(scene, spec, bed)
+    return summary
+
+
+def _job_summary(spec: JobSpec, model) -> dict:
+    """:func:`summarize` of a job's model with what the job adds: the warm-up revolutions its
+    bed took to settle and whether its CDI target was met. The same whether the job has just
+    run or finished in an earlier run.
+
+    Parameters
+    ----------
+    spec : JobSpec
+        The job.
+    model : TransitionModel
+        Its identified model.
+    """
+    summary = summarize(model)
+    settle = Path(spec.job_dir) / "settle.json"
+    if spec.settle_revolutions and settle.exists():
+        summary["settle_revolutions"] = json.loads(settle.read_text())["added_revolutions"]
     if spec.cdi_target:
         from drumctl.markov.resampling import cdi_target_met
 
         summary["cdi_target"] = spec.cdi_target
         summary["cdi_target_met"] = cdi_target_met(summary["cdi_halfwidth"], summary["cdi"],
                                                    spec.cdi_target)
-    _step_runs(scene, spec, bed)
     return summary
 
 
@@ -422,14 +438,15 @@ def _startup_revolution(scene, spec: JobSpec, bed, job_dir: Path):
     return after
 
 
-def _identify(traj, spec: JobSpec) -> dict:
+def _identify(traj, spec: JobSpec):
+    """The job's model from its learned trajectory, written to its result path."""
     from drumctl import markov
     from drumctl.cells import CellGrid
 
     grid = CellGrid.from_spec(spec.grid, traj.scene.drum.diameter)
     model = markov.estimate_from_trajectory(traj, grid=grid)
     model.write(spec.result_path)
-    return summarize(model)
+    return model
 
 
 def summarize(model) -> dict:
@@ -919,7 +936,7 @@ def run_sweep(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
         if _finished(spec):
             from drumctl.markov import TransitionModel
 
-            summary = summarize(TransitionModel.read(spec.result_path))
+            summary = _job_summary(spec, TransitionModel.read(spec.result_path))
             outcomes[spec.rpm] = JobOutcome(spec.rpm, spec.key, "skipped", spec.result_path,
                                             earlier.get(spec.key, 0.0), summary)
         else:

@@ -1,7 +1,7 @@
 """How the CDI converges: long runs of the paper drum, several seeds, every candidate estimator.
 
     python studies/cdi_convergence.py --out studies/out/cdi [--speeds 40,150,260]
-        [--seeds 3] [--revolutions 100] [--warmup 5] [--warmup-at 260=50] [--workers 2]
+        [--seeds 3] [--revolutions 100] [--warmup 5] [--warmup-at 260=60] [--workers 2]
     python studies/cdi_convergence.py --out DIR --analyse-only     # estimates again, no DEM
     python studies/cdi_convergence.py --out DIR --report DIR/cdi_convergence.json  # tables
 

@@ -410,6 +410,11 @@ def test_a_sweep_with_settling_records_what_it_added(tmp_path):
     # what was measured: the scene's warm-up after the start-up revolution, then the added ones
     n = scene.run.warmup_revolutions - 1 + record["added_revolutions"]
     assert len(record["co_rotating_per_revolution"]) == n
+    # a finished job resumed by a later run reports what it added, as the run that did it
+    again = run_sweep(scene, [90.0], out, segment_revolutions=2, step_revolutions=0,
+                      settle_revolutions=2, workers=1, progress=False, log=lambda *_: None)
+    assert again.jobs[0].status == "skipped"
+    assert again.jobs[0].summary == job.summary
     # settling is part of the job: another key than the same sweep without it
     plain = plan(scene, [90.0], out, segment_revolutions=2, step_revolutions=0)
     assert plain[0].key != job.key

@@ -4,6 +4,12 @@ regime table on the paper drum (end walls), with the regime observed in the bed 
     python -m studies.paper.reproduce --out studies/out/paper     # 15 speeds, 2 + 20 revolutions
     python -m studies.paper.reproduce --out DIR --revolutions 5 --warmup 1   # a quick look
 
+Each speed warms up for ``--warmup`` revolutions and then, one revolution at a time, for up to
+``--settle`` more until the share of the bed turning with the wall has settled (as the
+quickstart does): at the centrifuging speeds the bed locks onto the wall over the first few
+revolutions, and a learning window that starts before it has locked puts that transient into P
+and the CDI.
+
 Writes into --out: cdi_vs_rpm.png (Fig. 3), u1_paper_speeds.png (Fig. 4), regimes.md (the
 observed regimes beside the paper's table, the onset of centrifuging and its Froude number),
 results.json, and the sweep folder (resumable).
@@ -21,6 +27,7 @@ import numpy as np
 
 from drumctl import analysis, plots
 from drumctl.plots import sweep_cdi
+from drumctl.quickstart import QUICK_SETTLE
 from drumctl.regimes import froude, paper_regime
 from drumctl.scene import Scene
 from drumctl.signals import stop_on_signals
@@ -31,6 +38,8 @@ SPEEDS = (10.0, 40.0, 70.0, 100.0, 120.0, 150.0, 180.0, 190.0, 200.0, 210.0, 220
           260.0, 290.0, 320.0)
 """The paper's 12 speeds plus 190, 200 and 220 rpm, which resolve the collapse of the CDI."""
 FIG4_SPEEDS = (40.0, 150.0, 210.0, 230.0)
+SETTLE = QUICK_SETTLE
+"""Warm-up revolutions a speed may add until its bed has settled (the quickstart's)."""
 
 
 def main(argv=None) -> int:
@@ -40,6 +49,10 @@ def main(argv=None) -> int:
                     help="learning revolutions per speed (default: 20)")
     ap.add_argument("--warmup", type=int, default=2, help="warm-up revolutions per speed "
                     "(default: 2)")
+    ap.add_argument("--settle", type=int, default=SETTLE, metavar="N",
+                    help="warm-up revolutions a speed may add, one at a time, until the share "
+                         f"of the bed turning with the wall has settled (default {SETTLE}; 0: "
+                         "the fixed warm-up)")
     ap.add_argument("--rpm-list", help="speeds (default: 15 speeds from 10 to 320 rpm)")
     ap.add_argument("--workers", type=int)
     ap.add_argument("--scene", type=Path, help="another drum (default: the paper's)")
@@ -56,7 +69,7 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     # no step changes: the study needs P and the CDI per speed, not the surrogate
     sweep = run_sweep(scene, speeds, out / "sweep", workers=args.workers, step_revolutions=0,
-                      progress=not args.no_progress)
+                      settle_revolutions=args.settle, progress=not args.no_progress)
     t_sweep = time.perf_counter() - t0
     print(sweep.table())
     sweep_cdi(sweep, out / "cdi_vs_rpm.png")
@@ -91,7 +104,8 @@ def main(argv=None) -> int:
                   f"centrifuging speeds it is "
                   + ", ".join(f"{r['cdi']:.2f}" for r in rows if r["observed"] == "centrifuging")
                   + ".")
-    text = (f"# Paper reproduction: {len(rows)} speeds, {args.warmup} warm-up + "
+    settle = f" (+ up to {args.settle} until settled)" if args.settle else ""
+    text = (f"# Paper reproduction: {len(rows)} speeds, {args.warmup} warm-up{settle} + "
             f"{args.revolutions} learning revolutions each\n\n"
             f"The paper drum ({scene.drum.diameter * 1000:g} mm x "
             f"{scene.drum.length * 1000:g} mm, axial = {scene.drum.axial!r}), "
