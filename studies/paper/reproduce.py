@@ -38,8 +38,6 @@ SPEEDS = (10.0, 40.0, 70.0, 100.0, 120.0, 150.0, 180.0, 190.0, 200.0, 210.0, 220
           260.0, 290.0, 320.0)
 """The paper's 12 speeds plus 190, 200 and 220 rpm, which resolve the collapse of the CDI."""
 FIG4_SPEEDS = (40.0, 150.0, 210.0, 230.0)
-SETTLE = QUICK_SETTLE
-"""Warm-up revolutions a speed may add until its bed has settled (the quickstart's)."""
 
 
 def main(argv=None) -> int:
@@ -49,9 +47,10 @@ def main(argv=None) -> int:
                     help="learning revolutions per speed (default: 20)")
     ap.add_argument("--warmup", type=int, default=2, help="warm-up revolutions per speed "
                     "(default: 2)")
-    ap.add_argument("--settle", type=int, default=SETTLE, metavar="N",
+    ap.add_argument("--settle", type=int, default=QUICK_SETTLE, metavar="N",
                     help="warm-up revolutions a speed may add, one at a time, until the share "
-                         f"of the bed turning with the wall has settled (default {SETTLE}; 0: "
+                         f"of the bed turning with the wall has settled (default {QUICK_SETTLE}, "
+                         "as the quickstart; 0: "
                          "the fixed warm-up)")
     ap.add_argument("--rpm-list", help="speeds (default: 15 speeds from 10 to 320 rpm)")
     ap.add_argument("--workers", type=int)
