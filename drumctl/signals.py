@@ -62,6 +62,18 @@ def _stop(signum: int):
     # a second signal while the first one's clean-up runs: let it finish
 
 
+def _quiet_unraisable(previous):
+    """A ``sys.unraisablehook`` that drops the interrupt of a stop signal lost in a
+    ``__del__`` method or weakref callback (:func:`raise_if_stopped` raises it again at the
+    next safe point; printing it would only show a traceback of the clean-up), and hands
+    anything else to ``previous``."""
+    def hook(unraisable):
+        if _received is not None and isinstance(unraisable.exc_value, KeyboardInterrupt):
+            return
+        previous(unraisable)
+    return hook
+
+
 def raise_if_stopped() -> None:
     """Raise the interrupt again if a signal arrived but its exception was lost.
 
@@ -92,11 +104,14 @@ def stop_on_signals(signals=STOP_SIGNALS):
         yield
         return
     previous = {s: signal.signal(s, lambda signum, frame: _stop(signum)) for s in signals}
+    unraisable = sys.unraisablehook
+    sys.unraisablehook = _quiet_unraisable(unraisable)
     try:
         yield
     finally:
         for s, h in previous.items():
             signal.signal(s, h)
+        sys.unraisablehook = unraisable
         _received = None
 
 
@@ -131,6 +146,7 @@ def stop_worker_on_signals() -> None:
 
     for s in (signal.SIGINT, *STOP_SIGNALS):
         signal.signal(s, handler)
+    sys.unraisablehook = _quiet_unraisable(sys.unraisablehook)
     if _orphaned():  # the parent died before the death signal was set up
         os._exit(128 + signal.SIGTERM)
 

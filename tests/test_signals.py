@@ -44,8 +44,9 @@ def test_a_second_signal_during_clean_up_is_ignored():
 def test_a_signal_whose_exception_python_swallowed_stops_at_the_next_safe_point(monkeypatch):
     import sys
 
-    swallowed = []
-    monkeypatch.setattr(sys, "unraisablehook", lambda u: swallowed.append(u.exc_type))
+    reached = []
+    recorder = lambda u: reached.append(u.exc_type)  # noqa: E731
+    monkeypatch.setattr(sys, "unraisablehook", recorder)
 
     class Collected:
         def __del__(self):
@@ -53,11 +54,18 @@ def test_a_signal_whose_exception_python_swallowed_stops_at_the_next_safe_point(
             for _ in range(10**5):
                 pass
 
+    class Broken:
+        def __del__(self):
+            raise ValueError("not a stop")
+
     with stop_on_signals():
-        Collected()  # deleted at once
-        assert swallowed == [Terminated]
+        Collected()  # deleted at once; its Terminated is dropped, not printed as a traceback
+        assert reached == []
+        Broken()  # any other lost exception still reaches the previous hook
+        assert reached == [ValueError]
         with pytest.raises(Terminated):
             raise_if_stopped()
+    assert sys.unraisablehook is recorder
 
 
 def test_the_command_exits_with_128_plus_the_signal_and_one_line(monkeypatch, capsys):
