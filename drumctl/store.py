@@ -13,6 +13,10 @@ the format by the suffix (one ``.gitignore`` pattern: ``*.drumctl.tmp*``); they 
 with the process umask applied, so finished files get the permissions any other program's
 files get (``0644`` under umask ``022``).
 
+A stop signal can land between the moment a temporary is created and the moment the block that
+removes it on failure is entered; every temporary this process created and has neither moved nor
+removed is therefore also removed when the process exits (:func:`remove_own_temporaries`).
+
 HDF5 files begin with a 512-byte user block (ignored by HDF5 and h5py) holding a CRC-32 of the
 rest of the file. Readers check it before HDF5 parses anything: HDF5 itself can crash or loop
 on a damaged file, and cannot tell a flipped byte of data from a real value.
@@ -20,6 +24,7 @@ on a damaged file, and cannot tell a flipped byte of data from a real value.
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import os
 import re
@@ -80,17 +85,26 @@ def ensure_folder(folder: str | Path) -> bool:
     return True
 
 
+_unfinished: dict[Path, int] = {}
+"""Temporaries created and not yet moved into place or removed, each with the id of the
+process that created it (a forked child inherits the dict but must not touch its parent's)."""
+
+
 def _temporary_sibling(path: Path, keep_suffix: bool = False) -> Path:
     ensure_folder(path.parent)
     ending = TEMPORARY_SUFFIX + (path.suffix if keep_suffix else "")
     while True:
         tmp = path.with_name(f".{path.name}.{secrets.token_hex(4)}{ending}")
+        # registered before it exists: an interrupt right after the open still finds it
+        _unfinished[tmp] = os.getpid()
         try:
             # mode 0o666: the kernel applies the umask, which no thread can change under us
             fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
         except FileExistsError:
+            del _unfinished[tmp]
             continue
         except OSError as exc:
+            del _unfinished[tmp]
             raise StoreError(f"{path}: cannot write in folder {path.parent}: "
                              f"{exc.strerror}") from None
         os.close(fd)
@@ -113,6 +127,34 @@ def _atomic_path(path: Path, keep_suffix: bool = False):
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+    finally:
+        _unfinished.pop(tmp, None)
+
+
+def remove_own_temporaries() -> int:
+    """Remove the temporaries this process created and has neither moved into place nor
+    removed.
+
+    Runs when the process exits; a worker process that outlives an interrupted job calls it
+    once the job has unwound. Without it a stop signal that arrives between a temporary's
+    creation and the ``with`` block that removes it on failure would leave it behind.
+
+    Returns
+    -------
+    int
+        How many were removed.
+    """
+    pid, removed = os.getpid(), 0
+    for tmp, owner in list(_unfinished.items()):
+        if owner == pid:
+            with contextlib.suppress(OSError):
+                tmp.unlink()
+                removed += 1
+            _unfinished.pop(tmp, None)
+    return removed
+
+
+atexit.register(remove_own_temporaries)
 
 
 def remove_temporaries(folder: str | Path) -> int:

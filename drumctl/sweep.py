@@ -49,7 +49,12 @@ import numpy as np
 from drumctl.errors import DrumctlError, StoreError, ValidationError, check_integer
 from drumctl.scene import Scene
 from drumctl.signals import call_in_worker, stop_worker_on_signals
-from drumctl.store import atomic_write_text, ensure_folder, remove_temporaries
+from drumctl.store import (
+    atomic_write_text,
+    ensure_folder,
+    remove_own_temporaries,
+    remove_temporaries,
+)
 
 INDEX_NAME = "index.json"
 INDEX_VERSION = 1
@@ -250,6 +255,9 @@ def run_job(spec: JobSpec) -> JobOutcome:
         summary = _run_job(spec)
         return JobOutcome(spec.rpm, spec.key, "done", spec.result_path,
                           time.perf_counter() - t0, summary)
+    except KeyboardInterrupt:
+        remove_own_temporaries()  # a worker outlives its job: its exit comes too late
+        raise
     except Exception as exc:  # one speed's failure must not stop the sweep
         detail = f"{type(exc).__name__}: {exc}"
         if not isinstance(exc, DrumctlError):

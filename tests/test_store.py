@@ -243,3 +243,56 @@ def test_a_killed_writers_temporaries_are_removed_and_nothing_else(tmp_path):
     made = [_temporary_sibling(tmp_path / "a.h5"),
             _temporary_sibling(tmp_path / "b.png", keep_suffix=True)]
     assert remove_temporaries(tmp_path) == 2 and not any(p.exists() for p in made)
+
+
+_INTERRUPTED_AS_THE_TEMPORARY_IS_CREATED = """
+import os, sys
+from drumctl.store import atomic_write_text
+
+real_close = os.close
+
+def close(fd):  # a stop signal handled as the temporary's open returns, before any with block
+    os.close = real_close
+    real_close(fd)
+    raise KeyboardInterrupt
+
+os.close = close
+atomic_write_text(sys.argv[1], "text")
+"""
+
+
+def test_an_interrupt_between_creating_a_temporary_and_guarding_it_leaves_nothing(tmp_path):
+    import subprocess
+    import sys
+
+    foreign = tmp_path / ".other.h5.0a1b2c3d.drumctl.tmp"  # another process's, being written
+    foreign.write_text("x")
+    proc = subprocess.run([sys.executable, "-c", _INTERRUPTED_AS_THE_TEMPORARY_IS_CREATED,
+                           str(tmp_path / "out.txt")], capture_output=True, text=True,
+                          env=dict(os.environ, PYTHONPATH=str(Path(__file__).parents[1])))
+    assert "KeyboardInterrupt" in proc.stderr, proc.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == [foreign.name]
+
+
+def test_own_unfinished_temporaries_are_removed_and_no_one_else_s(tmp_path, monkeypatch):
+    import drumctl.store as store
+    from drumctl.store import remove_own_temporaries
+
+    real_close = os.close
+
+    def close(fd):
+        monkeypatch.setattr(os, "close", real_close)
+        real_close(fd)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(os, "close", close)
+    with pytest.raises(KeyboardInterrupt):
+        atomic_write_text(tmp_path / "out.txt", "text")
+    left = list(tmp_path.iterdir())
+    assert len(left) == 1 and left[0].name.startswith(".out.txt.")  # the window is real
+    inherited = tmp_path / ".parent.h5.00000000.drumctl.tmp"  # a fork's parent's
+    inherited.write_text("x")
+    monkeypatch.setitem(store._unfinished, inherited, os.getpid() + 1)
+    assert remove_own_temporaries() == 1
+    assert list(tmp_path.iterdir()) == [inherited]
+    assert remove_own_temporaries() == 0

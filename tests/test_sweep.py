@@ -227,6 +227,29 @@ def test_one_failing_speed_does_not_stop_the_others(tmp_path, monkeypatch):
     assert index["jobs"][1]["status"] == "failed"
 
 
+def test_a_job_stopped_as_it_creates_a_temporary_leaves_none_in_its_worker(tmp_path,
+                                                                            monkeypatch):
+    # a worker process outlives its job, so the exit of the process cannot clean up after it
+    import drumctl.sweep as sweep
+    from drumctl.store import atomic_write_text
+
+    real_close = os.close
+
+    def close(fd):  # the stop signal handled as the temporary's open returns
+        monkeypatch.setattr(os, "close", real_close)
+        real_close(fd)
+        raise KeyboardInterrupt
+
+    def job(spec):
+        monkeypatch.setattr(os, "close", close)
+        atomic_write_text(tmp_path / "model_60rpm.h5", "model")
+
+    monkeypatch.setattr(sweep, "_run_job", job)
+    with pytest.raises(KeyboardInterrupt):
+        sweep.run_job(None)
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_corrupt_truncated_future_files_are_named(reference_sweep, tmp_path):
     ref_dir, _ = reference_sweep
     data = (ref_dir / "model_60rpm.h5").read_bytes()
