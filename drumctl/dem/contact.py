@@ -655,6 +655,8 @@ def make_force_kernels(rolling: bool, periodic: bool):
     ns.pair_forces_parallel = pair_forces_parallel
     ns.wall_forces_parallel = wall_forces_parallel
     ns.plane_forces = plane_forces
+    ns.collect = _collect  # the stages of pair_forces, for studies/bench_stages.py
+    ns.contacts = _contacts
     ns.rolling = rolling
     ns.periodic = periodic
     return ns

@@ -238,5 +238,7 @@ def make_stepper(rolling: bool, periodic: bool, parallel: bool = False):
     ns.advance = advance
     ns.compute_forces = compute_forces
     ns.initial_build = initial_build
+    ns.kick_drift = _kick_drift  # stages, for studies/bench_stages.py
+    ns.kick = _kick
     ns.kernels = k
     return ns
