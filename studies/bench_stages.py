@@ -68,29 +68,24 @@ print(n / (time.perf_counter() - t0))
 
 
 def _stage_calls(st, dt: float, w: float) -> dict:
-    """Zero-argument callables, one per stage, on the arrays of state ``st`` (its forces and
-    springs change; its positions and velocities do not, except through ``step``)."""
+    """Zero-argument callables, one per stage, on the arrays of state ``st`` (its forces,
+    springs and list change; its positions and velocities do not)."""
     from drumctl.dem.contact import P_GRAVITY, P_LENGTH, P_SKIN
     from drumctl.dem.neighbours import build_list, build_list_parallel
 
     s, k = st.stepper, st.stepper.kernels
     T, n = st.threads, st.n
-    chunk = (n + T - 1) // T
-    vel, omg = st.vel.copy(), st.omg.copy()  # the kicks work on copies: the bed stays put
-    pos = st.pos.copy()
+    pos, vel, omg = st.pos.copy(), st.vel.copy(), st.omg.copy()  # the kicks' own copies
     ends = np.zeros(T, dtype=np.int64)
     grav, length, skin = st.prm[P_GRAVITY], st.prm[P_LENGTH], st.prm[P_SKIN]
 
     def kick_drift():
         pos[:] = st.pos
-        for c in range(T):  # as the step calls it: one chunk per thread
-            s.kick_drift(c * chunk, min(n, (c + 1) * chunk), pos, vel, omg, st.frc, st.trq,
-                         st.inv_mass, st.inv_inertia, st.x_ref, grav, dt, length)
+        s.kick_drift(0, n, pos, vel, omg, st.frc, st.trq, st.inv_mass, st.inv_inertia,
+                     st.x_ref, grav, dt, length)
 
     def kick():
-        for c in range(T):
-            s.kick(c * chunk, min(n, (c + 1) * chunk), vel, omg, st.frc, st.trq, st.inv_mass,
-                   st.inv_inertia, grav, dt)
+        s.kick(0, n, vel, omg, st.frc, st.trq, st.inv_mass, st.inv_inertia, grav, dt)
 
     def rebuild():
         args = (st.pos, st.radius, skin, st.grid, st.periodic, length, st.cell_start, st.pcell,
@@ -169,8 +164,9 @@ def stage_table(scene, bed, threads: int, calls: int, repeat: int) -> dict:
         r0, s0 = st.rebuilds, st.steps
         st.advance(1000, dt, 0.0, w, 0.0)  # also compiles; a step's rebuild frequency
         per_step_rebuilds[t] = (st.rebuilds - r0) / (st.steps - s0)
-    # the stages are timed on copies of the bed as it is now, so that both see one bed
-    fresh = {t: State(scene, st.to_bed(), threads=t) for t, st in states.items()}
+    # the stages are timed on copies of one bed (the flowing one as it is now)
+    now = states[1].to_bed()
+    fresh = {t: State(scene, now, threads=t) for t in states}
     stage_fns = {t: _stage_calls(st, dt, w) for t, st in fresh.items()}
     best: dict = {t: {} for t in states}
     for _ in range(repeat):
