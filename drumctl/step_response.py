@@ -26,6 +26,17 @@ transition counts of each of the first ``J`` revolutions after the step. The sur
   paper drum most steps settle within one to three revolutions (a bed lifted into the ring, a
   ring stepped down to a rolling speed, steps between flowing beds); a ring stepped down to a
   cataracting speed does not within four. ``step_memory=False`` turns this off;
+* a revolution at a speed ``w`` between identified speeds, in a recorded step ``a -> b``
+  (``w`` nearest ``b``), blends that step's operator with the one on the other side of ``w``:
+  ``(1 - t) Op(a -> b) + t Q`` with ``t = |w - b| / |b' - b|``, where ``b'`` is the nearest
+  speed beyond ``w`` that recorded steps connect, ``Q`` the same revolution of the recorded step
+  ``a -> b'``, or the steady operator at ``a`` when ``b' = a`` (a bed that comes down from
+  ``a`` only part of the way to ``b`` is partly the bed that stays at ``a``). A ring stepped
+  down from 230 to 180 rpm in the paper drum mostly stays on the wall, while the recorded
+  210 -> 150 ring collapses; the blend is half of each. Without a speed beyond ``w`` or
+  without the recorded step ``a -> b'`` the step's own operator is used
+  (:meth:`StepResponses.blend_partner`). A blend of two column-stochastic operators is one, so
+  the surrogate stays linear in the distribution. ``step_blend=False`` turns this off;
 * a step that was not recorded takes a stand-in: the recorded step *into the same speed from
   the same side* (up or down) whose start speed is nearest (:meth:`StepResponses.stand_in`).
   What a bed does in its first revolutions at ``b`` depends mostly on ``b`` and on whether it
@@ -142,6 +153,42 @@ class StepResponses:
         total = C.sum(axis=0)
         seen = total > 0
         return np.where(seen[None, :], C / np.where(seen, total, 1.0)[None, :], steady)
+
+    def blend_partner(self, m: int, rpm: float) -> tuple[float, int | None] | None:
+        """What revolutions of step ``m`` at ``rpm``, not its target, blend with (the rule of
+        :mod:`drumctl.step_response`).
+
+        Parameters
+        ----------
+        m : int
+            Row of the step ``a -> b`` (:meth:`index`), ``b`` the identified speed nearest
+            ``rpm``.
+        rpm : float
+            The revolution's speed, rpm.
+
+        Returns
+        -------
+        (float, int or None) or None
+            ``(t, row)``: the weight ``t`` of the partner and the row of the recorded step
+            ``a -> b'`` (``b'`` the nearest speed of a recorded step beyond ``rpm`` from
+            ``b``), or ``(t, None)`` when ``b'`` is ``a`` (the partner is the steady operator
+            at ``a``). None when ``rpm`` is ``b``, when no such ``b'`` exists, or when
+            ``a -> b'`` was not recorded: the step's own operator is used.
+        """
+        a, b = (float(x) for x in self.pairs[m])
+        w = float(rpm)
+        if w == b:
+            return None
+        speeds = np.unique(self.pairs)
+        beyond = speeds[speeds > b] if w > b else speeds[speeds < b]
+        if beyond.size == 0:
+            return None
+        other = float(beyond.min() if w > b else beyond.max())
+        t = min(abs(w - b) / abs(other - b), 1.0)
+        if other == a:
+            return t, None
+        row = self.index(a, other)
+        return None if row is None else (t, row)
 
     def settled_after(self, m: int, steady_bed, tol: float = SETTLED_TV) -> int:
         """Revolutions after step ``m`` until its recorded bed has settled at the new speed.

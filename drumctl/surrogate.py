@@ -581,8 +581,8 @@ class SpeedScheduledModel:
 
     def schedule_matrices(self, rpm_schedule, *, method: str | None = None, clamp: bool = False,
                           from_rest: bool = False, steps: bool = True,
-                          previous_rpm: float | None = None,
-                          step_memory: bool = True) -> tuple[np.ndarray, np.ndarray]:
+                          previous_rpm: float | None = None, step_memory: bool = True,
+                          step_blend: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """The operator of every step of a schedule: the distinct matrices and which one each
         step uses.
 
@@ -595,7 +595,7 @@ class SpeedScheduledModel:
         ----------
         rpm_schedule : array_like, shape (K,)
             Drum speed during each step, rpm.
-        method, clamp, from_rest, steps, previous_rpm, step_memory
+        method, clamp, from_rest, steps, previous_rpm, step_memory, step_blend
             As in :meth:`simulate`.
 
         Returns
@@ -614,7 +614,15 @@ class SpeedScheduledModel:
         extra = []
         if steps and self.steps is not None:
             for k, m, j in self._step_plan(sched, previous_rpm, step_memory)[0]:
-                extra.append(self.steps.operator(m, j, mats[index[k]]))
+                steady = mats[index[k]]
+                op = self.steps.operator(m, j, steady)
+                blend = self.steps.blend_partner(m, float(sched[k])) if step_blend else None
+                if blend is not None:
+                    t, row = blend
+                    partner = self._P_at(float(self.steps.pairs[m, 0]), method) \
+                        if row is None else self.steps.operator(row, j, steady)
+                    op = (1.0 - t) * op + t * partner
+                extra.append(op)
                 index[k] = speeds.size + len(extra) - 1
         if from_rest and index.size:
             extra.append(self._require_startup().P(float(sched[0]), clamp=True))
@@ -713,7 +721,8 @@ class SpeedScheduledModel:
 
     def simulate(self, S0, rpm_schedule, *, method: str | None = None, clamp: bool = False,
                  outputs=None, from_rest: bool = False, steps: bool = True,
-                 previous_rpm: float | None = None, step_memory: bool = True) -> np.ndarray:
+                 previous_rpm: float | None = None, step_memory: bool = True,
+                 step_blend: bool = True) -> np.ndarray:
         """Propagate distributions through a speed schedule: S(k+1) = P(w_k) S(k).
 
         Parameters
@@ -746,6 +755,11 @@ class SpeedScheduledModel:
             step from the speed the bed left before that one (the rule of
             :mod:`drumctl.step_response`); False: every step starts from the steady bed of the
             speed before it.
+        step_blend : bool
+            A revolution in a recorded step at a speed between identified speeds blends the
+            step's operator with the recorded step to the speed on the other side (the rule of
+            :mod:`drumctl.step_response`); False: it uses the step to its nearest identified
+            speed alone.
 
         Returns
         -------
@@ -757,7 +771,7 @@ class SpeedScheduledModel:
         mats, index = self.schedule_matrices(rpm_schedule, method=method, clamp=clamp,
                                              from_rest=from_rest, steps=steps,
                                              previous_rpm=previous_rpm,
-                                             step_memory=step_memory)
+                                             step_memory=step_memory, step_blend=step_blend)
         C = None if outputs is None else check_outputs(outputs, n)
         return propagate_schedule(mats, index, S0, C)
 

@@ -7,13 +7,15 @@
    learning revolutions, with its default step runs (the steady bed of every speed stepped to
    every other speed, 4 revolutions each). A finished sweep folder of the same scene is reused
    (``--sweep``; the paper study's folder holds the steady jobs).
-2. **Four surrogates from that folder**, all with the start-up operator: *steady* (steady
+2. **Five surrogates from that folder**, all with the start-up operator: *steady* (steady
    operators only), *pooled* (the step runs pooled by the speed of the revolution each
    transition starts in and added to the steady counts: ``surrogate build --transient``),
    *neighbours* (step responses of the steps between neighbouring speeds only, each step from
    the steady bed of the speed before it: the surrogate of ``sweep --steps neighbours`` with
-   ``step_memory=False``) and *steps* (the step responses of every pair, with the memory of
-   ``drumctl.step_response``: ``surrogate build SWEEP_DIR`` of a default sweep).
+   ``step_memory=False`` and no blend), *nearest* (the step responses of every pair, with the
+   memory of ``drumctl.step_response``, every speed standing for its nearest identified one:
+   ``step_blend=False``) and *steps* (the same with the blend between step targets: the
+   default of ``surrogate build SWEEP_DIR`` of a default sweep).
 3. **Held-out DEM runs**: other seeds than the sweep's (the bed settled anew), schedules not in
    training: one that crosses cataracting -> centrifuging -> cataracting (two seeds: their
    difference is the DEM's own noise), the same with 0.25 s speed ramps (a 210 rpm revolution
@@ -28,7 +30,11 @@
    after a step needs the transitions from the moment of the step, not those that start later
    in it. The last set of four (*held out*: other seeds again, another ramp, speeds not
    identified, a bed running at 150 rpm) was run after the last choice; its figures are the
-   held-out result.
+   held-out result for those rules. The blend between step targets was chosen afterwards on
+   set 3's speeds between the identified ones and tried on the *blend set* (two schedules at
+   speeds no step went to); the *held out 2* set (four more seeds and schedules between
+   identified speeds, through the ring threshold and from a running bed) was run after the
+   blend was fixed in the package.
 4. **python-control at and between centrifuging speeds**: the deviation model of the
    surrogate at 150-260 rpm (``drumctl.linear.statespace``), its spectral radius, and balanced
    truncation to 5, 10 and 20 states against the H-infinity bound.
@@ -86,9 +92,19 @@ CASES = (  # name, schedule, seed, ramp time (s), speed of a running bed before 
     ("held out: 0.2 s ramps between speeds not identified", "60x2,140x3,240x3,90x3", 21, 0.2,
      None),
     ("held out: from a running bed, down to rolling", "210x3,40x3", 22, 0.0, 150.0),
+    ("blend set: speeds not stepped to", "80x2,170x3,250x3,130x3", 31, 0.0, None),
+    ("blend set: 0.2 s ramps, speeds not stepped to", "50x2,190x3,240x2,120x3", 32, 0.2, None),
+    ("held out 2: 0.2 s ramps into a ring between identified speeds", "90x2,200x3,245x3,110x3",
+     33, 0.2, None),
+    ("held out 2: a ring down to just above where it locks", "160x3,235x3,175x3,60x2", 34,
+     0.0, None),
+    ("held out 2: from a running bed, between identified speeds", "185x3,125x3", 35, 0.0,
+     100.0),
+    ("held out 2: never centrifuges, between identified speeds", "55x2,120x3,85x3", 36, 0.0,
+     None),
 )
 RUNNING_REVOLUTIONS = 3  # revolutions at the running speed before the schedule starts
-MODELS = ("steady", "pooled", "neighbours", "steps")
+MODELS = ("steady", "pooled", "neighbours", "nearest", "steps")
 
 
 def _surrogates(folder: Path) -> dict:
@@ -106,7 +122,8 @@ def _surrogates(folder: Path) -> dict:
             if abs(SPEEDS.index(froms[i]) - SPEEDS.index(float(r.rpm[0]))) == 1]
     neighbours = markov.with_step_runs(base, [runs[i] for i in near],
                                        from_rpms=[froms[i] for i in near])
-    return {"steady": base, "pooled": pooled, "neighbours": neighbours, "steps": steps}
+    return {"steady": base, "pooled": pooled, "neighbours": neighbours, "nearest": steps,
+            "steps": steps}
 
 
 def _case(cache, scene, grid, models, name, schedule, seed, ramp, running) -> dict:
@@ -131,7 +148,8 @@ def _case(cache, scene, grid, models, name, schedule, seed, ramp, running) -> di
         t = time.perf_counter()
         X = model.simulate(np.stack([S_dem[0], T_dem[0]], axis=1), sched,
                            from_rest=running is None, previous_rpm=running,
-                           steps=key in ("neighbours", "steps"), step_memory=key == "steps")
+                           steps=key != "steady" and key != "pooled",
+                           step_memory=key in ("nearest", "steps"), step_blend=key == "steps")
         row["surrogate_seconds"][key] = time.perf_counter() - t
         row["whole_bed_tv"][key] = tv_distance(X[1:, :, 0], S_dem[1:], axis=1).tolist()
         row["tagged_tv"][key] = tv_distance(X[1:, :, 1], T_dem[1:], axis=1).tolist()
@@ -181,7 +199,7 @@ def _plot(rows, floor, path: Path) -> None:
 
     fig, axes = plots.new_figure(len(rows), 2, figsize=(11, 2.3 * len(rows)), sharey="col")
     colours = {"steady": "tab:grey", "pooled": "tab:orange", "neighbours": "tab:green",
-               "steps": "tab:blue"}
+               "nearest": "tab:purple", "steps": "tab:blue"}
     for i, r in enumerate(rows):
         for j, what in enumerate(("whole_bed_tv", "tagged_tv")):
             ax = axes[i, j]
@@ -242,7 +260,9 @@ def main(argv=None) -> int:
                 for k in MODELS}
 
     summary = _summary(rows)
-    summary["held_out"] = _summary([r for r in rows if r["name"].startswith("held out")])
+    sets = {"held_out": "held out:", "blend_set": "blend set:", "held_out_2": "held out 2:"}
+    for key, prefix in sets.items():
+        summary[key] = _summary([r for r in rows if r["name"].startswith(prefix)])
     summary["dem_noise"] = {"mean": float(np.mean(floor["whole_bed_tv"])),
                             "max": float(np.max(floor["whole_bed_tv"])),
                             "tagged_mean": float(np.mean(floor["tagged_tv"]))}
@@ -252,7 +272,8 @@ def main(argv=None) -> int:
                "wall_seconds": time.perf_counter() - t0}
     atomic_write_text(args.out / "results.json", json.dumps(payload, indent=1))
     lines = ["| case | steady mean / max | pooled mean / max | neighbours mean / max | "
-             "steps mean / max | steps tagged mean |", "|---|---|---|---|---|---|"]
+             "nearest steps mean / max | steps mean / max | steps tagged mean |",
+             "|---|---|---|---|---|---|---|"]
     for r in rows:
         cells = [f"{np.mean(r['whole_bed_tv'][k]):.3f} / {np.max(r['whole_bed_tv'][k]):.3f}"
                  for k in MODELS]
@@ -260,8 +281,10 @@ def main(argv=None) -> int:
                      + f" | {np.mean(r['tagged_tv']['steps']):.3f} |")
     d = summary["dem_noise"]
     lines.append(f"| DEM noise (cross, seeds 7 and 8, /sqrt 2) | mean {d['mean']:.3f}, max "
-                 f"{d['max']:.3f} | | | | tagged {d['tagged_mean']:.3f} |")
-    for label, part in (("every case", summary), ("the held-out cases", summary["held_out"])):
+                 f"{d['max']:.3f} | | | | | tagged {d['tagged_mean']:.3f} |")
+    for label, part in (("every case", summary), ("the held-out cases", summary["held_out"]),
+                        ("the blend set", summary["blend_set"]),
+                        ("the second held-out set", summary["held_out_2"])):
         lines.append(f"| mean / worst over {label} | "
                      + " | ".join(f"{part[k]['mean']:.3f} / {part[k]['max']:.3f}" for k in MODELS)
                      + f" | {part['steps']['tagged_mean']:.3f} |")

@@ -59,9 +59,81 @@ def test_speeds_stand_for_their_nearest_identified_speed():
     model = _steady().with_steps([(50.0, 200.0)], CYCLE[None, None] * 5.0)
     S0 = np.array([1.0, 0.0, 0.0])
     # 60 -> 180 rpm is the recorded 50 -> 200 step; 60 -> 55 is no step at all
-    X = model.simulate(S0, [60.0, 55.0, 180.0, 190.0])
+    X = model.simulate(S0, [60.0, 55.0, 180.0, 190.0], step_blend=False)
     np.testing.assert_allclose(X[3], CYCLE @ S0)
     np.testing.assert_allclose(X[4], CYCLE @ S0)  # one recorded revolution, then steady
+    # with the blend, 180 rpm lies 20 of the 150 rpm back towards 50, where the bed stays
+    X = model.simulate(S0, [60.0, 55.0, 180.0, 190.0])
+    np.testing.assert_allclose(X[3], (130.0 * CYCLE @ S0 + 20.0 * S0) / 150.0)
+    np.testing.assert_allclose(X[4], X[3])
+
+
+def test_a_speed_between_step_targets_blends_the_two_recorded_steps():
+    model = _steady().with_steps([(50.0, 100.0), (50.0, 200.0)],
+                                 np.stack([CYCLE, SWAP])[:, None] * 4.0)
+    S1 = np.array([0.0, 0.0, 1.0])  # CYCLE takes cell 2 to 0, SWAP keeps it
+    # 130 rpm: 30 of the 100 rpm from 100 towards 200, so 0.7 of 50 -> 100 and 0.3 of 50 -> 200
+    np.testing.assert_allclose(model.simulate(S1, [50.0, 130.0])[2], [0.7, 0.0, 0.3])
+    # 80 rpm: 20 of the 50 rpm back towards 50, where the bed stays (the steady 50 rpm operator)
+    np.testing.assert_allclose(model.simulate(S1, [50.0, 80.0])[2], [0.6, 0.0, 0.4])
+    # the recorded target itself is not blended
+    np.testing.assert_allclose(model.simulate(S1, [50.0, 100.0])[2], CYCLE @ S1)
+    mats, index = model.schedule_matrices([50.0, 130.0, 80.0, 170.0])
+    np.testing.assert_allclose(mats.sum(axis=1), 1.0)
+
+
+def test_the_blend_partner_is_the_nearest_speed_beyond_and_the_bed_that_stays_is_at_the_start():
+    model = SpeedScheduledModel.from_matrices([50.0, 100.0, 200.0, 300.0],
+                                              np.stack([SWAP, EYE, EYE, EYE]))
+    model = model.with_steps([(50.0, 100.0), (50.0, 200.0), (50.0, 300.0)],
+                             np.stack([CYCLE, SWAP, EYE])[:, None] * 4.0)
+    # 130 rpm in 50 -> 100 blends with 50 -> 200 (t = 0.3), not with 50 -> 300 (t = 0.15)
+    S1 = np.array([0.0, 0.0, 1.0])
+    np.testing.assert_allclose(model.simulate(S1, [130.0], previous_rpm=50.0)[1],
+                               [0.7, 0.0, 0.3])
+    # 80 rpm: 0.4 of the bed staying at 50 rpm, P(50) = SWAP, not P(100)
+    S2 = np.array([0.0, 1.0, 0.0])
+    np.testing.assert_allclose(model.simulate(S2, [80.0], previous_rpm=50.0)[1],
+                               0.6 * CYCLE @ S2 + 0.4 * SWAP @ S2)
+
+
+def test_a_blend_without_its_partner_step_uses_the_step_alone():
+    model = SpeedScheduledModel.from_matrices([50.0, 100.0, 200.0, 300.0], np.stack([EYE] * 4))
+    model = model.with_steps([(50.0, 100.0), (100.0, 200.0), (50.0, 200.0)],
+                             np.stack([CYCLE, SWAP, SWAP])[:, None] * 4.0)
+    S1 = np.array([0.0, 0.0, 1.0])
+    # 170 after 100 is the recorded 100 -> 200; the speed beyond 170 is 100 itself: the bed
+    # staying at 100
+    np.testing.assert_allclose(model.simulate(S1, [100.0, 170.0])[2],
+                               0.7 * SWAP @ S1 + 0.3 * S1)
+    # 240 in 50 -> 200: no recorded step reaches beyond 200, so the step's operator alone
+    np.testing.assert_allclose(model.simulate(S1, [50.0, 240.0])[2], SWAP @ S1)
+    # 130 in 50 -> 100 would blend with 50 -> 200: recorded, 0.3 of it
+    np.testing.assert_allclose(model.simulate(S1, [50.0, 130.0])[2],
+                               0.7 * CYCLE @ S1 + 0.3 * SWAP @ S1)
+    # without 50 -> 200 the partner of 130 in 50 -> 100 is missing
+    lone = SpeedScheduledModel.from_matrices([50.0, 100.0, 200.0], np.stack([EYE] * 3))
+    lone = lone.with_steps([(50.0, 100.0), (100.0, 200.0)],
+                           np.stack([CYCLE, SWAP])[:, None] * 4.0)
+    np.testing.assert_allclose(lone.simulate(S1, [50.0, 130.0])[2], CYCLE @ S1)
+
+
+def test_blended_columns_without_counts_take_the_steady_column_at_the_speed():
+    # steady operators that differ with speed: P(130) = 0.7 CYCLE + 0.3 EYE
+    model = SpeedScheduledModel.from_matrices([50.0, 100.0, 200.0], np.stack([EYE, CYCLE, EYE]))
+    np.testing.assert_allclose(model.P(130.0), 0.7 * CYCLE + 0.3 * EYE)
+    C = np.zeros((2, 1, 3, 3))
+    C[0, 0, 1, 0] = 4.0  # 50 -> 100 saw only cell 0 (to cell 1)
+    C[1, 0, 2, 1] = 4.0  # 50 -> 200 saw only cell 1 (to cell 2)
+    model = model.with_steps([(50.0, 100.0), (50.0, 200.0)], C)
+    mats, index = model.schedule_matrices([50.0, 130.0])
+    blend = mats[index[1]]
+    # by hand: 0.7 of 50 -> 100 and 0.3 of 50 -> 200, each unseen column from P(130)
+    np.testing.assert_allclose(blend[:, 0], 0.7 * np.array([0.0, 1.0, 0.0])
+                               + 0.3 * np.array([0.3, 0.7, 0.0]))
+    np.testing.assert_allclose(blend[:, 1], 0.7 * np.array([0.0, 0.3, 0.7])
+                               + 0.3 * np.array([0.0, 0.0, 1.0]))
+    np.testing.assert_allclose(blend[:, 2], [0.7, 0.0, 0.3])
 
 
 def test_unrecorded_steps_fall_back_to_steady_and_are_listed():
