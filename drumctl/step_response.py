@@ -31,9 +31,10 @@ transition counts of each of the first ``J`` revolutions after the step. The sur
   ``(1 - t) Op(a -> b) + t Q`` with ``t = |w - b| / |b' - b|``, where ``b'`` is the nearest
   speed beyond ``w`` that recorded steps connect, ``Q`` the same revolution of the recorded step
   ``a -> b'``, or the steady operator at ``a`` when ``b' = a`` (a bed that comes down from
-  ``a`` only part of the way to ``b`` is partly the bed that stays at ``a``). A ring stepped
-  down from 230 to 180 rpm in the paper drum mostly stays on the wall, while the recorded
-  210 -> 150 ring collapses; the blend is half of each. Without a speed beyond ``w`` or
+  ``a`` only part of the way to ``b`` is partly the bed that stays at ``a``). In the paper drum a
+  ring stepped down from 230 to 180 rpm mostly stays on the wall; the step is read as
+  210 -> 150, whose recorded ring collapses, and the blend takes half of that collapse and half
+  of the steady ring at 210. Without a speed beyond ``w`` or
   without the recorded step ``a -> b'`` the step's own operator is used
   (:meth:`StepResponses.blend_partner`). A blend of two column-stochastic operators is one, so
   the surrogate stays linear in the distribution. ``step_blend=False`` turns this off;

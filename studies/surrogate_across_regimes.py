@@ -107,9 +107,10 @@ RUNNING_REVOLUTIONS = 3  # revolutions at the running speed before the schedule 
 MODELS = ("steady", "pooled", "neighbours", "nearest", "steps")
 
 
-def _surrogates(folder: Path) -> dict:
-    """The four surrogates, on the study's speeds only (a reused folder may hold more)."""
-    found = sweep_files(folder, SPEEDS)
+def _surrogates(folder: Path, speeds=SPEEDS) -> dict:
+    """The five surrogates, on the study's speeds only (a reused folder may hold more)."""
+    speeds = list(speeds)
+    found = sweep_files(folder, speeds)
     base = SpeedScheduledModel.from_models([markov.TransitionModel.read(p)
                                             for p in found.models])
     base = markov.with_startup_runs(base, [Trajectory.read(p) for p in found.startup])
@@ -119,7 +120,7 @@ def _surrogates(folder: Path) -> dict:
     pooled = markov.with_transients(base, extra)
     steps = markov.with_step_runs(base, runs, from_rpms=froms)
     near = [i for i, r in enumerate(runs)
-            if abs(SPEEDS.index(froms[i]) - SPEEDS.index(float(r.rpm[0]))) == 1]
+            if abs(speeds.index(froms[i]) - speeds.index(float(r.rpm[0]))) == 1]
     neighbours = markov.with_step_runs(base, [runs[i] for i in near],
                                        from_rpms=[froms[i] for i in near])
     return {"steady": base, "pooled": pooled, "neighbours": neighbours, "nearest": steps,
@@ -231,17 +232,20 @@ def main(argv=None) -> int:
     ap.add_argument("--revolutions", type=int, default=20)
     ap.add_argument("--warmup", type=int, default=2)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--speeds", type=lambda v: tuple(float(x) for x in v.split(",")),
+                    default=SPEEDS, metavar="R1,R2,...",
+                    help="identified speeds of the sweep, rpm (default: %(default)s)")
     args = ap.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     folder = args.sweep or args.out / "sweep"
     scene = Scene.paper().updated(run={"revolutions": args.revolutions,
                                        "warmup_revolutions": args.warmup})
     t0 = time.perf_counter()
-    sweep = run_sweep(scene, SPEEDS, folder, workers=args.workers, progress=False)
+    sweep = run_sweep(scene, args.speeds, folder, workers=args.workers, progress=False)
     if sweep.failed:
         raise SystemExit(sweep.table())
     print(f"sweep ready in {time.perf_counter() - t0:.0f} s")
-    models = _surrogates(folder)
+    models = _surrogates(folder, args.speeds)
     print(models["steps"])
     print(models["steps"].steps.describe())
     grid = CellGrid.paper(scene.drum.diameter)
@@ -266,7 +270,7 @@ def main(argv=None) -> int:
     summary["dem_noise"] = {"mean": float(np.mean(floor["whole_bed_tv"])),
                             "max": float(np.max(floor["whole_bed_tv"])),
                             "tagged_mean": float(np.mean(floor["tagged_tv"]))}
-    payload = {"speeds": SPEEDS, "revolutions": args.revolutions, "warmup": args.warmup,
+    payload = {"speeds": args.speeds, "revolutions": args.revolutions, "warmup": args.warmup,
                "cases": rows, "dem_noise": floor, "summary": summary,
                "python_control": control_rows,
                "wall_seconds": time.perf_counter() - t0}

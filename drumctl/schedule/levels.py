@@ -10,12 +10,15 @@ import time
 from dataclasses import replace
 
 import numpy as np
+from scipy.spatial.distance import cdist
 
 from drumctl.errors import ScheduleInfeasibleError, ValidationError, check_finite
 from drumctl.schedule.problem import ScheduleProblem, ScheduleResult, check_problem, evaluate
 
 MIQP_SOLVERS = ("SCIP", "GUROBI", "MOSEK", "CPLEX", "XPRESS", "COPT")
 """cvxpy solvers of mixed-integer QPs (``norm="sq"`` with ``engine="cvxpy"``)."""
+
+_DOMINANCE_BLOCK = 256  # candidates tested at once against every cheaper node of their group
 
 # HiGHS's tolerances: data below this are zeroed or rounded (see _solve_milp_cvxpy).
 _MILP_GRID = 1e-6
@@ -250,6 +253,11 @@ def _level_bnb(p: ScheduleProblem, lv: np.ndarray, time_limit: float):
     band_ok = np.ones(L, bool)
     if p.final_band is not None and p.end_in_band:
         band_ok = (lv >= p.final_band[0] - 1e-9) & (lv <= p.final_band[1] + 1e-9)
+        reach = first_ok.copy()  # levels some path of ramps can be at (dwell only removes)
+        for _ in range(K - 1):
+            reach |= allowed[reach].any(axis=0)
+        if not (reach & band_ok).any():
+            return _level_bnb(replace(p, end_in_band=False), lv, time_limit)
     # layer 0: the children of the root
     best_cost, best_path = math.inf, None
     lev = np.flatnonzero(first_ok)
@@ -327,7 +335,13 @@ def _level_bnb(p: ScheduleProblem, lv: np.ndarray, time_limit: float):
 
 
 def _undominated(Y, cost, lev, run, Ck, mask) -> np.ndarray:
-    """Nodes not dominated by a cheaper node of the same level and dwell count."""
+    """Nodes not dominated by a cheaper node of the same level and dwell count.
+
+    Within a group (in order of cost, ties in index order) node b is dominated when an earlier
+    node a has ``cost_a + Ck ||y_a - y_b||_1 <= cost_b``. Dominance is transitive (the
+    triangle inequality), so testing b against every earlier node, dropped or not, drops the
+    same nodes as testing it against the kept ones one by one, and the test runs on blocks.
+    """
     out = mask.copy()
     keys = lev * 100003 + run
     for key in np.unique(keys[mask]):
@@ -335,14 +349,13 @@ def _undominated(Y, cost, lev, run, Ck, mask) -> np.ndarray:
         if idx.size < 2:
             continue
         idx = idx[np.argsort(cost[idx], kind="stable")]
-        kept = [idx[0]]
-        for b in idx[1:]:
-            KY = Y[kept]
-            dist = np.abs(KY - Y[b]).sum(axis=1)
-            if np.any(cost[kept] + Ck * dist <= cost[b]):
-                out[b] = False
-            else:
-                kept.append(b)
+        Yg, cg = Y[idx], cost[idx]
+        for start in range(1, idx.size, _DOMINANCE_BLOCK):
+            stop = min(start + _DOMINANCE_BLOCK, idx.size)
+            bound = cg[:stop, None] + Ck * cdist(Yg[:stop], Yg[start:stop], "cityblock")
+            earlier = np.arange(stop)[:, None] < np.arange(start, stop)[None, :]
+            dominated = (earlier & (bound <= cg[None, start:stop])).any(axis=0)
+            out[idx[start:stop][dominated]] = False
     return out
 
 

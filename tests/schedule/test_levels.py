@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -180,3 +181,54 @@ def test_cvxpy_milp_refuses_a_first_level_out_of_ramp(small_model):
                          norm="l1", bounds=(40.0, 200.0))
     with pytest.raises(ScheduleInfeasibleError, match="within max_ramp = 30"):
         sch.solve_milp(p, engine="cvxpy", levels=[40.0, 200.0])
+
+
+def test_a_band_reached_only_after_several_ramps_is_kept(small_model):
+    # 40 -> 120 -> 200 rpm: the cataracting band (200) is two ramps of 80 away, so the search
+    # must keep it (the shortcut for an unreachable band must not fire) and end in it, although
+    # the speed-change penalty alone would keep the drum at 40 rpm
+    tgt = sch.regime_target(small_model, "cataracting")
+    p = sch.make_problem(small_model, tgt, from_rpm=40.0, horizon=4, max_ramp=80.0, norm="l1",
+                         lam=1.0)
+    free = sch.solve_milp(replace(p, end_in_band=False))
+    assert free.rpm[-1] < 200.0
+    r = sch.solve_milp(p)
+    assert r.rpm[0] <= 120.0 and r.rpm[-1] == 200.0
+    cost, _ = brute_force(p, p.model.rpms)
+    assert r.cost == pytest.approx(cost, rel=1e-12)
+
+
+def _undominated_one_by_one(Y, cost, lev, run, Ck, mask):
+    """The dominance rule as stated: in order of cost, a node is dropped when a node kept
+    before it, of the same level and dwell count, bounds its cost."""
+    out = mask.copy()
+    for key in {(a, b) for a, b, m in zip(lev, run, mask) if m}:
+        idx = [i for i in np.argsort(cost, kind="stable")
+               if mask[i] and (lev[i], run[i]) == key]
+        kept = []
+        for b in idx:
+            if any(cost[a] + Ck * np.abs(Y[a] - Y[b]).sum() <= cost[b] for a in kept):
+                out[b] = False
+            else:
+                kept.append(b)
+    return out
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_block_dominance_drops_what_the_one_by_one_rule_drops(seed):
+    from drumctl.schedule.levels import _undominated
+
+    rng = np.random.default_rng(seed)
+    N, n = 700, 5  # groups larger than one block of candidates
+    Y = rng.dirichlet(np.ones(n), size=60)[rng.integers(0, 60, N)]  # repeated states too
+    cost = rng.random(N)
+    lev, run = rng.integers(0, 2, N), rng.integers(1, 3, N)
+    mask = rng.random(N) < 0.9
+    # the two cheapest nodes of a group in one state: the second is dominated by the first
+    cost = 0.01 + cost
+    cost[:2], Y[1], lev[1], run[1], mask[:2] = (0.0, 0.001), Y[0], lev[0], run[0], True
+    Ck = [0.05, 0.3, 1.0, 3.0, 0.5, 0.1][seed]
+    got = _undominated(Y, cost, lev, run, Ck, mask)
+    want = _undominated_one_by_one(Y, cost, lev, run, Ck, mask)
+    assert 0 < got.sum() < mask.sum()  # some nodes dropped, some kept
+    np.testing.assert_array_equal(got, want)
