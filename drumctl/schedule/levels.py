@@ -12,7 +12,8 @@ from dataclasses import replace
 import numpy as np
 from scipy.spatial.distance import cdist
 
-from drumctl.errors import ScheduleInfeasibleError, ValidationError, check_finite
+from drumctl.errors import (ScheduleInfeasibleError, ValidationError, check_finite,
+                            check_integer)
 from drumctl.schedule.problem import ScheduleProblem, ScheduleResult, check_problem, evaluate
 
 MIQP_SOLVERS = ("SCIP", "GUROBI", "MOSEK", "CPLEX", "XPRESS", "COPT")
@@ -25,7 +26,8 @@ _MILP_GRID = 1e-6
 
 
 def solve_milp(problem: ScheduleProblem, *, levels=None, engine: str = "bnb",
-               solver: str | None = None, time_limit: float = 120.0) -> ScheduleResult:
+               solver: str | None = None, time_limit: float = 120.0,
+               node_limit: int | None = None) -> ScheduleResult:
     """Globally optimal piecewise-constant schedule over identified speed levels.
 
     Parameters
@@ -48,6 +50,10 @@ def solve_milp(problem: ScheduleProblem, *, levels=None, engine: str = "bnb",
     time_limit : float
         Seconds the search may take; past it the best schedule found is returned with
         ``converged=False`` and a lower bound (``bound``).
+    node_limit : int, optional
+        Nodes the tree search (``engine="bnb"``) may create before it stops the same way. A
+        node budget, unlike a time limit, returns the same schedule on a busy machine as on a
+        quiet one.
 
     Returns
     -------
@@ -68,11 +74,13 @@ def solve_milp(problem: ScheduleProblem, *, levels=None, engine: str = "bnb",
     tl = check_finite("time_limit", time_limit)
     if not tl > 0:
         raise ValidationError(f"time_limit = {time_limit!r} is not allowed: seconds > 0")
+    if node_limit is not None:
+        node_limit = check_integer("node_limit", node_limit, 1, what="a number of nodes")
     if engine == "bnb":
         p = check_problem(problem)
         lv = _levels(p, levels)
         t0 = time.perf_counter()
-        rpm, bound, done, nodes = _level_bnb(p, lv, tl)
+        rpm, bound, done, nodes = _level_bnb(p, lv, tl, node_limit)
         return evaluate(p, rpm, method="milp", iterations=nodes,
                         seconds=time.perf_counter() - t0, converged=done, bound=bound)
     return _solve_milp_cvxpy(problem, levels, solver, tl)
@@ -196,7 +204,8 @@ def _solve_milp_cvxpy(problem, levels, solver, time_limit):
                     seconds=time.perf_counter() - t0, converged=converged, bound=bound)
 
 
-def _level_bnb(p: ScheduleProblem, lv: np.ndarray, time_limit: float):
+def _level_bnb(p: ScheduleProblem, lv: np.ndarray, time_limit: float,
+               node_limit: int | None = None):
     """Exact branch and bound over level schedules; returns (rpm, lower bound, proved, nodes).
 
     The tree is searched breadth-first, one revolution per layer, with every open node's
@@ -213,8 +222,8 @@ def _level_bnb(p: ScheduleProblem, lv: np.ndarray, time_limit: float):
       ``||e||_2 <= sqrt(2)`` for a difference of two distributions). Node b is dropped when
       ``cost_a + C_k ||y_a - y_b||_1 <= cost_b``.
 
-    Past ``time_limit`` the incumbent is returned, with the smallest cost of an open node as
-    the lower bound.
+    Past ``time_limit`` or ``node_limit`` nodes the incumbent is returned, with the smallest
+    cost of an open node as the lower bound.
     """
     t0 = time.perf_counter()
     K, L = p.horizon, lv.size
@@ -257,7 +266,7 @@ def _level_bnb(p: ScheduleProblem, lv: np.ndarray, time_limit: float):
         for _ in range(K - 1):
             reach |= allowed[reach].any(axis=0)
         if not (reach & band_ok).any():
-            return _level_bnb(replace(p, end_in_band=False), lv, time_limit)
+            return _level_bnb(replace(p, end_in_band=False), lv, time_limit, node_limit)
     # layer 0: the children of the root
     best_cost, best_path = math.inf, None
     lev = np.flatnonzero(first_ok)
@@ -287,7 +296,8 @@ def _level_bnb(p: ScheduleProblem, lv: np.ndarray, time_limit: float):
         idx = np.flatnonzero(keep)
         if k == K or idx.size == 0:
             break
-        if time.perf_counter() - t0 > time_limit:
+        if time.perf_counter() - t0 > time_limit or (node_limit is not None
+                                                     and nodes >= node_limit):
             lower = float(cost[idx].min()) if idx.size else best_cost
             proved = False
             break
@@ -319,7 +329,7 @@ def _level_bnb(p: ScheduleProblem, lv: np.ndarray, time_limit: float):
         if p.final_band is None or not p.end_in_band:  # pragma: no cover - never empty
             raise ScheduleInfeasibleError("no level schedule found", binding="ramp")
         # No schedule ends in the regime's band: search without it, report unreached.
-        return _level_bnb(replace(p, end_in_band=False), lv, time_limit)
+        return _level_bnb(replace(p, end_in_band=False), lv, time_limit, node_limit)
     # rebuild: path to the incumbent's node, then hold its level
     layer, i = best_path
     seq = []

@@ -19,6 +19,12 @@ from drumctl.schedule.levels import solve_milp
 from drumctl.schedule.problem import ScheduleProblem, ScheduleResult, check_problem, evaluate
 from drumctl.stochastic import tv_distance
 
+# The exact level search that seeds the SCP stops after a node budget, so that a design does not
+# depend on how busy the machine is; the time limit only guards against a search whose layers
+# grow far faster than the budget foresees.
+_SEED_NODES = 5000
+_SEED_SECONDS = 5.0
+
 
 def _blocks(K: int, dwell: int) -> np.ndarray:
     """(K, nb) 0/1 matrix mapping block speeds to revolutions (blocks of ``dwell``)."""
@@ -248,7 +254,8 @@ def solve_scp(problem: ScheduleProblem, *, start=None, solver: str | None = None
             inside = [r for r in p.model.rpms if lo - 1e-9 <= r <= hi + 1e-9]
             if inside:
                 try:
-                    cands.append(solve_milp(p, time_limit=0.5).rpm)
+                    cands.append(solve_milp(p, time_limit=_SEED_SECONDS,
+                                            node_limit=_SEED_NODES).rpm)
                 except ScheduleInfeasibleError:
                     if mode == "levels":
                         raise

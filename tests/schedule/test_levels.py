@@ -232,3 +232,18 @@ def test_block_dominance_drops_what_the_one_by_one_rule_drops(seed):
     want = _undominated_one_by_one(Y, cost, lev, run, Ck, mask)
     assert 0 < got.sum() < mask.sum()  # some nodes dropped, some kept
     np.testing.assert_array_equal(got, want)
+
+
+def test_a_node_budget_stops_the_search_where_it_says(small_model):
+    tgt = sch.regime_target(small_model, "cataracting")
+    p = sch.make_problem(small_model, tgt, from_rpm=40.0, horizon=8, norm="l1")
+    full = sch.solve_milp(p)
+    assert full.converged and full.iterations > 10
+    limit = full.iterations // 2
+    cut = sch.solve_milp(p, node_limit=limit)
+    assert not cut.converged and limit <= cut.iterations < full.iterations
+    assert cut.cost >= full.cost - 1e-12 and cut.bound <= full.cost + 1e-12
+    again = sch.solve_milp(p, node_limit=limit)
+    np.testing.assert_array_equal(again.rpm, cut.rpm)
+    with pytest.raises(ValidationError, match="node_limit = 0"):
+        sch.solve_milp(p, node_limit=0)
