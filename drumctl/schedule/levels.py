@@ -12,8 +12,7 @@ from dataclasses import replace
 import numpy as np
 from scipy.spatial.distance import cdist
 
-from drumctl.errors import (ScheduleInfeasibleError, ValidationError, check_finite,
-                            check_integer)
+from drumctl.errors import ScheduleInfeasibleError, ValidationError, check_finite, check_integer
 from drumctl.schedule.problem import ScheduleProblem, ScheduleResult, check_problem, evaluate
 
 MIQP_SOLVERS = ("SCIP", "GUROBI", "MOSEK", "CPLEX", "XPRESS", "COPT")
