@@ -34,10 +34,10 @@ transition counts of each of the first ``J`` revolutions after the step. The sur
   ``a`` only part of the way to ``b`` is partly the bed that stays at ``a``). In the paper drum a
   ring stepped down from 230 to 180 rpm mostly stays on the wall; the step is read as
   210 -> 150, whose recorded ring collapses, and the blend takes half of that collapse and half
-  of the steady ring at 210. Without a speed beyond ``w`` or
-  without the recorded step ``a -> b'`` the step's own operator is used
-  (:meth:`StepResponses.blend_partner`). A blend of two column-stochastic operators is one, so
-  the surrogate stays linear in the distribution. ``step_blend=False`` turns this off;
+  of the steady ring at 210. Without a speed beyond ``w``, or without the recorded step
+  ``a -> b'``, the step's own operator is used (:meth:`StepResponses.blend_partner`). A blend
+  of two column-stochastic operators is one, so the surrogate stays linear in the
+  distribution. ``step_blend=False`` turns this off;
 * a step that was not recorded takes a stand-in: the recorded step *into the same speed from
   the same side* (up or down) whose start speed is nearest (:meth:`StepResponses.stand_in`).
   What a bed does in its first revolutions at ``b`` depends mostly on ``b`` and on whether it
