@@ -185,7 +185,7 @@ class StepResponses:
         if beyond.size == 0:
             return None
         other = float(beyond.min() if w > b else beyond.max())
-        t = min(abs(w - b) / abs(other - b), 1.0)
+        t = abs(w - b) / abs(other - b)  # <= 1: b' lies beyond w, and w is nearest b
         if other == a:
             return t, None
         row = self.index(a, other)

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from drumctl import markov
 from drumctl.errors import StoreError, ValidationError
@@ -335,3 +337,22 @@ def test_a_dem_run_records_the_speed_its_bed_was_turning_at(tiny, tiny_bed):
     second = dem.run(tiny, bed=bed, rpm=120.0, revolutions=1, warmup_revolutions=0,
                      samples_per_revolution=2, progress=False)
     assert second.meta["start_rpm"] == 90.0
+
+
+@settings(max_examples=60, deadline=None, derandomize=True)
+@given(seed=st.integers(0, 2**32 - 1), n_steps=st.integers(1, 6),
+       speeds=st.lists(st.floats(30.0, 330.0), min_size=1, max_size=12))
+def test_every_operator_of_a_schedule_is_column_stochastic(seed, n_steps, speeds):
+    # recorded steps between a subset of the identified speeds, with columns never seen, and
+    # schedules anywhere in (and beyond, clamped) the range: blends, stand-ins and fallbacks
+    rng = np.random.default_rng(seed)
+    n, rpms = 4, np.array([50.0, 100.0, 150.0, 200.0, 300.0])
+    Ps = rng.random((rpms.size, n, n))
+    model = SpeedScheduledModel.from_matrices(rpms, Ps / Ps.sum(axis=1, keepdims=True))
+    pairs = [(a, b) for a in rpms[[0, 1, 3, 4]] for b in rpms[[0, 1, 3, 4]] if a != b]
+    pick = rng.choice(len(pairs), size=min(n_steps, len(pairs)), replace=False)
+    C = rng.integers(0, 3, size=(pick.size, 2, n, n)).astype(float)
+    model = model.with_steps([pairs[i] for i in pick], C)
+    mats, index = model.schedule_matrices(speeds, clamp=True)
+    assert mats.min() >= 0.0
+    np.testing.assert_allclose(mats[index].sum(axis=1), 1.0, atol=1e-12)
