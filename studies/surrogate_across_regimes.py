@@ -149,7 +149,7 @@ def _case(cache, scene, grid, models, name, schedule, seed, ramp, running) -> di
         t = time.perf_counter()
         X = model.simulate(np.stack([S_dem[0], T_dem[0]], axis=1), sched,
                            from_rest=running is None, previous_rpm=running,
-                           steps=key != "steady" and key != "pooled",
+                           steps=key not in ("steady", "pooled"),
                            step_memory=key in ("nearest", "steps"), step_blend=key == "steps")
         row["surrogate_seconds"][key] = time.perf_counter() - t
         row["whole_bed_tv"][key] = tv_distance(X[1:, :, 0], S_dem[1:], axis=1).tolist()
