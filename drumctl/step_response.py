@@ -54,6 +54,7 @@ the distribution.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -180,7 +181,7 @@ class StepResponses:
         w = float(rpm)
         if w == b:
             return None
-        speeds = np.unique(self.pairs)
+        speeds = self._step_speeds
         beyond = speeds[speeds > b] if w > b else speeds[speeds < b]
         if beyond.size == 0:
             return None
@@ -190,6 +191,11 @@ class StepResponses:
             return t, None
         row = self.index(a, other)
         return None if row is None else (t, row)
+
+    @cached_property
+    def _step_speeds(self) -> np.ndarray:
+        # every speed a recorded step starts or ends at, sorted
+        return np.unique(self.pairs)
 
     def settled_after(self, m: int, steady_bed, tol: float = SETTLED_TV) -> int:
         """Revolutions after step ``m`` until its recorded bed has settled at the new speed.
