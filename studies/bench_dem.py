@@ -17,8 +17,9 @@ times ``--steps`` steps ``--repeat`` times and reports the best and the median. 
 * ``periodic`` / ``walls``: the scene with a periodic axis and with end walls (``walls`` is the
   set-up LIGGGHTS needs a mesh for);
 * with ``--scaling``: 10x the particles (a 10x longer periodic slice), with ``--big`` also 100x;
-* with ``--threads T`` (default 2): the largest size again, on one thread and with the
-  numba-parallel kernels on T threads, their repeats interleaved; the speed-up is their ratio.
+* with ``--threads T`` (default 2): the paper drum with its end walls (unless ``--no-walls``)
+  and the largest periodic size again, each on one thread and with the numba-parallel kernels
+  on T threads, their repeats interleaved; the speed-up is their ratio.
 
 It also reports a floor: what the square roots and divisions of the contact law cost at the
 least on this CPU (their throughput in vectorised loops, times the 5 roots and 4 divisions of a
@@ -230,10 +231,12 @@ def main(argv=None) -> int:
     print(f"settled {periodic.particles.count} particles and turned the drum "
           f"{args.flow_revolutions} revolutions in {time.perf_counter() - t:.1f} s")
     rows.append(measure("periodic", periodic, bed, args.steps, args.repeat))
+    pairs = []  # (scene, bed, name, steps) timed again on one and on --threads threads
     if not args.no_walls:
         walls = base.updated(drum={"axial": "walls"})
-        rows.append(measure("walls", walls, flowing_bed(walls, args.flow_revolutions), args.steps,
-                            args.repeat))
+        walls_bed = flowing_bed(walls, args.flow_revolutions)
+        rows.append(measure("walls", walls, walls_bed, args.steps, args.repeat))
+        pairs.append((walls, walls_bed, "walls", args.steps))
     def steps_for(k):
         # at least 200 steps, so that the timed run of a big bed includes list rebuilds (one
         # every ~100 steps): a 20-step run of 200 000 particles times no rebuild at all
@@ -250,9 +253,9 @@ def main(argv=None) -> int:
         steps = steps_for(k)
         rows.append(measure(f"periodic x{k}", sc, big_bed, steps, args.repeat))
         largest = (sc, big_bed, f"periodic x{k}")
-    if args.threads > 1:
-        sc, b, name = largest
-        steps = steps_for(sc.particles.count // periodic.particles.count)
+    sc, b, name = largest
+    pairs.append((sc, b, name, steps_for(sc.particles.count // periodic.particles.count)))
+    for sc, b, name, steps in pairs if args.threads > 1 else []:
         # serial and parallel timed again, interleaved: the speed-up is their ratio
         serial, par = measure_interleaved(
             [(f"{name} (paired)", sc, b, 1), (f"{name} {args.threads} threads", sc, b,

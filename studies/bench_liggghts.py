@@ -41,10 +41,11 @@ def _scene(rpm: float, args, seed: int | None = None):
     from drumctl.scene import Scene
 
     scene = Scene.paper()
-    return scene.updated(particles={"count": args.particles},
-                         run={"rpm": rpm, "revolutions": args.revolutions,
-                              "warmup_revolutions": args.warmup,
-                              "seed": scene.run.seed if seed is None else seed})
+    run = {"rpm": rpm, "revolutions": args.revolutions, "warmup_revolutions": args.warmup,
+           "seed": scene.run.seed if seed is None else seed}
+    if args.time_step:
+        run.update(time_step=args.time_step, time_step_fraction=None)
+    return scene.updated(particles={"count": args.particles}, run=run)
 
 
 def _run_liggghts(task):
@@ -178,6 +179,9 @@ def main(argv=None) -> int:
                          "cylinder; at 96 facets the few particles that still slip in a "
                          "centrifuging bed slip differently)")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--time-step", type=float, default=None,
+                    help="time step of both codes, s (default: the scene's, 0.4 of the "
+                         "Rayleigh step; the paper's 2e-5 s is 0.154 of it)")
     ap.add_argument("--json", type=Path)
     ap.add_argument("--keep", type=Path, help="keep the LIGGGHTS cases in this folder")
     args = ap.parse_args(argv)

@@ -472,53 +472,65 @@ def make_force_kernels(rolling: bool, periodic: bool):
                           trq, prm, dt)
         return worst * prm[P_INV_RMIN]
 
+    @kernel()
+    def _pair_share(c, T, pos, vel, omg, radius, mass, start, nbr, hist, buf_k, buf_i, blk, f,
+                    tq, prm, dt):
+        # thread c of T: set f/tq to the pair forces of its rows, the c-th of T ranges holding
+        # equal shares of the list; returns the largest overlap over the smallest radius
+        n = pos.shape[1]
+        total = start[n]
+        i0 = np.searchsorted(start[:n + 1], (c * total) // T)
+        i1 = n if c == T - 1 else np.searchsorted(start[:n + 1], ((c + 1) * total) // T)
+        i0 = min(i0, n)
+        i1 = min(max(i1, i0), n)
+        for i in range(n):
+            f[0, i] = 0.0
+            f[1, i] = 0.0
+            f[2, i] = 0.0
+            tq[0, i] = 0.0
+            tq[1, i] = 0.0
+            tq[2, i] = 0.0
+        base = start[i0]
+        nc = _collect(i0, i1, base, pos, radius, start, nbr, hist, buf_k, buf_i, prm)
+        return _contacts(base, nc, pos, vel, omg, radius, mass, nbr, hist, buf_k, buf_i, blk,
+                         f, tq, prm, dt) * prm[P_INV_RMIN]
+
+    @kernel()
+    def add_thread_forces(i0, i1, frc, trq, frc_t, trq_t):
+        """Add the other threads' buffers ``frc_t``/``trq_t`` to ``frc``/``trq`` for particles
+        i0..i1, in a fixed order (so a run is reproducible for a given thread count)."""
+        for i in range(i0, i1):
+            for t in range(frc_t.shape[0]):
+                frc[0, i] += frc_t[t, 0, i]
+                frc[1, i] += frc_t[t, 1, i]
+                frc[2, i] += frc_t[t, 2, i]
+                trq[0, i] += trq_t[t, 0, i]
+                trq[1, i] += trq_t[t, 1, i]
+                trq[2, i] += trq_t[t, 2, i]
+
     @kernel(parallel=True)
     def pair_forces_parallel(pos, vel, omg, radius, mass, start, nbr, hist, buf_k, buf_i,
                              blk_t, frc_t, trq_t, red, frc, trq, prm, dt):
-        """:func:`pair_forces` on ``T = red.shape[0]`` threads.
+        """:func:`pair_forces` on ``T = red.shape[0]`` threads; sets ``frc``/``trq``.
 
-        The particles are cut into T ranges holding equal shares of the list. Thread 0 adds
-        its forces to ``frc``/``trq`` (zero on entry), thread ``c > 0`` to its own buffers
-        ``frc_t[c - 1]``/``trq_t[c - 1]``, which are then added in a fixed order (so a run is
-        reproducible for a given T).
+        The particles are cut into T ranges holding equal shares of the list. Thread 0 puts
+        its forces in ``frc``/``trq``, thread ``c > 0`` in its own buffers
+        ``frc_t[c - 1]``/``trq_t[c - 1]``, which are then added by :func:`add_thread_forces`.
         """
         n = pos.shape[1]
         T = red.shape[0]
-        total = start[n]
         for c in prange(T):
-            # rows [i0, i1) start at the first row whose list offset reaches c/T of the total
-            i0 = np.searchsorted(start[:n + 1], (c * total) // T)
-            i1 = n if c == T - 1 else np.searchsorted(start[:n + 1], ((c + 1) * total) // T)
-            i0 = min(i0, n)
-            i1 = min(max(i1, i0), n)
-            base = start[i0]
             f = frc if c == 0 else frc_t[c - 1]
             tq = trq if c == 0 else trq_t[c - 1]
-            if c > 0:
-                for i in range(n):
-                    f[0, i] = 0.0
-                    f[1, i] = 0.0
-                    f[2, i] = 0.0
-                    tq[0, i] = 0.0
-                    tq[1, i] = 0.0
-                    tq[2, i] = 0.0
-            nc = _collect(i0, i1, base, pos, radius, start, nbr, hist, buf_k, buf_i, prm)
-            red[c] = _contacts(base, nc, pos, vel, omg, radius, mass, nbr, hist, buf_k, buf_i,
-                               blk_t[c], f, tq, prm, dt)
+            red[c] = _pair_share(c, T, pos, vel, omg, radius, mass, start, nbr, hist, buf_k,
+                                 buf_i, blk_t[c], f, tq, prm, dt)
         chunk = (n + T - 1) // T
         for c in prange(T):
-            for i in range(c * chunk, min(n, (c + 1) * chunk)):
-                for t in range(T - 1):
-                    frc[0, i] += frc_t[t, 0, i]
-                    frc[1, i] += frc_t[t, 1, i]
-                    frc[2, i] += frc_t[t, 2, i]
-                    trq[0, i] += trq_t[t, 0, i]
-                    trq[1, i] += trq_t[t, 1, i]
-                    trq[2, i] += trq_t[t, 2, i]
+            add_thread_forces(c * chunk, min(n, (c + 1) * chunk), frc, trq, frc_t, trq_t)
         worst = 0.0
         for c in range(T):
             worst = max(worst, red[c])
-        return worst * prm[P_INV_RMIN]
+        return worst
 
     @kernel(inline="always")
     def _wall_contact(i, nx, ny, nz, delta, wvx, wvy, wvz, wall_w, pos, vel, omg, radius, mass,
@@ -645,6 +657,33 @@ def make_force_kernels(rolling: bool, periodic: bool):
             worst = max(worst, red[c])
         return worst
 
+    @kernel(parallel=True)
+    def forces_parallel(pos, vel, omg, radius, mass, start, nbr, hist, buf_k, buf_i, hist_c,
+                        hist_lo, hist_hi, blk_t, frc_t, trq_t, red, frc, trq, prm, wall_w, dt):
+        """Pair and wall forces on ``T = red.shape[0]`` threads in one parallel region.
+
+        Thread ``c`` takes the pairs of its share of the list (as :func:`pair_forces_parallel`)
+        and the walls of the c-th of T equal particle ranges, all into its own buffer (thread
+        0: ``frc``/``trq``). The buffers are left for the caller to add with
+        :func:`add_thread_forces`, in the region that uses the forces next: each parallel
+        region costs a thread wake-up, a large share of a step on a small bed. Returns the
+        largest overlap over the radius.
+        """
+        n = pos.shape[1]
+        T = red.shape[0]
+        chunk = (n + T - 1) // T
+        for c in prange(T):
+            f = frc if c == 0 else frc_t[c - 1]
+            tq = trq if c == 0 else trq_t[c - 1]
+            w = _pair_share(c, T, pos, vel, omg, radius, mass, start, nbr, hist, buf_k, buf_i,
+                            blk_t[c], f, tq, prm, dt)
+            red[c] = max(w, _walls(c * chunk, min(n, (c + 1) * chunk), pos, vel, omg, radius,
+                                   mass, hist_c, hist_lo, hist_hi, f, tq, prm, wall_w, dt))
+        worst = 0.0
+        for c in range(T):
+            worst = max(worst, red[c])
+        return worst
+
     class Kernels:
         pass
 
@@ -653,6 +692,8 @@ def make_force_kernels(rolling: bool, periodic: bool):
     ns.pair_forces = pair_forces
     ns.wall_forces = wall_forces
     ns.pair_forces_parallel = pair_forces_parallel
+    ns.forces_parallel = forces_parallel
+    ns.add_thread_forces = add_thread_forces
     ns.wall_forces_parallel = wall_forces_parallel
     ns.plane_forces = plane_forces
     ns.collect = _collect  # the stages of pair_forces, for studies/bench_stages.py

@@ -46,30 +46,25 @@ def make_stepper(rolling: bool, periodic: bool, parallel: bool = False):
     kernel = partial(factory_njit, f"r{int(rolling)}p{int(periodic)}t{int(parallel)}")
     pair_forces = k.pair_forces
     wall_forces = k.wall_forces
-    pair_forces_parallel = k.pair_forces_parallel
-    wall_forces_parallel = k.wall_forces_parallel
+    forces_parallel = k.forces_parallel
+    add_thread_forces = k.add_thread_forces
 
-    @kernel(error_model="numpy", parallel=parallel)
+    @kernel(error_model="numpy")
     def compute_forces(pos, vel, omg, radius, mass, start, nbr, hist, buf_k, buf_i, blk, hist_c,
-                       hist_lo, hist_hi, frc, trq, prm, wall_w, dt, blk_t, frc_t, trq_t, red):
+                       hist_lo, hist_hi, frc, trq, prm, wall_w, dt):
+        # the serial forces; returns the largest overlap over the radius
         n = pos.shape[1]
-        for i in prange(n):
+        for i in range(n):
             frc[0, i] = 0.0
             frc[1, i] = 0.0
             frc[2, i] = 0.0
             trq[0, i] = 0.0
             trq[1, i] = 0.0
             trq[2, i] = 0.0
-        if parallel:
-            w1 = pair_forces_parallel(pos, vel, omg, radius, mass, start, nbr, hist, buf_k,
-                                      buf_i, blk_t, frc_t, trq_t, red, frc, trq, prm, dt)
-            w2 = wall_forces_parallel(pos, vel, omg, radius, mass, hist_c, hist_lo, hist_hi,
-                                      frc, trq, prm, wall_w, dt, red)
-        else:
-            w1 = pair_forces(pos, vel, omg, radius, mass, start, nbr, hist, buf_k, buf_i, blk,
-                             frc, trq, prm, dt)
-            w2 = wall_forces(pos, vel, omg, radius, mass, hist_c, hist_lo, hist_hi, frc, trq,
-                             prm, wall_w, dt)
+        w1 = pair_forces(pos, vel, omg, radius, mass, start, nbr, hist, buf_k, buf_i, blk, frc,
+                         trq, prm, dt)
+        w2 = wall_forces(pos, vel, omg, radius, mass, hist_c, hist_lo, hist_hi, frc, trq, prm,
+                         wall_w, dt)
         return max(w1, w2)
 
     @kernel(error_model="numpy")
@@ -200,16 +195,23 @@ def make_stepper(rolling: bool, periodic: bool, parallel: bool = False):
             w_old = omega0 + alpha * t
             t += h
             w_new = omega0 + alpha * t
-            worst = compute_forces(pos, vel, omg, radius, mass, start, nbr, hist, buf_k, buf_i,
-                                   blk, hist_c, hist_lo, hist_hi, frc, trq, prm, w_new, h,
-                                   blk_t, frc_t, trq_t, red)
+            if parallel:
+                worst = forces_parallel(pos, vel, omg, radius, mass, start, nbr, hist, buf_k,
+                                        buf_i, hist_c, hist_lo, hist_hi, blk_t, frc_t, trq_t,
+                                        red, frc, trq, prm, w_new, h)
+            else:
+                worst = compute_forces(pos, vel, omg, radius, mass, start, nbr, hist, buf_k,
+                                       buf_i, blk, hist_c, hist_lo, hist_hi, frc, trq, prm,
+                                       w_new, h)
             if worst > stats[S_WORST]:
                 stats[S_WORST] = worst
             stats[S_ANGLE] += 0.5 * h * (w_old + w_new)
             if parallel:
-                for c in prange(T):
-                    _kick(c * chunk, min(n, (c + 1) * chunk), vel, omg, frc, trq, inv_mass,
-                          inv_inertia, g, h)
+                for c in prange(T):  # the threads' forces are added where they are used
+                    i0 = c * chunk
+                    i1 = min(n, (c + 1) * chunk)
+                    add_thread_forces(i0, i1, frc, trq, frc_t, trq_t)
+                    _kick(i0, i1, vel, omg, frc, trq, inv_mass, inv_inertia, g, h)
             else:
                 _kick(0, n, vel, omg, frc, trq, inv_mass, inv_inertia, g, h)
             done += 1

@@ -16,14 +16,28 @@ def advanced(scene, bed, threads, steps):
     return state
 
 
-def test_two_threads_match_the_serial_kernels(tiny, tiny_bed):
+@pytest.fixture(scope="module")
+def tiny_walls(make_tiny):
+    """The tiny drum with its end walls, and its settled bed."""
+    from drumctl.dem import settle
+
+    scene = make_tiny().updated(drum={"axial": "walls"})
+    return scene, settle(scene, progress=False)
+
+
+@pytest.mark.parametrize("axial, threads", [("periodic", 2), ("walls", 2), ("walls", 3)])
+def test_threads_match_the_serial_kernels(tiny, tiny_bed, tiny_walls, axial, threads):
     # 400 steps include list rebuilds, wall contacts and the rotating wall; rounding differences
     # between the two summation orders grow slowly over so few steps (measured: 6e-14 of a
     # diameter in position, 2e-11 of the largest force)
-    serial = advanced(tiny, tiny_bed, 1, 400)
-    parallel = advanced(tiny, tiny_bed, 2, 400)
+    scene, bed = (tiny, tiny_bed) if axial == "periodic" else tiny_walls
+    serial = advanced(scene, bed, 1, 400)
+    parallel = advanced(scene, bed, threads, 400)
     assert serial.rebuilds > 0 and parallel.rebuilds == serial.rebuilds
-    scale = tiny.particles.diameter
+    if axial == "walls":  # the end walls are touched, so their forces are compared too
+        assert np.any(serial.pos[2] < serial.radius) and np.any(
+            serial.pos[2] > scene.drum.length - serial.radius)
+    scale = scene.particles.diameter
     assert np.max(np.abs(parallel.pos - serial.pos)) < 1e-11 * scale
     vscale = np.max(np.abs(serial.vel))
     assert np.max(np.abs(parallel.vel - serial.vel)) < 1e-9 * vscale
