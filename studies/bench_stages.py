@@ -22,7 +22,10 @@ revolution), it times each stage of a step by calling its kernel ``--calls`` tim
   build; the second half kick;
 * **step**: a whole step (``State.advance``); *kicks + rest* is the step less the rebuild, the
   pair forces and the walls: the kicks, the parallel regions' start and end, and the force
-  buffers' zeroing.
+  buffers' zeroing. On several threads the step runs the pair forces and the walls in one
+  parallel region and adds the threads' buffers in its kick (``forces_parallel``), while the
+  stages above time their own kernels apart, so there *kicks + rest* also holds what that
+  fusion saves (it can come out smaller than on one thread).
 
 Each stage is called from Python, so a few microseconds of the call itself are in every figure.
 Figures are ns per particle-step (time over the 2000 particles) and the speed-up of the threaded
