@@ -665,9 +665,8 @@ def make_force_kernels(rolling: bool, periodic: bool):
         Thread ``c`` takes the pairs of its share of the list (as :func:`pair_forces_parallel`)
         and the walls of the c-th of T equal particle ranges, all into its own buffer (thread
         0: ``frc``/``trq``). The buffers are left for the caller to add with
-        :func:`add_thread_forces`, in the region that uses the forces next: each parallel
-        region costs a thread wake-up, a large share of a step on a small bed. Returns the
-        largest overlap over the radius.
+        :func:`add_thread_forces` in the region that uses the forces next, so that a step
+        opens as few parallel regions as it can. Returns the largest overlap over the radius.
         """
         n = pos.shape[1]
         T = red.shape[0]
