@@ -34,7 +34,11 @@
    set 3's speeds between the identified ones and tried on the *blend set* (two schedules at
    speeds no step went to); the *held out 2* set (four more seeds and schedules between
    identified speeds, through the ring threshold and from a running bed) was run after the
-   blend was fixed in the package.
+   blend was fixed in the package. The *held out 3* set (four more seeds and schedules through
+   the band of speeds where the bed locks onto the wall, 160-200 rpm) was run after three
+   variants had been tried on the earlier sets and not adopted (a state that also says which
+   particles move with the wall, a seventh identified speed at 180 rpm, two other memory
+   rules); it measures the package's rule.
 4. **python-control at and between centrifuging speeds**: the deviation model of the
    surrogate at 150-260 rpm (``drumctl.linear.statespace``), its spectral radius, and balanced
    truncation to 5, 10 and 20 states against the H-infinity bound.
@@ -101,6 +105,14 @@ CASES = (  # name, schedule, seed, ramp time (s), speed of a running bed before 
     ("held out 2: from a running bed, between identified speeds", "185x3,125x3", 35, 0.0,
      100.0),
     ("held out 2: never centrifuges, between identified speeds", "55x2,120x3,85x3", 36, 0.0,
+     None),
+    ("held out 3: rolling up through the band into the ring and back down",
+     "70x2,170x3,250x3,130x3", 41, 0.0, None),
+    ("held out 3: a ring brought down in two stages, 0.2 s ramps", "100x2,240x3,190x2,80x3",
+     42, 0.2, None),
+    ("held out 3: from a ring running at 210, down into the band and up", "165x3,225x3,50x2",
+     43, 0.0, 210.0),
+    ("held out 3: cataracting to the edge of the band and back", "110x2,165x4,95x3", 44, 0.0,
      None),
 )
 RUNNING_REVOLUTIONS = 3  # revolutions at the running speed before the schedule starts
@@ -264,7 +276,8 @@ def main(argv=None) -> int:
                 for k in MODELS}
 
     summary = _summary(rows)
-    sets = {"held_out": "held out:", "blend_set": "blend set:", "held_out_2": "held out 2:"}
+    sets = {"held_out": "held out:", "blend_set": "blend set:", "held_out_2": "held out 2:",
+            "held_out_3": "held out 3:"}
     for key, prefix in sets.items():
         summary[key] = _summary([r for r in rows if r["name"].startswith(prefix)])
     summary["dem_noise"] = {"mean": float(np.mean(floor["whole_bed_tv"])),
@@ -288,7 +301,8 @@ def main(argv=None) -> int:
                  f"{d['max']:.3f} | | | | | tagged {d['tagged_mean']:.3f} |")
     for label, part in (("every case", summary), ("the held-out cases", summary["held_out"]),
                         ("the blend set", summary["blend_set"]),
-                        ("the second held-out set", summary["held_out_2"])):
+                        ("the second held-out set", summary["held_out_2"]),
+                        ("the third held-out set", summary["held_out_3"])):
         lines.append(f"| mean / worst over {label} | "
                      + " | ".join(f"{part[k]['mean']:.3f} / {part[k]['max']:.3f}" for k in MODELS)
                      + f" | {part['steps']['tagged_mean']:.3f} |")
