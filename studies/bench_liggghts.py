@@ -43,7 +43,7 @@ def _scene(rpm: float, args, seed: int | None = None):
     scene = Scene.paper()
     run = {"rpm": rpm, "revolutions": args.revolutions, "warmup_revolutions": args.warmup,
            "seed": scene.run.seed if seed is None else seed}
-    if args.time_step:
+    if args.time_step is not None:  # the scene checks it
         run.update(time_step=args.time_step, time_step_fraction=None)
     return scene.updated(particles={"count": args.particles}, run=run)
 
