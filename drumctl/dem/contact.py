@@ -473,6 +473,17 @@ def make_force_kernels(rolling: bool, periodic: bool):
         return worst * prm[P_INV_RMIN]
 
     @kernel()
+    def zero_forces(f, tq):
+        """Set the forces ``f`` and torques ``tq`` of every particle to zero."""
+        for i in range(f.shape[1]):
+            f[0, i] = 0.0
+            f[1, i] = 0.0
+            f[2, i] = 0.0
+            tq[0, i] = 0.0
+            tq[1, i] = 0.0
+            tq[2, i] = 0.0
+
+    @kernel()
     def _pair_share(c, T, pos, vel, omg, radius, mass, start, nbr, hist, buf_k, buf_i, blk, f,
                     tq, prm, dt):
         # thread c of T: set f/tq to the pair forces of its rows, the c-th of T ranges holding
@@ -483,13 +494,7 @@ def make_force_kernels(rolling: bool, periodic: bool):
         i1 = n if c == T - 1 else np.searchsorted(start[:n + 1], ((c + 1) * total) // T)
         i0 = min(i0, n)
         i1 = min(max(i1, i0), n)
-        for i in range(n):
-            f[0, i] = 0.0
-            f[1, i] = 0.0
-            f[2, i] = 0.0
-            tq[0, i] = 0.0
-            tq[1, i] = 0.0
-            tq[2, i] = 0.0
+        zero_forces(f, tq)
         base = start[i0]
         nc = _collect(i0, i1, base, pos, radius, start, nbr, hist, buf_k, buf_i, prm)
         return _contacts(base, nc, pos, vel, omg, radius, mass, nbr, hist, buf_k, buf_i, blk,
@@ -693,6 +698,7 @@ def make_force_kernels(rolling: bool, periodic: bool):
     ns.pair_forces_parallel = pair_forces_parallel
     ns.forces_parallel = forces_parallel
     ns.add_thread_forces = add_thread_forces
+    ns.zero_forces = zero_forces
     ns.wall_forces_parallel = wall_forces_parallel
     ns.plane_forces = plane_forces
     ns.collect = _collect  # the stages of pair_forces, for studies/bench_stages.py

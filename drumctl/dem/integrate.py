@@ -48,19 +48,13 @@ def make_stepper(rolling: bool, periodic: bool, parallel: bool = False):
     wall_forces = k.wall_forces
     forces_parallel = k.forces_parallel
     add_thread_forces = k.add_thread_forces
+    zero_forces = k.zero_forces
 
     @kernel(error_model="numpy")
     def compute_forces(pos, vel, omg, radius, mass, start, nbr, hist, buf_k, buf_i, blk, hist_c,
                        hist_lo, hist_hi, frc, trq, prm, wall_w, dt):
         # the serial forces; returns the largest overlap over the radius
-        n = pos.shape[1]
-        for i in range(n):
-            frc[0, i] = 0.0
-            frc[1, i] = 0.0
-            frc[2, i] = 0.0
-            trq[0, i] = 0.0
-            trq[1, i] = 0.0
-            trq[2, i] = 0.0
+        zero_forces(frc, trq)
         w1 = pair_forces(pos, vel, omg, radius, mass, start, nbr, hist, buf_k, buf_i, blk, frc,
                          trq, prm, dt)
         w2 = wall_forces(pos, vel, omg, radius, mass, hist_c, hist_lo, hist_hi, frc, trq, prm,
