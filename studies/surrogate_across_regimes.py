@@ -44,11 +44,19 @@
    truncation to 5, 10 and 20 states against the H-infinity bound.
 5. **Per revolution**: the total-variation (TV) distance of the surrogate's whole-bed
    distribution over the 88 cells from the DEM's, and of a tagged subset's (the particles in the
-   left half of the drum at the start); the DEM floor is the TV between the two seeds of the same
-   schedule divided by sqrt(2) (the distance of one run from the mean of runs, for independent
-   noise).
+   left half of the drum at the start). **The DEM floor of every case**: each schedule is also
+   run from a bed of another seed (its *replica*, seed + 100, settled anew), and the floor of a
+   revolution is the TV between the two runs divided by sqrt(2): the distance of one run from
+   the mean of runs, for independent noise. No predictor of the mean of runs can be expected to
+   come nearer one run than that. The floor differs from case to case (a bed locking onto the
+   wall or a ring collapsing is less repeatable than a bed cascading), which is why every case
+   has its own.
 
-Every DEM run is cached by its content (``--cache``; ``drumctl.runcache``).
+Every DEM run is cached by its content (``--cache``; ``drumctl.runcache``); the DEM runs of the
+cases are spread over ``--workers`` processes. The per-revolution distributions of every DEM run
+(the case and its replica, whole bed ``S`` and tagged subset ``T``) are kept in
+``OUT/dem_distributions.npz`` (``case<i>_<run|replica>_<S|T>``, ``i`` in the order of ``CASES``),
+so that other measures against the DEM need no DEM run.
 """
 
 from __future__ import annotations
@@ -56,7 +64,9 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import multiprocessing
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -66,7 +76,7 @@ from drumctl.cells import CellGrid
 from drumctl.runcache import RunCache
 from drumctl.scene import Scene
 from drumctl.stochastic import tv_distance
-from drumctl.store import atomic_write_text
+from drumctl.store import atomic_path, atomic_write_text
 from drumctl.surrogate import SpeedScheduledModel
 from drumctl.sweep import run_sweep, sweep_files
 from drumctl.trajectory import Trajectory
@@ -116,6 +126,7 @@ CASES = (  # name, schedule, seed, ramp time (s), speed of a running bed before 
      None),
 )
 RUNNING_REVOLUTIONS = 3  # revolutions at the running speed before the schedule starts
+REPLICA_SEED = 100  # the replica of a case runs on its seed + this
 MODELS = ("steady", "pooled", "neighbours", "nearest", "steps")
 
 
@@ -139,23 +150,49 @@ def _surrogates(folder: Path, speeds=SPEEDS) -> dict:
             "steps": steps}
 
 
-def _case(cache, scene, grid, models, name, schedule, seed, ramp, running) -> dict:
+def _dem_case(cache_dir, scene, grid, schedule, seed, ramp, running):
+    """One DEM run of a case: its whole-bed and tagged distributions per revolution, and its cost.
+
+    The bed is settled anew on ``seed`` and, for a case from a running bed, run at ``running``
+    rpm first. The tagged subset is the particles in the left half of the drum at the start.
+    """
     spr = scene.run.samples_per_revolution
-    n = grid.n_cells
     sc = scene.updated(run={"seed": seed})
     bed = dem.settle(sc, progress=False)
     if running is not None:
         _, bed = dem.run(sc, bed=bed, rpm=running, revolutions=RUNNING_REVOLUTIONS,
                          warmup_revolutions=0, progress=False, return_bed=True)
-    sched = parse_schedule(schedule)
-    t0 = time.perf_counter()
-    traj, cost = cache.run(sc, bed, label=f"xreg_seed{seed}", schedule=sched, ramp_time=ramp)
+    cache = RunCache(cache_dir, warmup_revolutions=0)
+    traj, cost = cache.run(sc, bed, label=f"xreg_seed{seed}", schedule=parse_schedule(schedule),
+                           ramp_time=ramp)
     cells = grid.assign(traj.cross_section, drop_outside=True)
-    S_dem = markov.cell_distributions(cells, n, every=spr)
     tagged = np.flatnonzero(traj.cross_section[0, :, 0] < 0.0)
-    T_dem = markov.cell_distributions(cells, n, every=spr, particles=tagged)
+    return (markov.cell_distributions(cells, grid.n_cells, every=spr),
+            markov.cell_distributions(cells, grid.n_cells, every=spr, particles=tagged),
+            cost.wall_seconds)
+
+
+def _dem_runs(cache_dir, scene, grid, workers: int) -> list:
+    """The DEM runs of every case and of its replica, as ``[(run, replica), ...]``."""
+    jobs = [(schedule, seed + extra, ramp, running)
+            for _, schedule, seed, ramp, running in CASES for extra in (0, REPLICA_SEED)]
+    ctx = multiprocessing.get_context("spawn")  # no forked numba state
+    with ProcessPoolExecutor(max_workers=max(1, workers), mp_context=ctx) as pool:
+        futures = [pool.submit(_dem_case, cache_dir, scene, grid, *job) for job in jobs]
+        done = [f.result() for f in futures]
+    return list(zip(done[0::2], done[1::2]))
+
+
+def _case(models, name, schedule, seed, ramp, running, run, replica) -> dict:
+    S_dem, T_dem, dem_seconds = run
+    S_rep, T_rep, _ = replica
+    s2 = math.sqrt(2.0)
+    sched = parse_schedule(schedule)
     row = {"name": name, "schedule": schedule, "seed": seed, "ramp_time": ramp,
-           "from_rpm": running, "dem_wall_seconds": cost.wall_seconds,
+           "from_rpm": running, "dem_wall_seconds": dem_seconds,
+           "replica_seed": seed + REPLICA_SEED,
+           "floor_whole_bed_tv": (tv_distance(S_dem[1:], S_rep[1:], axis=1) / s2).tolist(),
+           "floor_tagged_tv": (tv_distance(T_dem[1:], T_rep[1:], axis=1) / s2).tolist(),
            "whole_bed_tv": {}, "tagged_tv": {}, "surrogate_seconds": {}}
     for key, model in models.items():
         t = time.perf_counter()
@@ -168,8 +205,8 @@ def _case(cache, scene, grid, models, name, schedule, seed, ramp, running) -> di
         row["tagged_tv"][key] = tv_distance(X[1:, :, 1], T_dem[1:], axis=1).tolist()
     row["unrecorded_steps"] = [list(m) for m in
                                models["steps"].unrecorded_steps(sched, previous_rpm=running)]
-    row["dem_distributions"] = (S_dem, T_dem)
-    print(f"{name}: DEM {cost.wall_seconds:.0f} s ({time.perf_counter() - t0:.0f} s here); "
+    print(f"{name}: DEM {dem_seconds:.0f} s; floor mean {np.mean(row['floor_whole_bed_tv']):.3f}"
+          f" max {np.max(row['floor_whole_bed_tv']):.3f}; "
           + ", ".join(f"{k} mean TV {np.mean(row['whole_bed_tv'][k]):.3f} max "
                       f"{np.max(row['whole_bed_tv'][k]):.3f}" for k in MODELS))
     return row
@@ -199,15 +236,7 @@ def _linear(model) -> list[dict]:
     return out
 
 
-def _floor(rows) -> dict:
-    a, b = (next(r for r in rows if r["name"] == name) for name in ("cross", "cross, other seed"))
-    (Sa, Ta), (Sb, Tb) = a["dem_distributions"], b["dem_distributions"]
-    s2 = math.sqrt(2.0)
-    return {"whole_bed_tv": (tv_distance(Sa[1:], Sb[1:], axis=1) / s2).tolist(),
-            "tagged_tv": (tv_distance(Ta[1:], Tb[1:], axis=1) / s2).tolist()}
-
-
-def _plot(rows, floor, path: Path) -> None:
+def _plot(rows, path: Path) -> None:
     from drumctl import plots
 
     fig, axes = plots.new_figure(len(rows), 2, figsize=(11, 2.3 * len(rows)), sharey="col")
@@ -220,9 +249,8 @@ def _plot(rows, floor, path: Path) -> None:
                 v = r[what][key]
                 ax.plot(np.arange(1, len(v) + 1), v, "o-", ms=3, color=colours[key],
                         label=key)
-            if r["schedule"] == CROSS and r["ramp_time"] == 0.0:
-                f = floor[what]
-                ax.plot(np.arange(1, len(f) + 1), f, "k:", label="DEM noise")
+            f = r["floor_" + what]
+            ax.plot(np.arange(1, len(f) + 1), f, "k:", label="DEM floor")
             ax.axhline(0.10, color="tab:red", lw=0.8, ls="--")
             ax.set_title(f"{r['name']}: {r['schedule']}"
                          + (f" (from {r['from_rpm']:g} rpm)" if r["from_rpm"] else ""),
@@ -261,51 +289,61 @@ def main(argv=None) -> int:
     print(models["steps"])
     print(models["steps"].steps.describe())
     grid = CellGrid.paper(scene.drum.diameter)
-    cache = RunCache(args.cache, warmup_revolutions=0)
     control_rows = _linear(models["steps"])
-    rows = [_case(cache, scene, grid, models, *case) for case in CASES]
-    floor = _floor(rows)
-    _plot(rows, floor, args.out / "surrogate_across_regimes.png")
-    for r in rows:
-        del r["dem_distributions"]
+    t1 = time.perf_counter()
+    runs = _dem_runs(args.cache, scene, grid, args.workers)
+    print(f"DEM runs of {len(CASES)} cases and their replicas ready in "
+          f"{time.perf_counter() - t1:.0f} s")
+    rows = [_case(models, *case, *pair) for case, pair in zip(CASES, runs)]
+    _plot(rows, args.out / "surrogate_across_regimes.png")
+    arrays = {f"case{i}_{who}_{what}": pair[j][k] for i, pair in enumerate(runs)
+              for j, who in enumerate(("run", "replica")) for k, what in enumerate("ST")}
+    with atomic_path(args.out / "dem_distributions.npz") as tmp, open(tmp, "wb") as fh:
+        np.savez_compressed(fh, **arrays)
+
     def _summary(subset):
-        return {k: {"mean": float(np.mean([np.mean(r["whole_bed_tv"][k]) for r in subset])),
-                    "max": float(np.max([np.max(r["whole_bed_tv"][k]) for r in subset])),
-                    "tagged_mean": float(np.mean([np.mean(r["tagged_tv"][k])
-                                                  for r in subset]))}
-                for k in MODELS}
+        out = {k: {"mean": float(np.mean([np.mean(r["whole_bed_tv"][k]) for r in subset])),
+                   "max": float(np.max([np.max(r["whole_bed_tv"][k]) for r in subset])),
+                   "tagged_mean": float(np.mean([np.mean(r["tagged_tv"][k])
+                                                 for r in subset]))}
+               for k in MODELS}
+        out["dem_floor"] = {
+            "mean": float(np.mean([np.mean(r["floor_whole_bed_tv"]) for r in subset])),
+            "max": float(np.max([np.max(r["floor_whole_bed_tv"]) for r in subset])),
+            "tagged_mean": float(np.mean([np.mean(r["floor_tagged_tv"]) for r in subset]))}
+        return out
 
     summary = _summary(rows)
     sets = {"held_out": "held out:", "blend_set": "blend set:", "held_out_2": "held out 2:",
             "held_out_3": "held out 3:"}
     for key, prefix in sets.items():
         summary[key] = _summary([r for r in rows if r["name"].startswith(prefix)])
-    summary["dem_noise"] = {"mean": float(np.mean(floor["whole_bed_tv"])),
-                            "max": float(np.max(floor["whole_bed_tv"])),
-                            "tagged_mean": float(np.mean(floor["tagged_tv"]))}
     payload = {"speeds": args.speeds, "revolutions": args.revolutions, "warmup": args.warmup,
-               "cases": rows, "dem_noise": floor, "summary": summary,
+               "replica_seed_offset": REPLICA_SEED, "cases": rows, "summary": summary,
                "python_control": control_rows,
                "wall_seconds": time.perf_counter() - t0}
     atomic_write_text(args.out / "results.json", json.dumps(payload, indent=1))
     lines = ["| case | steady mean / max | pooled mean / max | neighbours mean / max | "
-             "nearest steps mean / max | steps mean / max | steps tagged mean |",
-             "|---|---|---|---|---|---|---|"]
+             "nearest steps mean / max | steps mean / max | steps tagged mean | "
+             "DEM floor mean / max | DEM floor tagged mean |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         cells = [f"{np.mean(r['whole_bed_tv'][k]):.3f} / {np.max(r['whole_bed_tv'][k]):.3f}"
                  for k in MODELS]
         lines.append(f"| {r['name']} (`{r['schedule']}`) | " + " | ".join(cells)
-                     + f" | {np.mean(r['tagged_tv']['steps']):.3f} |")
-    d = summary["dem_noise"]
-    lines.append(f"| DEM noise (cross, seeds 7 and 8, /sqrt 2) | mean {d['mean']:.3f}, max "
-                 f"{d['max']:.3f} | | | | | tagged {d['tagged_mean']:.3f} |")
+                     + f" | {np.mean(r['tagged_tv']['steps']):.3f}"
+                     + f" | {np.mean(r['floor_whole_bed_tv']):.3f} / "
+                     f"{np.max(r['floor_whole_bed_tv']):.3f}"
+                     + f" | {np.mean(r['floor_tagged_tv']):.3f} |")
     for label, part in (("every case", summary), ("the held-out cases", summary["held_out"]),
                         ("the blend set", summary["blend_set"]),
                         ("the second held-out set", summary["held_out_2"]),
                         ("the third held-out set", summary["held_out_3"])):
+        f = part["dem_floor"]
         lines.append(f"| mean / worst over {label} | "
                      + " | ".join(f"{part[k]['mean']:.3f} / {part[k]['max']:.3f}" for k in MODELS)
-                     + f" | {part['steps']['tagged_mean']:.3f} |")
+                     + f" | {part['steps']['tagged_mean']:.3f} | {f['mean']:.3f} / "
+                     f"{f['max']:.3f} | {f['tagged_mean']:.3f} |")
     atomic_write_text(args.out / "table.md", "\n".join(lines) + "\n")
     print("\n".join(lines))
     print(f"wall time {payload['wall_seconds']:.0f} s")
