@@ -218,7 +218,9 @@ def _surrogate_demo(models, out: Path):
                                        model.simulate(rest, [lo])[1]))
     if found.steps:
         model = with_step_runs(model, [Trajectory.read(p) for p, _ in found.steps],
-                               from_rpms=[a for _, a in found.steps])
+                               from_rpms=[a for _, a in found.steps],
+                               chain_runs=[Trajectory.read(p) for p, _ in found.chains],
+                               chains=[c for _, c in found.chains])
     model.write(out / "surrogate.h5")
     lo, hi = model.rpm_range
     mid = float(np.median(model.rpms))

@@ -38,6 +38,12 @@ transition counts of each of the first ``J`` revolutions after the step. The sur
   ``a -> b'``, the step's own operator is used (:meth:`StepResponses.blend_partner`). A blend
   of two column-stochastic operators is one, so the surrogate stays linear in the
   distribution. ``step_blend=False`` turns this off;
+* such a step from ``c`` taken ``m`` revolutions after ``c -> a`` uses the *chained step*
+  ``c -> a`` (``m`` revolutions) ``-> b`` where one was recorded (a sweep's
+  ``chain_<c>to<a>x<m>to<b>rpm.h5``: the steady bed at ``c``, ``m`` revolutions at ``a``, then
+  ``b``). A ring stepped down to a cataracting speed only partly collapses there, and what the
+  rest does at ``b`` is neither the ring's collapse nor the cataracting bed's step: only a record
+  of that path shows it;
 * a step that was not recorded takes a stand-in: the recorded step *into the same speed from
   the same side* (up or down) whose start speed is nearest (:meth:`StepResponses.stand_in`).
   What a bed does in its first revolutions at ``b`` depends mostly on ``b`` and on whether it
@@ -73,13 +79,19 @@ class StepResponses:
     Attributes
     ----------
     pairs : ndarray, shape (M, 2)
-        ``(from_rpm, to_rpm)`` of every recorded step, between identified speeds.
+        ``(from_rpm, to_rpm)`` of every recorded step, between identified speeds: the steady
+        bed at ``from_rpm`` stepped to ``to_rpm``.
     counts : ndarray, shape (M, J, n, n)
         ``C[m, j, to, from]``: transitions that start in revolution ``j + 1`` after step ``m``.
+    via : ndarray, shape (M, 2), optional
+        ``(via_rpm, revolutions)`` of a chained step: the steady bed at ``from_rpm`` turned
+        ``revolutions`` (1 ... J - 1) at ``via_rpm``, then stepped to ``to_rpm``;
+        ``(nan, 0)`` for a step from the steady bed (the default for every row).
     """
 
     pairs: np.ndarray
     counts: np.ndarray
+    via: np.ndarray | None = None
 
     def __post_init__(self):
         pairs = np.asarray(self.pairs, dtype=float)
@@ -89,18 +101,39 @@ class StepResponses:
                                   "(from_rpm, to_rpm) is required")
         if not np.all(np.isfinite(pairs)) or np.any(pairs[:, 0] == pairs[:, 1]):
             raise ValidationError("pairs must be finite steps between two different speeds")
-        if len({(float(a), float(b)) for a, b in pairs}) != pairs.shape[0]:
-            raise ValidationError("pairs must be distinct (sum the counts of runs of one step)")
+        via = np.tile([np.nan, 0.0], (pairs.shape[0], 1)) if self.via is None \
+            else np.asarray(self.via, dtype=float)
+        if via.shape != pairs.shape:
+            raise ValidationError(f"via has shape {via.shape}; {pairs.shape} (via_rpm, "
+                                  "revolutions) is required, one row per step")
+        chained = via[:, 1] != 0
+        if not np.all(np.isnan(via[~chained, 0])) or not np.all(np.isfinite(via[chained])) \
+                or np.any(via[chained, 1] < 1) or np.any(via[:, 1] != np.round(via[:, 1])) \
+                or np.any(via[chained, 0] == pairs[chained, 0]) \
+                or np.any(via[chained, 0] == pairs[chained, 1]):
+            raise ValidationError("via rows must be (nan, 0) for a step from the steady bed, or "
+                                  "(via_rpm, revolutions >= 1) with via_rpm another speed than "
+                                  "the step's two")
+        keys = {(float(a), float(b)) + ((float(v), int(r)) if r else ())
+                for (a, b), (v, r) in zip(pairs, via)}
+        if len(keys) != pairs.shape[0]:
+            raise ValidationError("steps must be distinct (sum the counts of runs of one step)")
         if C.ndim != 4 or C.shape[0] != pairs.shape[0] or C.shape[2] != C.shape[3] \
                 or C.shape[1] == 0:
             raise ValidationError(f"counts has shape {C.shape}; ({pairs.shape[0]}, J, n, n) "
                                   "with J >= 1 is required (one block per step)")
         if not np.all(np.isfinite(C)) or C.min(initial=0.0) < 0:
             raise ValidationError("counts has negative or non-finite entries")
-        pairs.setflags(write=False)
-        C.setflags(write=False)
+        if C.shape[1] < 2 and np.any(chained):
+            raise ValidationError("a chained step needs J >= 2 recorded revolutions")
+        if np.any(via[:, 1] >= C.shape[1]):
+            raise ValidationError(f"via revolutions must be below the {C.shape[1]} recorded "
+                                  "revolutions: after those the surrogate forgets the step")
+        for a in (pairs, C, via):
+            a.setflags(write=False)
         object.__setattr__(self, "pairs", pairs)
         object.__setattr__(self, "counts", C)
+        object.__setattr__(self, "via", via)
 
     @property
     def revolutions(self) -> int:
@@ -120,7 +153,24 @@ class StepResponses:
         from_rpm, to_rpm : float
             The speeds, rpm.
         """
-        hit = np.flatnonzero((self.pairs[:, 0] == from_rpm) & (self.pairs[:, 1] == to_rpm))
+        hit = np.flatnonzero((self.pairs[:, 0] == from_rpm) & (self.pairs[:, 1] == to_rpm)
+                             & (self.via[:, 1] == 0))
+        return int(hit[0]) if hit.size else None
+
+    def chained(self, from_rpm: float, via_rpm: float, revolutions: int,
+                to_rpm: float) -> int | None:
+        """Row of the recorded chained step: the steady bed at ``from_rpm``, ``revolutions`` at
+        ``via_rpm``, then ``to_rpm`` (exact identified speeds), or None.
+
+        Parameters
+        ----------
+        from_rpm, via_rpm, to_rpm : float
+            The speeds, rpm.
+        revolutions : int
+            Revolutions at ``via_rpm``.
+        """
+        hit = np.flatnonzero((self.pairs[:, 0] == from_rpm) & (self.pairs[:, 1] == to_rpm)
+                             & (self.via[:, 0] == via_rpm) & (self.via[:, 1] == revolutions))
         return int(hit[0]) if hit.size else None
 
     def stand_in(self, from_rpm: float, to_rpm: float) -> int | None:
@@ -133,7 +183,8 @@ class StepResponses:
             The step that was not recorded, rpm.
         """
         up = to_rpm > from_rpm
-        rows = [m for m, (a, b) in enumerate(self.pairs) if b == to_rpm and (b > a) == up]
+        rows = [m for m, (a, b) in enumerate(self.pairs)
+                if b == to_rpm and (b > a) == up and self.via[m, 1] == 0]
         if not rows:
             return None
         return min(rows, key=lambda m: (abs(self.pairs[m, 0] - from_rpm), self.pairs[m, 0]))
@@ -217,15 +268,33 @@ class StepResponses:
             revolutions); ``J`` if none does.
         """
         bed = np.asarray(steady_bed, dtype=float)
-        for j in range(self.revolutions):
-            arrivals = self.counts[m, j].sum(axis=1)
-            total = arrivals.sum()
-            if total > 0 and tv_distance(arrivals / total, bed) <= tol:
-                return j + 1
-        return self.revolutions
+        return next((j + 1 for j in range(self.revolutions) if self._ends_within(m, j, bed, tol)),
+                    self.revolutions)
+
+    def _ends_within(self, m: int, j: int, bed: np.ndarray, tol: float) -> bool:
+        # the transitions of revolution j + 1 end within tol of bed
+        arrivals = self.counts[m, j].sum(axis=1)
+        total = arrivals.sum()
+        return bool(total > 0 and tv_distance(arrivals / total, bed) <= tol)
+
+    def never_settles(self, m: int, steady_bed, tol: float = SETTLED_TV) -> bool:
+        """Whether the recorded bed of step ``m`` has not settled at the new speed within its
+        ``J`` revolutions (a ring stepped down to a cataracting speed, say): a change of speed
+        in any of them is a step from the step's origin (the rule above).
+
+        Parameters
+        ----------
+        m : int
+            Row of the step (:meth:`index`).
+        steady_bed, tol
+            As in :meth:`settled_after`.
+        """
+        bed = np.asarray(steady_bed, dtype=float)
+        return not any(self._ends_within(m, j, bed, tol) for j in range(self.revolutions))
 
     def describe(self) -> str:
         """One line per recorded step: the speeds and the transitions counted."""
-        return "\n".join(f"step {a:g} -> {b:g} rpm: {self.revolutions} revolutions, "
+        return "\n".join(f"step {a:g} -> " + (f"{v:g} rpm ({r:g} revolutions) -> " if r else "")
+                         + f"{b:g} rpm: {self.revolutions} revolutions, "
                          f"{int(self.counts[m].sum())} transitions"
-                         for m, (a, b) in enumerate(self.pairs))
+                         for m, ((a, b), (v, r)) in enumerate(zip(self.pairs, self.via)))

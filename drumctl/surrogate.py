@@ -184,7 +184,9 @@ class SpeedScheduledModel:
             if not isinstance(self.steps, StepResponses) or self.steps.n_cells != n:
                 raise ValidationError(f"steps is {self.steps!r}; StepResponses on the same {n} "
                                       "cells are required")
-            strangers = sorted(set(self.steps.pairs.ravel().tolist()) - set(r.tolist()))
+            used = self.steps.pairs.ravel().tolist() + [
+                float(v) for v, k in self.steps.via if k]
+            strangers = sorted(set(used) - set(r.tolist()))
             if strangers:
                 raise ValidationError(f"steps holds speeds {strangers} that are not identified "
                                       f"speeds of the model ({r.tolist()} rpm); record steps "
@@ -342,7 +344,7 @@ class SpeedScheduledModel:
                                                   lag_revolutions=self.lag_revolutions)
         return dataclasses.replace(self, startup=startup)
 
-    def with_steps(self, pairs, counts) -> SpeedScheduledModel:
+    def with_steps(self, pairs, counts, via=None) -> SpeedScheduledModel:
         """A copy of the model that also knows the revolutions after recorded speed steps.
 
         Parameters
@@ -352,6 +354,9 @@ class SpeedScheduledModel:
         counts : array_like, shape (M, J, n, n)
             Transitions starting in each of the first ``J`` revolutions after each step
             (:func:`drumctl.markov.pool_steps` counts them from DEM runs).
+        via : array_like, shape (M, 2), optional
+            ``(via_rpm, revolutions)`` of the chained steps, ``(nan, 0)`` for the others
+            (:class:`~drumctl.step_response.StepResponses`; default: no chained step).
 
         Returns
         -------
@@ -359,7 +364,7 @@ class SpeedScheduledModel:
             :meth:`schedule_matrices` (and so :meth:`simulate`) then uses them by the rule of
             :mod:`drumctl.step_response`.
         """
-        return dataclasses.replace(self, steps=StepResponses(pairs, counts))
+        return dataclasses.replace(self, steps=StepResponses(pairs, counts, via))
 
     # -- basic properties -------------------------------------------------------------------
 
@@ -650,11 +655,14 @@ class SpeedScheduledModel:
                 a, b = float(near[i - 1]), float(near[i])
                 # a bed that has not settled since the last step is not the steady bed at a:
                 # it left `origin` (e.g. a ring not yet collapsed), and steps on from there
+                chain = None
                 if memory and row is not None and since < self.steps.revolutions \
                         and origin != b \
                         and since < self.steps.settled_after(row, self._settling_bed(a)):
+                    chain = self.steps.chained(origin, a, since, b)
                     a = origin
-                row = None if self.steps is None else self.steps.index(a, b)
+                row = chain if chain is not None else (
+                    None if self.steps is None else self.steps.index(a, b))
                 if row is None:
                     row = None if self.steps is None else self.steps.stand_in(a, b)
                     missing.append((k, a, b, None if row is None
@@ -879,6 +887,8 @@ class SpeedScheduledModel:
                 g = fh.create_group("steps")
                 g.create_dataset("pairs", data=self.steps.pairs)
                 g.create_dataset("counts", data=self.steps.counts, compression="gzip")
+                if np.any(self.steps.via[:, 1]):
+                    g.create_dataset("via", data=self.steps.via)
         return path
 
     @classmethod
@@ -911,7 +921,8 @@ class SpeedScheduledModel:
                 if "startup" in fh:
                     startup = (fh["startup/rpms"][()], fh["startup/counts"][()])
                 if "steps" in fh:
-                    steps = (fh["steps/pairs"][()], fh["steps/counts"][()])
+                    steps = (fh["steps/pairs"][()], fh["steps/counts"][()],
+                             fh["steps/via"][()] if "steps/via" in fh else None)
             except KeyError as exc:
                 raise StoreError(f"{path}: damaged surrogate file: missing {exc}") from None
         try:

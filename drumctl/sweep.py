@@ -14,6 +14,12 @@ Layout of a sweep folder::
                                  (the end of its job) followed for a few revolutions at ``b``,
                                  for every other speed ``b`` of the sweep (or only its
                                  neighbours): the transitions a surrogate needs to cross regimes
+      chain_<a>to<b>x<m>to<c>rpm.h5  a chained step: the steady bed at ``a`` after ``m``
+                                 revolutions at ``b``, followed at ``c``; recorded after the
+                                 jobs for every step ``a -> b`` whose bed has not settled at
+                                 ``b`` within its revolutions (a ring stepped down to a
+                                 cataracting speed), for each ``m`` and each speed ``c`` that
+                                 ``b`` steps to (other than ``a``)
       index.json                 every job: rpm, key, status, summary numbers, error
 
 A job's key is a hash of the scene (with the job's rpm), the grid and the segmenting (the step
@@ -372,6 +378,120 @@ def _step_runs(scene, spec: JobSpec, bed) -> None:
                 progress=False)
 
 
+@dataclass(frozen=True)
+class ChainSpec:
+    """One chained step run (picklable, for the executors).
+
+    Attributes
+    ----------
+    key : str
+        Its file name (:func:`chain_name`).
+    from_rpm, via_rpm, to_rpm : float
+        The speeds, rpm.
+    revolutions : int
+        Revolutions at ``via_rpm`` before the step to ``to_rpm``.
+    scene_toml : str
+        The sweep's scene.
+    bed_path : str
+        The steady bed at ``from_rpm`` (the last checkpoint of its job).
+    path : str
+        The trajectory file it writes.
+    step_revolutions : int
+        Revolutions followed at ``to_rpm``.
+    velocities : bool
+        Store velocities.
+    """
+
+    key: str
+    from_rpm: float
+    via_rpm: float
+    revolutions: int
+    to_rpm: float
+    scene_toml: str
+    bed_path: str
+    path: str
+    step_revolutions: int
+    velocities: bool = True
+
+
+def run_chain(spec: ChainSpec) -> JobOutcome:
+    """Run one chained step; never raises (a failure is reported in the outcome).
+
+    Parameters
+    ----------
+    spec : ChainSpec
+        The run.
+    """
+    import numba
+
+    from drumctl import dem
+
+    t0 = time.perf_counter()
+    try:
+        numba.set_num_threads(1)  # as the jobs: bit-identical whichever executor runs it
+        scene = Scene.from_toml_string(spec.scene_toml, source=f"chain {spec.key}")
+        _, bed = dem.run(scene, bed=dem.Bed.read(spec.bed_path), rpm=spec.via_rpm,
+                         warmup_revolutions=0, revolutions=spec.revolutions, progress=False,
+                         return_bed=True)
+        dem.run(scene, bed=bed, rpm=spec.to_rpm, warmup_revolutions=0,
+                revolutions=spec.step_revolutions, output=spec.path,
+                velocities=spec.velocities, progress=False)
+        return JobOutcome(spec.to_rpm, spec.key, "done", spec.path, time.perf_counter() - t0)
+    except KeyboardInterrupt:
+        remove_own_temporaries()
+        raise
+    except Exception as exc:  # one chain's failure must not stop the others
+        return JobOutcome(spec.to_rpm, spec.key, "failed", spec.path,
+                          time.perf_counter() - t0, error=f"{type(exc).__name__}: {exc}")
+
+
+def chain_plan(directory: str | Path, specs) -> list[ChainSpec]:
+    """The chained steps a sweep folder needs, from its finished jobs and step runs.
+
+    For every recorded step ``a -> b`` whose bed has not settled at ``b`` within its
+    revolutions (:meth:`drumctl.step_response.StepResponses.never_settles`, against the bed
+    observed at ``b``), one run per revolution count ``m`` (1 ... J - 1) and per speed ``c``
+    that ``b`` steps to, other than ``a`` (a return to ``a`` is read as the step ``b -> a``).
+
+    Parameters
+    ----------
+    directory : path-like
+        The sweep folder.
+    specs : list of JobSpec
+        The sweep's jobs (:func:`plan`), all finished.
+    """
+    from drumctl import markov
+    from drumctl.surrogate import SpeedScheduledModel
+    from drumctl.trajectory import Trajectory
+
+    directory = Path(directory)
+    found = sweep_files(directory)
+    if not found.steps:
+        return []
+    model = SpeedScheduledModel.from_models([markov.TransitionModel.read(p)
+                                             for p in found.models])
+    model = markov.with_step_runs(model, [Trajectory.read(p) for p, _ in found.steps],
+                                  from_rpms=[a for _, a in found.steps])
+    by_rpm = {sp.rpm: sp for sp in specs}
+    steps, out = model.steps, []
+    for row, (a, b) in enumerate(steps.pairs):
+        a, b = float(a), float(b)
+        if a not in by_rpm or b not in by_rpm \
+                or not steps.never_settles(row, model.steady_bed(b)):
+            continue
+        src = by_rpm[a]
+        beds = sorted(Path(src.job_dir).glob("seg_[0-9][0-9][0-9].bed.h5"))
+        for m in range(1, steps.revolutions):
+            for c, _ in by_rpm[b].steps:
+                if c == a:
+                    continue
+                name = chain_name(a, b, m, c)
+                out.append(ChainSpec(name, a, b, m, float(c), src.scene_toml, str(beds[-1]),
+                                     str(directory / name), src.step_revolutions,
+                                     src.velocities))
+    return out
+
+
 def step_run_finished(path, scene, to_rpm: float, revolutions: int) -> bool:
     """Whether ``path`` holds the finished step run from ``scene``'s steady bed to ``to_rpm``.
 
@@ -541,10 +661,14 @@ class SweepResult:
         The sweep folder.
     jobs : list of JobOutcome
         One per speed.
+    chains : list of JobOutcome
+        One per chained step run or found finished by this call (its ``key`` is the file
+        name, its ``rpm`` the speed stepped to).
     """
 
     directory: Path
     jobs: list[JobOutcome]
+    chains: list[JobOutcome] = field(default_factory=list)
 
     @property
     def scene(self) -> Scene:
@@ -553,7 +677,8 @@ class SweepResult:
 
     @property
     def failed(self) -> list[JobOutcome]:
-        return [j for j in self.jobs if j.status == "failed"]
+        """The speeds and the chained steps that failed."""
+        return [j for j in self.jobs + self.chains if j.status == "failed"]
 
     @property
     def finished(self) -> list[JobOutcome]:
@@ -604,7 +729,8 @@ class SweepResult:
                 lines.append(f"{j.rpm:7g}  {'-':>25}  {'-':>7}  {'-':>5}  {'-':>7}  "
                              f"{'-':<13}  {j.wall_time:7.1f}  {j.status}")
         for j in self.failed:
-            lines.append(f"failed at {j.rpm:g} rpm: {j.error.splitlines()[0]}")
+            what = f"{j.rpm:g} rpm" if j in self.jobs else j.key
+            lines.append(f"failed at {what}: {j.error.splitlines()[0]}")
         return "\n".join(lines)
 
 
@@ -770,6 +896,40 @@ def parse_step_name(name: str) -> tuple[float, float] | None:
         return None
 
 
+def chain_name(from_rpm: float, via_rpm: float, revolutions: int, to_rpm: float) -> str:
+    """File name of the chained step: the steady bed at ``from_rpm``, ``revolutions`` at
+    ``via_rpm``, then ``to_rpm``.
+
+    Parameters
+    ----------
+    from_rpm, via_rpm, to_rpm : float
+        The speeds, rpm.
+    revolutions : int
+        Revolutions at ``via_rpm``.
+    """
+    return f"chain_{from_rpm:g}to{via_rpm:g}x{int(revolutions)}to{to_rpm:g}rpm.h5"
+
+
+def parse_chain_name(name: str) -> tuple[float, float, int, float] | None:
+    """``(from_rpm, via_rpm, revolutions, to_rpm)`` of a :func:`chain_name`, or None.
+
+    Parameters
+    ----------
+    name : str
+        A file name.
+    """
+    stem = Path(name).name
+    if not (stem.startswith("chain_") and stem.endswith("rpm.h5")):
+        return None
+    try:
+        a, rest = stem[len("chain_"):-len("rpm.h5")].split("to", 1)
+        b, rest = rest.split("x", 1)
+        m, c = rest.split("to")
+        return float(a), float(b), int(m), float(c)
+    except ValueError:
+        return None
+
+
 @dataclass(frozen=True)
 class SweepFiles:
     """What a sweep folder holds for a surrogate (:func:`sweep_files`).
@@ -782,11 +942,14 @@ class SweepFiles:
         ``startup_<rpm>rpm.h5`` of those speeds.
     steps : list of (Path, float)
         ``step_<a>to<b>rpm.h5`` between those speeds, with the speed ``a`` stepped from.
+    chains : list of (Path, (float, float, int))
+        ``chain_<a>to<b>x<m>to<c>rpm.h5`` between those speeds, with ``(a, b, m)``.
     """
 
     models: list
     startup: list
     steps: list
+    chains: list = field(default_factory=list)
 
 
 def sweep_files(directory: str | Path, rpms=None) -> SweepFiles:
@@ -824,7 +987,13 @@ def sweep_files(directory: str | Path, rpms=None) -> SweepFiles:
         pair = parse_step_name(path.name)
         if pair is not None and pair[0] in by_rpm and pair[1] in by_rpm:
             steps.append((path, pair[0]))
-    return SweepFiles([by_rpm[w] for w in speeds], [p for p in startup if p.exists()], steps)
+    chains = []
+    for path in sorted(d.glob("chain_*rpm.h5")):
+        path_speeds = parse_chain_name(path.name)
+        if path_speeds is not None and all(w in by_rpm for w in path_speeds[:2] + path_speeds[3:]):
+            chains.append((path, path_speeds[:3]))
+    return SweepFiles([by_rpm[w] for w in speeds], [p for p in startup if p.exists()], steps,
+                      chains)
 
 
 def _cost(spec: JobSpec, scene: Scene) -> float:
@@ -867,7 +1036,7 @@ def _finished(spec: JobSpec) -> bool:
 def run_sweep(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
               segment_revolutions: int = 5, velocities: bool = True,
               step_revolutions: int = STEP_REVOLUTIONS, step_to: str = "all",
-              settle_revolutions: int = 0,
+              settle_revolutions: int = 0, chains: bool = True,
               cdi_target=None, max_revolutions: int | None = None,
               workers: int | None = None,
               dask: str | None = None, progress: bool = True, log=print) -> SweepResult:
@@ -904,6 +1073,12 @@ def run_sweep(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
         the wall changes by at most half of ``DRIFT_LIMIT`` from one revolution to the next),
         so that a bed still locking onto the wall stays out of P. 0 (default): the scene's
         warm-up only. The number added is in each summary (``settle_revolutions``).
+    chains : bool
+        After the jobs, record the chained steps (``chain_<a>to<b>x<m>to<c>rpm.h5``,
+        :func:`chain_plan`): from the beds of the step runs that have not settled within their
+        revolutions, stepped on to the other speeds. A ring stepped down to a cataracting speed
+        and then to a slower one moves in a way neither step shows. With step runs only;
+        ``False``: none.
     cdi_target : str or float, optional
         Learn until the headline CDI is known this well: the half-width of its 95 % interval
         (``0.3``) or that half-width as a share of the CDI (``"5%"``). Learning goes on a
@@ -962,7 +1137,33 @@ def run_sweep(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
                                          log=log)) as finishing:
             for outcome in finishing:
                 _record(outcome, outcomes, directory, scene, log)
-    return SweepResult(directory, [outcomes[r] for r in sorted(outcomes)])
+    jobs = [outcomes[r] for r in sorted(outcomes)]
+    done = []
+    if chains and step_revolutions and len(jobs) == len(specs) \
+            and not any(j.status == "failed" for j in jobs):
+        done = _run_chains(directory, specs, scene, workers=workers, dask=dask,
+                           progress=progress, log=log)
+    return SweepResult(directory, jobs, done)
+
+
+def _run_chains(directory: Path, specs, scene: Scene, *, workers, dask, progress, log):
+    """Run the chained steps the folder lacks; the outcomes of all of them."""
+    todo, outcomes = [], []
+    for spec in chain_plan(directory, specs):
+        if step_run_finished(spec.path, scene, spec.to_rpm, spec.step_revolutions):
+            outcomes.append(JobOutcome(spec.to_rpm, spec.key, "skipped", spec.path))
+        else:
+            todo.append(spec)
+    if todo:
+        log(f"{len(todo)} chained step runs: steps from beds that had not settled")
+        with contextlib.closing(_execute(todo, workers=workers, dask=dask, progress=progress,
+                                         log=log, run=run_chain, unit="chain")) as finishing:
+            for outcome in finishing:
+                outcomes.append(outcome)
+                if outcome.status == "failed":
+                    log(f"{outcome.key} FAILED after {outcome.wall_time:.1f} s: "
+                        f"{outcome.error.splitlines()[0]} (run the sweep again to retry)")
+    return sorted(outcomes, key=lambda o: o.key)
 
 
 def _record(outcome: JobOutcome, outcomes: dict, directory: Path, scene: Scene, log) -> None:
@@ -981,19 +1182,20 @@ def _record(outcome: JobOutcome, outcomes: dict, directory: Path, scene: Scene, 
             f"{outcome.error.splitlines()[0]}")
 
 
-def _execute(specs: list[JobSpec], *, workers, dask, progress, log=print):
-    """Yield outcomes as jobs finish, on local processes or Dask."""
+def _execute(specs: list, *, workers, dask, progress, log=print, run=run_job,
+             unit: str = "speed"):
+    """Yield outcomes as jobs (``run(spec)`` each) finish, on local processes or Dask."""
     from tqdm.auto import tqdm
 
-    bar = tqdm(total=len(specs), desc="sweep", unit="speed", disable=not progress)
+    bar = tqdm(total=len(specs), desc="sweep", unit=unit, disable=not progress)
     try:
         if dask is not None:
-            yield from _execute_dask(specs, dask, workers, bar)
+            yield from _execute_dask(specs, dask, workers, bar, run)
             return
         workers = workers or os.cpu_count() or 1
         if workers == 1 or len(specs) == 1:
             for spec in specs:
-                yield run_job(spec)
+                yield run(spec)
                 bar.update()
             return
         import multiprocessing
@@ -1002,7 +1204,7 @@ def _execute(specs: list[JobSpec], *, workers, dask, progress, log=print):
         pool = ProcessPoolExecutor(max_workers=min(workers, len(specs)), mp_context=ctx,
                                    initializer=stop_worker_on_signals)
         try:
-            futures = [pool.submit(call_in_worker, run_job, spec) for spec in specs]
+            futures = [pool.submit(call_in_worker, run, spec) for spec in specs]
             for fut in as_completed(futures):
                 try:
                     outcome = fut.result()
@@ -1038,7 +1240,7 @@ def _stop_workers(pool: ProcessPoolExecutor, log, grace: float = 10.0) -> None:
     pool.shutdown(wait=True)  # its workers are gone: this only releases the pool's queues
 
 
-def _execute_dask(specs, address, workers, bar):
+def _execute_dask(specs, address, workers, bar, run=run_job):
     try:
         from dask.distributed import Client, LocalCluster
         from dask.distributed import as_completed as dask_completed
@@ -1055,7 +1257,7 @@ def _execute_dask(specs, address, workers, bar):
                                   "tcp://HOST:PORT")
         cluster, client = None, Client(address)
     try:
-        futures = [client.submit(run_job, spec, key=f"drumctl-{spec.key}", pure=False)
+        futures = [client.submit(run, spec, key=f"drumctl-{spec.key}", pure=False)
                    for spec in specs]
         for fut in dask_completed(futures):
             yield fut.result()

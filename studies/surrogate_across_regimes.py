@@ -5,8 +5,10 @@
 1. **Training, the standard pipeline**: ``drumctl.sweep.run_sweep`` of the paper drum (end walls)
    at 40, 70, 100, 150, 210 and 260 rpm (rolling, cataracting, centrifuging), 2 warm-up + 20
    learning revolutions, with its default step runs (the steady bed of every speed stepped to
-   every other speed, 4 revolutions each). A finished sweep folder of the same scene is reused
-   (``--sweep``; the paper study's folder holds the steady jobs).
+   every other speed, 4 revolutions each) and chained steps (from the beds of the step runs
+   that had not settled within their 4 revolutions, after 1-3 revolutions, stepped on to the
+   other speeds: a ring stepped down to 150 rpm). A finished sweep folder of the same scene is
+   reused (``--sweep``; the paper study's folder holds the steady jobs).
 2. **Five surrogates from that folder**, all with the start-up operator: *steady* (steady
    operators only), *pooled* (the step runs pooled by the speed of the revolution each
    transition starts in and added to the steady counts: ``surrogate build --transient``),
@@ -38,7 +40,11 @@
    the band of speeds where the bed locks onto the wall, 160-200 rpm) was run after three
    variants had been tried on the earlier sets and not adopted (a state that also says which
    particles move with the wall, a seventh identified speed at 180 rpm, two other memory
-   rules); it measures the package's rule.
+   rules); it measures the package's rule. The chained steps were added after a DEM floor per
+   case showed that the surrogate's worst revolutions at identified speeds were those of a
+   ring brought down to 150 rpm and then further; the *held out 4* set (seeds 51-54, four
+   schedules with such paths, at identified speeds and between them, with ramps and from a
+   running ring) was chosen before the chained surrogate was run on it.
 4. **python-control at and between centrifuging speeds**: the deviation model of the
    surrogate at 150-260 rpm (``drumctl.linear.statespace``), its spectral radius, and balanced
    truncation to 5, 10 and 20 states against the H-infinity bound.
@@ -124,6 +130,14 @@ CASES = (  # name, schedule, seed, ramp time (s), speed of a running bed before 
      43, 0.0, 210.0),
     ("held out 3: cataracting to the edge of the band and back", "110x2,165x4,95x3", 44, 0.0,
      None),
+    ("held out 4: a ring down to cataracting for two revolutions, then rolling",
+     "40x2,210x3,150x2,70x3", 51, 0.0, None),
+    ("held out 4: a ring down for one revolution, then rolling, 0.2 s ramps",
+     "100x2,260x2,150x1,40x3", 52, 0.2, None),
+    ("held out 4: chains between speeds not identified", "70x2,230x3,140x3,90x2,200x3", 53,
+     0.0, None),
+    ("held out 4: from a running ring, down, up again and down", "150x3,260x2,150x2,100x3", 54,
+     0.0, 260.0),
 )
 RUNNING_REVOLUTIONS = 3  # revolutions at the running speed before the schedule starts
 REPLICA_SEED = 100  # the replica of a case runs on its seed + this
@@ -141,7 +155,9 @@ def _surrogates(folder: Path, speeds=SPEEDS) -> dict:
     froms = [a for _, a in found.steps]
     extra, _ = markov.pool_transients(runs, base.grid, base.rpms, base.lag_revolutions)
     pooled = markov.with_transients(base, extra)
-    steps = markov.with_step_runs(base, runs, from_rpms=froms)
+    steps = markov.with_step_runs(base, runs, from_rpms=froms,
+                                  chain_runs=[Trajectory.read(p) for p, _ in found.chains],
+                                  chains=[c for _, c in found.chains])
     near = [i for i, r in enumerate(runs)
             if abs(speeds.index(froms[i]) - speeds.index(float(r.rpm[0]))) == 1]
     neighbours = markov.with_step_runs(base, [runs[i] for i in near],
@@ -315,7 +331,7 @@ def main(argv=None) -> int:
 
     summary = _summary(rows)
     sets = {"held_out": "held out:", "blend_set": "blend set:", "held_out_2": "held out 2:",
-            "held_out_3": "held out 3:"}
+            "held_out_3": "held out 3:", "held_out_4": "held out 4:"}
     for key, prefix in sets.items():
         summary[key] = _summary([r for r in rows if r["name"].startswith(prefix)])
     payload = {"speeds": args.speeds, "revolutions": args.revolutions, "warmup": args.warmup,
@@ -338,7 +354,8 @@ def main(argv=None) -> int:
     for label, part in (("every case", summary), ("the held-out cases", summary["held_out"]),
                         ("the blend set", summary["blend_set"]),
                         ("the second held-out set", summary["held_out_2"]),
-                        ("the third held-out set", summary["held_out_3"])):
+                        ("the third held-out set", summary["held_out_3"]),
+                        ("the fourth held-out set", summary["held_out_4"])):
         f = part["dem_floor"]
         lines.append(f"| mean / worst over {label} | "
                      + " | ".join(f"{part[k]['mean']:.3f} / {part[k]['max']:.3f}" for k in MODELS)

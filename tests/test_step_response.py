@@ -245,6 +245,73 @@ def test_a_return_to_the_speed_the_bed_left_steps_from_where_it_is():
     assert model.unrecorded_steps([50.0, 200.0, 50.0]) == []
 
 
+def _chained_model():
+    # recorded, 3 revolutions each, none settled (their beds never come to cell 0 alone):
+    # 200 -> 100 (CYCLE), 100 -> 50 (SWAP), 200 -> 50 (CYCLE^T), and the chain 200 -> 100
+    # (2 revolutions) -> 50 (SWAP CYCLE, distinct from every other operator here)
+    plain = np.stack([np.stack([M] * 3) for M in (CYCLE, SWAP, CYCLE.T)]) * 3.0
+    chain = np.stack([SWAP @ CYCLE] * 3)[None] * 3.0
+    return _observed_in_cell_0().with_steps(
+        [(200.0, 100.0), (100.0, 50.0), (200.0, 50.0), (200.0, 50.0)],
+        np.concatenate([plain, chain]), via=[(np.nan, 0), (np.nan, 0), (np.nan, 0), (100.0, 2)])
+
+
+def test_a_step_from_a_bed_that_had_not_settled_uses_its_recorded_chain():
+    model = _chained_model()
+    e0, e1, e2 = np.eye(3)
+    # 200 -> 100 for 2 revolutions (CYCLE twice: e0 -> e1 -> e2), then 50: the chain, whose
+    # operator takes e2 to SWAP CYCLE e2 = SWAP e0 = e1, then e1 -> SWAP CYCLE e1 = SWAP e2 = e2
+    X = model.simulate(e0, [200.0, 100.0, 100.0, 50.0, 50.0])
+    np.testing.assert_allclose(X[3:], [e2, e1, e2], atol=1e-15)
+    # the same change of speed one revolution after the step has no chain: 200 -> 50 (CYCLE^T)
+    X = model.simulate(e0, [200.0, 100.0, 50.0])
+    np.testing.assert_allclose(X[-1], CYCLE.T @ CYCLE @ e0, atol=1e-15)
+    # without the memory the chain is not used either: 100 -> 50 (SWAP)
+    X = model.simulate(e0, [200.0, 100.0, 100.0, 50.0], step_memory=False)
+    np.testing.assert_allclose(X[-1], SWAP @ CYCLE @ CYCLE @ e0, atol=1e-15)
+    assert model.unrecorded_steps([200.0, 100.0, 100.0, 50.0]) == []
+    # a plain lookup never returns the chain, and the chain is found by its whole path
+    assert model.steps.index(200.0, 50.0) == 2
+    assert model.steps.chained(200.0, 100.0, 2, 50.0) == 3
+    assert model.steps.chained(200.0, 100.0, 1, 50.0) is None
+    assert "step 200 -> 100 rpm (2 revolutions) -> 50 rpm" in model.steps.describe()
+
+
+def test_chained_steps_survive_the_file(tmp_path):
+    model = _chained_model()
+    back = SpeedScheduledModel.read(model.write(tmp_path / "c.h5"))
+    np.testing.assert_array_equal(back.steps.via, model.steps.via)
+    sched = [200.0, 100.0, 100.0, 50.0, 50.0]
+    np.testing.assert_array_equal(back.simulate(np.ones(3) / 3, sched),
+                                  model.simulate(np.ones(3) / 3, sched))
+
+
+def test_chained_step_validation_names_what_is_wrong():
+    C = np.ones((2, 3, 3, 3))
+    pairs = [(200.0, 50.0), (200.0, 50.0)]
+    with pytest.raises(ValidationError, match="via has shape"):
+        StepResponses(pairs, C, via=[(100.0, 2)])
+    with pytest.raises(ValidationError, match="another speed than the step's two"):
+        StepResponses(pairs, C, via=[(np.nan, 0), (50.0, 1)])
+    with pytest.raises(ValidationError, match="revolutions >= 1"):
+        StepResponses(pairs, C, via=[(np.nan, 0), (100.0, 0.5)])
+    with pytest.raises(ValidationError, match="below the 3 recorded"):
+        StepResponses(pairs, C, via=[(np.nan, 0), (100.0, 3)])
+    with pytest.raises(ValidationError, match="distinct"):
+        StepResponses(pairs, C, via=[(100.0, 1), (100.0, 1)])
+    with pytest.raises(ValidationError, match=r"speeds \[75.0\] that are not identified"):
+        _steady().with_steps(pairs, C, via=[(np.nan, 0), (75.0, 1)])
+
+
+def test_never_settles_reads_every_recorded_revolution():
+    e0 = np.eye(3)[0]
+    # 3 revolutions: spread, spread, everything into cell 0 (settles at the last)
+    steps = StepResponses([(50.0, 100.0), (50.0, 200.0)],
+                          np.stack([np.stack([CYCLE, CYCLE, TO_0]), np.stack([CYCLE] * 3)]))
+    assert steps.settled_after(0, e0) == 3 and not steps.never_settles(0, e0)
+    assert steps.settled_after(1, e0) == 3 and steps.never_settles(1, e0)
+
+
 def test_columns_without_counts_take_the_steady_column():
     steady = SpeedScheduledModel.from_matrices([50.0, 100.0], np.stack([EYE, CYCLE]))
     C = np.zeros((1, 1, 3, 3))
@@ -326,6 +393,34 @@ def test_pool_steps_from_trajectories(grid88):
     assert mixed.shape == (1, 3, 88, 88)
     np.testing.assert_array_equal(mixed[0, :2], first[:2] + second)
     np.testing.assert_array_equal(mixed[0, 2], first[2])
+
+
+def test_chained_runs_pool_by_their_whole_path(grid88):
+    centres = np.asarray(grid88.centres)
+    rng = np.random.default_rng(6)
+    model = SpeedScheduledModel.from_matrices([40.0, 120.0, 200.0], np.stack([np.eye(88)] * 3),
+                                              grid=grid88)
+    cells = [rng.integers(0, 88, size=(7, 20)) for _ in range(3)]
+    runs = [Trajectory.from_arrays(centres[c], 2, rpm=np.full(7, 40.0)) for c in cells]
+    # two runs of 200 -> 120 (1 revolution) -> 40 are summed; 2 revolutions at 120 is its own
+    pairs, via, counts = markov.pool_chained_steps(
+        runs, [(200.0, 120.0, 1), (200.0, 120.0, 2), (200.0, 120.0, 1)], grid88, model.rpms)
+    np.testing.assert_array_equal(pairs, [[200.0, 40.0], [200.0, 40.0]])
+    np.testing.assert_array_equal(via, [[120.0, 1.0], [120.0, 2.0]])
+    np.testing.assert_array_equal(counts[0], step_counts(cells[0], 2, 2, n_cells=88)
+                                  + step_counts(cells[2], 2, 2, n_cells=88))
+    np.testing.assert_array_equal(counts[1], step_counts(cells[1], 2, 2, n_cells=88))
+    # beside a plain step into the same speed, each stays apart in the model
+    plain = Trajectory.from_arrays(centres[cells[0]], 2, rpm=np.full(7, 40.0))
+    both = markov.with_step_runs(model, [plain], from_rpms=[200.0], chain_runs=runs[:2],
+                                 chains=[(200.0, 120.0, 1), (200.0, 120.0, 2)])
+    assert both.steps.index(200.0, 40.0) == 0 and both.steps.chained(200.0, 120.0, 2, 40.0) == 2
+    with pytest.raises(ValidationError, match="one .from_rpm, via_rpm, revolutions. per run"):
+        markov.pool_chained_steps(runs, [(200.0, 120.0, 1)], grid88, model.rpms)
+    with pytest.raises(ValidationError, match="revolutions = 0 at the speed between"):
+        markov.pool_chained_steps(runs[:1], [(200.0, 120.0, 0)], grid88, model.rpms)
+    with pytest.raises(ValidationError, match="via 90 rpm is not an identified speed"):
+        markov.pool_chained_steps(runs[:1], [(200.0, 90.0, 1)], grid88, model.rpms)
 
 
 def test_a_dem_run_records_the_speed_its_bed_was_turning_at(tiny, tiny_bed):

@@ -136,6 +136,60 @@ def test_sweep_records_step_changes_from_each_steady_bed(reference_sweep, tmp_pa
         plan(scene, SPEEDS, tmp_path, step_to="next")
 
 
+def test_steps_whose_bed_never_settled_are_chained_on_to_the_other_speeds(tmp_path):
+    from drumctl import dem
+    from drumctl.cells import CellGrid
+    from drumctl.markov import step_counts
+    from drumctl.step_response import SETTLED_TV
+    from drumctl.sweep import parse_chain_name, sweep_files
+    from drumctl.trajectory import Trajectory
+
+    scene, speeds, out = tiny_scene(), [60.0, 120.0, 200.0], tmp_path / "sweep"
+    kw = dict(segment_revolutions=2, step_revolutions=2, workers=1, progress=False,
+              log=lambda line: None)
+    result = run_sweep(scene, speeds, out, **kw)
+    assert not result.failed, result.table()
+    spr = scene.run.samples_per_revolution
+    grid = CellGrid.paper(scene.drum.diameter)
+    # by hand: a step never settles when no revolution's arrivals come within SETTLED_TV of
+    # the share per cell that the steady run at the new speed counted transitions out of
+    unsettled = set()
+    for a in speeds:
+        for b in speeds:
+            if a == b:
+                continue
+            steady = TransitionModel.read(out / f"model_{b:g}rpm.h5").counts.sum(axis=0)
+            steady = steady / steady.sum()
+            cells = grid.assign(Trajectory.read(out / f"step_{a:g}to{b:g}rpm.h5").cross_section)
+            C = step_counts(np.asarray(cells), spr, spr, n_cells=grid.n_cells)
+            arrive = C.sum(axis=2)
+            tv = 0.5 * np.abs(arrive / arrive.sum(axis=1, keepdims=True) - steady).sum(axis=1)
+            if np.all(tv > SETTLED_TV):
+                unsettled.add((a, b))
+    assert unsettled  # a bed of 60 particles is never within 0.05 of its steady share
+    # one chain per unsettled step, per revolution count below the 2 recorded (1), per other
+    # speed its target steps to
+    want = {(a, b, 1, c) for a, b in unsettled for c in speeds if c not in (a, b)}
+    got = {parse_chain_name(p.name) for p in out.glob("chain_*rpm.h5")}
+    assert got == want
+    assert {o.key for o in result.chains} == {p.name for p in out.glob("chain_*rpm.h5")}
+    a, b, m, c = sorted(want)[0]
+    chain = Trajectory.read(out / f"chain_{a:g}to{b:g}x{m}to{c:g}rpm.h5")
+    job = next(j for j in result.jobs if j.rpm == a)
+    end = dem.Bed.read(sorted((out / "jobs" / job.key).glob("seg_*.bed.h5"))[-1])
+    # the DEM continued from the steady bed at a: m revolutions at b, then c
+    via = dem.run(scene, bed=end, rpm=b, warmup_revolutions=0, revolutions=m, progress=False)
+    np.testing.assert_array_equal(chain.positions[0], via.positions[-1])
+    np.testing.assert_array_equal(chain.rpm, c)
+    assert chain.n_samples == 2 * spr + 1
+    # the folder hands them to the surrogate; a second run finds them finished
+    assert {p.name for p, _ in sweep_files(out).chains} == {o.key for o in result.chains}
+    again = run_sweep(scene, speeds, out, **kw)
+    assert {o.status for o in again.chains} == {"skipped"}
+    # chains=False plans none
+    assert run_sweep(scene, speeds, out, chains=False, **kw).chains == []
+
+
 def test_the_sweep_says_what_its_step_runs_cost(tmp_path):
     from drumctl.sweep import STEP_REVOLUTIONS, _step_cost_line
 

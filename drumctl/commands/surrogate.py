@@ -78,7 +78,7 @@ def _build(args) -> int:
     from drumctl.trajectory import Trajectory
 
     prepare_outputs([("-o", args.output)], args.force)
-    model_paths, steps = list(args.models), list(args.steps)
+    model_paths, steps, chains = list(args.models), list(args.steps), []
     if any(p.is_dir() for p in model_paths):
         if len(model_paths) != 1:
             raise ValidationError("give one sweep folder or model files, not both: "
@@ -90,8 +90,9 @@ def _build(args) -> int:
         args.startup = list(args.startup) + found.startup
         if not args.steady_only:
             steps += [p for p, _ in found.steps]
+            chains = found.chains
         print(f"{args.models[0]}: {len(found.models)} speeds, {len(found.startup)} start-up "
-              f"runs, {len(found.steps)} step runs"
+              f"runs, {len(found.steps)} step runs, {len(found.chains)} chained step runs"
               + (" (left out: --steady-only)" if args.steady_only and found.steps else ""))
     elif args.steady_only:
         raise ValidationError("--steady-only goes with a sweep folder")
@@ -116,7 +117,7 @@ def _build(args) -> int:
     if args.startup:
         model = _with_startup(model, args.startup)
     if steps:
-        model = _with_steps(model, steps)
+        model = _with_steps(model, steps, chains)
     model.write(args.output)
     print(f"wrote {args.output}")
     return 0
@@ -132,7 +133,7 @@ def _with_startup(model, paths):
     return model
 
 
-def _with_steps(model, paths):
+def _with_steps(model, paths, chains=()):
     from drumctl.errors import ValidationError
     from drumctl.markov import with_step_runs
     from drumctl.sweep import parse_step_name
@@ -151,7 +152,9 @@ def _with_steps(model, paths):
         runs.append(traj)
         froms.append(float(start))
     try:
-        model = with_step_runs(model, runs, from_rpms=froms)
+        model = with_step_runs(model, runs, from_rpms=froms,
+                               chain_runs=[Trajectory.read(p) for p, _ in chains],
+                               chains=[c for _, c in chains])
     except ValidationError as exc:
         raise ValidationError(f"--steps: {exc}") from None
     print(model.steps.describe())

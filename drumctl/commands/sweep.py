@@ -18,7 +18,9 @@ def register(sub) -> None:
                     "the settled bed (startup_<rpm>rpm.h5, for 'surrogate build --startup'), "
                     "step changes from every speed's steady bed to every other speed "
                     "(step_<a>to<b>rpm.h5; --steps neighbours for the next slower and faster "
-                    "only) "
+                    "only), chained steps from the step runs whose bed had not settled "
+                    "(chain_<a>to<b>x<m>to<c>rpm.h5: a ring stepped down to a cataracting "
+                    "speed, then on) "
                     "and index.json. "
                     "Re-running the same command resumes: finished speeds are skipped, "
                     "unfinished ones restart from their latest checkpoint.",
@@ -63,6 +65,9 @@ def register(sub) -> None:
                         "borrows the steps it lacks, less accurately)")
     p.add_argument("--no-steps", action="store_true",
                    help="record no step changes (a sweep for P and the CDI only)")
+    p.add_argument("--no-chains", dest="chains", action="store_false",
+                   help="record no chained steps (from the beds of step runs that had not "
+                        "settled, stepped on to the other speeds)")
     p.add_argument("--no-velocities", dest="velocities", action="store_false",
                    help="do not store particle velocities (smaller files, but the regime of "
                         "each speed is then unknown: it is read from the bed's motion)")
@@ -139,7 +144,7 @@ def _sweep(args) -> int:
     result = run_sweep(scene, speeds, args.output, grid=args.grid,
                        segment_revolutions=args.segment, velocities=args.velocities,
                        step_revolutions=steps, step_to=args.steps,
-                       settle_revolutions=args.settle,
+                       settle_revolutions=args.settle, chains=args.chains,
                        cdi_target=args.cdi_halfwidth, max_revolutions=args.max_revolutions,
                        workers=args.workers, dask=args.dask or args.scheduler,
                        progress=not args.no_progress)

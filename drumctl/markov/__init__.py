@@ -66,6 +66,7 @@ from drumctl.markov.model import (
 from drumctl.markov.pooling import (
     fill_trap_columns,
     lag_in_samples,
+    pool_chained_steps,
     pool_counts_by_speed,
     pool_startups,
     pool_steps,
@@ -85,7 +86,8 @@ __all__ = [
     "TransitionModel", "cdi_estimate", "cell_distributions", "chapman_kolmogorov",
     "check_stochastic", "constant_rpm", "count_transitions", "effective_counts", "estimate",
     "estimate_from_counts", "estimate_from_trajectory", "fill_trap_columns", "lag_in_samples",
-    "occupancy", "paper_eq8", "parse_lag", "pool_counts_by_speed", "pool_startups", "pool_steps",
+    "occupancy", "paper_eq8", "parse_lag", "pool_chained_steps", "pool_counts_by_speed",
+    "pool_startups", "pool_steps",
     "pool_transients", "start_samples", "startup_counts", "step_counts", "unit_counts",
     "visited_cells", "with_startup_runs", "with_step_runs", "with_transients",
 ]

@@ -14,7 +14,8 @@ identified speed, from steady runs. Two more kinds of data feed it, and both are
 * **step changes**: a run from the steady bed at one identified speed at another one; the
   transitions starting in each of its revolutions (:func:`step_counts`), pooled by the pair of
   speeds (:func:`pool_steps`), make the step responses
-  (:meth:`~drumctl.surrogate.SpeedScheduledModel.with_steps`).
+  (:meth:`~drumctl.surrogate.SpeedScheduledModel.with_steps`); a *chained step* starts from
+  a bed a few revolutions into a step instead (:func:`pool_chained_steps`).
 
 Each comes at two levels: on cell trajectories (arrays, for callers that already assigned the
 cells) and on :class:`~drumctl.trajectory.Trajectory` objects with a grid
@@ -354,6 +355,55 @@ def pool_steps(trajectories, grid, rpms, lag_revolutions: float = 1.0, *, from_r
         :func:`step_counts` per step (``J``: the longest run; shorter runs add nothing to the
         revolutions they lack).
     """
+    keys = []
+    for i, traj in enumerate(trajectories):
+        a = traj.meta.get("start_rpm") if from_rpms is None else from_rpms[i]
+        if a is None:
+            raise ValidationError(f"step run {i} does not record the speed it stepped from "
+                                  "(meta start_rpm); pass from_rpms")
+        keys.append((float(a),))
+    pairs, _, counts = _pool_by_step(trajectories, keys, grid, rpms, lag_revolutions, atol)
+    return pairs, counts
+
+
+def pool_chained_steps(trajectories, chains, grid, rpms, lag_revolutions: float = 1.0, *,
+                       atol: float = 1e-6):
+    """Step counts of DEM runs that start a few revolutions into a step, pooled by their path.
+
+    Parameters
+    ----------
+    trajectories : sequence of Trajectory
+        Runs at one speed that start from the bed of a step ``from_rpm -> via_rpm`` after
+        ``revolutions`` at ``via_rpm`` (a sweep's ``chain_<a>to<b>x<m>to<c>rpm.h5``).
+    chains : sequence of (float, float, int)
+        ``(from_rpm, via_rpm, revolutions)`` of each run.
+    grid, rpms, lag_revolutions, atol
+        As in :func:`pool_steps`.
+
+    Returns
+    -------
+    pairs : ndarray, shape (M, 2)
+        ``(from_rpm, to_rpm)``, sorted by path; runs of one path are summed.
+    via : ndarray, shape (M, 2)
+        ``(via_rpm, revolutions)`` of each row.
+    counts : ndarray, shape (M, J, n, n)
+        :func:`step_counts` per path.
+    """
+    if len(chains) != len(trajectories):
+        raise ValidationError(f"chains has {len(chains)} entries for {len(trajectories)} "
+                              "runs; one (from_rpm, via_rpm, revolutions) per run is required")
+    keys = []
+    for i, (a, v, m) in enumerate(chains):
+        if int(m) != m or m < 1:
+            raise ValidationError(f"chained run {i}: revolutions = {m!r} at the speed between "
+                                  "is not allowed: an integer >= 1 is required")
+        keys.append((float(a), float(v), int(m)))
+    return _pool_by_step(trajectories, keys, grid, rpms, lag_revolutions, atol)
+
+
+def _pool_by_step(trajectories, keys, grid, rpms, lag_revolutions, atol):
+    """``(pairs, via, counts)`` of runs keyed ``(from_rpm,)`` or ``(from_rpm, via_rpm,
+    revolutions)``, summed per step."""
     r = check_schedule(rpms, "rpms")
 
     def identified(w, what, i):
@@ -363,28 +413,27 @@ def pool_steps(trajectories, grid, rpms, lag_revolutions: float = 1.0, *, from_r
                                   f"({', '.join(f'{x:g}' for x in r)} rpm)")
         return float(r[hit[0]])
 
-    by_pair: dict[tuple, np.ndarray] = {}
-    for i, traj in enumerate(trajectories):
-        a = traj.meta.get("start_rpm") if from_rpms is None else from_rpms[i]
-        if a is None:
-            raise ValidationError(f"step run {i} does not record the speed it stepped from "
-                                  "(meta start_rpm); pass from_rpms")
-        a, b = identified(float(a), "from", i), identified(float(traj.rpm[0]), "to", i)
+    by_step: dict[tuple, np.ndarray] = {}
+    for i, (traj, key) in enumerate(zip(trajectories, keys)):
+        a, b = identified(key[0], "from", i), identified(float(traj.rpm[0]), "to", i)
         if a == b:
             raise ValidationError(f"step run {i} starts and runs at {a:g} rpm: not a step")
+        via = (identified(key[1], "via", i), key[2]) if len(key) > 1 else ()
         lag = lag_in_samples(lag_revolutions, traj.samples_per_revolution)
         C = step_counts(_cells(traj, grid), lag, traj.samples_per_revolution,
                         n_cells=grid.n_cells)
-        old = by_pair.get((a, b))
+        old = by_step.get((a, b) + via)
         if old is not None:
             J = max(old.shape[0], C.shape[0])
             C = _padded(old, J) + _padded(C, J)
-        by_pair[(a, b)] = C
-    if not by_pair:
+        by_step[(a, b) + via] = C
+    if not by_step:
         raise ValidationError("trajectories is empty; at least one step run is required")
-    pairs = sorted(by_pair)
-    J = max(c.shape[0] for c in by_pair.values())
-    return np.array(pairs, dtype=float), np.stack([_padded(by_pair[p], J) for p in pairs])
+    steps = sorted(by_step)
+    J = max(c.shape[0] for c in by_step.values())
+    return (np.array([k[:2] for k in steps], dtype=float),
+            np.array([k[2:] if len(k) > 2 else (np.nan, 0) for k in steps], dtype=float),
+            np.stack([_padded(by_step[k], J) for k in steps]))
 
 
 def _padded(C: np.ndarray, J: int) -> np.ndarray:
@@ -392,7 +441,7 @@ def _padded(C: np.ndarray, J: int) -> np.ndarray:
         else C
 
 
-def with_step_runs(model, trajectories, *, from_rpms=None):
+def with_step_runs(model, trajectories, *, from_rpms=None, chain_runs=(), chains=()):
     """The surrogate with step responses identified from DEM runs of step changes.
 
     Parameters
@@ -403,11 +452,21 @@ def with_step_runs(model, trajectories, *, from_rpms=None):
         See :func:`pool_steps`.
     from_rpms : sequence of float, optional
         See :func:`pool_steps`.
+    chain_runs, chains : sequence, optional
+        Runs of chained steps and their ``(from_rpm, via_rpm, revolutions)``: see
+        :func:`pool_chained_steps`.
     """
     if model.grid is None:
         raise ValidationError("step runs need a model that carries its cell grid")
-    return model.with_steps(*pool_steps(trajectories, model.grid, model.rpms,
-                                        model.lag_revolutions, from_rpms=from_rpms))
+    args = (model.grid, model.rpms, model.lag_revolutions)
+    pairs, counts = pool_steps(trajectories, *args, from_rpms=from_rpms)
+    via = np.tile([np.nan, 0.0], (pairs.shape[0], 1))
+    if len(chain_runs) or len(chains):
+        cp, cv, cc = pool_chained_steps(chain_runs, chains, *args)
+        J = max(counts.shape[1], cc.shape[1])
+        pairs, via = np.concatenate([pairs, cp]), np.concatenate([via, cv])
+        counts = np.stack([_padded(c, J) for c in (*counts, *cc)])
+    return model.with_steps(pairs, counts, via)
 
 
 def with_startup_runs(model, trajectories):
