@@ -352,9 +352,11 @@ def _report(scene, sweep, surrogate, demo, design, timings, full, beds, own_scen
                   f"surrogate simulate surrogate.h5 --schedule \"{lo:g}x3,{hi:g}x3\" "
                   "--from-rest`.", ""]
     if surrogate.steps is not None:
-        pairs = ", ".join(f"{a:g}->{b:g}" for a, b in surrogate.steps.pairs)
-        lines += [f"It also has step responses: the first {surrogate.steps.revolutions} "
-                  f"revolutions after each speed step the sweep recorded ({pairs} rpm), which "
+        steps = surrogate.steps
+        paths = "; ".join(steps.label(m) for m in range(steps.pairs.shape[0]))
+        lines += [f"It also has step responses: the first {steps.revolutions} "
+                  f"revolutions after each speed step the sweep recorded ({paths}; a path "
+                  "through a third speed is a step from a bed that had not settled), which "
                   "carry the bed into centrifuging and out of it where steady operators "
                   "cannot (see the README, \"The surrogate across regimes\").", ""]
     lines += ["## A designed speed schedule", ""]

@@ -67,9 +67,12 @@ import numpy as np
 from drumctl.errors import ValidationError
 from drumctl.stochastic import tv_distance
 
-SETTLED_TV = 0.05
+SETTLED_TV = 0.07
 """Total-variation distance from the bed observed at a speed within which the bed of a recorded
-step counts as settled there (the tolerance at which a schedule's target counts as reached)."""
+step counts as settled there. Looser than a schedule target's 0.05: a ring's recorded beds
+differ from its steady bed by nearly that much from one revolution to the next, and a tighter
+tolerance reads a ring that has formed as one still forming (a step out of it is then read as
+a step from the speed below)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -294,7 +297,20 @@ class StepResponses:
 
     def describe(self) -> str:
         """One line per recorded step: the speeds and the transitions counted."""
-        return "\n".join(f"step {a:g} -> " + (f"{v:g} rpm ({r:g} revolutions) -> " if r else "")
-                         + f"{b:g} rpm: {self.revolutions} revolutions, "
+        return "\n".join(f"step {self.label(m)}: {self.revolutions} revolutions, "
                          f"{int(self.counts[m].sum())} transitions"
-                         for m, ((a, b), (v, r)) in enumerate(zip(self.pairs, self.via)))
+                         for m in range(self.pairs.shape[0]))
+
+    def label(self, m: int) -> str:
+        """The path of step ``m`` in words: ``"210 -> 150 rpm"``, or for a chained step
+        ``"210 -> 150 rpm (2 revolutions) -> 100 rpm"``.
+
+        Parameters
+        ----------
+        m : int
+            Row of the step.
+        """
+        (a, b), (v, r) = self.pairs[m], self.via[m]
+        if not r:
+            return f"{a:g} -> {b:g} rpm"
+        return f"{a:g} -> {v:g} rpm ({r:g} revolution{'' if r == 1 else 's'}) -> {b:g} rpm"

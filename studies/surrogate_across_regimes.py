@@ -44,7 +44,11 @@
    case showed that the surrogate's worst revolutions at identified speeds were those of a
    ring brought down to 150 rpm and then further; the *held out 4* set (seeds 51-54, four
    schedules with such paths, at identified speeds and between them, with ramps and from a
-   running ring) was chosen before the chained surrogate was run on it.
+   running ring) was chosen before the chained surrogate was run on it. It showed a ring two
+   revolutions old read as the bed it came from, because its recorded bed was just outside
+   the tolerance that counts as settled; the tolerance was raised from 0.05 to 0.07 (above a
+   ring's own revolution-to-revolution spread), and the *held out 5* set (seeds 61-64, rings
+   stepped down while still forming or young) was run after that.
 4. **python-control at and between centrifuging speeds**: the deviation model of the
    surrogate at 150-260 rpm (``drumctl.linear.statespace``), its spectral radius, and balanced
    truncation to 5, 10 and 20 states against the H-infinity bound.
@@ -138,6 +142,12 @@ CASES = (  # name, schedule, seed, ramp time (s), speed of a running bed before 
      0.0, None),
     ("held out 4: from a running ring, down, up again and down", "150x3,260x2,150x2,100x3", 54,
      0.0, 260.0),
+    ("held out 5: a ring still forming stepped down", "70x2,210x2,100x3", 61, 0.0, None),
+    ("held out 5: a ring two revolutions old stepped down, 0.2 s ramps", "40x2,260x2,70x3", 62,
+     0.2, None),
+    ("held out 5: a young ring down to cataracting, then rolling", "100x3,260x2,150x2,40x2", 63,
+     0.0, None),
+    ("held out 5: from cataracting into the ring and down", "150x2,260x2,100x3", 64, 0.0, None),
 )
 RUNNING_REVOLUTIONS = 3  # revolutions at the running speed before the schedule starts
 REPLICA_SEED = 100  # the replica of a case runs on its seed + this
@@ -331,7 +341,7 @@ def main(argv=None) -> int:
 
     summary = _summary(rows)
     sets = {"held_out": "held out:", "blend_set": "blend set:", "held_out_2": "held out 2:",
-            "held_out_3": "held out 3:", "held_out_4": "held out 4:"}
+            "held_out_3": "held out 3:", "held_out_4": "held out 4:", "held_out_5": "held out 5:"}
     for key, prefix in sets.items():
         summary[key] = _summary([r for r in rows if r["name"].startswith(prefix)])
     payload = {"speeds": args.speeds, "revolutions": args.revolutions, "warmup": args.warmup,
@@ -355,7 +365,8 @@ def main(argv=None) -> int:
                         ("the blend set", summary["blend_set"]),
                         ("the second held-out set", summary["held_out_2"]),
                         ("the third held-out set", summary["held_out_3"]),
-                        ("the fourth held-out set", summary["held_out_4"])):
+                        ("the fourth held-out set", summary["held_out_4"]),
+                        ("the fifth held-out set", summary["held_out_5"])):
         f = part["dem_floor"]
         lines.append(f"| mean / worst over {label} | "
                      + " | ".join(f"{part[k]['mean']:.3f} / {part[k]['max']:.3f}" for k in MODELS)
