@@ -1015,6 +1015,16 @@ def _step_cost_line(specs, scene: Scene, step_to: str) -> str:
             f"{other}; --no-steps: none")
 
 
+def _chain_cost_line(chains, specs, scene: Scene) -> str:
+    """What the chained step runs cost: their number and share of the sweep's simulated time
+    with them (they grow with the steps that never settle times the speeds they step on to)."""
+    chained = sum(c.revolutions * 60.0 / c.via_rpm + c.step_revolutions * 60.0 / c.to_rpm
+                  for c in chains) / scene.time_step
+    total = sum(_cost(sp, scene) for sp in specs) + chained
+    return (f"{len(chains)} chained step runs (steps from beds that had not settled), "
+            f"{chained / total:.0%} of the sweep's simulated time with them; --no-chains: none")
+
+
 def _finished(spec: JobSpec) -> bool:
     from drumctl.markov import TransitionModel
 
@@ -1155,7 +1165,7 @@ def _run_chains(directory: Path, specs, scene: Scene, *, workers, dask, progress
         else:
             todo.append(spec)
     if todo:
-        log(f"{len(todo)} chained step runs: steps from beds that had not settled")
+        log(_chain_cost_line(todo, specs, scene))
         with contextlib.closing(_execute(todo, workers=workers, dask=dask, progress=progress,
                                          log=log, run=run_chain, unit="chain")) as finishing:
             for outcome in finishing:

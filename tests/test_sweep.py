@@ -145,8 +145,9 @@ def test_steps_whose_bed_never_settled_are_chained_on_to_the_other_speeds(tmp_pa
     from drumctl.trajectory import Trajectory
 
     scene, speeds, out = tiny_scene(), [60.0, 120.0, 200.0], tmp_path / "sweep"
+    lines = []
     kw = dict(segment_revolutions=2, step_revolutions=2, workers=1, progress=False,
-              log=lambda line: None)
+              log=lines.append)
     result = run_sweep(scene, speeds, out, **kw)
     assert not result.failed, result.table()
     spr = scene.run.samples_per_revolution
@@ -173,6 +174,12 @@ def test_steps_whose_bed_never_settled_are_chained_on_to_the_other_speeds(tmp_pa
     got = {parse_chain_name(p.name) for p in out.glob("chain_*rpm.h5")}
     assert got == want
     assert {o.key for o in result.chains} == {p.name for p in out.glob("chain_*rpm.h5")}
+    # it said what they cost before it ran them: minutes simulated, by hand
+    steady = sum((1 + 4) / w for w in speeds) + sum(2 / b for a in speeds for b in speeds
+                                                    if a != b)
+    chained = sum(m / b + 2 / c for a, b, m, c in want)
+    assert (f"{len(want)} chained step runs (steps from beds that had not settled), "
+            f"{chained / (steady + chained):.0%} of the sweep's simulated time") in "\n".join(lines)
     a, b, m, c = sorted(want)[0]
     chain = Trajectory.read(out / f"chain_{a:g}to{b:g}x{m}to{c:g}rpm.h5")
     job = next(j for j in result.jobs if j.rpm == a)
