@@ -18,7 +18,10 @@ transition counts of each of the first ``J`` revolutions after the step. The sur
   columns without counts (cells the bed did not occupy then) take the steady operator's column;
 * a change of speed before the recorded bed of the last step ``c -> a`` had settled at ``a``
   is a step from ``c`` (``c -> a`` then ``a -> b`` counts as ``c -> b``; a return to ``c``
-  counts as ``a -> c``): that bed is not the steady bed at ``a`` yet. A ring that has not
+  counts as ``a -> c``): that bed is not the steady bed at ``a`` yet. Unless a chained step
+  (below) recorded that path, this holds only while the recorded bed is no nearer (in TV) the
+  steady bed at ``a`` than the one at ``c``: a ring two revolutions into forming is mostly a
+  ring, and steps on as one. A ring that has not
   collapsed at a cataracting speed falls off the wall at a slower one as a ring does, not as
   the cataracting bed does. The recorded bed has settled from the first revolution whose
   transitions end within :data:`SETTLED_TV` of the bed observed at ``a``
@@ -279,6 +282,21 @@ class StepResponses:
         arrivals = self.counts[m, j].sum(axis=1)
         total = arrivals.sum()
         return bool(total > 0 and tv_distance(arrivals / total, bed) <= tol)
+
+    def bed_after(self, m: int, revolutions: int) -> np.ndarray:
+        """The recorded bed of step ``m`` after ``revolutions`` (1 ... J): where the
+        transitions of that revolution end, as shares per cell (uniform without counts).
+
+        Parameters
+        ----------
+        m : int
+            Row of the step.
+        revolutions : int
+            Revolutions since the step.
+        """
+        arrivals = self.counts[m, revolutions - 1].sum(axis=1)
+        total = arrivals.sum()
+        return arrivals / total if total > 0 else np.full(self.n_cells, 1.0 / self.n_cells)
 
     def never_settles(self, m: int, steady_bed, tol: float = SETTLED_TV) -> bool:
         """Whether the recorded bed of step ``m`` has not settled at the new speed within its

@@ -67,6 +67,7 @@ from drumctl.stochastic import (
     counts_to_P,
     project_columns_to_simplex,
     simplex_projection_tangent,
+    tv_distance,
 )
 from drumctl.store import atomic_h5, attr_text, open_h5
 from drumctl.units import check_schedule
@@ -660,7 +661,8 @@ class SpeedScheduledModel:
                         and origin != b \
                         and since < self.steps.settled_after(row, self._settling_bed(a)):
                     chain = self.steps.chained(origin, a, since, b)
-                    a = origin
+                    if chain is not None or self._nearer_origin(row, since, a, origin):
+                        a = origin
                 row = chain if chain is not None else (
                     None if self.steps is None else self.steps.index(a, b))
                 if row is None:
@@ -696,6 +698,14 @@ class SpeedScheduledModel:
         if occupancy is not None:
             return occupancy
         return self.stationary(rpm, method=method, clamp=clamp)
+
+    def _nearer_origin(self, row: int, since: int, a: float, origin: float) -> bool:
+        # a bed that has not settled at a, with no chained record of its path, steps on as the
+        # steady bed it is nearer: the one at the speed it left (ties, rounding included) or
+        # the one at a
+        bed = self.steps.bed_after(row, since)
+        return bool(tv_distance(bed, self._settling_bed(origin))
+                    <= tv_distance(bed, self._settling_bed(a)) + 1e-12)
 
     def _settling_bed(self, rpm: float) -> np.ndarray:
         # the steady bed a recorded step settles into; a uniform bed where a model without

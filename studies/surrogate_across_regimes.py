@@ -48,7 +48,10 @@
    revolutions old read as the bed it came from, because its recorded bed was just outside
    the tolerance that counts as settled; the tolerance was raised from 0.05 to 0.07 (above a
    ring's own revolution-to-revolution spread), and the *held out 5* set (seeds 61-64, rings
-   stepped down while still forming or young) was run after that.
+   stepped down while still forming or young) was run after that. It showed such a ring read
+   as the slow bed it came from; the memory now holds only while the recorded bed is no nearer
+   the new speed's steady bed than the old one's (where no chained step recorded the path), and
+   the *held out 6* set (seeds 71-74) was run after that.
 4. **python-control at and between centrifuging speeds**: the deviation model of the
    surrogate at 150-260 rpm (``drumctl.linear.statespace``), its spectral radius, and balanced
    truncation to 5, 10 and 20 states against the H-infinity bound.
@@ -148,6 +151,14 @@ CASES = (  # name, schedule, seed, ramp time (s), speed of a running bed before 
     ("held out 5: a young ring down to cataracting, then rolling", "100x3,260x2,150x2,40x2", 63,
      0.0, None),
     ("held out 5: from cataracting into the ring and down", "150x2,260x2,100x3", 64, 0.0, None),
+    ("held out 6: a ring one revolution old stepped down to rolling", "40x3,210x1,70x3", 71,
+     0.0, None),
+    ("held out 6: a young ring down to cataracting, 0.2 s ramps", "100x2,260x1,150x3", 72, 0.2,
+     None),
+    ("held out 6: a ring two revolutions old stepped down to rolling", "70x2,210x2,40x3", 73,
+     0.0, None),
+    ("held out 6: into the ring between identified speeds and down", "150x2,240x2,90x3", 74,
+     0.0, None),
 )
 RUNNING_REVOLUTIONS = 3  # revolutions at the running speed before the schedule starts
 REPLICA_SEED = 100  # the replica of a case runs on its seed + this
@@ -341,7 +352,8 @@ def main(argv=None) -> int:
 
     summary = _summary(rows)
     sets = {"held_out": "held out:", "blend_set": "blend set:", "held_out_2": "held out 2:",
-            "held_out_3": "held out 3:", "held_out_4": "held out 4:", "held_out_5": "held out 5:"}
+            "held_out_3": "held out 3:", "held_out_4": "held out 4:", "held_out_5": "held out 5:",
+            "held_out_6": "held out 6:"}
     for key, prefix in sets.items():
         summary[key] = _summary([r for r in rows if r["name"].startswith(prefix)])
     payload = {"speeds": args.speeds, "revolutions": args.revolutions, "warmup": args.warmup,
@@ -366,7 +378,8 @@ def main(argv=None) -> int:
                         ("the second held-out set", summary["held_out_2"]),
                         ("the third held-out set", summary["held_out_3"]),
                         ("the fourth held-out set", summary["held_out_4"]),
-                        ("the fifth held-out set", summary["held_out_5"])):
+                        ("the fifth held-out set", summary["held_out_5"]),
+                        ("the sixth held-out set", summary["held_out_6"])):
         f = part["dem_floor"]
         lines.append(f"| mean / worst over {label} | "
                      + " | ".join(f"{part[k]['mean']:.3f} / {part[k]['max']:.3f}" for k in MODELS)

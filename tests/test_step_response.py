@@ -217,6 +217,21 @@ def test_a_change_of_speed_before_the_bed_settled_steps_from_the_speed_the_bed_l
     assert partial.unrecorded_steps(sched, step_memory=False) == []
 
 
+def test_an_unsettled_bed_nearer_the_new_speed_steps_from_there():
+    e0, e1, e2 = np.eye(3)
+    # 200 -> 100 leaves the bed where it is, and its recorded bed ends 8:1:1 over the cells:
+    # 0.2 from the bed observed at 100 (cell 0), never within the tolerance, 0.9 from the one
+    # at 200 (cell 2). Stepped on to 50 after one revolution, it is nearer the bed at 100: the
+    # step is 100 -> 50 (SWAP e0 = e1), not 200 -> 50 (CYCLE^T e0 = e2)
+    rec = np.diag([8.0, 1.0, 1.0])
+    steps = np.stack([np.stack([rec, rec]), np.stack([SWAP] * 2) * 3, np.stack([CYCLE.T] * 2) * 3])
+    model = _observed_in_cell_0().with_steps([(200.0, 100.0), (100.0, 50.0), (200.0, 50.0)],
+                                             steps)
+    assert model.steps.settled_after(0, e0) == 2 and model.steps.never_settles(0, e0)
+    np.testing.assert_allclose(model.steps.bed_after(0, 1), [0.8, 0.1, 0.1])
+    np.testing.assert_allclose(model.simulate(e0, [200.0, 100.0, 50.0])[-1], e1, atol=1e-15)
+
+
 def test_a_bed_that_settled_steps_from_where_it_is():
     e0, e1, e2 = np.eye(3)
     # 200 -> 100 puts every particle in cell 0 in its first revolution: its transitions end in
