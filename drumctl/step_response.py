@@ -18,17 +18,23 @@ transition counts of each of the first ``J`` revolutions after the step. The sur
   columns without counts (cells the bed did not occupy then) take the steady operator's column;
 * a change of speed before the recorded bed of the last step ``c -> a`` had settled at ``a``
   is a step from ``c`` (``c -> a`` then ``a -> b`` counts as ``c -> b``; a return to ``c``
-  counts as ``a -> c``): that bed is not the steady bed at ``a`` yet. Unless a chained step
-  (below) recorded that path, this holds only while the recorded bed is no nearer (in TV) the
-  steady bed at ``a`` than the one at ``c``: a ring two revolutions into forming is mostly a
-  ring, and steps on as one. A ring that has not
+  counts as ``a -> c``): that bed is not the steady bed at ``a`` yet. A ring that has not
   collapsed at a cataracting speed falls off the wall at a slower one as a ring does, not as
   the cataracting bed does. The recorded bed has settled from the first revolution whose
   transitions end within :data:`SETTLED_TV` of the bed observed at ``a``
   (:meth:`StepResponses.settled_after`; never within the record: ``J`` revolutions). In the
   paper drum most steps settle within one to three revolutions (a bed lifted into the ring, a
   ring stepped down to a rolling speed, steps between flowing beds); a ring stepped down to a
-  cataracting speed does not within four. ``step_memory=False`` turns this off;
+  cataracting speed does not within four. Unless a chained step (next rule) recorded the path,
+  this holds only while the recorded bed is no nearer (in TV) the steady bed at ``a`` than the
+  one at ``c``: a ring two revolutions into forming is mostly a ring, and steps on as one.
+  ``step_memory=False`` turns this off;
+* such a step from ``c`` taken ``m`` revolutions after ``c -> a`` uses the *chained step*
+  ``c -> a`` (``m`` revolutions) ``-> b`` where one was recorded (a sweep's
+  ``chain_<c>to<a>x<m>to<b>rpm.h5``: the steady bed at ``c``, ``m`` revolutions at ``a``, then
+  ``b``). A ring stepped down to a cataracting speed only partly collapses there, and what the
+  rest does at ``b`` is neither the ring's collapse nor the cataracting bed's step: only a record
+  of that path shows it;
 * a revolution at a speed ``w`` between identified speeds, in a recorded step ``a -> b``
   (``w`` nearest ``b``), blends that step's operator with the one on the other side of ``w``:
   ``(1 - t) Op(a -> b) + t Q`` with ``t = |w - b| / |b' - b|``, where ``b'`` is the nearest
@@ -41,12 +47,6 @@ transition counts of each of the first ``J`` revolutions after the step. The sur
   ``a -> b'``, the step's own operator is used (:meth:`StepResponses.blend_partner`). A blend
   of two column-stochastic operators is one, so the surrogate stays linear in the
   distribution. ``step_blend=False`` turns this off;
-* such a step from ``c`` taken ``m`` revolutions after ``c -> a`` uses the *chained step*
-  ``c -> a`` (``m`` revolutions) ``-> b`` where one was recorded (a sweep's
-  ``chain_<c>to<a>x<m>to<b>rpm.h5``: the steady bed at ``c``, ``m`` revolutions at ``a``, then
-  ``b``). A ring stepped down to a cataracting speed only partly collapses there, and what the
-  rest does at ``b`` is neither the ring's collapse nor the cataracting bed's step: only a record
-  of that path shows it;
 * a step that was not recorded takes a stand-in: the recorded step *into the same speed from
   the same side* (up or down) whose start speed is nearest (:meth:`StepResponses.stand_in`).
   What a bed does in its first revolutions at ``b`` depends mostly on ``b`` and on whether it
