@@ -461,6 +461,26 @@ def test_sweep_command_checks_its_flags_before_it_starts(tmp_path, capsys):
     assert list(tmp_path.iterdir()) == [scene_file]  # nothing made, not even the folder
 
 
+def test_no_chains_reaches_the_sweep(tmp_path, monkeypatch, capsys):
+    from drumctl import sweep
+    from drumctl.cli import main
+    from drumctl.errors import DrumctlError
+
+    seen = []
+
+    def stop(*args, **kwargs):
+        seen.append(kwargs["chains"])
+        raise DrumctlError("stopped here")
+
+    monkeypatch.setattr(sweep, "run_sweep", stop)
+    scene_file = tiny_scene().write_toml(tmp_path / "tiny.toml")
+    for extra in ([], ["--no-chains"]):
+        assert main(["sweep", str(scene_file), "--rpm-list", "60", "-o",
+                     str(tmp_path / f"out{len(extra)}")] + extra) == 1
+    assert seen == [True, False]
+    assert "stopped here" in capsys.readouterr().err
+
+
 def test_a_learning_window_that_began_before_the_bed_settled_is_named():
     from drumctl.sweep import drift_warning
 
