@@ -130,8 +130,6 @@ class StepResponses:
                                   "with J >= 1 is required (one block per step)")
         if not np.all(np.isfinite(C)) or C.min(initial=0.0) < 0:
             raise ValidationError("counts has negative or non-finite entries")
-        if C.shape[1] < 2 and np.any(chained):
-            raise ValidationError("a chained step needs J >= 2 recorded revolutions")
         if np.any(via[:, 1] >= C.shape[1]):
             raise ValidationError(f"via revolutions must be below the {C.shape[1]} recorded "
                                   "revolutions: after those the surrogate forgets the step")
@@ -300,8 +298,8 @@ class StepResponses:
 
     def never_settles(self, m: int, steady_bed, tol: float = SETTLED_TV) -> bool:
         """Whether the recorded bed of step ``m`` has not settled at the new speed within its
-        ``J`` revolutions (a ring stepped down to a cataracting speed, say): a change of speed
-        in any of them is a step from the step's origin (the rule above).
+        ``J`` revolutions (a ring stepped down to a cataracting speed, say): what a change of
+        speed in any of them does is known only from a chained step (the rules above).
 
         Parameters
         ----------
