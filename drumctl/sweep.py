@@ -256,20 +256,27 @@ def run_job(spec: JobSpec) -> JobOutcome:
     spec : JobSpec
         The job.
     """
+    return _reported(_run_job, spec, "rpm", "result_path")
+
+
+def _reported(work, spec, rpm: str, path: str) -> JobOutcome:
+    """The outcome of ``work(spec)`` (its summary dict, or None), timed, with the speed and the
+    result file named by the attributes ``rpm`` and ``path`` of ``spec``. Never raises but on
+    an interrupt: a failure is reported in the outcome so that the other jobs go on."""
     t0 = time.perf_counter()
     try:
-        summary = _run_job(spec)
-        return JobOutcome(spec.rpm, spec.key, "done", spec.result_path,
-                          time.perf_counter() - t0, summary)
+        summary = work(spec)
+        return JobOutcome(getattr(spec, rpm), spec.key, "done", getattr(spec, path),
+                          time.perf_counter() - t0, summary or {})
     except KeyboardInterrupt:
         remove_own_temporaries()  # a worker outlives its job: its exit comes too late
         raise
-    except Exception as exc:  # one speed's failure must not stop the sweep
+    except Exception as exc:  # one job's failure must not stop the sweep
         detail = f"{type(exc).__name__}: {exc}"
         if not isinstance(exc, DrumctlError):
             detail += "\n" + traceback.format_exc(limit=3)
-        return JobOutcome(spec.rpm, spec.key, "failed", "", time.perf_counter() - t0,
-                          error=detail)
+        return JobOutcome(getattr(spec, rpm), spec.key, "failed", "",
+                          time.perf_counter() - t0, error=detail)
 
 
 def _run_job(spec: JobSpec) -> dict:
@@ -422,27 +429,22 @@ def run_chain(spec: ChainSpec) -> JobOutcome:
     spec : ChainSpec
         The run.
     """
+    return _reported(_run_chain, spec, "to_rpm", "path")
+
+
+def _run_chain(spec: ChainSpec) -> None:
     import numba
 
     from drumctl import dem
 
-    t0 = time.perf_counter()
-    try:
-        numba.set_num_threads(1)  # as the jobs: bit-identical whichever executor runs it
-        scene = Scene.from_toml_string(spec.scene_toml, source=f"chain {spec.key}")
-        _, bed = dem.run(scene, bed=dem.Bed.read(spec.bed_path), rpm=spec.via_rpm,
-                         warmup_revolutions=0, revolutions=spec.revolutions, progress=False,
-                         return_bed=True)
-        dem.run(scene, bed=bed, rpm=spec.to_rpm, warmup_revolutions=0,
-                revolutions=spec.step_revolutions, output=spec.path,
-                velocities=spec.velocities, progress=False)
-        return JobOutcome(spec.to_rpm, spec.key, "done", spec.path, time.perf_counter() - t0)
-    except KeyboardInterrupt:
-        remove_own_temporaries()
-        raise
-    except Exception as exc:  # one chain's failure must not stop the others
-        return JobOutcome(spec.to_rpm, spec.key, "failed", spec.path,
-                          time.perf_counter() - t0, error=f"{type(exc).__name__}: {exc}")
+    numba.set_num_threads(1)  # as the jobs: bit-identical whichever executor runs it
+    scene = Scene.from_toml_string(spec.scene_toml, source=f"chain {spec.key}")
+    _, bed = dem.run(scene, bed=dem.Bed.read(spec.bed_path), rpm=spec.via_rpm,
+                     warmup_revolutions=0, revolutions=spec.revolutions, progress=False,
+                     return_bed=True)
+    dem.run(scene, bed=bed, rpm=spec.to_rpm, warmup_revolutions=0,
+            revolutions=spec.step_revolutions, output=spec.path, velocities=spec.velocities,
+            progress=False)
 
 
 def chain_plan(directory: str | Path, specs) -> list[ChainSpec]:
