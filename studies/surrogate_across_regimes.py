@@ -159,6 +159,14 @@ CASES = (  # name, schedule, seed, ramp time (s), speed of a running bed before 
      0.0, None),
     ("held out 6: into the ring between identified speeds and down", "150x2,240x2,90x3", 74,
      0.0, None),
+    ("held out 7: a ring one revolution old from rolling down to cataracting",
+     "40x2,260x1,100x3", 81, 0.0, None),
+    ("held out 7: a young ring down in two stages, 0.2 s ramps", "70x3,210x2,150x2,40x2", 82,
+     0.2, None),
+    ("held out 7: a ring one revolution old down to rolling, 0.25 s ramps", "100x2,210x1,40x3",
+     83, 0.25, None),
+    ("held out 7: from a running bed into the ring between identified speeds and down",
+     "230x2,120x3", 84, 0.0, 60.0),
 )
 RUNNING_REVOLUTIONS = 3  # revolutions at the running speed before the schedule starts
 REPLICA_SEED = 100  # the replica of a case runs on its seed + this
@@ -353,7 +361,7 @@ def main(argv=None) -> int:
     summary = _summary(rows)
     sets = {"held_out": "held out:", "blend_set": "blend set:", "held_out_2": "held out 2:",
             "held_out_3": "held out 3:", "held_out_4": "held out 4:", "held_out_5": "held out 5:",
-            "held_out_6": "held out 6:"}
+            "held_out_6": "held out 6:", "held_out_7": "held out 7:"}
     for key, prefix in sets.items():
         summary[key] = _summary([r for r in rows if r["name"].startswith(prefix)])
     payload = {"speeds": args.speeds, "revolutions": args.revolutions, "warmup": args.warmup,
