@@ -17,9 +17,9 @@ Layout of a sweep folder::
       chain_<a>to<b>x<m>to<c>rpm.h5  a chained step: the steady bed at ``a`` after ``m``
                                  revolutions at ``b``, followed at ``c``; recorded after the
                                  jobs for every step ``a -> b`` whose bed has not settled at
-                                 ``b`` within its revolutions (a ring stepped down to a
-                                 cataracting speed), for each ``m`` and each speed ``c`` that
-                                 ``b`` steps to (other than ``a``)
+                                 ``b`` after one revolution (a ring forming, a ring stepped
+                                 down to a cataracting speed), for each ``m`` before it settled
+                                 and each speed ``c`` that ``b`` steps to (other than ``a``)
       index.json                 every job: rpm, key, status, summary numbers, error
 
 A job's key is a hash of the scene (with the job's rpm), the grid and the segmenting (the step
@@ -450,10 +450,12 @@ def _run_chain(spec: ChainSpec) -> None:
 def chain_plan(directory: str | Path, specs) -> list[ChainSpec]:
     """The chained steps a sweep folder needs, from its finished jobs and step runs.
 
-    For every recorded step ``a -> b`` whose bed has not settled at ``b`` within its
-    revolutions (:meth:`drumctl.step_response.StepResponses.never_settles`, against the bed
-    observed at ``b``), one run per revolution count ``m`` (1 ... J - 1) and per speed ``c``
-    that ``b`` steps to, other than ``a`` (a return to ``a`` is read as the step ``b -> a``).
+    For every recorded step ``a -> b`` whose bed settles at ``b`` only after ``k > 1``
+    revolutions (:meth:`drumctl.step_response.StepResponses.settled_after`, against the bed
+    observed at ``b``; ``k = J`` for a bed that never settles within the record), one run per
+    revolution count ``m`` (1 ... k - 1) and per speed ``c`` that ``b`` steps to, other than
+    ``a`` (a return to ``a`` is read as the step ``b -> a``): exactly the paths on which the
+    surrogate's step memory reads a change of speed as a step from ``a``.
 
     Parameters
     ----------
@@ -475,22 +477,36 @@ def chain_plan(directory: str | Path, specs) -> list[ChainSpec]:
     model = markov.with_step_runs(model, [Trajectory.read(p) for p, _ in found.steps],
                                   from_rpms=[a for _, a in found.steps])
     by_rpm = {sp.rpm: sp for sp in specs}
+    targets = {rpm: [float(c) for c, _ in sp.steps] for rpm, sp in by_rpm.items()}
+    out = []
+    for a, b, m, c in chain_paths(model, targets):
+        src = by_rpm[a]
+        beds = sorted(Path(src.job_dir).glob("seg_[0-9][0-9][0-9].bed.h5"))
+        name = chain_name(a, b, m, c)
+        out.append(ChainSpec(name, a, b, m, c, src.scene_toml, str(beds[-1]),
+                             str(directory / name), src.step_revolutions, src.velocities))
+    return out
+
+
+def chain_paths(model, targets: dict) -> list[tuple[float, float, int, float]]:
+    """The chained steps ``(a, b, m, c)`` that a surrogate's recorded steps call for (the rule
+    of :func:`chain_plan`).
+
+    Parameters
+    ----------
+    model : SpeedScheduledModel
+        Its ``steps``: the step responses recorded from steady beds (rows of chained steps
+        are skipped).
+    targets : dict
+        The speeds each speed steps to, ``{rpm: [rpm, ...]}``.
+    """
     steps, out = model.steps, []
     for row, (a, b) in enumerate(steps.pairs):
         a, b = float(a), float(b)
-        if a not in by_rpm or b not in by_rpm \
-                or not steps.never_settles(row, model.steady_bed(b)):
+        if steps.via[row, 1] or a not in targets or b not in targets:
             continue
-        src = by_rpm[a]
-        beds = sorted(Path(src.job_dir).glob("seg_[0-9][0-9][0-9].bed.h5"))
-        for m in range(1, steps.revolutions):
-            for c, _ in by_rpm[b].steps:
-                if c == a:
-                    continue
-                name = chain_name(a, b, m, c)
-                out.append(ChainSpec(name, a, b, m, float(c), src.scene_toml, str(beds[-1]),
-                                     str(directory / name), src.step_revolutions,
-                                     src.velocities))
+        for m in range(1, steps.settled_after(row, model.steady_bed(b))):
+            out.extend((a, b, m, c) for c in targets[b] if c != a)
     return out
 
 
@@ -1019,7 +1035,8 @@ def _step_cost_line(specs, scene: Scene, step_to: str) -> str:
 
 def _chain_cost_line(chains, specs, scene: Scene) -> str:
     """What the chained step runs cost: their number and share of the sweep's simulated time
-    with them (they grow with the steps that never settle times the speeds they step on to)."""
+    with them (they grow with the revolutions the steps take to settle times the speeds they
+    step on to)."""
     chained = sum(c.revolutions * 60.0 / c.via_rpm + c.step_revolutions * 60.0 / c.to_rpm
                   for c in chains) / scene.time_step
     total = sum(_cost(sp, scene) for sp in specs) + chained
@@ -1087,8 +1104,8 @@ def run_sweep(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
         warm-up only. The number added is in each summary (``settle_revolutions``).
     chains : bool
         After the jobs, record the chained steps (``chain_<a>to<b>x<m>to<c>rpm.h5``,
-        :func:`chain_plan`): from the beds of the step runs that have not settled within their
-        revolutions, stepped on to the other speeds. A ring stepped down to a cataracting speed
+        :func:`chain_plan`): from the beds of the step runs in each revolution before they
+        settled, stepped on to the other speeds. A ring stepped down to a cataracting speed
         and then to a slower one moves in a way neither step shows. With step runs only;
         ``False``: none.
     cdi_target : str or float, optional

@@ -227,7 +227,7 @@ def test_an_unsettled_bed_nearer_the_new_speed_steps_from_there():
     steps = np.stack([np.stack([rec, rec]), np.stack([SWAP] * 2) * 3, np.stack([CYCLE.T] * 2) * 3])
     model = _observed_in_cell_0().with_steps([(200.0, 100.0), (100.0, 50.0), (200.0, 50.0)],
                                              steps)
-    assert model.steps.settled_after(0, e0) == 2 and model.steps.never_settles(0, e0)
+    assert model.steps.settled_after(0, e0) == 2
     np.testing.assert_allclose(model.steps.bed_after(0, 1), [0.8, 0.1, 0.1])
     np.testing.assert_allclose(model.simulate(e0, [200.0, 100.0, 50.0])[-1], e1, atol=1e-15)
 
@@ -318,13 +318,14 @@ def test_chained_step_validation_names_what_is_wrong():
         _steady().with_steps(pairs, C, via=[(np.nan, 0), (75.0, 1)])
 
 
-def test_never_settles_reads_every_recorded_revolution():
+def test_settled_after_reads_every_recorded_revolution():
     e0 = np.eye(3)[0]
-    # 3 revolutions: spread, spread, everything into cell 0 (settles at the last)
+    # 3 revolutions: spread, spread, everything into cell 0 (settles at the last); spread
+    # throughout (never: the record's length)
     steps = StepResponses([(50.0, 100.0), (50.0, 200.0)],
                           np.stack([np.stack([CYCLE, CYCLE, TO_0]), np.stack([CYCLE] * 3)]))
-    assert steps.settled_after(0, e0) == 3 and not steps.never_settles(0, e0)
-    assert steps.settled_after(1, e0) == 3 and steps.never_settles(1, e0)
+    assert steps.settled_after(0, e0) == 3 and steps.settled_after(1, e0) == 3
+    assert steps.settled_after(0, e0, tol=1.0) == 1
 
 
 def test_columns_without_counts_take_the_steady_column():

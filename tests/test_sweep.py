@@ -136,7 +136,29 @@ def test_sweep_records_step_changes_from_each_steady_bed(reference_sweep, tmp_pa
         plan(scene, SPEEDS, tmp_path, step_to="next")
 
 
-def test_steps_whose_bed_never_settled_are_chained_on_to_the_other_speeds(tmp_path):
+def test_every_step_that_settles_after_its_first_revolution_is_chained_until_it_settles():
+    from drumctl.surrogate import SpeedScheduledModel
+    from drumctl.sweep import chain_paths
+
+    # three cells; every steady operator sends the bed into cell 0, so the steady bed of
+    # every speed is cell 0, and a step's recorded bed has settled once it is all in cell 0
+    to_0 = np.array([[1.0, 1.0, 1.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    cycle = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    model = SpeedScheduledModel.from_matrices([50.0, 100.0, 200.0], np.stack([to_0] * 3))
+    # 3 revolutions each: 50 -> 100 settles after 2, 50 -> 200 never, 100 -> 200 after 1
+    counts = np.stack([np.stack([cycle, to_0, to_0]), np.stack([cycle] * 3),
+                       np.stack([to_0] * 3)]) * 4.0
+    model = model.with_steps([(50.0, 100.0), (50.0, 200.0), (100.0, 200.0)], counts)
+    targets = {50.0: [100.0, 200.0], 100.0: [50.0, 200.0], 200.0: [50.0, 100.0]}
+    # by hand: a change of speed m revolutions into a step that settles after k is read as a
+    # step from its origin for m < k; a return to the origin is a step of its own
+    assert sorted(chain_paths(model, targets)) == [
+        (50.0, 100.0, 1, 200.0), (50.0, 200.0, 1, 100.0), (50.0, 200.0, 2, 100.0)]
+    # speeds the sweep does not step to are left out
+    assert chain_paths(model, {50.0: [200.0], 200.0: [50.0]}) == []
+
+
+def test_steps_whose_bed_had_not_settled_are_chained_on_to_the_other_speeds(tmp_path):
     from drumctl import dem
     from drumctl.cells import CellGrid
     from drumctl.markov import step_counts
@@ -152,8 +174,9 @@ def test_steps_whose_bed_never_settled_are_chained_on_to_the_other_speeds(tmp_pa
     assert not result.failed, result.table()
     spr = scene.run.samples_per_revolution
     grid = CellGrid.paper(scene.drum.diameter)
-    # by hand: a step never settles when no revolution's arrivals come within SETTLED_TV of
-    # the share per cell that the steady run at the new speed counted transitions out of
+    # by hand: a step has not settled after its first revolution when that revolution's
+    # arrivals are farther than SETTLED_TV from the share per cell that the steady run at the
+    # new speed counted transitions out of (2 revolutions recorded: chained after 1)
     unsettled = set()
     for a in speeds:
         for b in speeds:
@@ -165,9 +188,9 @@ def test_steps_whose_bed_never_settled_are_chained_on_to_the_other_speeds(tmp_pa
             C = step_counts(np.asarray(cells), spr, spr, n_cells=grid.n_cells)
             arrive = C.sum(axis=2)
             tv = 0.5 * np.abs(arrive / arrive.sum(axis=1, keepdims=True) - steady).sum(axis=1)
-            if np.all(tv > SETTLED_TV):
+            if tv[0] > SETTLED_TV:
                 unsettled.add((a, b))
-    assert unsettled  # a bed of 60 particles is never within 0.05 of its steady share
+    assert unsettled  # a bed of 60 particles is seldom within 0.07 of its steady share
     # one chain per unsettled step, per revolution count below the 2 recorded (1), per other
     # speed its target steps to
     want = {(a, b, 1, c) for a, b in unsettled for c in speeds if c not in (a, b)}
