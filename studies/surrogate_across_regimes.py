@@ -167,6 +167,23 @@ CASES = (  # name, schedule, seed, ramp time (s), speed of a running bed before 
      83, 0.25, None),
     ("held out 7: from a running bed into the ring between identified speeds and down",
      "230x2,120x3", 84, 0.0, 60.0),
+    ("held out 8: into a young ring between identified speeds and down between them",
+     "60x2,230x2,130x3", 91, 0.0, None),
+    ("held out 8: a ring one revolution old down into the band, then rolling, 0.2 s ramps",
+     "100x2,250x1,170x3,70x2", 92, 0.2, None),
+    ("held out 8: a young ring down between identified speeds and up again",
+     "40x3,200x2,120x2,240x2", 93, 0.0, None),
+    ("held out 8: from a running bed into the band and down", "190x2,80x3", 94, 0.0, 90.0),
+)
+SETS = (  # summary key, prefix of the names of its cases, label in the table
+    ("held_out", "held out:", "the held-out cases"), ("blend_set", "blend set:", "the blend set"),
+    ("held_out_2", "held out 2:", "the second held-out set"),
+    ("held_out_3", "held out 3:", "the third held-out set"),
+    ("held_out_4", "held out 4:", "the fourth held-out set"),
+    ("held_out_5", "held out 5:", "the fifth held-out set"),
+    ("held_out_6", "held out 6:", "the sixth held-out set"),
+    ("held_out_7", "held out 7:", "the seventh held-out set"),
+    ("held_out_8", "held out 8:", "the eighth held-out set"),
 )
 RUNNING_REVOLUTIONS = 3  # revolutions at the running speed before the schedule starts
 REPLICA_SEED = 100  # the replica of a case runs on its seed + this
@@ -359,10 +376,7 @@ def main(argv=None) -> int:
         return out
 
     summary = _summary(rows)
-    sets = {"held_out": "held out:", "blend_set": "blend set:", "held_out_2": "held out 2:",
-            "held_out_3": "held out 3:", "held_out_4": "held out 4:", "held_out_5": "held out 5:",
-            "held_out_6": "held out 6:", "held_out_7": "held out 7:"}
-    for key, prefix in sets.items():
+    for key, prefix, _ in SETS:
         summary[key] = _summary([r for r in rows if r["name"].startswith(prefix)])
     payload = {"speeds": args.speeds, "revolutions": args.revolutions, "warmup": args.warmup,
                "replica_seed_offset": REPLICA_SEED, "cases": rows, "summary": summary,
@@ -381,13 +395,8 @@ def main(argv=None) -> int:
                      + f" | {np.mean(r['floor_whole_bed_tv']):.3f} / "
                      f"{np.max(r['floor_whole_bed_tv']):.3f}"
                      + f" | {np.mean(r['floor_tagged_tv']):.3f} |")
-    for label, part in (("every case", summary), ("the held-out cases", summary["held_out"]),
-                        ("the blend set", summary["blend_set"]),
-                        ("the second held-out set", summary["held_out_2"]),
-                        ("the third held-out set", summary["held_out_3"]),
-                        ("the fourth held-out set", summary["held_out_4"]),
-                        ("the fifth held-out set", summary["held_out_5"]),
-                        ("the sixth held-out set", summary["held_out_6"])):
+    for label, part in [("every case", summary)] + [(label, summary[key])
+                                                    for key, _, label in SETS]:
         f = part["dem_floor"]
         lines.append(f"| mean / worst over {label} | "
                      + " | ".join(f"{part[k]['mean']:.3f} / {part[k]['max']:.3f}" for k in MODELS)
