@@ -34,7 +34,9 @@ transition counts of each of the first ``J`` revolutions after the step. The sur
   ``chain_<c>to<a>x<m>to<b>rpm.h5``: the steady bed at ``c``, ``m`` revolutions at ``a``, then
   ``b``). A ring stepped down to a cataracting speed only partly collapses there, and what the
   rest does at ``b`` is neither the ring's collapse nor the cataracting bed's step: only a record
-  of that path shows it;
+  of that path shows it. For the change of speed after that, the bed counts as having left the
+  speed the previous rule reads it as nearer (``a`` or ``c``): a ring two revolutions into
+  forming, brought down to 150 and then on to 40 rpm, is a ring brought down;
 * a revolution at a speed ``w`` between identified speeds, in a recorded step ``a -> b``
   (``w`` nearest ``b``), blends that step's operator with the one on the other side of ``w``:
   ``(1 - t) Op(a -> b) + t Q`` with ``t = |w - b| / |b' - b|``, where ``b'`` is the nearest

@@ -656,20 +656,20 @@ class SpeedScheduledModel:
                 a, b = float(near[i - 1]), float(near[i])
                 # a bed that has not settled since the last step is not the steady bed at a:
                 # it left `origin` (e.g. a ring not yet collapsed), and steps on from there
-                chain = None
+                chain, start = None, a
                 if memory and row is not None and since < self.steps.revolutions \
                         and origin != b \
                         and since < self.steps.settled_after(row, self._settling_bed(a)):
                     chain = self.steps.chained(origin, a, since, b)
-                    if chain is not None or self._nearer_origin(row, since, a, origin):
-                        a = origin
+                    if self._nearer_origin(row, since, a, origin):
+                        start = origin
                 row = chain if chain is not None else (
-                    None if self.steps is None else self.steps.index(a, b))
+                    None if self.steps is None else self.steps.index(start, b))
                 if row is None:
-                    row = None if self.steps is None else self.steps.stand_in(a, b)
-                    missing.append((k, a, b, None if row is None
+                    row = None if self.steps is None else self.steps.stand_in(start, b)
+                    missing.append((k, start, b, None if row is None
                                     else tuple(float(x) for x in self.steps.pairs[row])))
-                origin, since = a, 0
+                origin, since = start, 0
             if row is not None and since < self.steps.revolutions:
                 uses.append((k, row, since))
             since += 1

@@ -292,6 +292,27 @@ def test_a_step_from_a_bed_that_had_not_settled_uses_its_recorded_chain():
     assert "step 200 -> 100 rpm (2 revolutions) -> 50 rpm" in model.steps.describe()
 
 
+def test_after_a_chained_step_the_bed_steps_on_as_the_bed_it_was_nearer():
+    e0, e1, e2 = np.eye(3)
+    # observed: cell 0 at 50 and 100 rpm, cell 2 at 200. Recorded, 2 revolutions each:
+    # 50 -> 200 leaves the bed where it is, its bed after one revolution 1:1:8 over the cells
+    # (0.2 from the ring at 200, 0.9 from the bed at 50: unsettled, nearer the ring);
+    # 200 -> 100 (SWAP), 100 -> 50 (SWAP CYCLE); the chains 50 -> 200 (1 revolution) -> 100
+    # (CYCLE) and 200 -> 100 (1 revolution) -> 50 (CYCLE^T), neither settled
+    rec = np.diag([1.0, 1.0, 8.0])
+    ops = (rec, SWAP * 3, SWAP @ CYCLE * 3, CYCLE * 3, CYCLE.T * 3)
+    model = _observed_in_cell_0().with_steps(
+        [(50.0, 200.0), (200.0, 100.0), (100.0, 50.0), (50.0, 100.0), (200.0, 50.0)],
+        np.stack([np.stack([M, M]) for M in ops]),
+        via=[(np.nan, 0), (np.nan, 0), (np.nan, 0), (200.0, 1), (100.0, 1)])
+    # 50, 200, 100, 50: the step to 100 is the chain from 50 (CYCLE e0 = e1); that bed left a
+    # ring it was nearer than the bed at 50, so the step to 50 one revolution later is the chain
+    # from the ring (CYCLE^T e1 = e0), not the plain 100 -> 50 of a bed from 50 (SWAP CYCLE e1)
+    X = model.simulate(e0, [50.0, 200.0, 100.0, 50.0])
+    np.testing.assert_allclose(X, [e0, e0, e0, e1, e0], atol=1e-15)
+    assert model.unrecorded_steps([50.0, 200.0, 100.0, 50.0]) == []
+
+
 def test_chained_steps_survive_the_file(tmp_path):
     model = _chained_model()
     back = SpeedScheduledModel.read(model.write(tmp_path / "c.h5"))
