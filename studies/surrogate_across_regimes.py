@@ -6,9 +6,9 @@
    at 40, 70, 100, 150, 210 and 260 rpm (rolling, cataracting, centrifuging), 2 warm-up + 20
    learning revolutions, with its default step runs (the steady bed of every speed stepped to
    every other speed, 4 revolutions each) and chained steps (from the beds of the step runs
-   that had not settled within their 4 revolutions, after 1-3 revolutions, stepped on to the
-   other speeds: a ring stepped down to 150 rpm). A finished sweep folder of the same scene is
-   reused (``--sweep``; the paper study's folder holds the steady jobs).
+   in each revolution before they settled, stepped on to the other speeds: a ring forming, a
+   ring stepped down to 150 rpm). A finished sweep folder of the same scene is reused
+   (``--sweep``; the paper study's folder holds the steady jobs).
 2. **Five surrogates from that folder**, all with the start-up operator: *steady* (steady
    operators only), *pooled* (the step runs pooled by the speed of the revolution each
    transition starts in and added to the steady counts: ``surrogate build --transient``),
@@ -51,7 +51,13 @@
    stepped down while still forming or young) was run after that. It showed such a ring read
    as the slow bed it came from; the memory now holds only while the recorded bed is no nearer
    the new speed's steady bed than the old one's (where no chained step recorded the path), and
-   the *held out 6* set (seeds 71-74) was run after that.
+   the *held out 6* set (seeds 71-74) was run after that. It showed rings one or two
+   revolutions old, still nearer the bed they came from, stepped down as that bed; the sweep
+   now records chained steps from every step that has not settled after one revolution, and
+   the *held out 7* set (seeds 81-84) was chosen before that surrogate was run on it. It showed
+   a ring that had formed, brought down by a chained step and then further, read as the slow
+   bed the chain started from; the bed now steps on as the bed the nearer-bed rule reads it
+   as, and the *held out 8* set (seeds 91-94) was chosen before that rule was run on it.
 4. **python-control at and between centrifuging speeds**: the deviation model of the
    surrogate at 150-260 rpm (``drumctl.linear.statespace``), its spectral radius, and balanced
    truncation to 5, 10 and 20 states against the H-infinity bound.
