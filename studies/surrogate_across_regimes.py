@@ -57,7 +57,11 @@
    the *held out 7* set (seeds 81-84) was chosen before that surrogate was run on it. It showed
    a ring that had formed, brought down by a chained step and then further, read as the slow
    bed the chain started from; the bed now steps on as the bed the nearer-bed rule reads it
-   as, and the *held out 8* set (seeds 91-94) was chosen before that rule was run on it.
+   as, and the *held out 8* set (seeds 91-94) was chosen before that rule was run on it. It
+   showed chained steps through 230 rpm read as the path through 210, where a ring forms more
+   slowly; a chained step through a speed between identified ones now blends the paths through
+   the identified speeds on either side, and the *held out 9* set (seeds 96-99) was chosen
+   before that rule was run on it.
 4. **python-control at and between centrifuging speeds**: the deviation model of the
    surrogate at 150-260 rpm (``drumctl.linear.statespace``), its spectral radius, and balanced
    truncation to 5, 10 and 20 states against the H-infinity bound.
@@ -180,6 +184,13 @@ CASES = (  # name, schedule, seed, ramp time (s), speed of a running bed before 
     ("held out 8: a young ring down between identified speeds and up again",
      "40x3,200x2,120x2,240x2", 93, 0.0, None),
     ("held out 8: from a running bed into the band and down", "190x2,80x3", 94, 0.0, 90.0),
+    ("held out 9: rolling into a young ring between identified speeds, down to cataracting",
+     "50x2,240x2,110x3", 96, 0.0, None),
+    ("held out 9: a young ring down into the band and to rolling, 0.2 s ramps",
+     "100x3,220x2,160x3,60x2", 97, 0.2, None),
+    ("held out 9: one revolution in the band, down to cataracting", "70x2,190x1,120x3", 98, 0.0,
+     None),
+    ("held out 9: from a running bed into a young ring and down", "245x2,130x3", 99, 0.0, 40.0),
 )
 SETS = (  # summary key, prefix of the names of its cases, label in the table
     ("held_out", "held out:", "the held-out cases"), ("blend_set", "blend set:", "the blend set"),
@@ -190,6 +201,7 @@ SETS = (  # summary key, prefix of the names of its cases, label in the table
     ("held_out_6", "held out 6:", "the sixth held-out set"),
     ("held_out_7", "held out 7:", "the seventh held-out set"),
     ("held_out_8", "held out 8:", "the eighth held-out set"),
+    ("held_out_9", "held out 9:", "the ninth held-out set"),
 )
 RUNNING_REVOLUTIONS = 3  # revolutions at the running speed before the schedule starts
 REPLICA_SEED = 100  # the replica of a case runs on its seed + this
