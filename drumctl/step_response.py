@@ -49,13 +49,6 @@ transition counts of each of the first ``J`` revolutions after the step. The sur
   ``a -> b'``, the step's own operator is used (:meth:`StepResponses.blend_partner`). A blend
   of two column-stochastic operators is one, so the surrogate stays linear in the
   distribution. ``step_blend=False`` turns this off;
-* in the same way, a chained step ``c -> a`` (``m`` revolutions) ``-> b`` whose ``m``
-  revolutions ran at a speed ``w`` between identified speeds (mean of their speeds, nearest
-  ``a``) blends with the path through the identified speed ``a'`` beyond ``w``, as the rules
-  above read it (the chained step ``c -> a' -> b``, or the step from the bed that ``c -> a'``
-  left or settled into; ``c`` itself when ``a' = c``), weight ``|w - a| / |a' - a|``. A ring
-  forms faster the faster the drum turns: two revolutions at 230 rpm make more of a ring than
-  two at 210. Without such a path (``c -> a'`` not recorded) the chained step is used alone;
 * a step that was not recorded takes a stand-in: the recorded step *into the same speed from
   the same side* (up or down) whose start speed is nearest (:meth:`StepResponses.stand_in`).
   What a bed does in its first revolutions at ``b`` depends mostly on ``b`` and on whether it

@@ -619,13 +619,15 @@ class SpeedScheduledModel:
         index = index.reshape(-1).copy()
         extra = []
         if steps and self.steps is not None:
-            for k, m, j, via in self._step_plan(sched, previous_rpm, step_memory)[0]:
+            for k, m, j in self._step_plan(sched, previous_rpm, step_memory)[0]:
                 steady = mats[index[k]]
-                op = self._step_operator(m, j, steady, float(sched[k]), method, step_blend)
-                if via is not None and step_blend:
-                    t, alt = via
-                    op = (1.0 - t) * op + t * self._step_operator(alt, j, steady,
-                                                                  float(sched[k]), method, True)
+                op = self.steps.operator(m, j, steady)
+                blend = self.steps.blend_partner(m, float(sched[k])) if step_blend else None
+                if blend is not None:
+                    t, row = blend
+                    partner = self._P_at(float(self.steps.pairs[m, 0]), method) \
+                        if row is None else self.steps.operator(row, j, steady)
+                    op = (1.0 - t) * op + t * partner
                 extra.append(op)
                 index[k] = speeds.size + len(extra) - 1
         if from_rest and index.size:
@@ -634,46 +636,6 @@ class SpeedScheduledModel:
         if extra:
             mats = np.concatenate([mats, np.stack(extra)])
         return mats, index
-
-    def _step_operator(self, m: int, j: int, steady: np.ndarray, rpm: float, method: str,
-                       blend: bool) -> np.ndarray:
-        # revolution j + 1 of step m at rpm, blended with the step on the other side of rpm
-        op = self.steps.operator(m, j, steady)
-        partner = self.steps.blend_partner(m, rpm) if blend else None
-        if partner is not None:
-            t, row = partner
-            other = self._P_at(float(self.steps.pairs[m, 0]), method) \
-                if row is None else self.steps.operator(row, j, steady)
-            op = (1.0 - t) * op + t * other
-        return op
-
-    def _via_partner(self, sched: np.ndarray, i: int, since: int, origin: float, a: float,
-                     b: float) -> tuple[float, int] | None:
-        # a chained step origin -> a (since revolutions) -> b whose revolutions at a ran at a
-        # speed w between identified ones blends with the path through the identified speed v
-        # beyond w, as the rule reads it: (weight of that path, its step row), or None
-        w = float(np.mean(sched[i - since:i]))
-        if w == a:
-            return None
-        beyond = self.rpms[self.rpms > a] if w > a else self.rpms[self.rpms < a]
-        if beyond.size == 0:
-            return None
-        v = float(beyond.min() if w > a else beyond.max())
-        t = abs(w - a) / abs(v - a)
-        if v == origin:
-            alt = self.steps.index(origin, b)
-        else:
-            first = self.steps.index(origin, v)
-            if first is None:
-                return None
-            if since < self.steps.settled_after(first, self._settling_bed(v)):
-                alt = self.steps.chained(origin, v, since, b)
-                if alt is None:
-                    start = origin if self._nearer_origin(first, since, v, origin) else v
-                    alt = self.steps.index(start, b) if start != b else None
-            else:
-                alt = self.steps.index(v, b) if v != b else None
-        return None if alt is None else (t, alt)
 
     def _step_plan(self, sched: np.ndarray, previous_rpm: float | None = None,
                    memory: bool = True):
@@ -694,13 +656,11 @@ class SpeedScheduledModel:
                 a, b = float(near[i - 1]), float(near[i])
                 # a bed that has not settled since the last step is not the steady bed at a:
                 # it left `origin` (e.g. a ring not yet collapsed), and steps on from there
-                chain, start, via = None, a, None
+                chain, start = None, a
                 if memory and row is not None and since < self.steps.revolutions \
                         and origin != b \
                         and since < self.steps.settled_after(row, self._settling_bed(a)):
                     chain = self.steps.chained(origin, a, since, b)
-                    if chain is not None:
-                        via = self._via_partner(sched, i, since, origin, a, b)
                     if self._nearer_origin(row, since, a, origin):
                         start = origin
                 row = chain if chain is not None else (
@@ -711,7 +671,7 @@ class SpeedScheduledModel:
                                     else tuple(float(x) for x in self.steps.pairs[row])))
                 origin, since = start, 0
             if row is not None and since < self.steps.revolutions:
-                uses.append((k, row, since, via))
+                uses.append((k, row, since))
             since += 1
         return uses, missing
 

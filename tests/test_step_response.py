@@ -313,34 +313,6 @@ def test_after_a_chained_step_the_bed_steps_on_as_the_bed_it_was_nearer():
     assert model.unrecorded_steps([50.0, 200.0, 100.0, 50.0]) == []
 
 
-def test_a_chained_step_through_a_speed_between_identified_ones_blends_the_two_paths():
-    e0, e1, e2 = np.eye(3)
-    # observed: cell 0 at 50 and 100 rpm, cell 2 at 200 and 300; steady operators the identity.
-    # Recorded, 2 revolutions each, none settled (their beds end spread over the cells):
-    # 50 -> 100 (SWAP), 50 -> 200 (EYE), the chains 50 -> 100 (1 revolution) -> 300 (CYCLE) and
-    # 50 -> 200 (1 revolution) -> 300 (CYCLE^T)
-    counts = np.zeros((4, 3, 3))
-    counts[:2, 0, 0] = counts[2:, 2, 2] = 10.0
-    model = SpeedScheduledModel.from_matrices([50.0, 100.0, 200.0, 300.0], np.stack([EYE] * 4),
-                                              counts)
-    ops = (SWAP, EYE, CYCLE, CYCLE.T)
-    model = model.with_steps([(50.0, 100.0), (50.0, 200.0), (50.0, 300.0), (50.0, 300.0)],
-                             np.stack([np.stack([M, M]) for M in ops]) * 3.0,
-                             via=[(np.nan, 0), (np.nan, 0), (100.0, 1), (200.0, 1)])
-    # 50, 130, 300: 130 rpm is 0.3 of the way from 100 to 200, so its revolution is
-    # 0.7 SWAP + 0.3 EYE (the blend between step targets) and the chain after it
-    # 0.7 CYCLE + 0.3 CYCLE^T; by hand from e0: 0.3 e0 + 0.7 e1, then
-    # 0.7 (0.3 e1 + 0.7 e2) + 0.3 (0.3 e2 + 0.7 e0)
-    X = model.simulate(e0, [50.0, 130.0, 300.0])
-    np.testing.assert_allclose(X[2], [0.3, 0.7, 0.0], atol=1e-15)
-    np.testing.assert_allclose(X[3], [0.21, 0.21, 0.58], atol=1e-15)
-    # at the identified speed itself the chain alone: CYCLE e1 = e2
-    np.testing.assert_allclose(model.simulate(e0, [50.0, 100.0, 300.0])[-1], e2, atol=1e-15)
-    # without the blend neither: CYCLE SWAP e0 = e2
-    np.testing.assert_allclose(model.simulate(e0, [50.0, 130.0, 300.0], step_blend=False)[-1],
-                               e2, atol=1e-15)
-
-
 def test_chained_steps_survive_the_file(tmp_path):
     model = _chained_model()
     back = SpeedScheduledModel.read(model.write(tmp_path / "c.h5"))
