@@ -59,9 +59,10 @@
    bed the chain started from; the bed now steps on as the bed the nearer-bed rule reads it
    as, and the *held out 8* set (seeds 91-94) was chosen before that rule was run on it. It
    showed chained steps through 230 rpm read as the path through 210, where a ring forms more
-   slowly; a chained step through a speed between identified ones now blends the paths through
-   the identified speeds on either side, and the *held out 9* set (seeds 96-99) was chosen
-   before that rule was run on it.
+   slowly. A blend of the paths through the identified speeds on either side of such a speed
+   was tried, and the *held out 9* set (seeds 96-99) was chosen before it was run on it; it
+   did worse there than the rule without it, and was not adopted. Held out 9 is therefore
+   also the set run after the rule of the package was fixed.
 4. **python-control at and between centrifuging speeds**: the deviation model of the
    surrogate at 150-260 rpm (``drumctl.linear.statespace``), its spectral radius, and balanced
    truncation to 5, 10 and 20 states against the H-infinity bound.
