@@ -454,8 +454,9 @@ def chain_plan(directory: str | Path, specs) -> list[ChainSpec]:
     revolutions (:meth:`drumctl.step_response.StepResponses.settled_after`, against the bed
     observed at ``b``; ``k = J`` for a bed that never settles within the record), one run per
     revolution count ``m`` (1 ... k - 1) and per speed ``c`` that ``b`` steps to, other than
-    ``a`` (a return to ``a`` is read as the step ``b -> a``): exactly the paths on which the
-    surrogate's step memory reads a change of speed as a step from ``a``.
+    ``a`` (a return to ``a`` is read as the step ``b -> a``): exactly the changes of speed
+    that the surrogate's step memory (:mod:`drumctl.step_response`) reads from an unsettled
+    bed.
 
     Parameters
     ----------
