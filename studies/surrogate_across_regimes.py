@@ -192,6 +192,13 @@ CASES = (  # name, schedule, seed, ramp time (s), speed of a running bed before 
     ("held out 9: one revolution in the band, down to cataracting", "70x2,190x1,120x3", 98, 0.0,
      None),
     ("held out 9: from a running bed into a young ring and down", "245x2,130x3", 99, 0.0, 40.0),
+    ("held out 10: a ring two revolutions old between identified speeds, down to cataracting",
+     "40x2,220x2,100x3", 201, 0.0, None),
+    ("held out 10: a ring two revolutions old down to the ring threshold", "100x2,260x2,150x3",
+     202, 0.0, None),
+    ("held out 10: into a young ring and down between identified speeds, 0.2 s ramps",
+     "40x2,250x2,140x3", 203, 0.2, None),
+    ("held out 10: from a running bed into the band and down", "200x2,90x3", 204, 0.0, 50.0),
 )
 SETS = (  # summary key, prefix of the names of its cases, label in the table
     ("held_out", "held out:", "the held-out cases"), ("blend_set", "blend set:", "the blend set"),
@@ -203,6 +210,7 @@ SETS = (  # summary key, prefix of the names of its cases, label in the table
     ("held_out_7", "held out 7:", "the seventh held-out set"),
     ("held_out_8", "held out 8:", "the eighth held-out set"),
     ("held_out_9", "held out 9:", "the ninth held-out set"),
+    ("held_out_10", "held out 10:", "the tenth held-out set"),
 )
 RUNNING_REVOLUTIONS = 3  # revolutions at the running speed before the schedule starts
 REPLICA_SEED = 100  # the replica of a case runs on its seed + this
