@@ -298,6 +298,22 @@ class StepResponses:
         total = arrivals.sum()
         return arrivals / total if total > 0 else np.full(self.n_cells, 1.0 / self.n_cells)
 
+    def never_settles(self, m: int, steady_bed, tol: float = SETTLED_TV) -> bool:
+        """Whether the recorded bed of step ``m`` has not settled at the new speed within its
+        ``J`` revolutions (a ring stepped down to a cataracting speed, say): it stays between
+        the two steady beds, and what a change of speed in any of them does is known only from
+        a chained step (the rules above).
+
+        Parameters
+        ----------
+        m : int
+            Row of the step (:meth:`index`).
+        steady_bed, tol
+            As in :meth:`settled_after`.
+        """
+        bed = np.asarray(steady_bed, dtype=float)
+        return not any(self._ends_within(m, j, bed, tol) for j in range(self.revolutions))
+
     def describe(self) -> str:
         """One line per recorded step: the speeds and the transitions counted."""
         return "\n".join(f"step {self.label(m)}: {self.revolutions} revolutions, "

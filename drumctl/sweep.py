@@ -17,9 +17,10 @@ Layout of a sweep folder::
       chain_<a>to<b>x<m>to<c>rpm.h5  a chained step: the steady bed at ``a`` after ``m``
                                  revolutions at ``b``, followed at ``c``; recorded after the
                                  jobs for every step ``a -> b`` whose bed has not settled at
-                                 ``b`` after one revolution (a ring forming, a ring stepped
-                                 down to a cataracting speed), for each ``m`` before it settled
-                                 and each speed ``c`` that ``b`` steps to (other than ``a``)
+                                 ``b`` after one revolution (a ring forming), with ``m = 1``,
+                                 or never settles (a ring stepped down to a cataracting
+                                 speed), for every ``m``, to each speed ``c`` that ``b`` steps
+                                 to (other than ``a``)
       index.json                 every job: rpm, key, status, summary numbers, error
 
 A job's key is a hash of the scene (with the job's rpm), the grid and the segmenting (the step
@@ -450,13 +451,18 @@ def _run_chain(spec: ChainSpec) -> None:
 def chain_plan(directory: str | Path, specs) -> list[ChainSpec]:
     """The chained steps a sweep folder needs, from its finished jobs and step runs.
 
-    For every recorded step ``a -> b`` whose bed settles at ``b`` only after ``k > 1``
-    revolutions (:meth:`drumctl.step_response.StepResponses.settled_after`, against the bed
-    observed at ``b``; ``k = J`` for a bed that never settles within the record), one run per
-    revolution count ``m`` (1 ... k - 1) and per speed ``c`` that ``b`` steps to, other than
-    ``a`` (a return to ``a`` is read as the step ``b -> a``): exactly the changes of speed
-    that the surrogate's step memory (:mod:`drumctl.step_response`) reads from an unsettled
-    bed.
+    For every recorded step ``a -> b`` whose bed has not settled at ``b`` after its first
+    revolution (:meth:`drumctl.step_response.StepResponses.settled_after`, against the bed
+    observed at ``b``), one run per speed ``c`` that ``b`` steps to, other than ``a`` (a return
+    to ``a`` is read as the step ``b -> a``), after that first revolution (``m = 1``): a ring
+    one revolution into forming is neither the bed it came from nor the ring. For a step whose
+    bed never settles within its ``J`` revolutions
+    (:meth:`~drumctl.step_response.StepResponses.never_settles`: a ring stepped down to a
+    cataracting speed stays between the two beds), one per revolution count ``m`` (1 ... J - 1).
+    Later revolutions of a bed that goes on to settle are mostly the new bed, and the
+    surrogate's nearer-bed rule reads them as that (:mod:`drumctl.step_response`): a chain
+    recorded at one identified speed would stand for speeds near it where the bed forms faster
+    or slower.
 
     Parameters
     ----------
@@ -506,7 +512,10 @@ def chain_paths(model, targets: dict) -> list[tuple[float, float, int, float]]:
         a, b = float(a), float(b)
         if steps.via[row, 1] or a not in targets or b not in targets:
             continue
-        for m in range(1, steps.settled_after(row, model.steady_bed(b))):
+        bed = model.steady_bed(b)
+        last = steps.revolutions if steps.never_settles(row, bed) \
+            else min(steps.settled_after(row, bed), 2)
+        for m in range(1, last):
             out.extend((a, b, m, c) for c in targets[b] if c != a)
     return out
 
@@ -1036,8 +1045,8 @@ def _step_cost_line(specs, scene: Scene, step_to: str) -> str:
 
 def _chain_cost_line(chains, specs, scene: Scene) -> str:
     """What the chained step runs cost: their number and share of the sweep's simulated time
-    with them (they grow with the revolutions the steps take to settle times the speeds they
-    step on to)."""
+    with them (they grow with the steps that do not settle at once times the speeds they step
+    on to)."""
     chained = sum(c.revolutions * 60.0 / c.via_rpm + c.step_revolutions * 60.0 / c.to_rpm
                   for c in chains) / scene.time_step
     total = sum(_cost(sp, scene) for sp in specs) + chained
@@ -1105,10 +1114,10 @@ def run_sweep(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
         warm-up only. The number added is in each summary (``settle_revolutions``).
     chains : bool
         After the jobs, record the chained steps (``chain_<a>to<b>x<m>to<c>rpm.h5``,
-        :func:`chain_plan`): from the beds of the step runs in each revolution before they
-        settled, stepped on to the other speeds. A ring stepped down to a cataracting speed
-        and then to a slower one moves in a way neither step shows. With step runs only;
-        ``False``: none.
+        :func:`chain_plan`): from the beds of the step runs that had not settled after one
+        revolution, or never settled, stepped on to the other speeds. A ring stepped down to a
+        cataracting speed and then to a slower one moves in a way neither step shows. With step
+        runs only; ``False``: none.
     cdi_target : str or float, optional
         Learn until the headline CDI is known this well: the half-width of its 95 % interval
         (``0.3``) or that half-width as a share of the CDI (``"5%"``). Learning goes on a

@@ -339,13 +339,14 @@ def test_chained_step_validation_names_what_is_wrong():
         _steady().with_steps(pairs, C, via=[(np.nan, 0), (75.0, 1)])
 
 
-def test_settled_after_reads_every_recorded_revolution():
+def test_settling_reads_every_recorded_revolution():
     e0 = np.eye(3)[0]
     # 3 revolutions: spread, spread, everything into cell 0 (settles at the last); spread
     # throughout (never: the record's length)
     steps = StepResponses([(50.0, 100.0), (50.0, 200.0)],
                           np.stack([np.stack([CYCLE, CYCLE, TO_0]), np.stack([CYCLE] * 3)]))
-    assert steps.settled_after(0, e0) == 3 and steps.settled_after(1, e0) == 3
+    assert steps.settled_after(0, e0) == 3 and not steps.never_settles(0, e0)
+    assert steps.settled_after(1, e0) == 3 and steps.never_settles(1, e0)
     assert steps.settled_after(0, e0, tol=1.0) == 1
 
 

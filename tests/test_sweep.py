@@ -136,7 +136,7 @@ def test_sweep_records_step_changes_from_each_steady_bed(reference_sweep, tmp_pa
         plan(scene, SPEEDS, tmp_path, step_to="next")
 
 
-def test_every_step_that_settles_after_its_first_revolution_is_chained_until_it_settles():
+def test_steps_are_chained_after_their_first_revolution_and_throughout_if_they_never_settle():
     from drumctl.surrogate import SpeedScheduledModel
     from drumctl.sweep import chain_paths
 
@@ -145,15 +145,20 @@ def test_every_step_that_settles_after_its_first_revolution_is_chained_until_it_
     to_0 = np.array([[1.0, 1.0, 1.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
     cycle = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
     model = SpeedScheduledModel.from_matrices([50.0, 100.0, 200.0], np.stack([to_0] * 3))
-    # 3 revolutions each: 50 -> 100 settles after 2, 50 -> 200 never, 100 -> 200 after 1
-    counts = np.stack([np.stack([cycle, to_0, to_0]), np.stack([cycle] * 3),
-                       np.stack([to_0] * 3)]) * 4.0
-    model = model.with_steps([(50.0, 100.0), (50.0, 200.0), (100.0, 200.0)], counts)
+    # 4 revolutions each: 50 -> 100 settles after 3, 50 -> 200 never, 100 -> 200 after 1,
+    # 100 -> 50 after 2, 200 -> 50 after 4 (in the record's last revolution)
+    settles_after = {(50.0, 100.0): 3, (50.0, 200.0): None, (100.0, 200.0): 1,
+                     (100.0, 50.0): 2, (200.0, 50.0): 4}
+    counts = np.stack([np.stack([cycle] * (k - 1) + [to_0] * (5 - k)) if k else
+                       np.stack([cycle] * 4) for k in settles_after.values()]) * 4.0
+    model = model.with_steps(list(settles_after), counts)
     targets = {50.0: [100.0, 200.0], 100.0: [50.0, 200.0], 200.0: [50.0, 100.0]}
-    # by hand: a change of speed m revolutions into a step that settles after k is read as a
-    # step from its origin for m < k; a return to the origin is a step of its own
+    # by hand: a bed that has not settled after the step's first revolution is chained after
+    # it; one that never settles within the record after every revolution (1 ... 3); a return
+    # to the step's origin is a step of its own
     assert sorted(chain_paths(model, targets)) == [
-        (50.0, 100.0, 1, 200.0), (50.0, 200.0, 1, 100.0), (50.0, 200.0, 2, 100.0)]
+        (50.0, 100.0, 1, 200.0), (50.0, 200.0, 1, 100.0), (50.0, 200.0, 2, 100.0),
+        (50.0, 200.0, 3, 100.0), (100.0, 50.0, 1, 200.0), (200.0, 50.0, 1, 100.0)]
     # speeds the sweep does not step to are left out
     assert chain_paths(model, {50.0: [200.0], 200.0: [50.0]}) == []
 
