@@ -6,8 +6,9 @@
    at 40, 70, 100, 150, 210 and 260 rpm (rolling, cataracting, centrifuging), 2 warm-up + 20
    learning revolutions, with its default step runs (the steady bed of every speed stepped to
    every other speed, 4 revolutions each) and chained steps (from the beds of the step runs
-   in each revolution before they settled, stepped on to the other speeds: a ring forming, a
-   ring stepped down to 150 rpm). A finished sweep folder of the same scene is reused
+   that had not settled after one revolution, after it, and of those that never settle, after
+   each revolution, stepped on to the other speeds: a ring forming, a ring stepped down to 150
+   rpm). A finished sweep folder of the same scene is reused
    (``--sweep``; the paper study's folder holds the steady jobs).
 2. **Five surrogates from that folder**, all with the start-up operator: *steady* (steady
    operators only), *pooled* (the step runs pooled by the speed of the revolution each
@@ -61,8 +62,12 @@
    showed chained steps through 230 rpm read as the path through 210, where a ring forms more
    slowly. A blend of the paths through the identified speeds on either side of such a speed
    was tried, and the *held out 9* set (seeds 96-99) was chosen before it was run on it; it
-   did worse there than the rule without it, and was not adopted. Held out 9 is therefore
-   also the set run after the rule of the package was fixed.
+   did worse there than the rule without it, and was not adopted. Over all nine sets, the
+   chains after the second revolution of a ring that goes on to settle were the ones that did
+   harm between identified speeds (a ring two revolutions into forming is mostly a ring, which
+   the nearer-bed rule reads it as); the sweep now records chains after the first revolution
+   only, except for steps that never settle, and the *held out 10* set (seeds 201-204) was
+   chosen before that rule was run on it.
 4. **python-control at and between centrifuging speeds**: the deviation model of the
    surrogate at 150-260 rpm (``drumctl.linear.statespace``), its spectral radius, and balanced
    truncation to 5, 10 and 20 states against the H-infinity bound.
