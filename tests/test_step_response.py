@@ -227,7 +227,7 @@ def test_an_unsettled_bed_nearer_the_new_speed_steps_from_there():
     steps = np.stack([np.stack([rec, rec]), np.stack([SWAP] * 2) * 3, np.stack([CYCLE.T] * 2) * 3])
     model = _observed_in_cell_0().with_steps([(200.0, 100.0), (100.0, 50.0), (200.0, 50.0)],
                                              steps)
-    assert model.steps.settled_after(0, e0) == 2
+    assert model.steps.settled_after(0, e0) == 2 and model.steps.never_settles(0, e0)
     np.testing.assert_allclose(model.steps.bed_after(0, 1), [0.8, 0.1, 0.1])
     np.testing.assert_allclose(model.simulate(e0, [200.0, 100.0, 50.0])[-1], e1, atol=1e-15)
 
