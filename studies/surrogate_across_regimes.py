@@ -54,20 +54,20 @@
    the new speed's steady bed than the old one's (where no chained step recorded the path), and
    the *held out 6* set (seeds 71-74) was run after that. It showed rings one or two
    revolutions old, still nearer the bed they came from, stepped down as that bed; the sweep
-   now records chained steps from every step that has not settled after one revolution, and
-   the *held out 7* set (seeds 81-84) was chosen before that surrogate was run on it. It showed
-   a ring that had formed, brought down by a chained step and then further, read as the slow
-   bed the chain started from; the bed now steps on as the bed the nearer-bed rule reads it
-   as, and the *held out 8* set (seeds 91-94) was chosen before that rule was run on it. It
-   showed chained steps through 230 rpm read as the path through 210, where a ring forms more
-   slowly. A blend of the paths through the identified speeds on either side of such a speed
-   was tried, and the *held out 9* set (seeds 96-99) was chosen before it was run on it; it
-   did worse there than the rule without it, and was not adopted. Over all nine sets, the
-   chains after the second revolution of a ring that goes on to settle were the ones that did
-   harm between identified speeds (a ring two revolutions into forming is mostly a ring, which
-   the nearer-bed rule reads it as); the sweep now records chains after the first revolution
-   only, except for steps that never settle, and the *held out 10* set (seeds 201-204) was
-   chosen before that rule was run on it.
+   then recorded chained steps from every step that had not settled after one revolution,
+   after each revolution before it settled, and the *held out 7* set (seeds 81-84) was chosen
+   before that surrogate was run on it. It showed a ring that had formed, brought down by a
+   chained step and then further, read as the slow bed the chain started from; the bed now
+   steps on as the bed the nearer-bed rule reads it as, and the *held out 8* set (seeds 91-94)
+   was chosen before that rule was run on it. It showed chained steps through 230 rpm read as
+   the path through 210, where a ring forms more slowly. A blend of the paths through the
+   identified speeds on either side of such a speed was tried, and the *held out 9* set (seeds
+   96-99) was chosen before it was run on it; it did worse there than the rule without it, and
+   was not adopted. Over all nine sets, the chains after the second revolution of a ring that
+   goes on to settle were the ones that did harm between identified speeds (a ring two
+   revolutions into forming is mostly a ring, which the nearer-bed rule reads it as); the sweep
+   now records chains after the first revolution only, except for steps that never settle, and
+   the *held out 10* set (seeds 201-204) was chosen before that rule was run on it.
 4. **python-control at and between centrifuging speeds**: the deviation model of the
    surrogate at 150-260 rpm (``drumctl.linear.statespace``), its spectral radius, and balanced
    truncation to 5, 10 and 20 states against the H-infinity bound.
