@@ -80,6 +80,13 @@
    come nearer one run than that. The floor differs from case to case (a bed locking onto the
    wall or a ring collapsing is less repeatable than a bed cascading), which is why every case
    has its own.
+6. **The replica oracle of every case**: a chain of one operator per revolution, counted from
+   the case's replica run itself (one start per particle at the beginning of each revolution),
+   applied to the case's own start. It is a Markov chain on the same cells that knows the
+   schedule's own transitions, from one other realization of the size of one recorded step
+   run. Its distance from the run is what the cell state and one realization of training
+   allow; the surrogate's distance beyond it is what the surrogate loses by having records
+   only at its identified speeds and recorded paths.
 
 Every DEM run is cached by its content (``--cache``; ``drumctl.runcache``); the DEM runs of the
 cases are spread over ``--workers`` processes. The per-revolution distributions of every DEM run
@@ -101,10 +108,11 @@ from pathlib import Path
 import numpy as np
 
 from drumctl import dem, markov
+from drumctl.analysis import propagate_schedule
 from drumctl.cells import CellGrid
 from drumctl.runcache import RunCache
 from drumctl.scene import Scene
-from drumctl.stochastic import tv_distance
+from drumctl.stochastic import counts_to_P, tv_distance
 from drumctl.store import atomic_path, atomic_write_text
 from drumctl.surrogate import SpeedScheduledModel
 from drumctl.sweep import run_sweep, sweep_files
@@ -204,6 +212,14 @@ CASES = (  # name, schedule, seed, ramp time (s), speed of a running bed before 
     ("held out 10: into a young ring and down between identified speeds, 0.2 s ramps",
      "40x2,250x2,140x3", 203, 0.2, None),
     ("held out 10: from a running bed into the band and down", "200x2,90x3", 204, 0.0, 50.0),
+    ("held out 11: from rest up through the band into the ring, down to rolling",
+     "60x2,180x3,255x3,45x3", 211, 0.0, None),
+    ("held out 11: a young ring down between identified speeds and up again, 0.2 s ramps",
+     "90x2,235x2,135x2,215x3", 212, 0.2, None),
+    ("held out 11: from a running bed into a young ring, down to cataracting", "250x2,110x3",
+     213, 0.0, 120.0),
+    ("held out 11: started at a cataracting speed, into the ring and down to rolling",
+     "155x2,245x3,65x3", 214, 0.0, None),
 )
 SETS = (  # summary key, prefix of the names of its cases, label in the table
     ("held_out", "held out:", "the held-out cases"), ("blend_set", "blend set:", "the blend set"),
@@ -216,6 +232,7 @@ SETS = (  # summary key, prefix of the names of its cases, label in the table
     ("held_out_8", "held out 8:", "the eighth held-out set"),
     ("held_out_9", "held out 9:", "the ninth held-out set"),
     ("held_out_10", "held out 10:", "the tenth held-out set"),
+    ("held_out_11", "held out 11:", "the eleventh held-out set"),
 )
 RUNNING_REVOLUTIONS = 3  # revolutions at the running speed before the schedule starts
 REPLICA_SEED = 100  # the replica of a case runs on its seed + this
@@ -244,8 +261,22 @@ def _surrogates(folder: Path, speeds=SPEEDS) -> dict:
             "steps": steps}
 
 
+def _revolution_counts(cells, n_cells: int, spr: int) -> np.ndarray:
+    """Transition counts ``C[k, to, from]`` of revolution ``k``, one start per particle at its
+    beginning (the transitions an oracle chain of the schedule is made of)."""
+    n_rev = (cells.shape[0] - 1) // spr
+    out = np.empty((n_rev, n_cells, n_cells), dtype=np.int64)
+    for k in range(n_rev):
+        start = np.zeros(cells.shape[0], dtype=bool)
+        start[k * spr] = True
+        out[k] = markov.count_transitions(cells, spr, mode="strided", start_mask=start,
+                                          n_cells=n_cells)
+    return out
+
+
 def _dem_case(cache_dir, scene, grid, schedule, seed, ramp, running):
-    """One DEM run of a case: its whole-bed and tagged distributions per revolution, and its cost.
+    """One DEM run of a case: its whole-bed and tagged distributions per revolution, its
+    transition counts per revolution, and its cost.
 
     The bed is settled anew on ``seed`` and, for a case from a running bed, run at ``running``
     rpm first. The tagged subset is the particles in the left half of the drum at the start.
@@ -263,7 +294,7 @@ def _dem_case(cache_dir, scene, grid, schedule, seed, ramp, running):
     tagged = np.flatnonzero(traj.cross_section[0, :, 0] < 0.0)
     return (markov.cell_distributions(cells, grid.n_cells, every=spr),
             markov.cell_distributions(cells, grid.n_cells, every=spr, particles=tagged),
-            cost.wall_seconds)
+            cost.wall_seconds, _revolution_counts(cells, grid.n_cells, spr))
 
 
 def _dem_runs(cache_dir, scene, grid, workers: int) -> list:
@@ -278,8 +309,8 @@ def _dem_runs(cache_dir, scene, grid, workers: int) -> list:
 
 
 def _case(models, name, schedule, seed, ramp, running, run, replica) -> dict:
-    S_dem, T_dem, dem_seconds = run
-    S_rep, T_rep, _ = replica
+    S_dem, T_dem, dem_seconds, _ = run
+    S_rep, T_rep, _, counts_rep = replica
     s2 = math.sqrt(2.0)
     sched = parse_schedule(schedule)
     row = {"name": name, "schedule": schedule, "seed": seed, "ramp_time": ramp,
@@ -297,13 +328,30 @@ def _case(models, name, schedule, seed, ramp, running, run, replica) -> dict:
         row["surrogate_seconds"][key] = time.perf_counter() - t
         row["whole_bed_tv"][key] = tv_distance(X[1:, :, 0], S_dem[1:], axis=1).tolist()
         row["tagged_tv"][key] = tv_distance(X[1:, :, 1], T_dem[1:], axis=1).tolist()
+    # The oracle: the replica's own transitions, revolution by revolution.
+    oracle = propagate_schedule(counts_to_P(counts_rep), np.arange(len(sched)),
+                                np.stack([S_dem[0], T_dem[0]], axis=1))
+    row["oracle_whole_bed_tv"] = tv_distance(oracle[1:, :, 0], S_dem[1:], axis=1).tolist()
+    row["oracle_tagged_tv"] = tv_distance(oracle[1:, :, 1], T_dem[1:], axis=1).tolist()
     row["unrecorded_steps"] = [list(m) for m in
                                models["steps"].unrecorded_steps(sched, previous_rpm=running)]
     print(f"{name}: DEM {dem_seconds:.0f} s; floor mean {np.mean(row['floor_whole_bed_tv']):.3f}"
-          f" max {np.max(row['floor_whole_bed_tv']):.3f}; "
+          f" max {np.max(row['floor_whole_bed_tv']):.3f}; oracle mean "
+          f"{np.mean(row['oracle_whole_bed_tv']):.3f} max "
+          f"{np.max(row['oracle_whole_bed_tv']):.3f}; "
           + ", ".join(f"{k} mean TV {np.mean(row['whole_bed_tv'][k]):.3f} max "
                       f"{np.max(row['whole_bed_tv'][k]):.3f}" for k in MODELS))
     return row
+
+
+def _tvs(row, key: str, what: str) -> list:
+    """A case's TV per revolution (``what``: whole_bed_tv or tagged_tv) of a model, of the
+    oracle or of the DEM floor."""
+    if key == "dem_floor":
+        return row["floor_" + what]
+    if key == "oracle":
+        return row["oracle_" + what]
+    return row[what][key]
 
 
 def _linear(model) -> list[dict]:
@@ -345,6 +393,8 @@ def _plot(rows, path: Path) -> None:
                         label=key)
             f = r["floor_" + what]
             ax.plot(np.arange(1, len(f) + 1), f, "k:", label="DEM floor")
+            ax.plot(np.arange(1, len(f) + 1), r["oracle_" + what], "k--", lw=0.8,
+                    label="replica oracle")
             ax.axhline(0.10, color="tab:red", lw=0.8, ls="--")
             ax.set_title(f"{r['name']}: {r['schedule']}"
                          + (f" (from {r['from_rpm']:g} rpm)" if r["from_rpm"] else ""),
@@ -396,20 +446,26 @@ def main(argv=None) -> int:
         np.savez_compressed(fh, **arrays)
 
     def _summary(subset):
-        out = {k: {"mean": float(np.mean([np.mean(r["whole_bed_tv"][k]) for r in subset])),
-                   "max": float(np.max([np.max(r["whole_bed_tv"][k]) for r in subset])),
-                   "tagged_mean": float(np.mean([np.mean(r["tagged_tv"][k])
-                                                 for r in subset]))}
-               for k in MODELS}
-        out["dem_floor"] = {
-            "mean": float(np.mean([np.mean(r["floor_whole_bed_tv"]) for r in subset])),
-            "max": float(np.max([np.max(r["floor_whole_bed_tv"]) for r in subset])),
-            "tagged_mean": float(np.mean([np.mean(r["floor_tagged_tv"]) for r in subset]))}
+        out = {}
+        for key in MODELS + ("oracle", "dem_floor"):
+            whole = [_tvs(r, key, "whole_bed_tv") for r in subset]
+            out[key] = {"mean": float(np.mean([np.mean(v) for v in whole])),
+                        "max": float(np.max([np.max(v) for v in whole])),
+                        "revolutions_over_0.10": int(sum(np.sum(np.asarray(v) > 0.10)
+                                                         for v in whole)),
+                        "tagged_mean": float(np.mean([np.mean(_tvs(r, key, "tagged_tv"))
+                                                      for r in subset]))}
         return out
 
     summary = _summary(rows)
     for key, prefix, _ in SETS:
         summary[key] = _summary([r for r in rows if r["name"].startswith(prefix)])
+    identified = set(args.speeds)
+    at_speeds = [set(parse_schedule(r["schedule"])) | {r["from_rpm"] or args.speeds[0]}
+                 <= identified for r in rows]
+    parts = {"at_identified_speeds": [r for r, a in zip(rows, at_speeds) if a],
+             "between_identified_speeds": [r for r, a in zip(rows, at_speeds) if not a]}
+    summary.update({key: _summary(part) for key, part in parts.items() if part})
     payload = {"speeds": args.speeds, "revolutions": args.revolutions, "warmup": args.warmup,
                "replica_seed_offset": REPLICA_SEED, "cases": rows, "summary": summary,
                "python_control": control_rows,
@@ -417,23 +473,33 @@ def main(argv=None) -> int:
     atomic_write_text(args.out / "results.json", json.dumps(payload, indent=1))
     lines = ["| case | steady mean / max | pooled mean / max | neighbours mean / max | "
              "nearest steps mean / max | steps mean / max | steps tagged mean | "
+             "replica oracle mean / max | oracle tagged mean | "
              "DEM floor mean / max | DEM floor tagged mean |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+
+    def _line(label, stat):  # stat(key) -> (mean, worst, tagged mean)
+        cols = [f"{stat(k)[0]:.3f} / {stat(k)[1]:.3f}" for k in MODELS]
+        cols.append(f"{stat('steps')[2]:.3f}")
+        for k in ("oracle", "dem_floor"):
+            mean, worst, tagged = stat(k)
+            cols += [f"{mean:.3f} / {worst:.3f}", f"{tagged:.3f}"]
+        return f"| {label} | " + " | ".join(cols) + " |"
+
     for r in rows:
-        cells = [f"{np.mean(r['whole_bed_tv'][k]):.3f} / {np.max(r['whole_bed_tv'][k]):.3f}"
-                 for k in MODELS]
-        lines.append(f"| {r['name']} (`{r['schedule']}`) | " + " | ".join(cells)
-                     + f" | {np.mean(r['tagged_tv']['steps']):.3f}"
-                     + f" | {np.mean(r['floor_whole_bed_tv']):.3f} / "
-                     f"{np.max(r['floor_whole_bed_tv']):.3f}"
-                     + f" | {np.mean(r['floor_tagged_tv']):.3f} |")
+        lines.append(_line(f"{r['name']} (`{r['schedule']}`)", lambda k, r=r: (
+            np.mean(_tvs(r, k, "whole_bed_tv")), np.max(_tvs(r, k, "whole_bed_tv")),
+            np.mean(_tvs(r, k, "tagged_tv")))))
+    labels = [(key, label) for key, _, label in SETS] + [
+        ("at_identified_speeds", "the cases at identified speeds only"),
+        ("between_identified_speeds", "the cases with a speed between identified ones")]
     for label, part in [("every case", summary)] + [(label, summary[key])
-                                                    for key, _, label in SETS]:
-        f = part["dem_floor"]
-        lines.append(f"| mean / worst over {label} | "
-                     + " | ".join(f"{part[k]['mean']:.3f} / {part[k]['max']:.3f}" for k in MODELS)
-                     + f" | {part['steps']['tagged_mean']:.3f} | {f['mean']:.3f} / "
-                     f"{f['max']:.3f} | {f['tagged_mean']:.3f} |")
+                                                    for key, label in labels if key in summary]:
+        lines.append(_line(f"mean / worst over {label}", lambda k, part=part: (
+            part[k]["mean"], part[k]["max"], part[k]["tagged_mean"])))
+    over = {k: summary[k]["revolutions_over_0.10"] for k in MODELS + ("oracle", "dem_floor")}
+    lines.append("| revolutions above 0.10, every case | "
+                 + " | ".join(str(over[k]) for k in MODELS)
+                 + f" | | {over['oracle']} | | {over['dem_floor']} | |")
     atomic_write_text(args.out / "table.md", "\n".join(lines) + "\n")
     print("\n".join(lines))
     print(f"wall time {payload['wall_seconds']:.0f} s")
