@@ -78,6 +78,10 @@ KIND = "surrogate"
 METHODS = ("linear", "count-weighted", "nearest", "pchip", "cubic")
 """Interpolation rules :meth:`SpeedScheduledModel.P` accepts."""
 
+STEP_RULES = ("path", "nearest-bed")
+"""How :meth:`SpeedScheduledModel.schedule_matrices` chooses recorded step operators (the rules
+of :mod:`drumctl.step_response`)."""
+
 
 @dataclass(frozen=True, eq=False)
 class SpeedScheduledModel:
@@ -588,7 +592,8 @@ class SpeedScheduledModel:
     def schedule_matrices(self, rpm_schedule, *, method: str | None = None, clamp: bool = False,
                           from_rest: bool = False, steps: bool = True,
                           previous_rpm: float | None = None, step_memory: bool = True,
-                          step_blend: bool = True) -> tuple[np.ndarray, np.ndarray]:
+                          step_blend: bool = True,
+                          step_rule: str = "path") -> tuple[np.ndarray, np.ndarray]:
         """The operator of every step of a schedule: the distinct matrices and which one each
         step uses.
 
@@ -601,7 +606,7 @@ class SpeedScheduledModel:
         ----------
         rpm_schedule : array_like, shape (K,)
             Drum speed during each step, rpm.
-        method, clamp, from_rest, steps, previous_rpm, step_memory, step_blend
+        method, clamp, from_rest, steps, previous_rpm, step_memory, step_blend, step_rule
             As in :meth:`simulate`.
 
         Returns
@@ -611,6 +616,10 @@ class SpeedScheduledModel:
         """
         sched = check_schedule(rpm_schedule)
         method = self.resolve_method(method)
+        if step_rule not in STEP_RULES:
+            raise ValidationError(f"step_rule = {step_rule!r} is not one of {STEP_RULES}")
+        if steps and self.steps is not None and step_rule == "nearest-bed":
+            return self._nearest_bed_matrices(sched, method, clamp, from_rest, previous_rpm)
         speeds, index = np.unique(sched, return_inverse=True)
         mats = np.empty((speeds.size, self.n_cells, self.n_cells))
         for q, w in enumerate(speeds):
@@ -636,6 +645,99 @@ class SpeedScheduledModel:
         if extra:
             mats = np.concatenate([mats, np.stack(extra)])
         return mats, index
+
+    def _nearest_bed_matrices(self, sched, method, clamp, from_rest, previous_rpm):
+        """One operator per revolution by the nearest-bed rule of :mod:`drumctl.step_response`,
+        chosen along the bed the schedule starts from (so still linear in the distribution)."""
+        mats, _ = self._nearest_bed_walk(sched, method, clamp, from_rest, previous_rpm)
+        return mats, np.arange(sched.size)
+
+    def _nearest_bed_walk(self, sched, method, clamp, from_rest, previous_rpm):
+        # the operators, and per revolution the records chosen: [(identified rpm, weight,
+        # record, TV of its bed from the predicted one)], None for the start-up revolution
+        bed = (self.rest_occupancy() if from_rest else
+               self.steady_bed(float(sched[0]) if previous_rpm is None else previous_rpm,
+                               clamp=True))
+        mats = np.empty((sched.size, self.n_cells, self.n_cells))
+        chosen = []
+        for k, w in enumerate(sched):
+            ww, _ = self._check_rpm(float(w), clamp)
+            if k == 0 and from_rest:
+                mats[k] = self._require_startup().P(ww, clamp=True)
+                chosen.append(None)
+            else:
+                mats[k] = 0.0
+                here = []
+                for b, weight in self._brackets(ww):
+                    beds, records = self._bed_library[b]
+                    tv = 0.5 * np.abs(beds - bed[None, :]).sum(axis=1)
+                    q = int(np.argmin(tv))
+                    steady = self._P_at(b, method)
+                    mats[k] += weight * (steady if records[q] is None
+                                         else self.steps.operator(*records[q], steady))
+                    here.append((b, weight, records[q], float(tv[q])))
+                chosen.append(here)
+            bed = mats[k] @ bed
+        return mats, chosen
+
+    def nearest_bed_records(self, rpm_schedule, *, clamp: bool = False,
+                            from_rest: bool = False,
+                            previous_rpm: float | None = None) -> list[tuple]:
+        """The recorded revolutions the nearest-bed rule uses for a schedule, and how far each
+        one's bed was from the bed the surrogate predicts (its stated fallback: a revolution
+        whose nearest record is far has no record of a bed like it).
+
+        Parameters
+        ----------
+        rpm_schedule : array_like, shape (K,)
+            Drum speed during each step, rpm.
+        clamp, from_rest, previous_rpm
+            As in :meth:`simulate`.
+
+        Returns
+        -------
+        list of (int, float, list)
+            ``(step index, rpm, [(identified rpm, weight, record, TV), ...])`` per step after a
+            start-up revolution: ``record`` is ``"steady"`` or the recorded step's path and
+            revolution (``"210 -> 150 rpm, revolution 2"``), ``TV`` the distance of its bed at
+            the start of that revolution from the predicted bed.
+        """
+        if self.steps is None:
+            raise ValidationError("this surrogate has no step responses: the nearest-bed rule "
+                                  "needs a sweep's step runs (`drumctl surrogate build "
+                                  "SWEEP_DIR`)")
+        sched = check_schedule(rpm_schedule)
+        _, chosen = self._nearest_bed_walk(sched, self.method, clamp, from_rest, previous_rpm)
+        return [(k, float(sched[k]),
+                 [(b, weight, "steady" if record is None else
+                   f"{self.steps.label(record[0])}, revolution {record[1] + 1}", tv)
+                  for b, weight, record, tv in here])
+                for k, here in enumerate(chosen) if here is not None]
+
+    def _brackets(self, w: float) -> list[tuple[float, float]]:
+        # the identified speeds around w with their linear weights (w itself if identified)
+        knot = np.flatnonzero(self.rpms == w)
+        if knot.size or self.rpms.size == 1:
+            return [(float(self.rpms[knot[0] if knot.size else 0]), 1.0)]
+        i, t = self._locate(w)
+        return [(float(self.rpms[i]), 1.0 - t), (float(self.rpms[i + 1]), t)]
+
+    @cached_property
+    def _bed_library(self) -> dict:
+        # per identified speed: the beds at the start of every recorded revolution there (the
+        # steady bed first, then each revolution of every recorded step into that speed) and
+        # which record each is ((step row, revolution) or None for the steady operator)
+        out = {}
+        for b in self.rpms:
+            beds, records = [self._settling_bed(float(b))], [None]
+            for m in np.flatnonzero(self.steps.pairs[:, 1] == b):
+                for j in range(self.steps.revolutions):
+                    departures = self.steps.counts[m, j].sum(axis=0)
+                    if departures.sum() > 0:
+                        beds.append(departures / departures.sum())
+                        records.append((int(m), j))
+            out[float(b)] = (np.array(beds), records)
+        return out
 
     def _step_plan(self, sched: np.ndarray, previous_rpm: float | None = None,
                    memory: bool = True):
@@ -740,7 +842,7 @@ class SpeedScheduledModel:
     def simulate(self, S0, rpm_schedule, *, method: str | None = None, clamp: bool = False,
                  outputs=None, from_rest: bool = False, steps: bool = True,
                  previous_rpm: float | None = None, step_memory: bool = True,
-                 step_blend: bool = True) -> np.ndarray:
+                 step_blend: bool = True, step_rule: str = "path") -> np.ndarray:
         """Propagate distributions through a speed schedule: S(k+1) = P(w_k) S(k).
 
         Parameters
@@ -778,6 +880,14 @@ class SpeedScheduledModel:
             step's operator with the recorded step to the speed on the other side (the rule of
             :mod:`drumctl.step_response`); False: it uses the step to its nearest identified
             speed alone.
+        step_rule : {"path", "nearest-bed"}
+            ``"path"``: the operators after a change of speed follow the recorded step of the
+            schedule's path (the rules of :mod:`drumctl.step_response`, with ``step_memory``
+            and ``step_blend``). ``"nearest-bed"``: every revolution uses the recorded
+            revolution at its speed, steady or after a recorded step, whose bed at its start
+            is nearest (in TV) the bed the surrogate predicts from the schedule's start;
+            between identified speeds the two are blended in proportion to the distance
+            (``step_memory`` and ``step_blend`` do not apply).
 
         Returns
         -------
@@ -789,7 +899,8 @@ class SpeedScheduledModel:
         mats, index = self.schedule_matrices(rpm_schedule, method=method, clamp=clamp,
                                              from_rest=from_rest, steps=steps,
                                              previous_rpm=previous_rpm,
-                                             step_memory=step_memory, step_blend=step_blend)
+                                             step_memory=step_memory, step_blend=step_blend,
+                                             step_rule=step_rule)
         C = None if outputs is None else check_outputs(outputs, n)
         return propagate_schedule(mats, index, S0, C)
 

@@ -220,6 +220,14 @@ CASES = (  # name, schedule, seed, ramp time (s), speed of a running bed before 
      213, 0.0, 120.0),
     ("held out 11: started at a cataracting speed, into the ring and down to rolling",
      "155x2,245x3,65x3", 214, 0.0, None),
+    ("held out 12: rolling into the band for two revolutions and back to rolling",
+     "50x2,175x2,60x3", 221, 0.0, None),
+    ("held out 12: cataracting up into the ring and down in two stages, 0.25 s ramps",
+     "120x2,250x3,160x2,80x2", 222, 0.25, None),
+    ("held out 12: from a ring running at 240 rpm, down to cataracting and up again",
+     "130x3,230x3", 223, 0.0, 240.0),
+    ("held out 12: a ring one revolution old brought down to rolling", "80x2,240x1,45x3", 224,
+     0.0, None),
 )
 SETS = (  # summary key, prefix of the names of its cases, label in the table
     ("held_out", "held out:", "the held-out cases"), ("blend_set", "blend set:", "the blend set"),
@@ -233,10 +241,11 @@ SETS = (  # summary key, prefix of the names of its cases, label in the table
     ("held_out_9", "held out 9:", "the ninth held-out set"),
     ("held_out_10", "held out 10:", "the tenth held-out set"),
     ("held_out_11", "held out 11:", "the eleventh held-out set"),
+    ("held_out_12", "held out 12:", "the twelfth held-out set"),
 )
 RUNNING_REVOLUTIONS = 3  # revolutions at the running speed before the schedule starts
 REPLICA_SEED = 100  # the replica of a case runs on its seed + this
-MODELS = ("steady", "pooled", "neighbours", "nearest", "steps")
+MODELS = ("steady", "pooled", "neighbours", "nearest", "steps", "nearest-bed")
 
 
 def _surrogates(folder: Path, speeds=SPEEDS) -> dict:
@@ -258,7 +267,7 @@ def _surrogates(folder: Path, speeds=SPEEDS) -> dict:
     neighbours = markov.with_step_runs(base, [runs[i] for i in near],
                                        from_rpms=[froms[i] for i in near])
     return {"steady": base, "pooled": pooled, "neighbours": neighbours, "nearest": steps,
-            "steps": steps}
+            "steps": steps, "nearest-bed": steps}
 
 
 def _revolution_counts(cells, n_cells: int, spr: int) -> np.ndarray:
@@ -324,7 +333,8 @@ def _case(models, name, schedule, seed, ramp, running, run, replica) -> dict:
         X = model.simulate(np.stack([S_dem[0], T_dem[0]], axis=1), sched,
                            from_rest=running is None, previous_rpm=running,
                            steps=key not in ("steady", "pooled"),
-                           step_memory=key in ("nearest", "steps"), step_blend=key == "steps")
+                           step_memory=key in ("nearest", "steps"), step_blend=key == "steps",
+                           step_rule="nearest-bed" if key == "nearest-bed" else "path")
         row["surrogate_seconds"][key] = time.perf_counter() - t
         row["whole_bed_tv"][key] = tv_distance(X[1:, :, 0], S_dem[1:], axis=1).tolist()
         row["tagged_tv"][key] = tv_distance(X[1:, :, 1], T_dem[1:], axis=1).tolist()
@@ -383,7 +393,7 @@ def _plot(rows, path: Path) -> None:
 
     fig, axes = plots.new_figure(len(rows), 2, figsize=(11, 2.3 * len(rows)), sharey="col")
     colours = {"steady": "tab:grey", "pooled": "tab:orange", "neighbours": "tab:green",
-               "nearest": "tab:purple", "steps": "tab:blue"}
+               "nearest": "tab:purple", "steps": "tab:blue", "nearest-bed": "tab:brown"}
     for i, r in enumerate(rows):
         for j, what in enumerate(("whole_bed_tv", "tagged_tv")):
             ax = axes[i, j]
@@ -472,14 +482,15 @@ def main(argv=None) -> int:
                "wall_seconds": time.perf_counter() - t0}
     atomic_write_text(args.out / "results.json", json.dumps(payload, indent=1))
     lines = ["| case | steady mean / max | pooled mean / max | neighbours mean / max | "
-             "nearest steps mean / max | steps mean / max | steps tagged mean | "
+             "nearest steps mean / max | steps mean / max | nearest bed mean / max | "
+             "steps tagged mean | nearest bed tagged mean | "
              "replica oracle mean / max | oracle tagged mean | "
              "DEM floor mean / max | DEM floor tagged mean |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
 
     def _line(label, stat):  # stat(key) -> (mean, worst, tagged mean)
         cols = [f"{stat(k)[0]:.3f} / {stat(k)[1]:.3f}" for k in MODELS]
-        cols.append(f"{stat('steps')[2]:.3f}")
+        cols += [f"{stat('steps')[2]:.3f}", f"{stat('nearest-bed')[2]:.3f}"]
         for k in ("oracle", "dem_floor"):
             mean, worst, tagged = stat(k)
             cols += [f"{mean:.3f} / {worst:.3f}", f"{tagged:.3f}"]
@@ -499,7 +510,7 @@ def main(argv=None) -> int:
     over = {k: summary[k]["revolutions_over_0.10"] for k in MODELS + ("oracle", "dem_floor")}
     lines.append("| revolutions above 0.10, every case | "
                  + " | ".join(str(over[k]) for k in MODELS)
-                 + f" | | {over['oracle']} | | {over['dem_floor']} | |")
+                 + f" | | | {over['oracle']} | | {over['dem_floor']} | |")
     atomic_write_text(args.out / "table.md", "\n".join(lines) + "\n")
     print("\n".join(lines))
     print(f"wall time {payload['wall_seconds']:.0f} s")

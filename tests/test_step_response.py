@@ -313,6 +313,74 @@ def test_after_a_chained_step_the_bed_steps_on_as_the_bed_it_was_nearer():
     assert model.unrecorded_steps([50.0, 200.0, 100.0, 50.0]) == []
 
 
+def _two_beds():
+    # the bed observed in cell 0 at 50 rpm and in cell 2 at 200 rpm (steady operators leave
+    # it there); recorded, 2 revolutions each: 50 -> 200 moves cell 0 to 1, then 1 to 2;
+    # 200 -> 50 moves cell 2 to 1, then 1 to 0
+    steady = np.zeros((2, 3, 3))
+    steady[0, 0, 0] = steady[1, 2, 2] = 10.0
+    up, down = np.zeros((2, 3, 3)), np.zeros((2, 3, 3))
+    up[0, 1, 0] = up[1, 2, 1] = 10.0
+    down[0, 1, 2] = down[1, 0, 1] = 10.0
+    return SpeedScheduledModel.from_counts([50.0, 200.0], steady).with_steps(
+        [(50.0, 200.0), (200.0, 50.0)], np.stack([up, down]))
+
+
+def test_nearest_bed_rule_uses_the_recorded_revolution_whose_bed_is_the_predicted_one():
+    model = _two_beds()
+    e0, e1, e2 = np.eye(3)
+    # lifted from 50 rpm: cell 1 after the first revolution (the step's bed at the start of its
+    # second), cell 2 after the second; the ring is the steady bed at 200
+    X = model.simulate(e0, [200.0, 200.0, 200.0, 50.0, 50.0], previous_rpm=50.0,
+                       step_rule="nearest-bed")
+    np.testing.assert_allclose(X, [e0, e1, e2, e2, e1, e0], atol=1e-15)
+    # one revolution into forming and brought down: in cell 1, which the second revolution of
+    # the recorded collapse starts from, and falls to cell 0
+    X = model.simulate(e0, [200.0, 50.0, 50.0], previous_rpm=50.0, step_rule="nearest-bed")
+    np.testing.assert_allclose(X, [e0, e1, e0, e0], atol=1e-15)
+    # the path rule reads that bed as a step 200 -> 50 from the ring: its first revolution
+    # moves only cell 2, so the bed stays in cell 1 one revolution longer
+    X = model.simulate(e0, [200.0, 50.0, 50.0], previous_rpm=50.0)
+    np.testing.assert_allclose(X, [e0, e1, e1, e0], atol=1e-15)
+
+
+def test_nearest_bed_rule_blends_the_two_identified_speeds_by_distance():
+    model = _two_beds()
+    e0, e1, _ = np.eye(3)
+    # 87.5 rpm is a quarter of the way from 50 to 200: 3/4 the steady bed at 50, 1/4 the
+    # first revolution of the recorded lift
+    X = model.simulate(e0, [87.5], previous_rpm=50.0, step_rule="nearest-bed")
+    np.testing.assert_allclose(X[1], 0.75 * e0 + 0.25 * e1, atol=1e-15)
+
+
+def test_nearest_bed_rule_chooses_along_the_start_bed_so_stays_linear():
+    model = _two_beds()
+    e0, e1, e2 = np.eye(3)
+    # the operators are those chosen for the bed at 50 rpm; a second distribution in cell 2
+    # meets columns the recorded revolutions did not count, which keep it where it is
+    X = model.simulate(np.stack([e0, e2], axis=1), [200.0, 50.0], previous_rpm=50.0,
+                       step_rule="nearest-bed")
+    np.testing.assert_allclose(X[:, :, 0], [e0, e1, e0], atol=1e-15)
+    np.testing.assert_allclose(X[:, :, 1], [e2, e2, e2], atol=1e-15)
+
+
+def test_nearest_bed_records_name_each_record_and_its_distance():
+    # after the blend at 87.5 rpm the bed is 3/4 in cell 0 and 1/4 in cell 1; at 200 rpm the
+    # nearest recorded bed is the lift's first (all in cell 0), a quarter of the bed away
+    records = _two_beds().nearest_bed_records([87.5, 200.0], previous_rpm=50.0)
+    assert records == [
+        (0, 87.5, [(50.0, 0.75, "steady", 0.0), (200.0, 0.25, "50 -> 200 rpm, revolution 1",
+                                                  0.0)]),
+        (1, 200.0, [(200.0, 1.0, "50 -> 200 rpm, revolution 1", pytest.approx(0.25))])]
+    with pytest.raises(ValidationError, match="no step responses"):
+        _steady().nearest_bed_records([50.0])
+
+
+def test_an_unknown_step_rule_is_named():
+    with pytest.raises(ValidationError, match="step_rule = 'nearest'"):
+        _two_beds().simulate(np.eye(3)[0], [50.0], step_rule="nearest")
+
+
 def test_chained_steps_survive_the_file(tmp_path):
     model = _chained_model()
     back = SpeedScheduledModel.read(model.write(tmp_path / "c.h5"))
