@@ -58,6 +58,11 @@ def register(sub) -> None:
     s.add_argument("--from-rest", action="store_true",
                    help="start from the settled bed at rest (needs a surrogate built with "
                         "--startup): the first revolution uses the start-up operator")
+    s.add_argument("--step-rule", choices=("path", "nearest-bed"), default="path",
+                   help="how recorded step operators are chosen: path (default; the recorded "
+                        "step of the schedule's path) or nearest-bed (the recorded revolution "
+                        "whose starting bed is nearest the predicted one); see "
+                        "drumctl.step_response")
     s.add_argument("-o", "--output", metavar="OUT.csv", type=Path,
                    help="write revolution, rpm, tagged fraction, TV distance and every cell")
     s.add_argument("--plot", metavar="OUT.png", type=Path, help="plot the prediction")
@@ -221,7 +226,7 @@ def _predict(args, model, sched) -> int:
         region = regions.region(model, tag, rpm=w0, method=args.method)
         S0 = regions.tag(model, tag, rpm=w0, method=args.method)
     S = model.simulate(S0, sched, method=args.method, clamp=args.clamp,
-                       from_rest=args.from_rest)
+                       from_rest=args.from_rest, step_rule=args.step_rule)
     # Distance to the steady bed at the speed of each revolution (the bed observed there): how
     # far the prediction is from what a steady-state model would assume.
     speeds = np.append(sched, sched[-1])
@@ -233,7 +238,10 @@ def _predict(args, model, sched) -> int:
     rpm_col = np.append(sched, np.nan)
     print(f"{model}\nschedule: {sched.size} revolutions, {args.schedule}"
           + (", from the bed at rest" if args.from_rest else ""))
-    _say_unrecorded_steps(model, sched)
+    if args.step_rule == "nearest-bed" and model.steps is not None:
+        _say_far_records(model, sched, args)
+    else:
+        _say_unrecorded_steps(model, sched)
     print(f"{'rev':>5} {'rpm':>8} {'in start cells':>15} {'TV to steady':>13}")
     step = max(1, len(S) // 25)
     for k in list(range(0, len(S), step)) + ([len(S) - 1] if (len(S) - 1) % step else []):
@@ -270,6 +278,19 @@ def _say_unrecorded_steps(model, sched) -> None:
         why = ("" if before is None or before == a else
                f"; the bed had not settled since it left {a:g} rpm")
         print(f"note: no step run {a:g} -> {b:g} rpm (revolution {k}{why}): {what}")
+
+
+def _say_far_records(model, sched, args) -> None:
+    """Print the revolutions whose nearest recorded bed is not like the predicted bed."""
+    from drumctl.step_response import SETTLED_TV
+
+    for k, rpm, chosen in model.nearest_bed_records(sched, clamp=args.clamp,
+                                                     from_rest=args.from_rest):
+        for b, _, record, tv in chosen:
+            if tv > SETTLED_TV:
+                print(f"note: revolution {k} at {rpm:g} rpm: no recorded bed at {b:g} rpm is "
+                      f"within TV {SETTLED_TV:g} of the predicted one; the nearest ({record}, "
+                      f"TV {tv:.3f}) is used")
 
 
 def _plot(args, sched, frac, tv) -> None:

@@ -191,6 +191,15 @@ def test_build_from_a_sweep_folder_finds_models_startups_and_steps(tmp_path, gri
     np.testing.assert_allclose(first, C40.sum(axis=0) / C40.sum())
     assert "note: no step run 120 -> 40 rpm (revolution 4): steady operators" in text
     assert text.count("note:") == 1
+    # the nearest-bed rule has no path to miss; it names the records far from the bed instead
+    assert main(["surrogate", "simulate", str(out), "--schedule", "40x2,120x2,40x2", "-o",
+                 str(csv), "--step-rule", "nearest-bed", "--force"]) == 0
+    assert "no step run" not in capsys.readouterr().out
+    rows = np.array([[float(x) for x in line.split(",")[4:]]
+                     for line in csv.read_text().splitlines()[1:]])
+    np.testing.assert_allclose(rows, model.simulate(first, [40, 40, 120, 120, 40, 40],
+                                                    step_rule="nearest-bed"), atol=1e-12)
+    assert not np.allclose(rows, model.simulate(first, [40, 40, 120, 120, 40, 40]))
     # a change of speed one revolution after 40 -> 120, before its recorded bed has settled
     # (its first revolution ends farther than 0.05 in TV from the bed observed at 120 rpm),
     # steps from 40 rpm, and no 40 -> 200 run was recorded
