@@ -593,7 +593,7 @@ class SpeedScheduledModel:
                           from_rest: bool = False, steps: bool = True,
                           previous_rpm: float | None = None, step_memory: bool = True,
                           step_blend: bool = True,
-                          step_rule: str = "path") -> tuple[np.ndarray, np.ndarray]:
+                          step_rule: str = "nearest-bed") -> tuple[np.ndarray, np.ndarray]:
         """The operator of every step of a schedule: the distinct matrices and which one each
         step uses.
 
@@ -656,8 +656,7 @@ class SpeedScheduledModel:
         # the operators, and per revolution the records chosen: [(identified rpm, weight,
         # record, TV of its bed from the predicted one)], None for the start-up revolution
         bed = (self.rest_occupancy() if from_rest else
-               self.steady_bed(float(sched[0]) if previous_rpm is None else previous_rpm,
-                               clamp=True))
+               self._settling_bed(float(sched[0]) if previous_rpm is None else previous_rpm))
         mats = np.empty((sched.size, self.n_cells, self.n_cells))
         chosen = []
         for k, w in enumerate(sched):
@@ -814,7 +813,7 @@ class SpeedScheduledModel:
         # counts has no unique one (then no recorded step counts as settled unless it ends
         # uniform)
         try:
-            return self.steady_bed(rpm)
+            return self.steady_bed(rpm, clamp=True)
         except ValidationError:
             return np.full(self.n_cells, 1.0 / self.n_cells)
 
@@ -842,7 +841,7 @@ class SpeedScheduledModel:
     def simulate(self, S0, rpm_schedule, *, method: str | None = None, clamp: bool = False,
                  outputs=None, from_rest: bool = False, steps: bool = True,
                  previous_rpm: float | None = None, step_memory: bool = True,
-                 step_blend: bool = True, step_rule: str = "path") -> np.ndarray:
+                 step_blend: bool = True, step_rule: str = "nearest-bed") -> np.ndarray:
         """Propagate distributions through a speed schedule: S(k+1) = P(w_k) S(k).
 
         Parameters

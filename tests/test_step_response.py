@@ -47,7 +47,7 @@ def test_recorded_step_drives_the_revolutions_after_it_then_steady_takes_over():
     model = _steady().with_steps([(50.0, 200.0)], counts)
     S0 = np.array([1.0, 0.0, 0.0])
     sched = [50.0, 50.0, 200.0, 200.0, 200.0, 200.0]
-    X = model.simulate(S0, sched)
+    X = model.simulate(S0, sched, step_rule="path")
     # by hand: two steady revolutions, CYCLE then SWAP after the step, steady again
     want = [S0, S0, S0, CYCLE @ S0, SWAP @ CYCLE @ S0, SWAP @ CYCLE @ S0, SWAP @ CYCLE @ S0]
     np.testing.assert_allclose(X, np.array(want), atol=1e-15)
@@ -61,11 +61,11 @@ def test_speeds_stand_for_their_nearest_identified_speed():
     model = _steady().with_steps([(50.0, 200.0)], CYCLE[None, None] * 5.0)
     S0 = np.array([1.0, 0.0, 0.0])
     # 60 -> 180 rpm is the recorded 50 -> 200 step; 60 -> 55 is no step at all
-    X = model.simulate(S0, [60.0, 55.0, 180.0, 190.0], step_blend=False)
+    X = model.simulate(S0, [60.0, 55.0, 180.0, 190.0], step_blend=False, step_rule="path")
     np.testing.assert_allclose(X[3], CYCLE @ S0)
     np.testing.assert_allclose(X[4], CYCLE @ S0)  # one recorded revolution, then steady
     # with the blend, 180 rpm lies 20 of the 150 rpm back towards 50, where the bed stays
-    X = model.simulate(S0, [60.0, 55.0, 180.0, 190.0])
+    X = model.simulate(S0, [60.0, 55.0, 180.0, 190.0], step_rule="path")
     np.testing.assert_allclose(X[3], (130.0 * CYCLE @ S0 + 20.0 * S0) / 150.0)
     np.testing.assert_allclose(X[4], X[3])
 
@@ -75,12 +75,14 @@ def test_a_speed_between_step_targets_blends_the_two_recorded_steps():
                                  np.stack([CYCLE, SWAP])[:, None] * 4.0)
     S1 = np.array([0.0, 0.0, 1.0])  # CYCLE takes cell 2 to 0, SWAP keeps it
     # 130 rpm: 30 of the 100 rpm from 100 towards 200, so 0.7 of 50 -> 100 and 0.3 of 50 -> 200
-    np.testing.assert_allclose(model.simulate(S1, [50.0, 130.0])[2], [0.7, 0.0, 0.3])
+    np.testing.assert_allclose(model.simulate(S1, [50.0, 130.0],
+                                              step_rule="path")[2], [0.7, 0.0, 0.3])
     # 80 rpm: 20 of the 50 rpm back towards 50, where the bed stays (the steady 50 rpm operator)
-    np.testing.assert_allclose(model.simulate(S1, [50.0, 80.0])[2], [0.6, 0.0, 0.4])
+    np.testing.assert_allclose(model.simulate(S1, [50.0, 80.0],
+                                              step_rule="path")[2], [0.6, 0.0, 0.4])
     # the recorded target itself is not blended
-    np.testing.assert_allclose(model.simulate(S1, [50.0, 100.0])[2], CYCLE @ S1)
-    mats, index = model.schedule_matrices([50.0, 130.0, 80.0, 170.0])
+    np.testing.assert_allclose(model.simulate(S1, [50.0, 100.0], step_rule="path")[2], CYCLE @ S1)
+    mats, index = model.schedule_matrices([50.0, 130.0, 80.0, 170.0], step_rule="path")
     np.testing.assert_allclose(mats.sum(axis=1), 1.0)
 
 
@@ -91,11 +93,11 @@ def test_the_blend_partner_is_the_nearest_speed_beyond_and_the_bed_that_stays_is
                              np.stack([CYCLE, SWAP, EYE])[:, None] * 4.0)
     # 130 rpm in 50 -> 100 blends with 50 -> 200 (t = 0.3), not with 50 -> 300 (t = 0.15)
     S1 = np.array([0.0, 0.0, 1.0])
-    np.testing.assert_allclose(model.simulate(S1, [130.0], previous_rpm=50.0)[1],
+    np.testing.assert_allclose(model.simulate(S1, [130.0], previous_rpm=50.0, step_rule="path")[1],
                                [0.7, 0.0, 0.3])
     # 80 rpm: 0.4 of the bed staying at 50 rpm, P(50) = SWAP, not P(100)
     S2 = np.array([0.0, 1.0, 0.0])
-    np.testing.assert_allclose(model.simulate(S2, [80.0], previous_rpm=50.0)[1],
+    np.testing.assert_allclose(model.simulate(S2, [80.0], previous_rpm=50.0, step_rule="path")[1],
                                0.6 * CYCLE @ S2 + 0.4 * SWAP @ S2)
 
 
@@ -106,18 +108,18 @@ def test_a_blend_without_its_partner_step_uses_the_step_alone():
     S1 = np.array([0.0, 0.0, 1.0])
     # 170 after 100 is the recorded 100 -> 200; the speed beyond 170 is 100 itself: the bed
     # staying at 100
-    np.testing.assert_allclose(model.simulate(S1, [100.0, 170.0])[2],
+    np.testing.assert_allclose(model.simulate(S1, [100.0, 170.0], step_rule="path")[2],
                                0.7 * SWAP @ S1 + 0.3 * S1)
     # 240 in 50 -> 200: no recorded step reaches beyond 200, so the step's operator alone
-    np.testing.assert_allclose(model.simulate(S1, [50.0, 240.0])[2], SWAP @ S1)
+    np.testing.assert_allclose(model.simulate(S1, [50.0, 240.0], step_rule="path")[2], SWAP @ S1)
     # 130 in 50 -> 100 would blend with 50 -> 200: recorded, 0.3 of it
-    np.testing.assert_allclose(model.simulate(S1, [50.0, 130.0])[2],
+    np.testing.assert_allclose(model.simulate(S1, [50.0, 130.0], step_rule="path")[2],
                                0.7 * CYCLE @ S1 + 0.3 * SWAP @ S1)
     # without 50 -> 200 the partner of 130 in 50 -> 100 is missing
     lone = SpeedScheduledModel.from_matrices([50.0, 100.0, 200.0], np.stack([EYE] * 3))
     lone = lone.with_steps([(50.0, 100.0), (100.0, 200.0)],
                            np.stack([CYCLE, SWAP])[:, None] * 4.0)
-    np.testing.assert_allclose(lone.simulate(S1, [50.0, 130.0])[2], CYCLE @ S1)
+    np.testing.assert_allclose(lone.simulate(S1, [50.0, 130.0], step_rule="path")[2], CYCLE @ S1)
 
 
 def test_blended_columns_without_counts_take_the_steady_column_at_the_speed():
@@ -128,7 +130,7 @@ def test_blended_columns_without_counts_take_the_steady_column_at_the_speed():
     C[0, 0, 1, 0] = 4.0  # 50 -> 100 saw only cell 0 (to cell 1)
     C[1, 0, 2, 1] = 4.0  # 50 -> 200 saw only cell 1 (to cell 2)
     model = model.with_steps([(50.0, 100.0), (50.0, 200.0)], C)
-    mats, index = model.schedule_matrices([50.0, 130.0])
+    mats, index = model.schedule_matrices([50.0, 130.0], step_rule="path")
     blend = mats[index[1]]
     # by hand: 0.7 of 50 -> 100 and 0.3 of 50 -> 200, each unseen column from P(130)
     np.testing.assert_allclose(blend[:, 0], 0.7 * np.array([0.0, 1.0, 0.0])
@@ -144,7 +146,7 @@ def test_unrecorded_steps_fall_back_to_steady_and_are_listed():
     assert model.unrecorded_steps(sched) == [(1, 50.0, 200.0, None), (3, 200.0, 100.0, None),
                                              (4, 100.0, 50.0, None)]
     S0 = np.array([0.0, 1.0, 0.0])
-    X = model.simulate(S0, sched)
+    X = model.simulate(S0, sched, step_rule="path")
     np.testing.assert_allclose(X[5], S0)  # every unrecorded step kept the bed in place
     np.testing.assert_allclose(X[6], CYCLE @ S0)  # the one recorded step, 50 -> 100
     # a model without step responses lists every change of speed
@@ -157,20 +159,22 @@ def test_a_step_into_the_same_speed_from_the_same_side_stands_in():
     S0 = np.array([1.0, 0.0, 0.0])
     # 100 -> 200 was not recorded: 50 -> 200 (into 200, from below) stands in
     assert model.unrecorded_steps([100.0, 200.0]) == [(1, 100.0, 200.0, (50.0, 200.0))]
-    np.testing.assert_allclose(model.simulate(S0, [100.0, 200.0])[2], CYCLE @ S0)
+    np.testing.assert_allclose(model.simulate(S0, [100.0, 200.0], step_rule="path")[2], CYCLE @ S0)
     # 200 -> 100 and 100 -> 50: nothing recorded into 100; 200 -> 50 comes from the other side
     # of 100 -> 50's start speed but from above too, so it stands in for the step down
     assert model.unrecorded_steps([200.0, 100.0, 50.0]) == [(1, 200.0, 100.0, None),
                                                             (2, 100.0, 50.0, (200.0, 50.0))]
-    np.testing.assert_allclose(model.simulate(S0, [200.0, 100.0, 50.0])[3], SWAP @ S0)
+    np.testing.assert_allclose(model.simulate(S0, [200.0, 100.0, 50.0],
+                                              step_rule="path")[3], SWAP @ S0)
 
 
 def test_a_schedule_from_a_running_bed_starts_with_a_step():
     model = _steady().with_steps([(50.0, 200.0)], CYCLE[None, None] * 4.0)
     S0 = np.array([1.0, 0.0, 0.0])
-    np.testing.assert_allclose(model.simulate(S0, [200.0, 200.0], previous_rpm=50.0)[1:],
+    np.testing.assert_allclose(model.simulate(S0, [200.0, 200.0], previous_rpm=50.0,
+                                              step_rule="path")[1:],
                                [CYCLE @ S0, CYCLE @ S0])
-    np.testing.assert_allclose(model.simulate(S0, [200.0, 200.0])[1:], [S0, S0])
+    np.testing.assert_allclose(model.simulate(S0, [200.0, 200.0], step_rule="path")[1:], [S0, S0])
     assert model.unrecorded_steps([200.0, 50.0], previous_rpm=100.0) == [
         (0, 100.0, 200.0, (50.0, 200.0)), (1, 200.0, 50.0, None)]
     assert model.unrecorded_steps([200.0], previous_rpm=200.0) == []
@@ -200,13 +204,15 @@ def test_a_change_of_speed_before_the_bed_settled_steps_from_the_speed_the_bed_l
     # 100 yet, so the step down is 200 -> 50 (by hand: e0, e0, CYCLE e0 = e1, CYCLE^T e1 = e0,
     # CYCLE^T e0 = e2, steady)
     sched = [200.0, 100.0, 50.0, 50.0, 50.0]
-    np.testing.assert_allclose(model.simulate(e0, sched), [e0, e0, e1, e0, e2, e2], atol=1e-15)
+    np.testing.assert_allclose(model.simulate(e0, sched, step_rule="path"),
+                               [e0, e0, e1, e0, e2, e2], atol=1e-15)
     # without the memory, 100 -> 50 from the steady bed at 100: SWAP e1 = e0, SWAP e0 = e1
-    np.testing.assert_allclose(model.simulate(e0, sched, step_memory=False),
+    np.testing.assert_allclose(model.simulate(e0, sched, step_memory=False, step_rule="path"),
                                [e0, e0, e1, e0, e1, e1], atol=1e-15)
     # after the step response's 2 revolutions the bed is the steady one at 100 again
     # (CYCLE twice, then SWAP; 200 -> 50 would have given CYCLE^T e2 = e1)
-    np.testing.assert_allclose(model.simulate(e0, [200.0, 100.0, 100.0, 50.0])[-1],
+    np.testing.assert_allclose(model.simulate(e0, [200.0, 100.0, 100.0, 50.0],
+                                              step_rule="path")[-1],
                                SWAP @ CYCLE @ CYCLE @ e0, atol=1e-15)
     assert model.unrecorded_steps(sched) == []
     # the step the memory asks for was not recorded: the stand-in is named (into 50 from above)
@@ -229,7 +235,8 @@ def test_an_unsettled_bed_nearer_the_new_speed_steps_from_there():
                                              steps)
     assert model.steps.settled_after(0, e0) == 2 and model.steps.never_settles(0, e0)
     np.testing.assert_allclose(model.steps.bed_after(0, 1), [0.8, 0.1, 0.1])
-    np.testing.assert_allclose(model.simulate(e0, [200.0, 100.0, 50.0])[-1], e1, atol=1e-15)
+    np.testing.assert_allclose(model.simulate(e0, [200.0, 100.0, 50.0],
+                                              step_rule="path")[-1], e1, atol=1e-15)
 
 
 def test_a_bed_that_settled_steps_from_where_it_is():
@@ -243,7 +250,7 @@ def test_a_bed_that_settled_steps_from_where_it_is():
     assert model.steps.settled_after(1, e0) == 2  # never within the record: J
     assert model.steps.settled_after(0, e1) == 2 and model.steps.settled_after(0, e1, 1.0) == 1
     # 200 -> 100 (TO_0: e1 -> e0), then 100 -> 50 from the settled bed: SWAP e0 = e1
-    X = model.simulate(e1, [200.0, 100.0, 50.0])
+    X = model.simulate(e1, [200.0, 100.0, 50.0], step_rule="path")
     np.testing.assert_allclose(X[-1], SWAP @ TO_0 @ e1, atol=1e-15)
     assert not np.allclose(X[-1], CYCLE.T @ TO_0 @ e1)
 
@@ -255,7 +262,7 @@ def test_a_return_to_the_speed_the_bed_left_steps_from_where_it_is():
         np.stack([np.stack([M, M]) for M in (CYCLE, SWAP, CYCLE.T)]) * 3.0)
     e0 = np.eye(3)[0]
     # 50 -> 200 -> 50 within the step response: the way back is the recorded 200 -> 50
-    X = model.simulate(e0, [50.0, 200.0, 50.0])
+    X = model.simulate(e0, [50.0, 200.0, 50.0], step_rule="path")
     np.testing.assert_allclose(X[-1], SWAP @ CYCLE @ e0, atol=1e-15)
     assert model.unrecorded_steps([50.0, 200.0, 50.0]) == []
 
@@ -276,13 +283,13 @@ def test_a_step_from_a_bed_that_had_not_settled_uses_its_recorded_chain():
     e0, e1, e2 = np.eye(3)
     # 200 -> 100 for 2 revolutions (CYCLE twice: e0 -> e1 -> e2), then 50: the chain, whose
     # operator takes e2 to SWAP CYCLE e2 = SWAP e0 = e1, then e1 -> SWAP CYCLE e1 = SWAP e2 = e2
-    X = model.simulate(e0, [200.0, 100.0, 100.0, 50.0, 50.0])
+    X = model.simulate(e0, [200.0, 100.0, 100.0, 50.0, 50.0], step_rule="path")
     np.testing.assert_allclose(X[3:], [e2, e1, e2], atol=1e-15)
     # the same change of speed one revolution after the step has no chain: 200 -> 50 (CYCLE^T)
-    X = model.simulate(e0, [200.0, 100.0, 50.0])
+    X = model.simulate(e0, [200.0, 100.0, 50.0], step_rule="path")
     np.testing.assert_allclose(X[-1], CYCLE.T @ CYCLE @ e0, atol=1e-15)
     # without the memory the chain is not used either: 100 -> 50 (SWAP)
-    X = model.simulate(e0, [200.0, 100.0, 100.0, 50.0], step_memory=False)
+    X = model.simulate(e0, [200.0, 100.0, 100.0, 50.0], step_memory=False, step_rule="path")
     np.testing.assert_allclose(X[-1], SWAP @ CYCLE @ CYCLE @ e0, atol=1e-15)
     assert model.unrecorded_steps([200.0, 100.0, 100.0, 50.0]) == []
     # a plain lookup never returns the chain, and the chain is found by its whole path
@@ -308,7 +315,7 @@ def test_after_a_chained_step_the_bed_steps_on_as_the_bed_it_was_nearer():
     # 50, 200, 100, 50: the step to 100 is the chain from 50 (CYCLE e0 = e1); that bed left a
     # ring it was nearer than the bed at 50, so the step to 50 one revolution later is the chain
     # from the ring (CYCLE^T e1 = e0), not the plain 100 -> 50 of a bed from 50 (SWAP CYCLE e1)
-    X = model.simulate(e0, [50.0, 200.0, 100.0, 50.0])
+    X = model.simulate(e0, [50.0, 200.0, 100.0, 50.0], step_rule="path")
     np.testing.assert_allclose(X, [e0, e0, e0, e1, e0], atol=1e-15)
     assert model.unrecorded_steps([50.0, 200.0, 100.0, 50.0]) == []
 
@@ -340,7 +347,7 @@ def test_nearest_bed_rule_uses_the_recorded_revolution_whose_bed_is_the_predicte
     np.testing.assert_allclose(X, [e0, e1, e0, e0], atol=1e-15)
     # the path rule reads that bed as a step 200 -> 50 from the ring: its first revolution
     # moves only cell 2, so the bed stays in cell 1 one revolution longer
-    X = model.simulate(e0, [200.0, 50.0, 50.0], previous_rpm=50.0)
+    X = model.simulate(e0, [200.0, 50.0, 50.0], previous_rpm=50.0, step_rule="path")
     np.testing.assert_allclose(X, [e0, e1, e1, e0], atol=1e-15)
 
 
@@ -386,8 +393,8 @@ def test_chained_steps_survive_the_file(tmp_path):
     back = SpeedScheduledModel.read(model.write(tmp_path / "c.h5"))
     np.testing.assert_array_equal(back.steps.via, model.steps.via)
     sched = [200.0, 100.0, 100.0, 50.0, 50.0]
-    np.testing.assert_array_equal(back.simulate(np.ones(3) / 3, sched),
-                                  model.simulate(np.ones(3) / 3, sched))
+    np.testing.assert_array_equal(back.simulate(np.ones(3) / 3, sched, step_rule="path"),
+                                  model.simulate(np.ones(3) / 3, sched, step_rule="path"))
 
 
 def test_chained_step_validation_names_what_is_wrong():
@@ -423,7 +430,7 @@ def test_columns_without_counts_take_the_steady_column():
     C = np.zeros((1, 1, 3, 3))
     C[0, 0, 2, 0] = 4.0  # only cell 0 was occupied after the step: it went to cell 2
     model = steady.with_steps([(50.0, 100.0)], C)
-    X = model.simulate(np.full(3, 1 / 3), [50.0, 100.0])
+    X = model.simulate(np.full(3, 1 / 3), [50.0, 100.0], step_rule="path")
     # cell 0 by the count, cells 1 and 2 by the steady CYCLE at 100 rpm (1 -> 2, 2 -> 0)
     np.testing.assert_allclose(X[2], [1 / 3, 0.0, 2 / 3])
 
@@ -432,7 +439,7 @@ def test_from_rest_then_step():
     model = _steady().with_startup([50.0], SWAP[None] * 3.0).with_steps(
         [(50.0, 100.0)], CYCLE[None, None] * 3.0)
     S0 = np.array([1.0, 0.0, 0.0])
-    X = model.simulate(S0, [50.0, 100.0], from_rest=True)
+    X = model.simulate(S0, [50.0, 100.0], from_rest=True, step_rule="path")
     np.testing.assert_allclose(X[1], SWAP @ S0)
     np.testing.assert_allclose(X[2], CYCLE @ SWAP @ S0)
 
@@ -457,8 +464,8 @@ def test_steps_survive_the_file(tmp_path):
     np.testing.assert_array_equal(back.steps.pairs, [[50.0, 200.0]])
     np.testing.assert_array_equal(back.steps.counts, counts)
     sched = [50.0, 200.0, 200.0]
-    np.testing.assert_array_equal(back.simulate(np.ones(3) / 3, sched),
-                                  model.simulate(np.ones(3) / 3, sched))
+    np.testing.assert_array_equal(back.simulate(np.ones(3) / 3, sched, step_rule="path"),
+                                  model.simulate(np.ones(3) / 3, sched, step_rule="path"))
     assert SpeedScheduledModel.read(_steady().write(tmp_path / "plain.h5")).steps is None
     import h5py
 
@@ -554,6 +561,6 @@ def test_every_operator_of_a_schedule_is_column_stochastic(seed, n_steps, speeds
     pick = rng.choice(len(pairs), size=min(n_steps, len(pairs)), replace=False)
     C = rng.integers(0, 3, size=(pick.size, 2, n, n)).astype(float)
     model = model.with_steps([pairs[i] for i in pick], C)
-    mats, index = model.schedule_matrices(speeds, clamp=True)
+    mats, index = model.schedule_matrices(speeds, clamp=True, step_rule="path")
     assert mats.min() >= 0.0
     np.testing.assert_allclose(mats[index].sum(axis=1), 1.0, atol=1e-12)

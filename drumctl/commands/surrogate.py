@@ -58,11 +58,11 @@ def register(sub) -> None:
     s.add_argument("--from-rest", action="store_true",
                    help="start from the settled bed at rest (needs a surrogate built with "
                         "--startup): the first revolution uses the start-up operator")
-    s.add_argument("--step-rule", choices=("path", "nearest-bed"), default="path",
-                   help="how recorded step operators are chosen: path (default; the recorded "
-                        "step of the schedule's path) or nearest-bed (the recorded revolution "
-                        "whose starting bed is nearest the predicted one); see "
-                        "drumctl.step_response")
+    s.add_argument("--step-rule", choices=("path", "nearest-bed"), default="nearest-bed",
+                   help="how recorded step operators are chosen: nearest-bed (default; the "
+                        "recorded revolution whose starting bed is nearest the predicted one) "
+                        "or path (the recorded step of the schedule's path, with its memory "
+                        "rules); see drumctl.step_response")
     s.add_argument("-o", "--output", metavar="OUT.csv", type=Path,
                    help="write revolution, rpm, tagged fraction, TV distance and every cell")
     s.add_argument("--plot", metavar="OUT.png", type=Path, help="plot the prediction")

@@ -180,10 +180,10 @@ def test_build_from_a_sweep_folder_finds_models_startups_and_steps(tmp_path, gri
     np.testing.assert_array_equal(model.steps.pairs, [[40.0, 120.0]])
     np.testing.assert_array_equal(model.steps.counts[0],
                                   markov.step_counts(step, 1, 1, n_cells=grid88.n_cells))
-    # the fallback is stated where a schedule needs a step nobody recorded
+    # the path rule states its fallback where a schedule needs a step nobody recorded
     csv = tmp_path / "whole.csv"
     assert main(["surrogate", "simulate", str(out), "--schedule", "40x2,120x2,40x2", "-o",
-                 str(csv)]) == 0
+                 str(csv), "--step-rule", "path"]) == 0
     text = capsys.readouterr().out
     # the whole bed starts as the bed observed at the first speed (counted exits per cell)
     first = np.array([float(x) for x in csv.read_text().splitlines()[1].split(",")[4:]])
@@ -191,22 +191,28 @@ def test_build_from_a_sweep_folder_finds_models_startups_and_steps(tmp_path, gri
     np.testing.assert_allclose(first, C40.sum(axis=0) / C40.sum())
     assert "note: no step run 120 -> 40 rpm (revolution 4): steady operators" in text
     assert text.count("note:") == 1
-    # the nearest-bed rule has no path to miss; it names the records far from the bed instead
+    path_rows = np.array([[float(x) for x in line.split(",")[4:]]
+                          for line in csv.read_text().splitlines()[1:]])
+    sched = [40, 40, 120, 120, 40, 40]
+    np.testing.assert_allclose(path_rows, model.simulate(first, sched, step_rule="path"),
+                               atol=1e-12)
+    # the default nearest-bed rule has no path to miss; it names far records instead
     assert main(["surrogate", "simulate", str(out), "--schedule", "40x2,120x2,40x2", "-o",
-                 str(csv), "--step-rule", "nearest-bed", "--force"]) == 0
+                 str(csv), "--force"]) == 0
     assert "no step run" not in capsys.readouterr().out
     rows = np.array([[float(x) for x in line.split(",")[4:]]
                      for line in csv.read_text().splitlines()[1:]])
-    np.testing.assert_allclose(rows, model.simulate(first, [40, 40, 120, 120, 40, 40],
-                                                    step_rule="nearest-bed"), atol=1e-12)
-    assert not np.allclose(rows, model.simulate(first, [40, 40, 120, 120, 40, 40]))
+    np.testing.assert_allclose(rows, model.simulate(first, sched, step_rule="nearest-bed"),
+                               atol=1e-12)
+    assert not np.allclose(rows, path_rows)
     # a change of speed one revolution after 40 -> 120, before its recorded bed has settled
     # (its first revolution ends farther than 0.05 in TV from the bed observed at 120 rpm),
     # steps from 40 rpm, and no 40 -> 200 run was recorded
     arrivals = model.steps.counts[0, 0].sum(axis=1)
     observed = model.occupancy(120.0)
     assert 0.5 * np.abs(arrivals / arrivals.sum() - observed).sum() > 0.05
-    assert main(["surrogate", "simulate", str(out), "--schedule", "40x2,120,200x2"]) == 0
+    assert main(["surrogate", "simulate", str(out), "--schedule", "40x2,120,200x2",
+                 "--step-rule", "path"]) == 0
     assert ("note: no step run 40 -> 200 rpm (revolution 3; the bed had not settled since it "
             "left 40 rpm): steady operators") in capsys.readouterr().out
 
