@@ -10,15 +10,17 @@
    each revolution, stepped on to the other speeds: a ring forming, a ring stepped down to 150
    rpm). A finished sweep folder of the same scene is reused
    (``--sweep``; the paper study's folder holds the steady jobs).
-2. **Five surrogates from that folder**, all with the start-up operator: *steady* (steady
+2. **Six surrogates from that folder**, all with the start-up operator: *steady* (steady
    operators only), *pooled* (the step runs pooled by the speed of the revolution each
    transition starts in and added to the steady counts: ``surrogate build --transient``),
    *neighbours* (step responses of the steps between neighbouring speeds only, each step from
    the steady bed of the speed before it: the surrogate of ``sweep --steps neighbours`` with
    ``step_memory=False`` and no blend), *nearest* (the step responses of every pair, with the
    memory of ``drumctl.step_response``, every speed standing for its nearest identified one:
-   ``step_blend=False``) and *steps* (the same with the blend between step targets: the
-   default of ``surrogate build SWEEP_DIR`` of a default sweep).
+   ``step_blend=False``), *steps* (the same with the blend between step targets: the path
+   rule, ``step_rule="path"``) and *nearest-bed* (the same records chosen by the bed instead of
+   the path, ``step_rule="nearest-bed"``: the default of a surrogate that ``surrogate build
+   SWEEP_DIR`` makes of a default sweep).
 3. **Held-out DEM runs**: other seeds than the sweep's (the bed settled anew), schedules not in
    training: one that crosses cataracting -> centrifuging -> cataracting (two seeds: their
    difference is the DEM's own noise), the same with 0.25 s speed ramps (a 210 rpm revolution
@@ -67,7 +69,16 @@
    goes on to settle were the ones that did harm between identified speeds (a ring two
    revolutions into forming is mostly a ring, which the nearer-bed rule reads it as); the sweep
    now records chains after the first revolution only, except for steps that never settle, and
-   the *held out 10* set (seeds 201-204) was chosen before that rule was run on it.
+   the *held out 10* set (seeds 201-204) was chosen before that rule was run on it. The replica
+   oracle (6.) then showed that a chain knowing each schedule's own transitions meets the goals
+   nearly everywhere, and that the surrogate loses most between identified speeds and on paths
+   its rules do not read as recorded. The nearest-bed rule (``drumctl.step_response``) chooses
+   the recorded revolution by the bed instead of the path; the *held out 11* set (seeds
+   211-214) was chosen before it was run on it, and gave a mixed answer (better on average,
+   worse in the worst revolution). The *held out 12* set (seeds 221-224) was chosen before
+   either rule was run on it, with the decision stated in advance: over sets 11 and 12
+   together, the nearest-bed rule would become the default if its mean were lower and its
+   count of revolutions above 0.10 no higher. It was, and it is.
 4. **python-control at and between centrifuging speeds**: the deviation model of the
    surrogate at 150-260 rpm (``drumctl.linear.statespace``), its spectral radius, and balanced
    truncation to 5, 10 and 20 states against the H-infinity bound.
