@@ -9,7 +9,9 @@ identity on the ring and knows nothing of how particles get into it.
 :class:`StepResponses` holds, for step changes ``a -> b`` between identified speeds that were
 recorded in the DEM (a sweep's ``step_<a>to<b>rpm.h5``: the steady bed at ``a``, then ``b``), the
 transition counts of each of the first ``J`` revolutions after the step. The surrogate
-(:meth:`drumctl.surrogate.SpeedScheduledModel.schedule_matrices`) uses them by this rule:
+(:meth:`drumctl.surrogate.SpeedScheduledModel.schedule_matrices`) chooses among them by the
+*nearest-bed rule* (the default, at the end) or, with ``step_rule="path"``, by the schedule's
+path:
 
 * every revolution's speed stands for its nearest identified speed;
 * a revolution whose nearest identified speed differs from the previous revolution's starts a
@@ -61,8 +63,8 @@ transition counts of each of the first ``J`` revolutions after the step. The sur
 For a given schedule this is still one matrix per revolution: the surrogate stays a linear map of
 the distribution.
 
-The *nearest-bed rule* (``step_rule="nearest-bed"``) replaces the path and its memory with the
-bed itself: every revolution at an identified speed ``b`` uses the recorded revolution at ``b``
+The *nearest-bed rule* (``step_rule="nearest-bed"``, the default) replaces the path and its
+memory with the bed itself: every revolution at an identified speed ``b`` uses the recorded revolution at ``b``
 (the steady operator, or revolution ``j`` of any recorded or chained step into ``b``) whose bed
 at its start is nearest in TV the bed the surrogate predicts for that revolution; a speed between
 identified ones blends the choices at the two around it in proportion to the distance. A bed
