@@ -64,15 +64,15 @@ For a given schedule this is still one matrix per revolution: the surrogate stay
 the distribution.
 
 The *nearest-bed rule* (``step_rule="nearest-bed"``, the default) replaces the path and its
-memory with the bed itself: every revolution at an identified speed ``b`` uses the recorded revolution at ``b``
-(the steady operator, or revolution ``j`` of any recorded or chained step into ``b``) whose bed
-at its start is nearest in TV the bed the surrogate predicts for that revolution; a speed between
-identified ones blends the choices at the two around it in proportion to the distance. A bed
-that no recorded revolution started from takes the nearest one: a ring one revolution into
-forming, brought down, uses the record whose bed was most like it, whatever path led there. The
-beds are
-predicted from the bed the schedule starts from (at rest, the steady bed at ``previous_rpm``, or
-the steady bed at the first speed), not from the distribution simulated, so the map stays linear.
+memory with the bed itself: every revolution at an identified speed ``b`` uses the recorded
+revolution at ``b`` (the steady operator, or revolution ``j`` of any recorded or chained step
+into ``b``) whose bed at its start is nearest in TV the bed the surrogate predicts for that
+revolution; a speed between identified ones blends the choices at the two around it in
+proportion to the distance. A bed that no recorded revolution started from takes the nearest
+one: a ring one revolution into forming, brought down, uses the record whose bed was most like
+it, whatever path led there. The beds are predicted from the bed the schedule starts from (at
+rest, the steady bed at ``previous_rpm``, or the steady bed at the first speed), not from the
+distribution simulated, so the map stays linear.
 :meth:`~drumctl.surrogate.SpeedScheduledModel.nearest_bed_records` names the record of every
 revolution and how far its bed was from the predicted one.
 """
