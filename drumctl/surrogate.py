@@ -882,7 +882,7 @@ class SpeedScheduledModel:
         step_rule : {"path", "nearest-bed"}
             ``"path"``: the operators after a change of speed follow the recorded step of the
             schedule's path (the rules of :mod:`drumctl.step_response`, with ``step_memory``
-            and ``step_blend``). ``"nearest-bed"``: every revolution uses the recorded
+            and ``step_blend``). ``"nearest-bed"`` (default): every revolution uses the recorded
             revolution at its speed, steady or after a recorded step, whose bed at its start
             is nearest (in TV) the bed the surrogate predicts from the schedule's start;
             between identified speeds the two are blended in proportion to the distance
