@@ -649,35 +649,42 @@ class SpeedScheduledModel:
     def _nearest_bed_matrices(self, sched, method, clamp, from_rest, previous_rpm):
         """One operator per revolution by the nearest-bed rule of :mod:`drumctl.step_response`,
         chosen along the bed the schedule starts from (so still linear in the distribution)."""
-        mats, _ = self._nearest_bed_walk(sched, method, clamp, from_rest, previous_rpm)
-        return mats, np.arange(sched.size)
+        mats, index, _ = self._nearest_bed_walk(sched, method, clamp, from_rest, previous_rpm)
+        return mats, index
 
     def _nearest_bed_walk(self, sched, method, clamp, from_rest, previous_rpm):
-        # the operators, and per revolution the records chosen: [(identified rpm, weight,
-        # record, TV of its bed from the predicted one)], None for the start-up revolution
+        # the distinct operators, which one each revolution uses, and per revolution the
+        # records chosen: [(identified rpm, weight, record, TV of its bed from the predicted
+        # one)], None for the start-up revolution
         bed = (self.rest_occupancy() if from_rest else
                self._settling_bed(float(sched[0]) if previous_rpm is None else previous_rpm))
-        mats = np.empty((sched.size, self.n_cells, self.n_cells))
-        chosen = []
+        records_op, mats, chosen = {}, {}, []  # mats: operator by what it is made of
+        index = np.empty(sched.size, dtype=np.intp)
         for k, w in enumerate(sched):
             ww, _ = self._check_rpm(float(w), clamp)
             if k == 0 and from_rest:
-                mats[k] = self._require_startup().P(ww, clamp=True)
+                key = ("start-up", ww)
+                if key not in mats:
+                    mats[key] = self._require_startup().P(ww, clamp=True)
                 chosen.append(None)
             else:
-                mats[k] = 0.0
                 here = []
                 for b, weight in self._brackets(ww):
                     beds, records = self._bed_library[b]
                     tv = 0.5 * np.abs(beds - bed[None, :]).sum(axis=1)
                     q = int(np.argmin(tv))
-                    steady = self._P_at(b, method)
-                    mats[k] += weight * (steady if records[q] is None
-                                         else self.steps.operator(*records[q], steady))
-                    here.append((b, weight, records[q], float(tv[q])))
-                chosen.append(here)
-            bed = mats[k] @ bed
-        return mats, chosen
+                    if (b, q) not in records_op:
+                        steady = self._P_at(b, method)
+                        records_op[b, q] = steady if records[q] is None else \
+                            self.steps.operator(*records[q], steady)
+                    here.append((b, weight, records[q], float(tv[q]), q))
+                key = tuple((b, weight, q) for b, weight, _, _, q in here)
+                if key not in mats:
+                    mats[key] = sum(weight * records_op[b, q] for b, weight, q in key)
+                chosen.append([entry[:4] for entry in here])
+            index[k] = list(mats).index(key)  # dicts keep insertion order
+            bed = mats[key] @ bed
+        return np.stack(list(mats.values())), index, chosen
 
     def nearest_bed_records(self, rpm_schedule, *, clamp: bool = False,
                             from_rest: bool = False,
@@ -706,7 +713,8 @@ class SpeedScheduledModel:
                                   "needs a sweep's step runs (`drumctl surrogate build "
                                   "SWEEP_DIR`)")
         sched = check_schedule(rpm_schedule)
-        _, chosen = self._nearest_bed_walk(sched, self.method, clamp, from_rest, previous_rpm)
+        _, _, chosen = self._nearest_bed_walk(sched, self.method, clamp, from_rest,
+                                              previous_rpm)
         return [(k, float(sched[k]),
                  [(b, weight, "steady" if record is None else
                    f"{self.steps.label(record[0])}, revolution {record[1] + 1}", tv)

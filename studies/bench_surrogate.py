@@ -11,6 +11,10 @@ per-step P       for each revolution: P(w_k) interpolated, one (88 x 88) @ (88 x
 simulate states  model.simulate(S0, schedule): all K+1 states, shape (K+1, 88, m)
 simulate groups  model.simulate(S0, schedule, outputs=C): 4 cell groups per revolution,
                  (K+1, 4, m), via the propagator path (products of P formed once)
+steps, path      model.simulate on the same model with step responses (every pair of speeds
+                 stepped, 4 revolutions each), by the path rule (``step_rule="path"``)
+steps, nearest   the same by the default nearest-bed rule, which builds one operator per
+                 revolution
 write floor      allocate the (K+1, n, m) float64 array of all states and write every entry
                  once: no computation, the least any full-state simulation costs (the states
                  of 1000 x 1000 x 88 cells are 0.7 GB)
@@ -48,6 +52,19 @@ def make_model(n: int, rng) -> SpeedScheduledModel:
             to = (j + rng.integers(-7, 8, size=15)) % n
             np.add.at(Ps[q][:, j], to, rng.dirichlet(np.ones(15)))
     return SpeedScheduledModel.from_matrices(rpms, Ps)
+
+
+def with_steps(model, rng, revolutions: int = 4) -> SpeedScheduledModel:
+    """Every pair of the model's speeds stepped, with random counts near each column's own
+    cell (a bed that moves a little in each recorded revolution)."""
+    n = model.n_cells
+    pairs = [(float(a), float(b)) for a in model.rpms for b in model.rpms if a != b]
+    counts = np.zeros((len(pairs), revolutions, n, n))
+    for m in range(len(pairs)):
+        for j in range(revolutions):
+            for c in range(n):
+                np.add.at(counts[m, j, :, c], (c + rng.integers(-3, 4, size=20)) % n, 1.0)
+    return model.with_steps(pairs, counts)
 
 
 def schedule(K: int, rng) -> np.ndarray:
@@ -127,6 +144,11 @@ def main(argv=None) -> int:
     t, res = best_of(lambda: model.simulate(S0, sched, outputs=groups), args.repeat)
     cases.append(("simulate groups", t, float(np.abs(res - np.matmul(groups, ref)).max())))
     del ref, res
+    stepped = with_steps(model, rng)
+    for label, rule in (("steps, path", "path"), ("steps, nearest", "nearest-bed")):
+        t, _ = best_of(lambda rule=rule: stepped.simulate(S0, sched, step_rule=rule),
+                       args.repeat)
+        cases.append((label, t, float("nan")))
     t, _ = best_of(lambda: write_floor((K + 1, n, m)), args.repeat)
     cases.append(("write floor", t, float("nan")))
 
