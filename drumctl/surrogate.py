@@ -722,11 +722,14 @@ class SpeedScheduledModel:
                 for k, here in enumerate(chosen) if here is not None]
 
     def _brackets(self, w: float) -> list[tuple[float, float]]:
-        # the identified speeds around w with their linear weights (w itself if identified)
-        knot = np.flatnonzero(self.rpms == w)
-        if knot.size or self.rpms.size == 1:
-            return [(float(self.rpms[knot[0] if knot.size else 0]), 1.0)]
+        # the identified speeds around w with their linear weights; one speed where w is
+        # identified or within rounding of it (a designed 209.99999 rpm is 210)
+        if self.rpms.size == 1:
+            return [(float(self.rpms[0]), 1.0)]
         i, t = self._locate(w)
+        t = float(t)
+        if t <= 1e-9 or t >= 1.0 - 1e-9:
+            return [(float(self.rpms[i + round(t)]), 1.0)]
         return [(float(self.rpms[i]), 1.0 - t), (float(self.rpms[i + 1]), t)]
 
     @cached_property

@@ -358,6 +358,9 @@ def test_nearest_bed_rule_blends_the_two_identified_speeds_by_distance():
     # first revolution of the recorded lift
     X = model.simulate(e0, [87.5], previous_rpm=50.0, step_rule="nearest-bed")
     np.testing.assert_allclose(X[1], 0.75 * e0 + 0.25 * e1, atol=1e-15)
+    # a designed speed within rounding of an identified one is that speed alone
+    records = model.nearest_bed_records([200.0 - 1e-11], previous_rpm=50.0)
+    assert [(b, w) for b, w, _, _ in records[0][2]] == [(200.0, 1.0)]
 
 
 def test_nearest_bed_rule_chooses_along_the_start_bed_so_stays_linear():
