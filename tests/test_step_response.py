@@ -386,6 +386,15 @@ def test_nearest_bed_records_name_each_record_and_its_distance():
         _steady().nearest_bed_records([50.0])
 
 
+def test_far_records_are_said(capsys):
+    from drumctl.commands.surrogate import say_far_records
+
+    say_far_records(_two_beds(), [87.5, 200.0], previous_rpm=50.0)
+    assert capsys.readouterr().out == (
+        "note: revolution 1 at 200 rpm: no recorded bed at 200 rpm is within TV 0.07 of the "
+        "predicted one; the nearest (50 -> 200 rpm, revolution 1, TV 0.250) is used\n")
+
+
 def test_an_unknown_step_rule_is_named():
     with pytest.raises(ValidationError, match="step_rule = 'nearest'"):
         _two_beds().simulate(np.eye(3)[0], [50.0], step_rule="nearest")

@@ -107,6 +107,10 @@ def _run(args) -> int:
         raise
     _write(result, args.out, "", not args.no_plot)
     print(result.summary())
+    if model.steps is not None:
+        from drumctl.commands.surrogate import say_far_records
+
+        say_far_records(model, result.rpm, clamp=True, previous_rpm=args.from_rpm)
     print(f"wrote {args.out / 'schedule.csv'}, {args.out / 'predicted.h5'}"
           + ("" if args.no_plot else f", {args.out / 'schedule.png'}"))
     return 0

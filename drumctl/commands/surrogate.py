@@ -239,7 +239,7 @@ def _predict(args, model, sched) -> int:
     print(f"{model}\nschedule: {sched.size} revolutions, {args.schedule}"
           + (", from the bed at rest" if args.from_rest else ""))
     if args.step_rule == "nearest-bed" and model.steps is not None:
-        _say_far_records(model, sched, args)
+        say_far_records(model, sched, clamp=args.clamp, from_rest=args.from_rest)
     else:
         _say_unrecorded_steps(model, sched)
     print(f"{'rev':>5} {'rpm':>8} {'in start cells':>15} {'TV to steady':>13}")
@@ -280,12 +280,14 @@ def _say_unrecorded_steps(model, sched) -> None:
         print(f"note: no step run {a:g} -> {b:g} rpm (revolution {k}{why}): {what}")
 
 
-def _say_far_records(model, sched, args) -> None:
-    """Print the revolutions whose nearest recorded bed is not like the predicted bed."""
+def say_far_records(model, sched, *, clamp: bool = False, from_rest: bool = False,
+                    previous_rpm: float | None = None) -> None:
+    """Print the revolutions whose nearest recorded bed (the nearest-bed rule) is not like the
+    predicted bed: the surrogate has no record of a bed like it there."""
     from drumctl.step_response import SETTLED_TV
 
-    for k, rpm, chosen in model.nearest_bed_records(sched, clamp=args.clamp,
-                                                     from_rest=args.from_rest):
+    for k, rpm, chosen in model.nearest_bed_records(sched, clamp=clamp, from_rest=from_rest,
+                                                     previous_rpm=previous_rpm):
         for b, _, record, tv in chosen:
             if tv > SETTLED_TV:
                 print(f"note: revolution {k} at {rpm:g} rpm: no recorded bed at {b:g} rpm is "
