@@ -13,8 +13,8 @@ simulate groups  model.simulate(S0, schedule, outputs=C): 4 cell groups per revo
                  (K+1, 4, m), via the propagator path (products of P formed once)
 steps, path      model.simulate on the same model with step responses (every pair of speeds
                  stepped, 4 revolutions each), by the path rule (``step_rule="path"``)
-steps, nearest   the same by the default nearest-bed rule, which builds one operator per
-                 revolution
+steps, nearest   the same by the default nearest-bed rule, which chooses records revolution
+                 by revolution and builds one operator per distinct choice
 write floor      allocate the (K+1, n, m) float64 array of all states and write every entry
                  once: no computation, the least any full-state simulation costs (the states
                  of 1000 x 1000 x 88 cells are 0.7 GB)
