@@ -78,7 +78,9 @@
    worse in the worst revolution). The *held out 12* set (seeds 221-224) was chosen before
    either rule was run on it, with the decision stated in advance: over sets 11 and 12
    together, the nearest-bed rule would become the default if its mean were lower and its
-   count of revolutions above 0.10 no higher. It was, and it is.
+   count of revolutions above 0.10 no higher. It was, and it is. The *held out 13* set (seeds
+   231-234) was chosen after that decision, before the default was run on it: it measures the
+   default, and decides nothing.
 4. **python-control at and between centrifuging speeds**: the deviation model of the
    surrogate at 150-260 rpm (``drumctl.linear.statespace``), its spectral radius, and balanced
    truncation to 5, 10 and 20 states against the H-infinity bound.
@@ -239,6 +241,14 @@ CASES = (  # name, schedule, seed, ramp time (s), speed of a running bed before 
      "130x3,230x3", 223, 0.0, 240.0),
     ("held out 12: a ring one revolution old brought down to rolling", "80x2,240x1,45x3", 224,
      0.0, None),
+    ("held out 13: rolling up to the edge of the band and back, 0.2 s ramps", "45x2,165x3,75x3",
+     231, 0.2, None),
+    ("held out 13: cataracting into the ring, down into the band and on to rolling",
+     "110x2,255x3,185x2,55x3", 232, 0.0, None),
+    ("held out 13: from a running bed into the ring and down between identified speeds",
+     "225x3,145x3", 233, 0.0, 70.0),
+    ("held out 13: a young ring brought down to cataracting and up again",
+     "60x2,215x1,125x2,245x2", 234, 0.0, None),
 )
 SETS = (  # summary key, prefix of the names of its cases, label in the table
     ("held_out", "held out:", "the held-out cases"), ("blend_set", "blend set:", "the blend set"),
@@ -253,6 +263,7 @@ SETS = (  # summary key, prefix of the names of its cases, label in the table
     ("held_out_10", "held out 10:", "the tenth held-out set"),
     ("held_out_11", "held out 11:", "the eleventh held-out set"),
     ("held_out_12", "held out 12:", "the twelfth held-out set"),
+    ("held_out_13", "held out 13:", "the thirteenth held-out set"),
 )
 RUNNING_REVOLUTIONS = 3  # revolutions at the running speed before the schedule starts
 REPLICA_SEED = 100  # the replica of a case runs on its seed + this
