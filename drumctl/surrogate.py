@@ -619,7 +619,9 @@ class SpeedScheduledModel:
         if step_rule not in STEP_RULES:
             raise ValidationError(f"step_rule = {step_rule!r} is not one of {STEP_RULES}")
         if steps and self.steps is not None and step_rule == "nearest-bed":
-            return self._nearest_bed_matrices(sched, method, clamp, from_rest, previous_rpm)
+            mats, index, _ = self._nearest_bed_walk(sched, method, clamp, from_rest,
+                                                    previous_rpm)
+            return mats, index
         speeds, index = np.unique(sched, return_inverse=True)
         mats = np.empty((speeds.size, self.n_cells, self.n_cells))
         for q, w in enumerate(speeds):
@@ -646,19 +648,15 @@ class SpeedScheduledModel:
             mats = np.concatenate([mats, np.stack(extra)])
         return mats, index
 
-    def _nearest_bed_matrices(self, sched, method, clamp, from_rest, previous_rpm):
-        """One operator per revolution by the nearest-bed rule of :mod:`drumctl.step_response`,
-        chosen along the bed the schedule starts from (so still linear in the distribution)."""
-        mats, index, _ = self._nearest_bed_walk(sched, method, clamp, from_rest, previous_rpm)
-        return mats, index
-
     def _nearest_bed_walk(self, sched, method, clamp, from_rest, previous_rpm):
-        # the distinct operators, which one each revolution uses, and per revolution the
-        # records chosen: [(identified rpm, weight, record, TV of its bed from the predicted
-        # one)], None for the start-up revolution
+        # The nearest-bed rule of drumctl.step_response, chosen along the bed the schedule
+        # starts from (so still linear in the distribution): the distinct operators, which one
+        # each revolution uses, and per revolution the records chosen: [(identified rpm,
+        # weight, record, TV of its bed from the predicted one)], None for the start-up one
         bed = (self.rest_occupancy() if from_rest else
                self._settling_bed(float(sched[0]) if previous_rpm is None else previous_rpm))
         records_op, mats, chosen = {}, {}, []  # mats: operator by what it is made of
+        slot = {}  # key of mats -> its row in the result
         index = np.empty(sched.size, dtype=np.intp)
         for k, w in enumerate(sched):
             ww, _ = self._check_rpm(float(w), clamp)
@@ -671,7 +669,7 @@ class SpeedScheduledModel:
                 here = []
                 for b, weight in self._brackets(ww):
                     beds, records = self._bed_library[b]
-                    tv = 0.5 * np.abs(beds - bed[None, :]).sum(axis=1)
+                    tv = tv_distance(beds, np.broadcast_to(bed, beds.shape), axis=1)
                     q = int(np.argmin(tv))
                     if (b, q) not in records_op:
                         steady = self._P_at(b, method)
@@ -682,7 +680,7 @@ class SpeedScheduledModel:
                 if key not in mats:
                     mats[key] = sum(weight * records_op[b, q] for b, weight, q in key)
                 chosen.append([entry[:4] for entry in here])
-            index[k] = list(mats).index(key)  # dicts keep insertion order
+            index[k] = slot.setdefault(key, len(slot))
             bed = mats[key] @ bed
         return np.stack(list(mats.values())), index, chosen
 

@@ -271,7 +271,8 @@ MODELS = ("steady", "pooled", "neighbours", "nearest", "steps", "nearest-bed")
 
 
 def _surrogates(folder: Path, speeds=SPEEDS) -> dict:
-    """The five surrogates, on the study's speeds only (a reused folder may hold more)."""
+    """The surrogates of :data:`MODELS`, on the study's speeds only (a reused folder may hold
+    more)."""
     speeds = list(speeds)
     found = sweep_files(folder, speeds)
     base = SpeedScheduledModel.from_models([markov.TransitionModel.read(p)
@@ -493,7 +494,7 @@ def main(argv=None) -> int:
     for key, prefix, _ in SETS:
         summary[key] = _summary([r for r in rows if r["name"].startswith(prefix)])
     identified = set(args.speeds)
-    at_speeds = [set(parse_schedule(r["schedule"])) | {r["from_rpm"] or args.speeds[0]}
+    at_speeds = [set(parse_schedule(r["schedule"])) | ({r["from_rpm"]} if r["from_rpm"] else set())
                  <= identified for r in rows]
     parts = {"at_identified_speeds": [r for r, a in zip(rows, at_speeds) if a],
              "between_identified_speeds": [r for r, a in zip(rows, at_speeds) if not a]}
