@@ -80,7 +80,14 @@
    together, the nearest-bed rule would become the default if its mean were lower and its
    count of revolutions above 0.10 no higher. It was, and it is. The *held out 13* set (seeds
    231-234) was chosen after that decision, before the default was run on it: it measures the
-   default, and decides nothing.
+   default, and decides nothing. The sweep then recorded the start-up out of the settled bed
+   for as many revolutions as a step run, and the nearest-bed rule took the revolutions after
+   the first in which the bed had not settled as records (its worst revolutions were the
+   second and third after a start at 150-160 rpm, a bed no record started from). The *held
+   out 14* set (seeds 241-244, starts from rest at and above 140 rpm and one at rolling) was
+   chosen before that was run on it, with the decision stated in advance: the start-up records
+   stay in the default if, over set 14, the mean and the count of revolutions above 0.10 with
+   them are no higher than without.
 4. **python-control at and between centrifuging speeds**: the deviation model of the
    surrogate at 150-260 rpm (``drumctl.linear.statespace``), its spectral radius, and balanced
    truncation to 5, 10 and 20 states against the H-infinity bound.
@@ -249,6 +256,14 @@ CASES = (  # name, schedule, seed, ramp time (s), speed of a running bed before 
      "225x3,145x3", 233, 0.0, 70.0),
     ("held out 13: a young ring brought down to cataracting and up again",
      "60x2,215x1,125x2,245x2", 234, 0.0, None),
+    ("held out 14: started at a cataracting speed, into the ring and down to rolling",
+     "160x3,250x2,90x3", 241, 0.0, None),
+    ("held out 14: started at a ring-forming speed, down to cascading", "210x3,120x3", 242, 0.0,
+     None),
+    ("held out 14: started between cataracting speeds, up into the ring and down, 0.2 s ramps",
+     "140x2,255x2,60x3", 243, 0.2, None),
+    ("held out 14: started at rolling, up through the band and down", "50x2,200x3,100x3", 244,
+     0.0, None),
 )
 SETS = (  # summary key, prefix of the names of its cases, label in the table
     ("held_out", "held out:", "the held-out cases"), ("blend_set", "blend set:", "the blend set"),
@@ -264,6 +279,7 @@ SETS = (  # summary key, prefix of the names of its cases, label in the table
     ("held_out_11", "held out 11:", "the eleventh held-out set"),
     ("held_out_12", "held out 12:", "the twelfth held-out set"),
     ("held_out_13", "held out 13:", "the thirteenth held-out set"),
+    ("held_out_14", "held out 14:", "the fourteenth held-out set"),
 )
 RUNNING_REVOLUTIONS = 3  # revolutions at the running speed before the schedule starts
 REPLICA_SEED = 100  # the replica of a case runs on its seed + this
