@@ -74,7 +74,12 @@ it, whatever path led there. The beds are predicted from the bed the schedule st
 rest, the steady bed at ``previous_rpm``, or the steady bed at the first speed), not from the
 distribution simulated, so the map stays linear.
 :meth:`~drumctl.surrogate.SpeedScheduledModel.nearest_bed_records` names the record of every
-revolution and how far its bed was from the predicted one.
+revolution and how far its bed was from the predicted one. A schedule from rest has records
+of its own: the start-up's revolutions after the first (a sweep's ``startup_<rpm>rpm.h5``
+holds as many as a step run), at the speeds where the bed at their start had not settled
+(farther than :data:`SETTLED_TV` from the steady bed): a bed lifted from rest into cataracting
+is not yet any bed a step run started from. Where it had settled, the steady operator stands
+for it, from far more transitions than one start per particle.
 """
 
 from __future__ import annotations
@@ -93,6 +98,22 @@ step counts as settled there. Looser than a schedule target's 0.05: a ring's rec
 differ from its steady bed by nearly that much from one revolution to the next, and a tighter
 tolerance reads a ring that has formed as one still forming (a step out of it is then read as
 a step from the speed below)."""
+
+
+def filled_operator(counts, steady) -> np.ndarray:
+    """The column-stochastic operator of recorded counts ``C[to, from]``; columns without counts
+    (cells the bed did not occupy) take the column of ``steady``.
+
+    Parameters
+    ----------
+    counts : ndarray, shape (n, n)
+    steady : ndarray, shape (n, n)
+        The steady operator at the record's speed.
+    """
+    C = np.asarray(counts, dtype=float)
+    total = C.sum(axis=0)
+    seen = total > 0
+    return np.where(seen[None, :], C / np.where(seen, total, 1.0)[None, :], steady)
 
 
 @dataclass(frozen=True, eq=False)
@@ -223,10 +244,7 @@ class StepResponses:
         steady : ndarray, shape (n, n)
             The steady operator that fills the columns without counts.
         """
-        C = self.counts[m, j]
-        total = C.sum(axis=0)
-        seen = total > 0
-        return np.where(seen[None, :], C / np.where(seen, total, 1.0)[None, :], steady)
+        return filled_operator(self.counts[m, j], steady)
 
     def blend_partner(self, m: int, rpm: float) -> tuple[float, int | None] | None:
         """What revolutions of step ``m`` at ``rpm``, not its target, blend with (the rule of

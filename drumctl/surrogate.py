@@ -32,7 +32,9 @@ moving bed never visits (a flat settled surface) are empty at steady state, so a
 freezes the particles there. A model can carry a *start-up operator* (``startup``, a constructor
 argument; :meth:`SpeedScheduledModel.with_startup`), P identified from the first revolution of
 runs started from a settled bed (:func:`drumctl.markov.startup_counts`), which
-``simulate(..., from_rest=True)`` uses for the first step.
+``simulate(..., from_rest=True)`` uses for the first step. The revolutions after it
+(``startup_later``) are records of a bed still getting under way for the nearest-bed rule of
+:mod:`drumctl.step_response`.
 
 The model is frozen: it is built once from identified data. Identification (pooling transients
 and start-ups by speed) lives in :mod:`drumctl.markov`; python-control export and reduction in
@@ -60,7 +62,7 @@ from drumctl.errors import StoreError, ValidationError, is_number
 from drumctl.regimes import check_labels
 from drumctl.regions import check_outputs
 from drumctl.scene import read_scene
-from drumctl.step_response import StepResponses
+from drumctl.step_response import SETTLED_TV, StepResponses, filled_operator
 from drumctl.stochastic import (
     check_distribution,
     check_stochastic,
@@ -115,6 +117,9 @@ class SpeedScheduledModel:
     startup : SpeedScheduledModel or None
         The start-up operator: the first revolution out of a bed at rest, per speed (see
         :meth:`with_startup`).
+    startup_later : ndarray or None, shape (K', J, n, n)
+        Transition counts of revolutions 2 ... J + 1 out of a bed at rest, one start per
+        particle at the beginning of each, per speed of ``startup`` (see :meth:`with_startup`).
     steps : StepResponses or None
         Operators of the revolutions after recorded step changes between identified speeds
         (see :meth:`with_steps` and :mod:`drumctl.step_response`).
@@ -131,6 +136,7 @@ class SpeedScheduledModel:
     regimes: tuple | None = None
     startup: SpeedScheduledModel | None = None
     steps: StepResponses | None = None
+    startup_later: np.ndarray | None = None
 
     def __post_init__(self):
         r = np.asarray(self.rpms, dtype=float)
@@ -185,6 +191,19 @@ class SpeedScheduledModel:
                                          or self.startup.n_cells != n):
             raise ValidationError(f"startup is {self.startup!r}; a SpeedScheduledModel on the "
                                   f"same {n} cells is required")
+        later = None
+        if self.startup_later is not None:
+            later = np.asarray(self.startup_later, dtype=float)
+            k = 0 if self.startup is None else self.startup.n_speeds
+            if self.startup is None or later.ndim != 4 or later.shape[0] != k \
+                    or later.shape[2:] != (n, n):
+                raise ValidationError(f"startup_later has shape {later.shape}; (K', J, {n}, {n}) "
+                                      "is required, K' the speeds of the start-up operator "
+                                      f"({k})")
+            if not np.all(np.isfinite(later)) or later.min(initial=0.0) < 0:
+                raise ValidationError("startup_later has negative or non-finite entries; counts "
+                                      "must be >= 0")
+            later.setflags(write=False)
         if self.steps is not None:
             if not isinstance(self.steps, StepResponses) or self.steps.n_cells != n:
                 raise ValidationError(f"steps is {self.steps!r}; StepResponses on the same {n} "
@@ -200,7 +219,7 @@ class SpeedScheduledModel:
             if a is not None:
                 a.setflags(write=False)
         for name, value in (("rpms", r), ("P_stack", P), ("counts", C), ("visited", vis),
-                            ("lag_revolutions", lag),
+                            ("lag_revolutions", lag), ("startup_later", later),
                             ("regimes", tuple(labels[i] for i in order))):
             object.__setattr__(self, name, value)
 
@@ -318,36 +337,45 @@ class SpeedScheduledModel:
                                           for m in models])
 
     def with_startup(self, rpms, counts) -> SpeedScheduledModel:
-        """A copy of the model that also knows the first revolution out of a bed at rest.
+        """A copy of the model that also knows the revolutions out of a bed at rest.
 
         Parameters
         ----------
         rpms : array_like, shape (K',)
             Speeds of the start-up runs (need not be the model's identified speeds).
-        counts : array_like, shape (K', n, n)
+        counts : array_like, shape (K', n, n) or (K', R, n, n)
             Transitions of the first step of each run started from a settled bed, per speed
-            (:func:`drumctl.markov.startup_counts`; several runs at one speed are summed;
-            :func:`drumctl.markov.with_startup_runs` does it all from DEM runs). Cells that no
-            particle left keep a self-loop, as in identification.
+            (:func:`drumctl.markov.startup_counts`), or of each of its first ``R`` revolutions
+            (:func:`drumctl.markov.startup_revolution_counts`); several runs at one speed are
+            summed; :func:`drumctl.markov.with_startup_runs` does it all from DEM runs. Cells
+            that no particle left keep a self-loop, as in identification.
 
         Returns
         -------
         SpeedScheduledModel
             ``simulate(..., from_rest=True)`` then takes its first step with the start-up
             operator ``P_rest(w_0)``, interpolated linearly between the start-up speeds, and
-            :meth:`rest_occupancy` gives the bed at rest.
+            :meth:`rest_occupancy` gives the bed at rest. The later revolutions, if given, are
+            ``startup_later``: records of the nearest-bed rule at the start-up speeds that are
+            identified speeds, where the bed at their start had not settled
+            (:mod:`drumctl.step_response`).
         """
         C = np.asarray(counts, dtype=float)
         n = self.n_cells
-        if C.ndim != 3 or C.shape[1:] != (n, n):
-            raise ValidationError(f"counts has shape {C.shape}; (K, {n}, {n}) is required (one "
-                                  "start-up count matrix per speed on the model's grid)")
-        if np.any(C.sum(axis=(1, 2)) <= 0):
+        if C.ndim not in (3, 4) or C.shape[-2:] != (n, n) or (C.ndim == 4 and C.shape[1] < 1):
+            raise ValidationError(f"counts has shape {C.shape}; (K, {n}, {n}) or (K, R, {n}, {n})"
+                                  " is required (start-up counts per speed, or per speed and "
+                                  "revolution, on the model's grid)")
+        first = C if C.ndim == 3 else C[:, 0]
+        if np.any(first.sum(axis=(1, 2)) <= 0):
             raise ValidationError("counts holds a speed without any transition; every start-up "
                                   "speed needs the first step of at least one run")
-        startup = SpeedScheduledModel.from_counts(rpms, C, grid=self.grid, scene=self.scene,
+        startup = SpeedScheduledModel.from_counts(rpms, first, grid=self.grid, scene=self.scene,
                                                   lag_revolutions=self.lag_revolutions)
-        return dataclasses.replace(self, startup=startup)
+        later = None
+        if C.ndim == 4 and C.shape[1] > 1:
+            later = C[np.argsort(np.asarray(rpms, dtype=float), kind="stable"), 1:]
+        return dataclasses.replace(self, startup=startup, startup_later=later)
 
     def with_steps(self, pairs, counts, via=None) -> SpeedScheduledModel:
         """A copy of the model that also knows the revolutions after recorded speed steps.
@@ -672,9 +700,8 @@ class SpeedScheduledModel:
                     tv = tv_distance(beds, np.broadcast_to(bed, beds.shape), axis=1)
                     q = int(np.argmin(tv))
                     if (b, q) not in records_op:
-                        steady = self._P_at(b, method)
-                        records_op[b, q] = steady if records[q] is None else \
-                            self.steps.operator(*records[q], steady)
+                        records_op[b, q] = self._record_operator(records[q],
+                                                                 self._P_at(b, method))
                     here.append((b, weight, records[q], float(tv[q]), q))
                 key = tuple((b, weight, q) for b, weight, _, _, q in here)
                 if key not in mats:
@@ -702,9 +729,10 @@ class SpeedScheduledModel:
         -------
         list of (int, float, list)
             ``(step index, rpm, [(identified rpm, weight, record, TV), ...])`` per step after a
-            start-up revolution: ``record`` is ``"steady"`` or the recorded step's path and
-            revolution (``"210 -> 150 rpm, revolution 2"``), ``TV`` the distance of its bed at
-            the start of that revolution from the predicted bed.
+            start-up revolution: ``record`` is ``"steady"``, the recorded step's path and
+            revolution (``"210 -> 150 rpm, revolution 2"``) or the start-up's revolution
+            (``"start-up at 150 rpm, revolution 2"``), ``TV`` the distance of its bed at the
+            start of that revolution from the predicted bed.
         """
         if self.steps is None:
             raise ValidationError("this surrogate has no step responses: the nearest-bed rule "
@@ -714,9 +742,7 @@ class SpeedScheduledModel:
         _, _, chosen = self._nearest_bed_walk(sched, self.method, clamp, from_rest,
                                               previous_rpm)
         return [(k, float(sched[k]),
-                 [(b, weight, "steady" if record is None else
-                   f"{self.steps.label(record[0])}, revolution {record[1] + 1}", tv)
-                  for b, weight, record, tv in here])
+                 [(b, weight, self._record_label(record), tv) for b, weight, record, tv in here])
                 for k, here in enumerate(chosen) if here is not None]
 
     def _brackets(self, w: float) -> list[tuple[float, float]]:
@@ -733,19 +759,57 @@ class SpeedScheduledModel:
     @cached_property
     def _bed_library(self) -> dict:
         # per identified speed: the beds at the start of every recorded revolution there (the
-        # steady bed first, then each revolution of every recorded step into that speed) and
-        # which record each is ((step row, revolution) or None for the steady operator)
+        # steady bed first, then each revolution of every recorded step into that speed, then
+        # the start-up's later revolutions there whose bed had not settled) and which record
+        # each is: None for the steady operator, (step row, revolution) or ("start-up", start-up
+        # speed row, revolution - 2)
         out = {}
         for b in self.rpms:
-            beds, records = [self._settling_bed(float(b))], [None]
+            steady = self._settling_bed(float(b))
+            beds, records = [steady], [None]
             for m in np.flatnonzero(self.steps.pairs[:, 1] == b):
                 for j in range(self.steps.revolutions):
                     departures = self.steps.counts[m, j].sum(axis=0)
                     if departures.sum() > 0:
                         beds.append(departures / departures.sum())
                         records.append((int(m), j))
+            for i, j, bed in self._startup_beds(float(b)):
+                # a settled one is the steady bed, whose operator has far more transitions
+                if tv_distance(bed, steady) > SETTLED_TV:
+                    beds.append(bed)
+                    records.append(("start-up", i, j))
             out[float(b)] = (np.array(beds), records)
         return out
+
+    def _startup_beds(self, rpm: float) -> list[tuple[int, int, np.ndarray]]:
+        # (start-up speed row, revolution - 2, bed at its start) of the start-up's later
+        # revolutions at rpm, where rpm is a start-up speed
+        if self.startup_later is None:
+            return []
+        rows = np.flatnonzero(np.abs(self.startup.rpms - rpm) <= 1e-9)
+        out = []
+        for i in rows:
+            for j in range(self.startup_later.shape[1]):
+                departures = self.startup_later[i, j].sum(axis=0)
+                if departures.sum() > 0:
+                    out.append((int(i), j, departures / departures.sum()))
+        return out
+
+    def _record_operator(self, record, steady: np.ndarray) -> np.ndarray:
+        # the operator of a record of the bed library; columns without counts take steady's
+        if record is None:
+            return steady
+        if record[0] == "start-up":
+            return filled_operator(self.startup_later[record[1], record[2]], steady)
+        return self.steps.operator(*record, steady)
+
+    def _record_label(self, record) -> str:
+        if record is None:
+            return "steady"
+        if record[0] == "start-up":
+            return (f"start-up at {self.startup.rpms[record[1]]:g} rpm, revolution "
+                    f"{record[2] + 2}")
+        return f"{self.steps.label(record[0])}, revolution {record[1] + 1}"
 
     def _step_plan(self, sched: np.ndarray, previous_rpm: float | None = None,
                    memory: bool = True):
@@ -985,8 +1049,8 @@ class SpeedScheduledModel:
 
         Layout: datasets ``rpms`` (K,), ``P`` (K, n, n), ``visited`` (K, n), optional ``counts``
         (K, n, n), ``regimes`` (K,); attributes ``lag_revolutions``, ``method``; group ``grid``
-        when the model has one; group ``startup`` (``rpms``, ``counts``) when it has a start-up
-        operator; group ``steps`` (``pairs``, ``counts``) when it has step responses; the scene
+        when the model has one; group ``startup`` (``rpms``, ``counts``, and ``later_counts``
+        (K', J, n, n) when it has ``startup_later``) when it has a start-up operator; group ``steps`` (``pairs``, ``counts``) when it has step responses; the scene
         as TOML (root attribute, see :mod:`drumctl.store`).
 
         Parameters
@@ -1012,6 +1076,9 @@ class SpeedScheduledModel:
                 g = fh.create_group("startup")
                 g.create_dataset("rpms", data=self.startup.rpms)
                 g.create_dataset("counts", data=self.startup.counts, compression="gzip")
+                if self.startup_later is not None:
+                    g.create_dataset("later_counts", data=self.startup_later,
+                                     compression="gzip")
             if self.steps is not None:
                 g = fh.create_group("steps")
                 g.create_dataset("pairs", data=self.steps.pairs)
@@ -1048,7 +1115,11 @@ class SpeedScheduledModel:
                 scene = read_scene(fh)
                 startup = steps = None
                 if "startup" in fh:
-                    startup = (fh["startup/rpms"][()], fh["startup/counts"][()])
+                    first = fh["startup/counts"][()]
+                    if "startup/later_counts" in fh:
+                        first = np.concatenate([first[:, None], fh["startup/later_counts"][()]],
+                                               axis=1)
+                    startup = (fh["startup/rpms"][()], first)
                 if "steps" in fh:
                     steps = (fh["steps/pairs"][()], fh["steps/counts"][()],
                              fh["steps/via"][()] if "steps/via" in fh else None)

@@ -8,8 +8,10 @@ Layout of a sweep folder::
       jobs/<job key>/seg_000.h5  trajectory segments of one speed, each followed by
       jobs/<job key>/seg_000.bed.h5   the checkpoint at its end
       model_<rpm>rpm.h5          the identified TransitionModel of one speed (the result)
-      startup_<rpm>rpm.h5        the first warm-up revolution out of the settled bed, recorded:
-                                 start-up data for ``drumctl surrogate build --startup``
+      startup_<rpm>rpm.h5        the first revolutions out of the settled bed (as many as a step
+                                 run, at least one), recorded: start-up data for ``drumctl
+                                 surrogate build --startup``; the job's warm-up continues from
+                                 the same run
       step_<a>to<b>rpm.h5        a step change of the drum speed: the steady bed at ``a`` rpm
                                  (the end of its job) followed for a few revolutions at ``b``,
                                  for every other speed ``b`` of the sweep (or only its
@@ -152,7 +154,8 @@ class JobSpec:
     velocities : bool
         Store velocities (for the regime labels).
     startup_path : str
-        Where the first warm-up revolution is recorded (empty: not recorded).
+        Where the first revolutions out of the settled bed are recorded
+        (:attr:`startup_revolutions` of them; empty: not recorded).
     steps : tuple of (float, str)
         ``(to_rpm, path)`` of the step changes to run from the job's final bed.
     step_revolutions : int
@@ -183,6 +186,13 @@ class JobSpec:
     settle_revolutions: int = 0
     cdi_target: str = ""
     max_revolutions: int = 0
+
+    @property
+    def startup_revolutions(self) -> int:
+        """Revolutions of the start-up record: as many as a step run, at least one (the
+        surrogate's start-up operator is its first; the later ones are records of a bed that is
+        still getting under way)."""
+        return max(1, self.step_revolutions)
 
 
 @dataclass
@@ -292,6 +302,9 @@ def _run_job(spec: JobSpec) -> dict:
     remove_temporaries(job_dir)  # a killed run's: one process runs a job at a time
     sizes = _segments(scene.run.revolutions, spec.segment_revolutions)
     bed = dem.Bed.read(spec.bed_path)
+    recorded = 0
+    if scene.run.warmup_revolutions >= 1 and spec.startup_path:
+        bed, recorded = _startup_record(scene, spec, bed, job_dir)
     i = 0
     while i < len(sizes) or _more_learning(spec, scene, job_dir, i, sizes):
         revs, first = sizes[i], i == 0
@@ -303,12 +316,10 @@ def _run_job(spec: JobSpec) -> dict:
                 continue
             except StoreError:
                 pass  # a damaged checkpoint: run the segment again
-        warmup = scene.run.warmup_revolutions if first else 0
-        if warmup >= 1 and spec.startup_path:
-            bed = _startup_revolution(scene, spec, bed, job_dir)
-            warmup -= 1
+        warmup = scene.run.warmup_revolutions - recorded if first else 0
         if first and spec.settle_revolutions:
-            bed = _settle_flow(scene, spec, bed, warmup, job_dir)
+            bed = _settle_flow(scene, spec, bed, warmup, job_dir,
+                               _startup_shares(spec, recorded))
             warmup = 0
         _, bed = dem.run(scene, bed=bed, rpm=spec.rpm, warmup_revolutions=warmup,
                          revolutions=revs, output=seg, velocities=spec.velocities,
@@ -549,13 +560,14 @@ def step_run_finished(path, scene, to_rpm: float, revolutions: int) -> bool:
             and tr.n_samples == revolutions * tr.samples_per_revolution + 1)
 
 
-def _settle_flow(scene, spec: JobSpec, bed, warmup: int, job_dir: Path):
+def _settle_flow(scene, spec: JobSpec, bed, warmup: int, job_dir: Path, shares=()):
     """The rest of the warm-up, then one revolution more at a time until the bed has settled
-    (at most ``spec.settle_revolutions``); writes how many were added to ``settle.json``."""
+    (at most ``spec.settle_revolutions``); writes how many were added to ``settle.json``.
+    ``shares``: the co-rotating share of each warm-up revolution already run after the first."""
     from drumctl import dem
     from drumctl.kinematics import regime_meta, settled
 
-    shares = []
+    shares = list(shares)
     if warmup:
         traj, bed = dem.run(scene, bed=bed, rpm=spec.rpm, warmup_revolutions=0,
                             revolutions=warmup, velocities=True, progress=False,
@@ -573,25 +585,55 @@ def _settle_flow(scene, spec: JobSpec, bed, warmup: int, job_dir: Path):
     return bed
 
 
-def _startup_revolution(scene, spec: JobSpec, bed, job_dir: Path):
-    """Run the first warm-up revolution on its own and record it; returns the bed after it.
+def _startup_record(scene, spec: JobSpec, bed, job_dir: Path):
+    """Record the first ``spec.startup_revolutions`` revolutions out of the settled bed; returns
+    the bed after the warm-up revolutions among them and how many those are.
 
-    The physics is unchanged (a run continues exactly from its checkpoint), and the recording is
-    what the surrogate's start-up operator is identified from: every speed of a sweep starts
-    from the same settled bed.
+    The physics is unchanged (a run continues exactly from its checkpoint): the warm-up goes on
+    from the recorded run, and revolutions recorded beyond the warm-up are a branch of their
+    own. The recording is what the surrogate's start-up operator (its first revolution) and its
+    records of a bed getting under way (the later ones) are identified from: every speed of a
+    sweep starts from the same settled bed.
     """
     from drumctl import dem
+    from drumctl.trajectory import Trajectory, join
 
-    ckpt = job_dir / "startup.bed.h5"
-    if Path(spec.startup_path).exists() and ckpt.exists():
+    total = spec.startup_revolutions
+    warm = min(scene.run.warmup_revolutions, total)
+    ckpt = job_dir / "startup.bed.h5"  # the bed after the `warm` revolutions
+    if step_run_finished(spec.startup_path, scene, spec.rpm, total) and ckpt.exists():
         try:
-            return dem.Bed.read(ckpt)
+            return dem.Bed.read(ckpt), warm
         except StoreError:
             pass  # damaged: run it again
-    _, after = dem.run(scene, bed=bed, rpm=spec.rpm, warmup_revolutions=0, revolutions=1,
-                       output=spec.startup_path, progress=False, return_bed=True)
+    head = job_dir / "startup_head.h5"
+    _, after = dem.run(scene, bed=bed, rpm=spec.rpm, warmup_revolutions=0, revolutions=warm,
+                       output=head, velocities=spec.velocities, progress=False,
+                       return_bed=True)
+    pieces = [Trajectory.read(head)]
+    if total > warm:
+        tail = job_dir / "startup_tail.h5"
+        dem.run(scene, bed=after, rpm=spec.rpm, warmup_revolutions=0, revolutions=total - warm,
+                output=tail, velocities=spec.velocities, progress=False)
+        pieces.append(Trajectory.read(tail))
+    join(pieces).write(spec.startup_path)
     after.write(ckpt)
-    return after
+    for piece in (head, job_dir / "startup_tail.h5"):
+        piece.unlink(missing_ok=True)
+    return after, warm
+
+
+def _startup_shares(spec: JobSpec, recorded: int) -> list:
+    """The co-rotating share of each recorded warm-up revolution after the first (what
+    :func:`_settle_flow` goes on from)."""
+    if recorded < 2:
+        return []
+    from drumctl.kinematics import regime_meta
+    from drumctl.trajectory import Trajectory
+
+    spr = Trajectory.read(spec.startup_path, samples=slice(0, 1)).samples_per_revolution
+    traj = Trajectory.read(spec.startup_path, samples=slice(spr, recorded * spr + 1))
+    return list(regime_meta(traj)["co_rotating_per_revolution"])
 
 
 def _identify(traj, spec: JobSpec):
@@ -1026,7 +1068,10 @@ def sweep_files(directory: str | Path, rpms=None) -> SweepFiles:
 
 def _cost(spec: JobSpec, scene: Scene) -> float:
     """Simulated time of a job in DEM steps (its steady revolutions and its step runs)."""
-    revs = scene.run.warmup_revolutions + scene.run.revolutions
+    warmup = scene.run.warmup_revolutions
+    recorded_after = max(0, spec.startup_revolutions - warmup) if spec.startup_path and warmup \
+        else 0
+    revs = warmup + scene.run.revolutions + recorded_after
     return (revs * 60.0 / spec.rpm + sum(spec.step_revolutions * 60.0 / b
                                          for b, _ in spec.steps)) / scene.time_step
 
@@ -1069,7 +1114,10 @@ def _finished(spec: JobSpec) -> bool:
             or model.unit_counts is None):
         return False
     return all(step_run_finished(path, model.scene, b, spec.step_revolutions)
-               for b, path in spec.steps)
+               for b, path in spec.steps) and (
+        not spec.startup_path or model.scene.run.warmup_revolutions < 1
+        or step_run_finished(spec.startup_path, model.scene, spec.rpm,
+                             spec.startup_revolutions))
 
 
 def run_sweep(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",

@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -386,6 +388,59 @@ def test_nearest_bed_records_name_each_record_and_its_distance():
         _steady().nearest_bed_records([50.0])
 
 
+def _getting_under_way():
+    # _two_beds started from rest in cell 0 at 200 rpm, recorded for 4 revolutions: half the
+    # bed moves to cell 1 in the first, then on towards cell 2, the ring, which it is within
+    # 0.05 of from the fourth on (settled: its record there would only move 0.05 to cell 0)
+    up = np.zeros((1, 4, 3, 3))
+    up[0, 0, 0, 0] = up[0, 0, 1, 0] = 5.0
+    up[0, 1, 1, 0] = up[0, 1, 2, 1] = 5.0
+    up[0, 2, 2, 1], up[0, 2, 1, 1], up[0, 2, 2, 2] = 4.5, 0.5, 5.0
+    up[0, 3, 0, 1], up[0, 3, 2, 2] = 0.5, 9.5
+    return _two_beds().with_startup([200.0], up)
+
+
+def test_nearest_bed_rule_uses_the_start_up_revolutions_while_the_bed_gets_under_way():
+    model = _getting_under_way()
+    e0, _, e2 = np.eye(3)
+    half = np.array([0.5, 0.5, 0.0])
+    # by hand: the start-up's own revolutions 2 and 3 (their beds are the predicted ones), then
+    # the steady ring: the fourth's bed is 0.05 from it, within SETTLED_TV
+    X = model.simulate(e0, [200.0] * 4, from_rest=True)
+    np.testing.assert_allclose(X, [e0, half, [0.0, 0.5, 0.5], [0.0, 0.05, 0.95],
+                                   [0.0, 0.05, 0.95]], atol=1e-15)
+    records = model.nearest_bed_records([200.0] * 4, from_rest=True)
+    assert [(k, r[0][2], r[0][3]) for k, _, r in records] == [
+        (1, "start-up at 200 rpm, revolution 2", 0.0),
+        (2, "start-up at 200 rpm, revolution 3", 0.0),
+        (3, "steady", pytest.approx(0.05))]
+    # without them the half-lifted bed takes the lift's first revolution (0.5 from it, the
+    # first of the nearest), which moves cell 0 on to cell 1 and leaves cell 1 where it is
+    plain = _two_beds().with_startup([200.0], model.startup.counts)
+    np.testing.assert_allclose(plain.simulate(e0, [200.0] * 2, from_rest=True)[2], [0, 1, 0],
+                               atol=1e-15)
+    # the path rule does not use them; nor does a schedule that does not start from rest
+    np.testing.assert_array_equal(
+        model.simulate(e0, [200.0] * 4, from_rest=True, step_rule="path"),
+        plain.simulate(e0, [200.0] * 4, from_rest=True, step_rule="path"))
+    np.testing.assert_array_equal(model.simulate(e2, [200.0, 50.0], previous_rpm=200.0),
+                                  plain.simulate(e2, [200.0, 50.0], previous_rpm=200.0))
+
+
+def test_start_up_revolutions_survive_the_file(tmp_path):
+    model = _getting_under_way()
+    back = SpeedScheduledModel.read(model.write(tmp_path / "s.h5"))
+    np.testing.assert_array_equal(back.startup_later, model.startup_later)
+    np.testing.assert_array_equal(back.startup.counts, model.startup.counts)
+    e0 = np.eye(3)[0]
+    np.testing.assert_array_equal(back.simulate(e0, [200.0] * 4, from_rest=True),
+                                  model.simulate(e0, [200.0] * 4, from_rest=True))
+    with pytest.raises(ValidationError, match=r"startup_later has shape \(1, 2, 3, 2\)"):
+        dataclasses.replace(model, startup_later=np.zeros((1, 2, 3, 2)))
+    with pytest.raises(ValidationError, match="startup_later has negative"):
+        dataclasses.replace(model, startup_later=-model.startup_later)
+
+
 def test_far_records_are_said(capsys):
     from drumctl.commands.surrogate import say_far_records
 
@@ -518,6 +573,44 @@ def test_pool_steps_from_trajectories(grid88):
     assert mixed.shape == (1, 3, 88, 88)
     np.testing.assert_array_equal(mixed[0, :2], first[:2] + second)
     np.testing.assert_array_equal(mixed[0, 2], first[2])
+
+
+def test_start_up_revolutions_count_from_the_start_of_each_revolution_only():
+    # 2 particles, 2 samples per revolution, lag 2 samples, 3 revolutions (7 samples): by hand,
+    # one start per particle at samples 0, 2 and 4 (the bed changes within each revolution)
+    cells = np.array([[0, 1], [1, 1], [2, 0], [2, 1], [0, 2], [1, 2], [1, 0]])
+    C = markov.startup_revolution_counts(cells, 2, 2, n_cells=3)
+    want = np.zeros((3, 3, 3))
+    for j, t in enumerate((0, 2, 4)):
+        for p in range(2):
+            want[j, cells[t + 2, p], cells[t, p]] += 1
+    np.testing.assert_array_equal(C, want)
+    np.testing.assert_array_equal(C[0], markov.startup_counts(cells, 2, n_cells=3))
+
+
+def test_start_up_runs_pool_by_speed_and_revolution(grid88):
+    centres = np.asarray(grid88.centres)
+    rng = np.random.default_rng(8)
+    model = SpeedScheduledModel.from_matrices([40.0, 120.0], np.stack([np.eye(88)] * 2),
+                                              grid=grid88)
+    long_cells = rng.integers(0, 88, size=(7, 20))  # 3 revolutions at 120 rpm
+    short_cells = rng.integers(0, 88, size=(5, 20))  # 2 revolutions at 120 rpm
+    other_cells = rng.integers(0, 88, size=(3, 20))  # 1 revolution at 40 rpm
+    runs = [Trajectory.from_arrays(centres[c], 2, rpm=np.full(len(c), w))
+            for c, w in ((long_cells, 120.0), (short_cells, 120.0), (other_cells, 40.0))]
+    up = markov.with_startup_runs(model, runs)
+    np.testing.assert_array_equal(up.startup.rpms, [40.0, 120.0])
+    by_hand = {w: markov.startup_revolution_counts(c, 2, 2, n_cells=88)
+               for w, c in ((40.0, other_cells), ("long", long_cells), ("short", short_cells))}
+    np.testing.assert_array_equal(up.startup.counts[0], by_hand[40.0][0])
+    np.testing.assert_array_equal(up.startup.counts[1], by_hand["long"][0] + by_hand["short"][0])
+    # revolutions 2 and 3: the shorter run adds to the second only; 40 rpm has none
+    assert up.startup_later.shape == (2, 2, 88, 88)
+    np.testing.assert_array_equal(up.startup_later[1, 0], by_hand["long"][1] + by_hand["short"][1])
+    np.testing.assert_array_equal(up.startup_later[1, 1], by_hand["long"][2])
+    assert up.startup_later[0].sum() == 0
+    # one revolution each: no later revolutions
+    assert markov.with_startup_runs(model, runs[2:]).startup_later is None
 
 
 def test_chained_runs_pool_by_their_whole_path(grid88):

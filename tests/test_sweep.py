@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -68,23 +69,30 @@ def test_sweep_writes_models_index_and_table(reference_sweep):
     assert "60" in table and "200" in table and "CDI" in table
 
 
-def test_sweep_records_the_startup_revolution_without_changing_the_physics(reference_sweep,
-                                                                          tmp_path):
+def test_sweep_records_the_startup_revolutions_without_changing_the_physics(reference_sweep,
+                                                                           tmp_path):
     from drumctl import dem
     from drumctl.cli import main
     from drumctl.markov import estimate_from_trajectory
+    from drumctl.sweep import STEP_REVOLUTIONS
     from drumctl.trajectory import Trajectory
 
     out, result = reference_sweep
     scene = tiny_scene()
+    spr = scene.run.samples_per_revolution
     bed = dem.Bed.read(next(out.glob("bed_*.h5")))
+    assert scene.run.warmup_revolutions < STEP_REVOLUTIONS  # recorded beyond the warm-up
     for rpm in SPEEDS:
         up = Trajectory.read(out / f"startup_{rpm:g}rpm.h5")
-        assert up.n_samples == scene.run.samples_per_revolution + 1
+        assert up.n_samples == STEP_REVOLUTIONS * spr + 1  # as many revolutions as a step run
         np.testing.assert_array_equal(up.positions[0], bed.positions)  # the bed at rest
         np.testing.assert_array_equal(up.rpm, rpm)
-    # the warm-up split in two (recorded start-up revolution, then the rest) computes exactly
-    # what one uninterrupted run computes
+        # the record is the DEM run on from rest without a break
+        whole = dem.run(scene, bed=bed, rpm=rpm, warmup_revolutions=0,
+                        revolutions=STEP_REVOLUTIONS, progress=False)
+        np.testing.assert_array_equal(whole.positions, up.positions)
+    # the warm-up split off the record (recorded start-up revolution, then the learning)
+    # computes exactly what one uninterrupted run computes
     one = dem.run(scene, bed=bed, rpm=SPEEDS[0], progress=False)
     grid = result.models()[0].grid
     np.testing.assert_array_equal(estimate_from_trajectory(one, grid=grid).counts,
@@ -202,12 +210,16 @@ def test_steps_whose_bed_had_not_settled_are_chained_on_to_the_other_speeds(tmp_
     got = {parse_chain_name(p.name) for p in out.glob("chain_*rpm.h5")}
     assert got == want
     assert {o.key for o in result.chains} == {p.name for p in out.glob("chain_*rpm.h5")}
-    # it said what they cost before it ran them: minutes simulated, by hand
-    steady = sum((1 + 4) / w for w in speeds) + sum(2 / b for a in speeds for b in speeds
-                                                    if a != b)
+    # it said what they cost before it ran them: minutes simulated, by hand (per speed 1
+    # warm-up, 4 learning and 1 more start-up revolution recorded: 2 in all, as a step run)
+    steady = sum((1 + 4 + 1) / w for w in speeds) + sum(2 / b for a in speeds for b in speeds
+                                                        if a != b)
     chained = sum(m / b + 2 / c for a, b, m, c in want)
-    assert (f"{len(want)} chained step runs (steps from beds that had not settled), "
-            f"{chained / (steady + chained):.0%} of the sweep's simulated time") in "\n".join(lines)
+    said = re.search(rf"{len(want)} chained step runs \(steps from beds that had not settled\), "
+                     r"(\d+)% of the sweep's simulated time", "\n".join(lines))
+    assert said, lines
+    # rounded to a whole percent (the share may sit on a rounding boundary)
+    assert abs(int(said.group(1)) - 100 * chained / (steady + chained)) <= 0.5 + 1e-9
     a, b, m, c = sorted(want)[0]
     chain = Trajectory.read(out / f"chain_{a:g}to{b:g}x{m}to{c:g}rpm.h5")
     job = next(j for j in result.jobs if j.rpm == a)
@@ -230,8 +242,10 @@ def test_the_sweep_says_what_its_step_runs_cost(tmp_path):
 
     scene = tiny_scene()
     speeds = [60.0, 120.0, 200.0]
-    revs = scene.run.warmup_revolutions + scene.run.revolutions
-    steady = sum(revs / w for w in speeds)  # simulated minutes
+    # simulated minutes of the jobs: warm-up, learning and the start-up revolutions recorded
+    # beyond the warm-up (as many in all as a step run)
+    revs = STEP_REVOLUTIONS + scene.run.revolutions
+    steady = sum(revs / w for w in speeds)
     for step_to, targets in (("all", {60.0: [120.0, 200.0], 120.0: [60.0, 200.0],
                                       200.0: [60.0, 120.0]}),
                              ("neighbours", {60.0: [120.0], 120.0: [60.0, 200.0],
@@ -552,6 +566,29 @@ def test_a_sweep_with_settling_records_what_it_added(tmp_path):
     assert plain[0].key != job.key
     with pytest.raises(ValidationError, match="settle_revolutions needs velocities"):
         plan(scene, [90.0], out, velocities=False, settle_revolutions=2)
+
+
+def test_settling_goes_on_from_the_recorded_start_up_revolutions(tmp_path):
+    from drumctl import dem
+    from drumctl.kinematics import regime_meta
+
+    # 3 warm-up revolutions, 2 of them in the start-up record (step runs of 2 revolutions);
+    # at 30 rpm the share on the wall differs from one of them to the next
+    scene = tiny_scene().updated(run={"warmup_revolutions": 3})
+    out = tmp_path / "s"
+    result = run_sweep(scene, [30.0], out, segment_revolutions=2, step_revolutions=2,
+                       chains=False, settle_revolutions=2, workers=1, progress=False,
+                       log=lambda *_: None)
+    job = result.jobs[0]
+    record = json.loads((out / "jobs" / job.key / "settle.json").read_text())
+    # the shares settling reads: every warm-up revolution after the first, measured on one
+    # uninterrupted run from rest
+    bed = dem.Bed.read(next(out.glob("bed_*.h5")))
+    n = scene.run.warmup_revolutions + record["added_revolutions"]
+    whole = dem.run(scene, bed=bed, rpm=30.0, warmup_revolutions=0, revolutions=n,
+                    velocities=True, progress=False)
+    expected = regime_meta(whole)["co_rotating_per_revolution"][1:]
+    np.testing.assert_allclose(record["co_rotating_per_revolution"], expected, rtol=1e-12)
 
 
 def test_a_sweep_learns_until_the_cdi_is_known_or_stops_at_the_cap_and_says_so(tmp_path):

@@ -133,8 +133,11 @@ def _with_startup(model, paths):
     from drumctl.trajectory import Trajectory
 
     model = with_startup_runs(model, [Trajectory.read(p) for p in paths])
-    for w, C in zip(model.startup.rpms, model.startup.counts):
-        print(f"start-up at {w:g} rpm: {int(C.sum())} transitions out of the bed at rest")
+    later = model.startup_later
+    for q, (w, C) in enumerate(zip(model.startup.rpms, model.startup.counts)):
+        more = 0 if later is None else int((later[q].sum(axis=(1, 2)) > 0).sum())
+        print(f"start-up at {w:g} rpm: {int(C.sum())} transitions out of the bed at rest"
+              + (f", {more} later revolutions recorded" if more else ""))
     return model
 
 
@@ -317,7 +320,9 @@ def _info(args) -> int:
         print(f"{w:>8.1f} {int(model.visited[q].sum()):>14} {n_tr:>12} "
               f"{analysis.cdi(model.P_stack[q]):>8.3f}")
     if model.startup is not None:
+        revs = 1 if model.startup_later is None else 1 + model.startup_later.shape[1]
         print("start-up operator at " + ", ".join(f"{w:g}" for w in model.startup.rpms)
-              + " rpm")
+              + f" rpm ({revs} revolution{'s' if revs > 1 else ''} out of the bed at rest "
+              "recorded)")
     print(model.steps.describe() if model.steps is not None else "no step responses")
     return 0

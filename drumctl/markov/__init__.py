@@ -72,6 +72,7 @@ from drumctl.markov.pooling import (
     pool_steps,
     pool_transients,
     startup_counts,
+    startup_revolution_counts,
     step_counts,
     with_startup_runs,
     with_step_runs,
@@ -88,6 +89,7 @@ __all__ = [
     "estimate_from_counts", "estimate_from_trajectory", "fill_trap_columns", "lag_in_samples",
     "occupancy", "paper_eq8", "parse_lag", "pool_chained_steps", "pool_counts_by_speed",
     "pool_startups", "pool_steps",
-    "pool_transients", "start_samples", "startup_counts", "step_counts", "unit_counts",
+    "pool_transients", "start_samples", "startup_counts",
+    "startup_revolution_counts", "step_counts", "unit_counts",
     "visited_cells", "with_startup_runs", "with_step_runs", "with_transients",
 ]

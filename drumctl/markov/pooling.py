@@ -10,7 +10,8 @@ identified speed, from steady runs. Two more kinds of data feed it, and both are
   (:func:`with_transients`).
 * **start-up**: the first step of a run that starts from a settled bed at rest, pooled by the
   run's speed (:func:`startup_counts`), which makes the start-up operator
-  (:meth:`~drumctl.surrogate.SpeedScheduledModel.with_startup`).
+  (:meth:`~drumctl.surrogate.SpeedScheduledModel.with_startup`), and the revolutions after it
+  (:func:`startup_revolution_counts`), records of a bed that is still getting under way.
 * **step changes**: a run from the steady bed at one identified speed at another one; the
   transitions starting in each of its revolutions (:func:`step_counts`), pooled by the pair of
   speeds (:func:`pool_steps`), make the step responses
@@ -79,6 +80,46 @@ def startup_counts(cell_traj, lag: int, *, n_cells: int | None = None) -> np.nda
     first = np.zeros(traj.shape[0], bool)
     first[0] = True
     return count_transitions(traj, lag, start_mask=first, n_cells=n_cells)
+
+
+def startup_revolution_counts(cell_traj, lag: int, samples_per_revolution: int, *,
+                              n_cells: int | None = None) -> np.ndarray:
+    """Transitions of each revolution of a run started from a bed at rest, one start per
+    particle at the beginning of the revolution.
+
+    Row 0 is :func:`startup_counts`. Row ``j`` holds the transitions from sample
+    ``j * samples_per_revolution``, ``lag`` samples long: the bed is still getting under way and
+    changes within the revolution (a bed lifted into cataracting at 150 rpm is farther from its
+    steady bed after two revolutions than after one), so the transitions that start later in
+    it are not those of the bed at its start.
+
+    Parameters
+    ----------
+    cell_traj : array_like of int, shape (n_samples, n_particles)
+        Cell of each particle at each sample (-1: none); the first sample is the bed at rest.
+    lag : int
+        Samples per step of the model.
+    samples_per_revolution : int
+        Samples per revolution of the run.
+    n_cells : int, optional
+        Number of cells (default: largest index + 1).
+
+    Returns
+    -------
+    ndarray, shape (J, n, n)
+        ``C[j, to, from]`` for the revolutions whose transitions end within the run.
+    """
+    traj = np.asarray(cell_traj)
+    if traj.ndim != 2 or traj.shape[0] <= lag:
+        raise ValidationError(f"cell_traj has shape {traj.shape}; (n_samples, n_particles) with "
+                              f"more than lag = {lag} samples is required")
+    spr = int(samples_per_revolution)
+    out = []
+    for j in range((traj.shape[0] - 1 - lag) // spr + 1):
+        mask = np.zeros(traj.shape[0], bool)
+        mask[j * spr] = True
+        out.append(count_transitions(traj, lag, start_mask=mask, n_cells=n_cells))
+    return np.stack(out)
 
 
 def step_counts(cell_traj, lag: int, samples_per_revolution: int, *,
@@ -311,19 +352,25 @@ def pool_startups(trajectories, grid, lag_revolutions: float = 1.0):
     -------
     rpms : list of float
         The speeds of the runs, sorted (runs at one speed are summed).
-    counts : ndarray, shape (K', n, n)
-        :func:`startup_counts` per speed.
+    counts : ndarray, shape (K', J, n, n)
+        :func:`startup_revolution_counts` per speed (``J``: the longest run; shorter runs add
+        nothing to the revolutions they lack). ``counts[:, 0]`` is :func:`startup_counts`.
     """
-    by_speed: dict[float, np.ndarray] = {}
+    by_speed: dict[float, list] = {}
     for traj in trajectories:
         w = round(float(traj.rpm[0]), 6)
         lag = lag_in_samples(lag_revolutions, traj.samples_per_revolution)
-        by_speed[w] = by_speed.get(w, 0.0) + startup_counts(_cells(traj, grid), lag,
-                                                            n_cells=grid.n_cells)
+        by_speed.setdefault(w, []).append(startup_revolution_counts(
+            _cells(traj, grid), lag, traj.samples_per_revolution, n_cells=grid.n_cells))
     if not by_speed:
         raise ValidationError("trajectories is empty; at least one start-up run is required")
     speeds = sorted(by_speed)
-    return speeds, np.stack([by_speed[w] for w in speeds])
+    J = max(C.shape[0] for runs in by_speed.values() for C in runs)
+    out = np.zeros((len(speeds), J, grid.n_cells, grid.n_cells))
+    for q, w in enumerate(speeds):
+        for C in by_speed[w]:
+            out[q, :C.shape[0]] += C
+    return speeds, out
 
 
 def pool_steps(trajectories, grid, rpms, lag_revolutions: float = 1.0, *, from_rpms=None,
@@ -478,7 +525,8 @@ def with_startup_runs(model, trajectories):
         A model that carries its cell grid.
     trajectories : sequence of Trajectory
         See :func:`pool_startups`; their first step, pooled by the speed of the run, makes the
-        start-up operator (:meth:`~drumctl.surrogate.SpeedScheduledModel.with_startup`).
+        start-up operator, and their later revolutions its records of a bed getting under way
+        (:meth:`~drumctl.surrogate.SpeedScheduledModel.with_startup`).
     """
     if model.grid is None:
         raise ValidationError("start-up runs need a model that carries its cell grid")

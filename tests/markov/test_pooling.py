@@ -124,7 +124,12 @@ def test_startup_runs_pool_by_speed_and_transients_by_start_speed():
     expected[0, 2, 2] += 1  #        2 -> 2
     expected[1, 3, 3] += 1  # run c: 3 -> 3
     expected[1, 0, 3] += 1  #        3 -> 0
-    np.testing.assert_array_equal(counts, expected)
+    np.testing.assert_array_equal(counts[:, 0], expected)
+    # run a's second revolution (samples 2 -> 4: both particles 1 -> 0); the others have none
+    later = np.zeros((2, 4, 4))
+    later[0, 0, 1] = 2
+    assert counts.shape == (2, 2, 4, 4)
+    np.testing.assert_array_equal(counts[:, 1], later)
     # a scheduled run: each transition belongs to the speed at its start sample
     _, d = _runs_on_a_square_grid([40.0, 40.0, 80.0, 80.0, 55.0],
                                   [[0], [1], [2], [3], [0]], spr)
