@@ -87,7 +87,12 @@
    out 14* set (seeds 241-244, starts from rest at and above 140 rpm and one at rolling) was
    chosen before that was run on it, with the decision stated in advance: the start-up records
    stay in the default if, over set 14, the mean and the count of revolutions above 0.10 with
-   them are no higher than without.
+   them are no higher than without. Before set 14's results were seen, a blend of the two
+   records whose beds are nearest the predicted bed (weights inverse to their distances) was
+   tried on the first 68 cases, and the *held out 15* set (seeds 251-254, two from running
+   beds, two between identified speeds) was chosen before it was run on it, with the decision
+   stated in advance: the blend becomes the default if, over sets 14 and 15 together, its mean
+   is lower and its count of revolutions above 0.10 no higher than the rule with one record.
 4. **python-control at and between centrifuging speeds**: the deviation model of the
    surrogate at 150-260 rpm (``drumctl.linear.statespace``), its spectral radius, and balanced
    truncation to 5, 10 and 20 states against the H-infinity bound.
@@ -264,6 +269,14 @@ CASES = (  # name, schedule, seed, ramp time (s), speed of a running bed before 
      "140x2,255x2,60x3", 243, 0.2, None),
     ("held out 14: started at rolling, up through the band and down", "50x2,200x3,100x3", 244,
      0.0, None),
+    ("held out 15: from a bed running at 80 rpm into the ring and down to cataracting",
+     "240x2,140x3", 251, 0.0, 80.0),
+    ("held out 15: from a bed running at 180 rpm, down to rolling and up to cataracting",
+     "60x3,160x3", 252, 0.0, 180.0),
+    ("held out 15: rolling up into the band, down between identified speeds, 0.2 s ramps",
+     "55x2,195x3,115x3", 253, 0.2, None),
+    ("held out 15: cascading into a young ring, down to cataracting and up again",
+     "90x2,230x1,130x2,200x2", 254, 0.0, None),
 )
 SETS = (  # summary key, prefix of the names of its cases, label in the table
     ("held_out", "held out:", "the held-out cases"), ("blend_set", "blend set:", "the blend set"),
@@ -280,6 +293,7 @@ SETS = (  # summary key, prefix of the names of its cases, label in the table
     ("held_out_12", "held out 12:", "the twelfth held-out set"),
     ("held_out_13", "held out 13:", "the thirteenth held-out set"),
     ("held_out_14", "held out 14:", "the fourteenth held-out set"),
+    ("held_out_15", "held out 15:", "the fifteenth held-out set"),
 )
 RUNNING_REVOLUTIONS = 3  # revolutions at the running speed before the schedule starts
 REPLICA_SEED = 100  # the replica of a case runs on its seed + this
