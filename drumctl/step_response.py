@@ -74,12 +74,12 @@ it, whatever path led there. The beds are predicted from the bed the schedule st
 rest, the steady bed at ``previous_rpm``, or the steady bed at the first speed), not from the
 distribution simulated, so the map stays linear.
 :meth:`~drumctl.surrogate.SpeedScheduledModel.nearest_bed_records` names the record of every
-revolution and how far its bed was from the predicted one. A schedule from rest has records
-of its own: the start-up's revolutions after the first (a sweep's ``startup_<rpm>rpm.h5``
-holds as many as a step run), at the speeds where the bed at their start had not settled
-(farther than :data:`SETTLED_TV` from the steady bed): a bed lifted from rest into cataracting
-is not yet any bed a step run started from. Where it had settled, the steady operator stands
-for it, from far more transitions than one start per particle.
+revolution and how far its bed was from the predicted one. The start-up's revolutions after
+the first (a sweep's ``startup_<rpm>rpm.h5`` holds as many as a step run) are records too,
+where the bed at their start had not settled (farther than :data:`SETTLED_TV` from the steady
+bed): a bed lifted from rest into cataracting is not yet any bed a step run started from.
+Where it had settled, the steady operator stands for it, from far more transitions than one
+start per particle.
 """
 
 from __future__ import annotations

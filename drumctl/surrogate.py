@@ -620,8 +620,8 @@ class SpeedScheduledModel:
     def schedule_matrices(self, rpm_schedule, *, method: str | None = None, clamp: bool = False,
                           from_rest: bool = False, steps: bool = True,
                           previous_rpm: float | None = None, step_memory: bool = True,
-                          step_blend: bool = True,
-                          step_rule: str = "nearest-bed") -> tuple[np.ndarray, np.ndarray]:
+                          step_blend: bool = True, step_rule: str = "nearest-bed",
+                          bed_records: int = 1) -> tuple[np.ndarray, np.ndarray]:
         """The operator of every step of a schedule: the distinct matrices and which one each
         step uses.
 
@@ -634,7 +634,8 @@ class SpeedScheduledModel:
         ----------
         rpm_schedule : array_like, shape (K,)
             Drum speed during each step, rpm.
-        method, clamp, from_rest, steps, previous_rpm, step_memory, step_blend, step_rule
+        method, clamp, from_rest, steps, previous_rpm, step_memory, step_blend, step_rule,
+        bed_records
             As in :meth:`simulate`.
 
         Returns
@@ -648,7 +649,7 @@ class SpeedScheduledModel:
             raise ValidationError(f"step_rule = {step_rule!r} is not one of {STEP_RULES}")
         if steps and self.steps is not None and step_rule == "nearest-bed":
             mats, index, _ = self._nearest_bed_walk(sched, method, clamp, from_rest,
-                                                    previous_rpm)
+                                                    previous_rpm, _check_bed_records(bed_records))
             return mats, index
         speeds, index = np.unique(sched, return_inverse=True)
         mats = np.empty((speeds.size, self.n_cells, self.n_cells))
@@ -676,7 +677,7 @@ class SpeedScheduledModel:
             mats = np.concatenate([mats, np.stack(extra)])
         return mats, index
 
-    def _nearest_bed_walk(self, sched, method, clamp, from_rest, previous_rpm):
+    def _nearest_bed_walk(self, sched, method, clamp, from_rest, previous_rpm, bed_records):
         # The nearest-bed rule of drumctl.step_response, chosen along the bed the schedule
         # starts from (so still linear in the distribution): the distinct operators, which one
         # each revolution uses, and per revolution the records chosen: [(identified rpm,
@@ -698,11 +699,11 @@ class SpeedScheduledModel:
                 for b, weight in self._brackets(ww):
                     beds, records = self._bed_library[b]
                     tv = tv_distance(beds, np.broadcast_to(bed, beds.shape), axis=1)
-                    q = int(np.argmin(tv))
-                    if (b, q) not in records_op:
-                        records_op[b, q] = self._record_operator(records[q],
-                                                                 self._P_at(b, method))
-                    here.append((b, weight, records[q], float(tv[q]), q))
+                    for q, share in _nearest(tv, bed_records):
+                        if (b, q) not in records_op:
+                            records_op[b, q] = self._record_operator(records[q],
+                                                                     self._P_at(b, method))
+                        here.append((b, weight * share, records[q], float(tv[q]), q))
                 key = tuple((b, weight, q) for b, weight, _, _, q in here)
                 if key not in mats:
                     mats[key] = sum(weight * records_op[b, q] for b, weight, q in key)
@@ -712,8 +713,8 @@ class SpeedScheduledModel:
         return np.stack(list(mats.values())), index, chosen
 
     def nearest_bed_records(self, rpm_schedule, *, clamp: bool = False,
-                            from_rest: bool = False,
-                            previous_rpm: float | None = None) -> list[tuple]:
+                            from_rest: bool = False, previous_rpm: float | None = None,
+                            bed_records: int = 1) -> list[tuple]:
         """The recorded revolutions the nearest-bed rule uses for a schedule, and how far each
         one's bed was from the bed the surrogate predicts (its stated fallback: a revolution
         whose nearest record is far has no record of a bed like it).
@@ -722,7 +723,7 @@ class SpeedScheduledModel:
         ----------
         rpm_schedule : array_like, shape (K,)
             Drum speed during each step, rpm.
-        clamp, from_rest, previous_rpm
+        clamp, from_rest, previous_rpm, bed_records
             As in :meth:`simulate`.
 
         Returns
@@ -740,7 +741,7 @@ class SpeedScheduledModel:
                                   "SWEEP_DIR`)")
         sched = check_schedule(rpm_schedule)
         _, _, chosen = self._nearest_bed_walk(sched, self.method, clamp, from_rest,
-                                              previous_rpm)
+                                              previous_rpm, _check_bed_records(bed_records))
         return [(k, float(sched[k]),
                  [(b, weight, self._record_label(record), tv) for b, weight, record, tv in here])
                 for k, here in enumerate(chosen) if here is not None]
@@ -914,7 +915,8 @@ class SpeedScheduledModel:
     def simulate(self, S0, rpm_schedule, *, method: str | None = None, clamp: bool = False,
                  outputs=None, from_rest: bool = False, steps: bool = True,
                  previous_rpm: float | None = None, step_memory: bool = True,
-                 step_blend: bool = True, step_rule: str = "nearest-bed") -> np.ndarray:
+                 step_blend: bool = True, step_rule: str = "nearest-bed",
+                 bed_records: int = 1) -> np.ndarray:
         """Propagate distributions through a speed schedule: S(k+1) = P(w_k) S(k).
 
         Parameters
@@ -960,6 +962,10 @@ class SpeedScheduledModel:
             is nearest (in TV) the bed the surrogate predicts from the schedule's start;
             between identified speeds the two are blended in proportion to the distance
             (``step_memory`` and ``step_blend`` do not apply).
+        bed_records : int
+            The nearest-bed rule blends this many recorded revolutions whose beds are nearest
+            the predicted one, weighted inversely to their distances (a record whose bed is the
+            predicted one takes all the weight).
 
         Returns
         -------
@@ -972,7 +978,7 @@ class SpeedScheduledModel:
                                              from_rest=from_rest, steps=steps,
                                              previous_rpm=previous_rpm,
                                              step_memory=step_memory, step_blend=step_blend,
-                                             step_rule=step_rule)
+                                             step_rule=step_rule, bed_records=bed_records)
         C = None if outputs is None else check_outputs(outputs, n)
         return propagate_schedule(mats, index, S0, C)
 
@@ -1050,8 +1056,9 @@ class SpeedScheduledModel:
         Layout: datasets ``rpms`` (K,), ``P`` (K, n, n), ``visited`` (K, n), optional ``counts``
         (K, n, n), ``regimes`` (K,); attributes ``lag_revolutions``, ``method``; group ``grid``
         when the model has one; group ``startup`` (``rpms``, ``counts``, and ``later_counts``
-        (K', J, n, n) when it has ``startup_later``) when it has a start-up operator; group ``steps`` (``pairs``, ``counts``) when it has step responses; the scene
-        as TOML (root attribute, see :mod:`drumctl.store`).
+        (K', J, n, n) when it has ``startup_later``) when it has a start-up operator; group
+        ``steps`` (``pairs``, ``counts``) when it has step responses; the scene as TOML (root
+        attribute, see :mod:`drumctl.store`).
 
         Parameters
         ----------
@@ -1133,6 +1140,23 @@ class SpeedScheduledModel:
             return model if steps is None else model.with_steps(*steps)
         except ValidationError as exc:
             raise StoreError(f"{path}: damaged surrogate file: {exc}") from None
+
+
+def _check_bed_records(value) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise ValidationError(f"bed_records = {value!r} is not allowed: an integer >= 1 (how many "
+                              "recorded beds nearest the predicted one the rule blends)")
+    return int(value)
+
+
+def _nearest(tv: np.ndarray, k: int) -> list[tuple[int, float]]:
+    """The ``k`` entries of ``tv`` nearest zero with weights inverse to their distances; those at
+    distance zero share all the weight where there are any (ties go to the earlier entry)."""
+    order = np.argsort(tv, kind="stable")[:k]
+    d = tv[order]
+    exact = d <= 1e-12
+    w = exact.astype(float) if exact.any() else 1.0 / d
+    return [(int(q), float(x)) for q, x in zip(order, w / w.sum()) if x > 0]
 
 
 def along_speed(model: SpeedScheduledModel, rpms=None, *,

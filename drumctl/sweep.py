@@ -606,19 +606,18 @@ def _startup_record(scene, spec: JobSpec, bed, job_dir: Path):
             return dem.Bed.read(ckpt), warm
         except StoreError:
             pass  # damaged: run it again
-    head = job_dir / "startup_head.h5"
+    head, tail = job_dir / "startup_head.h5", job_dir / "startup_tail.h5"
     _, after = dem.run(scene, bed=bed, rpm=spec.rpm, warmup_revolutions=0, revolutions=warm,
                        output=head, velocities=spec.velocities, progress=False,
                        return_bed=True)
     pieces = [Trajectory.read(head)]
     if total > warm:
-        tail = job_dir / "startup_tail.h5"
         dem.run(scene, bed=after, rpm=spec.rpm, warmup_revolutions=0, revolutions=total - warm,
                 output=tail, velocities=spec.velocities, progress=False)
         pieces.append(Trajectory.read(tail))
     join(pieces).write(spec.startup_path)
     after.write(ckpt)
-    for piece in (head, job_dir / "startup_tail.h5"):
+    for piece in (head, tail):
         piece.unlink(missing_ok=True)
     return after, warm
 

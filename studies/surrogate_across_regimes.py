@@ -10,7 +10,7 @@
    each revolution, stepped on to the other speeds: a ring forming, a ring stepped down to 150
    rpm). A finished sweep folder of the same scene is reused
    (``--sweep``; the paper study's folder holds the steady jobs).
-2. **Six surrogates from that folder**, all with the start-up operator: *steady* (steady
+2. **Seven surrogates from that folder**, all with the start-up operator: *steady* (steady
    operators only), *pooled* (the step runs pooled by the speed of the revolution each
    transition starts in and added to the steady counts: ``surrogate build --transient``),
    *neighbours* (step responses of the steps between neighbouring speeds only, each step from
@@ -18,9 +18,10 @@
    ``step_memory=False`` and no blend), *nearest* (the step responses of every pair, with the
    memory of ``drumctl.step_response``, every speed standing for its nearest identified one:
    ``step_blend=False``), *steps* (the same with the blend between step targets: the path
-   rule, ``step_rule="path"``) and *nearest-bed* (the same records chosen by the bed instead of
+   rule, ``step_rule="path"``), *nearest-bed* (the same records chosen by the bed instead of
    the path, ``step_rule="nearest-bed"``: the default of a surrogate that ``surrogate build
-   SWEEP_DIR`` makes of a default sweep).
+   SWEEP_DIR`` makes of a default sweep) and *two-records* (the nearest-bed rule blending the
+   two records whose beds are nearest, ``bed_records=2``).
 3. **Held-out DEM runs**: other seeds than the sweep's (the bed settled anew), schedules not in
    training: one that crosses cataracting -> centrifuging -> cataracting (two seeds: their
    difference is the DEM's own noise), the same with 0.25 s speed ramps (a 210 rpm revolution
@@ -297,7 +298,7 @@ SETS = (  # summary key, prefix of the names of its cases, label in the table
 )
 RUNNING_REVOLUTIONS = 3  # revolutions at the running speed before the schedule starts
 REPLICA_SEED = 100  # the replica of a case runs on its seed + this
-MODELS = ("steady", "pooled", "neighbours", "nearest", "steps", "nearest-bed")
+MODELS = ("steady", "pooled", "neighbours", "nearest", "steps", "nearest-bed", "two-records")
 
 
 def _surrogates(folder: Path, speeds=SPEEDS) -> dict:
@@ -320,7 +321,7 @@ def _surrogates(folder: Path, speeds=SPEEDS) -> dict:
     neighbours = markov.with_step_runs(base, [runs[i] for i in near],
                                        from_rpms=[froms[i] for i in near])
     return {"steady": base, "pooled": pooled, "neighbours": neighbours, "nearest": steps,
-            "steps": steps, "nearest-bed": steps}
+            "steps": steps, "nearest-bed": steps, "two-records": steps}
 
 
 def _revolution_counts(cells, n_cells: int, spr: int) -> np.ndarray:
@@ -387,7 +388,8 @@ def _case(models, name, schedule, seed, ramp, running, run, replica) -> dict:
                            from_rest=running is None, previous_rpm=running,
                            steps=key not in ("steady", "pooled"),
                            step_memory=key in ("nearest", "steps"), step_blend=key == "steps",
-                           step_rule="nearest-bed" if key == "nearest-bed" else "path")
+                           step_rule="nearest-bed" if key in ("nearest-bed", "two-records")
+                           else "path", bed_records=2 if key == "two-records" else 1)
         row["surrogate_seconds"][key] = time.perf_counter() - t
         row["whole_bed_tv"][key] = tv_distance(X[1:, :, 0], S_dem[1:], axis=1).tolist()
         row["tagged_tv"][key] = tv_distance(X[1:, :, 1], T_dem[1:], axis=1).tolist()
@@ -446,7 +448,8 @@ def _plot(rows, path: Path) -> None:
 
     fig, axes = plots.new_figure(len(rows), 2, figsize=(11, 2.3 * len(rows)), sharey="col")
     colours = {"steady": "tab:grey", "pooled": "tab:orange", "neighbours": "tab:green",
-               "nearest": "tab:purple", "steps": "tab:blue", "nearest-bed": "tab:brown"}
+               "nearest": "tab:purple", "steps": "tab:blue", "nearest-bed": "tab:brown",
+               "two-records": "tab:olive"}
     for i, r in enumerate(rows):
         for j, what in enumerate(("whole_bed_tv", "tagged_tv")):
             ax = axes[i, j]
@@ -536,14 +539,14 @@ def main(argv=None) -> int:
     atomic_write_text(args.out / "results.json", json.dumps(payload, indent=1))
     lines = ["| case | steady mean / max | pooled mean / max | neighbours mean / max | "
              "nearest steps mean / max | steps mean / max | nearest bed mean / max | "
-             "steps tagged mean | nearest bed tagged mean | "
-             "replica oracle mean / max | oracle tagged mean | "
+             "two records mean / max | steps tagged mean | nearest bed tagged mean | "
+             "two records tagged mean | replica oracle mean / max | oracle tagged mean | "
              "DEM floor mean / max | DEM floor tagged mean |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "|" + "---|" * 16]
 
     def _line(label, stat):  # stat(key) -> (mean, worst, tagged mean)
         cols = [f"{stat(k)[0]:.3f} / {stat(k)[1]:.3f}" for k in MODELS]
-        cols += [f"{stat('steps')[2]:.3f}", f"{stat('nearest-bed')[2]:.3f}"]
+        cols += [f"{stat(k)[2]:.3f}" for k in ("steps", "nearest-bed", "two-records")]
         for k in ("oracle", "dem_floor"):
             mean, worst, tagged = stat(k)
             cols += [f"{mean:.3f} / {worst:.3f}", f"{tagged:.3f}"]
@@ -563,7 +566,7 @@ def main(argv=None) -> int:
     over = {k: summary[k]["revolutions_over_0.10"] for k in MODELS + ("oracle", "dem_floor")}
     lines.append("| revolutions above 0.10, every case | "
                  + " | ".join(str(over[k]) for k in MODELS)
-                 + f" | | | {over['oracle']} | | {over['dem_floor']} | |")
+                 + f" | | | | {over['oracle']} | | {over['dem_floor']} | |")
     atomic_write_text(args.out / "table.md", "\n".join(lines) + "\n")
     print("\n".join(lines))
     print(f"wall time {payload['wall_seconds']:.0f} s")

@@ -388,6 +388,26 @@ def test_nearest_bed_records_name_each_record_and_its_distance():
         _steady().nearest_bed_records([50.0])
 
 
+def test_two_records_blend_inversely_to_the_distance_of_their_beds():
+    model = _two_beds()
+    # after the blend at 87.5 rpm the bed is (3/4, 1/4, 0): at 200 rpm the lift's first
+    # revolution (bed in cell 0) is 0.25 from it and its second (cell 1) 0.75, so by hand they
+    # weigh 3/4 and 1/4; the first moves cell 0 to 1, the second cell 1 to 2 (the other columns
+    # stay where they are, as the steady operator keeps them)
+    X = model.simulate(np.eye(3)[0], [87.5, 200.0], previous_rpm=50.0, bed_records=2)
+    np.testing.assert_allclose(X[2], [0.1875, 0.75, 0.0625], atol=1e-15)
+    records = model.nearest_bed_records([87.5, 200.0], previous_rpm=50.0, bed_records=2)
+    # where a recorded bed is the predicted one, it alone is used
+    assert records[0][2] == [(50.0, 0.75, "steady", 0.0),
+                             (200.0, 0.25, "50 -> 200 rpm, revolution 1", 0.0)]
+    assert records[1][2] == [
+        (200.0, pytest.approx(0.75), "50 -> 200 rpm, revolution 1", pytest.approx(0.25)),
+        (200.0, pytest.approx(0.25), "50 -> 200 rpm, revolution 2", pytest.approx(0.75))]
+    for bad in (0, True, 1.5):
+        with pytest.raises(ValidationError, match="bed_records = "):
+            model.simulate(np.eye(3)[0], [200.0], bed_records=bad)
+
+
 def _getting_under_way():
     # _two_beds started from rest in cell 0 at 200 rpm, recorded for 4 revolutions: half the
     # bed moves to cell 1 in the first, then on towards cell 2, the ring, which it is within
@@ -419,7 +439,7 @@ def test_nearest_bed_rule_uses_the_start_up_revolutions_while_the_bed_gets_under
     plain = _two_beds().with_startup([200.0], model.startup.counts)
     np.testing.assert_allclose(plain.simulate(e0, [200.0] * 2, from_rest=True)[2], [0, 1, 0],
                                atol=1e-15)
-    # the path rule does not use them; nor does a schedule that does not start from rest
+    # the path rule does not use them; a ring brought down meets beds nearer other records
     np.testing.assert_array_equal(
         model.simulate(e0, [200.0] * 4, from_rest=True, step_rule="path"),
         plain.simulate(e0, [200.0] * 4, from_rest=True, step_rule="path"))
