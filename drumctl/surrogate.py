@@ -84,6 +84,10 @@ STEP_RULES = ("path", "nearest-bed")
 """How :meth:`SpeedScheduledModel.schedule_matrices` chooses recorded step operators (the rules
 of :mod:`drumctl.step_response`)."""
 
+BED_RECORDS = 1
+"""How many recorded revolutions, those whose beds are nearest the predicted bed, the
+nearest-bed rule blends by default (``bed_records``)."""
+
 
 @dataclass(frozen=True, eq=False)
 class SpeedScheduledModel:
@@ -621,7 +625,7 @@ class SpeedScheduledModel:
                           from_rest: bool = False, steps: bool = True,
                           previous_rpm: float | None = None, step_memory: bool = True,
                           step_blend: bool = True, step_rule: str = "nearest-bed",
-                          bed_records: int = 1) -> tuple[np.ndarray, np.ndarray]:
+                          bed_records: int = BED_RECORDS) -> tuple[np.ndarray, np.ndarray]:
         """The operator of every step of a schedule: the distinct matrices and which one each
         step uses.
 
@@ -714,7 +718,7 @@ class SpeedScheduledModel:
 
     def nearest_bed_records(self, rpm_schedule, *, clamp: bool = False,
                             from_rest: bool = False, previous_rpm: float | None = None,
-                            bed_records: int = 1) -> list[tuple]:
+                            bed_records: int = BED_RECORDS) -> list[tuple]:
         """The recorded revolutions the nearest-bed rule uses for a schedule, and how far each
         one's bed was from the bed the surrogate predicts (its stated fallback: a revolution
         whose nearest record is far has no record of a bed like it).
@@ -916,7 +920,7 @@ class SpeedScheduledModel:
                  outputs=None, from_rest: bool = False, steps: bool = True,
                  previous_rpm: float | None = None, step_memory: bool = True,
                  step_blend: bool = True, step_rule: str = "nearest-bed",
-                 bed_records: int = 1) -> np.ndarray:
+                 bed_records: int = BED_RECORDS) -> np.ndarray:
         """Propagate distributions through a speed schedule: S(k+1) = P(w_k) S(k).
 
         Parameters
@@ -965,7 +969,7 @@ class SpeedScheduledModel:
         bed_records : int
             The nearest-bed rule blends this many recorded revolutions whose beds are nearest
             the predicted one, weighted inversely to their distances (a record whose bed is the
-            predicted one takes all the weight).
+            predicted one takes all the weight; default :data:`BED_RECORDS`).
 
         Returns
         -------

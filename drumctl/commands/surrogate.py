@@ -63,6 +63,10 @@ def register(sub) -> None:
                         "recorded revolution whose starting bed is nearest the predicted one) "
                         "or path (the recorded step of the schedule's path, with its memory "
                         "rules); see drumctl.step_response")
+    s.add_argument("--bed-records", metavar="N", type=int, default=None,
+                   help="nearest-bed rule: blend the N recorded revolutions whose beds are "
+                        "nearest the predicted one, inversely to their distances (default: "
+                        "drumctl.surrogate.BED_RECORDS)")
     s.add_argument("-o", "--output", metavar="OUT.csv", type=Path,
                    help="write revolution, rpm, tagged fraction, TV distance and every cell")
     s.add_argument("--plot", metavar="OUT.png", type=Path, help="plot the prediction")
@@ -190,6 +194,8 @@ def _simulate(args) -> int:
     model = SpeedScheduledModel.read(args.model)
     with flag_names(schedule="--schedule"):
         sched = parse_schedule(args.schedule)
+    if args.bed_records is not None and args.bed_records < 1:
+        raise ValidationError(f"--bed-records {args.bed_records} is not allowed: it must be >= 1")
     if args.from_rest and model.startup is None:
         raise ValidationError(f"--from-rest: {args.model} has no start-up operator; build the "
                               "surrogate with --startup RUN.h5 (DEM runs started from a settled "
@@ -229,7 +235,8 @@ def _predict(args, model, sched) -> int:
         region = regions.region(model, tag, rpm=w0, method=args.method)
         S0 = regions.tag(model, tag, rpm=w0, method=args.method)
     S = model.simulate(S0, sched, method=args.method, clamp=args.clamp,
-                       from_rest=args.from_rest, step_rule=args.step_rule)
+                       from_rest=args.from_rest, step_rule=args.step_rule,
+                       **({} if args.bed_records is None else {"bed_records": args.bed_records}))
     # Distance to the steady bed at the speed of each revolution (the bed observed there): how
     # far the prediction is from what a steady-state model would assume.
     speeds = np.append(sched, sched[-1])
@@ -290,7 +297,7 @@ def say_far_records(model, sched, *, clamp: bool = False, from_rest: bool = Fals
     from drumctl.step_response import SETTLED_TV
 
     for k, rpm, chosen in model.nearest_bed_records(sched, clamp=clamp, from_rest=from_rest,
-                                                     previous_rpm=previous_rpm):
+                                                     previous_rpm=previous_rpm, bed_records=1):
         for b, _, record, tv in chosen:
             if tv > SETTLED_TV:
                 print(f"note: revolution {k} at {rpm:g} rpm: no recorded bed at {b:g} rpm is "

@@ -205,6 +205,17 @@ def test_build_from_a_sweep_folder_finds_models_startups_and_steps(tmp_path, gri
     np.testing.assert_allclose(rows, model.simulate(first, sched, step_rule="nearest-bed"),
                                atol=1e-12)
     assert not np.allclose(rows, path_rows)
+    # --bed-records reaches the rule
+    assert main(["surrogate", "simulate", str(out), "--schedule", "40x2,120x2,40x2", "-o",
+                 str(csv), "--force", "--bed-records", "3"]) == 0
+    capsys.readouterr()
+    rows3 = np.array([[float(x) for x in line.split(",")[4:]]
+                      for line in csv.read_text().splitlines()[1:]])
+    np.testing.assert_allclose(rows3, model.simulate(first, sched, bed_records=3), atol=1e-12)
+    assert not np.allclose(rows3, model.simulate(first, sched, bed_records=1))
+    assert main(["surrogate", "simulate", str(out), "--schedule", "40x2", "--bed-records",
+                 "0"]) == 1
+    assert "--bed-records 0 is not allowed" in capsys.readouterr().err
     # a change of speed one revolution after 40 -> 120, before its recorded bed has settled
     # (its first revolution ends farther than 0.05 in TV from the bed observed at 120 rpm),
     # steps from 40 rpm, and no 40 -> 200 run was recorded
