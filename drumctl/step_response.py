@@ -72,7 +72,12 @@ proportion to the distance. A bed that no recorded revolution started from takes
 one: a ring one revolution into forming, brought down, uses the record whose bed was most like
 it, whatever path led there. The beds are predicted from the bed the schedule starts from (at
 rest, the steady bed at ``previous_rpm``, or the steady bed at the first speed), not from the
-distribution simulated, so the map stays linear.
+distribution simulated, so the map stays linear. With ``bed_records=k`` the rule blends the
+``k`` recorded revolutions whose beds are nearest the predicted one, weighted inversely to
+their distances (a record whose bed is the predicted one takes all the weight): a bed between
+two records (a bed running at 120 rpm stepped up, between the recorded steps from 100 and 150
+rpm) takes some of each, and the noise of one record (one start per particle in its first
+revolution) is averaged with another's.
 :meth:`~drumctl.surrogate.SpeedScheduledModel.nearest_bed_records` names the record of every
 revolution and how far its bed was from the predicted one. The start-up's revolutions after
 the first (a sweep's ``startup_<rpm>rpm.h5`` holds as many as a step run) are records too,

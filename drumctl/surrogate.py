@@ -84,7 +84,7 @@ STEP_RULES = ("path", "nearest-bed")
 """How :meth:`SpeedScheduledModel.schedule_matrices` chooses recorded step operators (the rules
 of :mod:`drumctl.step_response`)."""
 
-BED_RECORDS = 1
+BED_RECORDS = 2
 """How many recorded revolutions, those whose beds are nearest the predicted bed, the
 nearest-bed rule blends by default (``bed_records``)."""
 

@@ -13,8 +13,10 @@ simulate groups  model.simulate(S0, schedule, outputs=C): 4 cell groups per revo
                  (K+1, 4, m), via the propagator path (products of P formed once)
 steps, path      model.simulate on the same model with step responses (every pair of speeds
                  stepped, 4 revolutions each), by the path rule (``step_rule="path"``)
-steps, nearest   the same by the default nearest-bed rule, which chooses records revolution
-                 by revolution and builds one operator per distinct choice
+steps, nearest   the same by the nearest-bed rule with one record per revolution, which
+                 chooses records revolution by revolution and builds one operator per distinct
+                 choice
+steps, 2 records the same blending the two records whose beds are nearest (``bed_records=2``)
 write floor      allocate the (K+1, n, m) float64 array of all states and write every entry
                  once: no computation, the least any full-state simulation costs (the states
                  of 1000 x 1000 x 88 cells are 0.7 GB)
@@ -145,9 +147,10 @@ def main(argv=None) -> int:
     cases.append(("simulate groups", t, float(np.abs(res - np.matmul(groups, ref)).max())))
     del ref, res
     stepped = with_steps(model, rng)
-    for label, rule in (("steps, path", "path"), ("steps, nearest", "nearest-bed")):
-        t, _ = best_of(lambda rule=rule: stepped.simulate(S0, sched, step_rule=rule),
-                       args.repeat)
+    for label, rule, k in (("steps, path", "path", 1), ("steps, nearest", "nearest-bed", 1),
+                           ("steps, 2 records", "nearest-bed", 2)):
+        t, _ = best_of(lambda rule=rule, k=k: stepped.simulate(S0, sched, step_rule=rule,
+                                                               bed_records=k), args.repeat)
         cases.append((label, t, float("nan")))
     t, _ = best_of(lambda: write_floor((K + 1, n, m)), args.repeat)
     cases.append(("write floor", t, float("nan")))

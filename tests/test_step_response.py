@@ -379,7 +379,7 @@ def test_nearest_bed_rule_chooses_along_the_start_bed_so_stays_linear():
 def test_nearest_bed_records_name_each_record_and_its_distance():
     # after the blend at 87.5 rpm the bed is 3/4 in cell 0 and 1/4 in cell 1; at 200 rpm the
     # nearest recorded bed is the lift's first (all in cell 0), a quarter of the bed away
-    records = _two_beds().nearest_bed_records([87.5, 200.0], previous_rpm=50.0)
+    records = _two_beds().nearest_bed_records([87.5, 200.0], previous_rpm=50.0, bed_records=1)
     assert records == [
         (0, 87.5, [(50.0, 0.75, "steady", 0.0), (200.0, 0.25, "50 -> 200 rpm, revolution 1",
                                                   0.0)]),
@@ -396,6 +396,9 @@ def test_two_records_blend_inversely_to_the_distance_of_their_beds():
     # stay where they are, as the steady operator keeps them)
     X = model.simulate(np.eye(3)[0], [87.5, 200.0], previous_rpm=50.0, bed_records=2)
     np.testing.assert_allclose(X[2], [0.1875, 0.75, 0.0625], atol=1e-15)
+    # the default
+    np.testing.assert_array_equal(model.simulate(np.eye(3)[0], [87.5, 200.0], previous_rpm=50.0),
+                                  X)
     records = model.nearest_bed_records([87.5, 200.0], previous_rpm=50.0, bed_records=2)
     # where a recorded bed is the predicted one, it alone is used
     assert records[0][2] == [(50.0, 0.75, "steady", 0.0),
@@ -426,10 +429,10 @@ def test_nearest_bed_rule_uses_the_start_up_revolutions_while_the_bed_gets_under
     half = np.array([0.5, 0.5, 0.0])
     # by hand: the start-up's own revolutions 2 and 3 (their beds are the predicted ones), then
     # the steady ring: the fourth's bed is 0.05 from it, within SETTLED_TV
-    X = model.simulate(e0, [200.0] * 4, from_rest=True)
+    X = model.simulate(e0, [200.0] * 4, from_rest=True, bed_records=1)
     np.testing.assert_allclose(X, [e0, half, [0.0, 0.5, 0.5], [0.0, 0.05, 0.95],
                                    [0.0, 0.05, 0.95]], atol=1e-15)
-    records = model.nearest_bed_records([200.0] * 4, from_rest=True)
+    records = model.nearest_bed_records([200.0] * 4, from_rest=True, bed_records=1)
     assert [(k, r[0][2], r[0][3]) for k, _, r in records] == [
         (1, "start-up at 200 rpm, revolution 2", 0.0),
         (2, "start-up at 200 rpm, revolution 3", 0.0),
@@ -437,8 +440,8 @@ def test_nearest_bed_rule_uses_the_start_up_revolutions_while_the_bed_gets_under
     # without them the half-lifted bed takes the lift's first revolution (0.5 from it, the
     # first of the nearest), which moves cell 0 on to cell 1 and leaves cell 1 where it is
     plain = _two_beds().with_startup([200.0], model.startup.counts)
-    np.testing.assert_allclose(plain.simulate(e0, [200.0] * 2, from_rest=True)[2], [0, 1, 0],
-                               atol=1e-15)
+    np.testing.assert_allclose(plain.simulate(e0, [200.0] * 2, from_rest=True,
+                                              bed_records=1)[2], [0, 1, 0], atol=1e-15)
     # the path rule does not use them; a ring brought down meets beds nearer other records
     np.testing.assert_array_equal(
         model.simulate(e0, [200.0] * 4, from_rest=True, step_rule="path"),
