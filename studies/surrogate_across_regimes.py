@@ -19,9 +19,10 @@
    memory of ``drumctl.step_response``, every speed standing for its nearest identified one:
    ``step_blend=False``), *steps* (the same with the blend between step targets: the path
    rule, ``step_rule="path"``), *nearest-bed* (the same records chosen by the bed instead of
-   the path, ``step_rule="nearest-bed"``: the default of a surrogate that ``surrogate build
-   SWEEP_DIR`` makes of a default sweep) and *two-records* (the nearest-bed rule blending the
-   two records whose beds are nearest, ``bed_records=2``).
+   the path, ``step_rule="nearest-bed"``, one record per revolution, ``bed_records=1``) and
+   *two-records* (the nearest-bed rule blending the two records whose beds are nearest,
+   ``bed_records=2``: the default of a surrogate that ``surrogate build SWEEP_DIR`` makes of a
+   default sweep).
 3. **Held-out DEM runs**: other seeds than the sweep's (the bed settled anew), schedules not in
    training: one that crosses cataracting -> centrifuging -> cataracting (two seeds: their
    difference is the DEM's own noise), the same with 0.25 s speed ramps (a 210 rpm revolution
@@ -94,6 +95,9 @@
    beds, two between identified speeds) was chosen before it was run on it, with the decision
    stated in advance: the blend becomes the default if, over sets 14 and 15 together, its mean
    is lower and its count of revolutions above 0.10 no higher than the rule with one record.
+   Both held: with the start-up records set 14 was 0.085 on average with 8 revolutions above
+   0.10, without them 0.088 and 12; over sets 14 and 15 the blend was 0.072 and 7, one record
+   0.076 and 12.
 4. **python-control at and between centrifuging speeds**: the deviation model of the
    surrogate at 150-260 rpm (``drumctl.linear.statespace``), its spectral radius, and balanced
    truncation to 5, 10 and 20 states against the H-infinity bound.
@@ -538,9 +542,10 @@ def main(argv=None) -> int:
                "wall_seconds": time.perf_counter() - t0}
     atomic_write_text(args.out / "results.json", json.dumps(payload, indent=1))
     lines = ["| case | steady mean / max | pooled mean / max | neighbours mean / max | "
-             "nearest steps mean / max | steps mean / max | nearest bed mean / max | "
-             "two records mean / max | steps tagged mean | nearest bed tagged mean | "
-             "two records tagged mean | replica oracle mean / max | oracle tagged mean | "
+             "nearest steps mean / max | steps mean / max | nearest bed, one record mean / max | "
+             "two records (default) mean / max | steps tagged mean | "
+             "nearest bed, one record tagged mean | two records (default) tagged mean | "
+             "replica oracle mean / max | oracle tagged mean | "
              "DEM floor mean / max | DEM floor tagged mean |",
              "|" + "---|" * 16]
 
