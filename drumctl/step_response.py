@@ -72,8 +72,9 @@ proportion to the distance. A bed that no recorded revolution started from takes
 one: a ring one revolution into forming, brought down, uses the record whose bed was most like
 it, whatever path led there. The beds are predicted from the bed the schedule starts from (at
 rest, the steady bed at ``previous_rpm``, or the steady bed at the first speed), not from the
-distribution simulated, so the map stays linear. With ``bed_records=k`` the rule blends the
-``k`` recorded revolutions whose beds are nearest the predicted one, weighted inversely to
+distribution simulated, so the map stays linear. With ``bed_records=k`` (by default 2,
+:data:`drumctl.surrogate.BED_RECORDS`) the rule blends the ``k`` recorded revolutions whose
+beds are nearest the predicted one, weighted inversely to
 their distances (a record whose bed is the predicted one takes all the weight): a bed between
 two records (a bed running at 120 rpm stepped up, between the recorded steps from 100 and 150
 rpm) takes some of each, and the noise of one record (one start per particle in its first
