@@ -547,7 +547,7 @@ def main(argv=None) -> int:
              "nearest bed, one record tagged mean | two records (default) tagged mean | "
              "replica oracle mean / max | oracle tagged mean | "
              "DEM floor mean / max | DEM floor tagged mean |",
-             "|" + "---|" * 16]
+             "|" + "---|" * 15]
 
     def _line(label, stat):  # stat(key) -> (mean, worst, tagged mean)
         cols = [f"{stat(k)[0]:.3f} / {stat(k)[1]:.3f}" for k in MODELS]
