@@ -268,6 +268,29 @@ def test_rerun_skips_finished_jobs(reference_sweep):
     assert before == {p.name: p.stat().st_mtime_ns for p in out.glob("model_*.h5")}
 
 
+def test_a_sweep_with_a_shorter_start_up_record_records_it_again(reference_sweep, tmp_path):
+    import shutil
+
+    from drumctl.sweep import STEP_REVOLUTIONS
+    from drumctl.trajectory import Trajectory
+
+    ref_dir, _ = reference_sweep
+    out = tmp_path / "older"
+    shutil.copytree(ref_dir, out)
+    spr = tiny_scene().run.samples_per_revolution
+    # as an older drumctl left it: the first revolution out of the settled bed only
+    old = out / f"startup_{SPEEDS[0]:g}rpm.h5"
+    Trajectory.read(old, samples=slice(0, spr + 1)).write(old)
+    result = run_sweep(tiny_scene(), SPEEDS, out, segment_revolutions=2, workers=1,
+                       progress=False, log=lambda line: None)
+    assert [j.status for j in result.jobs] == ["done", "skipped"]
+    again = Trajectory.read(old)
+    assert again.n_samples == STEP_REVOLUTIONS * spr + 1
+    np.testing.assert_array_equal(
+        again.positions, Trajectory.read(ref_dir / old.name).positions)
+    _same_models(ref_dir, out)
+
+
 def test_sigkill_mid_sweep_then_resume_gives_identical_results(reference_sweep, tmp_path):
     ref_dir, _ = reference_sweep
     out = tmp_path / "killed"
