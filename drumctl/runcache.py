@@ -195,6 +195,39 @@ class RunCache:
         atomic_write_text(stem.with_suffix(".json"), json.dumps(record, indent=1))
         return traj, cost
 
+    def settle(self, scene, *, label: str = "bed"):
+        """A settled bed of ``scene`` (:func:`drumctl.dem.settle`), settled now or read from
+        the cache.
+
+        The key hashes the scene (its TOML) and the DEM's source files, as a run's does: another
+        seed, drum or DEM settles anew.
+
+        Parameters
+        ----------
+        scene : Scene
+            The drum.
+        label : str
+            Names the file (not part of the key).
+
+        Returns
+        -------
+        Bed
+        """
+        h = hashlib.sha256()
+        h.update(dem.SOURCE_HASH.encode())
+        h.update(scene.to_toml().encode())
+        h.update(b"settled bed")
+        key = h.hexdigest()[:20]
+        for path in sorted(self.directory.glob(f"*-{key}.bed.h5")):
+            try:
+                return dem.Bed.read(path)
+            except StoreError:
+                continue  # a damaged entry: settle again
+        self.directory.mkdir(parents=True, exist_ok=True)
+        bed = dem.settle(scene, progress=False)
+        bed.write(self.directory / f"{label}-{key}.bed.h5")
+        return bed
+
     def _read(self, key: str):
         for meta in sorted(self.directory.glob(f"*-{key}.json")):
             path = meta.with_suffix(".h5")

@@ -350,11 +350,11 @@ def _dem_case(cache_dir, scene, grid, schedule, seed, ramp, running):
     """
     spr = scene.run.samples_per_revolution
     sc = scene.updated(run={"seed": seed})
-    bed = dem.settle(sc, progress=False)
+    cache = RunCache(cache_dir, warmup_revolutions=0)
+    bed = cache.settle(sc, label=f"xreg_seed{seed}")
     if running is not None:
         _, bed = dem.run(sc, bed=bed, rpm=running, revolutions=RUNNING_REVOLUTIONS,
                          warmup_revolutions=0, progress=False, return_bed=True)
-    cache = RunCache(cache_dir, warmup_revolutions=0)
     traj, cost = cache.run(sc, bed, label=f"xreg_seed{seed}", schedule=parse_schedule(schedule),
                            ramp_time=ramp)
     cells = grid.assign(traj.cross_section, drop_outside=True)

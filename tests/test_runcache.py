@@ -84,3 +84,28 @@ def test_the_key_refuses_what_the_cache_sets_and_sees_arrays(bed):
     # meta says how a bed was made, not what it is
     assert run_key(scene, dataclasses.replace(bed, meta={"settle_seconds": 3.0}), {}) == \
         run_key(scene, bed, {})
+
+
+def test_a_settled_bed_is_read_back_and_another_scene_settles_anew(tmp_path, bed, monkeypatch):
+    settled = []
+
+    def settle(scene, progress=True):
+        settled.append(scene.run.seed)
+        return dataclasses.replace(bed, positions=bed.positions + scene.run.seed)
+
+    monkeypatch.setattr(dem, "settle", settle)
+    cache = RunCache(tmp_path / "runs")
+    scene = Scene.paper()
+    first = cache.settle(scene, label="seed0")
+    again = cache.settle(scene, label="other label")
+    assert settled == [scene.run.seed]  # read back: the label only names the file
+    for name in ("positions", "velocities", "radii", "masses"):
+        np.testing.assert_array_equal(getattr(again, name), getattr(first, name))
+    other = cache.settle(scene.updated(run={"seed": 5}))
+    assert settled == [scene.run.seed, 5]
+    np.testing.assert_array_equal(other.positions, bed.positions + 5)
+    # a damaged file settles again
+    for path in (tmp_path / "runs").glob("seed0-*.bed.h5"):
+        path.write_bytes(b"not a bed")
+    cache.settle(scene)
+    assert settled == [scene.run.seed, 5, scene.run.seed]
