@@ -789,13 +789,12 @@ class SpeedScheduledModel:
     def _startup_beds(self, rpm: float) -> list[tuple[int, int, np.ndarray]]:
         # (start-up speed row, revolution - 2, bed at its start) of the start-up's later
         # revolutions at rpm, where rpm is a start-up speed
-        if self.startup_later is None:
-            return []
-        rows = np.flatnonzero(np.abs(self.startup.rpms - rpm) <= 1e-9)
+        row = [] if self.startup_later is None else \
+            np.flatnonzero(np.abs(self.startup.rpms - rpm) <= 1e-9)  # speeds are distinct
         out = []
-        for i in rows:
-            for j in range(self.startup_later.shape[1]):
-                departures = self.startup_later[i, j].sum(axis=0)
+        for i in row:
+            for j, C in enumerate(self.startup_later[i]):
+                departures = C.sum(axis=0)
                 if departures.sum() > 0:
                     out.append((int(i), j, departures / departures.sum()))
         return out

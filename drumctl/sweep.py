@@ -319,7 +319,7 @@ def _run_job(spec: JobSpec) -> dict:
         warmup = scene.run.warmup_revolutions - recorded if first else 0
         if first and spec.settle_revolutions:
             bed = _settle_flow(scene, spec, bed, warmup, job_dir,
-                               _startup_shares(spec, recorded))
+                               _startup_shares(scene, spec, recorded))
             warmup = 0
         _, bed = dem.run(scene, bed=bed, rpm=spec.rpm, warmup_revolutions=warmup,
                          revolutions=revs, output=seg, velocities=spec.velocities,
@@ -596,7 +596,7 @@ def _startup_record(scene, spec: JobSpec, bed, job_dir: Path):
     sweep starts from the same settled bed.
     """
     from drumctl import dem
-    from drumctl.trajectory import Trajectory, join
+    from drumctl.trajectory import join
 
     total = spec.startup_revolutions
     warm = min(scene.run.warmup_revolutions, total)
@@ -606,23 +606,19 @@ def _startup_record(scene, spec: JobSpec, bed, job_dir: Path):
             return dem.Bed.read(ckpt), warm
         except StoreError:
             pass  # damaged: run it again
-    head, tail = job_dir / "startup_head.h5", job_dir / "startup_tail.h5"
-    _, after = dem.run(scene, bed=bed, rpm=spec.rpm, warmup_revolutions=0, revolutions=warm,
-                       output=head, velocities=spec.velocities, progress=False,
-                       return_bed=True)
-    pieces = [Trajectory.read(head)]
+    head, after = dem.run(scene, bed=bed, rpm=spec.rpm, warmup_revolutions=0, revolutions=warm,
+                          velocities=spec.velocities, progress=False, return_bed=True)
+    pieces = [head]
     if total > warm:
-        dem.run(scene, bed=after, rpm=spec.rpm, warmup_revolutions=0, revolutions=total - warm,
-                output=tail, velocities=spec.velocities, progress=False)
-        pieces.append(Trajectory.read(tail))
+        pieces.append(dem.run(scene, bed=after, rpm=spec.rpm, warmup_revolutions=0,
+                              revolutions=total - warm, velocities=spec.velocities,
+                              progress=False))
     join(pieces).write(spec.startup_path)
     after.write(ckpt)
-    for piece in (head, tail):
-        piece.unlink(missing_ok=True)
     return after, warm
 
 
-def _startup_shares(spec: JobSpec, recorded: int) -> list:
+def _startup_shares(scene, spec: JobSpec, recorded: int) -> list:
     """The co-rotating share of each recorded warm-up revolution after the first (what
     :func:`_settle_flow` goes on from)."""
     if recorded < 2:
@@ -630,7 +626,7 @@ def _startup_shares(spec: JobSpec, recorded: int) -> list:
     from drumctl.kinematics import regime_meta
     from drumctl.trajectory import Trajectory
 
-    spr = Trajectory.read(spec.startup_path, samples=slice(0, 1)).samples_per_revolution
+    spr = scene.run.samples_per_revolution
     traj = Trajectory.read(spec.startup_path, samples=slice(spr, recorded * spr + 1))
     return list(regime_meta(traj)["co_rotating_per_revolution"])
 

@@ -109,17 +109,7 @@ def startup_revolution_counts(cell_traj, lag: int, samples_per_revolution: int, 
     ndarray, shape (J, n, n)
         ``C[j, to, from]`` for the revolutions whose transitions end within the run.
     """
-    traj = np.asarray(cell_traj)
-    if traj.ndim != 2 or traj.shape[0] <= lag:
-        raise ValidationError(f"cell_traj has shape {traj.shape}; (n_samples, n_particles) with "
-                              f"more than lag = {lag} samples is required")
-    spr = int(samples_per_revolution)
-    out = []
-    for j in range((traj.shape[0] - 1 - lag) // spr + 1):
-        mask = np.zeros(traj.shape[0], bool)
-        mask[j * spr] = True
-        out.append(count_transitions(traj, lag, start_mask=mask, n_cells=n_cells))
-    return np.stack(out)
+    return _per_revolution(cell_traj, lag, samples_per_revolution, n_cells, whole=False)
 
 
 def step_counts(cell_traj, lag: int, samples_per_revolution: int, *,
@@ -151,16 +141,22 @@ def step_counts(cell_traj, lag: int, samples_per_revolution: int, *,
     ndarray, shape (J, n, n)
         ``C[j, to, from]`` for the revolutions that have at least one whole transition.
     """
+    return _per_revolution(cell_traj, lag, samples_per_revolution, n_cells, whole=True)
+
+
+def _per_revolution(cell_traj, lag: int, samples_per_revolution: int, n_cells, *,
+                    whole: bool) -> np.ndarray:
+    # transitions per revolution of a run: from its first sample only in revolution 1, and in
+    # the later ones from their first sample (whole=False) or from every sample (whole=True)
     traj = np.asarray(cell_traj)
     if traj.ndim != 2 or traj.shape[0] <= lag:
         raise ValidationError(f"cell_traj has shape {traj.shape}; (n_samples, n_particles) with "
                               f"more than lag = {lag} samples is required")
     spr = int(samples_per_revolution)
-    revolutions = (traj.shape[0] - 1 - lag) // spr + 1
     out = []
-    for j in range(revolutions):
+    for j in range((traj.shape[0] - 1 - lag) // spr + 1):
         mask = np.zeros(traj.shape[0], bool)
-        mask[j * spr:(j + 1) * spr if j else 1] = True
+        mask[j * spr:(j + 1) * spr if whole and j else j * spr + 1] = True
         out.append(count_transitions(traj, lag, start_mask=mask, n_cells=n_cells))
     return np.stack(out)
 
