@@ -8,6 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
+from scipy.optimize import linear_sum_assignment
 
 from drumctl import analysis as an
 from drumctl.errors import ValidationError
@@ -80,7 +81,12 @@ def test_relabelling_cells_changes_neither_cdi_nor_singular_values(P, rnd):
     rnd.shuffle(perm)
     Q = np.eye(n)[perm]
     PQ = Q @ P @ Q.T
-    assert an.cdi(PQ) == pytest.approx(an.cdi(P), abs=1e-7)
+    # PQ has the eigenvalues of P, up to roundoff that a near-defective cluster (columns nearly
+    # alike) magnifies to its size-th root; r |omega| is (1 + pi)-Lipschitz in an eigenvalue
+    lam, mu = np.linalg.eigvals(P), np.linalg.eigvals(PQ)
+    rows, cols = linear_sum_assignment(np.abs(lam[:, None] - mu[None, :]))
+    moved = np.abs(lam[rows] - mu[cols]).sum()
+    assert abs(an.cdi(PQ) - an.cdi(P)) <= 1e-12 + (1 + math.pi) * moved
     assert np.allclose(an.spatial_modes(PQ)[0], an.spatial_modes(P)[0], atol=1e-10)
     # u1 moves with the cells (up to its sign where sigma1 is simple)
     s, U = an.spatial_modes(P)
