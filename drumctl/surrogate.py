@@ -625,7 +625,8 @@ class SpeedScheduledModel:
                           from_rest: bool = False, steps: bool = True,
                           previous_rpm: float | None = None, step_memory: bool = True,
                           step_blend: bool = True, step_rule: str = "nearest-bed",
-                          bed_records: int = BED_RECORDS) -> tuple[np.ndarray, np.ndarray]:
+                          bed_records: int = BED_RECORDS,
+                          startup_revolutions: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """The operator of every step of a schedule: the distinct matrices and which one each
         step uses.
 
@@ -639,7 +640,7 @@ class SpeedScheduledModel:
         rpm_schedule : array_like, shape (K,)
             Drum speed during each step, rpm.
         method, clamp, from_rest, steps, previous_rpm, step_memory, step_blend, step_rule,
-        bed_records
+        bed_records, startup_revolutions
             As in :meth:`simulate`.
 
         Returns
@@ -653,7 +654,8 @@ class SpeedScheduledModel:
             raise ValidationError(f"step_rule = {step_rule!r} is not one of {STEP_RULES}")
         if steps and self.steps is not None and step_rule == "nearest-bed":
             mats, index, _ = self._nearest_bed_walk(sched, method, clamp, from_rest,
-                                                    previous_rpm, _check_bed_records(bed_records))
+                                                    previous_rpm, _check_bed_records(bed_records),
+                                                    startup_revolutions)
             return mats, index
         speeds, index = np.unique(sched, return_inverse=True)
         mats = np.empty((speeds.size, self.n_cells, self.n_cells))
@@ -681,7 +683,8 @@ class SpeedScheduledModel:
             mats = np.concatenate([mats, np.stack(extra)])
         return mats, index
 
-    def _nearest_bed_walk(self, sched, method, clamp, from_rest, previous_rpm, bed_records):
+    def _nearest_bed_walk(self, sched, method, clamp, from_rest, previous_rpm, bed_records,
+                          startup_revolutions=True):
         # The nearest-bed rule of drumctl.step_response, chosen along the bed the schedule
         # starts from (so still linear in the distribution): the distinct operators, which one
         # each revolution uses, and per revolution the records chosen: [(identified rpm,
@@ -691,13 +694,24 @@ class SpeedScheduledModel:
         records_op, mats, chosen = {}, {}, []  # mats: operator by what it is made of
         slot = {}  # key of mats -> its row in the result
         index = np.empty(sched.size, dtype=np.intp)
+        starting = from_rest and startup_revolutions  # at rest, then at the first speed
         for k, w in enumerate(sched):
             ww, _ = self._check_rpm(float(w), clamp)
+            starting = starting and w == sched[0]
+            here = self._startup_revolution(ww, k, bed) if starting and k else None
+            starting = starting and (k == 0 or here is not None)
             if k == 0 and from_rest:
                 key = ("start-up", ww)
                 if key not in mats:
                     mats[key] = self._require_startup().P(ww, clamp=True)
                 chosen.append(None)
+            elif here is not None:
+                key = ("start-up", ww, k)
+                if key not in mats:
+                    mats[key] = sum(weight * filled_operator(self.startup_later[i, k - 1],
+                                                             self._P_at(ww, method))
+                                    for _, weight, (_, i, _), _ in here)
+                chosen.append(here)
             else:
                 here = []
                 for b, weight in self._brackets(ww):
@@ -785,6 +799,28 @@ class SpeedScheduledModel:
                     records.append(("start-up", i, j))
             out[float(b)] = (np.array(beds), records)
         return out
+
+    def _startup_revolution(self, w: float, k: int, bed: np.ndarray):
+        # revolution k + 1 of a start-up at w rpm, interpolated between the recorded start-ups
+        # around w: [(start-up rpm, weight, ("start-up", row, k - 1), TV of its bed from bed)],
+        # or None where none was recorded that long or the bed there had settled (the steady
+        # bed then holds far more transitions)
+        if self.startup_later is None or k > self.startup_later.shape[1]:
+            return None
+        rp = self.startup.rpms
+        if rp.size == 1 or w <= rp[0] or w >= rp[-1]:
+            rows = [(0 if rp.size == 1 or w <= rp[0] else rp.size - 1, 1.0)]
+        else:
+            i = int(np.searchsorted(rp, w, side="right")) - 1
+            t = float((w - rp[i]) / (rp[i + 1] - rp[i]))
+            rows = [(i, 1.0 - t), (i + 1, t)] if t > 1e-9 else [(i, 1.0)]
+        beds = [self.startup_later[i, k - 1].sum(axis=0) for i, _ in rows]
+        beds = [b / b.sum() for b in beds]
+        start = sum(weight * b for (_, weight), b in zip(rows, beds))
+        if tv_distance(start, self._settling_bed(w)) <= SETTLED_TV:
+            return None
+        return [(float(rp[i]), weight, ("start-up", i, k - 1), float(tv_distance(b, bed)))
+                for (i, weight), b in zip(rows, beds)]
 
     def _startup_beds(self, rpm: float) -> list[tuple[int, int, np.ndarray]]:
         # (start-up speed row, revolution - 2, bed at its start) of the start-up's later
@@ -919,7 +955,8 @@ class SpeedScheduledModel:
                  outputs=None, from_rest: bool = False, steps: bool = True,
                  previous_rpm: float | None = None, step_memory: bool = True,
                  step_blend: bool = True, step_rule: str = "nearest-bed",
-                 bed_records: int = BED_RECORDS) -> np.ndarray:
+                 bed_records: int = BED_RECORDS,
+                 startup_revolutions: bool = True) -> np.ndarray:
         """Propagate distributions through a speed schedule: S(k+1) = P(w_k) S(k).
 
         Parameters
@@ -969,6 +1006,13 @@ class SpeedScheduledModel:
             The nearest-bed rule blends this many recorded revolutions whose beds are nearest
             the predicted one, weighted inversely to their distances (a record whose bed is the
             predicted one takes all the weight; default :data:`BED_RECORDS`).
+        startup_revolutions : bool
+            With ``from_rest`` and the nearest-bed rule: while the schedule holds its first
+            speed, each revolution of the recorded start-ups (:meth:`with_startup`) after the
+            first is interpolated linearly between the start-up speeds around that speed, as
+            the first is, until the bed there has settled (within ``SETTLED_TV`` of the steady
+            bed). False: only the first revolution is (the later ones are records of the
+            nearest-bed rule at identified speeds).
 
         Returns
         -------
@@ -981,7 +1025,8 @@ class SpeedScheduledModel:
                                              from_rest=from_rest, steps=steps,
                                              previous_rpm=previous_rpm,
                                              step_memory=step_memory, step_blend=step_blend,
-                                             step_rule=step_rule, bed_records=bed_records)
+                                             step_rule=step_rule, bed_records=bed_records,
+                                             startup_revolutions=startup_revolutions)
         C = None if outputs is None else check_outputs(outputs, n)
         return propagate_schedule(mats, index, S0, C)
 

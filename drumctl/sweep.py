@@ -11,7 +11,8 @@ Layout of a sweep folder::
       startup_<rpm>rpm.h5        the first revolutions out of the settled bed (as many as a step
                                  run, at least one), recorded: start-up data for ``drumctl
                                  surrogate build --startup``; the job's warm-up continues from
-                                 the same run
+                                 the same run; also at speeds between identified ones
+                                 where the start-ups of neighbouring speeds differ
       step_<a>to<b>rpm.h5        a step change of the drum speed: the steady bed at ``a`` rpm
                                  (the end of its job) followed for a few revolutions at ``b``,
                                  for every other speed ``b`` of the sweep (or only its
@@ -433,6 +434,117 @@ class ChainSpec:
     velocities: bool = True
 
 
+STARTUP_TV = 0.10
+"""Start-ups at two neighbouring speeds whose beds differ by more than this total-variation
+distance after some revolution get a start-up run between them (:func:`startup_refinement`).
+Above the spread of one start-up run from the next at nearby speeds where the bed only tilts
+(rolling, cascading), below what separates a bed lifting into cataracting from a ring forming."""
+
+STARTUP_SPACING = 0.075
+"""The finest spacing of start-up speeds, as a share of the drum's critical speed: a gap is
+split only where both halves are at least this wide."""
+
+
+def startup_beds(traj, grid, lag_revolutions: float = 1.0) -> np.ndarray:
+    """The bed at the end of each revolution of a start-up run: ``(J, n)`` shares per cell.
+
+    Parameters
+    ----------
+    traj : Trajectory
+        A run out of the settled bed (``startup_<rpm>rpm.h5``).
+    grid : CellGrid
+        The cell grid.
+    lag_revolutions : float
+        The surrogate's step, revolutions.
+    """
+    from drumctl import markov
+
+    _, counts = markov.pool_startups([traj], grid, lag_revolutions)
+    arrivals = counts[0].sum(axis=2)
+    return arrivals / arrivals.sum(axis=1, keepdims=True)
+
+
+def startup_refinement(beds: dict, spacing: float, tv: float = STARTUP_TV) -> list[float]:
+    """The speeds to add start-up runs at: the midpoint of every gap between neighbouring
+    start-up speeds whose beds differ by more than ``tv`` after some revolution, where both
+    halves of the gap are at least ``spacing`` rpm wide.
+
+    Parameters
+    ----------
+    beds : dict
+        ``{rpm: (J, n) array}``, :func:`startup_beds` of the start-ups recorded so far.
+    spacing : float
+        The finest spacing of start-up speeds, rpm.
+    tv : float
+        The distance above which a gap is split.
+    """
+    from drumctl.stochastic import tv_distance
+
+    speeds = sorted(beds)
+    out = []
+    for a, b in zip(speeds, speeds[1:]):
+        J = min(len(beds[a]), len(beds[b]))
+        if (b - a) / 2.0 >= spacing - 1e-9 and J and \
+                np.max(tv_distance(beds[a][:J], beds[b][:J], axis=1)) > tv:
+            out.append((a + b) / 2.0)
+    return out
+
+
+@dataclass(frozen=True)
+class StartupSpec:
+    """One start-up run between identified speeds (picklable, for the executors).
+
+    Attributes
+    ----------
+    rpm : float
+        Its speed, rpm.
+    key : str
+        Its file name.
+    scene_toml : str
+        The sweep's scene.
+    bed_path : str
+        The settled bed every speed starts from.
+    path : str
+        The trajectory file it writes.
+    revolutions : int
+        Revolutions recorded.
+    velocities : bool
+        Store velocities.
+    """
+
+    rpm: float
+    key: str
+    scene_toml: str
+    bed_path: str
+    path: str
+    revolutions: int
+    velocities: bool = True
+
+
+def run_startup(spec: StartupSpec) -> JobOutcome:
+    """Run one start-up between identified speeds; never raises (a failure is reported in the
+    outcome).
+
+    Parameters
+    ----------
+    spec : StartupSpec
+        The run.
+    """
+    return _reported(_run_startup, spec, "rpm", "path")
+
+
+def _run_startup(spec: StartupSpec) -> None:
+    import numba
+
+    from drumctl import dem
+
+    numba.set_num_threads(1)  # as the jobs: bit-identical whichever executor runs it
+    scene = Scene.from_toml_string(spec.scene_toml, source=f"start-up {spec.key}")
+    dem.run(scene, bed=dem.Bed.read(spec.bed_path), rpm=spec.rpm, warmup_revolutions=0,
+            revolutions=spec.revolutions, output=spec.path, velocities=spec.velocities,
+            progress=False)
+
+
 def run_chain(spec: ChainSpec) -> JobOutcome:
     """Run one chained step; never raises (a failure is reported in the outcome).
 
@@ -729,11 +841,15 @@ class SweepResult:
     chains : list of JobOutcome
         One per chained step run or found finished by this call (its ``key`` is the file
         name, its ``rpm`` the speed stepped to).
+    startups : list of JobOutcome
+        One per start-up run between identified speeds run or found finished by this call
+        (``refine_startups``).
     """
 
     directory: Path
     jobs: list[JobOutcome]
     chains: list[JobOutcome] = field(default_factory=list)
+    startups: list[JobOutcome] = field(default_factory=list)
 
     @property
     def scene(self) -> Scene:
@@ -742,8 +858,8 @@ class SweepResult:
 
     @property
     def failed(self) -> list[JobOutcome]:
-        """The speeds and the chained steps that failed."""
-        return [j for j in self.jobs + self.chains if j.status == "failed"]
+        """The speeds, chained steps and start-up runs that failed."""
+        return [j for j in self.jobs + self.chains + self.startups if j.status == "failed"]
 
     @property
     def finished(self) -> list[JobOutcome]:
@@ -1004,7 +1120,8 @@ class SweepFiles:
     models : list of Path
         ``model_<rpm>rpm.h5``, one per finished speed, in rpm order.
     startup : list of Path
-        ``startup_<rpm>rpm.h5`` of those speeds.
+        ``startup_<rpm>rpm.h5`` of those speeds and of the speeds between them that start-ups
+        were added at (``refine_startups`` of :func:`run_sweep`), in rpm order.
     steps : list of (Path, float)
         ``step_<a>to<b>rpm.h5`` between those speeds, with the speed ``a`` stepped from.
     chains : list of (Path, (float, float, int))
@@ -1047,6 +1164,13 @@ def sweep_files(directory: str | Path, rpms=None) -> SweepFiles:
                               "is it a sweep folder (drumctl sweep --out)?")
     speeds = sorted(by_rpm)
     startup = [d / f"startup_{w:g}rpm.h5" for w in speeds]
+    for path in d.glob("startup_*rpm.h5"):  # the runs between identified speeds
+        try:
+            w = float(path.name[len("startup_"):-len("rpm.h5")])
+        except ValueError:
+            continue
+        if speeds[0] < w < speeds[-1] and w not in by_rpm:
+            startup.append(path)
     steps = []
     for path in sorted(d.glob("step_*to*rpm.h5")):
         pair = parse_step_name(path.name)
@@ -1057,8 +1181,9 @@ def sweep_files(directory: str | Path, rpms=None) -> SweepFiles:
         path_speeds = parse_chain_name(path.name)
         if path_speeds is not None and all(w in by_rpm for w in path_speeds[:2] + path_speeds[3:]):
             chains.append((path, path_speeds[:3]))
-    return SweepFiles([by_rpm[w] for w in speeds], [p for p in startup if p.exists()], steps,
-                      chains)
+    startup = sorted((p for p in startup if p.exists()),
+                     key=lambda p: float(p.name[len("startup_"):-len("rpm.h5")]))
+    return SweepFiles([by_rpm[w] for w in speeds], startup, steps, chains)
 
 
 def _cost(spec: JobSpec, scene: Scene) -> float:
@@ -1119,7 +1244,7 @@ def run_sweep(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
               segment_revolutions: int = 5, velocities: bool = True,
               step_revolutions: int = STEP_REVOLUTIONS, step_to: str = "all",
               settle_revolutions: int = 0, chains: bool = True,
-              cdi_target=None, max_revolutions: int | None = None,
+              refine_startups: bool = True, cdi_target=None, max_revolutions: int | None = None,
               workers: int | None = None,
               dask: str | None = None, progress: bool = True, log=print) -> SweepResult:
     """Settle once, run the DEM and identify P at every speed; resumable.
@@ -1161,6 +1286,13 @@ def run_sweep(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
         revolution, or never settled, stepped on to the other speeds. A ring stepped down to a
         cataracting speed and then to a slower one moves in a way neither step shows. With step
         runs only; ``False``: none.
+    refine_startups : bool
+        After the jobs, record start-ups between neighbouring speeds whose start-ups differ
+        (beds more than :data:`STARTUP_TV` apart after some revolution), halving each such gap
+        down to :data:`STARTUP_SPACING` of the critical speed (``startup_<rpm>rpm.h5`` at
+        speeds that are not identified): what the surrogate's first revolutions out of a bed at
+        rest are interpolated between. Needs warm-up revolutions (the start-ups are recorded
+        from them); ``False``: none.
     cdi_target : str or float, optional
         Learn until the headline CDI is known this well: the half-width of its 95 % interval
         (``0.3``) or that half-width as a share of the CDI (``"5%"``). Learning goes on a
@@ -1220,12 +1352,54 @@ def run_sweep(scene: Scene, rpms, directory: str | Path, *, grid: str = "paper",
             for outcome in finishing:
                 _record(outcome, outcomes, directory, scene, log)
     jobs = [outcomes[r] for r in sorted(outcomes)]
-    done = []
-    if chains and step_revolutions and len(jobs) == len(specs) \
-            and not any(j.status == "failed" for j in jobs):
+    done, startups = [], []
+    complete = len(jobs) == len(specs) and not any(j.status == "failed" for j in jobs)
+    if complete and refine_startups and scene.run.warmup_revolutions >= 1 and len(specs) > 1:
+        startups = _refine_startups(directory, specs, scene, workers=workers, dask=dask,
+                                    progress=progress, log=log)
+    if chains and step_revolutions and complete:
         done = _run_chains(directory, specs, scene, workers=workers, dask=dask,
                            progress=progress, log=log)
-    return SweepResult(directory, jobs, done)
+    return SweepResult(directory, jobs, done, startups)
+
+
+def _refine_startups(directory: Path, specs, scene: Scene, *, workers, dask, progress, log):
+    """Add start-up runs between neighbouring start-up speeds whose beds differ
+    (:func:`startup_refinement`), a round at a time, until none is called for; the outcomes
+    of all of them."""
+    from drumctl.cells import CellGrid
+    from drumctl.trajectory import Trajectory
+
+    grid = CellGrid.from_spec(specs[0].grid, scene.drum.diameter)
+    revolutions = specs[0].startup_revolutions
+    beds = {sp.rpm: startup_beds(Trajectory.read(sp.startup_path), grid) for sp in specs}
+    spacing = STARTUP_SPACING * scene.critical_rpm
+    outcomes = []
+    while new := startup_refinement(beds, spacing):  # midpoints: never in beds yet
+        todo = []
+        for w in new:
+            path = directory / f"startup_{w:g}rpm.h5"
+            if step_run_finished(path, scene, w, revolutions):
+                outcomes.append(JobOutcome(w, path.name, "skipped", str(path)))
+                beds[w] = startup_beds(Trajectory.read(path), grid)
+            else:
+                todo.append(StartupSpec(w, path.name, scene.updated(run={"rpm": w}).to_toml(),
+                                        specs[0].bed_path, str(path), revolutions,
+                                        specs[0].velocities))
+        if not todo:
+            continue
+        log(f"start-ups differ between neighbouring speeds: {len(todo)} start-up runs at "
+            + ", ".join(f"{sp.rpm:g}" for sp in todo) + " rpm (--no-startup-refinement: none)")
+        with contextlib.closing(_execute(todo, workers=workers, dask=dask, progress=progress,
+                                         log=log, run=run_startup, unit="start-up")) as finishing:
+            for outcome in finishing:
+                outcomes.append(outcome)
+                if outcome.status == "failed":
+                    log(f"{outcome.key} FAILED after {outcome.wall_time:.1f} s: "
+                        f"{outcome.error.splitlines()[0]} (run the sweep again to retry)")
+                    return outcomes
+                beds[outcome.rpm] = startup_beds(Trajectory.read(outcome.result_path), grid)
+    return sorted(outcomes, key=lambda o: o.rpm)
 
 
 def _run_chains(directory: Path, specs, scene: Scene, *, workers, dask, progress, log):

@@ -10,7 +10,7 @@
    each revolution, stepped on to the other speeds: a ring forming, a ring stepped down to 150
    rpm). A finished sweep folder of the same scene is reused
    (``--sweep``; the paper study's folder holds the steady jobs).
-2. **Seven surrogates from that folder**, all with the start-up operator: *steady* (steady
+2. **Eight surrogates from that folder**, all with the start-up operator: *steady* (steady
    operators only), *pooled* (the step runs pooled by the speed of the revolution each
    transition starts in and added to the steady counts: ``surrogate build --transient``),
    *neighbours* (step responses of the steps between neighbouring speeds only, each step from
@@ -22,7 +22,10 @@
    the path, ``step_rule="nearest-bed"``, one record per revolution, ``bed_records=1``) and
    *two-records* (the nearest-bed rule blending the two records whose beds are nearest,
    ``bed_records=2``: the default of a surrogate that ``surrogate build SWEEP_DIR`` makes of a
-   default sweep).
+   default sweep, with the start-ups between identified speeds and their later revolutions
+   interpolated while a schedule from rest holds its first speed) and *identified-startups*
+   (the same with the start-ups at the identified speeds only and every start-up revolution
+   after the first a record of the nearest-bed rule: the default before).
 3. **Held-out DEM runs**: other seeds than the sweep's (the bed settled anew), schedules not in
    training: one that crosses cataracting -> centrifuging -> cataracting (two seeds: their
    difference is the DEM's own noise), the same with 0.25 s speed ramps (a 210 rpm revolution
@@ -97,7 +100,19 @@
    is lower and its count of revolutions above 0.10 no higher than the rule with one record.
    Both held: with the start-up records set 14 was 0.085 on average with 8 revolutions above
    0.10, without them 0.088 and 12; over sets 14 and 15 the blend was 0.072 and 7, one record
-   0.076 and 12.
+   0.076 and 12. The worst revolutions were then those of starts from rest at speeds between
+   the identified ones (140-160 rpm), whose start-up no record was like. The sweep now records
+   start-ups between neighbouring speeds whose start-ups differ (``refine_startups``: here at
+   112.5, 125, 137.5, 165, 180, 195, 222.5, 235 and 247.5 rpm), and while a schedule from rest
+   holds its first speed each start-up revolution is interpolated between the start-ups
+   around that speed (``startup_revolutions``). A seventh identified speed at 180 rpm (steady
+   job, steps and chains) was tried on the first 76 cases before and changed nothing
+   (0.058, 45 revolutions above 0.10). The *held out 16* set (seeds 261-264, four starts from
+   rest at 125-190 rpm) was chosen before either was run on it, with the decision stated in
+   advance: the refined start-ups and their interpolated revolutions stay in the default if,
+   over set 16, the mean and the count of revolutions above 0.10 with them are no higher than
+   with start-ups at the identified speeds only and the rule before
+   (*identified-startups*).
 4. **python-control at and between centrifuging speeds**: the deviation model of the
    surrogate at 150-260 rpm (``drumctl.linear.statespace``), its spectral radius, and balanced
    truncation to 5, 10 and 20 states against the H-infinity bound.
@@ -282,6 +297,14 @@ CASES = (  # name, schedule, seed, ramp time (s), speed of a running bed before 
      "55x2,195x3,115x3", 253, 0.2, None),
     ("held out 15: cascading into a young ring, down to cataracting and up again",
      "90x2,230x1,130x2,200x2", 254, 0.0, None),
+    ("held out 16: started in the band, into the ring and down to cascading",
+     "165x3,245x2,110x3", 261, 0.0, None),
+    ("held out 16: started between cataracting speeds, into the ring and down, 0.2 s ramps",
+     "125x3,230x3,80x2", 262, 0.2, None),
+    ("held out 16: started in the band near the ring, down and up into the ring",
+     "190x2,140x3,255x2", 263, 0.0, None),
+    ("held out 16: started in the band, down to cataracting and rolling, 0.25 s ramps",
+     "175x4,100x2,45x2", 264, 0.25, None),
 )
 SETS = (  # summary key, prefix of the names of its cases, label in the table
     ("held_out", "held out:", "the held-out cases"), ("blend_set", "blend set:", "the blend set"),
@@ -299,10 +322,12 @@ SETS = (  # summary key, prefix of the names of its cases, label in the table
     ("held_out_13", "held out 13:", "the thirteenth held-out set"),
     ("held_out_14", "held out 14:", "the fourteenth held-out set"),
     ("held_out_15", "held out 15:", "the fifteenth held-out set"),
+    ("held_out_16", "held out 16:", "the sixteenth held-out set"),
 )
 RUNNING_REVOLUTIONS = 3  # revolutions at the running speed before the schedule starts
 REPLICA_SEED = 100  # the replica of a case runs on its seed + this
-MODELS = ("steady", "pooled", "neighbours", "nearest", "steps", "nearest-bed", "two-records")
+MODELS = ("steady", "pooled", "neighbours", "nearest", "steps", "nearest-bed",
+          "identified-startups", "two-records")
 
 
 def _surrogates(folder: Path, speeds=SPEEDS) -> dict:
@@ -310,22 +335,28 @@ def _surrogates(folder: Path, speeds=SPEEDS) -> dict:
     more)."""
     speeds = list(speeds)
     found = sweep_files(folder, speeds)
-    base = SpeedScheduledModel.from_models([markov.TransitionModel.read(p)
-                                            for p in found.models])
-    base = markov.with_startup_runs(base, [Trajectory.read(p) for p in found.startup])
+    plain = SpeedScheduledModel.from_models([markov.TransitionModel.read(p)
+                                             for p in found.models])
+    base = markov.with_startup_runs(plain, [Trajectory.read(p) for p in found.startup])
     runs = [Trajectory.read(p) for p, _ in found.steps]
     froms = [a for _, a in found.steps]
     extra, _ = markov.pool_transients(runs, base.grid, base.rpms, base.lag_revolutions)
     pooled = markov.with_transients(base, extra)
-    steps = markov.with_step_runs(base, runs, from_rpms=froms,
-                                  chain_runs=[Trajectory.read(p) for p, _ in found.chains],
-                                  chains=[c for _, c in found.chains])
+    chain_runs = [Trajectory.read(p) for p, _ in found.chains]
+    chains = [c for _, c in found.chains]
+    steps = markov.with_step_runs(base, runs, from_rpms=froms, chain_runs=chain_runs,
+                                  chains=chains)
+    identified = markov.with_step_runs(
+        markov.with_startup_runs(plain, [Trajectory.read(folder / f"startup_{w:g}rpm.h5")
+                                         for w in speeds]),
+        runs, from_rpms=froms, chain_runs=chain_runs, chains=chains)
     near = [i for i, r in enumerate(runs)
             if abs(speeds.index(froms[i]) - speeds.index(float(r.rpm[0]))) == 1]
     neighbours = markov.with_step_runs(base, [runs[i] for i in near],
                                        from_rpms=[froms[i] for i in near])
     return {"steady": base, "pooled": pooled, "neighbours": neighbours, "nearest": steps,
-            "steps": steps, "nearest-bed": steps, "two-records": steps}
+            "steps": steps, "nearest-bed": steps, "identified-startups": identified,
+            "two-records": steps}
 
 
 def _revolution_counts(cells, n_cells: int, spr: int) -> np.ndarray:
@@ -392,8 +423,10 @@ def _case(models, name, schedule, seed, ramp, running, run, replica) -> dict:
                            from_rest=running is None, previous_rpm=running,
                            steps=key not in ("steady", "pooled"),
                            step_memory=key in ("nearest", "steps"), step_blend=key == "steps",
-                           step_rule="nearest-bed" if key in ("nearest-bed", "two-records")
-                           else "path", bed_records=2 if key == "two-records" else 1)
+                           step_rule="nearest-bed" if key in ("nearest-bed", "two-records",
+                                                              "identified-startups")
+                           else "path", bed_records=1 if key == "nearest-bed" else 2,
+                           startup_revolutions=key != "identified-startups")
         row["surrogate_seconds"][key] = time.perf_counter() - t
         row["whole_bed_tv"][key] = tv_distance(X[1:, :, 0], S_dem[1:], axis=1).tolist()
         row["tagged_tv"][key] = tv_distance(X[1:, :, 1], T_dem[1:], axis=1).tolist()
@@ -453,7 +486,7 @@ def _plot(rows, path: Path) -> None:
     fig, axes = plots.new_figure(len(rows), 2, figsize=(11, 2.3 * len(rows)), sharey="col")
     colours = {"steady": "tab:grey", "pooled": "tab:orange", "neighbours": "tab:green",
                "nearest": "tab:purple", "steps": "tab:blue", "nearest-bed": "tab:brown",
-               "two-records": "tab:olive"}
+               "identified-startups": "tab:pink", "two-records": "tab:olive"}
     for i, r in enumerate(rows):
         for j, what in enumerate(("whole_bed_tv", "tagged_tv")):
             ax = axes[i, j]
@@ -543,11 +576,12 @@ def main(argv=None) -> int:
     atomic_write_text(args.out / "results.json", json.dumps(payload, indent=1))
     lines = ["| case | steady mean / max | pooled mean / max | neighbours mean / max | "
              "nearest steps mean / max | steps mean / max | nearest bed, one record mean / max | "
+             "start-ups at identified speeds only mean / max | "
              "two records (default) mean / max | steps tagged mean | "
              "nearest bed, one record tagged mean | two records (default) tagged mean | "
              "replica oracle mean / max | oracle tagged mean | "
              "DEM floor mean / max | DEM floor tagged mean |",
-             "|" + "---|" * 15]
+             "|" + "---|" * 16]
 
     def _line(label, stat):  # stat(key) -> (mean, worst, tagged mean)
         cols = [f"{stat(k)[0]:.3f} / {stat(k)[1]:.3f}" for k in MODELS]
