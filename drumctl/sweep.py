@@ -1388,8 +1388,9 @@ def _refine_startups(directory: Path, specs, scene: Scene, *, workers, dask, pro
                                         specs[0].velocities))
         if not todo:
             continue
-        log(f"start-ups differ between neighbouring speeds: {len(todo)} start-up runs at "
-            + ", ".join(f"{sp.rpm:g}" for sp in todo) + " rpm (--no-startup-refinement: none)")
+        log(f"start-ups differ between neighbouring speeds: {len(todo)} start-up "
+            f"run{'s' * (len(todo) > 1)} at " + ", ".join(f"{sp.rpm:g}" for sp in todo)
+            + " rpm (--no-startup-refinement: none)")
         with contextlib.closing(_execute(todo, workers=workers, dask=dask, progress=progress,
                                          log=log, run=run_startup, unit="start-up")) as finishing:
             for outcome in finishing:

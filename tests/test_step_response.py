@@ -450,6 +450,62 @@ def test_nearest_bed_rule_uses_the_start_up_revolutions_while_the_bed_gets_under
                                   plain.simulate(e2, [200.0, 50.0], previous_rpm=200.0))
 
 
+def _start_ups_between(*speeds_and_second_revolutions):
+    # _two_beds with start-ups from rest in cell 0 at speeds that are not identified, recorded
+    # for 2 revolutions: the first lifts the bed to cell 1, the second moves cell 1 as given
+    rpms, counts = [], []
+    for rpm, second in speeds_and_second_revolutions:
+        C = np.zeros((2, 3, 3))
+        C[0, 1, 0] = 10.0
+        C[1, second, 1] = 10.0
+        rpms.append(rpm)
+        counts.append(C)
+    return _two_beds().with_startup(rpms, np.stack(counts))
+
+
+def test_start_up_revolutions_are_interpolated_between_the_start_up_speeds():
+    e0, e1, e2 = np.eye(3)
+    # at 80 rpm the lifted bed stays in cell 1 in revolution 2, at 170 it moves on to 2
+    model = _start_ups_between((80.0, 1), (170.0, 2))
+    # 102.5 rpm is a quarter of the way from 80 to 170: revolution 2 is 3/4 of the second
+    # revolution at 80 and 1/4 of that at 170, by hand (the bed there, cell 1, is far from the
+    # steady bed at 102.5 rpm: not settled)
+    X = model.simulate(e0, [102.5, 102.5], from_rest=True)
+    np.testing.assert_allclose(X, [e0, e1, 0.75 * e1 + 0.25 * e2], atol=1e-15)
+    records = model.nearest_bed_records([102.5, 102.5], from_rest=True)
+    assert records == [(1, 102.5, [(80.0, 0.75, "start-up at 80 rpm, revolution 2", 0.0),
+                                   (170.0, 0.25, "start-up at 170 rpm, revolution 2", 0.0)])]
+    # without them the bed in cell 1 takes the records at the identified speeds whose beds are
+    # cell 1: the second revolutions of 200 -> 50 (to cell 0, weight 0.65 at 102.5 rpm) and of
+    # 50 -> 200 (to cell 2, 0.35)
+    old = model.simulate(e0, [102.5, 102.5], from_rest=True, startup_revolutions=False)
+    np.testing.assert_allclose(old[2], 0.65 * e0 + 0.35 * e2, atol=1e-15)
+    # once the schedule leaves its first speed the nearest-bed rule takes over: at 50 rpm the
+    # bed in cell 1 falls to cell 0 (200 -> 50, revolution 2)
+    X = model.simulate(e0, [102.5, 50.0], from_rest=True)
+    np.testing.assert_allclose(X[2], e0, atol=1e-15)
+    # a bed that is not getting under way from rest never uses them
+    np.testing.assert_array_equal(
+        model.simulate(e1, [102.5, 102.5], previous_rpm=102.5),
+        model.simulate(e1, [102.5, 102.5], previous_rpm=102.5, startup_revolutions=False))
+
+
+def test_a_start_up_revolution_whose_bed_had_settled_is_not_used():
+    e0, e1, _ = np.eye(3)
+    # a start-up at 55 rpm that stays in cell 0, the steady bed there (1/30 of it in cell 2:
+    # within SETTLED_TV), and whose second revolution is made to lift it; its third starts from
+    # cell 1, but the start-up ended when its bed settled
+    C = np.zeros((1, 3, 3, 3))
+    C[0, 0, 0, 0] = C[0, 1, 1, 0] = C[0, 2, 2, 1] = 10.0
+    model = _two_beds().with_startup([55.0], C)
+    X = model.simulate(e0, [55.0] * 3, from_rest=True)
+    # revolution 2 is the nearest-bed rule's, by hand: at 50 rpm (weight 29/30) the steady bed
+    # is the predicted one; at 200 rpm (1/30) the first revolution of the lift is
+    np.testing.assert_allclose(X[2], 29 / 30 * e0 + 1 / 30 * e1, atol=1e-15)
+    np.testing.assert_array_equal(X, model.simulate(e0, [55.0] * 3, from_rest=True,
+                                                    startup_revolutions=False))
+
+
 def test_start_up_revolutions_survive_the_file(tmp_path):
     model = _getting_under_way()
     back = SpeedScheduledModel.read(model.write(tmp_path / "s.h5"))

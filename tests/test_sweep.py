@@ -526,7 +526,9 @@ def test_sweep_command_checks_its_flags_before_it_starts(tmp_path, capsys):
     assert list(tmp_path.iterdir()) == [scene_file]  # nothing made, not even the folder
 
 
-def test_no_chains_reaches_the_sweep(tmp_path, monkeypatch, capsys):
+@pytest.mark.parametrize("flag, key", [("--no-chains", "chains"),
+                                       ("--no-startup-refinement", "refine_startups")])
+def test_opt_out_flags_reach_the_sweep(tmp_path, monkeypatch, capsys, flag, key):
     from drumctl import sweep
     from drumctl.cli import main
     from drumctl.errors import DrumctlError
@@ -534,16 +536,92 @@ def test_no_chains_reaches_the_sweep(tmp_path, monkeypatch, capsys):
     seen = []
 
     def stop(*args, **kwargs):
-        seen.append(kwargs["chains"])
+        seen.append(kwargs[key])
         raise DrumctlError("stopped here")
 
     monkeypatch.setattr(sweep, "run_sweep", stop)
     scene_file = tiny_scene().write_toml(tmp_path / "tiny.toml")
-    for extra in ([], ["--no-chains"]):
+    for extra in ([], [flag]):
         assert main(["sweep", str(scene_file), "--rpm-list", "60", "-o",
                      str(tmp_path / f"out{len(extra)}")] + extra) == 1
     assert seen == [True, False]
     assert "stopped here" in capsys.readouterr().err
+
+
+def _revolution_end_beds(traj, grid):
+    # the share per cell of the particles at the end of each revolution, among those inside
+    # the grid at its start and its end (the particles a start-up's counts follow)
+    spr = traj.samples_per_revolution
+    cells = np.asarray(grid.assign(traj.cross_section, drop_outside=True))
+    out = []
+    for j in range((traj.n_samples - 1) // spr):
+        a, b = cells[j * spr], cells[(j + 1) * spr]
+        inside = (a >= 0) & (b >= 0)
+        out.append(np.bincount(b[inside], minlength=grid.n_cells) / inside.sum())
+    return np.array(out)
+
+
+def test_sweep_adds_start_ups_where_neighbouring_start_ups_differ(reference_sweep, tmp_path):
+    from drumctl import dem
+    from drumctl.cells import CellGrid
+    from drumctl.sweep import STARTUP_SPACING, STARTUP_TV, startup_beds, sweep_files
+    from drumctl.trajectory import Trajectory
+
+    out, result = reference_sweep
+    scene = tiny_scene()
+    grid = CellGrid.paper(scene.drum.diameter)
+    spacing = STARTUP_SPACING * scene.critical_rpm
+    beds = {w: _revolution_end_beds(Trajectory.read(out / f"startup_{w:g}rpm.h5"), grid)
+            for w in SPEEDS}
+    for w in SPEEDS:  # what the sweep compares: the bed at the end of each revolution
+        np.testing.assert_allclose(
+            startup_beds(Trajectory.read(out / f"startup_{w:g}rpm.h5"), grid), beds[w],
+            atol=1e-12)
+    # the rule by hand: split a gap at its middle while the beds at its ends differ by more
+    # than STARTUP_TV after some revolution and its halves are at least `spacing` wide
+    gaps, expected = [tuple(SPEEDS)], []
+    while gaps:
+        a, b = gaps.pop()
+        mid = (a + b) / 2.0
+        differ = np.abs(beds[a] - beds[b]).sum(axis=1).max() / 2.0 > STARTUP_TV
+        if differ and mid - a >= spacing:
+            run = dem.run(scene, bed=dem.Bed.read(next(out.glob("bed_*.h5"))), rpm=mid,
+                          warmup_revolutions=0, revolutions=4, progress=False)
+            beds[mid] = _revolution_end_beds(run, grid)
+            expected.append(mid)
+            gaps += [(a, mid), (mid, b)]
+            # the recorded start-up is the DEM run out of the settled bed at that speed
+            recorded = Trajectory.read(out / f"startup_{mid:g}rpm.h5")
+            np.testing.assert_array_equal(recorded.positions, run.positions)
+    assert expected, "the tiny drum's start-ups at 60 and 200 rpm differ: a case to split"
+    assert sorted(o.rpm for o in result.startups) == sorted(expected)
+    assert all(o.status == "done" for o in result.startups)
+    # a surrogate built from the folder uses them, in rpm order
+    found = [Trajectory.read(p) for p in sweep_files(out).startup]
+    assert [float(t.rpm[0]) for t in found] == sorted(SPEEDS + expected)
+    # a rerun finds them finished; without refinement none are run
+    again = run_sweep(scene, SPEEDS, out, segment_revolutions=2, workers=1, progress=False,
+                      log=lambda line: None)
+    assert {o.status for o in again.startups} == {"skipped"}
+    assert run_sweep(scene, SPEEDS, out, segment_revolutions=2, workers=1, progress=False,
+                     refine_startups=False, log=lambda line: None).startups == []
+
+
+def test_start_up_refinement_splits_only_gaps_that_differ_and_are_wide_enough():
+    from drumctl.sweep import startup_refinement
+
+    e = np.eye(3)
+    same = np.stack([e[0], e[0]])
+    lifted = np.stack([e[0], 0.8 * e[0] + 0.2 * e[1]])  # 0.2 apart from `same` in revolution 2
+    near = np.stack([e[0], 0.95 * e[0] + 0.05 * e[1]])  # 0.05 apart from `same`
+    beds = {40.0: same, 60.0: near, 100.0: same, 180.0: lifted, 190.0: same}
+    # 40-60 and 60-100 are within the distance; 100-180 differs and is split; 180-190
+    # differs but its halves (5 rpm) are narrower than the spacing
+    assert startup_refinement(beds, spacing=10.0, tv=0.1) == [140.0]
+    assert startup_refinement(beds, spacing=10.0, tv=0.01) == [50.0, 80.0, 140.0]
+    assert startup_refinement(beds, spacing=5.0, tv=0.1) == [140.0, 185.0]
+    # beds compared over the revolutions both have
+    assert startup_refinement({100.0: same[:1], 180.0: lifted}, spacing=10.0, tv=0.1) == []
 
 
 def test_a_learning_window_that_began_before_the_bed_settled_is_named():

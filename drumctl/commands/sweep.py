@@ -68,6 +68,10 @@ def register(sub) -> None:
     p.add_argument("--no-chains", dest="chains", action="store_false",
                    help="record no chained steps (from the beds of step runs that had not "
                         "settled, stepped on to the other speeds)")
+    p.add_argument("--no-startup-refinement", dest="refine_startups", action="store_false",
+                   help="record start-ups at the given speeds only (by default start-ups are "
+                        "added between neighbouring speeds whose start-ups differ, for the "
+                        "surrogate's first revolutions out of a bed at rest)")
     p.add_argument("--no-velocities", dest="velocities", action="store_false",
                    help="do not store particle velocities (smaller files, but the regime of "
                         "each speed is then unknown: it is read from the bed's motion)")
@@ -145,7 +149,8 @@ def _sweep(args) -> int:
                        segment_revolutions=args.segment, velocities=args.velocities,
                        step_revolutions=steps, step_to=args.steps,
                        settle_revolutions=args.settle, chains=args.chains,
-                       cdi_target=args.cdi_halfwidth, max_revolutions=args.max_revolutions,
+                       refine_startups=args.refine_startups, cdi_target=args.cdi_halfwidth,
+                       max_revolutions=args.max_revolutions,
                        workers=args.workers, dask=args.dask or args.scheduler,
                        progress=not args.no_progress)
     print()
