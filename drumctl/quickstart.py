@@ -346,10 +346,15 @@ def _report(scene, sweep, surrogate, demo, design, timings, full, beds, own_scen
     if demo["startup_tv"] is not None:
         lo, hi = surrogate.rpm_range
         revs = 1 if surrogate.startup_later is None else 1 + surrogate.startup_later.shape[1]
+        between = surrogate.startup.n_speeds - surrogate.n_speeds
         lines += [f"The sweep recorded the first {revs} revolution{'s' if revs > 1 else ''} out "
-                  "of the settled bed at every speed, so the surrogate also has a start-up "
-                  "operator (the first; the later ones are records of a bed still getting under "
-                  "way where it had not settled): from the bed at rest, "
+                  "of the settled bed at every speed"
+                  + (f" and at {between} speed{'s' * (between > 1)} between them where the "
+                     "start-ups of neighbouring speeds differ" if between > 0 else "")
+                  + ", so the surrogate also has a start-up operator (the first; the later "
+                  "ones are interpolated between those speeds while a schedule from rest holds "
+                  "its first speed, and records of a bed still getting under way where it had "
+                  "not settled): from the bed at rest, "
                   f"its first revolution at {lo:g} rpm differs from what the steady-state "
                   f"operator alone predicts by TV {demo['startup_tv']:.3f}. Try `drumctl "
                   f"surrogate simulate surrogate.h5 --schedule \"{lo:g}x3,{hi:g}x3\" "

@@ -85,7 +85,11 @@ the first (a sweep's ``startup_<rpm>rpm.h5`` holds as many as a step run) are re
 where the bed at their start had not settled (farther than :data:`SETTLED_TV` from the steady
 bed): a bed lifted from rest into cataracting is not yet any bed a step run started from.
 Where it had settled, the steady operator stands for it, from far more transitions than one
-start per particle.
+start per particle. While a schedule from rest holds its first speed, its revolutions are the
+start-up's own, interpolated between the recorded start-ups around that speed (a sweep records
+start-ups between identified speeds where neighbouring ones differ) until the bed there has
+settled; the rule above takes over after the first change of speed (``startup_revolutions``
+of :meth:`~drumctl.surrogate.SpeedScheduledModel.simulate`).
 """
 
 from __future__ import annotations

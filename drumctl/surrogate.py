@@ -360,9 +360,10 @@ class SpeedScheduledModel:
             ``simulate(..., from_rest=True)`` then takes its first step with the start-up
             operator ``P_rest(w_0)``, interpolated linearly between the start-up speeds, and
             :meth:`rest_occupancy` gives the bed at rest. The later revolutions, if given, are
-            ``startup_later``: records of the nearest-bed rule at the start-up speeds that are
-            identified speeds, where the bed at their start had not settled
-            (:mod:`drumctl.step_response`).
+            ``startup_later``: interpolated between the start-up speeds in the same way while a
+            schedule from rest holds its first speed, and records of the nearest-bed rule at the
+            start-up speeds that are identified speeds, where the bed at their start had not
+            settled (:mod:`drumctl.step_response`).
         """
         C = np.asarray(counts, dtype=float)
         n = self.n_cells
@@ -747,11 +748,14 @@ class SpeedScheduledModel:
         Returns
         -------
         list of (int, float, list)
-            ``(step index, rpm, [(identified rpm, weight, record, TV), ...])`` per step after a
-            start-up revolution: ``record`` is ``"steady"``, the recorded step's path and
+            ``(step index, rpm, [(identified rpm, weight, record, TV), ...])`` per step after
+            the first out of rest (the start-up operator's): ``record`` is ``"steady"``, the
+            recorded step's path and
             revolution (``"210 -> 150 rpm, revolution 2"``) or the start-up's revolution
-            (``"start-up at 150 rpm, revolution 2"``), ``TV`` the distance of its bed at the
-            start of that revolution from the predicted bed.
+            (``"start-up at 150 rpm, revolution 2"``; while a schedule from rest holds its
+            first speed, the start-ups around it, with the start-up's speed in place of the
+            identified one), ``TV`` the distance of its bed at the start of that revolution
+            from the predicted bed.
         """
         if self.steps is None:
             raise ValidationError("this surrogate has no step responses: the nearest-bed rule "

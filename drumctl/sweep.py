@@ -1396,10 +1396,11 @@ def _refine_startups(directory: Path, specs, scene: Scene, *, workers, dask, pro
             for outcome in finishing:
                 outcomes.append(outcome)
                 if outcome.status == "failed":
-                    log(f"{outcome.key} FAILED after {outcome.wall_time:.1f} s: "
-                        f"{outcome.error.splitlines()[0]} (run the sweep again to retry)")
-                    return outcomes
-                beds[outcome.rpm] = startup_beds(Trajectory.read(outcome.result_path), grid)
+                    _say_failed(outcome, log)
+                else:
+                    beds[outcome.rpm] = startup_beds(Trajectory.read(outcome.result_path), grid)
+        if any(o.status == "failed" for o in outcomes):
+            break  # a gap without its midpoint would be split again
     return sorted(outcomes, key=lambda o: o.rpm)
 
 
@@ -1418,9 +1419,13 @@ def _run_chains(directory: Path, specs, scene: Scene, *, workers, dask, progress
             for outcome in finishing:
                 outcomes.append(outcome)
                 if outcome.status == "failed":
-                    log(f"{outcome.key} FAILED after {outcome.wall_time:.1f} s: "
-                        f"{outcome.error.splitlines()[0]} (run the sweep again to retry)")
+                    _say_failed(outcome, log)
     return sorted(outcomes, key=lambda o: o.key)
+
+
+def _say_failed(outcome: JobOutcome, log) -> None:
+    log(f"{outcome.key} FAILED after {outcome.wall_time:.1f} s: "
+        f"{outcome.error.splitlines()[0]} (run the sweep again to retry)")
 
 
 def _record(outcome: JobOutcome, outcomes: dict, directory: Path, scene: Scene, log) -> None:

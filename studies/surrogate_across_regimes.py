@@ -106,13 +106,14 @@
    112.5, 125, 137.5, 165, 180, 195, 222.5, 235 and 247.5 rpm), and while a schedule from rest
    holds its first speed each start-up revolution is interpolated between the start-ups
    around that speed (``startup_revolutions``). A seventh identified speed at 180 rpm (steady
-   job, steps and chains) was tried on the first 76 cases before and changed nothing
-   (0.058, 45 revolutions above 0.10). The *held out 16* set (seeds 261-264, four starts from
+   job, steps and 106 of its 125 chained steps) was tried on the first 76 cases before and
+   changed nothing (0.058, 45 revolutions above 0.10). The *held out 16* set (seeds 261-264, four starts from
    rest at 125-190 rpm) was chosen before either was run on it, with the decision stated in
    advance: the refined start-ups and their interpolated revolutions stay in the default if,
    over set 16, the mean and the count of revolutions above 0.10 with them are no higher than
    with start-ups at the identified speeds only and the rule before
-   (*identified-startups*).
+   (*identified-startups*). They were: 0.066 and 2 revolutions with them, 0.099 and 15
+   without.
 4. **python-control at and between centrifuging speeds**: the deviation model of the
    surrogate at 150-260 rpm (``drumctl.linear.statespace``), its spectral radius, and balanced
    truncation to 5, 10 and 20 states against the H-infinity bound.

@@ -607,6 +607,34 @@ def test_sweep_adds_start_ups_where_neighbouring_start_ups_differ(reference_swee
                      refine_startups=False, log=lambda line: None).startups == []
 
 
+def test_a_failed_start_up_run_is_reported_and_resumes(reference_sweep, tmp_path, monkeypatch):
+    import shutil
+
+    from drumctl import sweep
+
+    out, result = reference_sweep
+    folder = tmp_path / "copy"
+    shutil.copytree(out, folder)
+    added = sorted(o.rpm for o in result.startups)
+    for w in added:
+        (folder / f"startup_{w:g}rpm.h5").unlink()
+
+    def broken(spec):
+        raise RuntimeError(f"no start-up at {spec.rpm:g} rpm")
+
+    monkeypatch.setattr(sweep, "_run_startup", broken)
+    lines = []
+    failed = run_sweep(tiny_scene(), SPEEDS, folder, segment_revolutions=2, workers=1,
+                       progress=False, log=lines.append)
+    assert [o.rpm for o in failed.failed] == [added[len(added) // 2]]  # the first midpoint
+    assert any("FAILED" in line and "no start-up at" in line for line in lines)
+    assert [j.status for j in failed.jobs] == ["skipped", "skipped"]  # the speeds are kept
+    monkeypatch.undo()
+    again = run_sweep(tiny_scene(), SPEEDS, folder, segment_revolutions=2, workers=1,
+                      progress=False, log=lambda line: None)
+    assert not again.failed and sorted(o.rpm for o in again.startups) == added
+
+
 def test_start_up_refinement_splits_only_gaps_that_differ_and_are_wide_enough():
     from drumctl.sweep import startup_refinement
 
