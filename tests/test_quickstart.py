@@ -57,8 +57,12 @@ def test_quickstart_pipeline_on_a_tiny_drum(reference):
     from drumctl.surrogate import SpeedScheduledModel
 
     model = SpeedScheduledModel.read(tmp_path / "surrogate.h5")
-    assert model.startup is not None and model.startup.rpms.tolist() == [60.0, 150.0, 250.0]
+    assert model.startup is not None and set(SPEEDS) <= set(model.startup.rpms.tolist())
+    between = sorted(set(model.startup.rpms.tolist()) - set(SPEEDS))
+    assert all(SPEEDS[0] < w < SPEEDS[-1] for w in between)
     assert "start-up operator" in text and "--from-rest" in text
+    if between:  # the tiny drum's start-ups differ between its speeds
+        assert f"at {len(between)} speeds between them" in text
     assert "the scene's own (4 learning revolutions" in text and "SHORT RUNS" not in text
     assert "Reproduce: `drumctl quickstart x`" in text
 
