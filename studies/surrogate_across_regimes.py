@@ -100,20 +100,19 @@
    is lower and its count of revolutions above 0.10 no higher than the rule with one record.
    Both held: with the start-up records set 14 was 0.085 on average with 8 revolutions above
    0.10, without them 0.088 and 12; over sets 14 and 15 the blend was 0.072 and 7, one record
-   0.076 and 12. The worst revolutions were then those of starts from rest at speeds between
-   the identified ones (140-160 rpm), whose start-up no record was like. The sweep now records
+   0.076 and 12. The worst revolutions were then those of starts from rest at speeds between the
+   identified ones (140-160 rpm), whose start-up no record was like. The sweep now records
    start-ups between neighbouring speeds whose start-ups differ (``refine_startups``: here at
    112.5, 125, 137.5, 165, 180, 195, 222.5, 235 and 247.5 rpm), and while a schedule from rest
-   holds its first speed each start-up revolution is interpolated between the start-ups
-   around that speed (``startup_revolutions``). A seventh identified speed at 180 rpm (steady
-   job, steps and 106 of its 125 chained steps) was tried on the first 76 cases before and
-   changed nothing (0.058, 45 revolutions above 0.10). The *held out 16* set (seeds 261-264, four starts from
-   rest at 125-190 rpm) was chosen before either was run on it, with the decision stated in
+   holds its first speed each start-up revolution is interpolated between the start-ups around
+   that speed (``startup_revolutions``). A seventh identified speed at 180 rpm (steady job,
+   steps and 106 of its 125 chained steps) was tried on the first 76 cases before and changed
+   nothing (0.058, 45 revolutions above 0.10). The *held out 16* set (seeds 261-264, four starts
+   from rest at 125-190 rpm) was chosen before either was run on it, with the decision stated in
    advance: the refined start-ups and their interpolated revolutions stay in the default if,
    over set 16, the mean and the count of revolutions above 0.10 with them are no higher than
-   with start-ups at the identified speeds only and the rule before
-   (*identified-startups*). They were: 0.066 and 2 revolutions with them, 0.099 and 15
-   without.
+   with start-ups at the identified speeds only and the rule before (*identified-startups*).
+   They were: 0.066 and 2 revolutions with them, 0.099 and 15 without.
 4. **python-control at and between centrifuging speeds**: the deviation model of the
    surrogate at 150-260 rpm (``drumctl.linear.statespace``), its spectral radius, and balanced
    truncation to 5, 10 and 20 states against the H-infinity bound.
@@ -334,7 +333,7 @@ MODELS = ("steady", "pooled", "neighbours", "nearest", "steps", "nearest-bed",
 def _surrogates(folder: Path, speeds=SPEEDS) -> dict:
     """The surrogates of :data:`MODELS`, on the study's speeds only (a reused folder may hold
     more)."""
-    speeds = list(speeds)
+    speeds, folder = list(speeds), Path(folder)
     found = sweep_files(folder, speeds)
     plain = SpeedScheduledModel.from_models([markov.TransitionModel.read(p)
                                              for p in found.models])
