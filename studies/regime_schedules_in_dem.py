@@ -14,8 +14,10 @@ at most 40 rpm change per revolution) on a surrogate built from a sweep folder
 Each design that reaches its target is run in the DEM (a bed settled with seed 7, which the
 sweep did not use, brought to its steady state at the start speed by a few revolutions there),
 with velocities, and every revolution gets the regime observed in the DEM bed
-(``drumctl.kinematics``) beside the label the surrogate predicts (that of the speed) and the
-whole-bed TV between the surrogate's and the DEM's distribution. A design that does not reach
+(``drumctl.kinematics``) beside the label the surrogate predicts (that of the speed), the
+regime its predicted bed looks like (``predicted_bed``: that of the identified speed whose
+steady bed is nearest, ``drumctl.schedule.bed_regime``) and the whole-bed TV between the
+surrogate's and the DEM's distribution. A design that does not reach
 its target is reported with the closest distance the surrogate predicts.
 """
 
@@ -92,6 +94,7 @@ def main(argv=None) -> int:
         observed = [regime_meta(traj.select(slice(k * spr, (k + 1) * spr + 1)))["regime"]
                     for k in range(result.rpm.size)]
         predicted = [sch.regime_label(model, float(w)) for w in result.rpm]
+        looks = result.bed_regimes()
         # the surrogate from the DEM's own bed at the start, so that only the schedule differs
         X = model.simulate(S_dem[0], result.rpm, previous_rpm=w0)
         row.update({"rpm": result.rpm.tolist(), "reached_at": result.reached_at,
@@ -100,7 +103,7 @@ def main(argv=None) -> int:
                     "target_tv_dem": tv_distance(S_dem, np.broadcast_to(
                         result.problem.target.state, S_dem.shape), axis=1).tolist(),
                     "surrogate_vs_dem_tv": tv_distance(X, S_dem, axis=1).tolist(),
-                    "observed": observed, "predicted": predicted,
+                    "observed": observed, "predicted": predicted, "predicted_bed": looks,
                     "dem_wall_seconds": cost.wall_seconds})
         hold = range(result.held_from - 1, result.rpm.size) if result.held_from else range(0)
         row["holds_in_dem"] = bool(all(observed[k] == regime for k in hold)
@@ -109,7 +112,7 @@ def main(argv=None) -> int:
               f"DEM {cost.wall_seconds:.0f} s")
         for k in range(result.rpm.size):
             print(f"  rev {k + 1:2d} {result.rpm[k]:6.1f} rpm  surrogate {predicted[k]:<13} "
-                  f"DEM {observed[k]:<13} TV to target: predicted "
+                  f"(its bed {looks[k]:<13}) DEM {observed[k]:<13} TV to target: predicted "
                   f"{result.distance[k + 1]:.3f}, DEM {row['target_tv_dem'][k + 1]:.3f}")
         rows.append(row)
     atomic_write_text(args.out / "results.json", json.dumps({"cases": rows}, indent=1))

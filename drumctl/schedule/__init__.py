@@ -92,6 +92,7 @@ from drumctl.schedule.scp import initial_schedule, solve_scp
 from drumctl.schedule.targets import (
     TARGET_KINDS,
     Target,
+    bed_regime,
     distribution_target,
     mixing_target,
     regime_label,
@@ -103,8 +104,8 @@ from drumctl.schedule.targets import (
 
 __all__ = [
     "DEFAULT_BAND_WEIGHT", "DEFAULT_LAM", "KIND", "METHODS", "MIQP_SOLVERS", "NORMS",
-    "TARGET_KINDS", "ScheduleProblem", "ScheduleResult", "Target", "design_schedule",
-    "diagnose", "distribution_target", "evaluate", "initial_schedule", "make_problem",
-    "mixing_target", "regime_label", "regime_target", "solve_milp", "solve_problem", "solve_scp",
-    "speed_labels", "speeds_avoiding", "steady_bed",
+    "TARGET_KINDS", "ScheduleProblem", "ScheduleResult", "Target", "bed_regime",
+    "design_schedule", "diagnose", "distribution_target", "evaluate", "initial_schedule",
+    "make_problem", "mixing_target", "regime_label", "regime_target", "solve_milp",
+    "solve_problem", "solve_scp", "speed_labels", "speeds_avoiding", "steady_bed",
 ]

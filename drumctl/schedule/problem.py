@@ -17,6 +17,7 @@ from drumctl.errors import (
 )
 from drumctl.schedule.targets import (
     Target,
+    bed_regime,
     check_model,
     regime_label,
     speeds_avoiding,
@@ -479,8 +480,18 @@ class ScheduleResult:
         return (f"{self.method}: {t.description}; {where}; TV tolerance {t.tolerance:g}; cost "
                 f"{self.cost:.6g}; {self.iterations} iterations in {self.seconds:.2f} s")
 
+    def bed_regimes(self) -> list[str]:
+        """The regime the predicted bed looks like after each revolution
+        (:func:`~drumctl.schedule.targets.bed_regime`): the whole bed from the one turning at
+        ``from_rpm``, whatever subset the states follow."""
+        p = self.problem
+        bed = p.model.simulate(p.model.steady_bed(p.from_rpm, clamp=True), self.rpm,
+                               method=p.interpolation, previous_rpm=p.from_rpm)
+        return [bed_regime(p.model, S) for S in bed[1:]]
+
     def write_csv(self, path) -> None:
-        """Schedule table: revolution, rpm, distance after it, regime label of its speed.
+        """Schedule table: revolution, rpm, distance after it, regime label of its speed, and
+        the regime the predicted bed looks like after it (:meth:`bed_regimes`).
 
         Parameters
         ----------
@@ -488,9 +499,10 @@ class ScheduleResult:
             The CSV file (written atomically).
         """
         labels = _labels_of(self.problem, self.rpm)
-        lines = ["revolution,rpm,tv_distance_after,regime"]
+        beds = self.bed_regimes()
+        lines = ["revolution,rpm,tv_distance_after,regime,bed_regime"]
         for k, w in enumerate(self.rpm):
-            lines.append(f"{k},{w:.6g},{self.distance[k + 1]:.6g},{labels[k]}")
+            lines.append(f"{k},{w:.6g},{self.distance[k + 1]:.6g},{labels[k]},{beds[k]}")
         atomic_write_text(path, "\n".join(lines) + "\n")
 
     def write_h5(self, path) -> None:

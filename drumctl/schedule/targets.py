@@ -9,7 +9,7 @@ import numpy as np
 from drumctl.analysis import cdi
 from drumctl.errors import ValidationError, is_number
 from drumctl.regimes import REGIMES
-from drumctl.stochastic import check_distribution
+from drumctl.stochastic import check_distribution, tv_distance
 from drumctl.surrogate import SpeedScheduledModel
 
 TARGET_KINDS = ("regime", "distribution", "mixing")
@@ -97,6 +97,27 @@ def regime_label(model: SpeedScheduledModel, rpm: float, classifier=None, method
         return model.regime(rpm)
     c = cdi(model.P(float(rpm), method=method, clamp=True))
     return classifier.classify(rpm, c, scene=model.scene).label
+
+
+def bed_regime(model: SpeedScheduledModel, S) -> str:
+    """The regime a bed looks like: the one observed at the identified speed whose steady bed
+    is nearest ``S`` (TV over the cells; the lower speed on a tie).
+
+    What the surrogate can say of the bed itself, not of its speed: a bed being lifted into
+    the ring at a centrifuging speed still looks like a cataracting one, and is labelled so.
+    The surrogate's state is where the particles are, not how they move, so a ring that has
+    formed but still slips reads as the ring.
+
+    Parameters
+    ----------
+    model : SpeedScheduledModel
+        The surrogate.
+    S : array_like, shape (n,)
+        The whole bed's distribution over the cells.
+    """
+    S = check_distribution(S, model.n_cells, "S")
+    beds = np.stack([model.steady_bed(float(w)) for w in model.rpms])
+    return model.regimes[int(np.argmin(tv_distance(beds, np.broadcast_to(S, beds.shape), axis=1)))]
 
 
 def speed_labels(model: SpeedScheduledModel, *, classifier=None) -> list[tuple[float, str, float]]:
