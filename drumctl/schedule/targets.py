@@ -101,7 +101,7 @@ def regime_label(model: SpeedScheduledModel, rpm: float, classifier=None, method
 
 def bed_regime(model: SpeedScheduledModel, S) -> str:
     """The regime a bed looks like: the one observed at the identified speed whose steady bed
-    is nearest ``S`` (TV over the cells; the lower speed on a tie).
+    is nearest ``S`` (TV over the cells).
 
     What the surrogate can say of the bed itself, not of its speed: a bed being lifted into
     the ring at a centrifuging speed still looks like a cataracting one, and is labelled so.

@@ -108,3 +108,43 @@ def test_each_target_kind_says_what_it_is(model, cataract):
         "mixed tagged subset (tagged fraction uniform over the occupied cells)")
     assert sch.distribution_target(model, model.stationary(80.0)).description == \
         "given distribution"
+
+
+def _ring_and_flow():
+    from drumctl.surrogate import SpeedScheduledModel
+
+    # at 100 rpm the bed mixes evenly over 3 cells; at 200 rpm cell 0 (the ring) holds 0.9 of
+    # its particles and cells 1 and 2 theirs: the bed observed there is 1/2, 1/4, 1/4
+    ring = np.array([[90.0, 0.0, 0.0], [5.0, 50.0, 0.0], [5.0, 0.0, 50.0]])
+    flow = np.full((3, 3), 10.0)
+    return SpeedScheduledModel.from_counts([100.0, 200.0], np.stack([flow, ring]),
+                                           regimes=["cataracting", "centrifuging"])
+
+
+def test_a_bed_is_labelled_by_the_steady_bed_it_is_nearest():
+    model = _ring_and_flow()
+    assert sch.bed_regime(model, [0.5, 0.25, 0.25]) == "centrifuging"
+    assert sch.bed_regime(model, np.full(3, 1 / 3)) == "cataracting"
+    # 0.05 from the ring's bed, 0.117 from the even one (by hand)
+    assert sch.bed_regime(model, [0.45, 0.275, 0.275]) == "centrifuging"
+    assert sch.bed_regime(model, [0.4, 0.3, 0.3]) == "cataracting"  # 0.1 and 0.067
+    with pytest.raises(ValidationError, match="S"):
+        sch.bed_regime(model, [0.5, 0.5])
+
+
+def test_the_schedule_table_says_what_the_predicted_bed_looks_like(tmp_path):
+    model = _ring_and_flow()
+    problem = sch.make_problem(model, sch.regime_target(model, "centrifuging"), from_rpm=100.0,
+                               horizon=2)
+    # at 200 rpm from the even bed the ring does not fill (by hand: 0.3, 0.367, 0.367 after one
+    # revolution, 0.27, 0.383, 0.383 after two): the speed is centrifuging, the bed is not
+    result = sch.evaluate(problem, [200.0, 200.0])
+    assert result.bed_regimes() == ["cataracting", "cataracting"]
+    result.write_csv(tmp_path / "s.csv")
+    rows = [line.split(",") for line in (tmp_path / "s.csv").read_text().splitlines()]
+    assert rows[0] == ["revolution", "rpm", "tv_distance_after", "regime", "bed_regime"]
+    assert [(r[3], r[4]) for r in rows[1:]] == [("centrifuging", "cataracting")] * 2
+    # a tagged subset held in the ring cell is not the bed: the label is the whole bed's
+    tagged = sch.make_problem(model, sch.distribution_target(model, [1.0, 0.0, 0.0]),
+                              from_rpm=100.0, horizon=2, S0=[1.0, 0.0, 0.0])
+    assert sch.evaluate(tagged, [200.0, 200.0]).bed_regimes() == ["cataracting", "cataracting"]
