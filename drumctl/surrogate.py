@@ -698,9 +698,10 @@ class SpeedScheduledModel:
         starting = from_rest and startup_revolutions  # at rest, then at the first speed
         for k, w in enumerate(sched):
             ww, _ = self._check_rpm(float(w), clamp)
-            starting = starting and w == sched[0]
-            here = self._startup_revolution(ww, k, bed) if starting and k else None
-            starting = starting and (k == 0 or here is not None)
+            here = None
+            if starting and k:  # the start-up goes on while the speed holds and it is recorded
+                here = self._startup_revolution(ww, k, bed) if w == sched[0] else None
+                starting = here is not None
             if k == 0 and from_rest:
                 key = ("start-up", ww)
                 if key not in mats:
@@ -769,15 +770,8 @@ class SpeedScheduledModel:
                 for k, here in enumerate(chosen) if here is not None]
 
     def _brackets(self, w: float) -> list[tuple[float, float]]:
-        # the identified speeds around w with their linear weights; one speed where w is
-        # identified or within rounding of it (a designed 209.99999 rpm is 210)
-        if self.rpms.size == 1:
-            return [(float(self.rpms[0]), 1.0)]
-        i, t = self._locate(w)
-        t = float(t)
-        if t <= 1e-9 or t >= 1.0 - 1e-9:
-            return [(float(self.rpms[i + round(t)]), 1.0)]
-        return [(float(self.rpms[i]), 1.0 - t), (float(self.rpms[i + 1]), t)]
+        # the identified speeds around w with their linear weights
+        return [(float(self.rpms[i]), weight) for i, weight in _around(self.rpms, w)]
 
     @cached_property
     def _bed_library(self) -> dict:
@@ -812,12 +806,7 @@ class SpeedScheduledModel:
         if self.startup_later is None or k > self.startup_later.shape[1]:
             return None
         rp = self.startup.rpms
-        if rp.size == 1 or w <= rp[0] or w >= rp[-1]:
-            rows = [(0 if rp.size == 1 or w <= rp[0] else rp.size - 1, 1.0)]
-        else:
-            i = int(np.searchsorted(rp, w, side="right")) - 1
-            t = float((w - rp[i]) / (rp[i + 1] - rp[i]))
-            rows = [(i, 1.0 - t), (i + 1, t)] if t > 1e-9 else [(i, 1.0)]
+        rows = _around(rp, w)
         beds = [self.startup_later[i, k - 1].sum(axis=0) for i, _ in rows]
         beds = [b / b.sum() for b in beds]
         start = sum(weight * b for (_, weight), b in zip(rows, beds))
@@ -1199,6 +1188,20 @@ def _check_bed_records(value) -> int:
         raise ValidationError(f"bed_records = {value!r} is not allowed: an integer >= 1 (how many "
                               "recorded beds nearest the predicted one the rule blends)")
     return int(value)
+
+
+def _around(speeds: np.ndarray, w: float) -> list[tuple[int, float]]:
+    # the rows of the sorted speeds around w with their linear weights: the end beyond them,
+    # one row where w is a speed or within rounding of it (a designed 209.99999 rpm is 210)
+    if speeds.size == 1 or w <= speeds[0]:
+        return [(0, 1.0)]
+    if w >= speeds[-1]:
+        return [(speeds.size - 1, 1.0)]
+    i = int(np.searchsorted(speeds, w, side="right")) - 1
+    t = float((w - speeds[i]) / (speeds[i + 1] - speeds[i]))
+    if t <= 1e-9 or t >= 1.0 - 1e-9:
+        return [(i + round(t), 1.0)]
+    return [(i, 1.0 - t), (i + 1, t)]
 
 
 def _nearest(tv: np.ndarray, k: int) -> list[tuple[int, float]]:
