@@ -710,9 +710,9 @@ class SpeedScheduledModel:
             elif here is not None:
                 key = ("start-up", ww, k)
                 if key not in mats:
-                    mats[key] = sum(weight * filled_operator(self.startup_later[i, k - 1],
-                                                             self._P_at(ww, method))
-                                    for _, weight, (_, i, _), _ in here)
+                    steady = self._P_at(ww, method)
+                    mats[key] = sum(weight * self._record_operator(record, steady)
+                                    for _, weight, record, _ in here)
                 chosen.append(here)
             else:
                 here = []

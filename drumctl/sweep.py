@@ -1163,14 +1163,14 @@ def sweep_files(directory: str | Path, rpms=None) -> SweepFiles:
         raise ValidationError(f"{d}: no identified speed (model_<rpm>rpm.h5) in this folder; "
                               "is it a sweep folder (drumctl sweep --out)?")
     speeds = sorted(by_rpm)
-    startup = [d / f"startup_{w:g}rpm.h5" for w in speeds]
-    for path in d.glob("startup_*rpm.h5"):  # the runs between identified speeds
+    startup = {}  # those of the identified speeds, and the runs between them
+    for path in d.glob("startup_*rpm.h5"):
         try:
             w = float(path.name[len("startup_"):-len("rpm.h5")])
         except ValueError:
             continue
-        if speeds[0] < w < speeds[-1] and w not in by_rpm:
-            startup.append(path)
+        if w in by_rpm or speeds[0] < w < speeds[-1]:
+            startup[w] = path
     steps = []
     for path in sorted(d.glob("step_*to*rpm.h5")):
         pair = parse_step_name(path.name)
@@ -1181,9 +1181,8 @@ def sweep_files(directory: str | Path, rpms=None) -> SweepFiles:
         path_speeds = parse_chain_name(path.name)
         if path_speeds is not None and all(w in by_rpm for w in path_speeds[:2] + path_speeds[3:]):
             chains.append((path, path_speeds[:3]))
-    startup = sorted((p for p in startup if p.exists()),
-                     key=lambda p: float(p.name[len("startup_"):-len("rpm.h5")]))
-    return SweepFiles([by_rpm[w] for w in speeds], startup, steps, chains)
+    return SweepFiles([by_rpm[w] for w in speeds], [startup[w] for w in sorted(startup)], steps,
+                      chains)
 
 
 def _cost(spec: JobSpec, scene: Scene) -> float:

@@ -346,10 +346,8 @@ def _surrogates(folder: Path, speeds=SPEEDS) -> dict:
     chains = [c for _, c in found.chains]
     steps = markov.with_step_runs(base, runs, from_rpms=froms, chain_runs=chain_runs,
                                   chains=chains)
-    identified = markov.with_step_runs(
-        markov.with_startup_runs(plain, [Trajectory.read(folder / f"startup_{w:g}rpm.h5")
-                                         for w in speeds]),
-        runs, from_rpms=froms, chain_runs=chain_runs, chains=chains)
+    identified = markov.with_startup_runs(steps, [Trajectory.read(folder / f"startup_{w:g}rpm.h5")
+                                                  for w in speeds])
     near = [i for i, r in enumerate(runs)
             if abs(speeds.index(froms[i]) - speeds.index(float(r.rpm[0]))) == 1]
     neighbours = markov.with_step_runs(base, [runs[i] for i in near],
