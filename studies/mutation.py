@@ -36,6 +36,7 @@ Examples::
     python studies/mutation.py --sample 100 --seed 1 --workers 2 --json docs/quality/mutation.json
     python studies/mutation.py --report docs/quality/mutation.json   # the table again, no runs
     python studies/mutation.py --modules drumctl/analysis.py --tests drumctl/analysis.py=tests/
+    python studies/mutation.py --modules drumctl/surrogate.py --functions _startup_revolution
     python studies/mutation.py --sample 100 --seed 20 --resume studies/out/mutation.json \
         --json studies/out/mutation.json                   # go on after a stop, or rerun the
                                                            # survivors after adding tests
@@ -706,6 +707,9 @@ def parse_args(argv=None):
                     help="run a random sample of N mutants per module (default: all)")
     ap.add_argument("--seed", type=int, default=0, help="seed of the sample")
     ap.add_argument("--operators", nargs="+", choices=OPERATORS, default=list(OPERATORS))
+    ap.add_argument("--functions", nargs="+", default=None, metavar="NAME",
+                    help="only the mutants inside these functions (the innermost one's name, "
+                         "as --list shows it in brackets; default: all)")
     ap.add_argument("--workers", type=int, default=1, help="mutants run at once (default 1)")
     ap.add_argument("--timeout", type=float, default=None,
                     help="seconds per mutant (default: 3 x the baseline run + 30)")
@@ -763,7 +767,8 @@ def main(argv=None) -> int:
         rel_files = [f.relative_to(ROOT).as_posix() for f in files]
         tests = (["tests"] if args.suite == "default"
                  else overrides.get(spec) or default_tests(spec))
-        muts = [m for f in files for m in mutants_of(f) if m.operator in args.operators]
+        muts = [m for f in files for m in mutants_of(f) if m.operator in args.operators
+                and (args.functions is None or m.function in args.functions)]
         texts = {f.relative_to(ROOT).as_posix(): f.read_text() for f in files}
         # a shuffle cut at N: the sample of N is part of the sample of any larger N
         order = list(muts)
@@ -786,6 +791,12 @@ def main(argv=None) -> int:
                       f"{m.mutated}")
         return 0
 
+    try:
+        import coverage  # noqa: F401
+        import pytest_cov  # noqa: F401
+    except ImportError as exc:
+        raise SystemExit(f"the baseline run maps lines to tests under coverage, and {exc.name} "
+                         "is not installed: pip install -e '.[dev]'") from None
     preload()
     spaces = [Workspace(ROOT) for _ in range(args.workers)]
     free = list(spaces)

@@ -506,6 +506,59 @@ def test_a_start_up_revolution_whose_bed_had_settled_is_not_used():
                                                     startup_revolutions=False))
 
 
+def test_start_up_revolutions_interpolate_in_any_gap_between_start_up_speeds():
+    e0, e1, e2 = np.eye(3)
+    model = _start_ups_between((80.0, 1), (120.0, 1), (170.0, 2))
+    # 145 rpm is halfway between the second and third start-up speeds: half of each second
+    # revolution, by hand
+    X = model.simulate(e0, [145.0, 145.0], from_rest=True)
+    np.testing.assert_allclose(X[2], 0.5 * e1 + 0.5 * e2, atol=1e-15)
+    # a designed speed within rounding below the last one is that one alone
+    X = model.simulate(e0, [170.0 - 1e-11] * 2, from_rest=True)
+    np.testing.assert_allclose(X[2], e2, atol=1e-15)
+
+
+def test_a_first_speed_outside_the_start_up_speeds_takes_the_nearest_one():
+    e0, e1, _ = np.eye(3)
+    # 60 rpm is identified-range but below the start-ups (80 and 170 rpm): both revolutions
+    # are those of the start-up at 80 rpm, which lifts the bed to cell 1 and keeps it there
+    model = _start_ups_between((80.0, 1), (170.0, 2))
+    X = model.simulate(e0, [60.0, 60.0], from_rest=True)
+    np.testing.assert_allclose(X, [e0, e1, e1], atol=1e-15)
+
+
+def test_a_start_up_goes_on_by_the_nearest_bed_rule_after_its_recorded_revolutions():
+    e0 = np.eye(3)[0]
+    model = _start_ups_between((80.0, 1), (170.0, 2))
+    # the start-ups recorded two revolutions; the third starts from the interpolated bed
+    # (0, 3/4, 1/4), which the nearest record at each identified speed moves, by hand: at
+    # 50 rpm (weight 0.65) 200 -> 50, revolution 2 (bed in cell 1: cell 1 falls to cell 0),
+    # at 200 rpm (0.35) 50 -> 200, revolution 2 (bed in cell 1: cell 1 rises to cell 2)
+    X = model.simulate(e0, [102.5] * 3, from_rest=True, bed_records=1)
+    np.testing.assert_allclose(X[3], 0.65 * np.array([0.75, 0.0, 0.25]) + 0.35 * np.eye(3)[2],
+                               atol=1e-15)
+
+
+def test_start_up_records_join_the_bed_library_at_their_speed():
+    model = _getting_under_way()
+    e0 = np.eye(3)[0]
+    # without the start-up interpolation the same start-up revolutions are found as records
+    # of the nearest-bed rule at 200 rpm (their beds are the predicted ones), so the
+    # prediction is the one by hand of the test above
+    X = model.simulate(e0, [200.0] * 4, from_rest=True, startup_revolutions=False,
+                       bed_records=1)
+    np.testing.assert_allclose(X, [e0, [0.5, 0.5, 0.0], [0.0, 0.5, 0.5], [0.0, 0.05, 0.95],
+                                   [0.0, 0.05, 0.95]], atol=1e-15)
+
+
+def test_a_running_schedule_starts_from_the_steady_bed_of_its_first_speed():
+    e0, e1, _ = np.eye(3)
+    # no previous speed: the bed at 50 rpm (cell 0) stays, then the step to 200 rpm takes the
+    # lift's first revolution (its bed is the steady bed at 50), by hand
+    X = _two_beds().simulate(e0, [50.0, 200.0])
+    np.testing.assert_allclose(X, [e0, e0, e1], atol=1e-15)
+
+
 def test_start_up_revolutions_survive_the_file(tmp_path):
     model = _getting_under_way()
     back = SpeedScheduledModel.read(model.write(tmp_path / "s.h5"))

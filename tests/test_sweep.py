@@ -652,6 +652,31 @@ def test_start_up_refinement_splits_only_gaps_that_differ_and_are_wide_enough():
     assert startup_refinement({100.0: same[:1], 180.0: lifted}, spacing=10.0, tv=0.1) == []
 
 
+def test_sweep_files_keep_the_speeds_asked_for_and_the_start_ups_between(tmp_path):
+    from drumctl.sweep import sweep_files
+
+    names = ["model_60rpm.h5", "model_120rpm.h5", "model_200rpm.h5", "startup_60rpm.h5",
+             "startup_90rpm.h5", "startup_120rpm.h5", "startup_200rpm.h5", "startup_250rpm.h5",
+             "step_60to200rpm.h5", "step_200to60rpm.h5", "step_60to120rpm.h5",
+             "chain_60to200x1to120rpm.h5", "chain_200to60x2to200rpm.h5", "notes.txt"]
+    for name in names:
+        (tmp_path / name).touch()
+    found = sweep_files(tmp_path, [200.0, 60.0])
+    assert [p.name for p in found.models] == ["model_60rpm.h5", "model_200rpm.h5"]
+    # every start-up within the speeds asked for, the unasked identified speed's included
+    assert [p.name for p in found.startup] == ["startup_60rpm.h5", "startup_90rpm.h5",
+                                               "startup_120rpm.h5", "startup_200rpm.h5"]
+    assert [(p.name, a) for p, a in found.steps] == [("step_200to60rpm.h5", 200.0),
+                                                     ("step_60to200rpm.h5", 60.0)]
+    assert [(p.name, c) for p, c in found.chains] == [("chain_200to60x2to200rpm.h5",
+                                                       (200.0, 60.0, 2))]
+    everything = sweep_files(tmp_path)
+    assert len(everything.models) == 3 and len(everything.steps) == 3
+    assert len(everything.chains) == 2 and len(everything.startup) == 4
+    with pytest.raises(ValidationError, match="no identified speed"):
+        sweep_files(tmp_path, [75.0])
+
+
 def test_a_learning_window_that_began_before_the_bed_settled_is_named():
     from drumctl.sweep import drift_warning
 
