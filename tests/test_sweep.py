@@ -658,7 +658,8 @@ def test_sweep_files_keep_the_speeds_asked_for_and_the_start_ups_between(tmp_pat
     names = ["model_60rpm.h5", "model_120rpm.h5", "model_200rpm.h5", "startup_60rpm.h5",
              "startup_90rpm.h5", "startup_120rpm.h5", "startup_200rpm.h5", "startup_250rpm.h5",
              "step_60to200rpm.h5", "step_200to60rpm.h5", "step_60to120rpm.h5",
-             "chain_60to200x1to120rpm.h5", "chain_200to60x2to200rpm.h5", "notes.txt"]
+             "chain_60to200x1to120rpm.h5", "chain_120to200x1to60rpm.h5",
+             "chain_200to60x2to200rpm.h5", "notes.txt"]
     for name in names:
         (tmp_path / name).touch()
     found = sweep_files(tmp_path, [200.0, 60.0])
@@ -672,7 +673,7 @@ def test_sweep_files_keep_the_speeds_asked_for_and_the_start_ups_between(tmp_pat
                                                        (200.0, 60.0, 2))]
     everything = sweep_files(tmp_path)
     assert len(everything.models) == 3 and len(everything.steps) == 3
-    assert len(everything.chains) == 2 and len(everything.startup) == 4
+    assert len(everything.chains) == 3 and len(everything.startup) == 4
     with pytest.raises(ValidationError, match="no identified speed"):
         sweep_files(tmp_path, [75.0])
 
