@@ -551,6 +551,24 @@ def test_start_up_records_join_the_bed_library_at_their_speed():
                                    [0.0, 0.05, 0.95]], atol=1e-15)
 
 
+def test_a_revolution_without_counts_is_no_record_of_the_bed_library():
+    # the steps of _two_beds with a third revolution that is empty (the step is shorter than
+    # another), and start-ups at 50 and 200 rpm recorded for 2 revolutions, the second at 50
+    # rpm empty; at 50 rpm the bed (3/4, 0, 1/4) of a bed running at 87.5 rpm then meets three
+    # records, the steady bed (TV 1/4), 200 -> 50 revolution 1 (bed in cell 2, 3/4) and
+    # revolution 2 (cell 1, 1), weighed 12/19, 4/19 and 3/19 by hand; the first and third
+    # leave it where it is, the second moves cell 2 to cell 1
+    two = _two_beds()
+    padded = np.concatenate([two.steps.counts, np.zeros((2, 1, 3, 3))], axis=1)
+    C = np.zeros((2, 2, 3, 3))
+    C[:, 0, 0, 0] = C[1, 1, 2, 2] = 10.0
+    model = two.with_steps(two.steps.pairs, padded).with_startup([50.0, 200.0], C)
+    X = model.simulate(np.array([0.75, 0.0, 0.25]), [50.0], previous_rpm=87.5, bed_records=10)
+    stays = np.array([0.75, 0.0, 0.25])
+    np.testing.assert_allclose(X[1], 15 / 19 * stays + 4 / 19 * np.array([0.75, 0.25, 0.0]),
+                               atol=1e-15)
+
+
 def test_a_running_schedule_starts_from_the_steady_bed_of_its_first_speed():
     e0, e1, _ = np.eye(3)
     # no previous speed: the bed at 50 rpm (cell 0) stays, then the step to 200 rpm takes the
