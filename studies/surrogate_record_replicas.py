@@ -93,7 +93,7 @@ def _replica_jobs(folder: Path, found, out: Path) -> tuple[list, list]:
 
 def _model(base, found, replicas: dict, use: tuple):
     # the default surrogate of the sweep (as the surrogate study builds it), replicas pooled in
-    runs = [(p, a) for p, a in found.steps]
+    runs = list(found.steps)
     chain_runs = list(found.chains)
     if "steps" in use:
         runs += [(Path(j[-1]), a) for j, (_, a) in zip(replicas["steps"], found.steps)]
