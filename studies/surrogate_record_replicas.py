@@ -64,9 +64,9 @@ def _record(job) -> str:
     return Path(path).name
 
 
-def _replica_jobs(folder: Path, found, out: Path) -> tuple[list, list]:
-    """The replica runs of a sweep's steps and chains, each from the checkpoint before the
-    last of the job it starts from."""
+def _replica_jobs(folder: Path, found, originals: dict, out: Path) -> dict:
+    """The replica runs of a sweep's steps and chains (``originals``: their trajectories), each
+    from the checkpoint before the last of the job it starts from."""
     scene_toml = (folder / "scene.toml").read_text()
     jobs = {float(j["rpm"]): folder / "jobs" / j["key"] for j in read_index(folder)["jobs"]}
 
@@ -77,32 +77,24 @@ def _replica_jobs(folder: Path, found, out: Path) -> tuple[list, list]:
                              "needs the one before the last")
         return str(beds[-2])
 
-    def length(path):
-        tr = Trajectory.read(path)
-        return float(tr.rpm[0]), (tr.rpm.size - 1) // tr.samples_per_revolution
+    def job(a, legs, tr, name):
+        revolutions = (tr.rpm.size - 1) // tr.samples_per_revolution
+        return (scene_toml, bed(a), legs, float(tr.rpm[0]), revolutions, str(out / name))
 
-    steps, chains = [], []
-    for path, a in found.steps:
-        b, revs = length(path)
-        steps.append((scene_toml, bed(a), (), b, revs, str(out / step_name(a, b))))
-    for path, (a, v, m) in found.chains:
-        c, revs = length(path)
-        chains.append((scene_toml, bed(a), ((v, m),), c, revs, str(out / chain_name(a, v, m, c))))
-    return steps, chains
+    return {"steps": [job(a, (), tr, step_name(a, float(tr.rpm[0])))
+                      for (_, a), tr in zip(found.steps, originals["steps"])],
+            "chains": [job(a, ((v, m),), tr, chain_name(a, v, m, float(tr.rpm[0])))
+                       for (_, (a, v, m)), tr in zip(found.chains, originals["chains"])]}
 
 
-def _model(base, found, replicas: dict, use: tuple):
+def _model(base, found, originals: dict, replicas: dict, use: tuple):
     # the default surrogate of the sweep (as the surrogate study builds it), replicas pooled in
-    runs = list(found.steps)
-    chain_runs = list(found.chains)
-    if "steps" in use:
-        runs += [(Path(j[-1]), a) for j, (_, a) in zip(replicas["steps"], found.steps)]
-    if "chains" in use:
-        chain_runs += [(Path(j[-1]), c) for j, (_, c) in zip(replicas["chains"], found.chains)]
-    return markov.with_step_runs(base, [Trajectory.read(p) for p, _ in runs],
-                                 from_rpms=[a for _, a in runs],
-                                 chain_runs=[Trajectory.read(p) for p, _ in chain_runs],
-                                 chains=[c for _, c in chain_runs])
+    steps = list(originals["steps"]) + (replicas["steps"] if "steps" in use else [])
+    chains = list(originals["chains"]) + (replicas["chains"] if "chains" in use else [])
+    from_rpms = [a for _, a in found.steps] * (1 + ("steps" in use))
+    paths = [c for _, c in found.chains] * (1 + ("chains" in use))
+    return markov.with_step_runs(base, steps, from_rpms=from_rpms, chain_runs=chains,
+                                 chains=paths)
 
 
 def _scores(model, cases, dem) -> list[dict]:
@@ -147,21 +139,23 @@ def main(argv=None) -> int:
     found = sweep_files(args.sweep, speeds)
     args.runs.mkdir(parents=True, exist_ok=True)
     args.out.mkdir(parents=True, exist_ok=True)
-    steps, chains = _replica_jobs(args.sweep, found, args.runs)
+    originals = {"steps": [Trajectory.read(p) for p, _ in found.steps],
+                 "chains": [Trajectory.read(p) for p, _ in found.chains]}
+    jobs = _replica_jobs(args.sweep, found, originals, args.runs)
     t0 = time.perf_counter()
-    jobs = steps + chains
+    todo = jobs["steps"] + jobs["chains"]
     with ProcessPoolExecutor(args.workers) as pool:
-        for k, name in enumerate(pool.map(_record, jobs), 1):
-            print(f"[{k}/{len(jobs)}] {name}", flush=True)
-    print(f"{len(steps)} replica steps and {len(chains)} replica chains ready in "
-          f"{time.perf_counter() - t0:.0f} s")
-    replicas = {"steps": steps, "chains": chains}
+        for k, name in enumerate(pool.map(_record, todo), 1):
+            print(f"[{k}/{len(todo)}] {name}", flush=True)
+    print(f"{len(jobs['steps'])} replica steps and {len(jobs['chains'])} replica chains ready "
+          f"in {time.perf_counter() - t0:.0f} s")
+    replicas = {kind: [Trajectory.read(j[-1]) for j in runs] for kind, runs in jobs.items()}
     plain = SpeedScheduledModel.from_models([markov.TransitionModel.read(p)
                                              for p in found.models])
     base = markov.with_startup_runs(plain, [Trajectory.read(p) for p in found.startup])
     summary, per_case = {}, {}
     for label, use in VARIANTS.items():
-        rows = _scores(_model(base, found, replicas, use), cases, dem)
+        rows = _scores(_model(base, found, originals, replicas, use), cases, dem)
         per_case[label] = rows
         summary[label] = {"every case": _summary(rows),
                           "from rest": _summary([r for r in rows if r["from_rpm"] is None]),
